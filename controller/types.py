@@ -1,0 +1,160 @@
+"""Frozen, validated values that cross the controller's boundary: gains, modes, requests, steps, snapshots.
+
+Everything here is immutable and checked on construction: an invalid value raises ``ValueError``
+naming the parameter, so nothing invalid can reach the control loop. Vectors are per translational
+axis (x, y, z) in base axes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Literal, get_args
+
+import numpy as np
+
+from hardware.base import ArmState, Fault
+from hardware.values import Vec3, check_vec3
+
+Mode = Literal["follow", "hold", "adapt", "push"]
+Axis = Literal["x", "y", "z"]
+ForceSource = Literal["sensor", "current"]
+ArmAction = Literal["enable", "disable", "stop", "reset"]
+MODES: tuple[Mode, ...] = get_args(Mode)
+AXES: tuple[Axis, ...] = get_args(Axis)
+ARM_ACTIONS: tuple[ArmAction, ...] = get_args(ArmAction)
+
+#: Bounds of each gain, inclusive [unit of the field]. Served by GET /api/config.
+GAIN_BOUNDS: dict[str, tuple[float, float]] = {
+    "mass_kg": (0.1, 100.0),
+    "damping_ns_per_m": (0.0, 1.0e4),
+    "stiffness_n_per_m": (0.0, 1.0e5),
+}
+#: Largest push target force [N] (well under the default force limit of 150 N).
+MAX_TARGET_FORCE_N = 100.0
+
+
+def axis_index(axis: str) -> int:
+    """0, 1, 2 for 'x', 'y', 'z'; ValueError naming ``axis`` otherwise."""
+    if axis not in AXES:
+        raise ValueError(f"axis must be one of {AXES}, got {axis!r}")
+    return AXES.index(axis)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Virtual mass M [kg], damping D [N s/m] and stiffness K [N/m] per axis (eq. 3.17 / 3.21).
+
+    Bounds in ``GAIN_BOUNDS``. D is set directly (a damping ratio would make D vanish when K = 0).
+    """
+
+    mass_kg: Vec3
+    damping_ns_per_m: Vec3
+    stiffness_n_per_m: Vec3
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            lo, hi = GAIN_BOUNDS[f.name]
+            object.__setattr__(self, f.name, check_vec3(f.name, getattr(self, f.name), lo, hi))
+
+    def with_changes(self, **changes: object) -> Gains:
+        """A copy with some fields replaced (validated); unknown names raise ValueError."""
+        unknown = set(changes) - set(GAIN_BOUNDS)
+        if unknown:
+            raise ValueError(f"unknown gain parameter(s): {sorted(unknown)}")
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class ModeCommand:
+    """A behaviour mode. axis: the free axis of adapt, the force axis of push (ignored by follow/hold).
+
+    target_force_n: push only; the force the hand applies on the contact along +axis [N]
+    (negative pushes along -axis), |F| <= MAX_TARGET_FORCE_N.
+    """
+
+    mode: Mode
+    axis: Axis = "x"
+    target_force_n: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        axis_index(self.axis)
+        f = float(self.target_force_n)
+        if not math.isfinite(f) or abs(f) > MAX_TARGET_FORCE_N:
+            raise ValueError(
+                f"target_force_n must be finite and within +-{MAX_TARGET_FORCE_N:g} N, got {f!r}"
+            )
+        object.__setattr__(self, "target_force_n", f)
+
+
+@dataclass(frozen=True)
+class ControlRequest:
+    """The operator's latest wishes for the controller; None leaves a part unchanged.
+
+    A mode change loads that mode's preset gains (``controller.modes.PRESETS``) unless ``gains`` is
+    given in the same request. Applied bumplessly at the start of a step.
+    """
+
+    mode: ModeCommand | None = None
+    gains: Gains | None = None
+
+
+@dataclass(frozen=True)
+class Step:
+    """The result of one ``Controller.step``. Arrays are read-only.
+
+    q_cmd_rad (nq,): joint set-points for the drives; setpoint_m (3,): admittance set-point x_d [m];
+    anchor_m (3,): x_0, the pose the set-point springs back to [m]; ee_position_m (3,): measured hand
+    position [m]; force_n (3,): estimated external force on the hand, base axes [N], filtered;
+    force_detectable: False where the estimate is inside the friction band (current-based force:
+    a small force there is unobservable, not zero); mode, gains: in force after this step;
+    faults: latched controller faults (until ``Controller.reset``); notes: why a set-point was refused
+    or limited in this step (workspace, IK, joint limit, speed), empty when nothing was.
+    """
+
+    q_cmd_rad: np.ndarray
+    setpoint_m: np.ndarray
+    anchor_m: np.ndarray
+    ee_position_m: np.ndarray
+    force_n: np.ndarray
+    force_detectable: bool
+    mode: ModeCommand
+    gains: Gains
+    faults: tuple[Fault, ...] = ()
+    notes: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class LoopStats:
+    """Timing of the control loop. rate_hz: configured; achieved_rate_hz: measured over the last
+    window; period_*_ms: tick-to-tick period; tick_p99_ms: compute time of one tick; overruns: ticks
+    that took longer than one period (since start)."""
+
+    rate_hz: float
+    achieved_rate_hz: float = 0.0
+    period_mean_ms: float = 0.0
+    period_p99_ms: float = 0.0
+    jitter_ms: float = 0.0
+    tick_p99_ms: float = 0.0
+    overruns: int = 0
+    ticks: int = 0
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """What the loop publishes after each tick (latest value wins).
+
+    faults: every active fault (arm, controller, loop); stopped: the stop latch (cleared by reset only).
+    """
+
+    tick: int
+    t_s: float
+    backend: str
+    arm: ArmState
+    step: Step
+    enabled: bool
+    stopped: bool
+    faults: tuple[Fault, ...]
+    loop: LoopStats

@@ -1,0 +1,102 @@
+"""The one seam between the control software and an arm: ``Arm``, ``ArmState``, ``Fault``.
+
+Every backend (the simulated arm, Elmo drives on a CAN bus, Elmo drives emulated on a virtual bus)
+implements ``Arm``; everything above it is shared. ``tests/test_arm_contract.py`` runs one contract
+suite against each backend.
+
+Time model: ``command()`` is the tick's synchronisation point. A simulated arm advances its physics
+by one control period there; a drive backend sends its set-points and the SYNC frame there. A loop
+therefore calls ``read()`` then ``command()`` once per tick, also while disabled or stopped (the
+set-point is then ignored and the arm holds).
+
+Safe state: a disabled or stopped arm holds its pose (drive position hold and/or brakes) and ignores
+set-points. ``stop()`` latches: only ``reset()`` clears it, and ``reset()`` never enables.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from hardware.description import ArmDescription
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A latched fault. code: short machine-readable id (``force_limit``, ``heartbeat_lost``, ...);
+    message: what happened, for the operator (names the node/object/joint); t_s: when [s];
+    source: ``arm``, ``controller``, ``loop`` or ``server``."""
+
+    code: str
+    message: str
+    t_s: float
+    source: str = "arm"
+
+
+def frozen_array(values: object) -> np.ndarray:
+    """A float64 copy of ``values`` that cannot be written to (for frozen values across threads)."""
+    a = np.array(values, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class ArmState:
+    """What an arm reports at one instant. Arrays are read-only, shape (nq,) unless stated.
+
+    t_s: arm time [s] (sim time, or monotonic time of the drive sample); q_rad: joint positions;
+    dq_rad_s: joint velocities; current_a: motor active current per joint [A], signed like the
+    joint torque it produces; wrench: wrist six-axis F/T reading (fx, fy, fz [N], tx, ty, tz [N m]) in
+    the end-effector frame's axes, or None when the arm has no sensor; enabled: power stage on and
+    following set-points; stopped: stop latch set (cleared only by reset); faults: latched faults
+    of the arm (empty when healthy).
+    """
+
+    t_s: float
+    q_rad: np.ndarray
+    dq_rad_s: np.ndarray
+    current_a: np.ndarray
+    wrench: np.ndarray | None
+    enabled: bool
+    stopped: bool
+    faults: tuple[Fault, ...] = ()
+
+
+class ArmError(RuntimeError):
+    """An arm could not do what was asked (start-up failed, enable refused while faulted, ...)."""
+
+
+@runtime_checkable
+class Arm(Protocol):
+    """A position-controlled arm.
+
+    Implementers must:
+    - ``read()``: return the latest state without blocking longer than one control period; never
+      raise for a drive fault: report it in ``faults``.
+    - ``command(q_rad)``: take joint set-points [rad], shape (nq,); ignore them (and hold) while
+      disabled, stopped or faulted; this is the tick's synchronisation point (see module doc).
+    - ``enable()``: power on and hold the current pose; raise ``ArmError`` when stopped or faulted.
+    - ``disable()``: hold the pose (brakes/position hold) and stop following set-points.
+    - ``stop()``: quick stop and latch; the arm holds and stays disabled until ``reset()``.
+    - ``reset()``: clear faults and the stop latch if their cause is gone; never enables.
+    - ``close()``: disable and release resources; idempotent.
+    """
+
+    @property
+    def description(self) -> ArmDescription: ...
+
+    def read(self) -> ArmState: ...
+
+    def command(self, q_rad: np.ndarray) -> None: ...
+
+    def enable(self) -> None: ...
+
+    def disable(self) -> None: ...
+
+    def stop(self) -> None: ...
+
+    def reset(self) -> None: ...
+
+    def close(self) -> None: ...

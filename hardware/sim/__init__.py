@@ -1,0 +1,1 @@
+"""The simulated WorkPartner / SimPartner arm: pinocchio dynamics behind ``hardware.Arm``."""

@@ -1,0 +1,93 @@
+"""What the simulated world contains besides the arm, as frozen values any thread may swap in.
+
+The simulator reads the current values at each physics step; a setter replaces a whole value
+(atomic reference assignment), so the control thread never sees a half-written world.
+Forces and positions are in base axes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from hardware.values import Vec3, check_float, check_vec3
+
+#: Largest force [N] a simulated person may apply (well above the 150 N default force limit).
+MAX_EXTERNAL_FORCE_N = 500.0
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A point mass [kg] held at the end-effector origin (0 = none)."""
+
+    mass_kg: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mass_kg", check_float("mass_kg", self.mass_kg, 0.0, 20.0))
+
+
+@dataclass(frozen=True)
+class ExternalForce:
+    """A person's push on the hand [N], from ``start_s`` (sim time) for ``duration_s`` (None = until
+    replaced)."""
+
+    force_n: Vec3 = (0.0, 0.0, 0.0)
+    start_s: float = 0.0
+    duration_s: float | None = None
+
+    def __post_init__(self) -> None:
+        lim = MAX_EXTERNAL_FORCE_N
+        object.__setattr__(self, "force_n", check_vec3("force_n", self.force_n, -lim, lim))
+        if self.duration_s is not None:
+            object.__setattr__(self, "duration_s", check_float("duration_s", self.duration_s, 0.0, 3600.0))
+
+
+@dataclass(frozen=True)
+class HandSpring:
+    """A spring pulling the hand toward ``target_m`` (the browser's drag gizmo) [N/m]; None = released."""
+
+    target_m: Vec3 | None = None
+    stiffness_n_per_m: float = 200.0
+    damping_ns_per_m: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.target_m is not None:
+            object.__setattr__(self, "target_m", check_vec3("target_m", self.target_m, -5.0, 5.0))
+        object.__setattr__(
+            self, "stiffness_n_per_m", check_float("stiffness_n_per_m", self.stiffness_n_per_m, 0.0, 5000.0)
+        )
+        object.__setattr__(
+            self, "damping_ns_per_m", check_float("damping_ns_per_m", self.damping_ns_per_m, 0.0, 500.0)
+        )
+
+
+@dataclass(frozen=True)
+class Wall:
+    """A spring-damper contact plane: points p with (p - point_m) . normal > 0 are inside the wall.
+
+    The wall pushes the hand back along -normal with stiffness [N/m] times penetration plus damping
+    on the penetration rate; it only pushes (never pulls). ``enabled`` False = no wall.
+    """
+
+    enabled: bool = False
+    point_m: Vec3 = (0.6, 0.0, 0.0)
+    normal: Vec3 = (1.0, 0.0, 0.0)
+    stiffness_n_per_m: float = 5000.0
+    damping_ns_per_m: float = 50.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "point_m", check_vec3("point_m", self.point_m, -5.0, 5.0))
+        n = check_vec3("normal", self.normal, -1.0, 1.0)
+        norm = math.sqrt(sum(c * c for c in n))
+        if norm < 1e-6:
+            raise ValueError("normal must be a non-zero vector")
+        object.__setattr__(self, "normal", tuple(c / norm for c in n))
+        object.__setattr__(
+            self, "stiffness_n_per_m", check_float("stiffness_n_per_m", self.stiffness_n_per_m, 0.0, 1e6)
+        )
+        object.__setattr__(
+            self, "damping_ns_per_m", check_float("damping_ns_per_m", self.damping_ns_per_m, 0.0, 1e4)
+        )
+
+
+WorldCommand = Payload | ExternalForce | HandSpring | Wall
