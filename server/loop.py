@@ -1,0 +1,476 @@
+"""The fixed-rate control loop: one thread runs ARCHITECTURE.md's tick over any ``hardware.Arm``.
+
+One tick: take requests from the inbox (a lock-free deque), apply arm actions, ``arm.read()``,
+``controller.step()``, the safety guard (finiteness, joint limits, joint speed, watchdog, overruns),
+``arm.command()``, publish one immutable ``Snapshot`` (latest value wins) and hand it to every
+subscriber (bounded, never blocking). Any fault stops the arm (latched safe hold) until an explicit
+``ArmCommand("reset")``, which never enables.
+
+Served loops are paced to the wall clock with absolute deadlines; headless runs (``run_ticks``) go
+as fast as the machine allows. ``tick()`` runs exactly one tick, for deterministic tests.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from concurrent.futures import Future
+from typing import Protocol
+
+import numpy as np
+
+from controller.types import ControlRequest, Gains, LoopStats, ModeCommand, Snapshot, Step
+from hardware.base import Arm, ArmError, ArmState, Fault, frozen_array
+from web.port import ArmCommand, Refused
+
+#: How many periods/ticks the timing statistics look back over.
+STATS_WINDOW = 2000
+#: Statistics are recomputed every this many ticks (percentiles are not free).
+STATS_EVERY = 100
+#: The guard allows commanded joint speed up to this factor over each joint's limit.
+SPEED_MARGIN = 1.5
+#: Tolerance on joint limits for the guard [rad].
+LIMIT_TOL_RAD = 1e-3
+
+
+class ControllerLike(Protocol):
+    """What the loop needs of ``controller.Controller``."""
+
+    def step(self, state: ArmState, request: ControlRequest | None, dt_s: float) -> Step: ...
+
+    def reset(self) -> None: ...
+
+    @property
+    def mode(self) -> ModeCommand: ...
+
+    @property
+    def gains(self) -> Gains: ...
+
+
+class Subscription:
+    """A bounded FIFO of snapshots filled by the loop thread; the loop never blocks on it.
+
+    ``maxlen``: capacity in snapshots; when full, the new snapshot is dropped and ``drops`` counts it.
+    ``deque.append``/``popleft`` are atomic in CPython, so no lock is taken on the hot path.
+    """
+
+    def __init__(self, maxlen: int) -> None:
+        if maxlen < 1:
+            raise ValueError(f"maxlen must be >= 1, got {maxlen}")
+        self.maxlen = maxlen
+        self.drops = 0
+        self._q: deque[Snapshot] = deque()
+        self.closed = False
+
+    def put(self, snap: Snapshot) -> None:
+        """Called by the loop thread only."""
+        if len(self._q) >= self.maxlen:
+            self.drops += 1
+        else:
+            self._q.append(snap)
+
+    def drain(self) -> list[Snapshot]:
+        """Every queued snapshot, oldest first (consumer side)."""
+        out = []
+        q = self._q
+        while q:
+            out.append(q.popleft())
+        return out
+
+    def __len__(self) -> int:
+        return len(self._q)
+
+
+class _Timing:
+    """Ring buffers of tick periods and compute times [s]; stats computed every STATS_EVERY ticks."""
+
+    def __init__(self, rate_hz: float) -> None:
+        self.rate_hz = rate_hz
+        self.periods = np.zeros(STATS_WINDOW)
+        self.computes = np.zeros(STATS_WINDOW)
+        self.n_periods = 0
+        self.n_ticks = 0
+        self.overruns = 0
+        self.stats = LoopStats(rate_hz=rate_hz)
+
+    def record(self, period_s: float | None, compute_s: float, overrun: bool) -> None:
+        if period_s is not None:
+            self.periods[self.n_periods % STATS_WINDOW] = period_s
+            self.n_periods += 1
+        self.computes[self.n_ticks % STATS_WINDOW] = compute_s
+        self.n_ticks += 1
+        if overrun:
+            self.overruns += 1
+        if self.n_ticks % STATS_EVERY == 0 or self.n_ticks < 3:
+            self.stats = self.compute()
+
+    def compute(self) -> LoopStats:
+        n_p = min(self.n_periods, STATS_WINDOW)
+        n_c = min(self.n_ticks, STATS_WINDOW)
+        if n_p:
+            p = self.periods[:n_p]
+            mean = float(p.mean())
+            p99 = float(np.percentile(p, 99))
+            jitter = float(p.std())
+            achieved = 1.0 / mean if mean > 0 else 0.0
+        else:
+            mean = p99 = jitter = achieved = 0.0
+        tick99 = float(np.percentile(self.computes[:n_c], 99)) if n_c else 0.0
+        return LoopStats(
+            rate_hz=self.rate_hz,
+            achieved_rate_hz=achieved,
+            period_mean_ms=mean * 1e3,
+            period_p99_ms=p99 * 1e3,
+            jitter_ms=jitter * 1e3,
+            tick_p99_ms=tick99 * 1e3,
+            overruns=self.overruns,
+            ticks=self.n_ticks,
+        )
+
+
+def _finite_state(state: ArmState) -> str | None:
+    """Name of the first non-finite ArmState field, or None when all are finite."""
+    for name in ("q_rad", "dq_rad_s", "current_a"):
+        if not np.all(np.isfinite(getattr(state, name))):
+            return name
+    if state.wrench is not None and not np.all(np.isfinite(state.wrench)):
+        return "wrench"
+    if not math.isfinite(state.t_s):
+        return "t_s"
+    return None
+
+
+class ControlLoop:
+    """Runs the control tick over ``arm`` with ``controller`` at ``rate_hz``.
+
+    clock: monotonic seconds (injectable for tests); sleep: seconds -> None, used when paced;
+    overrun_fault_after: this many consecutive overruns fault the loop; watchdog_s: a gap between
+    ticks longer than this faults the loop (default max(0.05 s, 20 periods)); stale_after: this many
+    ticks without the arm's time advancing while enabled faults it (stale state).
+    """
+
+    def __init__(
+        self,
+        arm: Arm,
+        controller: ControllerLike,
+        *,
+        rate_hz: float,
+        backend: str,
+        paced: bool = True,
+        clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], None] = time.sleep,
+        overrun_fault_after: int = 100,
+        watchdog_s: float | None = None,
+        stale_after: int = 50,
+    ) -> None:
+        if not (math.isfinite(rate_hz) and 1.0 <= rate_hz <= 10_000.0):
+            raise ValueError(f"rate_hz must be within [1, 10000], got {rate_hz!r}")
+        if overrun_fault_after < 1:
+            raise ValueError(f"overrun_fault_after must be >= 1, got {overrun_fault_after}")
+        self.arm = arm
+        self.controller = controller
+        self.rate_hz = float(rate_hz)
+        self.period_s = 1.0 / self.rate_hz
+        self.backend = backend
+        self.paced = paced
+        self.clock = clock
+        self.sleep = sleep
+        self.overrun_fault_after = overrun_fault_after
+        self.watchdog_s = watchdog_s if watchdog_s is not None else max(0.05, 20 * self.period_s)
+        self.stale_after = stale_after
+        desc = arm.description
+        self._q_min = np.array([j.q_min_rad for j in desc.joints]) - LIMIT_TOL_RAD
+        self._q_max = np.array([j.q_max_rad for j in desc.joints]) + LIMIT_TOL_RAD
+        self._dq_max = np.array([j.max_speed_rad_s for j in desc.joints]) * SPEED_MARGIN
+        self._inbox: deque[tuple[ControlRequest | ArmCommand, Future[None]]] = deque()
+        self._subs: list[Subscription] = []
+        self._latest: Snapshot | None = None
+        self._timing = _Timing(self.rate_hz)
+        self._loop_faults: tuple[Fault, ...] = ()
+        self._stopped_by_loop = False
+        self._tick = 0
+        self._last_start: float | None = None
+        self._last_step: Step | None = None
+        self._last_cmd: np.ndarray | None = None
+        self._consecutive_overruns = 0
+        self._last_arm_t: float | None = None
+        self._stale_ticks = 0
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+
+    # --- API for other threads ------------------------------------------------------------------
+    def submit(self, command: ControlRequest | ArmCommand) -> Future[None]:
+        """Queue a request or arm action; the returned future resolves after the tick that applied it
+        (exception ``Refused`` when the loop refused it, e.g. enable while faulted or stopped)."""
+        if not isinstance(command, ControlRequest | ArmCommand):
+            raise TypeError(f"command must be a ControlRequest or ArmCommand, got {type(command).__name__}")
+        fut: Future[None] = Future()
+        self._inbox.append((command, fut))
+        return fut
+
+    def latest(self) -> Snapshot | None:
+        """The newest snapshot (immutable), or None before the first tick."""
+        return self._latest
+
+    def subscribe(self, maxlen: int = 20_000) -> Subscription:
+        """A queue that receives every tick's snapshot from now on (drops counted if it overflows)."""
+        sub = Subscription(maxlen)
+        self._subs = [*self._subs, sub]
+        return sub
+
+    def unsubscribe(self, sub: Subscription) -> None:
+        sub.closed = True
+        self._subs = [s for s in self._subs if s is not sub]
+
+    @property
+    def stats(self) -> LoopStats:
+        return self._timing.compute()
+
+    def wait_tick(self, after: int, timeout_s: float) -> Snapshot | None:
+        """Block until a snapshot with tick > ``after`` exists (or the timeout); returns the latest."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            snap = self._latest
+            if snap is not None and snap.tick > after:
+                return snap
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return snap
+            time.sleep(min(remaining, max(self.period_s / 2, 0.0005)))
+
+    # --- thread ---------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Run the loop in its own thread (paced when ``paced``)."""
+        if self._thread is not None:
+            raise RuntimeError("loop already started")
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        """Stop the thread after its current tick (the arm keeps its state; callers disable/close it)."""
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            self._thread = None
+        self._fail_pending(Refused("control loop stopped"))
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def run_ticks(self, n: int) -> Snapshot | None:
+        """Run ``n`` ticks unpaced in the calling thread; returns the last snapshot."""
+        snap = None
+        for _ in range(n):
+            snap = self.tick()
+        return snap
+
+    def _run(self) -> None:
+        next_t = self.clock()
+        while self._running.is_set():
+            if self.paced:
+                now = self.clock()
+                if next_t > now:
+                    self.sleep(next_t - now)
+                elif now - next_t > self.period_s:
+                    next_t = now  # missed whole slots: do not try to catch up in a burst
+            self.tick()
+            next_t += self.period_s
+
+    # --- one tick -------------------------------------------------------------------------------
+    def tick(self) -> Snapshot:
+        """Run one tick and return its snapshot."""
+        t0 = self.clock()
+        period = None if self._last_start is None else t0 - self._last_start
+        self._last_start = t0
+        if period is not None and period > self.watchdog_s:
+            self._add_fault("watchdog", f"loop stalled: {period * 1e3:.1f} ms between ticks", 0.0)
+
+        request, applied = self._take_inbox()
+        state = self.arm.read()
+        bad = _finite_state(state)
+        if bad is not None:
+            self._add_fault("bad_state", f"arm reported non-finite {bad}", 0.0)
+            step = self._hold_step(state)
+        else:
+            self._watch_staleness(state)
+            try:
+                step = self.controller.step(state, request, self.period_s)
+            except ValueError as exc:
+                self._add_fault("controller_error", f"controller refused the state: {exc}", state.t_s)
+                step = self._hold_step(state)
+            step = self._guard(state, step)
+
+        faults = state.faults + step.faults + self._loop_faults
+        if faults and not state.stopped and not self._stopped_by_loop:
+            self.arm.stop()
+            self._stopped_by_loop = True
+        q_out = step.q_cmd_rad if not faults else self._safe_q(state)
+        self.arm.command(q_out)
+        self._last_cmd = None if (faults or not state.enabled) else step.q_cmd_rad
+        self._last_step = step
+
+        compute = self.clock() - t0
+        overrun = compute > self.period_s or (period is not None and period > 2.0 * self.period_s)
+        self._consecutive_overruns = self._consecutive_overruns + 1 if overrun else 0
+        if self._consecutive_overruns == self.overrun_fault_after:
+            self._add_fault("overrun", f"{self.overrun_fault_after} consecutive ticks overran the period", state.t_s)
+            faults = state.faults + step.faults + self._loop_faults
+            if not self._stopped_by_loop:
+                self.arm.stop()
+                self._stopped_by_loop = True
+        self._timing.record(period, compute, overrun)
+        self._tick += 1
+        snap = Snapshot(
+            tick=self._tick,
+            t_s=state.t_s,
+            backend=self.backend,
+            arm=state,
+            step=step,
+            enabled=state.enabled and not faults,
+            stopped=state.stopped or self._stopped_by_loop,
+            faults=faults,
+            loop=self._timing.stats,
+        )
+        self._latest = snap
+        for sub in self._subs:
+            sub.put(snap)
+        for fut, exc in applied:
+            if exc is None:
+                fut.set_result(None)
+            else:
+                fut.set_exception(exc)
+        return snap
+
+    def _take_inbox(self) -> tuple[ControlRequest | None, list[tuple[Future[None], Exception | None]]]:
+        """Merge queued requests (later fields win) and apply arm actions in order."""
+        mode: ModeCommand | None = None
+        gains: Gains | None = None
+        applied: list[tuple[Future[None], Exception | None]] = []
+        inbox = self._inbox
+        while inbox:
+            cmd, fut = inbox.popleft()
+            if not fut.set_running_or_notify_cancel():
+                continue
+            if isinstance(cmd, ArmCommand):
+                applied.append((fut, self._apply_action(cmd)))
+                continue
+            if cmd.mode is not None:
+                mode, gains = cmd.mode, None  # a mode change loads its preset unless gains come with it
+            if cmd.gains is not None:
+                gains = cmd.gains
+            applied.append((fut, None))
+        request = None if mode is None and gains is None else ControlRequest(mode=mode, gains=gains)
+        return request, applied
+
+    def _apply_action(self, cmd: ArmCommand) -> Exception | None:
+        try:
+            if cmd.action == "enable":
+                return self._enable()
+            if cmd.action == "disable":
+                self.arm.disable()
+            elif cmd.action == "stop":
+                self.arm.stop()
+                self._stopped_by_loop = True
+            elif cmd.action == "reset":
+                self.arm.reset()
+                self.controller.reset()
+                self._loop_faults = ()
+                self._stopped_by_loop = False
+                self._consecutive_overruns = 0
+                self._stale_ticks = 0
+        except ArmError as exc:
+            return Refused(f"{cmd.action} refused by the arm: {exc}")
+        return None
+
+    def _enable(self) -> Exception | None:
+        snap = self._latest
+        if self._stopped_by_loop or (snap is not None and snap.stopped):
+            return Refused("enable refused: the arm is stopped; reset first")
+        if self._loop_faults or (snap is not None and snap.faults):
+            return Refused("enable refused: faults are active; reset first")
+        self.arm.enable()
+        return None
+
+    def _add_fault(self, code: str, message: str, t_s: float) -> None:
+        if any(f.code == code for f in self._loop_faults):
+            return
+        self._loop_faults = (*self._loop_faults, Fault(code, message, t_s, "loop"))
+
+    def _watch_staleness(self, state: ArmState) -> None:
+        if state.enabled and self._last_arm_t is not None and state.t_s <= self._last_arm_t:
+            self._stale_ticks += 1
+            if self._stale_ticks == self.stale_after:
+                self._add_fault("stale_state", f"arm time did not advance for {self.stale_after} ticks", state.t_s)
+        else:
+            self._stale_ticks = 0
+        self._last_arm_t = state.t_s
+
+    def _guard(self, state: ArmState, step: Step) -> Step:
+        """Last line of defence on the joint set-points: finite, within limits, speed."""
+        q = step.q_cmd_rad
+        if q.shape != self._q_min.shape or not np.all(np.isfinite(q)):
+            self._add_fault("guard_nonfinite", "controller produced a non-finite or ill-shaped set-point", state.t_s)
+            return self._hold_step(state, step)
+        if np.any(q < self._q_min) or np.any(q > self._q_max):
+            j = int(np.argmax((q < self._q_min) | (q > self._q_max)))
+            name = self.arm.description.joints[j].name
+            self._add_fault("guard_joint_limit", f"set-point of {name} outside its limits: {q[j]:.4f} rad", state.t_s)
+            return self._hold_step(state, step)
+        if state.enabled and not state.stopped:
+            ref = self._last_cmd if self._last_cmd is not None else state.q_rad
+            speed = np.abs(q - ref) / self.period_s
+            if np.any(speed > self._dq_max + 1e-9):
+                j = int(np.argmax(speed - self._dq_max))
+                name = self.arm.description.joints[j].name
+                self._add_fault("guard_speed", f"set-point of {name} moves at {speed[j]:.3f} rad/s", state.t_s)
+                return self._hold_step(state, step)
+        return step
+
+    def _safe_q(self, state: ArmState) -> np.ndarray:
+        """The set-point sent while faulted: the measured pose when finite, else the last command."""
+        if np.all(np.isfinite(state.q_rad)):
+            return state.q_rad
+        if self._last_step is not None:
+            return self._last_step.q_cmd_rad
+        return frozen_array(self.arm.description.home_q_rad)
+
+    def _hold_step(self, state: ArmState, like: Step | None = None) -> Step:
+        """A Step that holds the arm where it is (used when the controller's output cannot be used)."""
+        base = like or self._last_step
+        q = self._safe_q(state)
+        zeros = frozen_array(np.zeros(3))
+        if base is None:
+            return Step(
+                q_cmd_rad=frozen_array(q),
+                setpoint_m=zeros,
+                anchor_m=zeros,
+                ee_position_m=zeros,
+                force_n=zeros,
+                force_detectable=False,
+                mode=self.controller.mode,
+                gains=self.controller.gains,
+                notes=("hold: controller output unusable",),
+            )
+        return Step(
+            q_cmd_rad=frozen_array(q),
+            setpoint_m=base.setpoint_m,
+            anchor_m=base.anchor_m,
+            ee_position_m=base.ee_position_m,
+            force_n=base.force_n,
+            force_detectable=base.force_detectable,
+            mode=base.mode,
+            gains=base.gains,
+            faults=base.faults,
+            notes=("hold: controller output unusable",),
+        )
+
+    def _fail_pending(self, exc: Exception) -> None:
+        while self._inbox:
+            _, fut = self._inbox.popleft()
+            if fut.set_running_or_notify_cancel():
+                fut.set_exception(exc)
