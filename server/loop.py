@@ -339,11 +339,11 @@ class ControlLoop:
         self._latest = snap
         for sub in self._subs:
             sub.put(snap)
-        for fut, exc in applied:
-            if exc is None:
+        for fut, err in applied:
+            if err is None:
                 fut.set_result(None)
             else:
-                fut.set_exception(exc)
+                fut.set_exception(err)
         return snap
 
     def _take_inbox(self) -> tuple[ControlRequest | None, list[tuple[Future[None], Exception | None]]]:

@@ -190,7 +190,7 @@ def test_slow_tick_is_counted_as_overrun_and_sustained_overruns_fault() -> None:
 
 
 def test_nan_from_the_arm_faults_instead_of_propagating() -> None:
-    loop, arm, ctrl, clock = make_loop()
+    loop, arm, _, clock = make_loop()
     loop.submit(ArmCommand("enable"))
     advance(loop, clock, 5)
     q_before = arm.q.copy()
