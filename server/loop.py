@@ -149,7 +149,9 @@ class ControlLoop:
     clock: monotonic seconds (injectable for tests); sleep: seconds -> None, used when paced;
     overrun_fault_after: this many consecutive overruns fault the loop; watchdog_s: a gap between
     ticks longer than this faults the loop (default max(0.05 s, 20 periods)); stale_after: this many
-    ticks without the arm's time advancing while enabled faults it (stale state).
+    ticks without the arm's time advancing while enabled faults it (stale state). Unpaced (headless)
+    loops are ticked by their caller: overruns are counted there but the wall-clock watchdog and the
+    overrun fault apply to paced loops only.
     """
 
     def __init__(
@@ -287,7 +289,7 @@ class ControlLoop:
         t0 = self.clock()
         period = None if self._last_start is None else t0 - self._last_start
         self._last_start = t0
-        if period is not None and period > self.watchdog_s:
+        if self.paced and period is not None and period > self.watchdog_s:
             self._add_fault("watchdog", f"loop stalled: {period * 1e3:.1f} ms between ticks", 0.0)
 
         request, applied = self._take_inbox()
@@ -317,7 +319,7 @@ class ControlLoop:
         compute = self.clock() - t0
         overrun = compute > self.period_s or (period is not None and period > 2.0 * self.period_s)
         self._consecutive_overruns = self._consecutive_overruns + 1 if overrun else 0
-        if self._consecutive_overruns == self.overrun_fault_after:
+        if self.paced and self._consecutive_overruns == self.overrun_fault_after:
             self._add_fault("overrun", f"{self.overrun_fault_after} consecutive ticks overran the period", state.t_s)
             faults = state.faults + step.faults + self._loop_faults
             if not self._stopped_by_loop:
