@@ -1,1 +1,8 @@
-"""The simulated WorkPartner / SimPartner arm: pinocchio dynamics behind ``hardware.Arm``."""
+"""The simulated WorkPartner / SimPartner arm: pinocchio dynamics behind ``hardware.Arm``.
+
+``SimArm`` (``hardware.sim.arm``) is the arm; ``hardware.sim.world`` holds the world values it takes.
+"""
+
+from hardware.sim.arm import SimArm
+
+__all__ = ["SimArm"]

@@ -1,0 +1,104 @@
+"""The simulated Elmo drives of all joints, vectorised: position PID with current limit, encoder, current readout.
+
+Per joint (joint-side units; the motor-side loop of an Elmo drive is the same loop scaled by the gear):
+
+- reference: the drive interpolates linearly from its last reference to the new set-point over one
+  control period (cyclic synchronous position), rate-limited to ``max_speed_rad_s`` and clamped to the
+  joint limits (software position limits); velocity feed-forward = reference change / period;
+- loop: ``tau* = Kp e + Ki int(e) + Kd (v_ff - v)`` with e = reference - encoder position, current
+  ``I = clip(tau* / (N eta k_t), +-peak_current_a)``, integrator clamped (anti-windup) while the current
+  saturates; the drive's velocity estimate is modelled as exact (an ideal encoder velocity observer);
+- gains from a triple pole at ``-BANDWIDTH_RAD_S`` on the joint's inertia at home (rotor N^2 J + links):
+  ``Kp = 3 J w^2, Ki = J w^3, Kd = 3 J w``;
+- encoder: position quantised to 1 / counts_per_rad;
+- current readout: the active current plus Gaussian noise ``CURRENT_NOISE_A``, quantised to per-mille
+  of the rated current (Elmo object 0x6078).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hardware.description import ArmDescription
+
+#: Closed-loop bandwidth of the position loops [rad/s].
+BANDWIDTH_RAD_S = 100.0
+#: Standard deviation of the current readout noise [A] (the thesis' active current is visibly noisy).
+CURRENT_NOISE_A = 0.03
+
+
+class DriveBank:
+    """The drives of all joints. ``inertia_diag``: joint inertia at home [kg m^2] (nq,), for the gains."""
+
+    def __init__(self, desc: ArmDescription, inertia_diag: np.ndarray) -> None:
+        J = np.asarray(inertia_diag, dtype=float)
+        w = BANDWIDTH_RAD_S
+        self.kp = 3.0 * J * w**2
+        self.ki = J * w**3
+        self.kd = 3.0 * J * w
+        self.torque_per_a = np.array([j.torque_per_amp_nm for j in desc.joints])
+        self.peak_a = np.array([j.peak_current_a for j in desc.joints])
+        self.rated_a = np.array([j.rated_current_a for j in desc.joints])
+        self.counts_per_rad = np.array([j.counts_per_rad for j in desc.joints])
+        self.max_speed = np.array([j.max_speed_rad_s for j in desc.joints])
+        self.q_min = np.array([j.q_min_rad for j in desc.joints])
+        self.q_max = np.array([j.q_max_rad for j in desc.joints])
+        n = desc.nq
+        self.ref = np.zeros(n)  # reference at the end of the current period [rad]
+        self.ref_start = np.zeros(n)  # reference at the start of the current period [rad]
+        self.v_ff = np.zeros(n)  # reference velocity over the current period [rad/s]
+        self.integ = np.zeros(n)  # integral of the position error [rad s]
+        self.current_a = np.zeros(n)  # active current of the last loop update [A]
+
+    def encoder(self, q_rad: np.ndarray) -> np.ndarray:
+        """Joint position as the encoder reports it (quantised to one count) [rad]."""
+        return np.round(q_rad * self.counts_per_rad) / self.counts_per_rad
+
+    def hold(self, q_rad: np.ndarray, keep_integrator: bool = False) -> None:
+        """Start holding the pose q: reference = q, feed-forward (and integrator unless kept) cleared."""
+        self.ref[:] = np.clip(self.encoder(q_rad), self.q_min, self.q_max)
+        self.ref_start[:] = self.ref
+        self.v_ff[:] = 0.0
+        if not keep_integrator:
+            self.integ[:] = 0.0
+
+    def new_setpoint(self, q_cmd: np.ndarray, period_s: float) -> None:
+        """Take a set-point for the coming period: rate-limited, clamped, linear interpolation."""
+        self.ref_start[:] = self.ref
+        step = np.clip(
+            np.clip(q_cmd, self.q_min, self.q_max) - self.ref, -self.max_speed * period_s, self.max_speed * period_s
+        )
+        self.ref += step
+        self.v_ff[:] = step / period_s
+
+    def quick_stop(self, decel_rad_s2: np.ndarray, period_s: float) -> bool:
+        """Decelerate the reference to rest at ``decel`` [rad/s^2]; True once the reference is at rest."""
+        self.ref_start[:] = self.ref
+        dv = decel_rad_s2 * period_s
+        self.v_ff[:] = np.sign(self.v_ff) * np.maximum(np.abs(self.v_ff) - dv, 0.0)
+        self.ref += self.v_ff * period_s
+        np.clip(self.ref, self.q_min, self.q_max, out=self.ref)
+        return not bool(np.any(self.v_ff))
+
+    def update(self, q_rad: np.ndarray, v_rad_s: np.ndarray, frac: float, dt_s: float) -> np.ndarray:
+        """One loop update at fraction ``frac`` (0..1] of the period; returns the motor joint torque [N m]."""
+        ref = self.ref_start + (self.ref - self.ref_start) * frac
+        e = ref - self.encoder(q_rad)
+        integ = self.integ + e * dt_s
+        tau = self.kp * e + self.ki * integ + self.kd * (self.v_ff - v_rad_s)
+        current = tau / self.torque_per_a
+        sat = np.abs(current) > self.peak_a
+        # Anti-windup: the integrator only moves while the current is not saturated.
+        self.integ = np.where(sat, self.integ, integ)
+        self.current_a = np.clip(current, -self.peak_a, self.peak_a)
+        return self.torque_per_a * self.current_a
+
+    def following_error(self, q_rad: np.ndarray) -> np.ndarray:
+        """Reference minus encoder position [rad] (nq,)."""
+        return self.ref - self.encoder(q_rad)
+
+    def read_current(self, rng: np.random.Generator) -> np.ndarray:
+        """The current readout [A]: active current + noise, quantised to per-mille of rated current."""
+        lsb = self.rated_a * 1e-3
+        noisy = self.current_a + rng.normal(0.0, CURRENT_NOISE_A, self.current_a.shape)
+        return np.round(noisy / lsb) * lsb

@@ -1,0 +1,146 @@
+"""Rigid-body dynamics of the simulated arm: pinocchio ABA, joint friction, hard joint stops.
+
+``RigidArm`` owns a private copy of the pinocchio model of ``hardware.model.build_pinocchio_arm`` with
+
+- reflected rotor inertia N^2 J_rotor on the joint diagonal (``model.armature``, used by ABA and CRBA);
+- the payload as a point mass added to the last body's inertia at the end-effector origin (the model
+  copy is updated when the payload changes, so gravity, inertia and Coriolis effects of the payload are
+  exact and the system stays conservative).
+
+Friction is a LuGre-type bristle model without Stribeck peak (Coulomb level ``F_c`` per joint): a
+bristle deflection z [rad] with ``dz/dt = v - |v| z / z_max``, ``z_max = F_c / sigma0``; friction torque
+``sigma0 z + sigma1 dz/dt + b v``. At rest it holds any load within +-F_c (true stiction: small loads
+vanish in the motor current, as the thesis measured), in sliding it is F_c sign(v) + b v. The
+pre-sliding deflection at full friction is ``PRESLIDE_RAD`` (a few encoder counts).
+
+Hard stops: beyond a joint limit, a stiff spring-damper that only pushes back.
+
+Integration: semi-implicit (symplectic) Euler, v += a dt then q += v dt, with the bristle state updated
+implicitly (unconditionally stable). ``step`` with zero friction and no stops conserves energy to
+O(dt) (tested: < 1 % over 10 s at 0.5 ms).
+
+All arrays are shape (nq,) joint-side quantities [rad, rad/s, N m] unless stated.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from hardware.description import ArmDescription
+from hardware.model import build_pinocchio_arm
+
+#: Bristle deflection at full Coulomb friction [rad] (pre-sliding displacement, ~4 encoder counts).
+PRESLIDE_RAD = 5e-6
+#: Natural frequency of a hard stop on the joint's own inertia [rad/s]; damping ratio of the stop.
+STOP_OMEGA_RAD_S = 300.0
+STOP_ZETA = 0.7
+
+
+class RigidArm:
+    """Joint state (q, v) of the arm and one physics step. Not thread-safe: one owner thread.
+
+    friction: False = frictionless (for energy tests and bare-dynamics runs); stops: False = no hard stops.
+    """
+
+    def __init__(self, desc: ArmDescription, *, friction: bool = True, stops: bool = True) -> None:
+        pa = build_pinocchio_arm(desc)
+        self.desc = desc
+        self.nq = desc.nq
+        self.model: pin.Model = pin.Model(pa.model)
+        self.model.armature = np.array([j.reflected_inertia_kg_m2 for j in desc.joints])
+        self.ee_frame_id = pa.ee_frame_id
+        self._last_joint = self.model.frames[self.ee_frame_id].parentJoint
+        self._ee_in_joint = self.model.frames[self.ee_frame_id].placement.translation.copy()
+        self._base_inertia = pin.Inertia(self.model.inertias[self._last_joint])
+        self.data = self.model.createData()
+        self.payload_kg = 0.0
+        self.friction_enabled = friction
+        self.stops_enabled = stops
+        self.q_min = np.array([j.q_min_rad for j in desc.joints])
+        self.q_max = np.array([j.q_max_rad for j in desc.joints])
+        self.coulomb_nm = np.array([j.coulomb_friction_nm for j in desc.joints])
+        self.viscous = np.array([j.viscous_friction_nm_s_per_rad for j in desc.joints])
+        self.sigma0 = self.coulomb_nm / PRESLIDE_RAD
+        self.z_max = np.full(self.nq, PRESLIDE_RAD)
+        # Joint inertia scale at home: armature + link inertia on the diagonal, for stop and bristle damping.
+        self.inertia_diag = np.diag(self.mass_matrix(np.array(desc.home_q_rad))).copy()
+        self.sigma1 = 2.0 * 0.7 * np.sqrt(self.sigma0 * self.inertia_diag)
+        self.k_stop = self.inertia_diag * STOP_OMEGA_RAD_S**2
+        self.c_stop = 2.0 * STOP_ZETA * self.inertia_diag * STOP_OMEGA_RAD_S
+        self.q = np.array(desc.home_q_rad, dtype=float)
+        self.v = np.zeros(self.nq)
+        self.z = np.zeros(self.nq)
+        self.friction_nm = np.zeros(self.nq)
+        self.stop_nm = np.zeros(self.nq)
+
+    # --- configuration -------------------------------------------------------------------------------
+
+    def set_state(self, q_rad: np.ndarray, v_rad_s: np.ndarray | None = None) -> None:
+        """Place the arm at q (and v, default rest); friction bristles relax."""
+        self.q[:] = q_rad
+        self.v[:] = 0.0 if v_rad_s is None else v_rad_s
+        self.z[:] = 0.0
+
+    def set_payload(self, mass_kg: float) -> None:
+        """A point mass [kg] at the end-effector origin, added to the last body's inertia."""
+        if mass_kg == self.payload_kg:
+            return
+        point = pin.Inertia(mass_kg, self._ee_in_joint, np.zeros((3, 3)))
+        self.model.inertias[self._last_joint] = self._base_inertia + point
+        self.data = self.model.createData()
+        self.payload_kg = mass_kg
+
+    # --- dynamics quantities --------------------------------------------------------------------------
+
+    def mass_matrix(self, q_rad: np.ndarray) -> np.ndarray:
+        """M(q) + armature, (nq, nq) symmetric [kg m^2]."""
+        M = pin.crba(self.model, self.data, q_rad)
+        return np.triu(M) + np.triu(M, 1).T
+
+    def gravity_torque(self, q_rad: np.ndarray) -> np.ndarray:
+        """Joint torques [N m] that hold the arm (with payload) at rest at q (RNEA with v = a = 0)."""
+        return pin.computeGeneralizedGravity(self.model, self.data, q_rad).copy()
+
+    def energy_j(self) -> float:
+        """Kinetic (links + rotors) plus potential energy [J] of the current state."""
+        T = 0.5 * float(self.v @ self.mass_matrix(self.q) @ self.v)
+        V = float(pin.computePotentialEnergy(self.model, self.data, self.q))
+        return T + V
+
+    def hand(self) -> tuple[np.ndarray, np.ndarray]:
+        """Hand position [m] (3,) and linear Jacobian (3, nq) in base axes at the current q."""
+        J6 = pin.computeFrameJacobian(self.model, self.data, self.q, self.ee_frame_id, pin.LOCAL_WORLD_ALIGNED)
+        return self.data.oMf[self.ee_frame_id].translation, J6[:3]
+
+    def ee_rotation(self) -> np.ndarray:
+        """Rotation of the end-effector frame in base axes (3, 3), from the last ``hand()``/FK call."""
+        return self.data.oMf[self.ee_frame_id].rotation
+
+    # --- one step -------------------------------------------------------------------------------------
+
+    def step(self, tau_nm: np.ndarray, dt_s: float) -> None:
+        """Advance by dt under applied joint torques tau (motor + external, without friction and stops)."""
+        q, v = self.q, self.v
+        tau = tau_nm
+        if self.friction_enabled:
+            # LuGre without Stribeck: dz = v - |v| z / z_max; F = s0 z + s1 dz + b v (opposes motion).
+            dz = v - np.abs(v) * self.z / self.z_max
+            self.friction_nm = self.sigma0 * self.z + self.sigma1 * dz + self.viscous * v
+            tau = tau - self.friction_nm
+        if self.stops_enabled:
+            over = np.minimum(q - self.q_min, 0.0) + np.maximum(q - self.q_max, 0.0)
+            push = -self.k_stop * over - self.c_stop * v * (over != 0.0)
+            # A stop only pushes out of the limit, never pulls the joint in.
+            self.stop_nm = np.where(over < 0.0, np.maximum(push, 0.0), np.minimum(push, 0.0))
+            tau = tau + self.stop_nm
+        a = pin.aba(self.model, self.data, q, v, tau)
+        v += a * dt_s
+        q += v * dt_s
+        if self.friction_enabled:
+            # Implicit update of the bristle state: z' = (z + v dt) / (1 + |v| dt / z_max).
+            self.z = (self.z + v * dt_s) / (1.0 + np.abs(v) * dt_s / self.z_max)
+
+    def lock(self) -> None:
+        """Brakes: the joints stop instantly and stay where they are (velocity zero, bristles kept)."""
+        self.v[:] = 0.0
