@@ -1,0 +1,171 @@
+"""The admittance law per translational axis: M x'' + D x' + K x = F (eq. 3.17 / 3.21), in discrete time.
+
+x [m] is the offset of the set-point from its anchor x_0 (set-point x_d = x_0 + x), F [N] the external
+force on the hand (after deadband), both in base axes, shape (3,). A push moves the hand with the push:
+the static offset is x = F/K (eq. 3.21 writes the reaction force, hence its minus sign).
+
+Discretisation: exact zero-order hold. Over one period the force is held constant and the state
+s = (x, v) advances by s' = Ad s + Bd F with [Ad Bd; 0 1] = expm([A B; 0 0] dt), A = [[0, 1], [-K/M, -D/M]],
+B = [0, 1/M]. The sampled state is the continuous solution itself, so the law is stable and
+energy-consistent at any dt (0.2 ms .. 20 ms tested) over the whole gain box, including K = 0 or D = 0.
+The matrix exponential is computed once per (gains, dt) by scaling and squaring; a step is a few
+multiply-adds per axis.
+
+``law="stiffness"`` is the thesis' stiffness-only form (eq. 3.24, section 4.2.3 "admittance control
+without damping constant"): x = F/K directly, each tick; an axis with K = 0 has no finite static
+answer and holds (x = 0).
+
+Saturation (applied after the law, only removes energy): |x_i| <= max_offset_m per axis (the velocity
+component pushing further out is zeroed), |v| <= max_speed_m_s and |x_k+1 - x_k| <= max_speed_m_s dt.
+Gain changes are bumpless: (x, v) are kept, only the transition matrices change.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+
+from controller.types import Gains
+from hardware.values import check_float
+
+Law = Literal["admittance", "stiffness"]
+LAWS: tuple[Law, ...] = ("admittance", "stiffness")
+#: Shortest and longest control period the law is specified for [s].
+DT_MIN_S = 1.0e-4
+DT_MAX_S = 0.05
+
+
+def expm_batch(A: np.ndarray) -> np.ndarray:
+    """Matrix exponential of a stack of small square matrices, shape (..., n, n).
+
+    Scaling and squaring with a degree-16 Taylor polynomial on ||A/2^s||_1 <= 0.5 (truncation < 1e-19).
+    """
+    norm = float(np.max(np.sum(np.abs(A), axis=-2))) if A.size else 0.0
+    s = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
+    X = A / (2.0**s)
+    n = A.shape[-1]
+    eye = np.broadcast_to(np.eye(n), A.shape)
+    E = eye.copy()
+    term = eye.copy()
+    for k in range(1, 17):
+        term = term @ X / k
+        E = E + term
+    for _ in range(s):
+        E = E @ E
+    return E
+
+
+def zoh_matrices(gains: Gains, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Ad (3, 2, 2), Bd (3, 2)): exact ZOH transition of (x, v) per axis for one period dt_s."""
+    M = np.asarray(gains.mass_kg)
+    D = np.asarray(gains.damping_ns_per_m)
+    K = np.asarray(gains.stiffness_n_per_m)
+    aug = np.zeros((3, 3, 3))
+    aug[:, 0, 1] = 1.0
+    aug[:, 1, 0] = -K / M
+    aug[:, 1, 1] = -D / M
+    aug[:, 1, 2] = 1.0 / M
+    E = expm_batch(aug * dt_s)
+    return E[:, :2, :2].copy(), E[:, :2, 2].copy()
+
+
+def stiffness_offset(force_n: np.ndarray, stiffness_n_per_m: np.ndarray) -> np.ndarray:
+    """Eq. 3.24's static offset x = F/K [m], shape (3,); 0 on axes with K = 0 (no finite answer)."""
+    K = np.asarray(stiffness_n_per_m, dtype=float)
+    out = np.zeros(3)
+    np.divide(force_n, K, out=out, where=K > 0.0)
+    return out
+
+
+def energy_j(gains: Gains, offset_m: np.ndarray, velocity_m_s: np.ndarray) -> np.ndarray:
+    """Stored energy per axis, 1/2 M v^2 + 1/2 K x^2 [J], shape (3,)."""
+    M = np.asarray(gains.mass_kg)
+    K = np.asarray(gains.stiffness_n_per_m)
+    return 0.5 * M * velocity_m_s**2 + 0.5 * K * offset_m**2
+
+
+class Admittance:
+    """State (offset x [m], velocity v [m/s], both (3,)) of the per-axis admittance law.
+
+    max_offset_m: saturation of |x_i|; max_speed_m_s: saturation of the set-point speed (norm).
+    ``step`` returns the new offset (a read-only view, valid until the next step).
+    """
+
+    def __init__(self, gains: Gains, *, max_offset_m: float, max_speed_m_s: float, law: Law = "admittance") -> None:
+        self.max_offset_m = check_float("max_offset_m", max_offset_m, 1e-4, 10.0)
+        self.max_speed_m_s = check_float("max_speed_m_s", max_speed_m_s, 1e-4, 10.0)
+        if law not in LAWS:
+            raise ValueError(f"law must be one of {LAWS}, got {law!r}")
+        self.law: Law = law
+        self._gains = gains
+        self._K = np.asarray(gains.stiffness_n_per_m, dtype=float)
+        self._dt = -1.0
+        self._Ad = np.zeros((3, 2, 2))
+        self._Bd = np.zeros((3, 2))
+        self.offset_m = np.zeros(3)
+        self.velocity_m_s = np.zeros(3)
+        self._prev = np.zeros(3)
+
+    @property
+    def gains(self) -> Gains:
+        return self._gains
+
+    def set_gains(self, gains: Gains) -> None:
+        """Bumpless gain change: the offset and its velocity are kept."""
+        if gains != self._gains:
+            self._gains = gains
+            self._K = np.asarray(gains.stiffness_n_per_m, dtype=float)
+            self._dt = -1.0
+
+    def reset(self, offset_m: np.ndarray | None = None) -> None:
+        """Zero the state (or set the offset, velocity 0)."""
+        self.offset_m[:] = 0.0 if offset_m is None else offset_m
+        self.velocity_m_s[:] = 0.0
+
+    def hold_axes(self, mask: np.ndarray) -> None:
+        """Zero offset and velocity on the axes where mask (3,) is True."""
+        self.offset_m[mask] = 0.0
+        self.velocity_m_s[mask] = 0.0
+
+    def _update_matrices(self, dt_s: float) -> None:
+        if dt_s != self._dt:
+            if not (DT_MIN_S <= dt_s <= DT_MAX_S):
+                raise ValueError(f"dt_s must be within [{DT_MIN_S:g}, {DT_MAX_S:g}] s, got {dt_s!r}")
+            self._Ad, self._Bd = zoh_matrices(self._gains, dt_s)
+            self._dt = dt_s
+
+    def step(self, force_n: np.ndarray, dt_s: float) -> np.ndarray:
+        """Advance one period with the force (3,) [N] held; returns the saturated offset (3,) [m]."""
+        x, v = self.offset_m, self.velocity_m_s
+        self._prev[:] = x
+        if self.law == "admittance":
+            self._update_matrices(dt_s)
+            Ad, Bd = self._Ad, self._Bd
+            x_new = Ad[:, 0, 0] * x + Ad[:, 0, 1] * v + Bd[:, 0] * force_n
+            v[:] = Ad[:, 1, 0] * x + Ad[:, 1, 1] * v + Bd[:, 1] * force_n
+            x[:] = x_new
+        else:
+            if not (DT_MIN_S <= dt_s <= DT_MAX_S):
+                raise ValueError(f"dt_s must be within [{DT_MIN_S:g}, {DT_MAX_S:g}] s, got {dt_s!r}")
+            x[:] = stiffness_offset(force_n, self._K)
+        self._saturate(dt_s)
+        return self.offset_m
+
+    def _saturate(self, dt_s: float) -> None:
+        x, v, lim = self.offset_m, self.velocity_m_s, self.max_offset_m
+        out = np.abs(x) > lim
+        if out.any():
+            np.clip(x, -lim, lim, out=x)
+            v[out & (v * x > 0.0)] = 0.0
+        speed = math.sqrt(float(v @ v))
+        if speed > self.max_speed_m_s:
+            v *= self.max_speed_m_s / speed
+        dx = x - self._prev
+        step_m = math.sqrt(float(dx @ dx))
+        max_step = self.max_speed_m_s * dt_s
+        if step_m > max_step:
+            x[:] = self._prev + dx * (max_step / step_m)
+        if self.law == "stiffness":
+            v[:] = (x - self._prev) / dt_s
