@@ -35,7 +35,7 @@ import numpy as np
 
 from hardware.base import ArmError, ArmState, Fault, frozen_array
 from hardware.description import ArmDescription
-from hardware.sim.drive import DriveBank
+from hardware.sim.drive import CURRENT_NOISE_A, DriveBank
 from hardware.sim.dynamics import RigidArm
 from hardware.sim.forces import WorldForces
 from hardware.sim.world import ExternalForce, HandSpring, Payload, SimWorld, Wall, WorldCommand
@@ -88,6 +88,9 @@ class SimArm:
         self._rng = np.random.default_rng(seed)
         self._ft = ft_sensor
         self._ft_bias = np.concatenate([self._rng.uniform(-FT_BIAS_N, FT_BIAS_N, 3), np.zeros(3)])
+        self._ft_noise = np.array([FT_NOISE_N] * 3 + [FT_NOISE_NM] * 3)
+        self._current_lsb_a = self._drives.rated_a * 1e-3
+        self._zero3 = frozen_array(np.zeros(3))
         self._world_lock = threading.Lock()
         self._world = SimWorld()
         self._forces = WorldForces(self._world, self._gravity)
@@ -242,13 +245,13 @@ class SimArm:
 
     def _check_faults(self) -> None:
         dyn = self._dyn
-        if not (np.all(np.isfinite(dyn.q)) and np.all(np.isfinite(dyn.v))):
+        if not math.isfinite(float(dyn.q.sum() + dyn.v.sum())):
             dyn.set_state(np.clip(self._drives.ref, dyn.q_min, dyn.q_max))
             self._fault("sim_diverged", "physics state became non-finite; arm placed at its reference")
             return
         err = self._drives.following_error(dyn.q)
-        worst = int(np.argmax(np.abs(err)))
-        if abs(err[worst]) > FOLLOWING_ERROR_RAD:
+        if np.abs(err).max() > FOLLOWING_ERROR_RAD:
+            worst = int(np.argmax(np.abs(err)))
             name = self._desc.joints[worst].name
             self._fault("following_error", f"{name}: following error {err[worst]:+.3f} rad over the window")
 
@@ -261,26 +264,32 @@ class SimArm:
 
     def _update_outputs(self) -> None:
         """Ground truth and the cached ArmState at the current sim time."""
-        dyn = self._dyn
+        dyn, forces = self._dyn, self._forces
+        n = self._desc.nq
         p, J = dyn.hand()
-        v_hand = J @ dyn.v
-        contact, wall = self._forces.contact(self._t, p, v_hand)
-        applied = contact + self._forces.weight_n
+        if forces.any_contact:
+            contact, wall = forces.contact(self._t, p, J @ dyn.v)
+            applied = contact + forces.weight_n
+        else:
+            wall = self._zero3
+            applied = forces.weight_n
         self._hand = frozen_array(p)
         self._applied = frozen_array(applied)
         self._contact = frozen_array(wall)
+        noise = self._rng.standard_normal(n + 6)
+        lsb = self._current_lsb_a
+        current = np.rint((self._drives.current_a + CURRENT_NOISE_A * noise[:n]) / lsb) * lsb
         wrench = None
         if self._ft:
-            R = dyn.ee_rotation()
-            w = np.concatenate([R.T @ applied, np.zeros(3)]) + self._ft_bias
-            w[:3] += self._rng.normal(0.0, FT_NOISE_N, 3)
-            w[3:] += self._rng.normal(0.0, FT_NOISE_NM, 3)
+            w = noise[n:] * self._ft_noise
+            w += self._ft_bias
+            w[:3] += dyn.ee_rotation().T @ applied
             wrench = frozen_array(w)
         self._state = ArmState(
             t_s=self._t,
             q_rad=frozen_array(self._drives.encoder(dyn.q)),
             dq_rad_s=frozen_array(dyn.v),
-            current_a=frozen_array(self._drives.read_current(self._rng)),
+            current_a=frozen_array(current),
             wrench=wrench,
             enabled=self._enabled,
             stopped=self._stopped,

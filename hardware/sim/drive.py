@@ -40,24 +40,29 @@ class DriveBank:
         self.peak_a = np.array([j.peak_current_a for j in desc.joints])
         self.rated_a = np.array([j.rated_current_a for j in desc.joints])
         self.counts_per_rad = np.array([j.counts_per_rad for j in desc.joints])
+        self.amp_per_nm = 1.0 / self.torque_per_a
+        self.neg_peak_a = -self.peak_a
+        self.rad_per_count = 1.0 / self.counts_per_rad
         self.max_speed = np.array([j.max_speed_rad_s for j in desc.joints])
         self.q_min = np.array([j.q_min_rad for j in desc.joints])
         self.q_max = np.array([j.q_max_rad for j in desc.joints])
         n = desc.nq
         self.ref = np.zeros(n)  # reference at the end of the current period [rad]
         self.ref_start = np.zeros(n)  # reference at the start of the current period [rad]
+        self.dref = np.zeros(n)  # reference change over the current period [rad]
         self.v_ff = np.zeros(n)  # reference velocity over the current period [rad/s]
         self.integ = np.zeros(n)  # integral of the position error [rad s]
         self.current_a = np.zeros(n)  # active current of the last loop update [A]
 
     def encoder(self, q_rad: np.ndarray) -> np.ndarray:
         """Joint position as the encoder reports it (quantised to one count) [rad]."""
-        return np.round(q_rad * self.counts_per_rad) / self.counts_per_rad
+        return np.rint(q_rad * self.counts_per_rad) * self.rad_per_count
 
     def hold(self, q_rad: np.ndarray, keep_integrator: bool = False) -> None:
         """Start holding the pose q: reference = q, feed-forward (and integrator unless kept) cleared."""
         self.ref[:] = np.clip(self.encoder(q_rad), self.q_min, self.q_max)
         self.ref_start[:] = self.ref
+        self.dref[:] = 0.0
         self.v_ff[:] = 0.0
         if not keep_integrator:
             self.integ[:] = 0.0
@@ -69,6 +74,7 @@ class DriveBank:
             np.clip(q_cmd, self.q_min, self.q_max) - self.ref, -self.max_speed * period_s, self.max_speed * period_s
         )
         self.ref += step
+        self.dref[:] = step
         self.v_ff[:] = step / period_s
 
     def quick_stop(self, decel_rad_s2: np.ndarray, period_s: float) -> bool:
@@ -78,27 +84,26 @@ class DriveBank:
         self.v_ff[:] = np.sign(self.v_ff) * np.maximum(np.abs(self.v_ff) - dv, 0.0)
         self.ref += self.v_ff * period_s
         np.clip(self.ref, self.q_min, self.q_max, out=self.ref)
+        self.dref[:] = self.ref - self.ref_start
         return not bool(np.any(self.v_ff))
 
     def update(self, q_rad: np.ndarray, v_rad_s: np.ndarray, frac: float, dt_s: float) -> np.ndarray:
         """One loop update at fraction ``frac`` (0..1] of the period; returns the motor joint torque [N m]."""
-        ref = self.ref_start + (self.ref - self.ref_start) * frac
-        e = ref - self.encoder(q_rad)
+        e = self.ref_start + self.dref * frac
+        e -= np.rint(q_rad * self.counts_per_rad) * self.rad_per_count
         integ = self.integ + e * dt_s
-        tau = self.kp * e + self.ki * integ + self.kd * (self.v_ff - v_rad_s)
-        current = tau / self.torque_per_a
-        sat = np.abs(current) > self.peak_a
-        # Anti-windup: the integrator only moves while the current is not saturated.
-        self.integ = np.where(sat, self.integ, integ)
-        self.current_a = np.clip(current, -self.peak_a, self.peak_a)
-        return self.torque_per_a * self.current_a
+        tau = self.kp * e
+        tau += self.ki * integ
+        tau += self.kd * (self.v_ff - v_rad_s)
+        current = tau * self.amp_per_nm
+        clipped = np.minimum(np.maximum(current, self.neg_peak_a), self.peak_a)
+        if (clipped != current).any():
+            # Anti-windup: the integrator only moves on joints whose current is not saturated.
+            integ = np.where(clipped != current, self.integ, integ)
+        self.integ = integ
+        self.current_a = clipped
+        return self.torque_per_a * clipped
 
     def following_error(self, q_rad: np.ndarray) -> np.ndarray:
         """Reference minus encoder position [rad] (nq,)."""
         return self.ref - self.encoder(q_rad)
-
-    def read_current(self, rng: np.random.Generator) -> np.ndarray:
-        """The current readout [A]: active current + noise, quantised to per-mille of rated current."""
-        lsb = self.rated_a * 1e-3
-        noisy = self.current_a + rng.normal(0.0, CURRENT_NOISE_A, self.current_a.shape)
-        return np.round(noisy / lsb) * lsb

@@ -62,7 +62,7 @@ class RigidArm:
         self.coulomb_nm = np.array([j.coulomb_friction_nm for j in desc.joints])
         self.viscous = np.array([j.viscous_friction_nm_s_per_rad for j in desc.joints])
         self.sigma0 = self.coulomb_nm / PRESLIDE_RAD
-        self.z_max = np.full(self.nq, PRESLIDE_RAD)
+        self.inv_z_max = np.full(self.nq, 1.0 / PRESLIDE_RAD)
         # Joint inertia scale at home: armature + link inertia on the diagonal, for stop and bristle damping.
         self.inertia_diag = np.diag(self.mass_matrix(np.array(desc.home_q_rad))).copy()
         self.sigma1 = 2.0 * 0.7 * np.sqrt(self.sigma0 * self.inertia_diag)
@@ -125,21 +125,35 @@ class RigidArm:
         tau = tau_nm
         if self.friction_enabled:
             # LuGre without Stribeck: dz = v - |v| z / z_max; F = s0 z + s1 dz + b v (opposes motion).
-            dz = v - np.abs(v) * self.z / self.z_max
-            self.friction_nm = self.sigma0 * self.z + self.sigma1 * dz + self.viscous * v
-            tau = tau - self.friction_nm
+            dz = v - np.abs(v) * self.z * self.inv_z_max
+            fr = self.sigma0 * self.z
+            fr += self.sigma1 * dz
+            fr += self.viscous * v
+            self.friction_nm = fr
+            tau = tau - fr
         if self.stops_enabled:
-            over = np.minimum(q - self.q_min, 0.0) + np.maximum(q - self.q_max, 0.0)
-            push = -self.k_stop * over - self.c_stop * v * (over != 0.0)
-            # A stop only pushes out of the limit, never pulls the joint in.
-            self.stop_nm = np.where(over < 0.0, np.maximum(push, 0.0), np.minimum(push, 0.0))
-            tau = tau + self.stop_nm
+            over = np.minimum(q - self.q_min, 0.0)
+            over += np.maximum(q - self.q_max, 0.0)
+            if over.any():
+                tau = tau + self._stop_torque(over)
+            elif self.stop_nm.any():
+                self.stop_nm = np.zeros(self.nq)
         a = pin.aba(self.model, self.data, q, v, tau)
-        v += a * dt_s
+        a *= dt_s
+        v += a
         q += v * dt_s
         if self.friction_enabled:
             # Implicit update of the bristle state: z' = (z + v dt) / (1 + |v| dt / z_max).
-            self.z = (self.z + v * dt_s) / (1.0 + np.abs(v) * dt_s / self.z_max)
+            z = self.z + v * dt_s
+            z /= 1.0 + np.abs(v) * (dt_s * self.inv_z_max)
+            self.z = z
+
+    def _stop_torque(self, over: np.ndarray) -> np.ndarray:
+        """Hard-stop torque [N m] for joints ``over`` [rad] beyond their limits (signed: < 0 below q_min)."""
+        push = -self.k_stop * over - self.c_stop * self.v * (over != 0.0)
+        # A stop only pushes out of the limit, never pulls the joint in.
+        self.stop_nm = np.where(over < 0.0, np.maximum(push, 0.0), np.minimum(push, 0.0))
+        return self.stop_nm
 
     def lock(self) -> None:
         """Brakes: the joints stop instantly and stay where they are (velocity zero, bristles kept)."""
