@@ -1,0 +1,8 @@
+"""The control core: kinematics, IK, admittance law, modes, force estimation and the ``Controller`` tick.
+
+Pure computation (numpy + pinocchio): no threads, sockets, clocks or CAN.
+"""
+
+from controller.controller import Controller, ControllerConfig
+
+__all__ = ["Controller", "ControllerConfig"]

@@ -124,6 +124,11 @@ class Admittance:
         self.offset_m[:] = 0.0 if offset_m is None else offset_m
         self.velocity_m_s[:] = 0.0
 
+    def set_state(self, offset_m: np.ndarray, velocity_scale: float) -> None:
+        """Put the offset (3,) where the arm could follow and scale the velocity (speed limits)."""
+        self.offset_m[:] = offset_m
+        self.velocity_m_s *= velocity_scale
+
     def hold_axes(self, mask: np.ndarray) -> None:
         """Zero offset and velocity on the axes where mask (3,) is True."""
         self.offset_m[mask] = 0.0

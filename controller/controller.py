@@ -1,0 +1,279 @@
+"""``Controller``: one whole control tick (ARCHITECTURE.md), pure and deterministic.
+
+step(state, request, dt): apply the request (mode switch re-anchors; gain changes are bumpless) ->
+check the state (non-finite -> latched ``bad_state``, q_cmd stays the last finite pose) -> one FK + J
+pass at the measured q -> force estimate (sensor or currents) -> force limit (latched ``force_limit``)
+-> when not active (disabled, stopped, arm faults, latched faults) track the measured pose -> else the
+admittance law on the task axes (the others hold) -> workspace guard -> DLS IK from the previous
+command -> joint speed limit -> Step.
+
+Refusals (thesis 4.2.5): a set-point outside the workspace or one IK cannot reach within ik_tol_m
+(singularity, joint-limit margin) is dropped: the previous set-point is kept, the admittance state
+is put back there with zero velocity, and a note says why. Design choice: persistent IK failure does
+not latch a fault (the arm holds safely at the last good set-point and the push is simply refused);
+a measured joint beyond its hard limit latches ``joint_limit``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from controller import safety
+from controller.admittance import DT_MAX_S, DT_MIN_S, LAWS, Admittance, Law
+from controller.force import CurrentForce, SensorForce
+from controller.ik import solve_dls
+from controller.kinematics import ArmModel
+from controller.modes import DEFAULT_MODE, law_input, preset_gains
+from controller.types import ControlRequest, ForceSource, Gains, ModeCommand, Step
+from hardware.base import ArmState, Fault, frozen_array
+from hardware.values import check_float
+
+_FLOAT_BOUNDS: dict[str, tuple[float, float]] = {
+    "force_limit_n": (1.0, 1000.0),
+    "max_speed_m_s": (1e-3, 2.0),
+    "max_offset_m": (1e-3, 2.0),
+    "deadband_n": (0.0, 50.0),
+    "force_cutoff_hz": (0.1, 500.0),
+    "joint_limit_margin_rad": (0.0, 0.5),
+    "workspace_margin_m": (0.0, 0.2),
+    "min_radius_m": (0.0, 1.0),
+    "ik_tol_m": (1e-9, 1e-2),
+    "ik_max_iterations": (1.0, 100.0),
+    "tare_samples": (1.0, 10000.0),
+}
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Controller settings (plain numbers and strings: served by /api/config). Validated on construction.
+
+    force_source: 'sensor' (wrist F/T) or 'current' (motor currents); force_limit_n: |F| above this
+    latches ``force_limit``; max_speed_m_s: set-point speed limit; max_offset_m: per-axis saturation of
+    the set-point offset from its anchor; deadband_n: force deadband (magnitude); force_cutoff_hz:
+    low-pass corner of the force estimate; joint_limit_margin_rad: IK keeps this far from the limits;
+    workspace_margin_m: set-points stay this far inside full reach; min_radius_m: and this far out of the
+    shoulder; ik_tol_m: IK acceptance; ik_max_iterations: DLS iterations per tick; tare_samples: sensor
+    bias average; law: 'admittance' (eq. 3.17/3.21) or 'stiffness' (eq. 3.24).
+    """
+
+    force_source: ForceSource = "sensor"
+    force_limit_n: float = 150.0
+    max_speed_m_s: float = 0.25
+    max_offset_m: float = 0.3
+    deadband_n: float = 2.0
+    force_cutoff_hz: float = 20.0
+    joint_limit_margin_rad: float = 0.02
+    workspace_margin_m: float = 0.005
+    min_radius_m: float = 0.12
+    ik_tol_m: float = 1e-5
+    ik_max_iterations: int = 10
+    tare_samples: int = 50
+    law: Law = "admittance"
+
+    def __post_init__(self) -> None:
+        if self.force_source not in ("sensor", "current"):
+            raise ValueError(f"force_source must be 'sensor' or 'current', got {self.force_source!r}")
+        if self.law not in LAWS:
+            raise ValueError(f"law must be one of {LAWS}, got {self.law!r}")
+        for f in fields(self):
+            if f.name in _FLOAT_BOUNDS:
+                lo, hi = _FLOAT_BOUNDS[f.name]
+                v = check_float(f.name, getattr(self, f.name), lo, hi)
+                if f.name in ("ik_max_iterations", "tare_samples"):
+                    if v != int(v):
+                        raise ValueError(f"{f.name} must be an integer, got {getattr(self, f.name)!r}")
+                    object.__setattr__(self, f.name, int(v))
+                else:
+                    object.__setattr__(self, f.name, v)
+
+
+class Controller:
+    """The admittance controller of one arm (module doc). One instance per control loop (not thread-safe)."""
+
+    def __init__(self, arm: ArmModel, config: ControllerConfig | None = None) -> None:
+        if not isinstance(arm, ArmModel):
+            raise ValueError(f"arm must be an ArmModel, got {type(arm).__name__}")
+        self.arm = arm
+        self.config = config if config is not None else ControllerConfig()
+        if not isinstance(self.config, ControllerConfig):
+            raise ValueError(f"config must be a ControllerConfig, got {type(config).__name__}")
+        cfg = self.config
+        self._sensor = SensorForce(arm, cutoff_hz=cfg.force_cutoff_hz, tare_samples=cfg.tare_samples)
+        self._current = CurrentForce(arm, cutoff_hz=min(cfg.force_cutoff_hz, 10.0))
+        self._mode = DEFAULT_MODE
+        self._gains = preset_gains(DEFAULT_MODE)
+        self._adm = Admittance(self._gains, max_offset_m=cfg.max_offset_m, max_speed_m_s=cfg.max_speed_m_s, law=cfg.law)
+        self._task = arm.task_axes.copy()
+        self._hold_axes = ~self._task
+        self._shoulder = np.zeros(3)
+        self._reach = float(arm.description.max_reach_m)
+        self._faults: list[Fault] = []
+        self._fault_tuple: tuple[Fault, ...] = ()
+        self._need_anchor = True
+        self._settled = True
+        self._q_cmd = arm.home_q_rad.copy()
+        self._last_good_q = arm.home_q_rad.copy()
+        self._anchor = np.zeros(3)
+        self._setpoint = np.zeros(3)
+        self._p = np.zeros(3)
+        self._u = np.zeros(3)
+        self._f_db = np.zeros(3)
+        self._zero3 = np.zeros(3)
+
+    # --- public state ------------------------------------------------------------------------------
+    @property
+    def faults(self) -> tuple[Fault, ...]:
+        return self._fault_tuple
+
+    @property
+    def mode(self) -> ModeCommand:
+        return self._mode
+
+    @property
+    def gains(self) -> Gains:
+        return self._gains
+
+    def reset(self) -> None:
+        """Clear latched controller faults; the next step re-anchors at the measured pose."""
+        self._faults.clear()
+        self._fault_tuple = ()
+        self._need_anchor = True
+
+    def tare(self) -> None:
+        """Restart the force sensor's bias average (the hand must be free)."""
+        self._sensor.tare()
+        self._current.tare()
+
+    # --- the tick ----------------------------------------------------------------------------------
+    def step(self, state: ArmState, request: ControlRequest | None, dt_s: float) -> Step:
+        """One tick: the joint set-points for ``state`` (see module doc). dt_s: control period [s]."""
+        if not (isinstance(dt_s, float | int) and DT_MIN_S <= dt_s <= DT_MAX_S):
+            raise ValueError(f"dt_s must be within [{DT_MIN_S:g}, {DT_MAX_S:g}] s, got {dt_s!r}")
+        if request is not None and not isinstance(request, ControlRequest):
+            raise ValueError(f"request must be a ControlRequest or None, got {type(request).__name__}")
+        dt = float(dt_s)
+        notes: list[str] = []
+        if request is not None:
+            self._apply_request(request)
+        problem = safety.state_problem(state, self.arm.nq, self.config.force_source == "sensor")
+        if problem is not None:
+            self._latch("bad_state", problem, state.t_s)
+            return self._bad_state_step()
+        q = state.q_rad
+        self._last_good_q[:] = q
+        p, J = self.arm.position_and_jacobian(q)
+        self._p[:] = p
+        force, detectable = self._estimate_force(state, J, dt)
+        f_mag = math.sqrt(float(force @ force))
+        if f_mag > self.config.force_limit_n:
+            self._latch("force_limit", f"force {f_mag:.1f} N over the limit {self.config.force_limit_n:g} N", state.t_s)
+        lim = safety.joint_limit_problem(q, self.arm.q_min_rad, self.arm.q_max_rad, 0.01)
+        if lim is not None:
+            self._latch("joint_limit", lim, state.t_s)
+        active = state.enabled and not state.stopped and not state.faults and not self._faults
+        if not active:
+            self._track(q, p)
+        else:
+            if self._need_anchor:
+                self._track(q, p)
+                self._need_anchor = False
+            self._advance(force, dt, notes)
+        return self._make_step(force, detectable, notes)
+
+    def _apply_request(self, request: ControlRequest) -> None:
+        """Mode switch (re-anchor, preset gains unless given) and gains (bumpless); validated types only."""
+        if request.mode is not None and not isinstance(request.mode, ModeCommand):
+            raise ValueError("request.mode must be a ModeCommand")
+        if request.gains is not None and not isinstance(request.gains, Gains):
+            raise ValueError("request.gains must be Gains")
+        gains = request.gains
+        if request.mode is not None and request.mode != self._mode:
+            self._mode = request.mode
+            self._need_anchor = True
+            if gains is None:
+                gains = preset_gains(request.mode)
+        if gains is not None:
+            self._gains = gains
+            self._adm.set_gains(gains)
+
+    def _estimate_force(self, state: ArmState, J: np.ndarray, dt: float) -> tuple[np.ndarray, bool]:
+        if self.config.force_source == "sensor":
+            R = self.arm.data.oMf[self.arm.ee_frame_id].rotation
+            assert state.wrench is not None  # checked by state_problem
+            f = self._sensor.update(R, state.wrench, dt)
+            return f, not self._sensor.taring
+        f = self._current.update(state.q_rad, state.dq_rad_s, state.current_a, J, dt)
+        return f, self._current.detectable
+
+    def _track(self, q: np.ndarray, p: np.ndarray) -> None:
+        self._q_cmd[:] = q
+        self._anchor[:] = p
+        self._setpoint[:] = p
+        self._adm.reset()
+        self._settled = True
+
+    def _advance(self, force: np.ndarray, dt: float, notes: list[str]) -> None:
+        cfg = self.config
+        f = safety.deadband(force, cfg.deadband_n, self._f_db)
+        u = law_input(self._mode, f, self._u)
+        u[self._hold_axes] = 0.0
+        x = self._adm.step(u, dt)
+        self._adm.hold_axes(self._hold_axes)
+        candidate = self._anchor + x
+        if self._settled and np.array_equal(candidate, self._setpoint):
+            return
+        why = safety.workspace_problem(candidate, self._shoulder, self._reach, cfg.workspace_margin_m, cfg.min_radius_m)
+        if why is None:
+            lo, hi = safety.ik_limits(self._q_cmd, self.arm.q_min_rad, self.arm.q_max_rad, cfg.joint_limit_margin_rad)
+            r = solve_dls(
+                self.arm, candidate, self._q_cmd, tol_m=cfg.ik_tol_m, max_iterations=cfg.ik_max_iterations,
+                q_min_rad=lo, q_max_rad=hi,
+            )  # fmt: skip
+            if r.converged:
+                q_new, scale = safety.limit_joint_step(self._q_cmd, r.q, self.arm.max_speed_rad_s * dt)
+                self._q_cmd[:] = q_new
+                self._settled = scale == 1.0
+                if self._settled:
+                    self._setpoint[:] = candidate
+                else:
+                    # The joints cannot follow this fast: the set-point goes where they can.
+                    notes.append(f"joint speed limited (step scaled by {scale:.3f})")
+                    self._setpoint[:] = self.arm.position(q_new)
+                    self._adm.set_state(self._setpoint - self._anchor, scale)
+                return
+            why = f"IK failed ({r.reason}): kept the previous set-point"
+        else:
+            why = why + ": kept the previous set-point"
+        notes.append(why)
+        self._adm.reset(self._setpoint - self._anchor)
+
+    def _latch(self, code: str, message: str, t_s: float) -> None:
+        if any(f.code == code for f in self._faults):
+            return
+        t = t_s if math.isfinite(t_s) else 0.0
+        self._faults.append(Fault(code=code, message=message, t_s=t, source="controller"))
+        self._fault_tuple = tuple(self._faults)
+        self._need_anchor = True
+
+    def _bad_state_step(self) -> Step:
+        self._q_cmd[:] = self._last_good_q
+        self._adm.reset()
+        self._need_anchor = True
+        return self._make_step(self._zero3, False, ["state rejected: holding the last finite pose"])
+
+    def _make_step(self, force: np.ndarray, detectable: bool, notes: list[str]) -> Step:
+        return Step(
+            q_cmd_rad=frozen_array(self._q_cmd),
+            setpoint_m=frozen_array(self._setpoint),
+            anchor_m=frozen_array(self._anchor),
+            ee_position_m=frozen_array(self._p),
+            force_n=frozen_array(force),
+            force_detectable=bool(detectable),
+            mode=self._mode,
+            gains=self._gains,
+            faults=self._fault_tuple,
+            notes=tuple(notes),
+        )

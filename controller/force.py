@@ -1,0 +1,217 @@
+"""External force on the hand, base axes [N], from the wrist F/T sensor or from the joint motor currents.
+
+Sign: ``force_n`` is the force the environment (a person, a contact) applies to the hand.
+
+Wrist sensor (``SensorForce``): the reading f_ee (EE axes) = R^T (F_ext + m_tool g) + bias. The bias
+is tared as the mean of the first ``tare_samples`` readings after construction or ``tare()`` (the hand
+must be free then; the estimate is 0 while taring), with the tool weight taken out at each sample's
+pose; then F_ext = R (f_ee - bias) - m_tool g. Low-pass filtered.
+
+Motor currents (``CurrentForce``, thesis section 4.4): joint torque tau = k I with k = N eta k_t per
+joint (``JointSpec.torque_per_amp_nm``, or fitted by ``calibrate_current``; optionally a different k
+for negative currents). Statics: tau = g(q) - J^T F_ext + tau_friction, so the residual
+r = g(q) - tau (+ the friction model) = J^T F_ext. Friction: moving (|dq| above a threshold) the
+Coulomb + viscous model c sign(dq) + b dq is added; at rest the static friction is anywhere in
+[-c, c], so r is passed through a dead zone of width c (soft: r - c sign(r) outside, 0 inside;
+the estimate is biased low by c / lever arm). ``detectable`` is False when every joint's residual
+is inside its band: a small force there is unobservable, not zero (the thesis saw loads under about
+1 kg vanish in the current). F = (J J^T + lambda^2 I)^-1 J r on the task rows, then low-pass.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.kinematics import ArmModel
+from hardware.base import frozen_array
+from hardware.values import check_float
+
+
+def lowpass_alpha(cutoff_hz: float, dt_s: float) -> float:
+    """Gain of the exact first-order low-pass y += alpha (u - y) for one period dt_s."""
+    return 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt_s)
+
+
+class SensorForce:
+    """Force from the six-axis wrist sensor. cutoff_hz: low-pass corner; tare_samples: bias average."""
+
+    def __init__(self, arm: ArmModel, *, cutoff_hz: float = 30.0, tare_samples: int = 50) -> None:
+        self.cutoff_hz = check_float("cutoff_hz", cutoff_hz, 0.1, 1000.0)
+        if not isinstance(tare_samples, int) or not 1 <= tare_samples <= 100000:
+            raise ValueError(f"tare_samples must be an int in [1, 100000], got {tare_samples!r}")
+        self.tare_samples = tare_samples
+        self._tool_weight_n = arm.description.tool.mass_kg * np.asarray(arm.description.gravity_m_s2, dtype=float)
+        self.bias_n = np.zeros(3)
+        self.force_n = np.zeros(3)
+        self.detectable = True
+        self._sum = np.zeros(3)
+        self._count = 0
+        self._alpha_dt = -1.0
+        self._alpha = 1.0
+
+    @property
+    def taring(self) -> bool:
+        return self._count < self.tare_samples
+
+    def tare(self) -> None:
+        """Restart the bias average (hand free) and zero the estimate."""
+        self._sum[:] = 0.0
+        self._count = 0
+        self.force_n[:] = 0.0
+
+    def update(self, R_base_ee: np.ndarray, wrench: np.ndarray, dt_s: float) -> np.ndarray:
+        """New filtered estimate (3,) [N] from R_base_ee (3, 3) and the wrench (6,) in EE axes."""
+        f_ee = wrench[:3]
+        if self._count < self.tare_samples:
+            self._sum += f_ee - R_base_ee.T @ self._tool_weight_n
+            self._count += 1
+            self.bias_n[:] = self._sum / self._count
+            return self.force_n
+        raw = R_base_ee @ (f_ee - self.bias_n) - self._tool_weight_n
+        if dt_s != self._alpha_dt:
+            self._alpha, self._alpha_dt = lowpass_alpha(self.cutoff_hz, dt_s), dt_s
+        self.force_n += self._alpha * (raw - self.force_n)
+        return self.force_n
+
+
+class CurrentForce:
+    """Force from motor currents (module doc). torque_per_amp_nm (nq,) [N m/A]: default from the
+    description; torque_per_amp_neg_nm: for negative currents (default the same); friction_band_nm
+    (nq,): static band c (default the description's Coulomb friction); damping_n: lambda of the damped
+    pseudo-inverse [m]; moving_rad_s: |dq| above which a joint counts as moving."""
+
+    def __init__(
+        self,
+        arm: ArmModel,
+        *,
+        cutoff_hz: float = 10.0,
+        torque_per_amp_nm: Sequence[float] | np.ndarray | None = None,
+        torque_per_amp_neg_nm: Sequence[float] | np.ndarray | None = None,
+        friction_band_nm: Sequence[float] | np.ndarray | None = None,
+        damping_m: float = 0.02,
+        moving_rad_s: float = 0.01,
+    ) -> None:
+        joints = arm.description.joints
+        self.arm = arm
+        self.cutoff_hz = check_float("cutoff_hz", cutoff_hz, 0.1, 1000.0)
+        self.k_pos = self._per_joint("torque_per_amp_nm", torque_per_amp_nm, [j.torque_per_amp_nm for j in joints])
+        self.k_neg = self._per_joint("torque_per_amp_neg_nm", torque_per_amp_neg_nm, self.k_pos)
+        if np.any(self.k_pos <= 0.0) or np.any(self.k_neg <= 0.0):
+            raise ValueError("torque_per_amp_nm must be > 0 for every joint")
+        self.band_nm = self._per_joint("friction_band_nm", friction_band_nm, [j.coulomb_friction_nm for j in joints])
+        if np.any(self.band_nm < 0.0):
+            raise ValueError("friction_band_nm must be >= 0 for every joint")
+        self.viscous = np.array([j.viscous_friction_nm_s_per_rad for j in joints])
+        self.lam2 = check_float("damping_m", damping_m, 0.0, 1.0) ** 2
+        self.moving_rad_s = check_float("moving_rad_s", moving_rad_s, 0.0, 10.0)
+        self.rows = np.flatnonzero(arm.task_axes)
+        self.force_n = np.zeros(3)
+        self.residual_nm = np.zeros(arm.nq)
+        self.detectable = False
+        self._alpha_dt = -1.0
+        self._alpha = 1.0
+        self._eye = np.eye(len(self.rows))
+        self._raw = np.zeros(3)
+
+    def _per_joint(self, name: str, value: object, default: object) -> np.ndarray:
+        a = np.array(default if value is None else value, dtype=float)
+        if a.shape != (self.arm.nq,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"{name} must be {self.arm.nq} finite numbers, got {value!r}")
+        return a
+
+    def tare(self) -> None:
+        """Zero the filtered estimate (the current model needs no bias)."""
+        self.force_n[:] = 0.0
+
+    def joint_torque_nm(self, current_a: np.ndarray) -> np.ndarray:
+        """Motor torque at the joints (nq,) [N m] from the signed currents (nq,) [A]."""
+        return np.where(current_a >= 0.0, self.k_pos, self.k_neg) * current_a
+
+    def update(self, q: np.ndarray, dq: np.ndarray, current_a: np.ndarray, J: np.ndarray, dt_s: float) -> np.ndarray:
+        """New filtered estimate (3,) [N] from q, dq, currents (nq,) and J (6, nq) at q."""
+        r = self.arm.gravity_torque(q) - self.joint_torque_nm(current_a)
+        moving = np.abs(dq) > self.moving_rad_s
+        r += np.where(moving, self.band_nm * np.sign(dq) + self.viscous * dq, 0.0)
+        static = ~moving
+        inside = static & (np.abs(r) <= self.band_nm)
+        r = np.where(static, np.sign(r) * np.maximum(np.abs(r) - self.band_nm, 0.0), r)
+        self.residual_nm[:] = r
+        self.detectable = not bool(np.all(inside))
+        Jt = J[self.rows]
+        self._raw[:] = 0.0
+        self._raw[self.rows] = np.linalg.solve(Jt @ Jt.T + self.lam2 * self._eye, Jt @ r)
+        if dt_s != self._alpha_dt:
+            self._alpha, self._alpha_dt = lowpass_alpha(self.cutoff_hz, dt_s), dt_s
+        self.force_n += self._alpha * (self._raw - self.force_n)
+        return self.force_n
+
+
+@dataclass(frozen=True)
+class CurrentCalibration:
+    """Fit of mean hold current against payload mass per joint (thesis figure 4.14): I = a + b m.
+
+    Arrays (nq,). torque_per_amp_nm: fitted k = p / b where p [N m/kg] is the payload torque per kg at
+    the calibration pose (the nominal value where the joint does not feel the payload, ``fitted``
+    False); intercept_a, slope_a_per_kg: the line; friction_offset_nm: a k - g(q), the static friction
+    the line implies; friction_band_nm: max(|offset|, k max|residual|); min_detectable_mass_kg: band / |p|;
+    r_squared, rms_residual_a: fit quality; n_samples.
+    """
+
+    torque_per_amp_nm: np.ndarray
+    fitted: np.ndarray
+    intercept_a: np.ndarray
+    slope_a_per_kg: np.ndarray
+    friction_offset_nm: np.ndarray
+    friction_band_nm: np.ndarray
+    min_detectable_mass_kg: np.ndarray
+    r_squared: np.ndarray
+    rms_residual_a: np.ndarray
+    n_samples: int
+
+
+def calibrate_current(
+    arm: ArmModel, q_rad: Sequence[float] | np.ndarray, samples: Sequence[tuple[float, Sequence[float] | np.ndarray]]
+) -> CurrentCalibration:
+    """Fit effective torque constants and the friction band from (payload mass [kg], mean current (nq,) [A])
+    pairs measured holding the pose q_rad (nq,). At least two distinct masses."""
+    q = np.asarray(q_rad, dtype=float)
+    if q.shape != (arm.nq,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"q_rad must be {arm.nq} finite numbers")
+    if len(samples) < 2:
+        raise ValueError("samples: need at least two (mass_kg, current_a) pairs")
+    m = np.array([check_float("samples mass_kg", s[0], 0.0, 100.0) for s in samples])
+    cur = np.array([np.asarray(s[1], dtype=float) for s in samples])
+    if cur.shape != (len(samples), arm.nq) or not np.all(np.isfinite(cur)):
+        raise ValueError(f"samples current_a: each must be {arm.nq} finite numbers")
+    if np.ptp(m) <= 0.0:
+        raise ValueError("samples: masses must not all be equal")
+    A = np.column_stack([np.ones_like(m), m])
+    coef, *_ = np.linalg.lstsq(A, cur, rcond=None)
+    a, b = coef[0], coef[1]
+    resid = cur - A @ coef
+    ss_tot = np.sum((cur - cur.mean(axis=0)) ** 2, axis=0)
+    r2 = np.where(ss_tot > 0.0, 1.0 - np.sum(resid**2, axis=0) / np.where(ss_tot > 0.0, ss_tot, 1.0), 0.0)
+    p = arm.payload_gravity_torque(q, 1.0)
+    g = arm.gravity_torque(q)
+    nominal = np.array([j.torque_per_amp_nm for j in arm.description.joints])
+    fitted = (np.abs(p) > 1e-3) & (np.abs(b) > 1e-12) & (np.sign(p) == np.sign(b))
+    k = np.where(fitted, p / np.where(fitted, b, 1.0), nominal)
+    offset = a * k - g
+    band = np.maximum(np.abs(offset), k * np.max(np.abs(resid), axis=0))
+    min_mass = np.where(np.abs(p) > 1e-3, band / np.maximum(np.abs(p), 1e-3), np.inf)
+    return CurrentCalibration(
+        torque_per_amp_nm=frozen_array(k),
+        fitted=np.array(fitted, dtype=bool),
+        intercept_a=frozen_array(a),
+        slope_a_per_kg=frozen_array(b),
+        friction_offset_nm=frozen_array(offset),
+        friction_band_nm=frozen_array(band),
+        min_detectable_mass_kg=frozen_array(min_mass),
+        r_squared=frozen_array(r2),
+        rms_residual_a=frozen_array(np.sqrt(np.mean(resid**2, axis=0))),
+        n_samples=len(samples),
+    )
