@@ -1,0 +1,7 @@
+"""Elmo CANopen drive backend: ``open_elmo_arm`` (a real or virtual bus) and ``open_can_sim``
+(emulated drives backed by the simulated arm, the ``can-sim`` backend)."""
+
+from hardware.elmo.cansim import open_can_sim
+from hardware.elmo.driver import DriveInfo, ElmoArm, open_elmo_arm
+
+__all__ = ["DriveInfo", "ElmoArm", "open_can_sim", "open_elmo_arm"]

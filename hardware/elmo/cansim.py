@@ -1,0 +1,62 @@
+"""The ``can-sim`` backend: the whole CAN path (driver, python-can, canopen, emulated drives) over a
+python-can ``virtual`` bus, with ONE simulated arm behind the emulated drives."""
+
+from __future__ import annotations
+
+import itertools
+import os
+
+from hardware.base import Arm
+from hardware.description import ArmDescription
+from hardware.elmo.driver import ElmoArm, open_elmo_arm
+from hardware.elmo.emulator import DriveEmulator
+
+_channels = itertools.count()
+
+
+def new_channel_name() -> str:
+    """A virtual-bus channel name no other bus in this process uses."""
+    return f"wp-can-sim-{os.getpid()}-{next(_channels)}"
+
+
+def open_can_sim(
+    desc: ArmDescription,
+    *,
+    sync_rate_hz: float = 250.0,
+    seed: int = 0,
+    ft_sensor: bool = True,
+    profile_position_only: bool = False,
+    sim: Arm | None = None,
+    channel: str | None = None,
+    log_path: str | None = None,
+) -> ElmoArm:
+    """An ``ElmoArm`` on a fresh virtual channel with one emulated drive per joint of ``desc``.
+
+    The drives are backed by ``sim`` (default: ``SimArm(desc, control_period_s=1/sync_rate_hz, seed,
+    ft_sensor)``). ``arm.emulator`` is the ``DriveEmulator`` (fault injection; ``arm.emulator.sim`` the
+    simulated world). The F/T sensor is not on CAN: its simulated wrench reaches ``ArmState.wrench``
+    through a side channel (``None`` with ``ft_sensor=False``). Closing the arm closes the emulator.
+    """
+    if sim is None:
+        from hardware.sim import SimArm
+
+        sim = SimArm(desc, control_period_s=1.0 / sync_rate_hz, seed=seed, ft_sensor=ft_sensor)
+    chan = channel or new_channel_name()
+    node_ids = tuple(range(1, desc.nq + 1))
+    emulator = DriveEmulator(desc, sim, chan, node_ids=node_ids, profile_position_only=profile_position_only)
+    try:
+        arm = open_elmo_arm(
+            "virtual",
+            chan,
+            node_ids=node_ids,
+            sync_rate_hz=sync_rate_hz,
+            log_path=log_path,
+            description=desc,
+            wrench_source=lambda: emulator.last_wrench,
+            on_close=emulator.close,
+        )
+    except BaseException:
+        emulator.close()
+        raise
+    arm.emulator = emulator  # type: ignore[attr-defined]
+    return arm

@@ -1,0 +1,515 @@
+"""Emulated Elmo-like CiA 402 drives on a python-can bus, backed by ONE simulated arm.
+
+One ``canopen.LocalNode`` per joint gives the SDO server (objects of our EDS), the NMT slave and the
+heartbeat producer; this module adds what LocalNode lacks (FIELD-NOTES): PDO mapping writes honoured,
+TPDOs sent on SYNC, received RPDOs applied, the 402 state machine, IP (7) and PP (1) motion, the
+master-heartbeat consumer and EMCY.
+
+Timing: RPDO1 is asynchronous (transmission type 255): a controlword acts at once, a set-point is
+used at the next SYNC. On each SYNC the emulator commands the sim with every drive's set-point
+(``sim.command(q)``, one control period of physics), reads it back (``sim.read()``) and sends each
+drive's TPDO1 (position actual counts, current actual per-mille, statusword).
+
+Power mapping onto the one sim (``hardware.Arm`` protocol only): any drive in QUICK STOP ACTIVE or
+FAULT -> ``sim.stop()``; all drives out of those again -> ``sim.reset()``; all drives OPERATION
+ENABLED -> ``sim.enable()``; otherwise -> ``sim.disable()`` (brakes hold). A sim fault (e.g. its
+following-error monitor) puts every drive in FAULT with EMCY 0x8611 / 0x1000.
+
+Fault injection (for tests): ``inject_emcy``, ``stop_heartbeat``, ``abort_sdo``, ``timeout_sdo``,
+``drop_tpdo``, ``bus_off`` / ``recover_bus``. The virtual bus has no error states, so bus-off is
+simulated as a real controller would show it: one error frame carrying the SocketCAN bus-off class
+(``CAN_ERR_BUSOFF`` = 0x40 in the id) goes out, then the emulated drives fall silent (no heartbeat,
+SDO, TPDO or EMCY) until ``recover_bus()``.
+"""
+
+from __future__ import annotations
+
+import struct
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+import canopen
+import numpy as np
+from canopen.sdo import SdoAbortedError
+
+from hardware.base import Arm
+from hardware.description import ArmDescription
+from hardware.elmo import objects as ob
+from hardware.elmo.cia402 import (
+    CW_BIT4,
+    MODE_INTERPOLATED_POSITION,
+    MODE_PROFILE_POSITION,
+    STATUSWORD_OF,
+    SW_BIT12,
+    SW_TARGET_REACHED,
+    State,
+)
+from hardware.elmo.units import JointUnits
+
+#: 0x6502 of a SimplIQ Whistle: PP, PV, TQ, HM, IP (bits mode-1); PP-only variant: PP, PV, TQ, HM.
+MODES_SIMPLIQ = 0x6D
+MODES_NO_IP = 0x2D
+CAN_ERR_BUSOFF = 0x40
+#: Position window for "target reached" [counts].
+TARGET_WINDOW_COUNTS = 100
+_FMT = {8: "b", 16: "h", 32: "i"}
+
+
+@dataclass
+class _Mapped:
+    index: int
+    subindex: int
+    bits: int
+
+
+class EmulatedDrive:
+    """The 402 side of one emulated drive. All methods run under the emulator's lock."""
+
+    def __init__(self, emu: DriveEmulator, node: canopen.LocalNode, units: JointUnits, modes: int) -> None:
+        self.emu = emu
+        self.node = node
+        self.units = units
+        self.modes = modes
+        self.state = State.SWITCH_ON_DISABLED
+        self.mode = 0
+        self.cw = 0
+        self.ip_counts = 0
+        self.pp_counts = 0
+        self.hold_counts = 0
+        self.pos_counts = 0
+        self.current_raw = 0
+        self.error_code = 0
+        self.error_register = 0
+        self.motor_fault_reason = 0
+        self.setpoint_ack = False
+        self.pp_pending = 0
+        self.tpdo: list[_Mapped] = []
+        self.tpdo_cob = 0
+        self.tpdo_trans = 255
+        self.rpdo: list[_Mapped] = []
+        self.rpdo_cob = 0
+        self.consumer_ms = 0
+        self.master_id = 0
+        self.dirty = True
+        # Fault injection.
+        self.sdo_aborts: dict[tuple[int, int | None], int] = {}
+        self.sdo_silent = False
+        self.drop_tpdos = 0  # number of TPDOs to drop; -1 = all
+
+    @property
+    def nid(self) -> int:
+        return int(self.node.id or 0)
+
+    @property
+    def operational(self) -> bool:
+        return self.node.nmt.state == "OPERATIONAL"
+
+    def statusword(self) -> int:
+        sw = STATUSWORD_OF[self.state] | 0x0200  # bit 9 remote
+        if self.state is State.OPERATION_ENABLED:
+            if self.mode == MODE_INTERPOLATED_POSITION and self.cw & CW_BIT4:
+                sw |= SW_BIT12
+            if self.mode == MODE_PROFILE_POSITION:
+                if self.setpoint_ack:
+                    sw |= SW_BIT12
+                if abs(self.pos_counts - self.pp_counts) <= TARGET_WINDOW_COUNTS:
+                    sw |= SW_TARGET_REACHED
+        return sw
+
+    def value(self, index: int, subindex: int) -> int | None:
+        """Dynamic object values (SDO reads and TPDO packing); None = stored/EDS value."""
+        return {
+            ob.STATUSWORD: self.statusword(),
+            ob.CONTROLWORD: self.cw,
+            ob.MODES_DISPLAY: self.mode,
+            ob.MODES_OF_OPERATION: self.mode,
+            ob.POSITION_ACTUAL: self.pos_counts,
+            ob.CURRENT_ACTUAL: self.current_raw,
+            ob.ERROR_CODE: self.error_code,
+            ob.ERROR_REGISTER: self.error_register,
+            ob.TARGET_POSITION: self.pp_counts,
+            ob.VELOCITY_ACTUAL: 0,
+            ob.IP_DATA: self.ip_counts if subindex == 1 else None,
+            ob.ELMO_EXTENDED_ERROR: self.motor_fault_reason if subindex == 5 else None,
+        }.get(index)
+
+    # --- controlword ---------------------------------------------------------------------------------
+
+    def apply_controlword(self, cw: int) -> None:
+        prev, self.cw = self.cw, cw
+        s = self.state
+        if s is State.FAULT:
+            if cw & 0x80 and not prev & 0x80:
+                self.state = State.SWITCH_ON_DISABLED
+                self.error_code = self.error_register = self.motor_fault_reason = 0
+                self.node.emcy.reset()  # EMCY 0x0000: error reset
+            return
+        if cw & 0x80:
+            return
+        if cw & 0x02 == 0:  # disable voltage
+            self.state = State.SWITCH_ON_DISABLED
+        elif cw & 0x06 == 0x02:  # quick stop
+            self.state = State.QUICK_STOP_ACTIVE if s is State.OPERATION_ENABLED else State.SWITCH_ON_DISABLED
+            if s is State.QUICK_STOP_ACTIVE:
+                self.state = s
+        elif s is State.QUICK_STOP_ACTIVE:
+            pass  # quick stop option code 6: stay until disable voltage
+        elif cw & 0x0F == 0x06:  # shutdown
+            self.state = State.READY
+        elif cw & 0x0F == 0x07:  # switch on / disable operation
+            if s in (State.READY, State.SWITCHED_ON, State.OPERATION_ENABLED):
+                self.state = State.SWITCHED_ON
+        elif cw & 0x0F == 0x0F and s in (State.READY, State.SWITCHED_ON, State.OPERATION_ENABLED):
+            if s is not State.OPERATION_ENABLED:
+                self.hold_counts = self.pos_counts
+                self.ip_counts = self.pp_counts = self.pos_counts
+            self.state = State.OPERATION_ENABLED
+        if self.state is State.OPERATION_ENABLED and self.mode == MODE_PROFILE_POSITION:
+            if cw & CW_BIT4 and not prev & CW_BIT4:
+                self.pp_counts = self.pp_pending
+                self.setpoint_ack = True
+            elif not cw & CW_BIT4:
+                self.setpoint_ack = False
+
+    def fault(self, code: int, reason: int = 0) -> None:
+        """Enter FAULT and send EMCY ``code`` (0x603F = code, 0x2081 sub5 = reason)."""
+        self.state = State.FAULT
+        self.error_code = code
+        self.error_register = 0x01 | (0x10 if code & 0xFF00 == 0x8100 else 0)
+        self.motor_fault_reason = reason
+        if not self.emu.silent:
+            self.node.emcy.send(code, self.error_register, struct.pack("<I", reason)[:4] + b"\x00")
+
+    def target_counts(self) -> int:
+        if self.state is not State.OPERATION_ENABLED:
+            return self.pos_counts
+        if self.mode == MODE_INTERPOLATED_POSITION:
+            return self.ip_counts if self.cw & CW_BIT4 else self.hold_counts
+        if self.mode == MODE_PROFILE_POSITION:
+            return self.pp_counts
+        return self.hold_counts
+
+    # --- PDO layout from the object dictionary ---------------------------------------------------------
+
+    def _u(self, index: int, subindex: int) -> int:
+        return int.from_bytes(self.node.get_data(index, subindex), "little")
+
+    def _mapping(self, index: int) -> list[_Mapped]:
+        out = []
+        for sub in range(1, self._u(index, 0) + 1):
+            entry = self._u(index, sub)
+            out.append(_Mapped(entry >> 16, (entry >> 8) & 0xFF, entry & 0xFF))
+        return out
+
+    def rebuild(self) -> None:
+        self.tpdo = self._mapping(ob.TPDO1_MAP)
+        self.tpdo_cob = self._u(ob.TPDO1_COMM, 1)
+        self.tpdo_trans = self._u(ob.TPDO1_COMM, 2)
+        self.rpdo = self._mapping(ob.RPDO1_MAP)
+        cob = self._u(ob.RPDO1_COMM, 1)
+        if cob != self.rpdo_cob:
+            net = self.emu.network
+            if self.rpdo_cob and not self.rpdo_cob & ob.COB_ID_INVALID:
+                net.unsubscribe(self.rpdo_cob & 0x7FF, self.emu.on_rpdo)
+            if not cob & ob.COB_ID_INVALID:
+                net.subscribe(cob & 0x7FF, self.emu.on_rpdo)
+            self.rpdo_cob = cob
+        self.dirty = False
+
+    def pack_tpdo(self) -> bytes | None:
+        if self.tpdo_cob & ob.COB_ID_INVALID or not 1 <= self.tpdo_trans <= 240:
+            return None
+        data = b""
+        for m in self.tpdo:
+            v = self.value(m.index, m.subindex)
+            fmt = _FMT[m.bits]
+            if m.index in (ob.STATUSWORD, ob.CONTROLWORD):
+                fmt = fmt.upper()
+            data += struct.pack("<" + fmt, v or 0)
+        return data
+
+    def apply_rpdo(self, data: bytes | bytearray) -> None:
+        offset, cw = 0, None
+        for m in self.rpdo:
+            fmt = "<" + _FMT[m.bits]
+            (v,) = struct.unpack_from(fmt.upper() if m.index == ob.CONTROLWORD else fmt, data, offset)
+            offset += m.bits // 8
+            if m.index == ob.CONTROLWORD:
+                cw = v
+            elif m.index == ob.IP_DATA:
+                self.ip_counts = v
+            elif m.index == ob.TARGET_POSITION:
+                self.pp_pending = v
+        if cw is not None:
+            self.apply_controlword(cw)
+
+
+class DriveEmulator:
+    """Emulated drives for every joint of ``desc`` on python-can bus ``channel`` (``interface``).
+
+    sim: the one simulated arm (``hardware.Arm``) that moves; node_ids: one per joint;
+    profile_position_only: the drives offer no IP mode (0x6502 without bit 6).
+    """
+
+    def __init__(
+        self,
+        desc: ArmDescription,
+        sim: Arm,
+        channel: str,
+        *,
+        interface: str = "virtual",
+        node_ids: tuple[int, ...] | None = None,
+        profile_position_only: bool = False,
+        wrench_side_channel: bool = True,
+    ) -> None:
+        ids = tuple(range(1, desc.nq + 1)) if node_ids is None else tuple(node_ids)
+        if len(ids) != desc.nq:
+            raise ValueError(f"node_ids: one per joint ({desc.nq}), got {ids!r}")
+        self.sim = sim
+        self.desc = desc
+        self.lock = threading.RLock()
+        self.silent = False
+        self.sync_count = 0
+        self.last_wrench: np.ndarray | None = None
+        self._wrench = wrench_side_channel
+        self._sim_mode = "disabled"
+        self._sim_faults_seen = 0
+        self._last_master_hb = 0.0
+        self._bus = can.Bus(interface=interface, channel=channel)
+        self.network = canopen.Network(self._bus)
+        self.network.NOTIFIER_SHUTDOWN_TIMEOUT = 1.0
+        self.network.connect()
+        eds = ob.eds_path()
+        modes = MODES_NO_IP if profile_position_only else MODES_SIMPLIQ
+        self.drives: dict[int, EmulatedDrive] = {}
+        st = sim.read()
+        for nid, joint in zip(ids, desc.joints, strict=True):
+            node = canopen.LocalNode(nid, canopen.import_od(eds, nid))
+            self.network.add_node(node)
+            units = JointUnits.from_joint(joint)
+            drive = EmulatedDrive(self, node, units, modes)
+            node.data_store.setdefault(ob.SUPPORTED_MODES, {})[0] = struct.pack("<I", modes)
+            node.data_store.setdefault(ob.RATED_CURRENT, {})[0] = struct.pack("<I", units.rated_current_ma)
+            node.data_store.setdefault(ob.IDENTITY, {}).update(
+                {2: struct.pack("<I", 0x57484935), 4: struct.pack("<I", 0x00E70000 + nid)}
+            )
+            drive.pos_counts = units.rad_to_counts(float(st.q_rad[len(self.drives)]))
+            node.add_read_callback(self._reader(drive))
+            node.add_write_callback(self._writer(drive))
+            self.network.unsubscribe(node.sdo.rx_cobid, node.sdo.on_request)
+            self.network.subscribe(node.sdo.rx_cobid, self._sdo_gate(drive))
+            self.drives[nid] = drive
+        self.network.subscribe(ob.NMT_COB, self.on_nmt)
+        self.network.subscribe(ob.SYNC_COB, self.on_sync)
+        self._stop = threading.Event()
+        self._watchdog = threading.Thread(target=self._watch, name="elmo-emulator-watchdog", daemon=True)
+        self._watchdog.start()
+        with self.lock:
+            for d in self.drives.values():
+                self._boot(d)
+
+    # --- network callbacks (notifier thread): short -------------------------------------------------------
+
+    def _sdo_gate(self, drive: EmulatedDrive) -> Callable[[int, bytearray, float], None]:
+        def gate(can_id: int, data: bytearray, ts: float) -> None:
+            if drive.sdo_silent or self.silent:
+                return
+            with self.lock:
+                drive.node.sdo.on_request(can_id, data, ts)
+
+        return gate
+
+    def _reader(self, drive: EmulatedDrive) -> Callable[..., int | None]:
+        def read(index: int, subindex: int, od: object) -> int | None:
+            code = drive.sdo_aborts.get((index, subindex), drive.sdo_aborts.get((index, None)))
+            if code is not None:
+                raise SdoAbortedError(code)
+            return drive.value(index, subindex)
+
+        return read
+
+    def _writer(self, drive: EmulatedDrive) -> Callable[..., None]:
+        def write(index: int, subindex: int, od: object, data: bytes) -> None:
+            code = drive.sdo_aborts.get((index, subindex), drive.sdo_aborts.get((index, None)))
+            if code is not None:
+                raise SdoAbortedError(code)
+            value = int.from_bytes(data, "little", signed=index == ob.MODES_OF_OPERATION)
+            if index == ob.MODES_OF_OPERATION:
+                if (
+                    value not in (MODE_PROFILE_POSITION, MODE_INTERPOLATED_POSITION)
+                    or not drive.modes >> (value - 1) & 1
+                ):
+                    raise SdoAbortedError(0x06090030)  # value range of parameter exceeded
+                drive.mode = value
+            elif index == ob.CONTROLWORD:
+                drive.apply_controlword(value)
+                self._update_sim_power()
+            elif index == ob.CONSUMER_HEARTBEAT and subindex == 1:
+                drive.consumer_ms, drive.master_id = value & 0xFFFF, (value >> 16) & 0x7F
+                self.network.subscribe(ob.HEARTBEAT_BASE + drive.master_id, self.on_master_heartbeat)
+            elif 0x1400 <= index <= 0x1BFF:
+                drive.dirty = True
+
+        return write
+
+    def on_nmt(self, can_id: int, data: bytearray, ts: float) -> None:
+        cmd, nid = data[0], data[1]
+        with self.lock:
+            for d in self.drives.values():
+                if nid in (0, d.nid) and cmd in (ob.NMT_RESET_NODE, ob.NMT_RESET_COMMUNICATION):
+                    self._boot(d, full=cmd == ob.NMT_RESET_NODE)
+
+    def _boot(self, d: EmulatedDrive, full: bool = False) -> None:
+        """Reset communication (and the 402 side on reset node), send boot-up, enter pre-operational."""
+        keep = (ob.SUPPORTED_MODES, ob.RATED_CURRENT, ob.IDENTITY)
+        for index in list(d.node.data_store):
+            if (0x1000 <= index <= 0x1FFF or full) and index not in keep:
+                del d.node.data_store[index]
+        d.node.nmt.stop_heartbeat()
+        d.consumer_ms = 0
+        d.dirty = True
+        if full or d.state is not State.FAULT:
+            d.state, d.cw, d.mode = State.SWITCH_ON_DISABLED, 0, 0
+        if self.silent:
+            return
+        d.node.nmt.send_command(ob.NMT_RESET_COMMUNICATION)  # state 0: sends the boot-up frame
+        d.node.nmt.send_command(ob.NMT_PRE_OPERATIONAL)
+
+    def on_master_heartbeat(self, can_id: int, data: bytearray, ts: float) -> None:
+        self._last_master_hb = time.monotonic()
+
+    def on_rpdo(self, can_id: int, data: bytearray, ts: float) -> None:
+        with self.lock:
+            for d in self.drives.values():
+                if d.rpdo_cob & 0x7FF == can_id and d.operational:
+                    if d.dirty:
+                        d.rebuild()
+                    d.apply_rpdo(data)
+            self._update_sim_power()
+
+    def on_sync(self, can_id: int, data: bytearray, ts: float) -> None:
+        with self.lock:
+            if self.silent:
+                return
+            self.sync_count += 1
+            drives = list(self.drives.values())
+            for d in drives:
+                if d.dirty:
+                    d.rebuild()
+            q = np.array([d.units.counts_to_rad(d.target_counts()) for d in drives])
+            self.sim.command(q)
+            st = self.sim.read()
+            if len(st.faults) > self._sim_faults_seen:
+                code = 0x8611 if st.faults[-1].code == "following_error" else 0x1000
+                for d in drives:
+                    if d.state is not State.FAULT:
+                        d.fault(code)
+                self._update_sim_power()
+            self._sim_faults_seen = len(st.faults)
+            for i, d in enumerate(drives):
+                d.pos_counts = d.units.rad_to_counts(float(st.q_rad[i]))
+                d.current_raw = d.units.a_to_permille(float(st.current_a[i]))
+            self.last_wrench = st.wrench if self._wrench else None
+            for d in drives:
+                if not d.operational:
+                    continue
+                payload = d.pack_tpdo()
+                if payload is None:
+                    continue
+                if d.drop_tpdos:
+                    d.drop_tpdos -= 1 if d.drop_tpdos > 0 else 0
+                    continue
+                self.network.send_message(d.tpdo_cob & 0x7FF, payload)
+
+    def _update_sim_power(self) -> None:
+        states = [d.state for d in self.drives.values()]
+        halted = any(s in (State.FAULT, State.FAULT_REACTION, State.QUICK_STOP_ACTIVE) for s in states)
+        if halted:
+            if self._sim_mode != "stopped":
+                self.sim.stop()
+                self._sim_mode = "stopped"
+            return
+        if self._sim_mode == "stopped":
+            self.sim.reset()
+            self._sim_faults_seen = 0
+            self._sim_mode = "disabled"
+        if all(s is State.OPERATION_ENABLED for s in states):
+            if self._sim_mode != "enabled":
+                self.sim.enable()
+                self._sim_mode = "enabled"
+        elif self._sim_mode == "enabled":
+            self.sim.disable()
+            self._sim_mode = "disabled"
+
+    def _watch(self) -> None:
+        """Master-heartbeat consumer (0x1016): a drive whose master heartbeat stops faults (EMCY 0x8130)."""
+        while not self._stop.wait(0.02):
+            with self.lock:
+                now = time.monotonic()
+                for d in self.drives.values():
+                    late = self._last_master_hb and now - self._last_master_hb > d.consumer_ms / 1000.0
+                    if d.consumer_ms and late and d.operational and d.state is not State.FAULT:
+                        d.fault(0x8130)
+                        self._update_sim_power()
+
+    # --- fault injection -----------------------------------------------------------------------------
+
+    def inject_emcy(self, node_id: int, code: int = 0x7300, reason: int = 0x08) -> None:
+        """Drive ``node_id`` faults: 0x603F = ``code``, 0x2081 sub5 = ``reason``, EMCY sent."""
+        with self.lock:
+            self.drives[node_id].fault(code, reason)
+            self._update_sim_power()
+
+    def stop_heartbeat(self, node_id: int) -> None:
+        """Drive ``node_id`` stops producing its heartbeat (everything else keeps working)."""
+        self.drives[node_id].node.nmt.stop_heartbeat()
+
+    def abort_sdo(self, node_id: int, index: int, subindex: int | None = None, code: int = 0x08000020) -> None:
+        """SDO access to ``index`` (``subindex``, None = any) of ``node_id`` is aborted with ``code``
+        (default 0x08000020: data cannot be transferred or stored)."""
+        self.drives[node_id].sdo_aborts[(index, subindex)] = code
+
+    def timeout_sdo(self, node_id: int, silent: bool = True) -> None:
+        """The SDO server of ``node_id`` stops answering (the client times out)."""
+        self.drives[node_id].sdo_silent = silent
+
+    def drop_tpdo(self, node_id: int, count: int = -1) -> None:
+        """Drop the next ``count`` TPDOs of ``node_id`` (-1: all until called with 0)."""
+        self.drives[node_id].drop_tpdos = count
+
+    def bus_off(self) -> None:
+        """The emulated drives' controller goes bus-off: one error frame, then silence."""
+        with self.lock:
+            self._bus.send(
+                can.Message(
+                    arbitration_id=CAN_ERR_BUSOFF, is_error_frame=True, dlc=8, data=bytes(8), is_extended_id=False
+                )
+            )
+            self.silent = True
+            for d in self.drives.values():
+                d.node.nmt.stop_heartbeat()
+
+    def recover_bus(self) -> None:
+        """Back from bus-off: the drives talk again (heartbeat restarted, EMCY 0x8140 recovered)."""
+        with self.lock:
+            self.silent = False
+            for d in self.drives.values():
+                ms = int.from_bytes(d.node.get_data(ob.PRODUCER_HEARTBEAT, 0), "little")
+                d.node.nmt.start_heartbeat(ms)
+
+    def drive_state(self, node_id: int) -> State:
+        return self.drives[node_id].state
+
+    def close(self) -> None:
+        """Stop the drives (heartbeats, watchdog) and release the bus. Idempotent."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        self._watchdog.join(timeout=1.0)
+        for d in self.drives.values():
+            d.node.nmt.stop_heartbeat()
+        self.network.disconnect()
+        self.sim.close()
