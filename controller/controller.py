@@ -24,7 +24,7 @@ import numpy as np
 from controller import safety
 from controller.admittance import DT_MAX_S, DT_MIN_S, LAWS, Admittance, Law
 from controller.force import CurrentForce, SensorForce
-from controller.ik import solve_dls
+from controller.ik import dls_settings, solve_prepared
 from controller.kinematics import ArmModel
 from controller.modes import DEFAULT_MODE, law_input, preset_gains
 from controller.types import ControlRequest, ForceSource, Gains, ModeCommand, Step
@@ -106,6 +106,7 @@ class Controller:
         self._mode = DEFAULT_MODE
         self._gains = preset_gains(DEFAULT_MODE)
         self._adm = Admittance(self._gains, max_offset_m=cfg.max_offset_m, max_speed_m_s=cfg.max_speed_m_s, law=cfg.law)
+        self._ik = dls_settings(tol_m=cfg.ik_tol_m, max_iterations=cfg.ik_max_iterations)
         self._task = arm.task_axes.copy()
         self._hold_axes = ~self._task
         self._shoulder = np.zeros(3)
@@ -228,10 +229,7 @@ class Controller:
         why = safety.workspace_problem(candidate, self._shoulder, self._reach, cfg.workspace_margin_m, cfg.min_radius_m)
         if why is None:
             lo, hi = safety.ik_limits(self._q_cmd, self.arm.q_min_rad, self.arm.q_max_rad, cfg.joint_limit_margin_rad)
-            r = solve_dls(
-                self.arm, candidate, self._q_cmd, tol_m=cfg.ik_tol_m, max_iterations=cfg.ik_max_iterations,
-                q_min_rad=lo, q_max_rad=hi,
-            )  # fmt: skip
+            r = solve_prepared(self.arm, candidate, self._q_cmd, self._ik, lo, hi)
             if r.converged:
                 q_new, scale = safety.limit_joint_step(self._q_cmd, r.q, self.arm.max_speed_rad_s * dt)
                 self._q_cmd[:] = q_new

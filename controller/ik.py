@@ -13,7 +13,7 @@ Only the arm's task axes are used (the planar SimPartner has no z row).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -195,6 +195,43 @@ def solve_dls(
         if best.converged:
             break
     return best
+
+
+def dls_settings(
+    *,
+    tol_m: float = 1e-6,
+    max_iterations: int = 200,
+    sigma_threshold: float = 0.04,
+    damping_max: float = 0.04,
+    damping_error_m: float = 1e-3,
+    max_step_rad: float = 0.2,
+    max_error_m: float = 0.1,
+) -> _Settings:
+    """Validated DLS settings for ``solve_prepared`` (the controller's per-tick call, no re-validation)."""
+    if not isinstance(max_iterations, int) or not 0 <= max_iterations <= 100000:
+        raise ValueError(f"max_iterations must be an int in [0, 100000], got {max_iterations!r}")
+    empty = np.zeros(0)
+    return _Settings(
+        tol=check_float("tol_m", tol_m, 1e-12, 1.0),
+        max_iterations=max_iterations,
+        eps=check_float("sigma_threshold", sigma_threshold, 0.0, 10.0),
+        lam_max=check_float("damping_max", damping_max, 0.0, 10.0),
+        damping_error_m=check_float("damping_error_m", damping_error_m, 1e-9, 10.0),
+        max_step=check_float("max_step_rad", max_step_rad, 1e-6, 10.0),
+        max_err=check_float("max_error_m", max_error_m, 1e-6, 100.0),
+        lo=empty,
+        hi=empty,
+        R_target=None,
+        w_ori=0.0,
+    )
+
+
+def solve_prepared(
+    arm: ArmModel, target: np.ndarray, q_start: np.ndarray, settings: _Settings, lo: np.ndarray, hi: np.ndarray
+) -> IKResult:
+    """Position-only DLS from q_start with pre-validated settings and limits (finite arrays of the right
+    shapes are the caller's duty): the hot-path form of ``solve_dls``."""
+    return _solve_from(arm, target, q_start, replace(settings, lo=lo, hi=hi))
 
 
 def _solve_from(arm: ArmModel, target: np.ndarray, q_start: np.ndarray, cfg: _Settings) -> IKResult:

@@ -19,13 +19,13 @@ def state_problem(state: ArmState, nq: int, need_wrench: bool) -> str | None:
         a = getattr(state, name)
         if a is None or np.shape(a) != (nq,):
             return f"{name} has shape {np.shape(a)}, expected ({nq},)"
-        if not np.all(np.isfinite(a)):
+        if not math.isfinite(float(a @ a)):  # NaN/inf propagate through the dot product
             return f"non-finite {name}: {np.asarray(a)}"
     w = state.wrench
     if w is not None:
         if np.shape(w) != (6,):
             return f"wrench has shape {np.shape(w)}, expected (6,)"
-        if not np.all(np.isfinite(w)):
+        if not math.isfinite(float(w @ w)):
             return f"non-finite wrench: {np.asarray(w)}"
     elif need_wrench:
         return "force_source is 'sensor' but the arm reports no wrench"

@@ -1,0 +1,39 @@
+"""Benchmark: one Controller.step on the 5-joint WorkPartner arm (follow mode, pushed), median and p99 [us]."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from controller import Controller, ControllerConfig
+from controller.kinematics import workpartner_arm
+from controller.types import ControlRequest, ModeCommand
+from hardware.ideal import IdealArm
+
+
+def run(force_source: str, n: int = 5000) -> tuple[float, float]:
+    arm = workpartner_arm()
+    ideal = IdealArm(arm.description)
+    ctl = Controller(arm, ControllerConfig(force_source=force_source))  # type: ignore[arg-type]
+    ideal.enable()
+    ctl.step(ideal.read(), ControlRequest(mode=ModeCommand("follow")), 0.001)
+    times = np.empty(n)
+    for k in range(n + 200):
+        # a slowly turning 15 N push keeps the set-point moving (IK work every tick)
+        a = 2 * np.pi * k / 4000
+        ideal.set_external_force((15 * np.cos(a), 15 * np.sin(a), 5.0 * np.sin(2 * a)))
+        state = ideal.read()
+        t0 = time.perf_counter_ns()
+        step = ctl.step(state, None, 0.001)
+        t1 = time.perf_counter_ns()
+        ideal.command(step.q_cmd_rad)
+        if k >= 200:
+            times[k - 200] = (t1 - t0) / 1000.0
+    return float(np.median(times)), float(np.percentile(times, 99))
+
+
+if __name__ == "__main__":
+    for src in ("sensor", "current"):
+        med, p99 = run(src)
+        print(f"Controller.step workpartner force_source={src}: median {med:.1f} us, p99 {p99:.1f} us (goal 100 / 250)")
