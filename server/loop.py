@@ -148,7 +148,7 @@ class ControlLoop:
 
     clock: monotonic seconds (injectable for tests); sleep: seconds -> None, used when paced;
     overrun_fault_after: this many consecutive overruns fault the loop; watchdog_s: a gap between
-    ticks longer than this faults the loop (default max(0.05 s, 20 periods)); stale_after: this many
+    ticks longer than this faults the loop (default max(0.25 s, 50 periods)); stale_after: this many
     ticks without the arm's time advancing while enabled faults it (stale state). Unpaced (headless)
     loops are ticked by their caller: overruns are counted there but the wall-clock watchdog and the
     overrun fault apply to paced loops only.
@@ -181,7 +181,7 @@ class ControlLoop:
         self.clock = clock
         self.sleep = sleep
         self.overrun_fault_after = overrun_fault_after
-        self.watchdog_s = watchdog_s if watchdog_s is not None else max(0.05, 20 * self.period_s)
+        self.watchdog_s = watchdog_s if watchdog_s is not None else max(0.25, 50 * self.period_s)
         self.stale_after = stale_after
         desc = arm.description
         self._q_min = np.array([j.q_min_rad for j in desc.joints]) - LIMIT_TOL_RAD

@@ -283,7 +283,7 @@ def test_guard_faults_on_too_fast_a_set_point() -> None:
 def test_watchdog_faults_on_a_stalled_loop() -> None:
     loop, _, _, clock = make_loop()
     advance(loop, clock, 2)
-    clock.t += 0.2
+    clock.t += 0.3
     snap = loop.tick()
     assert [f.code for f in snap.faults] == ["watchdog"]
 

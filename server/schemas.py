@@ -1,0 +1,245 @@
+"""Request and response bodies of the REST/WebSocket API (pydantic), and their mapping to the frozen
+controller/world types. Bounds come from ``controller.types`` and ``hardware.sim.world`` so that the
+OpenAPI document states exactly what the loop accepts (``GET /api/config`` serves the same numbers).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from controller.types import GAIN_BOUNDS, MAX_TARGET_FORCE_N, Gains, ModeCommand, Snapshot
+from hardware.sim.world import MAX_EXTERNAL_FORCE_N, ExternalForce, Payload, Wall
+from web.port import ControlStatus
+
+
+def _vec3(lo: float, hi: float) -> Any:
+    item = Annotated[float, Field(ge=lo, le=hi, allow_inf_nan=False)]
+    return Annotated[list[item], Field(min_length=3, max_length=3)]  # type: ignore[valid-type]
+
+
+Vec3Out = Annotated[list[float], Field(min_length=3, max_length=3)]
+Vec3OrNull = Annotated[list[float | None], Field(min_length=3, max_length=3)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class Body(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ModeBody(Body):
+    mode: Literal["follow", "hold", "adapt", "push"]
+    axis: Literal["x", "y", "z"] = "x"
+    target_force_n: Annotated[float, Field(ge=-MAX_TARGET_FORCE_N, le=MAX_TARGET_FORCE_N, allow_inf_nan=False)] = 0.0
+
+    def to_command(self) -> ModeCommand:
+        return ModeCommand(self.mode, self.axis, self.target_force_n)
+
+
+class GainsBody(Body):
+    """Any of the three gains, three values (x, y, z) each; the others keep their current values."""
+
+    stiffness_n_per_m: _vec3(*GAIN_BOUNDS["stiffness_n_per_m"]) | None = None  # type: ignore[valid-type]
+    damping_ns_per_m: _vec3(*GAIN_BOUNDS["damping_ns_per_m"]) | None = None  # type: ignore[valid-type]
+    mass_kg: _vec3(*GAIN_BOUNDS["mass_kg"]) | None = None  # type: ignore[valid-type]
+
+    def apply_to(self, gains: Gains) -> Gains:
+        changes = {k: tuple(v) for k, v in self.model_dump().items() if v is not None}
+        return gains.with_changes(**changes)
+
+
+class AcquireBody(Body):
+    owner: Annotated[str, Field(min_length=1, max_length=64)] = "api"
+    force: bool = False
+
+
+class PayloadBody(Body):
+    mass_kg: Annotated[float, Field(ge=0.0, le=20.0, allow_inf_nan=False)]
+
+    def to_world(self) -> Payload:
+        return Payload(self.mass_kg)
+
+
+class ExternalForceBody(Body):
+    force_n: _vec3(-MAX_EXTERNAL_FORCE_N, MAX_EXTERNAL_FORCE_N)  # type: ignore[valid-type]
+    duration_s: Annotated[float, Field(ge=0.0, le=3600.0, allow_inf_nan=False)] | None = None
+
+    def to_world(self, now_s: float) -> ExternalForce:
+        return ExternalForce(tuple(self.force_n), start_s=now_s, duration_s=self.duration_s)  # type: ignore[arg-type]
+
+
+class WallBody(Body):
+    enabled: bool = True
+    point_m: _vec3(-5.0, 5.0) = [0.6, 0.0, 0.0]  # type: ignore[valid-type]
+    normal: _vec3(-1.0, 1.0) = [1.0, 0.0, 0.0]  # type: ignore[valid-type]
+    stiffness_n_per_m: Annotated[float, Field(ge=0.0, le=1e6, allow_inf_nan=False)] = 5000.0
+    damping_ns_per_m: Annotated[float, Field(ge=0.0, le=1e4, allow_inf_nan=False)] = 50.0
+
+    def to_world(self) -> Wall:
+        return Wall(
+            self.enabled,
+            tuple(self.point_m),  # type: ignore[arg-type]
+            tuple(self.normal),  # type: ignore[arg-type]
+            self.stiffness_n_per_m,
+            self.damping_ns_per_m,
+        )
+
+
+class RecordingBody(Body):
+    name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")] | None = None
+
+
+# --- responses --------------------------------------------------------------------------------------
+class Error(BaseModel):
+    detail: str
+
+
+class Ok(BaseModel):
+    ok: bool = True
+
+
+class Health(BaseModel):
+    status: Literal["ok", "starting"]
+    backend: str
+    ticks: int
+
+
+class LeaseOut(BaseModel):
+    lease: str
+    owner: str
+
+
+class FaultOut(BaseModel):
+    code: str
+    message: str
+    t_s: float
+
+
+class GainsOut(BaseModel):
+    stiffness_n_per_m: Vec3Out
+    damping_ns_per_m: Vec3Out
+    mass_kg: Vec3Out
+
+
+class LoopOut(BaseModel):
+    rate_hz: float
+    achieved_rate_hz: float
+    period_p99_ms: float
+    tick_p99_ms: float
+    overruns: int
+    ticks: int
+
+
+class ControlOut(BaseModel):
+    held: bool
+    owner: str | None
+
+
+class StateOut(BaseModel):
+    tick: int
+    t_s: float | None
+    backend: str
+    mode: Literal["follow", "hold", "adapt", "push"]
+    axis: Literal["x", "y", "z"]
+    target_force_n: float
+    enabled: bool
+    stopped: bool
+    faults: list[FaultOut]
+    q_rad: list[float | None]
+    dq_rad_s: list[float | None]
+    current_a: list[float | None]
+    wrench_n: Vec3OrNull
+    force_detectable: bool
+    ee_position_m: Vec3OrNull
+    setpoint_m: Vec3OrNull
+    gains: GainsOut
+    loop: LoopOut
+    control: ControlOut
+    notes: list[str]
+
+
+class JointOut(BaseModel):
+    name: str
+    q_min_rad: float
+    q_max_rad: float
+    max_speed_rad_s: float
+
+
+class GainsPreset(BaseModel):
+    stiffness_n_per_m: Vec3Out
+    damping_ns_per_m: Vec3Out
+    mass_kg: Vec3Out
+
+
+class ConfigOut(BaseModel):
+    backend: str
+    simulated: bool
+    arm: str
+    rate_hz: float
+    joints: list[JointOut]
+    task_axes: list[bool]
+    modes: dict[str, GainsPreset]
+    gain_bounds: dict[str, list[float]]
+    max_target_force_n: float
+    max_external_force_n: float
+    lease_timeout_s: float
+    read_requires_token: bool
+
+
+class RecordingOut(BaseModel):
+    id: str
+    name: str
+    running: bool
+    samples: int
+    drops: int
+    started_s: float
+    stopped_s: float | None
+
+
+def _floats(a: Any) -> list[float | None]:
+    """A JSON-safe list: non-finite values (a faulted arm's NaN) become null."""
+    return [x if math.isfinite(x) else None for x in a.tolist()]
+
+
+def gains_dict(g: Gains) -> dict[str, list[float]]:
+    return {
+        "stiffness_n_per_m": list(g.stiffness_n_per_m),
+        "damping_ns_per_m": list(g.damping_ns_per_m),
+        "mass_kg": list(g.mass_kg),
+    }
+
+
+def state_dict(snap: Snapshot, control: ControlStatus) -> dict[str, Any]:
+    """The fields of ``GET /api/state`` (and of each WebSocket sample and MCAP ``/state`` message)."""
+    step, arm, st = snap.step, snap.arm, snap.loop
+    return {
+        "tick": snap.tick,
+        "t_s": snap.t_s if math.isfinite(snap.t_s) else None,
+        "backend": snap.backend,
+        "mode": step.mode.mode,
+        "axis": step.mode.axis,
+        "target_force_n": step.mode.target_force_n,
+        "enabled": snap.enabled,
+        "stopped": snap.stopped,
+        "faults": [{"code": f.code, "message": f.message, "t_s": f.t_s} for f in snap.faults],
+        "q_rad": _floats(arm.q_rad),
+        "dq_rad_s": _floats(arm.dq_rad_s),
+        "current_a": _floats(arm.current_a),
+        "wrench_n": _floats(step.force_n),
+        "force_detectable": step.force_detectable,
+        "ee_position_m": _floats(step.ee_position_m),
+        "setpoint_m": _floats(step.setpoint_m),
+        "gains": gains_dict(step.gains),
+        "loop": {
+            "rate_hz": st.rate_hz,
+            "achieved_rate_hz": st.achieved_rate_hz,
+            "period_p99_ms": st.period_p99_ms,
+            "tick_p99_ms": st.tick_p99_ms,
+            "overruns": st.overruns,
+            "ticks": st.ticks,
+        },
+        "control": {"held": control.held, "owner": control.owner},
+        "notes": list(step.notes),
+    }

@@ -1,0 +1,163 @@
+"""``wpconsole serve``: one process with uvicorn (REST + WebSocket), the control loop thread over the
+chosen backend, and the viser operator page.
+
+Settings: defaults < ``--config FILE`` (TOML) < ``WPCONSOLE_*`` environment < command-line options.
+Prints the URLs and the operator token once (generated unless ``WPCONSOLE_TOKEN`` is set). Ctrl-C and
+SIGTERM shut down cleanly: uvicorn stops serving, then the arm is held and disabled, recordings are
+finalised and the arm is closed. Bad input: a message on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from typing import Any
+
+from pydantic import ValidationError
+
+from server.settings import Settings, load_settings
+
+log = logging.getLogger("wpconsole.server")
+
+
+def add_serve_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``serve`` to a ``wpconsole`` subparsers object; dispatches to ``run_serve``."""
+    p: argparse.ArgumentParser = subparsers.add_parser("serve", help="serve the console (REST, WebSocket, viser page)")
+    add_serve_arguments(p)
+    p.set_defaults(func=run_serve)
+    return p
+
+
+def add_serve_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", choices=("sim", "can-sim", "can", "ideal"), default=None, help="default: sim")
+    p.add_argument("--arm", choices=("workpartner", "simpartner"), default=None, help="default: workpartner")
+    p.add_argument("--host", default=None, help="bind address (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=None, help="REST/WebSocket port (default 8000, 0 = ephemeral)")
+    p.add_argument("--viser-port", type=int, default=None, help="viser page port (default 8080, 0 = ephemeral)")
+    p.add_argument("--no-viser", action="store_true", help="do not serve the viser page")
+    p.add_argument("--rate-hz", type=float, default=None, help="control rate (default: sim 1000, CAN 250)")
+    p.add_argument("--force-source", choices=("sensor", "current"), default=None)
+    p.add_argument("--recordings-dir", default=None, help="where recordings go (default ./recordings)")
+    p.add_argument("--lease-timeout-s", type=float, default=None)
+    p.add_argument("--config", default=None, help="TOML settings file")
+    p.add_argument("--can-interface", default=None, help="python-can interface (can backend), e.g. socketcan")
+    p.add_argument("--can-channel", default=None, help="python-can channel (can backend), e.g. can0")
+    p.add_argument("--can-bitrate", type=int, default=None)
+
+
+def settings_from_args(args: argparse.Namespace) -> Settings:
+    """Settings from the parsed options (ValueError / ValidationError on bad values)."""
+    overrides: dict[str, Any] = {
+        "backend": args.backend,
+        "arm": args.arm,
+        "host": args.host,
+        "port": args.port,
+        "viser_port": args.viser_port,
+        "rate_hz": args.rate_hz,
+        "force_source": args.force_source,
+        "recordings_dir": args.recordings_dir,
+        "lease_timeout_s": args.lease_timeout_s,
+        "can_interface": args.can_interface,
+        "can_channel": args.can_channel,
+        "can_bitrate": args.can_bitrate,
+    }
+    if args.no_viser:
+        overrides["viser"] = False
+    return load_settings(args.config, **overrides)
+
+
+def _bad_input(msg: str) -> int:
+    print(f"wpconsole serve: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def _start_page(runtime: Any, settings: Settings) -> Any:
+    """The viser page (``web.console.ConsolePage``) when it is available, else None."""
+    if not settings.viser:
+        return None
+    try:
+        from web.console import ConsolePage
+    except ImportError:
+        return None
+    page = ConsolePage(runtime.hub, host=settings.host, port_num=settings.viser_port)
+    page.start()
+    return page
+
+
+def run_serve(args: argparse.Namespace) -> int:
+    """Serve until Ctrl-C / SIGTERM; 0 on a clean shutdown, 2 on bad input, 1 when start-up failed."""
+    import uvicorn
+
+    from server.app import create_app
+    from server.runtime import build_runtime
+
+    try:
+        settings = settings_from_args(args)
+    except ValidationError as exc:
+        errs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors())
+        return _bad_input(errs)
+    except (ValueError, OSError) as exc:
+        return _bad_input(str(exc))
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    sys.setswitchinterval(settings.switch_interval_s)
+    try:
+        runtime = build_runtime(settings)
+    except ValueError as exc:
+        return _bad_input(str(exc))
+    except Exception as exc:
+        print(f"wpconsole serve: could not open the {settings.backend!r} backend: {exc}", file=sys.stderr)
+        return 1
+    page = None
+    try:
+        runtime.start()
+        page = _start_page(runtime, settings)
+        app = create_app(runtime)
+        config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning", lifespan="on")
+        server = uvicorn.Server(config)
+        _announce_when_up(server, runtime, page, settings)
+        server.run()
+    finally:
+        if page is not None:
+            page.stop()
+        runtime.shutdown()
+        print("wpconsole serve: arm disabled, recordings finalised, bye", flush=True)
+    return 0
+
+
+def _announce_when_up(server: Any, runtime: Any, page: Any, settings: Settings) -> None:
+    """Print the URLs and the token once uvicorn is listening (the port may be ephemeral)."""
+    import threading
+    import time
+
+    def announce() -> None:
+        while not server.started:
+            if server.should_exit:
+                return
+            time.sleep(0.02)
+        port = settings.port
+        servers = getattr(server, "servers", None) or []
+        for s in servers:
+            for sock in s.sockets:
+                port = sock.getsockname()[1]
+                break
+        lines = [
+            f"wpconsole serve: {settings.backend} backend, {settings.arm} arm, {runtime.loop.rate_hz:g} Hz",
+            f"  REST + WebSocket: http://{settings.host}:{port}/api  (docs: http://{settings.host}:{port}/docs)",
+        ]
+        if page is not None:
+            lines.append(f"  operator page:    http://{settings.host}:{page.viser_port}")
+        lines.append(f"  operator token:   {runtime.token}")
+        print("\n".join(lines), flush=True)
+
+    threading.Thread(target=announce, name="announce", daemon=True).start()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="wpconsole serve")
+    add_serve_arguments(parser)
+    return run_serve(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,77 @@
+"""Server settings: defaults < TOML file (``--config``) < environment (``WPCONSOLE_*``) < command line.
+
+``load_settings(config_path, **overrides)`` builds them; a bad value raises ``pydantic.ValidationError``
+(``serve`` prints it and exits with code 2).
+"""
+
+from __future__ import annotations
+
+import contextvars
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, SecretStr
+from pydantic_settings import (
+    BaseSettings,
+    PydanticBaseSettingsSource,
+    SettingsConfigDict,
+    TomlConfigSettingsSource,
+)
+
+_CONFIG_PATH: contextvars.ContextVar[Path | None] = contextvars.ContextVar("wpconsole_config", default=None)
+
+
+class Settings(BaseSettings):
+    """Everything ``wpconsole serve`` can be told. rate_hz None = the backend's default (sim 1 kHz, CAN 250 Hz)."""
+
+    model_config = SettingsConfigDict(env_prefix="WPCONSOLE_", extra="forbid")
+
+    backend: Literal["sim", "can-sim", "can", "ideal"] = "sim"
+    arm: Literal["workpartner", "simpartner"] = "workpartner"
+    host: str = "127.0.0.1"
+    port: Annotated[int, Field(ge=0, le=65535)] = 8000
+    viser_port: Annotated[int, Field(ge=0, le=65535)] = 8080
+    rate_hz: Annotated[float | None, Field(ge=1.0, le=5000.0)] = None
+    seed: int = 0
+    force_source: Literal["sensor", "current"] = "sensor"
+    #: Controller overrides (None = the controller's default): force deadband [N], force limit [N].
+    deadband_n: Annotated[float | None, Field(ge=0.0, le=50.0)] = None
+    force_limit_n: Annotated[float | None, Field(gt=0.0, le=1000.0)] = None
+    token: SecretStr | None = None
+    read_requires_token: bool = False
+    lease_timeout_s: Annotated[float, Field(gt=0.0, le=3600.0)] = 5.0
+    recordings_dir: Path = Path("recordings")
+    can_interface: str | None = None
+    can_channel: str | None = None
+    can_bitrate: Annotated[int, Field(gt=0)] = 1_000_000
+    switch_interval_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.0005
+    viser: bool = True
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        path = _CONFIG_PATH.get()
+        sources: list[PydanticBaseSettingsSource] = [init_settings, env_settings]
+        if path is not None:
+            sources.append(TomlConfigSettingsSource(settings_cls, toml_file=path))
+        return tuple(sources)
+
+
+def load_settings(config_path: str | Path | None = None, **overrides: object) -> Settings:
+    """Settings from defaults, the TOML file, the environment and ``overrides`` (None values ignored).
+
+    ValueError when the TOML file does not exist; pydantic.ValidationError on a bad value."""
+    path = None if config_path is None else Path(config_path)
+    if path is not None and not path.is_file():
+        raise ValueError(f"config file not found: {path}")
+    token = _CONFIG_PATH.set(path)
+    try:
+        return Settings(**{k: v for k, v in overrides.items() if v is not None})  # type: ignore[arg-type]
+    finally:
+        _CONFIG_PATH.reset(token)

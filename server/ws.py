@@ -1,0 +1,170 @@
+"""``/api/ws``: telemetry at ``?rate_hz=`` (1-100) with credit-based flow control, and commands.
+
+Server -> client: one JSON text message per sample, the fields of ``GET /api/state`` plus ``seq``
+(1, 2, ...) and ``stamp_s`` (server wall clock when sent, ``time.time()``). Samples are the latest
+snapshot at send time (latest value wins: nothing queues in the server).
+
+Flow control: the client acknowledges with ``{"ack": <seq>}``; the server sends only while
+``seq - acked < window`` (``?window=``, default 8; 0 turns it off) and skips samples otherwise, so a
+client that stops reading holds at most ``window`` stale samples in the socket buffers and gets fresh
+data right after them when it reads again. A stalled client never slows the loop or other clients.
+
+Commands (same bodies as REST): ``{"id": any, "cmd": "mode"|"gains"|"enable"|"disable"|"stop"|"reset"|
+"acquire"|"release"|"renew"|"payload"|"external_force"|"wall", "token": str, "lease": str, "body": {...}}``
+-> ``{"type": "reply", "id": ..., "status": 200|401|403|404|409|422, "detail": str, ...}``.
+Read access with ``read_requires_token``: ``?token=`` or ``Authorization: Bearer``; refused with close 1008.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Annotated, Any
+
+from fastapi import FastAPI, Query, WebSocket, WebSocketDisconnect, WebSocketException, status
+from pydantic import ValidationError
+from starlette.concurrency import run_in_threadpool
+
+from controller.types import ControlRequest
+from server.auth import bearer_token
+from server.schemas import AcquireBody, ExternalForceBody, GainsBody, ModeBody, PayloadBody, WallBody
+from web.port import ArmCommand, Command, NotAvailable, PortError
+
+if TYPE_CHECKING:
+    from server.hub import Hub
+    from server.runtime import Runtime
+
+ACTIONS = ("enable", "disable", "stop", "reset")
+
+
+def _command(hub: Hub, cmd: str, body: dict[str, Any]) -> Command:
+    """The frozen command for a WS ``cmd`` + body (pydantic ValidationError / ValueError when invalid)."""
+    if cmd in ACTIONS:
+        return ArmCommand(cmd)  # type: ignore[arg-type]
+    if cmd == "mode":
+        return ControlRequest(mode=ModeBody.model_validate(body).to_command())
+    if cmd == "gains":
+        return ControlRequest(gains=GainsBody.model_validate(body).apply_to(hub.current_gains()))
+    if not hub.simulated and cmd in ("payload", "external_force", "wall"):
+        raise NotAvailable(f"no simulated world on the {hub.backend!r} backend")
+    if cmd == "payload":
+        return PayloadBody.model_validate(body).to_world()
+    if cmd == "external_force":
+        snap = hub.latest()
+        return ExternalForceBody.model_validate(body).to_world(snap.t_s if snap else 0.0)
+    if cmd == "wall":
+        return WallBody.model_validate(body).to_world()
+    raise ValueError(f"cmd must be one of {(*ACTIONS, 'mode', 'gains', 'payload', 'external_force', 'wall')}")
+
+
+def handle_command(hub: Hub, msg: dict[str, Any]) -> dict[str, Any]:
+    """Run one WS command (blocking: call from a worker thread); the reply to send."""
+    reply: dict[str, Any] = {"type": "reply", "id": msg.get("id"), "status": 200}
+    cmd, token, lease = msg.get("cmd"), msg.get("token"), msg.get("lease")
+    body = msg.get("body") or {}
+    try:
+        if not isinstance(body, dict) or not isinstance(cmd, str):
+            raise ValueError("cmd must be a string and body an object")
+        if cmd == "acquire":
+            b = AcquireBody.model_validate(body)
+            reply["lease"] = hub.acquire(token, b.owner, b.force)
+        elif cmd == "release":
+            hub.release(token, lease or "")
+        elif cmd == "renew":
+            hub.renew(token, lease)
+        else:
+            hub.check_token(token)
+            hub.lock.check(lease, refresh=False)
+            hub.apply(token, lease, _command(hub, cmd, body))
+    except PortError as exc:
+        reply.update(status=exc.status, detail=str(exc.args[0]) if exc.args else "")
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        reply.update(status=422, detail=f"{'.'.join(str(p) for p in first['loc'])}: {first['msg']}")
+    except ValueError as exc:
+        reply.update(status=422, detail=str(exc))
+    return reply
+
+
+class _Client:
+    def __init__(self, ws: WebSocket, hub: Hub, rate_hz: float, window: int) -> None:
+        self.ws, self.hub, self.rate_hz, self.window = ws, hub, rate_hz, window
+        self.seq = 0
+        self.acked = 0
+        self.skipped = 0
+        self.send_lock = asyncio.Lock()
+
+    async def send(self, text: str) -> None:
+        async with self.send_lock:
+            await self.ws.send_text(text)
+
+    async def sender(self) -> None:
+        aio = asyncio.get_running_loop()
+        period = 1.0 / self.rate_hz
+        next_t = aio.time()
+        while True:
+            next_t += period
+            delay = next_t - aio.time()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            elif delay < -period:
+                next_t = aio.time()  # fell behind: do not burst
+            if self.window and self.seq - self.acked >= self.window:
+                self.skipped += 1
+                continue
+            snap = self.hub.latest()
+            if snap is None:
+                continue
+            self.seq += 1
+            text = f'{{"seq":{self.seq},"stamp_s":{time.time():.6f},{self.hub.state_json(snap)[1:]}'
+            await self.send(text)
+
+    async def receiver(self) -> None:
+        while True:
+            raw = await self.ws.receive_text()
+            try:
+                msg = json.loads(raw)
+            except ValueError:
+                await self.send(json.dumps({"type": "reply", "status": 422, "detail": "not JSON"}))
+                continue
+            if not isinstance(msg, dict):
+                continue
+            ack = msg.get("ack")
+            if isinstance(ack, int) and not isinstance(ack, bool):
+                self.acked = max(self.acked, min(ack, self.seq))
+            if "cmd" in msg:
+                reply = await run_in_threadpool(handle_command, self.hub, msg)
+                await self.send(json.dumps(reply))
+
+
+def add_websocket(app: FastAPI, runtime: Callable[[], Runtime]) -> None:
+    @app.websocket("/api/ws")
+    async def telemetry(
+        websocket: WebSocket,
+        rate_hz: Annotated[float, Query(ge=1.0, le=100.0)] = 20.0,
+        window: Annotated[int, Query(ge=0, le=10_000)] = 8,
+        token: Annotated[str | None, Query()] = None,
+    ) -> None:
+        hub = runtime().hub
+        try:
+            hub.check_read(token or bearer_token(websocket.headers.get("authorization")))
+        except PortError as exc:
+            raise WebSocketException(code=status.WS_1008_POLICY_VIOLATION, reason=str(exc)) from None
+        await websocket.accept()
+        client = _Client(websocket, hub, rate_hz, window)
+        tasks = [asyncio.create_task(client.sender()), asyncio.create_task(client.receiver())]
+        try:
+            done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+            for t in done:
+                err = t.exception()
+                if err is not None and not isinstance(err, WebSocketDisconnect | RuntimeError | OSError):
+                    raise err
+        finally:
+            for t in tasks:
+                t.cancel()
+            for t in tasks:
+                with contextlib.suppress(BaseException):
+                    await t
