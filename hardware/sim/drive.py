@@ -3,8 +3,11 @@
 Per joint (joint-side units; the motor-side loop of an Elmo drive is the same loop scaled by the gear):
 
 - reference: the drive interpolates linearly from its last reference to the new set-point over one
-  control period (cyclic synchronous position), rate-limited to ``max_speed_rad_s`` and clamped to the
-  joint limits (software position limits); velocity feed-forward = reference change / period;
+  control period (cyclic synchronous position), limited to ``max_speed_rad_s`` (while that limit is
+  active, i.e. for a set-point too far for one period, the reference speed also ramps up within
+  ``ACCEL_TIME_S``, so the joint does not overshoot its speed limit) and clamped to the joint limits
+  (software position limits); velocity feed-forward = reference change / period; set-points within the
+  speed limit (the controller's) pass unchanged;
 - loop: ``tau* = Kp e + Ki int(e) + Kd (v_ff - v)`` with e = reference - encoder position, current
   ``I = clip(tau* / (N eta k_t), +-peak_current_a)``, integrator clamped (anti-windup) while the current
   saturates; the drive's velocity estimate is modelled as exact (an ideal encoder velocity observer);
@@ -23,6 +26,8 @@ from hardware.description import ArmDescription
 
 #: Closed-loop bandwidth of the position loops [rad/s].
 BANDWIDTH_RAD_S = 100.0
+#: Reference acceleration limit: time to reach full speed [s].
+ACCEL_TIME_S = 0.05
 #: Standard deviation of the current readout noise [A] (the thesis' active current is visibly noisy).
 CURRENT_NOISE_A = 0.03
 
@@ -32,6 +37,7 @@ class DriveBank:
 
     def __init__(self, desc: ArmDescription, inertia_diag: np.ndarray) -> None:
         J = np.asarray(inertia_diag, dtype=float)
+        self.inertia = J
         w = BANDWIDTH_RAD_S
         self.kp = 3.0 * J * w**2
         self.ki = J * w**3
@@ -44,6 +50,7 @@ class DriveBank:
         self.neg_peak_a = -self.peak_a
         self.rad_per_count = 1.0 / self.counts_per_rad
         self.max_speed = np.array([j.max_speed_rad_s for j in desc.joints])
+        self.max_accel = self.max_speed / ACCEL_TIME_S
         self.q_min = np.array([j.q_min_rad for j in desc.joints])
         self.q_max = np.array([j.q_max_rad for j in desc.joints])
         n = desc.nq
@@ -51,6 +58,7 @@ class DriveBank:
         self.ref_start = np.zeros(n)  # reference at the start of the current period [rad]
         self.dref = np.zeros(n)  # reference change over the current period [rad]
         self.v_ff = np.zeros(n)  # reference velocity over the current period [rad/s]
+        self.tau_ff = np.zeros(n)  # acceleration feed-forward torque over the current period [N m]
         self.integ = np.zeros(n)  # integral of the position error [rad s]
         self.current_a = np.zeros(n)  # active current of the last loop update [A]
 
@@ -64,24 +72,34 @@ class DriveBank:
         self.ref_start[:] = self.ref
         self.dref[:] = 0.0
         self.v_ff[:] = 0.0
+        self.tau_ff = np.zeros_like(self.ref)
         if not keep_integrator:
             self.integ[:] = 0.0
 
     def new_setpoint(self, q_cmd: np.ndarray, period_s: float) -> None:
-        """Take a set-point for the coming period: rate-limited, clamped, linear interpolation."""
+        """Take a set-point for the coming period: clamped to the limits, speed-limited, and (only while the
+        speed limit is active, i.e. for a far set-point) ramped up within the acceleration limit."""
         self.ref_start[:] = self.ref
-        step = np.clip(
-            np.clip(q_cmd, self.q_min, self.q_max) - self.ref, -self.max_speed * period_s, self.max_speed * period_s
-        )
+        v = (np.minimum(np.maximum(q_cmd, self.q_min), self.q_max) - self.ref) / period_s
+        limited = np.abs(v) >= self.max_speed
+        if limited.any():
+            v = np.minimum(np.maximum(v, -self.max_speed), self.max_speed)
+            dv = self.max_accel * period_s
+            ramped = np.minimum(np.maximum(v, self.v_ff - dv), self.v_ff + dv)
+            v = np.where(limited, ramped, v)
+        step = v * period_s
         self.ref += step
         self.dref[:] = step
-        self.v_ff[:] = step / period_s
+        self.tau_ff = self.inertia * ((v - self.v_ff) / period_s)
+        self.v_ff[:] = v
 
     def quick_stop(self, decel_rad_s2: np.ndarray, period_s: float) -> bool:
         """Decelerate the reference to rest at ``decel`` [rad/s^2]; True once the reference is at rest."""
         self.ref_start[:] = self.ref
         dv = decel_rad_s2 * period_s
-        self.v_ff[:] = np.sign(self.v_ff) * np.maximum(np.abs(self.v_ff) - dv, 0.0)
+        v = np.sign(self.v_ff) * np.maximum(np.abs(self.v_ff) - dv, 0.0)
+        self.tau_ff = self.inertia * ((v - self.v_ff) / period_s)
+        self.v_ff[:] = v
         self.ref += self.v_ff * period_s
         np.clip(self.ref, self.q_min, self.q_max, out=self.ref)
         self.dref[:] = self.ref - self.ref_start
@@ -95,6 +113,7 @@ class DriveBank:
         tau = self.kp * e
         tau += self.ki * integ
         tau += self.kd * (self.v_ff - v_rad_s)
+        tau += self.tau_ff
         current = tau * self.amp_per_nm
         clipped = np.minimum(np.maximum(current, self.neg_peak_a), self.peak_a)
         if (clipped != current).any():

@@ -30,8 +30,8 @@ import pinocchio as pin
 from hardware.description import ArmDescription
 from hardware.model import build_pinocchio_arm
 
-#: Bristle deflection at full Coulomb friction [rad] (pre-sliding displacement, ~4 encoder counts).
-PRESLIDE_RAD = 5e-6
+#: Bristle deflection at full Coulomb friction [rad] (pre-sliding displacement, under one encoder count).
+PRESLIDE_RAD = 1e-6
 #: Natural frequency of a hard stop on the joint's own inertia [rad/s]; damping ratio of the stop.
 STOP_OMEGA_RAD_S = 300.0
 STOP_ZETA = 0.7
