@@ -27,7 +27,7 @@ from controller.force import CurrentForce, SensorForce
 from controller.ik import dls_settings, solve_prepared
 from controller.kinematics import ArmModel
 from controller.modes import DEFAULT_MODE, law_input, preset_gains
-from controller.types import ControlRequest, ForceSource, Gains, ModeCommand, Step
+from controller.types import ControlRequest, ForceSource, Gains, ModeCommand, Step, axis_index
 from hardware.base import ArmState, Fault, frozen_array
 from hardware.values import check_float
 
@@ -68,7 +68,7 @@ class ControllerConfig:
     joint_limit_margin_rad: float = 0.02
     workspace_margin_m: float = 0.005
     min_radius_m: float = 0.12
-    ik_tol_m: float = 1e-5
+    ik_tol_m: float = 1e-6
     ik_max_iterations: int = 10
     tare_samples: int = 50
     law: Law = "admittance"
@@ -104,6 +104,7 @@ class Controller:
         self._sensor = SensorForce(arm, cutoff_hz=cfg.force_cutoff_hz, tare_samples=cfg.tare_samples)
         self._current = CurrentForce(arm, cutoff_hz=min(cfg.force_cutoff_hz, 10.0))
         self._mode = DEFAULT_MODE
+        self._push_axis = axis_index(DEFAULT_MODE.axis)
         self._gains = preset_gains(DEFAULT_MODE)
         self._adm = Admittance(self._gains, max_offset_m=cfg.max_offset_m, max_speed_m_s=cfg.max_speed_m_s, law=cfg.law)
         self._ik = dls_settings(tol_m=cfg.ik_tol_m, max_iterations=cfg.ik_max_iterations)
@@ -193,6 +194,7 @@ class Controller:
         gains = request.gains
         if request.mode is not None and request.mode != self._mode:
             self._mode = request.mode
+            self._push_axis = axis_index(request.mode.axis)
             self._need_anchor = True
             if gains is None:
                 gains = preset_gains(request.mode)
@@ -219,6 +221,9 @@ class Controller:
     def _advance(self, force: np.ndarray, dt: float, notes: list[str]) -> None:
         cfg = self.config
         f = safety.deadband(force, cfg.deadband_n, self._f_db)
+        if self._mode.mode == "push":  # no deadband on the force axis: it would bias the contact force
+            i = self._push_axis
+            f[i] = force[i]
         u = law_input(self._mode, f, self._u)
         u[self._hold_axes] = 0.0
         x = self._adm.step(u, dt)
