@@ -9,10 +9,12 @@ naming the field), the loop's refusal (409 with its reason).
 from __future__ import annotations
 
 import contextlib
+import math
 from collections.abc import AsyncIterator, Callable
 from typing import Annotated, Any
 
 from fastapi import FastAPI, Header, Path, Request
+from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 
@@ -64,6 +66,17 @@ def _field_error(exc: ValueError, where: str = "body") -> RequestValidationError
     return RequestValidationError([{"loc": (where, field), "msg": msg, "type": "value_error", "input": None}])
 
 
+def _json_safe(value: Any) -> Any:
+    """``value`` with non-finite floats replaced by their text (NaN, inf are not JSON)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
+
+
 def create_app(runtime: Runtime | None = None, settings: Settings | None = None) -> FastAPI:
     """The app over ``runtime`` (not owned), or over a runtime built from ``settings`` in the lifespan."""
     holder: dict[str, Runtime] = {}
@@ -90,6 +103,11 @@ def create_app(runtime: Runtime | None = None, settings: Settings | None = None)
 
     def rt() -> Runtime:
         return holder["rt"]
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
+        # FastAPI's own handler echoes the input, and a NaN in it would turn the 422 into a 500.
+        return JSONResponse({"detail": _json_safe(jsonable_encoder(exc.errors()))}, status_code=422)
 
     @app.exception_handler(PortError)
     async def port_error(request: Request, exc: PortError) -> JSONResponse:

@@ -1,0 +1,78 @@
+"""Test support: the real uvicorn server on an ephemeral port, in-process, over a real Runtime."""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import httpx
+import uvicorn
+
+from server.app import create_app
+from server.runtime import Runtime, build_runtime
+from server.settings import Settings
+
+TOKEN = "test-operator-token-0123456789"
+
+
+@dataclass
+class Served:
+    runtime: Runtime
+    url: str
+    port: int
+    client: httpx.Client
+
+    def auth(self, lease: str | None = None) -> dict[str, str]:
+        h = {"Authorization": f"Bearer {TOKEN}"}
+        if lease is not None:
+            h["X-Control-Lease"] = lease
+        return h
+
+    def acquire(self, owner: str = "tester", force: bool = True) -> str:
+        r = self.client.post("/api/control/acquire", json={"owner": owner, "force": force}, headers=self.auth())
+        assert r.status_code == 200, r.text
+        lease: str = r.json()["lease"]
+        return lease
+
+    def state(self) -> dict:  # type: ignore[type-arg]
+        r = self.client.get("/api/state")
+        assert r.status_code == 200, r.text
+        return r.json()  # type: ignore[no-any-return]
+
+
+@contextlib.contextmanager
+def serve(**settings: object) -> Iterator[Served]:
+    """A started Runtime behind uvicorn on 127.0.0.1:<ephemeral>; shut down on exit."""
+    s = Settings(token=TOKEN, viser=False, **settings)  # type: ignore[arg-type]
+    runtime = build_runtime(s)
+    runtime.start()
+    server = uvicorn.Server(uvicorn.Config(create_app(runtime), host="127.0.0.1", port=0, log_level="warning"))
+    thread = threading.Thread(target=server.run, name="uvicorn-test", daemon=True)
+    thread.start()
+    try:
+        deadline = time.monotonic() + 20.0
+        while not server.started:
+            assert time.monotonic() < deadline, "uvicorn did not start"
+            assert thread.is_alive(), "uvicorn exited"
+            time.sleep(0.01)
+        port = server.servers[0].sockets[0].getsockname()[1]
+        url = f"http://127.0.0.1:{port}"
+        with httpx.Client(base_url=url, timeout=10.0) as client:
+            yield Served(runtime, url, port, client)
+    finally:
+        server.should_exit = True
+        thread.join(10.0)
+        runtime.shutdown()
+
+
+def wait_for(predicate, timeout_s: float, poll_s: float = 0.02):  # type: ignore[no-untyped-def]
+    """Poll ``predicate`` until it returns a truthy value or the deadline passes (returns the last value)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        v = predicate()
+        if v or time.monotonic() > deadline:
+            return v
+        time.sleep(poll_s)
