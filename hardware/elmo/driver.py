@@ -11,7 +11,8 @@ one SYNC to read the first sample. Any SDO abort/timeout fails start-up with ``A
 and object; nothing is left enabled (no drive is ever enabled during start-up) and the nodes are put
 back to pre-operational.
 
-Tick (``command``): one RPDO1 per drive (controlword from the drive's last statusword and the goal,
+Tick (``command``): waits (at most one period) for the answers to the previous SYNC, paces
+to the SYNC period on a real bus, then one RPDO1 per drive (controlword from the drive's last statusword and the goal,
 ``cia402.next_controlword``), then SYNC. ``read`` waits at most one SYNC period for the TPDOs answering
 the last SYNC and converts them (``JointUnits``). Time ``t_s`` is SYNC count x period (the drives'
 sample clock); ``dq_rad_s`` is the position difference between samples.
@@ -128,6 +129,7 @@ class ElmoArm:
         boot_timeout_s: float,
         wrench_source: Callable[[], np.ndarray | None] | None = None,
         on_close: Callable[[], None] | None = None,
+        pace: bool = True,
     ) -> None:
         self._desc = desc
         self.network = network
@@ -171,6 +173,8 @@ class ElmoArm:
         self._prev_sample = -1
         self._dq = np.zeros(n)
         self._state: ArmState | None = None
+        self._pace = pace
+        self._last_sync = 0.0
 
     # --- hardware.Arm --------------------------------------------------------------------------------
 
@@ -212,6 +216,12 @@ class ElmoArm:
             raise ValueError(f"q_rad must be {len(self.node_ids)} finite joint positions [rad], got {q_rad!r}")
         if self._closed:
             return
+        if self._rx_mask != self._all_mask:
+            self._rx_event.wait(self.period_s)  # the answers to the last SYNC (at most one period)
+        if self._pace:
+            wait = self._last_sync + self.period_s - time.monotonic()
+            if wait > 0.0:
+                time.sleep(wait)
         self._supervise()
         following = self._is_enabled()
         try:
@@ -227,6 +237,7 @@ class ElmoArm:
             self._rx_mask = 0
             self._rx_event.clear()
             self._sync_count += 1
+            self._last_sync = time.monotonic()
             self.network.send_message(ob.SYNC_COB, b"")
         except can.CanError as exc:
             self._add_fault("bus_error", f"CAN send failed on the bus ({exc}): drives not commanded")
@@ -649,11 +660,14 @@ def open_elmo_arm(
     wrench_source: Callable[[], np.ndarray | None] | None = None,
     on_close: Callable[[], None] | None = None,
     description: ArmDescription | None = None,
+    pace: bool | None = None,
 ) -> ElmoArm:
     """Open Elmo drives on python-can ``interface``/``channel`` (kvaser, socketcan, pcan, virtual, ...)
     and run the start-up sequence; ``ArmError`` when it fails. ``joints`` default to WorkPartner's
     (``description`` overrides both); ``log_path``: optional BLF/ASC/... log of all traffic via
-    ``can.Logger`` (the master heartbeat, sent by the interface's periodic task, is not in it)."""
+    ``can.Logger`` (the master heartbeat, sent by the interface's periodic task, is not in it).
+    ``pace``: ``command()`` never sends SYNCs closer than one period (default: on, except on the
+    in-process ``virtual`` interface, where the emulated drives' time is virtual)."""
     if not (isinstance(sync_rate_hz, (int, float)) and 20.0 <= sync_rate_hz <= 500.0):
         raise ValueError(f"sync_rate_hz must be within [20, 500] Hz, got {sync_rate_hz!r}")
     if description is None:
@@ -677,6 +691,7 @@ def open_elmo_arm(
     bus = can.Bus(**kwargs)  # type: ignore[arg-type]
     net = _Network(bus)
     net.NOTIFIER_SHUTDOWN_TIMEOUT = 1.0
+    net.NOTIFIER_CYCLE = 0.05  # close() waits for the notifier: keep it short
     if log_path is not None:
         net.tx_log = _LockedLogger(log_path)
         net.listeners.append(net.tx_log)  # type: ignore[arg-type]
@@ -691,6 +706,7 @@ def open_elmo_arm(
         boot_timeout_s=boot_timeout_s,
         wrench_source=wrench_source,
         on_close=on_close,
+        pace=interface != "virtual" if pace is None else pace,
     )
     net.listeners.append(_ErrorFrames(arm))  # type: ignore[arg-type]
     net.connect()

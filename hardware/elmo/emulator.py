@@ -281,6 +281,7 @@ class DriveEmulator:
         self._bus = can.Bus(interface=interface, channel=channel)
         self.network = canopen.Network(self._bus)
         self.network.NOTIFIER_SHUTDOWN_TIMEOUT = 1.0
+        self.network.NOTIFIER_CYCLE = 0.05
         self.network.connect()
         eds = ob.eds_path()
         modes = MODES_NO_IP if profile_position_only else MODES_SIMPLIQ
