@@ -81,9 +81,7 @@ class ArmModel:
 
     def position_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(position [m] (3,), J (6, nq)) in one kinematics pass: the hot-path call."""
-        J = pin.computeFrameJacobian(
-            self.model, self.data, q, self.ee_frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        )
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.ee_frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         pin.updateFramePlacement(self.model, self.data, self.ee_frame_id)
         return self.data.oMf[self.ee_frame_id].translation.copy(), J
 

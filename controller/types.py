@@ -83,9 +83,7 @@ class ModeCommand:
         axis_index(self.axis)
         f = float(self.target_force_n)
         if not math.isfinite(f) or abs(f) > MAX_TARGET_FORCE_N:
-            raise ValueError(
-                f"target_force_n must be finite and within +-{MAX_TARGET_FORCE_N:g} N, got {f!r}"
-            )
+            raise ValueError(f"target_force_n must be finite and within +-{MAX_TARGET_FORCE_N:g} N, got {f!r}")
         object.__setattr__(self, "target_force_n", f)
 
 

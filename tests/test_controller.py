@@ -1,0 +1,176 @@
+"""Controller.step: tracking while inactive, latched faults, bad state, guards, limits, config validation."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from controller import Controller, ControllerConfig
+from controller.kinematics import workpartner_arm
+from controller.types import ControlRequest, ModeCommand
+from hardware.base import Fault, frozen_array
+from hardware.ideal import IdealArm
+
+DT = 0.001
+FOLLOW = ControlRequest(mode=ModeCommand("follow"))
+
+
+def _setup(config: ControllerConfig | None = None, enable: bool = True):
+    arm = workpartner_arm()
+    ideal = IdealArm(arm.description, control_period_s=DT)
+    ctl = Controller(arm, config)
+    if enable:
+        ideal.enable()
+    return arm, ideal, ctl
+
+
+def _run(ideal: IdealArm, ctl: Controller, n: int, request: ControlRequest | None = None):
+    steps = []
+    for k in range(n):
+        s = ctl.step(ideal.read(), request if k == 0 else None, DT)
+        ideal.command(s.q_cmd_rad)
+        steps.append(s)
+    return steps
+
+
+def test_step_fills_every_field() -> None:
+    arm, ideal, ctl = _setup()
+    s = _run(ideal, ctl, 1)[0]
+    assert s.q_cmd_rad.shape == (5,) and not s.q_cmd_rad.flags.writeable
+    for a in (s.setpoint_m, s.anchor_m, s.ee_position_m, s.force_n):
+        assert a.shape == (3,) and not a.flags.writeable
+    np.testing.assert_allclose(s.ee_position_m, arm.position(arm.home_q_rad), atol=1e-12)
+    assert s.mode == ctl.mode and s.gains == ctl.gains and s.faults == () and s.notes == ()
+
+
+def test_disabled_tracks_the_measured_pose_and_enabling_does_not_jump() -> None:
+    _arm, ideal, ctl = _setup(enable=False)
+    _run(ideal, ctl, 60, FOLLOW)  # tare
+    ideal.set_external_force((0.0, 30.0, 0.0))
+    for s in _run(ideal, ctl, 100):
+        np.testing.assert_array_equal(s.q_cmd_rad, ideal.read().q_rad)
+        np.testing.assert_array_equal(s.setpoint_m, s.ee_position_m)
+        np.testing.assert_array_equal(s.anchor_m, s.ee_position_m)
+    ideal.set_external_force((0.0, 0.0, 0.0))
+    _run(ideal, ctl, 300)  # let the force filter decay
+    q_before = ideal.read().q_rad.copy()
+    ideal.enable()
+    s = _run(ideal, ctl, 1)[0]
+    assert np.max(np.abs(s.q_cmd_rad - q_before)) < 1e-9  # the 30 N seen while disabled left no trace
+
+
+def test_stopped_or_arm_fault_tracks() -> None:
+    _arm, ideal, ctl = _setup()
+    _run(ideal, ctl, 60, FOLLOW)
+    ideal.set_external_force((20.0, 0.0, 0.0))
+    ideal.stop()
+    s = _run(ideal, ctl, 50)[-1]
+    np.testing.assert_array_equal(s.q_cmd_rad, ideal.read().q_rad)
+    ideal.reset()
+    ideal.inject_fault(Fault("drive_fault", "joint 2 over-current", 0.1))
+    s = _run(ideal, ctl, 50)[-1]
+    np.testing.assert_array_equal(s.setpoint_m, s.ee_position_m)
+
+
+def test_force_limit_latches_and_reset_reanchors() -> None:
+    _arm, ideal, ctl = _setup()
+    _run(ideal, ctl, 60, FOLLOW)
+    ideal.set_external_force((0.0, 0.0, -200.0))
+    steps = _run(ideal, ctl, 200)
+    latched = [s for s in steps if s.faults]
+    assert latched, "force over the limit must latch"
+    f = latched[0].faults[0]
+    assert f.code == "force_limit" and f.source == "controller" and "N over the limit 150" in f.message
+    value = float(f.message.split()[1])
+    assert value > 150.0
+    q_hold = latched[0].q_cmd_rad
+    ideal.set_external_force((0.0, 0.0, 0.0))
+    after = _run(ideal, ctl, 300)[-1]
+    assert after.faults == ctl.faults != ()  # stays latched without a reset
+    assert np.max(np.abs(after.q_cmd_rad - q_hold)) < 0.01
+    ctl.reset()
+    s = _run(ideal, ctl, 1)[0]
+    assert s.faults == () and ctl.faults == ()
+    np.testing.assert_allclose(s.anchor_m, s.ee_position_m, atol=1e-12)
+
+
+@pytest.mark.parametrize("field", ["q_rad", "current_a", "wrench", "dq_rad_s"])
+def test_non_finite_state_latches_bad_state_without_nan_in_q_cmd(field: str) -> None:
+    _arm, ideal, ctl = _setup()
+    good = _run(ideal, ctl, 60, FOLLOW)[-1]
+    st = ideal.read()
+    bad = np.array(getattr(st, field), dtype=float)
+    bad[1] = math.nan
+    s = ctl.step(dataclasses.replace(st, **{field: frozen_array(bad)}), None, DT)
+    assert np.all(np.isfinite(s.q_cmd_rad)) and np.all(np.isfinite(s.setpoint_m))
+    np.testing.assert_allclose(s.q_cmd_rad, good.q_cmd_rad, atol=1e-12)
+    assert [f.code for f in s.faults] == ["bad_state"] and field in s.faults[0].message
+    s2 = ctl.step(ideal.read(), None, DT)  # a good state later: still latched, tracking
+    assert s2.faults and np.array_equal(s2.q_cmd_rad, ideal.read().q_rad)
+
+
+def test_workspace_guard_keeps_previous_setpoint_with_a_note() -> None:
+    arm, ideal, ctl = _setup()
+    _run(ideal, ctl, 60, FOLLOW)
+    ideal.set_external_force((25.0, 0.0, 0.0))
+    steps = _run(ideal, ctl, 3000)
+    reach = arm.description.max_reach_m - ctl.config.workspace_margin_m
+    assert all(np.linalg.norm(s.setpoint_m) <= reach + 1e-9 for s in steps)
+    refused = [s for s in steps if any("beyond reach" in n for n in s.notes)]
+    assert refused and any("kept the previous set-point" in n for n in refused[-1].notes)
+    assert np.linalg.norm(steps[-1].ee_position_m) > reach - 0.01  # it did go out to the edge
+
+
+def test_speed_limits_per_tick() -> None:
+    arm, ideal, ctl = _setup()
+    _run(ideal, ctl, 60, FOLLOW)
+    ideal.set_external_force((-60.0, 60.0, 60.0))
+    steps = _run(ideal, ctl, 800)
+    for a, b in itertools.pairwise(steps):
+        assert np.all(np.abs(b.q_cmd_rad - a.q_cmd_rad) <= arm.max_speed_rad_s * DT + 1e-12)
+        assert np.linalg.norm(b.setpoint_m - a.setpoint_m) <= 0.25 * DT + 1e-9
+    assert np.linalg.norm(steps[-1].ee_position_m - steps[0].ee_position_m) > 0.05
+
+
+def test_current_force_source_follows_a_push() -> None:
+    _arm, ideal, ctl = _setup(ControllerConfig(force_source="current"))
+    p0 = _run(ideal, ctl, 60, FOLLOW)[-1].ee_position_m
+    ideal.set_external_force((0.0, 0.0, 30.0))
+    s = _run(ideal, ctl, 400)[-1]
+    assert s.force_detectable and s.ee_position_m[2] - p0[2] > 0.02
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"force_source": "magic"}, "force_source"),
+        ({"force_limit_n": -1.0}, "force_limit_n"),
+        ({"max_speed_m_s": math.nan}, "max_speed_m_s"),
+        ({"max_offset_m": math.inf}, "max_offset_m"),
+        ({"deadband_n": -0.1}, "deadband_n"),
+        ({"ik_max_iterations": 2.5}, "ik_max_iterations"),
+        ({"law": "pid"}, "law"),
+    ],
+)
+def test_config_bad_parameters_raise_naming_them(kwargs, name) -> None:
+    with pytest.raises(ValueError, match=name):
+        ControllerConfig(**kwargs)
+
+
+def test_bad_dt_or_request_changes_nothing() -> None:
+    _arm, ideal, ctl = _setup()
+    _run(ideal, ctl, 60)
+    st = ideal.read()
+    with pytest.raises(ValueError, match="dt_s"):
+        ctl.step(st, FOLLOW, math.nan)
+    with pytest.raises(ValueError, match="request"):
+        ctl.step(st, "follow", DT)  # type: ignore[arg-type]
+    assert ctl.mode.mode == "hold"
+    with pytest.raises(ValueError, match="mode"):
+        ModeCommand("dance")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="axis"):
+        ModeCommand("adapt", "w")  # type: ignore[arg-type]
