@@ -42,6 +42,8 @@ from hardware.sim.world import ExternalForce, HandSpring, Payload, SimWorld, Wal
 
 #: Largest physics sub-step [s].
 MAX_PHYSICS_DT_S = 0.0005
+#: Joints closer than this to a limit [rad] (plus twice a period's travel) get the hard-stop check.
+STOP_MARGIN_RAD = 0.01
 #: Quick stop: time to bring a reference moving at full speed to rest [s].
 QUICK_STOP_S = 0.1
 #: Following-error window of the drives [rad] (Elmo 0x6065): beyond it the drive faults.
@@ -117,7 +119,7 @@ class SimArm:
     def command(self, q_rad: np.ndarray) -> None:
         """Take set-points (ignored unless enabled) and advance the physics by one control period."""
         q = np.asarray(q_rad, dtype=float)
-        if q.shape != (self._desc.nq,) or not np.all(np.isfinite(q)):
+        if q.shape != (self._desc.nq,) or not math.isfinite(float(q.sum())):
             raise ValueError(f"q_rad must be {self._desc.nq} finite joint positions [rad], got {q_rad!r}")
         if self._closed:
             return
@@ -235,13 +237,16 @@ class SimArm:
         dyn, drives, forces = self._dyn, self._drives, self._forces
         n, dt = self._nsub, self._dt
         t = self._t
+        # Hard stops are only evaluated when a joint could reach a limit within this period.
+        stops = dyn.near_limits(2.0 * self._period * float(np.abs(dyn.v).max()) + STOP_MARGIN_RAD)
+        contact = forces.any_contact
         for k in range(n):
             tau = drives.update(dyn.q, dyn.v, (k + 1) / n, dt)
-            if forces.any_contact:
+            if contact:
                 p, J = dyn.hand()
                 f, _ = forces.contact(t + k * dt, p, J @ dyn.v)
                 tau = tau + J.T @ f
-            dyn.step(tau, dt)
+            dyn.step(tau, dt, stops)
 
     def _check_faults(self) -> None:
         dyn = self._dyn
@@ -249,7 +254,7 @@ class SimArm:
             dyn.set_state(np.clip(self._drives.ref, dyn.q_min, dyn.q_max))
             self._fault("sim_diverged", "physics state became non-finite; arm placed at its reference")
             return
-        err = self._drives.following_error(dyn.q)
+        err = self._drives.error
         if np.abs(err).max() > FOLLOWING_ERROR_RAD:
             worst = int(np.argmax(np.abs(err)))
             name = self._desc.joints[worst].name
@@ -270,12 +275,13 @@ class SimArm:
         if forces.any_contact:
             contact, wall = forces.contact(self._t, p, J @ dyn.v)
             applied = contact + forces.weight_n
+            self._applied = frozen_array(applied)
+            self._contact = frozen_array(wall)
         else:
-            wall = self._zero3
             applied = forces.weight_n
+            self._applied = forces.weight_frozen_n
+            self._contact = self._zero3
         self._hand = frozen_array(p)
-        self._applied = frozen_array(applied)
-        self._contact = frozen_array(wall)
         noise = self._rng.standard_normal(n + 6)
         lsb = self._current_lsb_a
         current = np.rint((self._drives.current_a + CURRENT_NOISE_A * noise[:n]) / lsb) * lsb

@@ -47,6 +47,9 @@ class DriveBank:
         self.rated_a = np.array([j.rated_current_a for j in desc.joints])
         self.counts_per_rad = np.array([j.counts_per_rad for j in desc.joints])
         self.amp_per_nm = 1.0 / self.torque_per_a
+        self.kp_a = self.kp * self.amp_per_nm
+        self.ki_a = self.ki * self.amp_per_nm
+        self.kd_a = self.kd * self.amp_per_nm
         self.neg_peak_a = -self.peak_a
         self.rad_per_count = 1.0 / self.counts_per_rad
         self.max_speed = np.array([j.max_speed_rad_s for j in desc.joints])
@@ -61,6 +64,8 @@ class DriveBank:
         self.tau_ff = np.zeros(n)  # acceleration feed-forward torque over the current period [N m]
         self.integ = np.zeros(n)  # integral of the position error [rad s]
         self.current_a = np.zeros(n)  # active current of the last loop update [A]
+        self.error = np.zeros(n)  # position error of the last loop update (following error) [rad]
+        self.ff_a = np.zeros(n)  # per-period feed-forward part of the current [A]
 
     def encoder(self, q_rad: np.ndarray) -> np.ndarray:
         """Joint position as the encoder reports it (quantised to one count) [rad]."""
@@ -73,6 +78,8 @@ class DriveBank:
         self.dref[:] = 0.0
         self.v_ff[:] = 0.0
         self.tau_ff = np.zeros_like(self.ref)
+        self.error[:] = 0.0
+        self._feed_forward()
         if not keep_integrator:
             self.integ[:] = 0.0
 
@@ -92,6 +99,7 @@ class DriveBank:
         self.dref[:] = step
         self.tau_ff = self.inertia * ((v - self.v_ff) / period_s)
         self.v_ff[:] = v
+        self._feed_forward()
 
     def quick_stop(self, decel_rad_s2: np.ndarray, period_s: float) -> bool:
         """Decelerate the reference to rest at ``decel`` [rad/s^2]; True once the reference is at rest."""
@@ -103,26 +111,31 @@ class DriveBank:
         self.ref += self.v_ff * period_s
         np.clip(self.ref, self.q_min, self.q_max, out=self.ref)
         self.dref[:] = self.ref - self.ref_start
+        self._feed_forward()
         return not bool(np.any(self.v_ff))
 
     def update(self, q_rad: np.ndarray, v_rad_s: np.ndarray, frac: float, dt_s: float) -> np.ndarray:
-        """One loop update at fraction ``frac`` (0..1] of the period; returns the motor joint torque [N m]."""
+        """One loop update at fraction ``frac`` (0..1] of the period; returns the motor joint torque [N m].
+
+        Computed in amperes: I = (Kp e + Ki int(e) + Kd (v_ff - v) + tau_ff) / (N eta k_t), gains pre-scaled.
+        """
         e = self.ref_start + self.dref * frac
         e -= np.rint(q_rad * self.counts_per_rad) * self.rad_per_count
         integ = self.integ + e * dt_s
-        tau = self.kp * e
-        tau += self.ki * integ
-        tau += self.kd * (self.v_ff - v_rad_s)
-        tau += self.tau_ff
-        current = tau * self.amp_per_nm
+        current = self.kp_a * e
+        current += self.ki_a * integ
+        current -= self.kd_a * v_rad_s
+        current += self.ff_a
         clipped = np.minimum(np.maximum(current, self.neg_peak_a), self.peak_a)
-        if (clipped != current).any():
+        sat = clipped != current
+        if sat.any():
             # Anti-windup: the integrator only moves on joints whose current is not saturated.
-            integ = np.where(clipped != current, self.integ, integ)
+            integ = np.where(sat, self.integ, integ)
         self.integ = integ
+        self.error = e
         self.current_a = clipped
         return self.torque_per_a * clipped
 
-    def following_error(self, q_rad: np.ndarray) -> np.ndarray:
-        """Reference minus encoder position [rad] (nq,)."""
-        return self.ref - self.encoder(q_rad)
+    def _feed_forward(self) -> None:
+        """Per-period part of the loop output [A]: Kd v_ff + acceleration feed-forward."""
+        self.ff_a = (self.kd * self.v_ff + self.tau_ff) * self.amp_per_nm

@@ -66,6 +66,10 @@ class RigidArm:
         # Joint inertia scale at home: armature + link inertia on the diagonal, for stop and bristle damping.
         self.inertia_diag = np.diag(self.mass_matrix(np.array(desc.home_q_rad))).copy()
         self.sigma1 = 2.0 * 0.7 * np.sqrt(self.sigma0 * self.inertia_diag)
+        self._s1_plus_b = self.sigma1 + self.viscous
+        self._s1_over_zmax = self.sigma1 * self.inv_z_max
+        self._q_mid = (self.q_min + self.q_max) / 2.0
+        self._q_half = (self.q_max - self.q_min) / 2.0
         self.k_stop = self.inertia_diag * STOP_OMEGA_RAD_S**2
         self.c_stop = 2.0 * STOP_ZETA * self.inertia_diag * STOP_OMEGA_RAD_S
         self.q = np.array(desc.home_q_rad, dtype=float)
@@ -119,19 +123,27 @@ class RigidArm:
 
     # --- one step -------------------------------------------------------------------------------------
 
-    def step(self, tau_nm: np.ndarray, dt_s: float) -> None:
-        """Advance by dt under applied joint torques tau (motor + external, without friction and stops)."""
+    def near_limits(self, margin_rad: float) -> bool:
+        """True when some joint is within ``margin_rad`` of (or beyond) one of its limits."""
+        return bool((np.abs(self.q - self._q_mid) > self._q_half - margin_rad).any())
+
+    def step(self, tau_nm: np.ndarray, dt_s: float, stops: bool = True) -> None:
+        """Advance by dt under applied joint torques tau (motor + external, without friction and stops).
+
+        stops: False skips the hard-stop check for this step (the caller knows no joint is near a limit).
+        """
         q, v = self.q, self.v
         tau = tau_nm
         if self.friction_enabled:
-            # LuGre without Stribeck: dz = v - |v| z / z_max; F = s0 z + s1 dz + b v (opposes motion).
-            dz = v - np.abs(v) * self.z * self.inv_z_max
-            fr = self.sigma0 * self.z
-            fr += self.sigma1 * dz
-            fr += self.viscous * v
+            # LuGre without Stribeck: F = s0 z + s1 dz + b v with dz = v - |v| z / z_max, i.e.
+            # F = s0 z + (s1 + b) v - (s1 / z_max) |v| z  (opposes motion).
+            z = self.z
+            fr = self.sigma0 * z
+            fr += self._s1_plus_b * v
+            fr -= self._s1_over_zmax * (np.abs(v) * z)
             self.friction_nm = fr
             tau = tau - fr
-        if self.stops_enabled:
+        if stops and self.stops_enabled:
             over = np.minimum(q - self.q_min, 0.0)
             over += np.maximum(q - self.q_max, 0.0)
             if over.any():

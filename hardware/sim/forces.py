@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hardware.base import frozen_array
 from hardware.sim.world import SimWorld
 
 
@@ -34,6 +35,7 @@ class WorldForces:
         self.wall_c = w.damping_ns_per_m
         self.payload_kg = world.payload.mass_kg
         self.weight_n = self.payload_kg * np.asarray(gravity_m_s2, dtype=float)
+        self.weight_frozen_n = frozen_array(self.weight_n)
 
     @property
     def any_contact(self) -> bool:

@@ -1,0 +1,59 @@
+"""Simulator-only speed: real-time factor and microseconds per ``SimArm.command()``.
+
+Runs the 5-joint WorkPartner (and the 2-link SimPartner) at 1 kHz control with the default 2 sub-steps,
+enabled and following a slow sinusoid, with a 3.11 kg payload; once without world contact and once with
+the hand spring attached (the Jacobian path), and the 4 ms CAN period (8 sub-steps). Prints one line per
+case. Usage: ``.venv/bin/python bench/bench_sim.py [--seconds S]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from hardware.description import ArmDescription, simpartner_description, workpartner_description
+from hardware.sim import SimArm
+from hardware.sim.world import HandSpring, Payload
+
+
+def run(name: str, make: Callable[[], ArmDescription], period_s: float, spring: bool, seconds: float) -> None:
+    arm = SimArm(make(), control_period_s=period_s)
+    arm.set_world(Payload(3.11))
+    arm.enable()
+    q0 = arm.read().q_rad.copy()
+    arm.command(q0)
+    if spring:
+        arm.set_world(HandSpring(target_m=tuple(arm.hand_position_m() + 0.05)))
+    ticks = round(seconds / period_s)
+    targets = [q0 + 0.05 * np.sin(2.0 * np.pi * 0.5 * k * period_s) for k in range(ticks)]
+    per_call = np.empty(ticks)
+    t_start = time.perf_counter()
+    for k in range(ticks):
+        t0 = time.perf_counter()
+        arm.command(targets[k])
+        arm.read()
+        per_call[k] = time.perf_counter() - t0
+    wall = time.perf_counter() - t_start
+    label = f"{name} {1.0 / period_s:.0f} Hz{' +spring' if spring else ''}"
+    print(
+        f"{label:<28} real-time factor {seconds / wall:6.1f}x   command()+read(): "
+        f"mean {per_call.mean() * 1e6:6.1f} us, p99 {np.percentile(per_call, 99) * 1e6:6.1f} us "
+        f"({arm._nsub} sub-steps)"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per case")
+    args = parser.parse_args()
+    run("workpartner", workpartner_description, 0.001, False, args.seconds)
+    run("workpartner", workpartner_description, 0.001, True, args.seconds)
+    run("workpartner", workpartner_description, 0.004, False, args.seconds)
+    run("simpartner", simpartner_description, 0.001, False, args.seconds)
+
+
+if __name__ == "__main__":
+    main()
