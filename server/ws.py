@@ -12,7 +12,8 @@ data right after them when it reads again. A stalled client never slows the loop
 Commands (same bodies as REST): ``{"id": any, "cmd": "mode"|"gains"|"enable"|"disable"|"stop"|"reset"|
 "acquire"|"release"|"renew"|"payload"|"external_force"|"wall", "token": str, "lease": str, "body": {...}}``
 -> ``{"type": "reply", "id": ..., "status": 200|401|403|404|409|422, "detail": str, ...}``.
-Read access with ``read_requires_token``: ``?token=`` or ``Authorization: Bearer``; refused with close 1008.
+Read access with ``read_requires_token``: ``?token=`` or ``Authorization: Bearer``. A missing/wrong token or
+a bad ``rate_hz``/``window`` closes the socket with code 1008 and the reason.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Annotated, Any
 
-from fastapi import FastAPI, Query, WebSocket, WebSocketDisconnect, WebSocketException, status
+from fastapi import FastAPI, Query, WebSocket, WebSocketDisconnect, status
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
@@ -144,16 +145,21 @@ def add_websocket(app: FastAPI, runtime: Callable[[], Runtime]) -> None:
     @app.websocket("/api/ws")
     async def telemetry(
         websocket: WebSocket,
-        rate_hz: Annotated[float, Query(ge=1.0, le=100.0)] = 20.0,
-        window: Annotated[int, Query(ge=0, le=10_000)] = 8,
+        rate_hz: Annotated[float, Query()] = 20.0,
+        window: Annotated[int, Query()] = 8,
         token: Annotated[str | None, Query()] = None,
     ) -> None:
         hub = runtime().hub
+        await websocket.accept()
         try:
             hub.check_read(token or bearer_token(websocket.headers.get("authorization")))
-        except PortError as exc:
-            raise WebSocketException(code=status.WS_1008_POLICY_VIOLATION, reason=str(exc)) from None
-        await websocket.accept()
+            if not 1.0 <= rate_hz <= 100.0:
+                raise ValueError(f"rate_hz must be within [1, 100], got {rate_hz!r}")
+            if not 0 <= window <= 10_000:
+                raise ValueError(f"window must be within [0, 10000], got {window!r}")
+        except (PortError, ValueError) as exc:
+            await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=str(exc)[:120])
+            return
         client = _Client(websocket, hub, rate_hz, window)
         tasks = [asyncio.create_task(client.sender()), asyncio.create_task(client.receiver())]
         try:
