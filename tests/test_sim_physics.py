@@ -212,7 +212,7 @@ def test_speed_limit_is_respected() -> None:
     for _ in range(1500):
         arm.command(target)
         worst = max(worst, float(np.max(np.abs(arm.read().dq_rad_s) / vmax)))
-    assert 0.9 < worst <= 1.05, f"peak speed {worst:.3f} of the limit"
+    assert 0.9 < worst < 1.0, f"peak speed {worst:.3f} of the limit"
     assert arm.read().faults == ()
 
 

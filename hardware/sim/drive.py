@@ -3,9 +3,9 @@
 Per joint (joint-side units; the motor-side loop of an Elmo drive is the same loop scaled by the gear):
 
 - reference: the drive interpolates linearly from its last reference to the new set-point over one
-  control period (cyclic synchronous position), limited to ``max_speed_rad_s`` (while that limit is
-  active, i.e. for a set-point too far for one period, the reference speed also ramps up within
-  ``ACCEL_TIME_S``, so the joint does not overshoot its speed limit) and clamped to the joint limits
+  control period (cyclic synchronous position), limited to ``SPEED_MARGIN * max_speed_rad_s`` (while
+  that limit is active, i.e. for a set-point too far for one period, the reference speed also ramps up
+  within ``ACCEL_TIME_S``, so the joint does not overshoot its speed limit) and clamped to the joint limits
   (software position limits); velocity feed-forward = reference change / period; set-points within the
   speed limit (the controller's) pass unchanged;
 - loop: ``tau* = Kp e + Ki int(e) + Kd (v_ff - v)`` with e = reference - encoder position, current
@@ -26,6 +26,9 @@ from hardware.description import ArmDescription
 
 #: Closed-loop bandwidth of the position loops [rad/s].
 BANDWIDTH_RAD_S = 100.0
+#: The drive's reference speed limit as a fraction of the joint's ``max_speed_rad_s``: head-room for the
+#: loop's overshoot, so that the joint itself stays under its limit.
+SPEED_MARGIN = 0.95
 #: Reference acceleration limit: time to reach full speed [s].
 ACCEL_TIME_S = 0.05
 #: Standard deviation of the current readout noise [A] (the thesis' active current is visibly noisy).
@@ -52,7 +55,7 @@ class DriveBank:
         self.kd_a = self.kd * self.amp_per_nm
         self.neg_peak_a = -self.peak_a
         self.rad_per_count = 1.0 / self.counts_per_rad
-        self.max_speed = np.array([j.max_speed_rad_s for j in desc.joints])
+        self.max_speed = SPEED_MARGIN * np.array([j.max_speed_rad_s for j in desc.joints])
         self.max_accel = self.max_speed / ACCEL_TIME_S
         self.q_min = np.array([j.q_min_rad for j in desc.joints])
         self.q_max = np.array([j.q_max_rad for j in desc.joints])
