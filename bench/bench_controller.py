@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -12,7 +13,7 @@ from controller.types import ControlRequest, ModeCommand
 from hardware.ideal import IdealArm
 
 
-def run(force_source: str, n: int = 5000) -> tuple[float, float]:
+def run(force_source: str, n: int = 5000) -> tuple[float, float, float]:
     arm = workpartner_arm()
     ideal = IdealArm(arm.description)
     ctl = Controller(arm, ControllerConfig(force_source=force_source))  # type: ignore[arg-type]
@@ -30,10 +31,14 @@ def run(force_source: str, n: int = 5000) -> tuple[float, float]:
         ideal.command(step.q_cmd_rad)
         if k >= 200:
             times[k - 200] = (t1 - t0) / 1000.0
-    return float(np.median(times)), float(np.percentile(times, 99))
+    return float(np.percentile(times, 10)), float(np.median(times)), float(np.percentile(times, 99))
 
 
 if __name__ == "__main__":
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (figures inflate under load)")
     for src in ("sensor", "current"):
-        med, p99 = run(src)
-        print(f"Controller.step workpartner force_source={src}: median {med:.1f} us, p99 {p99:.1f} us (goal 100 / 250)")
+        p10, med, p99 = run(src)
+        print(
+            f"Controller.step workpartner force_source={src}: median {med:.1f} us, p99 {p99:.1f} us "
+            f"(goal 100 / 250; p10 {p10:.1f} us)"
+        )

@@ -102,8 +102,8 @@ class Admittance:
         self._gains = gains
         self._K = np.asarray(gains.stiffness_n_per_m, dtype=float)
         self._dt = -1.0
-        self._Ad = np.zeros((3, 2, 2))
-        self._Bd = np.zeros((3, 2))
+        z = np.zeros(3)
+        self._c: tuple[np.ndarray, ...] = (z, z, z, z, z, z)
         self.offset_m = np.zeros(3)
         self.velocity_m_s = np.zeros(3)
         self._prev = np.zeros(3)
@@ -138,7 +138,15 @@ class Admittance:
         if dt_s != self._dt:
             if not (DT_MIN_S <= dt_s <= DT_MAX_S):
                 raise ValueError(f"dt_s must be within [{DT_MIN_S:g}, {DT_MAX_S:g}] s, got {dt_s!r}")
-            self._Ad, self._Bd = zoh_matrices(self._gains, dt_s)
+            Ad, Bd = zoh_matrices(self._gains, dt_s)
+            self._c = (
+                Ad[:, 0, 0].copy(),
+                Ad[:, 0, 1].copy(),
+                Ad[:, 1, 0].copy(),
+                Ad[:, 1, 1].copy(),
+                Bd[:, 0].copy(),
+                Bd[:, 1].copy(),
+            )
             self._dt = dt_s
 
     def step(self, force_n: np.ndarray, dt_s: float) -> np.ndarray:
@@ -147,9 +155,9 @@ class Admittance:
         self._prev[:] = x
         if self.law == "admittance":
             self._update_matrices(dt_s)
-            Ad, Bd = self._Ad, self._Bd
-            x_new = Ad[:, 0, 0] * x + Ad[:, 0, 1] * v + Bd[:, 0] * force_n
-            v[:] = Ad[:, 1, 0] * x + Ad[:, 1, 1] * v + Bd[:, 1] * force_n
+            a00, a01, a10, a11, b0, b1 = self._c
+            x_new = a00 * x + a01 * v + b0 * force_n
+            v[:] = a10 * x + a11 * v + b1 * force_n
             x[:] = x_new
         else:
             if not (DT_MIN_S <= dt_s <= DT_MAX_S):

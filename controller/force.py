@@ -105,6 +105,7 @@ class CurrentForce:
         self.band_nm = self._per_joint("friction_band_nm", friction_band_nm, [j.coulomb_friction_nm for j in joints])
         if np.any(self.band_nm < 0.0):
             raise ValueError("friction_band_nm must be >= 0 for every joint")
+        self._same_k = bool(np.array_equal(self.k_pos, self.k_neg))
         self.viscous = np.array([j.viscous_friction_nm_s_per_rad for j in joints])
         self.lam2 = check_float("damping_m", damping_m, 0.0, 1.0) ** 2
         self.moving_rad_s = check_float("moving_rad_s", moving_rad_s, 0.0, 10.0)
@@ -133,21 +134,42 @@ class CurrentForce:
 
     def update(self, q: np.ndarray, dq: np.ndarray, current_a: np.ndarray, J: np.ndarray, dt_s: float) -> np.ndarray:
         """New filtered estimate (3,) [N] from q, dq, currents (nq,) and J (6, nq) at q."""
-        r = self.arm.gravity_torque(q) - self.joint_torque_nm(current_a)
+        k = self.k_pos if self._same_k else np.where(current_a >= 0.0, self.k_pos, self.k_neg)
+        r = self.arm.gravity_torque(q) - k * current_a
+        band = self.band_nm
         moving = np.abs(dq) > self.moving_rad_s
-        r += np.where(moving, self.band_nm * np.sign(dq) + self.viscous * dq, 0.0)
-        static = ~moving
-        inside = static & (np.abs(r) <= self.band_nm)
-        r = np.where(static, np.sign(r) * np.maximum(np.abs(r) - self.band_nm, 0.0), r)
+        if moving.any():
+            r += moving * (band * np.sign(dq) + self.viscous * dq)
+        # static joints: dead zone of width band (soft); moving joints: as is
+        mag = np.abs(r)
+        shrink = np.minimum(mag, band) * ~moving
+        self.detectable = bool(np.any(moving | (mag > band)))
+        r -= np.sign(r) * shrink
         self.residual_nm[:] = r
-        self.detectable = not bool(np.all(inside))
         Jt = J[self.rows]
-        self._raw[:] = 0.0
-        self._raw[self.rows] = np.linalg.solve(Jt @ Jt.T + self.lam2 * self._eye, Jt @ r)
+        self._raw[self.rows] = _solve_spd(Jt @ Jt.T + self.lam2 * self._eye, Jt @ r)
         if dt_s != self._alpha_dt:
             self._alpha, self._alpha_dt = lowpass_alpha(self.cutoff_hz, dt_s), dt_s
         self.force_n += self._alpha * (self._raw - self.force_n)
         return self.force_n
+
+
+def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """A x = b for a small (2x2 or 3x3) matrix by cofactors (numpy's solve costs ~10 us on tiny systems)."""
+    if A.shape == (3, 3):
+        (a, b_, c), (d, e, f), (g, h, i) = A.tolist()
+        co = np.array(
+            [
+                [e * i - f * h, c * h - b_ * i, b_ * f - c * e],
+                [f * g - d * i, a * i - c * g, c * d - a * f],
+                [d * h - e * g, b_ * g - a * h, a * e - b_ * d],
+            ]
+        )
+        det = a * co[0, 0] + b_ * co[1, 0] + c * co[2, 0]
+        if abs(det) > 1e-300:
+            out: np.ndarray = co @ b / det
+            return out
+    return np.linalg.solve(A, b)
 
 
 @dataclass(frozen=True)

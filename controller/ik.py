@@ -13,7 +13,7 @@ Only the arm's task axes are used (the planar SimPartner has no z row).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -231,12 +231,21 @@ def solve_prepared(
 ) -> IKResult:
     """Position-only DLS from q_start with pre-validated settings and limits (finite arrays of the right
     shapes are the caller's duty): the hot-path form of ``solve_dls``."""
-    return _solve_from(arm, target, q_start, replace(settings, lo=lo, hi=hi))
+    return _solve_from(arm, target, q_start, settings, lo, hi)
 
 
-def _solve_from(arm: ArmModel, target: np.ndarray, q_start: np.ndarray, cfg: _Settings) -> IKResult:
-    rows = np.flatnonzero(arm.task_axes)
-    q = np.clip(q_start, cfg.lo, cfg.hi)
+def _solve_from(
+    arm: ArmModel,
+    target: np.ndarray,
+    q_start: np.ndarray,
+    cfg: _Settings,
+    lo: np.ndarray | None = None,
+    hi: np.ndarray | None = None,
+) -> IKResult:
+    lo = cfg.lo if lo is None else lo
+    hi = cfg.hi if hi is None else hi
+    rows: slice | np.ndarray = slice(0, 3) if arm.task_axes.all() else np.flatnonzero(arm.task_axes)
+    q = np.clip(q_start, lo, hi)
     data, fid = arm.data, arm.ee_frame_id
     best_res = math.inf
     no_progress = 0
@@ -266,15 +275,22 @@ def _solve_from(arm: ArmModel, target: np.ndarray, q_start: np.ndarray, cfg: _Se
             e = e * (cfg.max_err / e_norm)
         scale = min(1.0, (res / cfg.damping_error_m) ** 2)
         dq = _dls_step(J, e, cfg.eps, cfg.lam_max, scale)
-        q = _limited_update(q, dq, J, e, cfg, scale)
+        q = _limited_update(q, dq, J, e, cfg, scale, lo, hi)
         it += 1
 
 
 def _limited_update(
-    q: np.ndarray, dq: np.ndarray, J: np.ndarray, e: np.ndarray, cfg: _Settings, scale: float
+    q: np.ndarray,
+    dq: np.ndarray,
+    J: np.ndarray,
+    e: np.ndarray,
+    cfg: _Settings,
+    scale: float,
+    lo: np.ndarray,
+    hi: np.ndarray,
 ) -> np.ndarray:
     """q + dq with the step scaled to max_step and joints that would cross a limit locked there."""
-    lo, hi, max_step = cfg.lo, cfg.hi, cfg.max_step
+    max_step = cfg.max_step
     peak = float(np.max(np.abs(dq))) if dq.size else 0.0
     if peak > max_step:
         dq = dq * (max_step / peak)
