@@ -174,3 +174,29 @@ def test_bad_dt_or_request_changes_nothing() -> None:
         ModeCommand("dance")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="axis"):
         ModeCommand("adapt", "w")  # type: ignore[arg-type]
+
+
+def test_stiffness_only_law_gives_f_over_k_in_hold() -> None:
+    _arm, ideal, ctl = _setup(ControllerConfig(law="stiffness", deadband_n=0.0))
+    p0 = _run(ideal, ctl, 60)[-1].ee_position_m
+    ideal.set_external_force((0.0, 30.0, 0.0))
+    s = _run(ideal, ctl, 600)[-1]
+    K = ctl.gains.stiffness_n_per_m[1]
+    assert s.ee_position_m[1] - p0[1] == pytest.approx(30.0 / K, rel=1e-3)
+
+
+def test_follow_at_100_hz() -> None:
+    arm = workpartner_arm()
+    ideal = IdealArm(arm.description, control_period_s=0.01)
+    ctl = Controller(arm)
+    ideal.enable()
+    for k in range(60):
+        s = ctl.step(ideal.read(), FOLLOW if k == 0 else None, 0.01)
+        ideal.command(s.q_cmd_rad)
+    p0 = s.ee_position_m
+    ideal.set_external_force((0.0, -12.0, 0.0))
+    for _ in range(100):  # 1 s
+        s = ctl.step(ideal.read(), None, 0.01)
+        ideal.command(s.q_cmd_rad)
+    # D = 100 N s/m: (12 - 2 N deadband) / 100 = 0.1 m/s after the M/D = 50 ms rise
+    assert s.ee_position_m[1] - p0[1] == pytest.approx(-0.1 * (1.0 - 0.05), rel=0.05)
