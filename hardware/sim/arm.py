@@ -21,6 +21,10 @@ applies on the hand (person + hand spring + wall + static payload weight m g), i
 constant bias (seeded, up to ``FT_BIAS_N``) and noise ``FT_NOISE_N``; torques about the end-effector origin
 are zero plus noise (all forces act at that point).
 
+Readout: ``q_rad`` is the encoder position (quantised to one count), ``dq_rad_s`` the joint velocity (the
+drive's velocity observer, modelled exact), ``current_a`` the drive's active current with noise and
+per-mille quantisation (``hardware.sim.drive``), ``wrench`` the F/T sensor or None.
+
 Ground truth for tests and the browser (base axes, state at the end of the last ``command()``):
 ``hand_position_m()``, ``applied_force_n()``, ``contact_force_n()``, ``t_s`` / ``sim_time_s``.
 """
