@@ -8,7 +8,9 @@ frozen values). What it reports is the statics of that situation:
 - wrench (EE axes, when ``ft_sensor``): R^T (F_ext + (m_payload + m_tool) g), torques 0 (the force
   acts at the EE origin; the tool's moment is not modelled);
 - current_a: the motor currents that hold gravity, the payload and the push through the gear model,
-  tau = g(q) + J^T F_hold with F_hold = -(F_ext + m_payload g), I = tau / torque_per_amp (no friction).
+  tau = g(q) + J^T F_hold with F_hold = -(F_ext + m_payload g), plus, for a moving joint, the
+  description's Coulomb + viscous friction c sign(dq) + b dq; I = tau / torque_per_amp. At rest no
+  friction torque is added (the hold current is the statics, inside the friction band).
 
 Starts disabled at ``q0_rad`` (default the home pose). enable/disable/stop/reset as the Arm docstring.
 """
@@ -44,6 +46,8 @@ class IdealArm:
         self._lo = np.array([j.q_min_rad for j in desc.joints])
         self._hi = np.array([j.q_max_rad for j in desc.joints])
         self._k = np.array([j.torque_per_amp_nm for j in desc.joints])
+        self._coulomb = np.array([j.coulomb_friction_nm for j in desc.joints])
+        self._viscous = np.array([j.viscous_friction_nm_s_per_rad for j in desc.joints])
         self._g = np.asarray(desc.gravity_m_s2, dtype=float)
         q0 = np.array(desc.home_q_rad if q0_rad is None else q0_rad, dtype=float)
         if q0.shape != (desc.nq,) or not np.all(np.isfinite(q0)):
@@ -85,6 +89,9 @@ class IdealArm:
         R = data.oMf[fid].rotation
         f_on_hand = self._force + self._payload_kg * self._g
         tau = pin.computeGeneralizedGravity(model, data, q) - J[:3].T @ f_on_hand
+        moving = np.abs(self._dq) > 1e-9
+        if moving.any():  # the drives also overcome joint friction while moving
+            tau = tau + moving * (self._coulomb * np.sign(self._dq) + self._viscous * self._dq)
         wrench = None
         if self.ft_sensor:
             f_sensor = R.T @ (f_on_hand + self._desc.tool.mass_kg * self._g)

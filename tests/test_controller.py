@@ -142,6 +142,10 @@ def test_current_force_source_follows_a_push() -> None:
     ideal.set_external_force((0.0, 0.0, 30.0))
     s = _run(ideal, ctl, 400)[-1]
     assert s.force_detectable and s.ee_position_m[2] - p0[2] > 0.02
+    ideal.set_external_force((0.0, 0.0, 0.0))
+    released = _run(ideal, ctl, 400)[-1]
+    end = _run(ideal, ctl, 400)[-1]
+    np.testing.assert_allclose(end.ee_position_m, released.ee_position_m, atol=1e-4)  # stays where released
 
 
 @pytest.mark.parametrize(
