@@ -102,11 +102,9 @@ class Admittance:
         self._gains = gains
         self._K = np.asarray(gains.stiffness_n_per_m, dtype=float)
         self._dt = -1.0
-        z = np.zeros(3)
-        self._c: tuple[np.ndarray, ...] = (z, z, z, z, z, z)
+        self._coef: tuple[list[float], ...] = ([0.0] * 3,) * 6
         self.offset_m = np.zeros(3)
         self.velocity_m_s = np.zeros(3)
-        self._prev = np.zeros(3)
 
     @property
     def gains(self) -> Gains:
@@ -139,46 +137,51 @@ class Admittance:
             if not (DT_MIN_S <= dt_s <= DT_MAX_S):
                 raise ValueError(f"dt_s must be within [{DT_MIN_S:g}, {DT_MAX_S:g}] s, got {dt_s!r}")
             Ad, Bd = zoh_matrices(self._gains, dt_s)
-            self._c = (
-                Ad[:, 0, 0].copy(),
-                Ad[:, 0, 1].copy(),
-                Ad[:, 1, 0].copy(),
-                Ad[:, 1, 1].copy(),
-                Bd[:, 0].copy(),
-                Bd[:, 1].copy(),
-            )
+            cols = (Ad[:, 0, 0], Ad[:, 0, 1], Ad[:, 1, 0], Ad[:, 1, 1], Bd[:, 0], Bd[:, 1])
+            self._coef = tuple(c.tolist() for c in cols)
             self._dt = dt_s
 
     def step(self, force_n: np.ndarray, dt_s: float) -> np.ndarray:
-        """Advance one period with the force (3,) [N] held; returns the saturated offset (3,) [m]."""
-        x, v = self.offset_m, self.velocity_m_s
-        self._prev[:] = x
+        """Advance one period with the force (3,) [N] held; returns the saturated offset (3,) [m].
+
+        Scalar arithmetic per axis (three axes): cheaper than numpy calls on 3-element arrays."""
+        x0 = self.offset_m.tolist()
+        v0 = self.velocity_m_s.tolist()
+        f = force_n.tolist()
         if self.law == "admittance":
             self._update_matrices(dt_s)
-            a00, a01, a10, a11, b0, b1 = self._c
-            x_new = a00 * x + a01 * v + b0 * force_n
-            v[:] = a10 * x + a11 * v + b1 * force_n
-            x[:] = x_new
+            a00, a01, a10, a11, b0, b1 = self._coef
+            x = [a00[i] * x0[i] + a01[i] * v0[i] + b0[i] * f[i] for i in range(3)]
+            v = [a10[i] * x0[i] + a11[i] * v0[i] + b1[i] * f[i] for i in range(3)]
         else:
             if not (DT_MIN_S <= dt_s <= DT_MAX_S):
                 raise ValueError(f"dt_s must be within [{DT_MIN_S:g}, {DT_MAX_S:g}] s, got {dt_s!r}")
-            x[:] = stiffness_offset(force_n, self._K)
-        self._saturate(dt_s)
+            K = self._gains.stiffness_n_per_m
+            x = [f[i] / K[i] if K[i] > 0.0 else 0.0 for i in range(3)]
+            v = v0
+        self._saturate(x0, x, v, dt_s)
+        self.offset_m[:] = x
+        self.velocity_m_s[:] = v
         return self.offset_m
 
-    def _saturate(self, dt_s: float) -> None:
-        x, v, lim = self.offset_m, self.velocity_m_s, self.max_offset_m
-        out = np.abs(x) > lim
-        if out.any():
-            np.clip(x, -lim, lim, out=x)
-            v[out & (v * x > 0.0)] = 0.0
-        speed = math.sqrt(float(v @ v))
-        if speed > self.max_speed_m_s:
-            v *= self.max_speed_m_s / speed
-        dx = x - self._prev
-        step_m = math.sqrt(float(dx @ dx))
-        max_step = self.max_speed_m_s * dt_s
+    def _saturate(self, x0: list[float], x: list[float], v: list[float], dt_s: float) -> None:
+        lim = self.max_offset_m
+        for i in range(3):
+            if x[i] > lim or x[i] < -lim:
+                x[i] = lim if x[i] > 0.0 else -lim
+                if v[i] * x[i] > 0.0:
+                    v[i] = 0.0
+        vmax = self.max_speed_m_s
+        speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        if speed > vmax:
+            for i in range(3):
+                v[i] *= vmax / speed
+        dx = [x[i] - x0[i] for i in range(3)]
+        step_m = math.sqrt(dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2])
+        max_step = vmax * dt_s
         if step_m > max_step:
-            x[:] = self._prev + dx * (max_step / step_m)
+            for i in range(3):
+                x[i] = x0[i] + dx[i] * (max_step / step_m)
         if self.law == "stiffness":
-            v[:] = (x - self._prev) / dt_s
+            for i in range(3):
+                v[i] = (x[i] - x0[i]) / dt_s

@@ -124,6 +124,8 @@ class Controller:
         self._u = np.zeros(3)
         self._f_db = np.zeros(3)
         self._zero3 = np.zeros(3)
+        self._J = np.zeros((6, arm.nq))
+        self._q_meas = np.full(arm.nq, np.nan)
 
     # --- public state ------------------------------------------------------------------------------
     @property
@@ -168,6 +170,8 @@ class Controller:
         self._last_good_q[:] = q
         p, J = self.arm.position_and_jacobian(q)
         self._p[:] = p
+        self._J = J
+        self._q_meas = q
         force, detectable = self._estimate_force(state, J, dt)
         f_mag = math.sqrt(float(force @ force))
         if f_mag > self.config.force_limit_n:
@@ -234,7 +238,8 @@ class Controller:
         why = safety.workspace_problem(candidate, self._shoulder, self._reach, cfg.workspace_margin_m, cfg.min_radius_m)
         if why is None:
             lo, hi = safety.ik_limits(self._q_cmd, self.arm.q_min_rad, self.arm.q_max_rad, cfg.joint_limit_margin_rad)
-            r = solve_prepared(self.arm, candidate, self._q_cmd, self._ik, lo, hi)
+            start = (self._p, self._J) if np.array_equal(self._q_cmd, self._q_meas) else None
+            r = solve_prepared(self.arm, candidate, self._q_cmd, self._ik, lo, hi, start)
             if r.converged:
                 q_new, scale = safety.limit_joint_step(self._q_cmd, r.q, self.arm.max_speed_rad_s * dt)
                 self._q_cmd[:] = q_new

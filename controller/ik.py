@@ -227,11 +227,18 @@ def dls_settings(
 
 
 def solve_prepared(
-    arm: ArmModel, target: np.ndarray, q_start: np.ndarray, settings: _Settings, lo: np.ndarray, hi: np.ndarray
+    arm: ArmModel,
+    target: np.ndarray,
+    q_start: np.ndarray,
+    settings: _Settings,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    start_kinematics: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> IKResult:
     """Position-only DLS from q_start with pre-validated settings and limits (finite arrays of the right
-    shapes are the caller's duty): the hot-path form of ``solve_dls``."""
-    return _solve_from(arm, target, q_start, settings, lo, hi)
+    shapes are the caller's duty): the hot-path form of ``solve_dls``. start_kinematics: (position (3,),
+    J (6, nq)) already computed at q_start (within lo..hi), saving one FK + J pass."""
+    return _solve_from(arm, target, q_start, settings, lo, hi, start_kinematics)
 
 
 def _solve_from(
@@ -241,6 +248,7 @@ def _solve_from(
     cfg: _Settings,
     lo: np.ndarray | None = None,
     hi: np.ndarray | None = None,
+    start_kinematics: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> IKResult:
     lo = cfg.lo if lo is None else lo
     hi = cfg.hi if hi is None else hi
@@ -251,7 +259,11 @@ def _solve_from(
     no_progress = 0
     it = 0
     while True:
-        p, J6 = arm.position_and_jacobian(q)
+        if start_kinematics is not None:
+            p, J6 = start_kinematics
+            start_kinematics = None
+        else:
+            p, J6 = arm.position_and_jacobian(q)
         e = target[rows] - p[rows]
         res = math.sqrt(float(e @ e))
         J = J6[rows]
