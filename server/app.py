@@ -17,6 +17,8 @@ from fastapi import FastAPI, Header, Path, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
 from controller.modes import PRESETS
 from controller.types import GAIN_BOUNDS, MAX_TARGET_FORCE_N, ControlRequest
@@ -55,7 +57,7 @@ def _err(*codes: int) -> dict[int | str, dict[str, Any]]:
 
 
 READ = _err(401, 403)
-WRITE = _err(401, 403, 409)
+WRITE = _err(400, 401, 403, 409)  # 400: a body that is not JSON at all
 STATE: dict[int | str, dict[str, Any]] = {200: {"model": StateOut}}
 
 
@@ -108,6 +110,18 @@ def create_app(runtime: Runtime | None = None, settings: Settings | None = None)
     async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
         # FastAPI's own handler echoes the input, and a NaN in it would turn the 422 into a 500.
         return JSONResponse({"detail": _json_safe(jsonable_encoder(exc.errors()))}, status_code=422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException) -> Response:
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:  # Starlette's Allow names only the first route of the path: list them all
+            methods: set[str] = set()
+            for route in app.router.routes:
+                match, _ = route.matches(request.scope)
+                if match != Match.NONE:
+                    methods |= getattr(route, "methods", None) or set()
+            headers["Allow"] = ", ".join(sorted(methods))
+        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code, headers=headers)
 
     @app.exception_handler(PortError)
     async def port_error(request: Request, exc: PortError) -> JSONResponse:

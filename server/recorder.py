@@ -29,10 +29,12 @@ from mcap.writer import CompressionType, Writer
 from controller.types import Snapshot
 from server.loop import ControlLoop, Subscription
 from server.schemas import StateOut, state_dict
-from web.port import ControlStatus
+from web.port import ControlStatus, Refused
 
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
 CHUNK_SIZE = 256 * 1024
+#: Recordings that may run at once (each one encodes every tick: more would load the control thread's core).
+MAX_RUNNING = 4
 _OBJ: dict[str, Any] = {"type": "object"}
 SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     "/state": ("wpconsole.State", StateOut.model_json_schema()),
@@ -201,6 +203,9 @@ class Recordings:
         if not ID_PATTERN.match(label):
             raise ValueError(f"name must match {ID_PATTERN.pattern}, got {name!r}")
         with self._mutex:
+            running = sum(1 for r in self._recs.values() if r.running)
+            if running >= MAX_RUNNING:
+                raise Refused(f"{running} recordings are running (at most {MAX_RUNNING}): stop one first")
             stamp = time.strftime("%Y%m%d-%H%M%S")
             rec_id = f"{stamp}-{label}"
             n = 1

@@ -26,7 +26,9 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 
 class Body(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """Request bodies: strict (no true -> 1.0, no "1" -> 1.0), unknown fields refused."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class ModeBody(Body):

@@ -1,0 +1,72 @@
+"""schemathesis against /openapi.json: no 5xx, only documented status codes and bodies, >= 500 cases.
+
+Two of every three cases carry the real token and the current lease (so requests get past the lock and
+reach validation and the loop); one in six a wrong token (403); the rest schemathesis' own headers.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import schemathesis
+from hypothesis import HealthCheck, settings
+from server_support import TOKEN
+
+from server.app import create_app
+from server.runtime import Runtime, build_runtime
+from server.settings import Settings
+from web.port import PortError
+
+CASES = {"n": 0, "statuses": set()}  # type: ignore[var-annotated]
+
+
+_RT = build_runtime(
+    Settings(token=TOKEN, viser=False, recordings_dir=Path(tempfile.mkdtemp(prefix="wpconsole-schema-")))
+)  # built at collection (cheap); its threads start only when this module's tests run
+schema = schemathesis.openapi.from_asgi("/openapi.json", create_app(_RT))
+
+
+@pytest.fixture(scope="module")
+def runtime() -> Iterator[Runtime]:
+    _RT.start()
+    yield _RT
+    _RT.shutdown()
+
+
+_LEASE = {"id": ""}
+
+
+def _lease(rt: Runtime) -> str:
+    """The current lease, re-acquired when a generated case released or displaced it."""
+    try:
+        rt.hub.lock.check(_LEASE["id"])
+    except PortError:
+        _LEASE["id"] = rt.hub.acquire(TOKEN, "schemathesis", force=True)
+    return _LEASE["id"]
+
+
+@schema.parametrize()
+@settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
+def test_openapi_conformance(case: schemathesis.Case, runtime: Runtime) -> None:
+    CASES["n"] += 1
+    headers = None  # every 6th case: schemathesis' own headers
+    if CASES["n"] % 3:
+        headers = {"Authorization": f"Bearer {TOKEN}", "X-Control-Lease": _lease(runtime)}
+    elif CASES["n"] % 2:
+        headers = {"Authorization": "Bearer not-the-token"}
+    response = case.call_and_validate(headers=headers)
+    assert response.status_code < 500
+    CASES["statuses"].add(response.status_code)
+
+
+def test_enough_cases_ran_and_statuses_were_exercised(runtime: Runtime) -> None:
+    print(f"schemathesis: {CASES['n']} cases, statuses {sorted(CASES['statuses'])}")
+    assert CASES["n"] >= 500, f"only {CASES['n']} cases"
+    assert {200, 401, 403, 409, 422} <= CASES["statuses"], CASES["statuses"]
+
+
+def test_recordings_dir_is_outside_the_repo(runtime: Runtime) -> None:
+    assert not Path(runtime.settings.recordings_dir).resolve().is_relative_to(Path.cwd().resolve())
