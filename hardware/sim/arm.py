@@ -25,6 +25,9 @@ Readout: ``q_rad`` is the encoder position (quantised to one count), ``dq_rad_s`
 drive's velocity observer, modelled exact), ``current_a`` the drive's active current with noise and
 per-mille quantisation (``hardware.sim.drive``), ``wrench`` the F/T sensor or None.
 
+Bare dynamics (no drives, friction and stops switchable): ``hardware.sim.dynamics.RigidArm``; ``SimArm(...,
+friction=False)`` runs the drives on a frictionless arm.
+
 Ground truth for tests and the browser (base axes, state at the end of the last ``command()``):
 ``hand_position_m()``, ``applied_force_n()``, ``contact_force_n()``, ``t_s`` / ``sim_time_s``.
 """
