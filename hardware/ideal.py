@@ -12,7 +12,8 @@ frozen values). What it reports is the statics of that situation:
   description's Coulomb + viscous friction c sign(dq) + b dq; I = tau / torque_per_amp. At rest no
   friction torque is added (the hold current is the statics, inside the friction band).
 
-Starts disabled at ``q0_rad`` (default the home pose). enable/disable/stop/reset as the Arm docstring.
+Starts disabled at ``q0_rad`` (default the home pose). enable/disable/stop/reset as the Arm docstring;
+``command`` raises ValueError (and changes nothing) for a wrong shape or a non-finite value.
 """
 
 from __future__ import annotations
@@ -111,9 +112,9 @@ class IdealArm:
         q_cmd = np.asarray(q_rad, dtype=float)
         if q_cmd.shape != (self._desc.nq,):
             raise ValueError(f"q_rad must have shape ({self._desc.nq},), got {q_cmd.shape}")
+        if not np.all(np.isfinite(q_cmd)):
+            raise ValueError(f"q_rad must be finite, got {q_cmd}")
         self._t += self.control_period_s
-        if self._enabled and not np.all(np.isfinite(q_cmd)):
-            self.inject_fault(Fault("bad_command", f"non-finite joint set-point {q_cmd}", self._t, "arm"))
         if not self._enabled or self._stopped or self._faults:
             self._dq = np.zeros(self._desc.nq)
             return

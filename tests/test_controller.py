@@ -8,11 +8,13 @@ import math
 
 import numpy as np
 import pytest
+from arm_contract import ALL_CHECKS, ContractConfig
 
 from controller import Controller, ControllerConfig
 from controller.kinematics import workpartner_arm
 from controller.types import ControlRequest, ModeCommand
 from hardware.base import Fault, frozen_array
+from hardware.description import simpartner_description, workpartner_description
 from hardware.ideal import IdealArm
 
 DT = 0.001
@@ -204,3 +206,9 @@ def test_follow_at_100_hz() -> None:
         ideal.command(s.q_cmd_rad)
     # D = 100 N s/m: (12 - 2 N deadband) / 100 = 0.1 m/s after the M/D = 50 ms rise
     assert s.ee_position_m[1] - p0[1] == pytest.approx(-0.1 * (1.0 - 0.05), rel=0.05)
+
+
+@pytest.mark.parametrize("desc", [workpartner_description(), simpartner_description()], ids=lambda d: d.name)
+@pytest.mark.parametrize("check", ALL_CHECKS, ids=lambda c: c.__name__)
+def test_ideal_arm_meets_the_arm_contract(check, desc) -> None:
+    check(lambda: IdealArm(desc), ContractConfig())
