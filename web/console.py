@@ -40,6 +40,24 @@ PENDING_GAINS_S = 0.3
 FAULT_LOG_LEN = 50
 
 
+def _force_limit_n(port: Any) -> float:
+    """The controller's force limit [N] when the port exposes it (server hub: loop.controller.config)."""
+    for path in (("force_limit_n",), ("loop", "controller", "config", "force_limit_n")):
+        obj = port
+        for name in path:
+            obj = getattr(obj, name, None)
+        if isinstance(obj, int | float) and obj > 0:
+            return float(obj)
+    return DEFAULT_FORCE_LIMIT_N
+
+
+def _world_values(port: Any) -> tuple[Wall | None, Payload | None]:
+    """Wall and payload of the simulated world when the port shows it (hub.world.world), else (None, None)."""
+    world = getattr(getattr(port, "world", None), "world", None)
+    wall, payload = getattr(world, "wall", None), getattr(world, "payload", None)
+    return (wall if isinstance(wall, Wall) else None, payload if isinstance(payload, Payload) else None)
+
+
 def _presets() -> dict[str, Gains]:
     try:
         from controller.modes import PRESETS
@@ -60,6 +78,7 @@ class _Session:
     gizmo: Any = None
     drag_target_m: np.ndarray | None = None
     pending_gains: tuple[float, Gains] | None = None
+    recording_id: str | None = None
 
 
 @dataclass
@@ -94,7 +113,7 @@ class ConsolePage:
         self.scene_hz = scene_hz
         self.plot_every = plot_every
         self.api_url = api_url
-        self.force_limit_n = float(getattr(port, "force_limit_n", DEFAULT_FORCE_LIMIT_N))
+        self.force_limit_n = _force_limit_n(port)
         self.presets = _presets()
         self.stats = PageStats()
         self._sessions: dict[int, _Session] = {}
@@ -132,7 +151,7 @@ class ConsolePage:
             return
         server = viser.ViserServer(host=self.host, port=self.port_num, label="WorkPartner console", verbose=False)
         self._server = server
-        server.gui.configure_theme(control_layout="fixed", control_width="large", show_share_button=False)
+        server.gui.configure_theme(control_width="large", show_share_button=False)
         self._scene = ArmScene(server, self.port.arm, self.force_limit_n)
         reach = self.port.arm.description.max_reach_m or 1.0
         server.initial_camera.position = (1.1 * reach, -1.4 * reach, 0.9 * reach)
@@ -195,6 +214,16 @@ class ConsolePage:
         """The client id holding the control lock through this page, if any."""
         with self._lock:
             return next((cid for cid, s in self._sessions.items() if s.lease is not None), None)
+
+    def session_gizmo(self, client_id: int) -> Any:
+        """The hand gizmo of a client (only the control holder on a simulated backend has one), or None."""
+        s = self._get(client_id)
+        return None if s is None else s.gizmo
+
+    def panel(self, client_id: int) -> ClientPanel | None:
+        """The panel of a connected client (its GUI handles), or None."""
+        s = self._get(client_id)
+        return None if s is None else s.panel
 
     def _get(self, client_id: int) -> _Session | None:
         with self._lock:
@@ -315,21 +344,38 @@ class ConsolePage:
         self.send(client_id, ArmCommand(action), action.capitalize())  # type: ignore[arg-type]
 
     def recording(self, client_id: int, start: bool) -> None:
+        """Start/stop an MCAP recording through the server's recordings (lease checked by ``renew``);
+        on stop the file is sent to this browser. Without them on the port: point at the REST API."""
         s = self._get(client_id)
         if s is None or s.lease is None:
             self._refuse(client_id, s, "Recording: take control first")
             return
-        fn = getattr(self.port, "start_recording" if start else "stop_recording", None)
-        if fn is None:
-            where = self.api_url or ""
-            self._notify(s, "Recording", f"Use the REST API: POST {where}/api/recordings", color="blue")
+        recs, renew = getattr(self.port, "recordings", None), getattr(self.port, "renew", None)
+        if recs is None or renew is None:
+            self._notify(s, "Recording", f"Use the REST API: POST {self.api_url or ''}/api/recordings", color="blue")
             return
         try:
-            result = fn(s.token, s.lease)
+            renew(s.token, s.lease)
         except PortError as e:
             self._refuse(client_id, s, f"Recording: {e}")
             return
-        s.panel.rec_info.content = f"Recording {'started' if start else 'stopped'}: `{result}`"
+        if start:
+            if s.recording_id is not None:
+                self._refuse(client_id, s, f"Recording {s.recording_id} is already running")
+                return
+            s.recording_id = recs.start("console").id
+            s.panel.rec_info.content = f"Recording `{s.recording_id}` ..."
+            return
+        rec_id, s.recording_id = s.recording_id, None
+        if rec_id is None:
+            self._refuse(client_id, s, "No recording running from this page")
+            return
+        recs.stop(rec_id)
+        path = recs.mcap_path(rec_id)
+        url = f"{self.api_url or ''}/api/recordings/{rec_id}.mcap"
+        s.panel.rec_info.content = f"Stopped `{rec_id}`; download: [{rec_id}.mcap]({url})"
+        if path is not None:
+            s.client.send_file_download(f"{rec_id}.mcap", path.read_bytes())
 
     def world(self, client_id: int, what: str, value: Any) -> None:
         if not self.port.simulated:
@@ -359,22 +405,18 @@ class ConsolePage:
         gizmo = s.client.scene.add_transform_controls(
             "/hand_gizmo", scale=0.25, disable_rotations=True, depth_test=False, position=pos
         )
-        cid = s.client.client_id
 
-        def on_move(event: Any) -> None:
-            if event.client_id is not None:
+        def on_drag(event: Any) -> None:
+            if event.client_id is None:
+                return
+            if event.phase == "end":
+                self.hand_drag(event.client_id, None)
+            else:
                 p = event.target.position
                 self.hand_drag(event.client_id, (float(p[0]), float(p[1]), float(p[2])))
 
-        def on_end(event: Any) -> None:
-            if event.client_id is not None:
-                self.hand_drag(event.client_id, None)
-
-        gizmo.on_drag_start(on_move)
-        gizmo.on_update(on_move)
-        gizmo.on_drag_end(on_end)
+        gizmo.on_update(on_drag)
         s.gizmo = gizmo
-        del cid
 
     def hand_drag(self, client_id: int, target_m: tuple[float, float, float] | None) -> bool:
         """The gizmo's path: pull the hand toward ``target_m`` [m] with the panel's spring, None = let go."""
@@ -461,9 +503,16 @@ class ConsolePage:
             if key not in self._seen_faults:
                 self._seen_faults.add(key)
                 self._fault_log.append(f)
+        wall, payload = _world_values(self.port)
+        if (wall, payload) != (None, None) and (wall, payload) != (self._wall, self._payload):
+            self._wall, self._payload, self._world_dirty = wall, payload, True
         md = status_markdown(snap, self.port.backend, status.owner if status.held else None)
         faults = fault_markdown(list(self._fault_log))
+        renew = getattr(self.port, "renew", None)
         for s in sessions:
+            if s.lease is not None and renew is not None:
+                with contextlib.suppress(PortError):  # a connected holder keeps its lease; it ends on disconnect
+                    renew(s.token, s.lease)
             if s.lease is not None and (not status.held or status.owner != s.owner):
                 self._lost_control(s)  # taken over or expired on the server side
                 self._notify(s, "Control lost", f"The control lock is now held by {status.owner or 'nobody'}")

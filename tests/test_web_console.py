@@ -1,0 +1,334 @@
+"""The viser operator page in Debian's Chromium (Playwright), against a served loop on the simulated arm.
+
+One server and one browser for the module; two pages: the operator (takes control with the token)
+and a viewer. Tests run in file order and build on each other's state (connect, lock, controls,
+REST mirroring, STOP, hand guiding, forgery, disconnect). Screenshots go to build/screenshots/.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import os
+import shutil
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+SHOTS = Path(__file__).resolve().parent.parent / "build" / "screenshots"
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--use-gl=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+]
+
+
+def chromium_path() -> str:
+    """Debian's chromium; missing = skip locally, FAIL on CI (CI=true)."""
+    path = shutil.which("chromium")
+    if path is None:
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail("chromium is not installed (apt-get install -y chromium): browser tests cannot run on CI")
+        pytest.skip("chromium is not installed (apt-get install -y chromium)")
+    return path
+
+
+def wait_for(cond: Callable[[], Any], timeout_s: float = 5.0, what: str = "condition") -> Any:
+    """Poll ``cond`` until truthy (returns its value) or fail after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        v = cond()
+        if v:
+            return v
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.01)
+
+
+def gui_input(pg: Any, label: str) -> Any:
+    """The <input> in the GUI row labelled ``label`` (viser's own e2e recipe)."""
+    row = pg.locator("label", has_text=label).locator("xpath=ancestor::div[contains(@class, 'Flex-root')][1]")
+    return row.locator("input:not([type='hidden'])").first
+
+
+def choose(pg: Any, label: str, option: str) -> None:
+    gui_input(pg, label).click()
+    pg.get_by_role("option", name=option, exact=True).click()
+
+
+def shot(pg: Any, name: str) -> bytes:
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    data: bytes = pg.screenshot(path=str(SHOTS / f"{name}.png"))
+    return data
+
+
+@dataclass
+class Served:
+    """What the tests need of the server: the port (the page's only way in), the page, the token."""
+
+    port: Any
+    page: Any
+    token: str
+    sim: Any
+    state: Callable[[], Any]
+    rest: Any = None
+
+
+TOKEN = "web-test-token"
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
+    """The real server: runtime (SimArm, Controller, 1 kHz loop, hub) + FastAPI app under uvicorn + the page."""
+    import threading
+
+    import httpx
+    import uvicorn
+
+    from server.app import create_app
+    from server.runtime import build_runtime
+    from server.settings import load_settings
+    from web.console import ConsolePage
+
+    settings = load_settings(None, recordings_dir=str(tmp_path_factory.mktemp("rec")), port=0, viser_port=0)
+    runtime = build_runtime(settings, token=TOKEN)
+    runtime.start()
+    page = ConsolePage(runtime.hub, port_num=0)
+    page.start()
+    server = uvicorn.Server(uvicorn.Config(create_app(runtime), host="127.0.0.1", port=0, log_level="warning"))
+    thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)
+    thread.start()
+    try:
+        wait_for(lambda: server.started, timeout_s=10.0, what="uvicorn to start")
+        api = f"http://127.0.0.1:{server.servers[0].sockets[0].getsockname()[1]}"
+        client = httpx.Client(base_url=api, timeout=5.0)
+        page.api_url = api
+
+        def state() -> dict[str, Any]:
+            d: dict[str, Any] = client.get("/api/state").raise_for_status().json()
+            d["stiffness_n_per_m"] = d["gains"]["stiffness_n_per_m"]
+            d["damping_ns_per_m"] = d["gains"]["damping_ns_per_m"]
+            d["owner"] = d["control"]["owner"] if d["control"]["held"] else None
+            return d
+
+        yield Served(runtime.hub, page, TOKEN, runtime.arm, state, client)
+        client.close()
+    finally:
+        server.should_exit = True
+        thread.join(5.0)
+        page.stop()
+        runtime.shutdown()
+
+
+@pytest.fixture(scope="module")
+def browser(served: Served) -> Iterator[Any]:
+    from playwright.sync_api import sync_playwright
+
+    path = chromium_path()
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=path, headless=True, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+def open_page(browser: Any, served: Served) -> tuple[Any, int]:
+    """A new browser page on the console, connected; returns (page, its client id on the server)."""
+    before = set(served.page.session_ids())
+    pg = browser.new_page(viewport={"width": 1280, "height": 760})
+    pg.goto(f"http://127.0.0.1:{served.page.viser_port}/")
+    pg.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=30_000)
+    new = wait_for(lambda: set(served.page.session_ids()) - before, what="the client to register")
+    pg.wait_for_function("() => document.body.innerText.includes('Control lock')", timeout=15_000)
+    close = pg.locator(".mantine-Notification-closeButton")
+    if close.count():
+        close.first.click()
+    return pg, next(iter(new))
+
+
+@pytest.fixture(scope="module")
+def pages(browser: Any, served: Served) -> dict[str, Any]:
+    op, op_id = open_page(browser, served)
+    viewer, viewer_id = open_page(browser, served)
+    return {"op": op, "op_id": op_id, "viewer": viewer, "viewer_id": viewer_id}
+
+
+def test_page_connects_and_the_3d_view_shows_the_arm(served: Served, pages: dict[str, Any]) -> None:
+    from PIL import Image
+
+    op = pages["op"]
+    wait_for(lambda: served.page.stats.scene_frames > 30, what="scene frames")
+    assert "Connecting..." not in op.inner_text("body")
+    shot(op, "01_viewer_connected")
+    img = np.asarray(Image.open(io.BytesIO(op.locator("canvas").first.screenshot())).convert("RGB")).astype(int)
+    assert img.std() > 10.0, "the 3D view is blank"
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    orange = (r > 180) & (g > 70) & (g < 170) & (b < 90)  # the arm's joint housings (URDF material orange)
+    assert orange.sum() > 300, f"the arm is not in the 3D view ({orange.sum()} orange pixels)"
+
+
+def test_a_viewer_sees_everything_but_its_inputs_are_disabled(served: Served, pages: dict[str, Any]) -> None:
+    viewer = pages["viewer"]
+    for label in ("Mode", "Kx [N/m]", "Target force [N]"):
+        assert gui_input(viewer, label).is_disabled(), label
+    assert viewer.get_by_role("button", name="Enable").is_disabled()
+    assert viewer.get_by_role("button", name="STOP", exact=True).is_visible()
+    assert "loop" in viewer.inner_text("body")  # the status strip
+
+
+def test_take_control_then_mode_and_stiffness_in_the_page_change_the_server(
+    served: Served, pages: dict[str, Any]
+) -> None:
+    op = pages["op"]
+    take_control(served, op, pages["op_id"])
+    assert served.port.control_status().owner == f"browser-{pages['op_id']}"
+    assert gui_input(pages["viewer"], "Mode").is_disabled()
+    choose(op, "Mode", "follow")
+    wait_for(lambda: served.state()["mode"] == "follow", what="mode follow on the server")
+    k = gui_input(op, "Kx [N/m]")
+    k.fill("1234")
+    k.press("Enter")
+    wait_for(lambda: served.state()["stiffness_n_per_m"][0] == pytest.approx(1234.0), what="Kx = 1234 on the server")
+    shot(op, "02_operator_in_control")
+
+
+def take_control(served: Served, pg: Any, client_id: int) -> None:
+    gui_input(pg, "Operator token").fill(served.token)
+    panel = served.page.panel(client_id)
+    wait_for(lambda: panel.token.value == served.token, what="the typed token to reach the server")
+    pg.get_by_role("button", name="Take control").click()
+    wait_for(lambda: not gui_input(pg, "Mode").is_disabled(), what="the operator's inputs to enable")
+
+
+def test_a_rest_mode_change_appears_in_the_page_without_feedback(served: Served, pages: dict[str, Any]) -> None:
+    op, op_id, rest = pages["op"], pages["op_id"], served.rest
+    op.get_by_role("button", name="Release control").click()
+    wait_for(lambda: not served.port.control_status().held, what="the page to release the lock")
+    auth = {"Authorization": f"Bearer {served.token}"}
+    lease = rest.post("/api/control/acquire", json={"owner": "script"}, headers=auth).raise_for_status().json()["lease"]
+    hdr = {**auth, "X-Control-Lease": lease}
+    op_panel = served.page.panel(op_id)
+    t0 = time.monotonic()
+    rest.put("/api/mode", json={"mode": "adapt", "axis": "y"}, headers=hdr).raise_for_status()
+    t_rest = time.monotonic() - t0
+    wait_for(lambda: op_panel.mode.value == "adapt" and op_panel.axis.value == "y", 1.0, "the page model: adapt y")
+    dt_model = time.monotonic() - t0
+    print("sessions", served.page.session_ids(), op_id)
+    op.wait_for_function("() => [...document.querySelectorAll('input')].some(i => i.value === 'adapt')", timeout=10_000)
+    dt_dom = time.monotonic() - t0
+    print(f"REST mode change: PUT {t_rest * 1e3:.0f} ms, page model {dt_model * 1e3:.0f} ms, DOM {dt_dom * 1e3:.0f} ms")
+    assert dt_model - t_rest < 0.1  # the page shows it within 100 ms of the PUT returning (applied)
+    assert gui_input(op, "Mode").is_disabled()  # the script holds the lock now
+    time.sleep(0.3)  # no feedback loop: the page did not send its old value back
+    assert served.state()["mode"] == "adapt" and served.state()["axis"] == "y"
+    assert served.state()["owner"] == "script"
+    rest.post("/api/control/release", headers=hdr).raise_for_status()
+    take_control(served, op, op_id)
+    assert served.state()["owner"] == f"browser-{op_id}"
+
+
+def test_stop_stops_the_arm(served: Served, pages: dict[str, Any]) -> None:
+    op = pages["op"]
+    if served.state()["faults"]:  # e.g. an overrun while the browser started on 2 cores
+        op.get_by_role("button", name="Reset faults").click()
+        wait_for(lambda: not served.state()["faults"], what="faults to clear")
+    op.get_by_role("button", name="Enable").click()
+    wait_for(lambda: served.state()["enabled"], what="the arm to enable")
+    op.get_by_role("button", name="STOP", exact=True).click()
+    wait_for(lambda: served.state()["stopped"] and not served.state()["enabled"], what="the arm to stop")
+    op.wait_for_function("() => document.body.innerText.includes('STOPPED')", timeout=3000)
+    shot(op, "03_stopped")
+    op.get_by_role("button", name="Reset faults").click()
+    wait_for(lambda: not served.state()["stopped"], what="reset to clear the stop latch")
+    assert not served.state()["enabled"], "reset must not enable"
+
+
+def _mode_request(mode: str, axis: str = "x") -> Any:
+    from controller.types import ControlRequest, ModeCommand
+
+    return ControlRequest(mode=ModeCommand(mode, axis))  # type: ignore[arg-type]
+
+
+def _drag_displacement(served: Served, op_id: int, mode: str) -> float:
+    """Hold the gizmo 8 cm in front of the hand for 1.5 s in ``mode``; how far the hand moved [m]."""
+    from controller.types import ControlRequest, ModeCommand
+
+    page = served.page
+    assert page.send(op_id, ControlRequest(mode=ModeCommand(mode)), "test")  # type: ignore[arg-type]
+    wait_for(lambda: served.state()["mode"] == mode, what=f"mode {mode}")
+    p0 = np.array(served.sim.hand_position_m())
+    target = p0 + np.array([0.0, 0.08, 0.0])
+    assert page.hand_drag(op_id, (float(target[0]), float(target[1]), float(target[2])))
+    t_end = time.monotonic() + 1.5
+    wait_for(lambda: time.monotonic() > t_end, timeout_s=3.0, what="the drag")
+    moved = float(np.linalg.norm(np.array(served.sim.hand_position_m()) - p0))
+    assert page.hand_drag(op_id, None)
+    assert served.sim.world.spring.target_m is None
+    return moved
+
+
+def test_dragging_the_hand_gizmo_moves_the_arm_in_follow_not_in_hold(served: Served, pages: dict[str, Any]) -> None:
+    op, op_id = pages["op"], pages["op_id"]
+    if served.state()["faults"] or served.state()["stopped"]:
+        op.get_by_role("button", name="Reset faults").click()
+        wait_for(lambda: not served.state()["faults"] and not served.state()["stopped"], what="reset")
+    op.get_by_role("button", name="Enable").click()
+    wait_for(lambda: served.state()["enabled"], what="the arm to enable")
+    assert served.page.session_gizmo(op_id) is not None  # the operator has the hand gizmo
+    assert served.page.session_gizmo(pages["viewer_id"]) is None
+    follow = _drag_displacement(served, op_id, "follow")
+    shot(op, "05_hand_guiding")
+    hold = _drag_displacement(served, op_id, "hold")
+    print(f"hand drag 8 cm for 1.5 s: follow moved {follow * 1e3:.1f} mm, hold {hold * 1e3:.2f} mm")
+    assert follow > 0.03, f"follow: the hand moved only {follow * 1e3:.1f} mm"
+    assert hold < 0.003, f"hold: the hand moved {hold * 1e3:.2f} mm"
+
+
+def test_a_viewer_cannot_change_anything_through_the_page_or_a_forged_callback(
+    served: Served, pages: dict[str, Any]
+) -> None:
+    import viser._messages as msgs
+
+    page, vid = served.page, pages["viewer_id"]
+    before = served.state()
+    refused = len(page.stats.refused)
+    viewer = pages["viewer"]
+    assert gui_input(viewer, "Mode").is_disabled()
+    # Forge what a tampered browser would send: GUI updates on the viewer's own (disabled) inputs,
+    # delivered through viser's message handler exactly as from the viewer's websocket.
+    vpanel = page.panel(vid)
+    loop = page.server.get_event_loop()
+    gui = page.server.get_clients()[vid].gui
+    forged = [
+        (vpanel.mode, "push"),
+        (vpanel.k_number[0], 77.0),
+        (vpanel.damping, (1.0, 2.0, 3.0)),
+        (vpanel.enable, True),
+        (vpanel.payload_kg, 5.0),
+    ]
+    for handle, value in forged:
+        msg = msgs.GuiUpdateMessage(handle._impl.uuid, {"value": value})
+        asyncio.run_coroutine_threadsafe(gui._handle_gui_updates(vid, msg), loop).result(2.0)
+    # The gizmo path with the viewer's id, and a take-over with a wrong token.
+    assert page.hand_drag(vid, (0.5, 0.0, 0.5)) is False
+    page.take_control(vid, "not-the-token")
+    wait_for(lambda: len(page.stats.refused) >= refused + len(forged) + 2, what="every forged action refused")
+    assert all(cid == vid for cid, _ in page.stats.refused[refused:])
+    after = served.state()
+    for key in ("mode", "stiffness_n_per_m", "damping_ns_per_m", "enabled", "owner"):
+        assert after[key] == before[key], key
+    assert served.sim.world.spring.target_m is None
+    assert served.sim.world.payload.mass_kg == 0.0
+    shot(viewer, "04_viewer_refused")
+
+
+def test_closing_the_operator_page_releases_the_lock(served: Served, pages: dict[str, Any]) -> None:
+    assert served.port.control_status().held
+    pages["op"].close()
+    wait_for(lambda: not served.port.control_status().held, timeout_s=10.0, what="the lock to be released")
+    assert pages["op_id"] not in served.page.session_ids()
