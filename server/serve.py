@@ -10,8 +10,12 @@ finalised and the arm is closed. Bad input: a message on stderr and exit code 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 from typing import Any
 
 from pydantic import ValidationError
@@ -114,10 +118,11 @@ def run_serve(args: argparse.Namespace) -> int:
         page = _start_page(runtime, settings)
         app = create_app(runtime)
         config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning", lifespan="on")
-        server = uvicorn.Server(config)
+        server = _ConsoleServer(config)
         _announce_when_up(server, runtime, page, settings)
         server.run()
     finally:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM must not cut the safe shutdown short
         if page is not None:
             page.stop()
         runtime.shutdown()
@@ -125,9 +130,34 @@ def run_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _console_server_class() -> type:
+    import uvicorn
+
+    class ConsoleServer(uvicorn.Server):
+        """uvicorn's server, but a SIGTERM/SIGINT is not re-raised after its graceful stop: the console
+        still has to disable the arm and finalise recordings (uvicorn would kill the process first)."""
+
+        @contextlib.contextmanager
+        def capture_signals(self) -> Iterator[None]:
+            if threading.current_thread() is not threading.main_thread():
+                yield
+                return
+            original = {sig: signal.signal(sig, self.handle_exit) for sig in (signal.SIGINT, signal.SIGTERM)}
+            try:
+                yield
+            finally:
+                for sig, handler in original.items():
+                    signal.signal(sig, handler)
+
+    return ConsoleServer
+
+
+def _ConsoleServer(config: Any) -> Any:  # a factory standing in for the class
+    return _console_server_class()(config)
+
+
 def _announce_when_up(server: Any, runtime: Any, page: Any, settings: Settings) -> None:
     """Print the URLs and the token once uvicorn is listening (the port may be ephemeral)."""
-    import threading
     import time
 
     def announce() -> None:

@@ -1,0 +1,120 @@
+"""``wpconsole serve`` as a subprocess: SIGTERM finalises the recording and disables the arm; SIGKILL
+leaves everything but the last chunk readable; bad command-line input exits with code 2."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from server_support import TOKEN
+
+from server.recorder import read_messages
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+class Proc:
+    def __init__(self, tmp: Path) -> None:
+        env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN}
+        cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--no-viser", "--recordings-dir", str(tmp)]
+        self.p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.output: list[str] = []
+        deadline = time.monotonic() + 60.0
+        self.url = ""
+        assert self.p.stdout is not None
+        while time.monotonic() < deadline:
+            line = self.p.stdout.readline()
+            if not line:
+                break
+            self.output.append(line)
+            m = re.search(r"REST \+ WebSocket: (http://127\.0\.0\.1:\d+)/api", line)
+            if m:
+                self.url = m.group(1)
+            if "operator token" in line:
+                break
+        assert self.url, "".join(self.output)
+        self.client = httpx.Client(base_url=self.url, timeout=10.0)
+
+    def h(self, lease: str | None = None) -> dict[str, str]:
+        h = {"Authorization": f"Bearer {TOKEN}"}
+        if lease:
+            h["X-Control-Lease"] = lease
+        return h
+
+    def start_recording(self) -> str:
+        lease = self.client.post("/api/control/acquire", json={"owner": "t"}, headers=self.h()).json()["lease"]
+        assert self.client.post("/api/enable", headers=self.h(lease)).json()["enabled"]
+        r = self.client.post("/api/recordings", json={"name": "sig"}, headers=self.h(lease))
+        assert r.status_code == 200, r.text
+        rec_id: str = r.json()["id"]
+        return rec_id
+
+    def finish(self, timeout: float = 30.0) -> tuple[int, str]:
+        self.client.close()
+        out, _ = self.p.communicate(timeout=timeout)
+        return self.p.returncode, "".join(self.output) + (out or "")
+
+
+@pytest.fixture()
+def proc(tmp_path: Path) -> Iterator[Proc]:
+    p = Proc(tmp_path)
+    yield p
+    if p.p.poll() is None:
+        p.p.kill()
+        p.p.wait(10)
+
+
+def test_sigterm_finalises_the_recording_and_disables_the_arm(proc: Proc, tmp_path: Path) -> None:
+    assert TOKEN in "".join(proc.output)  # printed once at start
+    rec_id = proc.start_recording()
+    time.sleep(1.0)
+    proc.p.send_signal(signal.SIGTERM)
+    code, out = proc.finish()
+    assert code == 0, out
+    assert "arm disabled" in out
+    path = tmp_path / f"{rec_id}.mcap"
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()  # a finalised file has its summary
+    assert summary is not None and summary.statistics is not None
+    states = [m for _, m in read_messages(path, "/state")]
+    assert len(states) > 500
+    ticks = [s["tick"] for s in states]
+    assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))
+    assert states[0]["enabled"] and not states[-1]["enabled"]  # the arm was disabled before the file closed
+    events = [m["event"] for _, m in read_messages(path, "/events")]
+    assert "shutdown" in events and events[-1] == "recording_stopped"
+
+
+def test_sigkill_leaves_all_but_the_last_chunk_readable(proc: Proc, tmp_path: Path) -> None:
+    rec_id = proc.start_recording()
+    time.sleep(2.5)
+    proc.p.send_signal(signal.SIGKILL)
+    proc.finish()
+    path = tmp_path / f"{rec_id}.mcap"
+    with open(path, "rb") as f, pytest.raises(McapError):  # no summary: the seeking reader refuses it
+        make_reader(f).get_summary()
+    ticks = [m["tick"] for _, m in read_messages(path, "/state")]
+    assert len(ticks) > 1000  # ~2.5 s at 1 kHz, minus the chunk that was being filled
+    assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))
+
+
+@pytest.mark.parametrize(
+    "args",
+    [["--backend", "warp"], ["--port", "-5"], ["--rate-hz", "abc"], ["--config", "/nonexistent.toml"]],
+    ids=["backend", "port", "rate", "config"],
+)
+def test_bad_input_exits_with_2(args: list[str]) -> None:
+    cmd = [sys.executable, "-m", "server.cli", "serve", "--no-viser", *args]
+    r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "error" in r.stderr.lower()
