@@ -102,7 +102,7 @@ class Recording:
             self._channels[topic] = self._writer.register_channel(topic, MessageEncoding.JSON, sid)
         self._t0_ns = time.time_ns()
         self._t0_arm: float | None = None
-        self._last_fault_codes: tuple[str, ...] = ()
+        self._last_fault_codes: tuple[str, ...] | None = None  # the first sample always writes /faults
         self._seq = 0
         self._stop = threading.Event()
         self._sub: Subscription = loop.subscribe(maxlen=120_000)

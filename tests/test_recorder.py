@@ -1,0 +1,104 @@
+"""The MCAP recorder off the control thread: no lost ticks, channels, CSV export, a cut file still reads."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from controller import Controller
+from controller.kinematics import ArmModel
+from hardware.backends import open_backend
+from server.loop import ControlLoop
+from server.recorder import CHUNK_SIZE, Recordings, export_csv, read_messages
+from web.port import ArmCommand, ControlStatus, Refused
+
+
+def make(tmp_path: Path) -> tuple[ControlLoop, Recordings]:
+    arm = open_backend("ideal", "workpartner", 1000.0)
+    loop = ControlLoop(
+        arm, Controller(ArmModel.from_description(arm.description)), rate_hz=1000.0, backend="ideal", paced=False
+    )
+    return loop, Recordings(tmp_path, loop, lambda: ControlStatus(held=True, owner="rec-test"))
+
+
+def test_every_tick_is_recorded_while_the_loop_runs_flat_out(tmp_path: Path) -> None:
+    loop, recs = make(tmp_path)
+    loop.run_ticks(10)
+    rec = recs.start("flat")
+    loop.submit(ArmCommand("enable"))
+    loop.submit(ArmCommand("stop"))
+    first = loop.run_ticks(1)
+    loop.run_ticks(19_999)
+    last = loop.latest()
+    recs.log("/events", {"event": "marker"})
+    rec.stop()
+    assert first is not None and last is not None
+    info = rec.info()
+    assert not info.running and info.drops == 0
+    assert info.samples == last.tick - first.tick + 1 == 20_000
+    path = tmp_path / f"{rec.id}.mcap"
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+    assert counts["/state"] == 20_000
+    assert summary.statistics.chunk_count > 10  # chunked: a kill loses at most the last one
+    faults = [m for _, m in read_messages(path, "/faults")]
+    assert faults and faults[0]["faults"] == []  # the first sample's (empty) fault set is recorded
+    states = [m for _, m in read_messages(path, "/state")]
+    assert states[0]["stopped"] and states[0]["control"] == {"held": True, "owner": "rec-test"}
+    events = [m["event"] for _, m in read_messages(path, "/events")]
+    assert events[0] == "recording_started" and "marker" in events and events[-1] == "recording_stopped"
+    schema = json.loads(next(s.data for s in summary.schemas.values() if s.name == "wpconsole.State"))
+    assert schema["type"] == "object" and "q_rad" in schema["properties"]
+
+
+def test_csv_export_of_the_state_channel(tmp_path: Path) -> None:
+    loop, recs = make(tmp_path)
+    rec = recs.start("csv")
+    loop.run_ticks(300)
+    assert recs.csv_path(rec.id) is None  # still running
+    rec.stop()
+    out = recs.csv_path(rec.id)
+    assert out is not None
+    with open(out, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 300
+    assert [int(r["tick"]) for r in rows] == list(range(1, 301))
+    assert {"q_rad_0", "q_rad_4", "wrench_n_2", "ee_position_m_0", "gains.stiffness_n_per_m_2", "loop.rate_hz"} <= set(
+        rows[0]
+    )
+    assert float(rows[0]["ee_position_m_0"]) == pytest.approx(0.4927, abs=1e-3)
+
+
+def test_a_file_cut_short_reads_back_up_to_its_last_complete_chunk(tmp_path: Path) -> None:
+    loop, recs = make(tmp_path)
+    rec = recs.start("cut")
+    loop.run_ticks(5000)
+    rec.stop()
+    path = tmp_path / f"{rec.id}.mcap"
+    data = path.read_bytes()
+    assert len(data) > 4 * CHUNK_SIZE // 8
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    ticks = [m["tick"] for _, m in read_messages(cut, "/state")]
+    assert 1000 < len(ticks) < 5000
+    assert ticks == list(range(1, len(ticks) + 1))
+    assert export_csv(cut, tmp_path / "cut.csv") == len(ticks)
+
+
+def test_names_are_checked_and_running_recordings_are_capped(tmp_path: Path) -> None:
+    _, recs = make(tmp_path)
+    with pytest.raises(ValueError, match="name"):
+        recs.start("../etc/passwd")
+    started = [recs.start("a") for _ in range(4)]
+    assert len({r.id for r in started}) == 4
+    with pytest.raises(Refused, match="at most 4"):
+        recs.start("b")
+    recs.stop_all()
+    assert all(not r.running for r in started)
+    assert recs.mcap_path("../x") is None and recs.mcap_path("unknown") is None
