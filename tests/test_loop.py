@@ -324,3 +324,36 @@ def test_thread_runs_paced_and_stops() -> None:
     fut = loop.submit(ArmCommand("disable"))
     loop.stop()  # a stopped loop refuses what is still queued
     assert isinstance(fut.exception(timeout=0), Refused)
+
+
+def test_real_controller_on_the_sim_force_limit_holds_until_reset() -> None:
+    from controller import Controller
+    from controller.kinematics import ArmModel
+    from hardware.sim import SimArm
+    from hardware.sim.world import ExternalForce
+
+    arm = SimArm(simpartner_description(), control_period_s=0.001)
+    loop = ControlLoop(
+        arm, Controller(ArmModel.from_description(arm.description)), rate_hz=1000.0, backend="sim", paced=False
+    )
+    loop.submit(ArmCommand("enable"))
+    loop.submit(ControlRequest(mode=ModeCommand("follow")))
+    snap = loop.run_ticks(200)
+    assert snap is not None and snap.enabled and not snap.faults
+    arm.set_world(ExternalForce((200.0, 0.0, 0.0), start_s=snap.t_s))  # over the 150 N limit
+    snap = loop.run_ticks(100)
+    assert snap is not None and "force_limit" in [f.code for f in snap.faults]
+    assert snap.stopped and not snap.enabled
+    arm.set_world(ExternalForce((0.0, 0.0, 0.0)))
+    held = loop.run_ticks(300)
+    assert held is not None
+    q_held = np.array(held.arm.q_rad)
+    snap = loop.run_ticks(300)
+    assert snap is not None and snap.stopped
+    np.testing.assert_allclose(snap.arm.q_rad, q_held, atol=1e-6)  # the stopped arm holds, never re-enables
+    fut = loop.submit(ArmCommand("enable"))
+    loop.run_ticks(1)
+    assert isinstance(fut.exception(timeout=0), Refused)
+    loop.submit(ArmCommand("reset"))
+    snap = loop.run_ticks(5)
+    assert snap is not None and not snap.faults and not snap.stopped and not snap.enabled
