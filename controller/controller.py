@@ -43,6 +43,7 @@ _FLOAT_BOUNDS: dict[str, tuple[float, float]] = {
     "ik_tol_m": (1e-9, 1e-2),
     "ik_max_iterations": (1.0, 100.0),
     "tare_samples": (1.0, 10000.0),
+    "joint_speed_fraction": (0.05, 1.0),
 }
 
 
@@ -56,7 +57,9 @@ class ControllerConfig:
     low-pass corner of the force estimate; joint_limit_margin_rad: IK keeps this far from the limits;
     workspace_margin_m: set-points stay this far inside full reach; min_radius_m: and this far out of the
     shoulder; ik_tol_m: IK acceptance; ik_max_iterations: DLS iterations per tick; tare_samples: sensor
-    bias average; law: 'admittance' (eq. 3.17/3.21) or 'stiffness' (eq. 3.24).
+    bias average; law: 'admittance' (eq. 3.17/3.21) or 'stiffness' (eq. 3.24); joint_speed_fraction:
+    q_cmd moves each joint at most this fraction of ArmModel.max_speed_rad_s (drives that cap their
+    own speed just under the limit then never fall behind the command).
     """
 
     force_source: ForceSource = "sensor"
@@ -72,6 +75,7 @@ class ControllerConfig:
     ik_max_iterations: int = 10
     tare_samples: int = 50
     law: Law = "admittance"
+    joint_speed_fraction: float = 0.9
 
     def __post_init__(self) -> None:
         if self.force_source not in ("sensor", "current"):
@@ -108,6 +112,7 @@ class Controller:
         self._gains = preset_gains(DEFAULT_MODE)
         self._adm = Admittance(self._gains, max_offset_m=cfg.max_offset_m, max_speed_m_s=cfg.max_speed_m_s, law=cfg.law)
         self._ik = dls_settings(tol_m=cfg.ik_tol_m, max_iterations=cfg.ik_max_iterations)
+        self._max_joint_speed = arm.max_speed_rad_s * cfg.joint_speed_fraction
         self._task = arm.task_axes.copy()
         self._hold_axes = ~self._task
         self._shoulder = np.zeros(3)
@@ -241,7 +246,7 @@ class Controller:
             start = (self._p, self._J) if np.array_equal(self._q_cmd, self._q_meas) else None
             r = solve_prepared(self.arm, candidate, self._q_cmd, self._ik, lo, hi, start)
             if r.converged:
-                q_new, scale = safety.limit_joint_step(self._q_cmd, r.q, self.arm.max_speed_rad_s * dt)
+                q_new, scale = safety.limit_joint_step(self._q_cmd, r.q, self._max_joint_speed * dt)
                 self._q_cmd[:] = q_new
                 self._settled = scale == 1.0
                 if self._settled:
