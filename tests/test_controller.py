@@ -133,7 +133,7 @@ def test_speed_limits_per_tick() -> None:
     ideal.set_external_force((-60.0, 60.0, 60.0))
     steps = _run(ideal, ctl, 800)
     for a, b in itertools.pairwise(steps):
-        assert np.all(np.abs(b.q_cmd_rad - a.q_cmd_rad) <= arm.max_speed_rad_s * DT + 1e-12)
+        assert np.all(np.abs(b.q_cmd_rad - a.q_cmd_rad) <= 0.9 * arm.max_speed_rad_s * DT + 1e-12)
         assert np.linalg.norm(b.setpoint_m - a.setpoint_m) <= 0.25 * DT + 1e-9
     assert np.linalg.norm(steps[-1].ee_position_m - steps[0].ee_position_m) > 0.05
 
@@ -160,6 +160,7 @@ def test_current_force_source_follows_a_push() -> None:
         ({"deadband_n": -0.1}, "deadband_n"),
         ({"ik_max_iterations": 2.5}, "ik_max_iterations"),
         ({"law": "pid"}, "law"),
+        ({"joint_speed_fraction": 1.5}, "joint_speed_fraction"),
     ],
 )
 def test_config_bad_parameters_raise_naming_them(kwargs, name) -> None:
