@@ -13,6 +13,7 @@ as fast as the machine allows. ``tick()`` runs exactly one tick, for determinist
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 from collections import deque
@@ -149,8 +150,9 @@ class ControlLoop:
     clock: monotonic seconds (injectable for tests); sleep: seconds -> None, used when paced;
     overrun_fault_after: this many consecutive overruns fault the loop; watchdog_s: a gap between
     ticks longer than this faults the loop (default max(0.25 s, 50 periods)); stale_after: this many
-    ticks without the arm's time advancing while enabled faults it (stale state). Unpaced (headless)
-    loops are ticked by their caller: overruns are counted there but the wall-clock watchdog and the
+    ticks without the arm's time advancing while enabled faults it (stale state); rt_priority: run the
+    thread under SCHED_FIFO at this priority (1-99) when the OS allows it (``rt_error`` says why not).
+    Unpaced (headless) loops are ticked by their caller: overruns are counted there but the wall-clock watchdog and the
     overrun fault apply to paced loops only.
     """
 
@@ -167,6 +169,7 @@ class ControlLoop:
         overrun_fault_after: int = 100,
         watchdog_s: float | None = None,
         stale_after: int = 50,
+        rt_priority: int | None = None,
     ) -> None:
         if not (math.isfinite(rate_hz) and 1.0 <= rate_hz <= 10_000.0):
             raise ValueError(f"rate_hz must be within [1, 10000], got {rate_hz!r}")
@@ -183,6 +186,8 @@ class ControlLoop:
         self.overrun_fault_after = overrun_fault_after
         self.watchdog_s = watchdog_s if watchdog_s is not None else max(0.25, 50 * self.period_s)
         self.stale_after = stale_after
+        self.rt_priority = rt_priority
+        self.rt_error: str | None = None
         desc = arm.description
         self._q_min = np.array([j.q_min_rad for j in desc.joints]) - LIMIT_TOL_RAD
         self._q_max = np.array([j.q_max_rad for j in desc.joints]) + LIMIT_TOL_RAD
@@ -271,7 +276,17 @@ class ControlLoop:
             snap = self.tick()
         return snap
 
+    def _set_realtime(self) -> None:
+        """SCHED_FIFO for this thread when asked (Linux; needs CAP_SYS_NICE); the reason kept if refused."""
+        if self.rt_priority is None:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+        except (AttributeError, OSError, ValueError) as exc:
+            self.rt_error = f"SCHED_FIFO {self.rt_priority} refused: {exc}"
+
     def _run(self) -> None:
+        self._set_realtime()
         next_t = self.clock()
         while self._running.is_set():
             if self.paced:

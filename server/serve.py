@@ -177,6 +177,8 @@ def _announce_when_up(server: Any, runtime: Any, page: Any, settings: Settings) 
         ]
         if page is not None:
             lines.append(f"  operator page:    http://{settings.host}:{page.viser_port}")
+        if runtime.loop.rt_error:
+            lines.append(f"  note: control thread without real-time priority ({runtime.loop.rt_error})")
         lines.append(f"  operator token:   {runtime.token}")
         print("\n".join(lines), flush=True)
 

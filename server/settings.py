@@ -45,6 +45,8 @@ class Settings(BaseSettings):
     can_channel: str | None = None
     can_bitrate: Annotated[int, Field(gt=0)] = 1_000_000
     switch_interval_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.0005
+    #: SCHED_FIFO priority of the control thread (None: normal scheduling); ignored where the OS refuses.
+    rt_priority: Annotated[int | None, Field(ge=1, le=99)] = 10
     viser: bool = True
 
     @classmethod
