@@ -34,7 +34,7 @@ def main() -> int:
     ap.add_argument("--backend", default="sim", choices=("sim", "ideal"))
     ap.add_argument("--switch-interval-ms", type=float, default=0.5, help="sys.setswitchinterval (CPython default 5)")
     ap.add_argument("--record", action="store_true", help="also record every tick to MCAP")
-    ap.add_argument("--rt-priority", type=int, default=None, help="SCHED_FIFO priority of the loop thread")
+    ap.add_argument("--rt-priority", type=int, default=10, help="SCHED_FIFO priority of the loop thread (0: none)")
     args = ap.parse_args()
     sys.setswitchinterval(args.switch_interval_ms / 1e3)
 

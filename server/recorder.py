@@ -10,8 +10,10 @@ killed process loses at most the chunk being filled (read such a file with ``Non
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
+import os
 import re
 import threading
 import time
@@ -137,6 +139,7 @@ class Recording:
 
     # --- recorder thread ---------------------------------------------------------------------------
     def _run(self) -> None:
+        self._match_loop_priority()
         try:
             while not self._stop.is_set():
                 self._write_batch()
@@ -145,6 +148,15 @@ class Recording:
             self._write_batch()
         finally:
             self._finish()
+
+    def _match_loop_priority(self) -> None:
+        """Under a real-time control thread, run just below it: a recorder preempted by other processes
+        while it holds the GIL would stall the control thread for a whole OS time slice."""
+        prio = self._loop.rt_priority
+        if prio is None or self._loop.rt_error is not None:
+            return
+        with contextlib.suppress(AttributeError, OSError, ValueError):
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, prio - 1)))
 
     def _write_batch(self) -> None:
         side = self._side
@@ -155,8 +167,10 @@ class Recording:
         if not batch:
             return
         control = self.control()
-        for snap in batch:
+        for i, snap in enumerate(batch):
             self._write_snapshot(snap, control)
+            if i % 4 == 3:
+                time.sleep(0)  # hand the GIL over: the control thread never waits for a whole batch
 
     def _write_snapshot(self, snap: Snapshot, control: ControlStatus) -> None:
         if self._t0_arm is None:
