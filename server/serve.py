@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+import os
 import signal
 import sys
 import threading
@@ -115,6 +116,7 @@ def run_serve(args: argparse.Namespace) -> int:
     page = None
     try:
         runtime.start()
+        _below_the_loop(runtime)
         page = _start_page(runtime, settings)
         app = create_app(runtime)
         config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning", lifespan="on")
@@ -128,6 +130,17 @@ def run_serve(args: argparse.Namespace) -> int:
         runtime.shutdown()
         print("wpconsole serve: arm disabled, recordings finalised, bye", flush=True)
     return 0
+
+
+def _below_the_loop(runtime: Any) -> None:
+    """Under a real-time control thread, run the serving threads (this one and the threads it starts:
+    uvicorn's worker pool, viser) just below it: a server thread preempted by other processes while it
+    holds the GIL would stall the control thread for a whole OS time slice (priority inversion)."""
+    loop = runtime.loop
+    if loop.rt_priority is None or loop.rt_error is not None:
+        return
+    with contextlib.suppress(AttributeError, OSError, ValueError):
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, loop.rt_priority - 2)))
 
 
 def _console_server_class() -> type:
