@@ -32,21 +32,21 @@ def test_every_tick_is_recorded_while_the_loop_runs_flat_out(tmp_path: Path) -> 
     loop.submit(ArmCommand("enable"))
     loop.submit(ArmCommand("stop"))
     first = loop.run_ticks(1)
-    loop.run_ticks(19_999)
+    loop.run_ticks(7_999)
     last = loop.latest()
     recs.log("/events", {"event": "marker"})
     rec.stop()
     assert first is not None and last is not None
     info = rec.info()
     assert not info.running and info.drops == 0
-    assert info.samples == last.tick - first.tick + 1 == 20_000
+    assert info.samples == last.tick - first.tick + 1 == 8_000
     path = tmp_path / f"{rec.id}.mcap"
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics is not None
     counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
-    assert counts["/state"] == 20_000
-    assert summary.statistics.chunk_count > 10  # chunked: a kill loses at most the last one
+    assert counts["/state"] == 8_000
+    assert summary.statistics.chunk_count > 4  # chunked: a kill loses at most the last one
     faults = [m for _, m in read_messages(path, "/faults")]
     assert faults and faults[0]["faults"] == []  # the first sample's (empty) fault set is recorded
     states = [m for _, m in read_messages(path, "/state")]

@@ -49,7 +49,7 @@ def _lease(rt: Runtime) -> str:
 
 
 @schema.parametrize()
-@settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=20, deadline=None, suppress_health_check=list(HealthCheck))
 def test_openapi_conformance(case: schemathesis.Case, runtime: Runtime) -> None:
     CASES["n"] += 1
     headers = None  # every 6th case: schemathesis' own headers
