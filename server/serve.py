@@ -85,7 +85,8 @@ def _start_page(runtime: Any, settings: Settings) -> Any:
         from web.console import ConsolePage
     except ImportError:
         return None
-    page = ConsolePage(runtime.hub, host=settings.host, port_num=settings.viser_port)
+    api_url = f"http://{settings.host}:{settings.port}" if settings.port else None
+    page = ConsolePage(runtime.hub, host=settings.host, port_num=settings.viser_port, api_url=api_url)
     page.start()
     return page
 

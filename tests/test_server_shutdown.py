@@ -24,9 +24,10 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 class Proc:
-    def __init__(self, tmp: Path) -> None:
+    def __init__(self, tmp: Path, viser: bool = False) -> None:
         env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN}
-        cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--no-viser", "--recordings-dir", str(tmp)]
+        cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--recordings-dir", str(tmp)]
+        cmd += ["--viser-port", "0"] if viser else ["--no-viser"]
         self.p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         self.output: list[str] = []
         deadline = time.monotonic() + 60.0
@@ -106,6 +107,24 @@ def test_sigkill_leaves_all_but_the_last_chunk_readable(proc: Proc, tmp_path: Pa
     ticks = [m["tick"] for _, m in read_messages(path, "/state")]
     assert len(ticks) > 1000  # ~2.5 s at 1 kHz, minus the chunk that was being filled
     assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))
+
+
+def test_serve_with_the_viser_page_prints_both_urls_and_stops_cleanly(tmp_path: Path) -> None:
+    proc = Proc(tmp_path, viser=True)
+    try:
+        out = "".join(proc.output)
+        m = re.search(r"operator page: +(http://127\.0\.0\.1:\d+)", out)
+        assert m, out
+        page = httpx.get(m.group(1), timeout=10.0)
+        assert page.status_code == 200 and "<html" in page.text.lower()
+        assert proc.client.get("/api/health").json()["status"] == "ok"
+        proc.p.send_signal(signal.SIGTERM)
+        code, out = proc.finish()
+        assert code == 0, out
+    finally:
+        if proc.p.poll() is None:
+            proc.p.kill()
+            proc.p.wait(10)
 
 
 @pytest.mark.parametrize(
