@@ -44,6 +44,8 @@ _FLOAT_BOUNDS: dict[str, tuple[float, float]] = {
     "ik_max_iterations": (1.0, 100.0),
     "tare_samples": (1.0, 10000.0),
     "joint_speed_fraction": (0.05, 1.0),
+    "current_settle_s": (0.0, 5.0),
+    "current_cutoff_hz": (0.1, 100.0),
 }
 
 
@@ -59,14 +61,19 @@ class ControllerConfig:
     shoulder; ik_tol_m: IK acceptance; ik_max_iterations: DLS iterations per tick; tare_samples: sensor
     bias average; law: 'admittance' (eq. 3.17/3.21) or 'stiffness' (eq. 3.24); joint_speed_fraction:
     q_cmd moves each joint at most this fraction of ArmModel.max_speed_rad_s (drives that cap their
-    own speed just under the limit then never fall behind the command).
+    own speed just under the limit then never fall behind the command); current_settle_s: with
+    force_source 'current', the force reads zero (not detectable) while the drives are disabled and for
+    this long after they are enabled, while their hold current winds up; current_cutoff_hz: low-pass
+    corner of the current-based estimate, kept well under the drives' position-loop bandwidth (~16 Hz):
+    the current that makes a joint track a new set-point is not an external force, and a faster
+    filter closes an unstable loop through it.
     """
 
     force_source: ForceSource = "sensor"
     force_limit_n: float = 150.0
     max_speed_m_s: float = 0.25
     max_offset_m: float = 0.3
-    deadband_n: float = 2.0
+    deadband_n: float = 0.5
     force_cutoff_hz: float = 20.0
     joint_limit_margin_rad: float = 0.02
     workspace_margin_m: float = 0.005
@@ -76,6 +83,8 @@ class ControllerConfig:
     tare_samples: int = 50
     law: Law = "admittance"
     joint_speed_fraction: float = 0.9
+    current_settle_s: float = 0.3
+    current_cutoff_hz: float = 1.0
 
     def __post_init__(self) -> None:
         if self.force_source not in ("sensor", "current"):
@@ -106,7 +115,7 @@ class Controller:
             raise ValueError(f"config must be a ControllerConfig, got {type(config).__name__}")
         cfg = self.config
         self._sensor = SensorForce(arm, cutoff_hz=cfg.force_cutoff_hz, tare_samples=cfg.tare_samples)
-        self._current = CurrentForce(arm, cutoff_hz=min(cfg.force_cutoff_hz, 10.0))
+        self._current = CurrentForce(arm, cutoff_hz=cfg.current_cutoff_hz)
         self._mode = DEFAULT_MODE
         self._push_axis = axis_index(DEFAULT_MODE.axis)
         self._gains = preset_gains(DEFAULT_MODE)
@@ -131,6 +140,7 @@ class Controller:
         self._zero3 = np.zeros(3)
         self._J = np.zeros((6, arm.nq))
         self._q_meas = np.full(arm.nq, np.nan)
+        self._enabled_at_s = math.nan
 
     # --- public state ------------------------------------------------------------------------------
     @property
@@ -177,7 +187,13 @@ class Controller:
         self._p[:] = p
         self._J = J
         self._q_meas = q
-        force, detectable = self._estimate_force(state, J, dt)
+        if self.config.force_source == "current" and not self._drives_settled(state):
+            # Brakes or a drive still winding up carry no information on the external force: the
+            # current then mostly balances gravity, which would read as a large push.
+            self._current.tare()
+            force, detectable = self._zero3, False
+        else:
+            force, detectable = self._estimate_force(state, J, dt)
         f_mag = math.sqrt(float(force @ force))
         if f_mag > self.config.force_limit_n:
             self._latch("force_limit", f"force {f_mag:.1f} N over the limit {self.config.force_limit_n:g} N", state.t_s)
@@ -210,6 +226,15 @@ class Controller:
         if gains is not None:
             self._gains = gains
             self._adm.set_gains(gains)
+
+    def _drives_settled(self, state: ArmState) -> bool:
+        """True once the drives have held for ``current_settle_s`` since they were last enabled."""
+        if not state.enabled or state.stopped:
+            self._enabled_at_s = math.nan
+            return False
+        if math.isnan(self._enabled_at_s):
+            self._enabled_at_s = state.t_s
+        return state.t_s - self._enabled_at_s >= self.config.current_settle_s
 
     def _estimate_force(self, state: ArmState, J: np.ndarray, dt: float) -> tuple[np.ndarray, bool]:
         if self.config.force_source == "sensor":

@@ -139,8 +139,10 @@ def test_speed_limits_per_tick() -> None:
 
 
 def test_current_force_source_follows_a_push() -> None:
-    _arm, ideal, ctl = _setup(ControllerConfig(force_source="current"))
-    p0 = _run(ideal, ctl, 60, FOLLOW)[-1].ee_position_m
+    # The ideal arm's currents carry no tracking (acceleration) torque, so the estimate may be fast here;
+    # the default 1 Hz corner is for real drives (see ControllerConfig.current_cutoff_hz).
+    _arm, ideal, ctl = _setup(ControllerConfig(force_source="current", current_cutoff_hz=10.0))
+    p0 = _run(ideal, ctl, 400, FOLLOW)[-1].ee_position_m  # past current_settle_s after enable
     ideal.set_external_force((0.0, 0.0, 30.0))
     s = _run(ideal, ctl, 400)[-1]
     assert s.force_detectable and s.ee_position_m[2] - p0[2] > 0.02
@@ -205,8 +207,9 @@ def test_follow_at_100_hz() -> None:
     for _ in range(100):  # 1 s
         s = ctl.step(ideal.read(), None, 0.01)
         ideal.command(s.q_cmd_rad)
-    # D = 100 N s/m: (12 - 2 N deadband) / 100 = 0.1 m/s after the M/D = 50 ms rise
-    assert s.ee_position_m[1] - p0[1] == pytest.approx(-0.1 * (1.0 - 0.05), rel=0.05)
+    # D = 100 N s/m, M = 1 kg: (12 N - deadband) / D after the M/D = 10 ms rise, for 1 s
+    speed_m_s = (12.0 - ctl.config.deadband_n) / 100.0
+    assert s.ee_position_m[1] - p0[1] == pytest.approx(-speed_m_s * (1.0 - 0.01), rel=0.02)
 
 
 @pytest.mark.parametrize("desc", [workpartner_description(), simpartner_description()], ids=lambda d: d.name)

@@ -68,7 +68,7 @@ def test_hold_small_offset_f_over_k_and_springs_back() -> None:
     loop.ideal.set_external_force((0.0, 0.0, -32.0))
     s = loop.run(800)
     K = PRESETS["hold"].stiffness_n_per_m[2]
-    expected = -(32.0 - 2.0) / K  # 2 N deadband on the magnitude
+    expected = -(32.0 - ControllerConfig().deadband_n) / K  # the deadband comes off the magnitude
     assert s.ee_position_m[2] - p0[2] == pytest.approx(expected, rel=0.02)
     loop.ideal.set_external_force((0.0, 0.0, 0.0))
     s = loop.run(500)

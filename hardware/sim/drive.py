@@ -29,6 +29,9 @@ BANDWIDTH_RAD_S = 100.0
 #: The drive's reference speed limit as a fraction of the joint's ``max_speed_rad_s``: head-room for the
 #: loop's overshoot, so that the joint itself stays under its limit.
 SPEED_MARGIN = 0.95
+#: The drive's velocity limit (Elmo VH/VL): the motoring current fades to zero over the last
+#: ``SPEED_CAP_BAND`` of the joint's ``max_speed_rad_s``, so the drive never drives a joint past it.
+SPEED_CAP_BAND = 0.04
 #: Reference acceleration limit: time to reach full speed [s].
 ACCEL_TIME_S = 0.05
 #: Standard deviation of the current readout noise [A] (the thesis' active current is visibly noisy).
@@ -57,6 +60,8 @@ class DriveBank:
         self.rad_per_count = 1.0 / self.counts_per_rad
         self.max_speed = SPEED_MARGIN * np.array([j.max_speed_rad_s for j in desc.joints])
         self.max_accel = self.max_speed / ACCEL_TIME_S
+        self.limit_speed = np.array([j.max_speed_rad_s for j in desc.joints])
+        self._inv_cap_band = 1.0 / (SPEED_CAP_BAND * self.limit_speed)
         self.q_min = np.array([j.q_min_rad for j in desc.joints])
         self.q_max = np.array([j.q_max_rad for j in desc.joints])
         n = desc.nq
@@ -129,7 +134,11 @@ class DriveBank:
         current += self.ki_a * integ
         current -= self.kd_a * v_rad_s
         current += self.ff_a
-        clipped = np.minimum(np.maximum(current, self.neg_peak_a), self.peak_a)
+        # Velocity limit: current that would speed a joint up fades out near max_speed_rad_s.
+        cap = np.minimum(np.maximum((self.limit_speed - np.abs(v_rad_s)) * self._inv_cap_band, 0.0), 1.0)
+        hi = np.where(v_rad_s > 0.0, self.peak_a * cap, self.peak_a)
+        lo = np.where(v_rad_s < 0.0, self.neg_peak_a * cap, self.neg_peak_a)
+        clipped = np.minimum(np.maximum(current, lo), hi)
         sat = clipped != current
         if sat.any():
             # Anti-windup: the integrator only moves on joints whose current is not saturated.
