@@ -53,7 +53,7 @@ def main() -> int:
         Controller(ArmModel.from_description(arm.description)),
         rate_hz=args.rate_hz,
         backend=args.backend,
-        rt_priority=args.rt_priority,
+        rt_priority=args.rt_priority or None,
     )
     recs = None
     if args.record:
@@ -81,8 +81,8 @@ def main() -> int:
         f"served loop, {args.backend} arm, {args.rate_hz:g} Hz, {args.seconds:g} s, "
         f"switch interval {args.switch_interval_ms} ms"
     )
-    if loop.rt_priority is not None:
-        print(f"  SCHED_FIFO           {loop.rt_error or f'priority {loop.rt_priority}'}")
+    rt = loop.rt_error or (f"priority {loop.rt_priority}" if loop.rt_priority else "off (normal scheduling)")
+    print(f"  SCHED_FIFO           {rt}")
     print(f"  ticks                {len(t)}  (expected {args.seconds * args.rate_hz:.0f})")
     print(f"  achieved rate        {(len(t) - 1) / (t[-1] - t[0]):.1f} Hz")
     print(f"  period mean          {period_ms.mean():.4f} ms")
