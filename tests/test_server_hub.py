@@ -1,0 +1,110 @@
+"""The hub as the web page sees it (web.port.ConsolePort), and the settings layering."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from pydantic import ValidationError
+
+from controller import Controller
+from controller.kinematics import ArmModel
+from controller.types import ControlRequest, ModeCommand
+from hardware.sim import SimArm
+from hardware.sim.world import HandSpring, Payload
+from server.auth import ControlLock, bearer_token
+from server.hub import Hub
+from server.loop import ControlLoop
+from server.settings import load_settings
+from web.port import ArmCommand, ConsolePort, Forbidden, LockConflict, Refused, Unauthorized
+
+TOKEN = "hub-test-token-123"
+
+
+@pytest.fixture()
+def hub() -> Iterator[Hub]:
+    from hardware.description import simpartner_description
+
+    arm = SimArm(simpartner_description(), control_period_s=0.002)
+    loop = ControlLoop(arm, Controller(ArmModel.from_description(arm.description)), rate_hz=500.0, backend="sim")
+    h = Hub(loop, ArmModel.from_description(arm.description), token=TOKEN, world=arm, lease_timeout_s=0.3)
+    loop.start()
+    h.start()
+    yield h
+    h.stop()
+    loop.stop()
+    arm.close()
+
+
+def test_hub_is_a_console_port_and_checks_token_then_lease(hub: Hub) -> None:
+    port: ConsolePort = hub
+    assert port.simulated and port.backend == "sim" and port.arm.nq == 2
+    with pytest.raises(Unauthorized):
+        port.acquire(None, "web")
+    with pytest.raises(Forbidden):
+        port.acquire("not-it", "web")
+    lease = port.acquire(TOKEN, "web")
+    assert port.control_status().owner == "web"
+    with pytest.raises(LockConflict, match="web"):
+        port.send(TOKEN, None, ArmCommand("enable"))
+    with pytest.raises(Forbidden):
+        port.send("not-it", lease, ArmCommand("enable"))
+    port.send(TOKEN, lease, HandSpring(target_m=(0.4, 0.1, 0.0)))
+    assert hub.world.world.spring.target_m == (0.4, 0.1, 0.0)  # type: ignore[union-attr]
+    hub.apply(TOKEN, lease, Payload(1.0))
+    hub.apply(TOKEN, lease, ControlRequest(mode=ModeCommand("follow")))
+    assert port.latest().step.mode.mode == "follow"  # type: ignore[union-attr]
+    hub.apply(TOKEN, lease, ArmCommand("stop"))
+    with pytest.raises(Refused, match="stopped"):
+        hub.apply(TOKEN, lease, ArmCommand("enable"))
+    port.release(TOKEN, lease)
+    assert not port.control_status().held
+
+
+def test_an_idle_lease_expires_and_the_arm_is_disabled(hub: Hub) -> None:
+    lease = hub.acquire(TOKEN, "idle")
+    hub.apply(TOKEN, lease, ArmCommand("enable"))
+    assert hub.latest().enabled  # type: ignore[union-attr]
+    snap = hub.loop.wait_tick(hub.latest().tick + 400, timeout_s=5.0)  # type: ignore[union-attr]  # ~0.8 s
+    assert snap is not None and not snap.enabled
+    assert not hub.control_status().held
+    with pytest.raises(LockConflict, match="acquire"):
+        hub.send(TOKEN, lease, ArmCommand("enable"))
+
+
+def test_lock_and_bearer_parsing() -> None:
+    t = [0.0]
+    lock = ControlLock(5.0, clock=lambda: t[0])
+    lease, _ = lock.acquire("a")
+    t[0] = 4.9
+    lock.check(lease.id)  # refreshes
+    t[0] = 9.8
+    assert lock.expire() is None
+    t[0] = 10.0
+    assert lock.expire() == lease
+    assert bearer_token("Bearer abc") == "abc" and bearer_token("bearer  abc ") == "abc"
+    assert bearer_token("Basic abc") is None and bearer_token("Bearer ") is None and bearer_token(None) is None
+
+
+def test_settings_defaults_toml_env_and_cli_layering(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    s = load_settings()
+    assert (s.backend, s.host, s.port, s.viser_port, s.lease_timeout_s) == ("sim", "127.0.0.1", 8000, 8080, 5.0)
+    cfg = tmp_path / "console.toml"
+    cfg.write_text('arm = "simpartner"\nport = 9000\nrate_hz = 500.0\nread_requires_token = true\n')
+    s = load_settings(cfg)
+    assert (s.arm, s.port, s.rate_hz, s.read_requires_token) == ("simpartner", 9000, 500.0, True)
+    monkeypatch.setenv("WPCONSOLE_PORT", "9100")
+    monkeypatch.setenv("WPCONSOLE_TOKEN", "from-the-environment")
+    s = load_settings(cfg)
+    assert s.port == 9100 and s.token is not None and s.token.get_secret_value() == "from-the-environment"
+    assert "from-the-environment" not in repr(s)  # a secret: never printed with the settings
+    s = load_settings(cfg, port=9200, host=None)
+    assert s.port == 9200 and s.host == "127.0.0.1"
+    with pytest.raises(ValidationError, match="port"):
+        load_settings(port=70000)
+    with pytest.raises(ValueError, match="config file not found"):
+        load_settings(tmp_path / "missing.toml")
+    cfg.write_text("unknown_option = 1\n")
+    with pytest.raises(ValidationError, match="unknown_option"):
+        load_settings(cfg)
