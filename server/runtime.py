@@ -50,11 +50,14 @@ class Runtime:
             return
         self.started = False
         try:
-            fut = self.loop.submit(ArmCommand("disable"))
-            fut.exception(timeout=2.0)
-            snap = self.loop.latest()
-            self.loop.wait_tick(snap.tick + 2 if snap else 2, timeout_s=1.0)  # recorded: enabled False
-            self.recordings.log("/events", {"event": "shutdown", "arm": "disabled"})
+            try:
+                self.loop.submit(ArmCommand("disable")).exception(timeout=2.0)
+                snap = self.loop.latest()
+                self.loop.wait_tick(snap.tick + 2 if snap else 2, timeout_s=1.0)  # recorded: enabled False
+                self.recordings.log("/events", {"event": "shutdown", "arm": "disabled"})
+            except Exception as exc:  # the loop is gone: still finalise the files and close the arm
+                log.error("shutdown: the control loop did not disable the arm: %s", exc)
+                self.recordings.log("/events", {"event": "shutdown", "arm": f"disable failed: {exc}"})
             self.recordings.stop_all()
         finally:
             self.hub.stop()
