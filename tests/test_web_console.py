@@ -81,6 +81,8 @@ class Served:
 
 
 TOKEN = "web-test-token"
+#: The page's update rate in these tests [Hz]: two software-rendered browsers share 2 cores with the loop.
+SCENE_HZ = 20.0
 
 
 @pytest.fixture(scope="module")
@@ -99,7 +101,7 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
     settings = load_settings(None, recordings_dir=str(tmp_path_factory.mktemp("rec")), port=0, viser_port=0)
     runtime = build_runtime(settings, token=TOKEN)
     runtime.start()
-    page = ConsolePage(runtime.hub, port_num=0)
+    page = ConsolePage(runtime.hub, port_num=0, scene_hz=SCENE_HZ)
     page.start()
     server = uvicorn.Server(uvicorn.Config(create_app(runtime), host="127.0.0.1", port=0, log_level="warning"))
     thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)
@@ -140,11 +142,13 @@ def browser(served: Served) -> Iterator[Any]:
 def open_page(browser: Any, served: Served) -> tuple[Any, int]:
     """A new browser page on the console, connected; returns (page, its client id on the server)."""
     before = set(served.page.session_ids())
-    pg = browser.new_page(viewport={"width": 1280, "height": 760})
+    pg = browser.new_page(viewport={"width": 1100, "height": 700})
     pg.goto(f"http://127.0.0.1:{served.page.viser_port}/")
-    pg.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=30_000)
+    pg.wait_for_function(
+        "() => !document.body.innerText.includes('Connecting...') && document.body.innerText.includes('Control lock')",
+        timeout=60_000,
+    )
     new = wait_for(lambda: set(served.page.session_ids()) - before, what="the client to register")
-    pg.wait_for_function("() => document.body.innerText.includes('Control lock')", timeout=15_000)
     close = pg.locator(".mantine-Notification-closeButton")
     if close.count():
         close.first.click()
@@ -162,7 +166,8 @@ def test_page_connects_and_the_3d_view_shows_the_arm(served: Served, pages: dict
     from PIL import Image
 
     op = pages["op"]
-    wait_for(lambda: served.page.stats.scene_frames > 30, what="scene frames")
+    stats = served.page.stats  # a still arm is sent once (unchanged frames are skipped); plots keep coming
+    wait_for(lambda: stats.scene_frames >= 1 and stats.plot_frames > 5, what="scene and plot frames")
     assert "Connecting..." not in op.inner_text("body")
     shot(op, "01_viewer_connected")
     img = np.asarray(Image.open(io.BytesIO(op.locator("canvas").first.screenshot())).convert("RGB")).astype(int)
@@ -185,15 +190,22 @@ def test_take_control_then_mode_and_stiffness_in_the_page_change_the_server(
     served: Served, pages: dict[str, Any]
 ) -> None:
     op = pages["op"]
+    t0 = time.monotonic()
     take_control(served, op, pages["op_id"])
+    print(f"take control {time.monotonic() - t0:.1f} s")
     assert served.port.control_status().owner == f"browser-{pages['op_id']}"
     assert gui_input(pages["viewer"], "Mode").is_disabled()
     choose(op, "Mode", "follow")
-    wait_for(lambda: served.state()["mode"] == "follow", what="mode follow on the server")
+    wait_for(
+        lambda: served.state()["mode"] == "follow",
+        what=f"mode follow on the server (refused: {served.page.stats.refused})",
+    )
+    print(f"mode {time.monotonic() - t0:.1f} s")
     k = gui_input(op, "Kx [N/m]")
     k.fill("1234")
     k.press("Enter")
     wait_for(lambda: served.state()["stiffness_n_per_m"][0] == pytest.approx(1234.0), what="Kx = 1234 on the server")
+    print(f"K {time.monotonic() - t0:.1f} s")
     shot(op, "02_operator_in_control")
 
 

@@ -38,6 +38,10 @@ DEFAULT_FORCE_LIMIT_N = 150.0
 #: A gains change builds on what this client sent last if that is younger than this [s].
 PENDING_GAINS_S = 0.3
 FAULT_LOG_LEN = 50
+#: The panels mirror the loop's mode and gains at least this often [Hz] (REST -> page within 100 ms).
+MIRROR_HZ = 50.0
+#: Status strip, fault log, lock owner and lease renewal [s].
+STATUS_PERIOD_S = 0.2
 
 
 def _force_limit_n(port: Any) -> float:
@@ -131,6 +135,8 @@ class ConsolePage:
         self._fault_log: deque[Fault] = deque(maxlen=FAULT_LOG_LEN)
         self._seen_faults: set[tuple[str, float]] = set()
         self._owner_text = ""
+        self._next_status_t = 0.0
+        self._last_scene_key: bytes = b""
 
     # --- lifecycle --------------------------------------------------------------------------------
     @property
@@ -437,8 +443,13 @@ class ConsolePage:
 
     # --- the update thread ------------------------------------------------------------------------
     def _run(self) -> None:
-        period = 1.0 / self.scene_hz
+        """Mirror the loop into the panels at MIRROR_HZ (cheap: only changed values are sent); move the
+        scene and plots at ``scene_hz`` (what the browsers have to render)."""
+        tick_hz = max(self.scene_hz, MIRROR_HZ)
+        period = 1.0 / tick_hz
+        scene_every = max(1, round(tick_hz / self.scene_hz))
         next_t = time.monotonic()
+        n = 0
         frame = 0
         last_tick = -1
         while not self._stop.wait(max(0.0, next_t - time.monotonic())):
@@ -447,11 +458,22 @@ class ConsolePage:
             if snap is None:
                 continue
             try:
-                self._frame(snap, frame, new=snap.tick != last_tick)
+                if n % scene_every == 0:
+                    self._frame(snap, frame, new=snap.tick != last_tick)
+                    last_tick = snap.tick
+                    frame += 1
+                else:
+                    self._mirror(snap)
             except Exception as e:  # a broken frame must not end the page; show it instead
                 self._status_error(e)
-            last_tick = snap.tick
-            frame += 1
+            n += 1
+
+    def _mirror(self, snap: Snapshot) -> None:
+        with self._lock:
+            sessions = list(self._sessions.values())
+        now = time.monotonic()
+        for s in sessions:
+            s.panel.show_snapshot(snap, now)
 
     def _frame(self, snap: Snapshot, frame: int, new: bool) -> None:
         assert self._scene is not None
@@ -468,21 +490,25 @@ class ConsolePage:
                     np.asarray(snap.arm.current_a, dtype=float),
                 )
             )
-        with self.server.atomic():
-            self._scene.update(snap, drag)
-            if self._world_dirty:
-                self._world_dirty = False
-                self._scene.show_world(self._wall, self._payload)
-            for s in sessions:
-                if s.gizmo is not None and s.drag_target_m is None:
-                    s.gizmo.position = self._scene.ee.position
-        self.stats.scene_frames += 1
+        key = scene_key(snap, drag)
+        if key != self._last_scene_key or self._world_dirty:  # a still scene is not re-sent (nor re-rendered)
+            self._last_scene_key = key
+            with self.server.atomic():
+                self._scene.update(snap, drag)
+                if self._world_dirty:
+                    self._world_dirty = False
+                    self._scene.show_world(self._wall, self._payload)
+                for s in sessions:
+                    if s.gizmo is not None and s.drag_target_m is None:
+                        s.gizmo.position = self._scene.ee.position
+            self.stats.scene_frames += 1
         now = time.monotonic()
         for s in sessions:
             s.panel.show_snapshot(snap, now)
         if frame % self.plot_every == 0 and len(self._history) >= 2:
             self._push_plots(sessions, snap.t_s)
-        if frame % 8 == 0:
+        if now >= self._next_status_t:
+            self._next_status_t = now + STATUS_PERIOD_S
             self._push_status(sessions, snap)
 
     def _push_plots(self, sessions: list[_Session], t_now_s: float) -> None:
@@ -508,12 +534,9 @@ class ConsolePage:
             self._wall, self._payload, self._world_dirty = wall, payload, True
         md = status_markdown(snap, self.port.backend, status.owner if status.held else None)
         faults = fault_markdown(list(self._fault_log))
-        renew = getattr(self.port, "renew", None)
         for s in sessions:
-            if s.lease is not None and renew is not None:
-                with contextlib.suppress(PortError):  # a connected holder keeps its lease; it ends on disconnect
-                    renew(s.token, s.lease)
-            if s.lease is not None and (not status.held or status.owner != s.owner):
+            lease = s.lease
+            if lease is not None and not self._still_holds(s, lease) and s.lease == lease:
                 self._lost_control(s)  # taken over or expired on the server side
                 self._notify(s, "Control lost", f"The control lock is now held by {status.owner or 'nobody'}")
             s.panel.status.content = md
@@ -521,11 +544,36 @@ class ConsolePage:
             s.panel.faults.content = faults
         self._owner_text = owner_text
 
+    def _still_holds(self, s: _Session, lease: str) -> bool:
+        """Whether ``lease`` still holds the lock; renews it where the port can (a connected holder keeps
+        its lease; it ends when the browser disconnects)."""
+        renew = getattr(self.port, "renew", None)
+        if renew is not None:
+            try:
+                renew(s.token, lease)
+                return True
+            except PortError:
+                return False
+        st = self.port.control_status()  # fresh: the lease may have been taken after the strip's read
+        return st.held and st.owner == s.owner
+
     def _status_error(self, e: Exception) -> None:
         with self._lock:
             sessions = list(self._sessions.values())
         for s in sessions:
             s.panel.status.content = f"**Page error:** `{type(e).__name__}: {e}`"
+
+
+def scene_key(snap: Snapshot, drag_m: np.ndarray | None) -> bytes:
+    """What the scene shows, quantised (q 1e-5 rad, positions 0.1 mm, force 0.2 N): equal keys, same picture."""
+    step = snap.step
+    parts = [
+        np.round(np.asarray(snap.arm.q_rad) * 1e5),
+        np.round(np.concatenate([step.setpoint_m, step.anchor_m]) * 1e4),
+        np.round(np.asarray(step.force_n) * 5.0),
+        np.zeros(3) if drag_m is None else np.round(drag_m * 1e4) + 1e9,
+    ]
+    return np.concatenate(parts).astype(np.int64).tobytes()
 
 
 def arm_state_word(snap: Snapshot) -> str:

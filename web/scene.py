@@ -76,6 +76,7 @@ class ArmScene:
         scene = server.scene
         desc = arm.description
         scene.set_up_direction(up_direction(desc.gravity_m_s2))  # type: ignore[arg-type]
+        scene.configure_default_lights(cast_shadow=False)  # shadows cost a software-rendered browser dearly
         reach = desc.max_reach_m or 1.0
         plane: Literal["xy", "xz"] = "xy" if up_direction(desc.gravity_m_s2)[1] == "z" else "xz"
         scene.add_grid("/grid", width=2.5 * reach, height=2.5 * reach, plane=plane, cell_size=0.1, section_size=0.5)
