@@ -3,9 +3,9 @@
 Runs the real server runtime (SimArm, Controller, 1 kHz paced loop, hub) and prints:
 - the loop's period p99 and overruns without the page, then with the page and two headless Chromium
   clients (software WebGL) connected while the arm is hand-guided in follow mode (moving every frame);
-- per client, the scene and plot updates as sent over its websocket (counted in viser's outgoing
-  windows), and in the browser the rendered frames and the end-effector frame's distinct positions
-  per second (what the operator actually sees).
+- what the page pushed (scene frames, plot updates per second), and per browser what it received
+  (message batches with scene moves / plot data that viser's websocket worker handed the page) and the
+  frames it rendered per second.
 
     .venv/bin/python bench/bench_web.py [--seconds 10] [--scene-hz 40]
 """
@@ -20,8 +20,6 @@ import sys
 import tempfile
 import threading
 import time
-from collections import defaultdict
-from collections.abc import AsyncGenerator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -34,63 +32,45 @@ CHROMIUM_ARGS = [
     "--enable-unsafe-swiftshader",
     "--disable-background-networking",
 ]
-#: In the browser: count rendered frames and distinct positions of the /ee frame from now on.
-JS_START = """() => {
-  const m = window.__viserMutable;
-  const b = {frames: 0, changes: 0, last: null, t0: performance.now(), run: true};
-  window.__bench = b;
-  const tick = () => {
-    b.frames++;
-    const o = m && m.nodeRefFromName ? m.nodeRefFromName["/ee"] : null;
-    if (o) {
-      const k = o.position.x.toFixed(5) + "," + o.position.y.toFixed(5) + "," + o.position.z.toFixed(5);
-      if (k !== b.last) { b.changes++; b.last = k; }
-    }
-    if (b.run) requestAnimationFrame(tick);
+#: Before the page loads: count what viser's websocket worker hands the page (batches carrying plot
+#: data, batches carrying scene moves), as received by the browser.
+JS_INIT = """(() => {
+  const W = window.Worker;
+  const c = {plot: 0, scene: 0, batches: 0, per_plot: {}};
+  window.__recv = c;
+  window.Worker = function (url, opts) {
+    const w = new W(url, opts);
+    w.addEventListener("message", (e) => {
+      const d = e.data;
+      if (!d || d.type !== "message_batch") return;
+      c.batches++;
+      let scene = false;
+      for (const m of d.messages) {
+        if (m.type === "GuiUpdateMessage" && m.updates && "data" in m.updates) {
+          c.per_plot[m.uuid] = (c.per_plot[m.uuid] || 0) + 1;
+        }
+        if (m.type === "SetPositionMessage" || m.type === "SceneNodeUpdateMessage") scene = true;
+      }
+      c.plot = Math.max(0, ...Object.values(c.per_plot));  // updates of the busiest plot
+      if (scene) c.scene++;
+    });
+    return w;
   };
+  window.Worker.prototype = W.prototype;
+})();"""
+#: Start counting rendered frames (requestAnimationFrame) and received batches.
+JS_START = """() => {
+  const r = window.__recv;
+  const b = {frames: 0, t0: performance.now(), run: true, recv0: {scene: r.scene, plot: r.plot}};
+  window.__bench = b;
+  const tick = () => { b.frames++; if (b.run) requestAnimationFrame(tick); };
   requestAnimationFrame(tick);
 }"""
 JS_READ = """() => {
   const b = window.__bench; b.run = false;
-  const s = (performance.now() - b.t0) / 1000;
-  return {fps: b.frames / s, ee_changes_per_s: b.changes / s};
+  const s = (performance.now() - b.t0) / 1000, r = window.__recv;
+  return {fps: b.frames / s, scene: (r.scene - b.recv0.scene) / s, plot: (r.plot - b.recv0.plot) / s};
 }"""
-
-
-class WindowCounter:
-    """Counts, per client, outgoing viser windows that carry scene moves and plot data."""
-
-    def __init__(self) -> None:
-        self.scene: dict[int, int] = defaultdict(int)
-        self.plot: dict[int, int] = defaultdict(int)
-
-    def install(self) -> None:
-        import viser._messages as msgs
-        from viser.infra._async_message_buffer import AsyncMessageBuffer
-
-        orig = AsyncMessageBuffer.window_generator
-        counter = self
-
-        def window_generator(self: Any, client_id: int, backlog_done_message: Any = None) -> Any:
-            gen = orig(self, client_id, backlog_done_message)
-
-            async def counted() -> AsyncGenerator[Sequence[Any], None]:
-                try:
-                    async for window in gen:
-                        if any(isinstance(m, msgs.SetPositionMessage | msgs.SceneNodeUpdateMessage) for m in window):
-                            counter.scene[client_id] += 1
-                        if any(isinstance(m, msgs.GuiUpdateMessage) and "data" in m.updates for m in window):
-                            counter.plot[client_id] += 1
-                        yield window
-                finally:
-                    await gen.aclose()
-
-            return counted()
-
-        AsyncMessageBuffer.window_generator = window_generator  # type: ignore[method-assign]
-
-    def snapshot(self) -> tuple[dict[int, int], dict[int, int]]:
-        return dict(self.scene), dict(self.plot)
 
 
 def loop_figures(loop: Any, seconds: float) -> dict[str, float]:
@@ -143,8 +123,6 @@ def main() -> int:
     from web.console import ConsolePage
     from web.port import ArmCommand
 
-    counter = WindowCounter()
-    counter.install()
     with tempfile.TemporaryDirectory() as rec_dir:
         runtime = build_runtime(load_settings(None, recordings_dir=rec_dir), token=TOKEN)
         runtime.start()
@@ -165,21 +143,21 @@ def main() -> int:
                 tabs = []
                 for _ in range(2):
                     tab = browser.new_page(viewport={"width": 1280, "height": 760})
+                    tab.add_init_script(JS_INIT)
                     tab.goto(f"http://127.0.0.1:{page.viser_port}/")
                     tab.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=60_000)
                     tabs.append(tab)
                 time.sleep(3.0)
-                scene0, plot0 = counter.snapshot()
-                frames0 = (page.stats.scene_frames, page.stats.plot_frames)
+                frames0 = (page.stats.scene_frames, page.stats.plot_frames, page.stats.busy_s)
                 t0 = time.monotonic()
                 for tab in tabs:
                     tab.evaluate(JS_START)
                 loaded = loop_figures(runtime.loop, args.seconds)
                 results = [tab.evaluate(JS_READ) for tab in tabs]
                 dt = time.monotonic() - t0
-                scene1, plot1 = counter.snapshot()
                 pushed_scene = (page.stats.scene_frames - frames0[0]) / dt
                 pushed_plot = (page.stats.plot_frames - frames0[1]) / dt
+                busy = (page.stats.busy_s - frames0[2]) / dt
                 browser.close()
             page.stop()
             stop.set()
@@ -194,14 +172,10 @@ def main() -> int:
         )
     print(
         f"  page pushed: scene {pushed_scene:.1f} frames/s, plots {pushed_plot:.1f} updates/s "
-        f"(scene_hz {args.scene_hz:g})"
+        f"(scene_hz {args.scene_hz:g}); update thread CPU {busy * 100:.0f} % of a core"
     )
-    for i, cid in enumerate(sorted(scene1)):
-        s = (scene1.get(cid, 0) - scene0.get(cid, 0)) / dt
-        pl = (plot1.get(cid, 0) - plot0.get(cid, 0)) / dt
-        r = results[i] if i < len(results) else None
-        browser_side = f", browser {r['fps']:.1f} fps, /ee moved {r['ee_changes_per_s']:.1f}/s" if r else ""
-        print(f"  client {cid}: sent scene {s:.1f}/s, plot {pl:.1f}/s{browser_side}")
+    for i, r in enumerate(results):
+        print(f"  browser {i}: received scene {r['scene']:.1f}/s, plot {r['plot']:.1f}/s, rendered {r['fps']:.1f} fps")
     return 0
 
 

@@ -91,6 +91,8 @@ class PageStats:
 
     scene_frames: int = 0
     plot_frames: int = 0
+    #: CPU time the update thread spent on frames and mirroring [s] (thread time, not wall time).
+    busy_s: float = 0.0
     refused: list[tuple[int, str]] = field(default_factory=list)
 
 
@@ -445,20 +447,21 @@ class ConsolePage:
     def _run(self) -> None:
         """Mirror the loop into the panels at MIRROR_HZ (cheap: only changed values are sent); move the
         scene and plots at ``scene_hz`` (what the browsers have to render)."""
-        tick_hz = max(self.scene_hz, MIRROR_HZ)
-        period = 1.0 / tick_hz
-        scene_every = max(1, round(tick_hz / self.scene_hz))
-        next_t = time.monotonic()
-        n = 0
+        period = 1.0 / max(self.scene_hz, MIRROR_HZ)
+        scene_period = 1.0 / self.scene_hz
+        next_t = next_scene_t = time.monotonic()
         frame = 0
         last_tick = -1
         while not self._stop.wait(max(0.0, next_t - time.monotonic())):
-            next_t = max(next_t + period, time.monotonic() - period)
+            now = time.monotonic()
+            next_t = max(next_t + period, now - period)
             snap = self.port.latest()
             if snap is None:
                 continue
+            c0 = time.thread_time()
             try:
-                if n % scene_every == 0:
+                if now >= next_scene_t - 0.25 * period:
+                    next_scene_t = max(next_scene_t + scene_period, now - scene_period)
                     self._frame(snap, frame, new=snap.tick != last_tick)
                     last_tick = snap.tick
                     frame += 1
@@ -466,7 +469,7 @@ class ConsolePage:
                     self._mirror(snap)
             except Exception as e:  # a broken frame must not end the page; show it instead
                 self._status_error(e)
-            n += 1
+            self.stats.busy_s += time.thread_time() - c0
 
     def _mirror(self, snap: Snapshot) -> None:
         with self._lock:
