@@ -11,9 +11,9 @@ one SYNC to read the first sample. Any SDO abort/timeout fails start-up with ``A
 and object; nothing is left enabled (no drive is ever enabled during start-up) and the nodes are put
 back to pre-operational.
 
-Tick (``command``): waits (at most one period) for the answers to the previous SYNC, paces
+Tick (``command``): waits (one period; 50 ms unpaced) for the answers to the previous SYNC, paces
 to the SYNC period on a real bus, then one RPDO1 per drive (controlword from the drive's last statusword and the goal,
-``cia402.next_controlword``), then SYNC. ``read`` waits at most one SYNC period for the TPDOs answering
+``cia402.next_controlword``), then SYNC. ``read`` waits likewise for the TPDOs answering
 the last SYNC and converts them (``JointUnits``). Time ``t_s`` is SYNC count x period (the drives'
 sample clock); ``dq_rad_s`` is the position difference between samples.
 
@@ -174,6 +174,9 @@ class ElmoArm:
         self._dq = np.zeros(n)
         self._state: ArmState | None = None
         self._pace = pace
+        # Real bus: wait at most one period for the TPDOs answering the last SYNC. Unpaced (virtual bus,
+        # emulated drives = the clock): up to 50 ms, so a GIL-starved emulator thread is not "stale".
+        self._answer_wait_s = self.period_s if pace else max(self.period_s, 0.05)
         self._last_sync = 0.0
 
     # --- hardware.Arm --------------------------------------------------------------------------------
@@ -185,7 +188,7 @@ class ElmoArm:
     def read(self) -> ArmState:
         """Latest drive data; waits at most one SYNC period for the TPDOs answering the last SYNC."""
         if not self._closed and self._started and self._rx_mask != self._all_mask:
-            self._rx_event.wait(self.period_s)
+            self._rx_event.wait(self._answer_wait_s)
         self._supervise()
         sample = min(self._seen) if self._seen else 0
         q = np.array([u.counts_to_rad(c) for u, c in zip(self.units, self._pos, strict=True)])
@@ -217,7 +220,7 @@ class ElmoArm:
         if self._closed:
             return
         if self._rx_mask != self._all_mask:
-            self._rx_event.wait(self.period_s)  # the answers to the last SYNC (at most one period)
+            self._rx_event.wait(self._answer_wait_s)  # the answers to the last SYNC
         if self._pace:
             wait = self._last_sync + self.period_s - time.monotonic()
             if wait > 0.0:
@@ -292,6 +295,8 @@ class ElmoArm:
         self._stopped = False
         with self._fault_lock:
             self._faults.clear()
+        # Missing TPDOs count again from here: a drive still silent is stale 2 SYNCs later.
+        self._seen = [max(s, self._sync_count - 1) for s in self._seen]
         try:
             states = [cia402.decode(self._read_statusword(i)) for i in range(len(self.node_ids))]
         except ArmError as exc:

@@ -1,0 +1,100 @@
+"""Units of the Elmo backend: counts <-> rad, per-mille <-> A, for every joint, both directions."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from hardware.description import JointSpec, simpartner_description, workpartner_description
+from hardware.elmo import cia402
+from hardware.elmo.objects import frame_bits_worst_case
+from hardware.elmo.units import JointUnits
+
+
+def _all_joints() -> list[JointSpec]:
+    joints = [*workpartner_description().joints, *simpartner_description().joints]
+    flipped = [replace(j, direction=-1, zero_offset_counts=-123_457 + 1000 * k) for k, j in enumerate(joints)]
+    return joints + flipped
+
+
+@pytest.mark.parametrize("joint", _all_joints(), ids=lambda j: f"{j.name}{'-neg' if j.direction < 0 else ''}")
+def test_position_round_trip_every_joint(joint: JointSpec) -> None:
+    u = JointUnits.from_joint(joint)
+    assert u.counts_per_rad == pytest.approx(joint.encoder_counts_per_motor_rev * joint.gear_ratio / (2 * math.pi))
+    for q in np.linspace(joint.q_min_rad, joint.q_max_rad, 9):
+        c = u.rad_to_counts(float(q))
+        # Quantisation: half a count.
+        assert abs(u.counts_to_rad(c) - q) <= 0.5 / u.counts_per_rad + 1e-15
+        assert u.rad_to_counts(u.counts_to_rad(c)) == c
+    # Direction: positive joint motion changes the counts with the sign of ``direction``.
+    dc = u.rad_to_counts(0.1) - u.rad_to_counts(0.0)
+    assert dc == pytest.approx(joint.direction * 0.1 * u.counts_per_rad, abs=1)
+    assert u.rad_to_counts(0.0) == joint.zero_offset_counts
+
+
+@pytest.mark.parametrize("joint", _all_joints(), ids=lambda j: f"{j.name}{'-neg' if j.direction < 0 else ''}")
+def test_current_round_trip_every_joint(joint: JointSpec) -> None:
+    u = JointUnits.from_joint(joint)
+    assert u.rated_current_ma == 5000
+    # 0x6078 = 100 per-mille of 5000 mA = 0.5 A, signed by direction on the joint side.
+    assert u.permille_to_a(100) == pytest.approx(0.5 * joint.direction)
+    assert u.permille_to_a(-1000) == pytest.approx(-5.0 * joint.direction)
+    for amps in (-7.3, -1.234, 0.0, 0.0049, 2.5, 9.99):
+        raw = u.a_to_permille(amps)
+        assert abs(u.permille_to_a(raw) - amps) <= 0.5 * 5000 / 1e6 + 1e-12  # half an LSB (2.5 mA)
+        assert u.a_to_permille(u.permille_to_a(raw)) == raw
+
+
+def test_known_numbers_shoulder() -> None:
+    j = replace(workpartner_description().joints[1], direction=-1, zero_offset_counts=1000)
+    u = JointUnits.from_joint(j, rated_current_ma=3200)
+    # 2000 counts/rev x 2272.4 / 2 pi = 723 327.4 counts/rad.
+    assert u.counts_per_rad == pytest.approx(723_327.4, abs=0.1)
+    assert u.rad_to_counts(0.1) == 1000 - 72_333
+    assert u.counts_to_rad(1000 - 723_327) == pytest.approx(1.0, abs=1e-6)
+    # Rated current read from 0x6075 (3200 mA): 250 per-mille = 0.8 A (motor side), -0.8 A joint side.
+    assert u.permille_to_a(250) == pytest.approx(-0.8)
+    assert u.a_to_permille(-0.8) == 250
+
+
+def test_saturation_and_bad_parameters() -> None:
+    u = JointUnits("j", 1e6, 1, 0, 5000)
+    assert u.rad_to_counts(1e6) == 2**31 - 1
+    assert u.rad_to_counts(-1e6) == -(2**31)
+    assert u.a_to_permille(1e6) == 2**15 - 1
+    with pytest.raises(ValueError, match="direction"):
+        JointUnits("j", 1e6, 0, 0, 5000)
+    with pytest.raises(ValueError, match="counts_per_rad"):
+        JointUnits("j", -1.0, 1, 0, 5000)
+    with pytest.raises(ValueError, match="rated_current_ma"):
+        JointUnits("j", 1e6, 1, 0, 0)
+
+
+def test_statusword_decoding_and_controlword_rules() -> None:
+    S, G = cia402.State, cia402.Goal
+    assert cia402.decode(0x0250) is S.SWITCH_ON_DISABLED
+    assert cia402.decode(0x0231) is S.READY
+    assert cia402.decode(0x0233) is S.SWITCHED_ON
+    assert cia402.decode(0x1237) is S.OPERATION_ENABLED
+    assert cia402.decode(0x0217) is S.QUICK_STOP_ACTIVE
+    assert cia402.decode(0x021F) is S.FAULT_REACTION
+    assert cia402.decode(0x0218) is S.FAULT
+    # Walk to enabled: 0x06, 0x07, 0x0F.
+    assert [cia402.next_controlword(s, G.ENABLED) for s in (S.SWITCH_ON_DISABLED, S.READY, S.SWITCHED_ON)] == [
+        0x06,
+        0x07,
+        0x0F,
+    ]
+    # Never out of FAULT or QUICK STOP toward operation by itself (no bit 7, no enable).
+    for goal in G:
+        assert cia402.next_controlword(S.FAULT, goal) == 0x00
+        assert cia402.next_controlword(S.QUICK_STOP_ACTIVE, goal) in (0x00, 0x02)
+    assert cia402.next_controlword(S.OPERATION_ENABLED, G.DISABLED) == 0x07
+    assert cia402.next_controlword(S.OPERATION_ENABLED, G.QUICK_STOP) == 0x02
+
+
+def test_worst_case_frame_bits() -> None:
+    assert [frame_bits_worst_case(n) for n in (0, 1, 6, 8)] == [55, 65, 115, 135]
