@@ -55,7 +55,7 @@ def bench() -> object:
 
 
 def test_startup_frame_by_frame(bench: object) -> None:
-    desc, chan, observer, emu = bench  # type: ignore[misc]
+    desc, chan, observer, _emu = bench  # type: ignore[misc]
     arm = open_elmo_arm("virtual", chan, node_ids=NODES, description=desc)
     try:
         arm.read()
@@ -184,7 +184,7 @@ def test_log_and_replay_decoder(tmp_path: Path, capsys: pytest.CaptureFixture[st
 
 
 def test_read_reports_start_pose(bench: object) -> None:
-    desc, chan, _observer, emu = bench  # type: ignore[misc]
+    desc, chan, _observer, _emu = bench  # type: ignore[misc]
     arm = open_elmo_arm("virtual", chan, node_ids=NODES, description=desc)
     try:
         s = arm.read()
