@@ -136,10 +136,13 @@ def create_app(runtime: Runtime | None = None, settings: Settings | None = None)
             raise Refused("no state yet: the control loop has not ticked")
         return Response(hub.state_json(snap), media_type="application/json")
 
-    def apply(authorization: str | None, lease: str | None, make: Callable[[], Command]) -> Response:
+    def apply(
+        authorization: str | None, lease: str | None, make: Callable[[], Command], needs_lease: bool = True
+    ) -> Response:
         hub = rt().hub
         hub.check_token(bearer_token(authorization))
-        hub.lock.check(lease, refresh=False)
+        if needs_lease:
+            hub.lock.check(lease, refresh=False)
         try:
             command = make()
         except ValueError as exc:
@@ -202,7 +205,9 @@ def create_app(runtime: Runtime | None = None, settings: Settings | None = None)
 
     def _action(name: str) -> Callable[..., Response]:
         def handler(authorization: Auth = None, x_control_lease: Lease = None) -> Response:
-            return apply(authorization, x_control_lease, lambda: ArmCommand(name))  # type: ignore[arg-type]
+            # STOP needs the operator token but not the lease: nobody must take control first to stop the arm.
+            command = ArmCommand(name)  # type: ignore[arg-type]
+            return apply(authorization, x_control_lease, lambda: command, needs_lease=name != "stop")
 
         handler.__name__ = f"post_{name}"
         return handler
@@ -210,7 +215,7 @@ def create_app(runtime: Runtime | None = None, settings: Settings | None = None)
     descriptions = {
         "enable": "Power on and hold the current pose (409 while stopped or faulted).",
         "disable": "Hold the pose (brakes) and stop following set-points.",
-        "stop": "Quick stop, latched until reset.",
+        "stop": "Quick stop, latched until reset. Needs the operator token but not the control lease.",
         "reset": "Clear faults and the stop latch; never enables.",
     }
     for name, text in descriptions.items():

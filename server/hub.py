@@ -25,7 +25,9 @@ from server.auth import ControlLock, TokenCheck
 from server.loop import ControlLoop
 from server.recorder import Recordings
 from server.schemas import state_dict
-from web.port import ArmCommand, Command, ControlStatus, NotAvailable, PortError, Refused
+from web.port import ArmCommand, Command, ControlStatus, LockConflict, NotAvailable, PortError, Refused
+
+STOP = ArmCommand("stop")
 
 log = logging.getLogger("wpconsole.server")
 
@@ -111,8 +113,16 @@ class Hub:
         self.lock.check(lease)
 
     def submit(self, token: str | None, lease: str | None, command: Command) -> Future[None] | None:
-        """Check token and lease, then route ``command``; the loop's future (None for world commands)."""
+        """Check token and lease, then route ``command``; the loop's future (None for world commands).
+
+        STOP is the one exception to the lease: anyone with the operator token may stop the arm, whoever
+        holds the lock (a person next to the arm must never have to take control first to stop it).
+        """
         self._token.check(token)
+        if command == STOP:
+            fut = self.loop.submit(command)
+            self._command(command, self._stopper(lease))
+            return fut
         held = self.lock.check(lease)
         if isinstance(command, ControlRequest | ArmCommand):
             fut = self.loop.submit(command)
@@ -123,6 +133,13 @@ class Hub:
             fut = None
         self._command(command, held.owner)
         return fut
+
+    def _stopper(self, lease: str | None) -> str:
+        """Who sent a STOP, for the record: the lock holder's name, or that the sender held no lease."""
+        try:
+            return self.lock.check(lease, refresh=False).owner
+        except LockConflict:
+            return "token holder without the control lease"
 
     def apply(self, token: str | None, lease: str | None, command: Command, timeout_s: float = APPLY_TIMEOUT_S) -> None:
         """``submit`` and wait until the loop applied it; ``Refused`` with the loop's reason otherwise."""

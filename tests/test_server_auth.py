@@ -1,4 +1,7 @@
-"""The auth and lock matrix: every state-changing endpoint x (no token, wrong token, other owner, owner)."""
+"""The auth and lock matrix: every state-changing endpoint x (no token, wrong token, other owner, owner).
+
+STOP is the one deliberate exception: it needs the token but not the lease (tested below).
+"""
 
 from __future__ import annotations
 
@@ -13,7 +16,6 @@ ENDPOINTS: list[tuple[str, str, dict | None]] = [  # type: ignore[type-arg]
     ("PUT", "/api/gains", {"stiffness_n_per_m": [1000.0, 1000.0, 1000.0]}),
     ("POST", "/api/enable", None),
     ("POST", "/api/disable", None),
-    ("POST", "/api/stop", None),
     ("POST", "/api/reset", None),
     ("PUT", "/api/sim/payload", {"mass_kg": 0.5}),
     ("PUT", "/api/sim/external_force", {"force_n": [0.0, 0.0, 0.0]}),
@@ -59,6 +61,22 @@ def test_matrix(srv: Served, method: str, path: str, body: dict | None) -> None:
     assert r.status_code == 200, r.text
     if path == "/api/recordings":
         srv.client.post(f"/api/recordings/{r.json()['id']}/stop", headers=srv.auth(owner))
+
+
+def test_stop_needs_the_token_but_not_the_lease(srv: Served) -> None:
+    """A person next to the arm must be able to stop it without taking control first."""
+    owner = srv.acquire("owner", force=True)
+    assert srv.client.post("/api/enable", headers=srv.auth(owner)).status_code == 200
+    assert srv.client.post("/api/stop").status_code == 401
+    assert srv.client.post("/api/stop", headers={"Authorization": "Bearer wrong"}).status_code == 403
+    assert not srv.state()["stopped"]
+    r = srv.client.post("/api/stop", headers=srv.auth("not-the-lease"))
+    assert r.status_code == 200, r.text
+    after = srv.state()
+    assert after["stopped"] and not after["enabled"]
+    assert srv.client.post("/api/reset", headers=srv.auth()).status_code == 409, "reset still needs the lease"
+    assert srv.client.post("/api/reset", headers=srv.auth(owner)).status_code == 200
+    assert not srv.state()["stopped"] and not srv.state()["enabled"]
 
 
 def test_displaced_owner_is_refused_naming_the_new_holder(srv: Served) -> None:
