@@ -98,3 +98,54 @@ def test_statusword_decoding_and_controlword_rules() -> None:
 
 def test_worst_case_frame_bits() -> None:
     assert [frame_bits_worst_case(n) for n in (0, 1, 6, 8)] == [55, 65, 115, 135]
+
+
+def test_negative_directions_and_offsets_end_to_end_over_the_bus() -> None:
+    """Joints with direction -1 and zero offsets: the counts on the bus are zero + dir * q * counts/rad, and
+    the driver's q and current match the simulated arm's own (within one count / one per-mille LSB)."""
+    import struct
+
+    import can
+
+    from hardware.description import ArmDescription
+    from hardware.elmo import open_can_sim
+    from hardware.elmo.cansim import new_channel_name
+
+    base = workpartner_description()
+    joints = tuple(
+        replace(j, direction=-1 if k % 2 == 0 else 1, zero_offset_counts=(k - 2) * 1_000_003)
+        for k, j in enumerate(base.joints)
+    )
+    desc = ArmDescription(
+        base.name, joints, base.gravity_m_s2, base.home_q_rad, base.task_axes, base.tool, base.max_reach_m
+    )
+    chan = new_channel_name()
+    observer = can.Bus(interface="virtual", channel=chan)
+    arm = open_can_sim(desc, channel=chan, seed=7)
+    try:
+        arm.enable()
+        q0 = arm.read().q_rad.copy()
+        target = q0 + np.array([0.02, -0.02, 0.03, -0.03, 0.04])
+        for k in range(1, 51):
+            arm.read()
+            arm.command(q0 + (target - q0) * k / 50)
+        for _ in range(50):
+            arm.read()
+            arm.command(target)
+        s = arm.read()
+        truth = arm.emulator.sim.read()  # type: ignore[attr-defined]
+        cpr = np.array([j.counts_per_rad for j in joints])
+        assert np.all(np.abs(s.q_rad - truth.q_rad) <= 0.5 / cpr + 1e-12)
+        assert np.all(np.abs(s.current_a - truth.current_a) <= 2.5e-3 + 1e-12)
+        assert np.max(np.abs(s.q_rad - target)) < 2e-3
+        last = {}
+        while (m := observer.recv(timeout=0)) is not None:
+            if 0x180 < m.arbitration_id < 0x186:
+                last[m.arbitration_id - 0x180] = struct.unpack("<Hih", m.data)
+        for n, j in enumerate(joints, 1):
+            counts = j.zero_offset_counts + j.direction * truth.q_rad[n - 1] * j.counts_per_rad
+            assert abs(last[n][1] - counts) <= 0.5 + 1e-6
+            assert last[n][2] == round(j.direction * truth.current_a[n - 1] * 1000 / 5.0)
+    finally:
+        arm.close()
+        observer.shutdown()

@@ -188,7 +188,7 @@ class ElmoArm:
     def read(self) -> ArmState:
         """Latest drive data; waits at most one SYNC period for the TPDOs answering the last SYNC."""
         if not self._closed and self._started and self._rx_mask != self._all_mask:
-            self._rx_event.wait(self._answer_wait_s)
+            self._rx_event.wait(self.period_s if self._faults else self._answer_wait_s)
         self._supervise()
         sample = min(self._seen) if self._seen else 0
         q = np.array([u.counts_to_rad(c) for u, c in zip(self.units, self._pos, strict=True)])
@@ -220,7 +220,8 @@ class ElmoArm:
         if self._closed:
             return
         if self._rx_mask != self._all_mask:
-            self._rx_event.wait(self._answer_wait_s)  # the answers to the last SYNC
+            # The answers to the last SYNC (once faulted, silent drives cost one period, no more).
+            self._rx_event.wait(self.period_s if self._faults else self._answer_wait_s)
         if self._pace:
             wait = self._last_sync + self.period_s - time.monotonic()
             if wait > 0.0:

@@ -1,0 +1,49 @@
+"""The simulator's hold and follow demos through the whole CAN path (can-sim), within 2x their tolerances:
+controller -> ElmoArm -> RPDO/SYNC on a virtual bus -> emulated drives -> SimArm -> TPDOs -> ElmoArm."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from server.experiments.demos import THESIS_PAYLOAD_KG, run_demo
+
+
+def test_hold_with_thesis_payload_through_can_sim() -> None:
+    r = run_demo("hold", backend="can-sim", tolerance=2.0, progress=False)
+    assert r.passed, r.report()
+    expected_m = THESIS_PAYLOAD_KG * 9.81 / 40000.0  # F/K = 0.763 mm
+    assert r.checks[0].limit == pytest.approx(max(0.2 * expected_m, 2e-4))
+    assert math.isfinite(r.checks[0].value) and r.checks[0].value <= 2e-4
+
+
+def test_follow_push_through_can_sim() -> None:
+    r = run_demo("follow", backend="can-sim", tolerance=2.0, progress=False)
+    moved, drift = (c.value for c in r.checks)
+    assert r.passed, r.report()
+    assert moved >= 0.05, r.report()  # the simulator's own bound, not only the 2x one
+    assert drift <= 0.01, r.report()
+
+
+def test_wrench_side_channel_only_in_can_sim() -> None:
+    import numpy as np
+
+    from hardware.description import simpartner_description
+    from hardware.elmo import open_can_sim
+
+    arm = open_can_sim(simpartner_description(), seed=3)
+    try:
+        arm.read()
+        arm.command(arm.read().q_rad)
+        s = arm.read()
+        assert s.wrench is not None and s.wrench.shape == (6,)
+        np.testing.assert_array_equal(s.wrench, arm.emulator.sim.read().wrench)  # type: ignore[attr-defined]
+    finally:
+        arm.close()
+    arm = open_can_sim(simpartner_description(), ft_sensor=False)
+    try:
+        arm.command(arm.read().q_rad)
+        assert arm.read().wrench is None
+    finally:
+        arm.close()
