@@ -202,6 +202,7 @@ def test_take_control_then_mode_and_stiffness_in_the_page_change_the_server(
     )
     print(f"mode {time.monotonic() - t0:.1f} s")
     k = gui_input(op, "Kx [N/m]")
+    wait_for(lambda: k.input_value() == "0", what="the follow preset's Kx = 0 mirrored into the page")
     k.fill("1234")
     k.press("Enter")
     wait_for(lambda: served.state()["stiffness_n_per_m"][0] == pytest.approx(1234.0), what="Kx = 1234 on the server")
@@ -266,7 +267,7 @@ def _mode_request(mode: str, axis: str = "x") -> Any:
     return ControlRequest(mode=ModeCommand(mode, axis))  # type: ignore[arg-type]
 
 
-def _drag_displacement(served: Served, op_id: int, mode: str) -> float:
+def _drag_displacement(served: Served, op_id: int, mode: str, during: Callable[[], None] | None = None) -> float:
     """Hold the gizmo 8 cm in front of the hand for 1.5 s in ``mode``; how far the hand moved [m]."""
     from controller.types import ControlRequest, ModeCommand
 
@@ -277,7 +278,9 @@ def _drag_displacement(served: Served, op_id: int, mode: str) -> float:
     target = p0 + np.array([0.0, 0.08, 0.0])
     assert page.hand_drag(op_id, (float(target[0]), float(target[1]), float(target[2])))
     t_end = time.monotonic() + 1.5
-    wait_for(lambda: time.monotonic() > t_end, timeout_s=3.0, what="the drag")
+    if during is not None:
+        during()
+    wait_for(lambda: time.monotonic() > t_end, timeout_s=10.0, what="the drag")
     moved = float(np.linalg.norm(np.array(served.sim.hand_position_m()) - p0))
     assert page.hand_drag(op_id, None)
     assert served.sim.world.spring.target_m is None
@@ -293,8 +296,15 @@ def test_dragging_the_hand_gizmo_moves_the_arm_in_follow_not_in_hold(served: Ser
     wait_for(lambda: served.state()["enabled"], what="the arm to enable")
     assert served.page.session_gizmo(op_id) is not None  # the operator has the hand gizmo
     assert served.page.session_gizmo(pages["viewer_id"]) is None
-    follow = _drag_displacement(served, op_id, "follow")
-    shot(op, "05_hand_guiding")
+
+    def screenshot_with_plots() -> None:
+        op.get_by_role("tab", name="Plots").click()
+        n = served.page.stats.plot_frames
+        wait_for(lambda: served.page.stats.plot_frames >= n + 8, what="plot updates for the picture")
+        shot(op, "05_hand_guiding")
+        op.get_by_role("tab", name="Controls").click()
+
+    follow = _drag_displacement(served, op_id, "follow", during=screenshot_with_plots)
     hold = _drag_displacement(served, op_id, "hold")
     print(f"hand drag 8 cm for 1.5 s: follow moved {follow * 1e3:.1f} mm, hold {hold * 1e3:.2f} mm")
     assert follow > 0.03, f"follow: the hand moved only {follow * 1e3:.1f} mm"

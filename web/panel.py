@@ -168,8 +168,9 @@ class ClientPanel:
     def _build_plots(self) -> None:
         gui = self.client.gui
         self.pause = gui.add_checkbox("Pause plots", False)
-        x = {"x": uplot.Scale(time=False, auto=True)}
-        empty = np.zeros(2)
+        # Relative time, a fixed 10 s window: with auto=True the x scale kept the range of the first data here.
+        x = {"x": uplot.Scale(time=False, auto=False, range=(-PLOT_WINDOW_S, 0.0))}
+        empty = np.array([-PLOT_WINDOW_S, 0.0])
         xyz = (
             uplot.Series(label="t [s]"),
             uplot.Series(label="x", stroke="#d62728", width=1.5),
