@@ -157,6 +157,7 @@ class ElmoArm:
         self._rx_event = threading.Event()
         self._hb_time = [time.monotonic()] * n
         self._hb_state = [-1] * n
+        self._hb_operational = [False] * n
         self._booted = [threading.Event() for _ in node_ids]
         self._sync_count = 0
         self._hold = [0] * n
@@ -580,7 +581,11 @@ class ElmoArm:
             self._hb_state[i] = state
             if state == 0:
                 self._booted[i].set()
-            if self._started and not self._closed and state != 5:
+            if state == 5:
+                self._hb_operational[i] = True
+            # A heartbeat still in flight from before NMT start is no fault: only leaving operational
+            # (or a boot-up: the drive reset) after it was seen operational is.
+            if self._started and not self._closed and state != 5 and (self._hb_operational[i] or state == 0):
                 nid = self.node_ids[i]
                 name = ob.NMT_STATE_NAMES.get(state, str(state))
                 self._add_fault(
