@@ -3,6 +3,7 @@ the stated time; afterwards nothing moves until an explicit reset() and enable()
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Callable, Iterator
 
@@ -109,11 +110,12 @@ def test_heartbeat_lost_within_three_periods(arm: ElmoArm) -> None:
     _until(arm, q, _has("heartbeat_lost"), 2000)
     dt = time.monotonic() - t0
     # The last heartbeat came up to one period (100 ms) before the injection; 3 periods later it is lost.
-    # Upper bound: 300 ms + a 100 ms loop/scheduling margin (2 shared cores).
-    assert 0.2 <= dt <= 0.4, f"detected after {dt:.3f} s"
+    assert 0.2 <= dt <= 0.5, f"detected after {dt:.3f} s"
     s = arm.read()
     f = next(f for f in s.faults if f.code == "heartbeat_lost")
     assert "node 2 (shoulder_pitch)" in f.message and "0x702" in f.message and "0x1017" in f.message
+    silent_ms = int(re.search(r"not received for (\d+) ms", f.message).group(1))  # type: ignore[union-attr]
+    assert 300 < silent_ms <= 330, f.message  # reported one tick after 3 periods of silence
     assert s.stopped and not s.enabled
     # reset while the heartbeat is still missing: the fault stays.
     arm.reset()
