@@ -261,27 +261,48 @@ def test_stop_stops_the_arm(served: Served, pages: dict[str, Any]) -> None:
     assert not served.state()["enabled"], "reset must not enable"
 
 
+def test_record_start_stop_downloads_the_file(served: Served, pages: dict[str, Any]) -> None:
+    op = pages["op"]
+    op.get_by_role("button", name="Start recording").click()
+    wait_for(lambda: any(r["running"] for r in served.rest.get("/api/recordings").json()), what="a running recording")
+    with op.expect_download(timeout=15_000) as dl:
+        op.get_by_role("button", name="Stop recording").click()
+    download = dl.value
+    assert download.suggested_filename.endswith(".mcap")
+    data = Path(download.path()).read_bytes()
+    assert data[:8] == b"\x89MCAP0\r\n" and len(data) > 1000, len(data)
+    recs = served.rest.get("/api/recordings").json()
+    assert len(recs) == 1 and not recs[0]["running"] and recs[0]["samples"] > 0
+
+
 def _mode_request(mode: str, axis: str = "x") -> Any:
     from controller.types import ControlRequest, ModeCommand
 
     return ControlRequest(mode=ModeCommand(mode, axis))  # type: ignore[arg-type]
 
 
-def _drag_displacement(served: Served, op_id: int, mode: str, during: Callable[[], None] | None = None) -> float:
-    """Hold the gizmo 8 cm in front of the hand for 1.5 s in ``mode``; how far the hand moved [m]."""
+def _drag_displacement(
+    served: Served,
+    op_id: int,
+    mode: str,
+    during: Callable[[], None] | None = None,
+    pull_m: tuple[float, float, float] = (0.0, 0.08, 0.0),
+    axis: str = "x",
+) -> np.ndarray:
+    """Hold the gizmo ``pull_m`` away from the hand for 1.5 s in ``mode``; the hand's displacement [m] (3,)."""
     from controller.types import ControlRequest, ModeCommand
 
     page = served.page
-    assert page.send(op_id, ControlRequest(mode=ModeCommand(mode)), "test")  # type: ignore[arg-type]
-    wait_for(lambda: served.state()["mode"] == mode, what=f"mode {mode}")
+    assert page.send(op_id, ControlRequest(mode=ModeCommand(mode, axis)), "test")  # type: ignore[arg-type]
+    wait_for(lambda: served.state()["mode"] == mode and served.state()["axis"] == axis, what=f"mode {mode}")
     p0 = np.array(served.sim.hand_position_m())
-    target = p0 + np.array([0.0, 0.08, 0.0])
+    target = p0 + np.array(pull_m)
     assert page.hand_drag(op_id, (float(target[0]), float(target[1]), float(target[2])))
     t_end = time.monotonic() + 1.5
     if during is not None:
         during()
     wait_for(lambda: time.monotonic() > t_end, timeout_s=10.0, what="the drag")
-    moved = float(np.linalg.norm(np.array(served.sim.hand_position_m()) - p0))
+    moved = np.array(served.sim.hand_position_m()) - p0
     assert page.hand_drag(op_id, None)
     assert served.sim.world.spring.target_m is None
     return moved
@@ -304,11 +325,17 @@ def test_dragging_the_hand_gizmo_moves_the_arm_in_follow_not_in_hold(served: Ser
         shot(op, "05_hand_guiding")
         op.get_by_role("tab", name="Controls").click()
 
-    follow = _drag_displacement(served, op_id, "follow", during=screenshot_with_plots)
-    hold = _drag_displacement(served, op_id, "hold")
-    print(f"hand drag 8 cm for 1.5 s: follow moved {follow * 1e3:.1f} mm, hold {hold * 1e3:.2f} mm")
+    follow = np.linalg.norm(_drag_displacement(served, op_id, "follow", during=screenshot_with_plots))
+    hold = np.linalg.norm(_drag_displacement(served, op_id, "hold"))
+    # adapt along y, pulled diagonally in x-y: it slides along y, holds along x.
+    adapt = _drag_displacement(served, op_id, "adapt", pull_m=(0.06, 0.06, 0.0), axis="y")
+    print(
+        f"hand drag for 1.5 s: follow moved {follow * 1e3:.1f} mm, hold {hold * 1e3:.2f} mm, "
+        f"adapt(y) dx {adapt[0] * 1e3:.2f} mm dy {adapt[1] * 1e3:.1f} mm"
+    )
     assert follow > 0.03, f"follow: the hand moved only {follow * 1e3:.1f} mm"
     assert hold < 0.003, f"hold: the hand moved {hold * 1e3:.2f} mm"
+    assert adapt[1] > 0.02 and abs(adapt[0]) < 0.003, f"adapt(y): {adapt * 1e3} mm"
 
 
 def test_a_viewer_cannot_change_anything_through_the_page_or_a_forged_callback(

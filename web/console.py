@@ -162,8 +162,9 @@ class ConsolePage:
         server.gui.configure_theme(control_width="large", show_share_button=False)
         self._scene = ArmScene(server, self.port.arm, self.force_limit_n)
         reach = self.port.arm.description.max_reach_m or 1.0
-        server.initial_camera.position = (1.1 * reach, -1.4 * reach, 0.9 * reach)
-        server.initial_camera.look_at = (0.25 * reach, 0.0, 0.1 * reach)
+        # From the front-left, the arm left of centre (the control panel covers the right of the view).
+        server.initial_camera.position = (0.9 * reach, -1.7 * reach, 0.9 * reach)
+        server.initial_camera.look_at = (0.8 * reach, 0.0, 0.05 * reach)
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
         self._thread = threading.Thread(target=self._run, name="console-page", daemon=True)
@@ -383,7 +384,7 @@ class ConsolePage:
         url = f"{self.api_url or ''}/api/recordings/{rec_id}.mcap"
         s.panel.rec_info.content = f"Stopped `{rec_id}`; download: [{rec_id}.mcap]({url})"
         if path is not None:
-            s.client.send_file_download(f"{rec_id}.mcap", path.read_bytes())
+            s.client.send_file_download(f"{rec_id}.mcap", path.read_bytes(), save_immediately=True)
 
     def world(self, client_id: int, what: str, value: Any) -> None:
         if not self.port.simulated:

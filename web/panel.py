@@ -70,7 +70,7 @@ class ClientPanel:
         self.cid = client.client_id
         self.actions = actions
         self.nq = info.nq
-        self._edited: dict[str, float] = {}
+        self._written: dict[int, float] = {}
         self.inputs: list[Any] = []
         gui = client.gui
         self.stop = gui.add_button("STOP", color="red", icon=viser.Icon.HAND_STOP, order=0)
@@ -97,12 +97,11 @@ class ClientPanel:
 
     # --- building -------------------------------------------------------------------------------
     def _on(self, fn: Any) -> Any:
-        """Wrap a callback: ignore server-side assignments (client_id None), remember user edits."""
+        """Wrap a callback: ignore server-side assignments (client_id None): no feedback loop."""
 
         def cb(event: Any) -> None:
             if event.client_id is None:
                 return
-            self._edited[getattr(event.target, "label", "")] = time.monotonic()
             fn(event)
 
         return cb
@@ -211,12 +210,20 @@ class ClientPanel:
         self.token.visible = not owned
         self.release.visible = owned
 
-    def _fresh(self, label: str, now: float) -> bool:
-        return now - self._edited.get(label, -1e9) > EDIT_HOLD_S
-
     def _assign(self, handle: Any, value: Any, now: float) -> None:
-        if self._fresh(handle.label, now) and handle.value != value:
-            handle.value = value
+        """Mirror ``value`` into ``handle`` unless the browser changed it within EDIT_HOLD_S.
+
+        viser stores a browser's new value before it runs the callback in its pool; overwriting it in
+        that gap would make the callback send the old value back. A change we did not write ourselves
+        (``update_timestamp`` newer than our last write) is the browser's: leave it alone for a moment.
+        """
+        if handle.value == value:
+            return
+        changed_t = handle.update_timestamp
+        if changed_t > self._written.get(id(handle), 0.0) and time.time() - changed_t < EDIT_HOLD_S:
+            return
+        handle.value = value
+        self._written[id(handle)] = handle.update_timestamp
 
     def show_snapshot(self, snap: Snapshot, now: float) -> None:
         """Mirror mode and gains of the loop into the inputs (callbacks ignore these assignments)."""
