@@ -275,6 +275,19 @@ def test_record_start_stop_downloads_the_file(served: Served, pages: dict[str, A
     assert len(recs) == 1 and not recs[0]["running"] and recs[0]["samples"] > 0
 
 
+def test_the_wall_and_payload_appear_in_the_3d_view(served: Served, pages: dict[str, Any]) -> None:
+    page, op_id, viewer = served.page, pages["op_id"], pages["viewer"]
+    page.world(op_id, "wall", (True, 0.75))  # what the Sim world tab's checkbox calls
+    page.world(op_id, "payload", 2.0)
+    assert served.sim.world.wall.enabled and served.sim.world.payload.mass_kg == 2.0
+    visible = "(n) => { const o = window.__viserMutable.nodeRefFromName[n]; return !!o && o.visible; }"
+    viewer.wait_for_function(visible, arg="/wall", timeout=10_000)  # every client sees the world
+    viewer.wait_for_function(visible, arg="/payload", timeout=10_000)
+    page.world(op_id, "wall", (False, 0.75))
+    page.world(op_id, "payload", 0.0)
+    viewer.wait_for_function(f"(n) => !({visible})(n)", arg="/wall", timeout=10_000)
+
+
 def _mode_request(mode: str, axis: str = "x") -> Any:
     from controller.types import ControlRequest, ModeCommand
 
@@ -372,7 +385,7 @@ def test_a_viewer_cannot_change_anything_through_the_page_or_a_forged_callback(
     for key in ("mode", "stiffness_n_per_m", "damping_ns_per_m", "enabled", "owner"):
         assert after[key] == before[key], key
     assert served.sim.world.spring.target_m is None
-    assert served.sim.world.payload.mass_kg == 0.0
+    assert served.sim.world.payload.mass_kg == 0.0  # the wall/payload test put it back to 0
     shot(viewer, "04_viewer_refused")
 
 

@@ -1,0 +1,69 @@
+"""The operator page's pure parts (no browser): colours, the log stiffness slider, scene change keys, texts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller.modes import PRESETS
+from controller.types import LoopStats, ModeCommand, Snapshot, Step
+from hardware.base import ArmState, Fault, frozen_array
+from web.console import ConsolePage, arm_state_word, fault_markdown, scene_key, status_markdown
+from web.panel import LOG_K_MAX, LOG_K_MIN, k_from_slider, slider_from_k
+from web.scene import force_arrow_points, force_rgb, up_direction
+
+
+def _snap(
+    q: tuple[float, ...] = (0.0, 0.5), force: tuple[float, float, float] = (0.0, 0.0, 0.0), **kw: object
+) -> Snapshot:
+    z = frozen_array(np.zeros(3))
+    step = Step(
+        q_cmd_rad=frozen_array(q), setpoint_m=z, anchor_m=z, ee_position_m=z, force_n=frozen_array(force),
+        force_detectable=True, mode=ModeCommand("adapt", "y"), gains=PRESETS["hold"],
+    )  # fmt: skip
+    arm = ArmState(0.0, frozen_array(q), frozen_array(np.zeros(2)), frozen_array(np.zeros(2)), None, True, False)
+    fields: dict[str, object] = {"enabled": True, "stopped": False, "faults": ()} | kw
+    return Snapshot(1, 0.0, "sim", arm, step, loop=LoopStats(1000.0, 998.0, period_p99_ms=1.25), **fields)  # type: ignore[arg-type]
+
+
+def test_force_colour_goes_green_yellow_red_with_the_ratio_to_the_limit() -> None:
+    assert force_rgb(0.0) == (0, 200, 40)
+    assert force_rgb(0.5) == (255, 200, 40)
+    assert force_rgb(1.0) == force_rgb(3.0) == (255, 0, 40)
+    pts = force_arrow_points(np.array([1.0, 0.0, 0.0]), np.array([0.0, 75.0, 0.0]), 150.0)
+    assert pts.shape == (1, 2, 3) and np.allclose(pts[0, 1], [1.0, 0.25, 0.0])  # 0.5 m at the limit
+
+
+def test_stiffness_slider_is_log10_with_zero_at_the_left_end() -> None:
+    assert k_from_slider(LOG_K_MIN) == 0.0
+    assert k_from_slider(1.0) == 10.0 and k_from_slider(LOG_K_MAX) == 1e5
+    for k in (10.0, 200.0, 30000.0, 1e5):
+        assert k_from_slider(slider_from_k(k)) == pytest.approx(k, rel=0.025)
+    assert slider_from_k(0.0) == LOG_K_MIN
+
+
+def test_scene_key_changes_only_with_what_the_scene_shows() -> None:
+    a = scene_key(_snap(), None)
+    assert scene_key(_snap(q=(0.0, 0.5 + 1e-7)), None) == a  # below a visible change
+    assert scene_key(_snap(q=(0.0, 0.501)), None) != a
+    assert scene_key(_snap(force=(1.0, 0.0, 0.0)), None) != a
+    assert scene_key(_snap(), np.array([0.1, 0.2, 0.3])) != a
+
+
+def test_status_strip_and_fault_log_texts() -> None:
+    md = status_markdown(_snap(), "sim", "browser-3")
+    assert "**ENABLED**" in md and "adapt (y)" in md and "998/1000 Hz" in md and "1.25 ms" in md and "browser-3" in md
+    f = Fault("force_limit", "force 160 N over the limit 150 N", 2.5, "controller")
+    assert arm_state_word(_snap(stopped=True, enabled=False)) == "STOPPED"
+    assert arm_state_word(_snap(faults=(f,))) == "FAULT"
+    log = fault_markdown([f])
+    assert "`force_limit`" in log and "2.500" in log and "over the limit" in log
+    assert fault_markdown([]) == "No faults."
+    assert up_direction((0.0, 0.0, -9.81)) == "+z" and up_direction((0.0, -9.81, 0.0)) == "+y"
+
+
+def test_bad_page_settings_raise_value_error_naming_them() -> None:
+    with pytest.raises(ValueError, match="scene_hz"):
+        ConsolePage(None, scene_hz=0.0)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="plot_every"):
+        ConsolePage(None, plot_every=0)  # type: ignore[arg-type]
