@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import shutil
 import statistics
 import sys
@@ -110,6 +111,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--scene-hz", type=float, default=40.0)
+    ap.add_argument("--width", type=int, default=1280, help="browser viewport [px]")
+    ap.add_argument("--height", type=int, default=760)
     args = ap.parse_args()
     chromium = shutil.which("chromium")
     if chromium is None:
@@ -139,10 +142,12 @@ def main() -> int:
             page = ConsolePage(hub, port_num=0, scene_hz=args.scene_hz)
             page.start()
             with sync_playwright() as p:
-                browser = p.chromium.launch(executable_path=chromium, headless=True, args=CHROMIUM_ARGS)
+                browsers = [
+                    p.chromium.launch(executable_path=chromium, headless=True, args=CHROMIUM_ARGS) for _ in range(2)
+                ]  # two browser processes: two operators' machines, no background-tab throttling between them
                 tabs = []
-                for _ in range(2):
-                    tab = browser.new_page(viewport={"width": 1280, "height": 760})
+                for browser in browsers:
+                    tab = browser.new_page(viewport={"width": args.width, "height": args.height})
                     tab.add_init_script(JS_INIT)
                     tab.goto(f"http://127.0.0.1:{page.viser_port}/")
                     tab.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=60_000)
@@ -158,13 +163,15 @@ def main() -> int:
                 pushed_scene = (page.stats.scene_frames - frames0[0]) / dt
                 pushed_plot = (page.stats.plot_frames - frames0[1]) / dt
                 busy = (page.stats.busy_s - frames0[2]) / dt
-                browser.close()
+                for browser in browsers:
+                    browser.close()
             page.stop()
             stop.set()
             guide.join(2.0)
         finally:
             runtime.shutdown()
-    print(f"loop 1 kHz, {args.seconds:g} s windows, this machine ({_cores()} cores)")
+    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
+    print(f"loop 1 kHz, {args.seconds:g} s windows, this machine ({_cores()} cores, load average {load})")
     for name, f in (("without the page", base), ("with page + 2 browsers", loaded)):
         print(
             f"  {name:24s} period p99 median {f['p99_median_ms']:.2f} ms, worst {f['p99_worst_ms']:.2f} ms, "
@@ -180,8 +187,6 @@ def main() -> int:
 
 
 def _cores() -> int:
-    import os
-
     return os.cpu_count() or 0
 
 

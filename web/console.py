@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
+import warnings
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -157,6 +158,8 @@ class ConsolePage:
     def start(self) -> None:
         if self._server is not None:
             return
+        # A frame may still write to a browser that just left (before on_client_disconnect ran): harmless.
+        warnings.filterwarnings("ignore", message="Queued a GuiUpdateMessage on a closed connection")
         server = viser.ViserServer(host=self.host, port=self.port_num, label="WorkPartner console", verbose=False)
         self._server = server
         server.gui.configure_theme(control_width="large", show_share_button=False)
