@@ -13,6 +13,11 @@ Control lock: every client sees everything; inputs are enabled only for the clie
 control with the operator token. Every action re-checks that client's lease here and the port checks
 token and lease again, so a forged callback from a viewer changes nothing. When the holder's
 browser disconnects, its lease is released (the server then holds the arm).
+
+Beyond the port, used when the server's hub has them (duck-typed, optional): ``renew(token, lease)``
+keeps a connected holder's lease alive (the hub expires idle leases) and checks it before recording;
+``recordings`` (start / stop / mcap_path) records and sends the file to the browser; ``world.world``
+shows walls and payloads set through REST; ``loop.controller.config.force_limit_n`` scales the arrow.
 """
 
 from __future__ import annotations
@@ -34,11 +39,15 @@ from hardware.sim.world import HandSpring, Payload, Wall
 from web.panel import PLOT_WINDOW_S, ClientPanel, PanelInfo
 from web.port import ArmCommand, Command, ConsolePort, LockConflict, PortError
 from web.scene import ArmScene
+from web.status import arm_state_word, fault_markdown, scene_key, status_markdown
+
+__all__ = ["ConsolePage", "PageStats", "arm_state_word", "fault_markdown", "scene_key", "status_markdown"]
 
 DEFAULT_FORCE_LIMIT_N = 150.0
 #: A gains change builds on what this client sent last if that is younger than this [s].
 PENDING_GAINS_S = 0.3
 FAULT_LOG_LEN = 50
+MAX_REFUSED_KEPT = 500
 #: The panels mirror the loop's mode and gains at least this often [Hz] (REST -> page within 100 ms).
 MIRROR_HZ = 50.0
 #: Status strip, fault log, lock owner and lease renewal [s].
@@ -246,7 +255,10 @@ class ConsolePage:
             s.client.add_notification(title, body, color=color, auto_close_seconds=5.0)
 
     def _refuse(self, client_id: int, s: _Session | None, reason: str) -> None:
-        self.stats.refused.append((client_id, reason))
+        refused = self.stats.refused
+        refused.append((client_id, reason))
+        if len(refused) > 2 * MAX_REFUSED_KEPT:
+            del refused[:-MAX_REFUSED_KEPT]
         self._notify(s, "Refused", reason)
 
     # --- actions (the panel's Actions protocol; each one checks the client's lease) ---------------
@@ -260,6 +272,8 @@ class ConsolePage:
             self._refuse(client_id, s, f"Take control: {e}")
             return
         s.token, s.lease = token or None, lease
+        token_field: Any = s.panel.token
+        token_field.value = ""  # kept server-side for this session only; not left in the page
         s.panel.set_owned(True)
         if self.port.simulated:
             self._add_gizmo(s)
@@ -569,47 +583,3 @@ class ConsolePage:
             sessions = list(self._sessions.values())
         for s in sessions:
             s.panel.status.content = f"**Page error:** `{type(e).__name__}: {e}`"
-
-
-def scene_key(snap: Snapshot, drag_m: np.ndarray | None) -> bytes:
-    """What the scene shows, quantised (q 1e-5 rad, positions 0.1 mm, force 0.2 N): equal keys, same picture."""
-    step = snap.step
-    parts = [
-        np.round(np.asarray(snap.arm.q_rad) * 1e5),
-        np.round(np.concatenate([step.setpoint_m, step.anchor_m]) * 1e4),
-        np.round(np.asarray(step.force_n) * 5.0),
-        np.zeros(3) if drag_m is None else np.round(drag_m * 1e4) + 1e9,
-    ]
-    return np.concatenate(parts).astype(np.int64).tobytes()
-
-
-def arm_state_word(snap: Snapshot) -> str:
-    """FAULT, STOPPED, ENABLED or disabled: what the status strip shows first."""
-    if snap.faults:
-        return "FAULT"
-    if snap.stopped:
-        return "STOPPED"
-    return "ENABLED" if snap.enabled else "disabled"
-
-
-def status_markdown(snap: Snapshot, backend: str, owner: str | None) -> str:
-    """The status strip: backend, loop rate and p99 period, arm state, mode, control owner, force."""
-    loop = snap.loop
-    m = snap.step.mode
-    f = float(np.linalg.norm(snap.step.force_n))
-    mode = m.mode + (f" ({m.axis})" if m.mode in ("adapt", "push") else "")
-    force = f"{f:.1f} N" if snap.step.force_detectable else f"< detectable ({f:.1f} N)"
-    return (
-        f"**{arm_state_word(snap)}** · mode **{mode}** · backend `{backend}`  \n"
-        f"loop {loop.achieved_rate_hz:.0f}/{loop.rate_hz:.0f} Hz · p99 period {loop.period_p99_ms:.2f} ms · "
-        f"overruns {loop.overruns}  \n"
-        f"|F| {force} · control: {owner or 'free'}" + (f"  \n_{'; '.join(snap.step.notes)}_" if snap.step.notes else "")
-    )
-
-
-def fault_markdown(faults: list[Fault]) -> str:
-    """The fault log, newest first: time [s], source, code, reason."""
-    if not faults:
-        return "No faults."
-    rows = [f"| {f.t_s:.3f} | {f.source} | `{f.code}` | {f.message} |" for f in reversed(faults)]
-    return "| t [s] | source | code | reason |\n|---|---|---|---|\n" + "\n".join(rows)

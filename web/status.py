@@ -1,0 +1,52 @@
+"""Texts and keys the operator page derives from a snapshot: status strip, fault log, scene change key."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller.types import Snapshot
+from hardware.base import Fault
+
+
+def scene_key(snap: Snapshot, drag_m: np.ndarray | None) -> bytes:
+    """What the scene shows, quantised (q 1e-5 rad, positions 0.1 mm, force 0.2 N): equal keys, same picture."""
+    step = snap.step
+    parts = [
+        np.round(np.asarray(snap.arm.q_rad) * 1e5),
+        np.round(np.concatenate([step.setpoint_m, step.anchor_m]) * 1e4),
+        np.round(np.asarray(step.force_n) * 5.0),
+        np.zeros(3) if drag_m is None else np.round(drag_m * 1e4) + 1e9,
+    ]
+    return np.concatenate(parts).astype(np.int64).tobytes()
+
+
+def arm_state_word(snap: Snapshot) -> str:
+    """FAULT, STOPPED, ENABLED or disabled: what the status strip shows first."""
+    if snap.faults:
+        return "FAULT"
+    if snap.stopped:
+        return "STOPPED"
+    return "ENABLED" if snap.enabled else "disabled"
+
+
+def status_markdown(snap: Snapshot, backend: str, owner: str | None) -> str:
+    """The status strip: backend, loop rate and p99 period, arm state, mode, control owner, force."""
+    loop = snap.loop
+    m = snap.step.mode
+    f = float(np.linalg.norm(snap.step.force_n))
+    mode = m.mode + (f" ({m.axis})" if m.mode in ("adapt", "push") else "")
+    force = f"{f:.1f} N" if snap.step.force_detectable else f"< detectable ({f:.1f} N)"
+    return (
+        f"**{arm_state_word(snap)}** · mode **{mode}** · backend `{backend}`  \n"
+        f"loop {loop.achieved_rate_hz:.0f}/{loop.rate_hz:.0f} Hz · p99 period {loop.period_p99_ms:.2f} ms · "
+        f"overruns {loop.overruns}  \n"
+        f"|F| {force} · control: {owner or 'free'}" + (f"  \n_{'; '.join(snap.step.notes)}_" if snap.step.notes else "")
+    )
+
+
+def fault_markdown(faults: list[Fault]) -> str:
+    """The fault log, newest first: time [s], source, code, reason."""
+    if not faults:
+        return "No faults."
+    rows = [f"| {f.t_s:.3f} | {f.source} | `{f.code}` | {f.message} |" for f in reversed(faults)]
+    return "| t [s] | source | code | reason |\n|---|---|---|---|\n" + "\n".join(rows)
