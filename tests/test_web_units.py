@@ -67,3 +67,20 @@ def test_bad_page_settings_raise_value_error_naming_them() -> None:
         ConsolePage(None, scene_hz=0.0)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="plot_every"):
         ConsolePage(None, plot_every=0)  # type: ignore[arg-type]
+
+
+def test_hand_guiding_and_world_commands_are_refused_off_the_simulator(tmp_path: object) -> None:
+    """On a backend without a simulated world (here 'ideal'), the gizmo path and the Sim world inputs
+    are refused by the page itself, before anything reaches the hub."""
+    from server.runtime import build_runtime
+    from server.settings import load_settings
+
+    rt = build_runtime(load_settings(None, backend="ideal", recordings_dir=str(tmp_path)), token="unit-test-token")
+    try:
+        assert rt.hub.simulated is False
+        page = ConsolePage(rt.hub, port_num=0)
+        assert page.hand_drag(7, (0.5, 0.0, 0.5)) is False
+        page.world(7, "payload", 2.0)
+        assert [r for _, r in page.stats.refused] == ["Hand guiding needs the simulated arm", "Simulated world only"]
+    finally:
+        rt.shutdown()
