@@ -113,6 +113,9 @@ def main() -> int:
     ap.add_argument("--scene-hz", type=float, default=40.0)
     ap.add_argument("--width", type=int, default=1280, help="browser viewport [px]")
     ap.add_argument("--height", type=int, default=760)
+    ap.add_argument(
+        "--nice-browsers", action="store_true", help="run the browsers at nice 19 (separates the page's own cost)"
+    )
     args = ap.parse_args()
     chromium = shutil.which("chromium")
     if chromium is None:
@@ -127,6 +130,11 @@ def main() -> int:
     from web.port import ArmCommand
 
     with tempfile.TemporaryDirectory() as rec_dir:
+        if args.nice_browsers:
+            wrapper = Path(rec_dir) / "chromium-nice"
+            wrapper.write_text(f'#!/bin/sh\nexec nice -n 19 "{chromium}" "$@"\n')
+            wrapper.chmod(0o755)
+            chromium = str(wrapper)
         runtime = build_runtime(load_settings(None, recordings_dir=rec_dir), token=TOKEN)
         runtime.start()
         hub = runtime.hub
@@ -171,7 +179,8 @@ def main() -> int:
         finally:
             runtime.shutdown()
     load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
-    print(f"loop 1 kHz, {args.seconds:g} s windows, this machine ({_cores()} cores, load average {load})")
+    nice = " (browsers at nice 19)" if args.nice_browsers else ""
+    print(f"loop 1 kHz, {args.seconds:g} s windows, this machine ({_cores()} cores, load average {load}){nice}")
     for name, f in (("without the page", base), ("with page + 2 browsers", loaded)):
         print(
             f"  {name:24s} period p99 median {f['p99_median_ms']:.2f} ms, worst {f['p99_worst_ms']:.2f} ms, "
