@@ -116,7 +116,7 @@ class ArmScene:
         self.workspace: Any
         if all(desc.task_axes):
             self.workspace = self.server.scene.add_icosphere(
-                "/workspace", radius=reach_m, color=(150, 150, 150), wireframe=True, opacity=0.25, position=center
+                "/workspace", radius=reach_m, color=(170, 170, 170), wireframe=True, opacity=0.15, position=center
             )
             return
         t = np.linspace(0.0, 2.0 * math.pi, 73)
