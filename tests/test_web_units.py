@@ -84,3 +84,26 @@ def test_hand_guiding_and_world_commands_are_refused_off_the_simulator(tmp_path:
         assert [r for _, r in page.stats.refused] == ["Hand guiding needs the simulated arm", "Simulated world only"]
     finally:
         rt.shutdown()
+
+
+def test_the_scene_poses_the_arm_like_viser_urdf_update_cfg() -> None:
+    """ArmScene.set_q (pinocchio-free numpy, 5 joints) gives the frames ViserUrdf.update_cfg gives."""
+    import viser
+
+    from controller.kinematics import workpartner_arm
+    from web.scene import ArmScene
+
+    arm = workpartner_arm()
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        scene = ArmScene(server, arm, 150.0)
+        assert scene._joints is not None and len(scene._joints) == arm.nq
+        q = arm.home_q_rad + np.linspace(0.1, 0.5, arm.nq)
+        scene.set_q(q)
+        ours = [np.array(f.wxyz) for f, *_ in scene._joints]
+        scene.urdf.update_cfg(q)
+        theirs = [np.array(f.wxyz) for f, *_ in scene._joints]
+        for a, b in zip(ours, theirs, strict=True):
+            assert min(np.abs(a - b).max(), np.abs(a + b).max()) < 1e-9  # q and -q: the same rotation
+    finally:
+        server.stop()

@@ -66,6 +66,25 @@ def up_direction(gravity_m_s2: tuple[float, float, float]) -> str:
     return ("-" if gravity_m_s2[i] > 0 else "+") + "xyz"[i]
 
 
+def _revolute_joint_frames(urdf: ViserUrdf, names: list[str]) -> list[tuple[Any, np.ndarray, np.ndarray, int]] | None:
+    """(frame handle, joint origin (4, 4), unit axis (3,), index in q) per actuated joint, or None when a
+    joint is not a plain revolute one (then ``update_cfg`` is used). Reads ViserUrdf's joint frames
+    (viser 1.1: ``_joint_map_values`` / ``_joint_frames``, one visual tree)."""
+    joints, frames = getattr(urdf, "_joint_map_values", None), getattr(urdf, "_joint_frames", None)
+    if joints is None or frames is None or len(joints) != len(frames):
+        return None
+    out = []
+    for joint, frame in zip(joints, frames, strict=True):
+        if joint.name not in names:
+            continue
+        if joint.type not in ("revolute", "continuous") or joint.mimic is not None:
+            return None
+        origin = np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=float)
+        axis = np.asarray(joint.axis, dtype=float)
+        out.append((frame, origin, axis / np.linalg.norm(axis), names.index(joint.name)))
+    return out if len(out) == len(names) else None
+
+
 class ArmScene:
     """Scene nodes for one arm. ``kin`` is the page's own ArmModel (one pin.Data per thread)."""
 
@@ -86,7 +105,8 @@ class ArmScene:
             self.urdf = ViserUrdf(server, path, root_node_name="/arm")
         self.joint_names = self.urdf.get_actuated_joint_names()
         q0 = arm.home_q_rad
-        self.urdf.update_cfg(q0)
+        self.urdf.update_cfg(q0)  # places every frame once (fixed joints stay there)
+        self._joints = _revolute_joint_frames(self.urdf, list(self.joint_names))
         T = self.kin.fk(q0)
         self.ee = scene.add_frame("/ee", axes_length=0.12, axes_radius=0.006, position=T[:3, 3])
         self.setpoint = scene.add_icosphere("/setpoint", radius=0.035, color=GHOST_RGB, opacity=0.45)
@@ -128,13 +148,25 @@ class ArmScene:
             "/workspace", segs, colors=(150, 150, 150), thickness=0.004
         )
 
+    def set_q(self, q: np.ndarray) -> None:
+        """Pose the arm at q [rad] (nq,): each revolute joint frame = its URDF origin x Rot(axis, q_i).
+
+        The same transforms as ``ViserUrdf.update_cfg``, without yourdfpy's scene-graph update (1.6 ms
+        per call here, on the page's thread beside the 1 kHz loop); falls back to it for other joints."""
+        if self._joints is None:
+            self.urdf.update_cfg(q)
+            return
+        for frame, origin, axis, i in self._joints:
+            T = origin[:3, :3] @ pin.AngleAxis(float(q[i]), axis).matrix()
+            frame.wxyz = wxyz_from_matrix(T)
+
     def ee_position(self, q: np.ndarray) -> np.ndarray:
         return self.kin.position(q)
 
     def update(self, snap: Snapshot, hand_target_m: np.ndarray | None) -> None:
         """Move the arm and markers to ``snap``; draw the hand spring while a drag is active."""
         q = np.asarray(snap.arm.q_rad)
-        self.urdf.update_cfg(q)
+        self.set_q(q)
         T = self.kin.fk(q)
         p = T[:3, 3]
         self.ee.position = p
