@@ -48,6 +48,8 @@ DEFAULT_FORCE_LIMIT_N = 150.0
 PENDING_GAINS_S = 0.3
 FAULT_LOG_LEN = 50
 MAX_REFUSED_KEPT = 500
+#: Plot samples per second of loop time (each plot update resends the whole 10 s window to every client).
+PLOT_SAMPLE_HZ = 25.0
 #: The panels mirror the loop's mode and gains at least this often [Hz] (REST -> page within 100 ms).
 MIRROR_HZ = 50.0
 #: Status strip, fault log, lock owner and lease renewal [s].
@@ -142,7 +144,7 @@ class ConsolePage:
         self._payload: Payload | None = None
         self._world_dirty = True
         self._history: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque(
-            maxlen=int(PLOT_WINDOW_S * scene_hz) + 2
+            maxlen=int(PLOT_WINDOW_S * PLOT_SAMPLE_HZ * 1.2) + 2
         )
         self._fault_log: deque[Fault] = deque(maxlen=FAULT_LOG_LEN)
         self._seen_faults: set[tuple[str, float]] = set()
@@ -502,7 +504,7 @@ class ConsolePage:
             sessions = list(self._sessions.values())
         drag = next((s.drag_target_m for s in sessions if s.drag_target_m is not None), None)
         step = snap.step
-        if new:
+        if new and (not self._history or snap.t_s - self._history[-1][0] >= 0.9 / PLOT_SAMPLE_HZ):
             self._history.append(
                 (
                     snap.t_s,
