@@ -120,10 +120,11 @@ class Hub:
         """
         self._token.check(token)
         if command == STOP:
-            fut = self.loop.submit(command)
+            stop = self.loop.submit(command)
             self._command(command, self._stopper(lease))
-            return fut
+            return stop
         held = self.lock.check(lease)
+        fut: Future[None] | None
         if isinstance(command, ControlRequest | ArmCommand):
             fut = self.loop.submit(command)
         elif self.world is None:

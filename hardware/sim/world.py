@@ -56,9 +56,7 @@ class HandSpring:
         object.__setattr__(
             self, "stiffness_n_per_m", check_float("stiffness_n_per_m", self.stiffness_n_per_m, 0.0, 5000.0)
         )
-        object.__setattr__(
-            self, "damping_ns_per_m", check_float("damping_ns_per_m", self.damping_ns_per_m, 0.0, 500.0)
-        )
+        object.__setattr__(self, "damping_ns_per_m", check_float("damping_ns_per_m", self.damping_ns_per_m, 0.0, 500.0))
 
 
 @dataclass(frozen=True)
@@ -85,9 +83,7 @@ class Wall:
         object.__setattr__(
             self, "stiffness_n_per_m", check_float("stiffness_n_per_m", self.stiffness_n_per_m, 0.0, 1e6)
         )
-        object.__setattr__(
-            self, "damping_ns_per_m", check_float("damping_ns_per_m", self.damping_ns_per_m, 0.0, 1e4)
-        )
+        object.__setattr__(self, "damping_ns_per_m", check_float("damping_ns_per_m", self.damping_ns_per_m, 0.0, 1e4))
 
 
 WorldCommand = Payload | ExternalForce | HandSpring | Wall
