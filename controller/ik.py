@@ -13,7 +13,7 @@ Only the arm's task axes are used (the planar SimPartner has no z row).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -150,8 +150,6 @@ def solve_dls(
     """
     target = _check_vec("target_m", target_m, 3)
     q_start = _check_vec("q0", q0, arm.nq)
-    if not isinstance(max_iterations, int) or not 0 <= max_iterations <= 100000:
-        raise ValueError(f"max_iterations must be an int in [0, 100000], got {max_iterations!r}")
     if not isinstance(restarts, int) or not 0 <= restarts <= 100:
         raise ValueError(f"restarts must be an int in [0, 100], got {restarts!r}")
     lo = arm.q_min_rad if q_min_rad is None else _check_vec("q_min_rad", q_min_rad, arm.nq)
@@ -170,19 +168,11 @@ def solve_dls(
         R_target = np.asarray(orientation_target, dtype=float)
         if R_target.shape != (3, 3) or not np.all(np.isfinite(R_target)):
             raise ValueError("orientation_target must be a finite (3, 3) rotation")
-    cfg = _Settings(
-        tol=check_float("tol_m", tol_m, 1e-12, 1.0),
-        max_iterations=max_iterations,
-        eps=check_float("sigma_threshold", sigma_threshold, 0.0, 10.0),
-        lam_max=check_float("damping_max", damping_max, 0.0, 10.0),
-        damping_error_m=check_float("damping_error_m", damping_error_m, 1e-9, 10.0),
-        max_step=check_float("max_step_rad", max_step_rad, 1e-6, 10.0),
-        max_err=check_float("max_error_m", max_error_m, 1e-6, 100.0),
-        lo=lo,
-        hi=hi,
-        R_target=R_target,
-        w_ori=w_ori,
-    )
+    base = dls_settings(
+        tol_m=tol_m, max_iterations=max_iterations, sigma_threshold=sigma_threshold, damping_max=damping_max,
+        damping_error_m=damping_error_m, max_step_rad=max_step_rad, max_error_m=max_error_m,
+    )  # fmt: skip
+    cfg = replace(base, lo=lo, hi=hi, R_target=R_target, w_ori=w_ori)
     best = _solve_from(arm, target, q_start, cfg)
     if best.converged or restarts == 0:
         return best

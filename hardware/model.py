@@ -43,7 +43,7 @@ def _rpy(R: np.ndarray) -> tuple[float, float, float]:
 
 
 def _fmt(v: tuple[float, ...] | np.ndarray) -> str:
-    return " ".join(f"{float(x):.9g}" for x in v)
+    return " ".join(f"{float(x):.17g}" for x in v)
 
 
 def _segment_visual(p_from: np.ndarray, p_to: np.ndarray, radius_m: float, color: str) -> str:
