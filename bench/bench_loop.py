@@ -11,8 +11,11 @@ Goal: period p99 < 1.5 ms and < 0.1 % overruns at 1 kHz on an otherwise idle mac
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -27,6 +30,34 @@ from server.recorder import Recordings
 from web.port import ArmCommand, ControlStatus
 
 
+def environment_floor(rate_hz: float, rt_priority: int, seconds: float = 5.0) -> str:
+    """The same pacing with no work at all, in a thread of its own: what the machine itself allows.
+
+    On these VMs an empty SCHED_FIFO sleep loop at 1 kHz already shows ~1 % periods over 1.5 x and
+    stalls of tens of ms (vCPU scheduling), which bounds every loop figure below.
+    """
+    out: list[float] = []
+
+    def run() -> None:
+        if rt_priority:
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+        period, nxt = 1.0 / rate_hz, time.perf_counter()
+        for _ in range(round(seconds * rate_hz)):
+            nxt += period
+            d = nxt - time.perf_counter()
+            if d > 0:
+                time.sleep(d)
+            out.append(time.perf_counter())
+
+    t = threading.Thread(target=run)
+    t.start()
+    t.join()
+    p = np.diff(np.array(out)) * 1e3
+    late = 100 * float(np.mean(p > 1.5e3 / rate_hz))
+    return f"p99 {np.percentile(p, 99):.3f} ms, max {p.max():.1f} ms, periods > 1.5 x {late:.2f} %"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=60.0)
@@ -38,6 +69,7 @@ def main() -> int:
     args = ap.parse_args()
     sys.setswitchinterval(args.switch_interval_ms / 1e3)
 
+    floor = environment_floor(args.rate_hz, args.rt_priority)
     arm = open_backend(args.backend, "workpartner", args.rate_hz)
     stamps: list[float] = []
     command = arm.command
@@ -81,6 +113,7 @@ def main() -> int:
         f"served loop, {args.backend} arm, {args.rate_hz:g} Hz, {args.seconds:g} s, "
         f"switch interval {args.switch_interval_ms} ms"
     )
+    print(f"  empty loop (floor)   {floor}")
     rt = loop.rt_error or (f"priority {loop.rt_priority}" if loop.rt_priority else "off (normal scheduling)")
     print(f"  SCHED_FIFO           {rt}")
     print(f"  ticks                {len(t)}  (expected {args.seconds * args.rate_hz:.0f})")

@@ -7,6 +7,7 @@ threads and closes the arm. Used by the app's lifespan (tests) and by ``wpconsol
 
 from __future__ import annotations
 
+import gc
 import logging
 import sys
 from dataclasses import dataclass
@@ -39,6 +40,10 @@ class Runtime:
         if self.started:
             return
         sys.setswitchinterval(self.settings.switch_interval_s)  # FIELD-NOTES: 5 ms GIL hand-over is too coarse
+        # Everything built so far lives for the whole run: move it out of the collector's sight, so that
+        # a full collection (which holds the GIL, tens of ms with the app loaded) never stalls the loop.
+        gc.collect()
+        gc.freeze()
         self.loop.start()
         self.hub.start()
         self.started = True
