@@ -389,6 +389,29 @@ def test_a_viewer_cannot_change_anything_through_the_page_or_a_forged_callback(
     shot(viewer, "04_viewer_refused")
 
 
+def test_a_viewer_with_the_token_can_stop_the_arm_without_taking_control(served: Served, pages: dict[str, Any]) -> None:
+    """STOP needs the operator token, never the lock: a person by the arm stops it from any page."""
+    op, viewer, vid = pages["op"], pages["viewer"], pages["viewer_id"]
+    if served.state()["faults"]:
+        op.get_by_role("button", name="Reset faults").click()
+        wait_for(lambda: not served.state()["faults"], what="faults to clear")
+    op.get_by_role("button", name="Enable").click()
+    wait_for(lambda: served.state()["enabled"], what="the arm to enable")
+    owner = served.state()["owner"]
+    refused = len(served.page.stats.refused)
+    viewer.get_by_role("button", name="STOP", exact=True).click()  # no token typed: refused
+    wait_for(lambda: len(served.page.stats.refused) > refused, what="the token-less STOP to be refused")
+    assert served.state()["enabled"] and not served.state()["stopped"]
+    gui_input(viewer, "Operator token").fill(served.token)
+    wait_for(lambda: served.page.panel(vid).token.value == served.token, what="the typed token to reach the server")
+    viewer.get_by_role("button", name="STOP", exact=True).click()
+    wait_for(lambda: served.state()["stopped"] and not served.state()["enabled"], what="the viewer's STOP")
+    assert served.state()["owner"] == owner, "stopping does not take the lock"
+    op.get_by_role("button", name="Reset faults").click()
+    wait_for(lambda: not served.state()["stopped"], what="the operator's reset")
+    assert not served.state()["enabled"]
+
+
 def test_closing_the_operator_page_releases_the_lock(served: Served, pages: dict[str, Any]) -> None:
     assert served.port.control_status().held
     pages["op"].close()
