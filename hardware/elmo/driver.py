@@ -313,17 +313,24 @@ class ElmoArm:
         """Disable the drives, stop the master heartbeat, NMT pre-operational, release the bus. Idempotent."""
         if self._closed:
             return
-        try:
-            if self._started:
-                self._goal = Goal.DISABLED
+        if self._started:
+            self._goal = Goal.DISABLED
+            try:
                 for i, nid in enumerate(self.node_ids):
                     self._send_rpdo(nid, cia402.CW_SHUTDOWN, self._pos[i])
-                for nid in self.node_ids:
-                    self.network.send_message(ob.NMT_COB, bytes([ob.NMT_PRE_OPERATIONAL, nid]))
-        except (can.CanError, RuntimeError):
-            pass
+            except (can.CanError, RuntimeError):
+                pass
+            self._release_nodes()
         self._closed = True
         self._shutdown()
+
+    def _release_nodes(self) -> None:
+        """NMT pre-operational to every node, best effort (the bus may already be gone)."""
+        try:
+            for nid in self.node_ids:
+                self.network.send_message(ob.NMT_COB, bytes([ob.NMT_PRE_OPERATIONAL, nid]))
+        except (can.CanError, RuntimeError):
+            pass
 
     # --- start-up ------------------------------------------------------------------------------------
 
@@ -332,11 +339,7 @@ class ElmoArm:
         try:
             self._start()
         except Exception as exc:
-            try:
-                for nid in self.node_ids:
-                    self.network.send_message(ob.NMT_COB, bytes([ob.NMT_PRE_OPERATIONAL, nid]))
-            except (can.CanError, RuntimeError):
-                pass
+            self._release_nodes()
             self._closed = True
             self._shutdown()
             if isinstance(exc, ArmError):
