@@ -50,17 +50,21 @@ def _sdo(data: bytes, request: bool) -> str:
         return f"SDO abort {_obj(index, sub)}: 0x{value:08X} {SDO_ABORTS.get(value, '')}".rstrip()
     if request:
         if cs == 1:
-            n = 4 - ((cmd >> 2) & 3) if cmd & 0x03 == 0x03 else 4
-            return f"SDO write {_obj(index, sub)} = 0x{value & ((1 << (8 * n)) - 1):X}"
+            return f"SDO write {_obj(index, sub)} = 0x{_expedited(cmd, value):X}"
         if cs == 2:
             return f"SDO read {_obj(index, sub)}"
         return f"SDO request 0x{cmd:02X} (segment/block)"
     if cs == 2:
-        n = 4 - ((cmd >> 2) & 3) if cmd & 0x03 == 0x03 else 4
-        return f"SDO read reply {_obj(index, sub)} = 0x{value & ((1 << (8 * n)) - 1):X}"
+        return f"SDO read reply {_obj(index, sub)} = 0x{_expedited(cmd, value):X}"
     if cs == 3:
         return f"SDO write ack {_obj(index, sub)}"
     return f"SDO response 0x{cmd:02X} (segment/block)"
+
+
+def _expedited(cmd: int, value: int) -> int:
+    """The data of an expedited SDO frame: 4 bytes, or 4 - n when the size bit says n bytes are unused."""
+    n = 4 - ((cmd >> 2) & 3) if cmd & 0x03 == 0x03 else 4
+    return value & ((1 << (8 * n)) - 1)
 
 
 def decode_frame(msg: can.Message) -> str:
