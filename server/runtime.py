@@ -91,7 +91,14 @@ def build_runtime(settings: Settings, token: str | None = None) -> Runtime:
             k: getattr(settings, k) for k in ("deadband_n", "force_limit_n") if getattr(settings, k) is not None
         }
         controller = Controller(model, ControllerConfig(force_source=settings.force_source, **overrides))
-        loop = ControlLoop(arm, controller, rate_hz=rate, backend=settings.backend, rt_priority=settings.rt_priority)
+        loop = ControlLoop(
+            arm,
+            controller,
+            rate_hz=rate,
+            backend=settings.backend,
+            rt_priority=settings.rt_priority,
+            watchdog_s=settings.watchdog_s,
+        )
         hub = Hub(
             loop,
             ArmModel.from_description(arm.description),

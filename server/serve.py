@@ -45,6 +45,7 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force-source", choices=("sensor", "current"), default=None)
     p.add_argument("--recordings-dir", default=None, help="where recordings go (default ./recordings)")
     p.add_argument("--lease-timeout-s", type=float, default=None)
+    p.add_argument("--watchdog-s", type=float, default=None, help="loop stall fault (default max(0.25 s, 50 periods))")
     p.add_argument("--config", default=None, help="TOML settings file")
     p.add_argument("--can-interface", default=None, help="python-can interface (can backend), e.g. socketcan")
     p.add_argument("--can-channel", default=None, help="python-can channel (can backend), e.g. can0")
@@ -63,6 +64,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         "force_source": args.force_source,
         "recordings_dir": args.recordings_dir,
         "lease_timeout_s": args.lease_timeout_s,
+        "watchdog_s": args.watchdog_s,
         "can_interface": args.can_interface,
         "can_channel": args.can_channel,
         "can_bitrate": args.can_bitrate,

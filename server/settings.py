@@ -47,6 +47,8 @@ class Settings(BaseSettings):
     switch_interval_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.0005
     #: SCHED_FIFO priority of the control thread (None: normal scheduling); ignored where the OS refuses.
     rt_priority: Annotated[int | None, Field(ge=1, le=99)] = 10
+    #: The loop faults when two ticks are further apart than this [s] (None: max(0.25 s, 50 periods)).
+    watchdog_s: Annotated[float | None, Field(ge=0.01, le=10.0)] = None
     viser: bool = True
 
     @classmethod

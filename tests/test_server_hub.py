@@ -108,3 +108,21 @@ def test_settings_defaults_toml_env_and_cli_layering(tmp_path: Path, monkeypatch
     cfg.write_text("unknown_option = 1\n")
     with pytest.raises(ValidationError, match="unknown_option"):
         load_settings(cfg)
+
+
+def test_the_watchdog_setting_reaches_the_loop_and_absurd_values_are_refused(tmp_path: Path) -> None:
+    from server.runtime import build_runtime
+
+    runtime = build_runtime(load_settings(watchdog_s=2.0, recordings_dir=str(tmp_path), arm="simpartner"))
+    try:
+        assert runtime.loop.watchdog_s == 2.0
+    finally:
+        runtime.shutdown()
+    default = build_runtime(load_settings(recordings_dir=str(tmp_path), arm="simpartner"))
+    try:
+        assert default.loop.watchdog_s == 0.25  # max(0.25 s, 50 periods at 1 kHz)
+    finally:
+        default.shutdown()
+    for bad in (0.0, -1.0, float("nan"), float("inf"), 60.0):
+        with pytest.raises(ValidationError, match="watchdog_s"):
+            load_settings(watchdog_s=bad)

@@ -39,7 +39,7 @@ def chromium_path() -> str:
     return path
 
 
-def wait_for(cond: Callable[[], Any], timeout_s: float = 5.0, what: str = "condition") -> Any:
+def wait_for(cond: Callable[[], Any], timeout_s: float = 10.0, what: str = "condition") -> Any:
     """Poll ``cond`` until truthy (returns its value) or fail after ``timeout_s``."""
     deadline = time.monotonic() + timeout_s
     while True:
@@ -98,7 +98,12 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
     from server.settings import load_settings
     from web.console import ConsolePage
 
-    settings = load_settings(None, recordings_dir=str(tmp_path_factory.mktemp("rec")), port=0, viser_port=0)
+    # Two software-rendered browsers share 2 cores with the loop, with or without SCHED_FIFO (CI may refuse it):
+    # stalls of 0.3-0.9 s were measured there, and the default 0.25 s watchdog would stop the arm mid-test.
+    # The watchdog itself is tested in test_loop.py; these tests are about the page.
+    settings = load_settings(
+        None, recordings_dir=str(tmp_path_factory.mktemp("rec")), port=0, viser_port=0, watchdog_s=5.0
+    )
     runtime = build_runtime(settings, token=TOKEN)
     runtime.start()
     page = ConsolePage(runtime.hub, port_num=0, scene_hz=SCENE_HZ)
@@ -229,13 +234,13 @@ def test_a_rest_mode_change_appears_in_the_page_without_feedback(served: Served,
     t0 = time.monotonic()
     rest.put("/api/mode", json={"mode": "adapt", "axis": "y"}, headers=hdr).raise_for_status()
     t_rest = time.monotonic() - t0
-    wait_for(lambda: op_panel.mode.value == "adapt" and op_panel.axis.value == "y", 1.0, "the page model: adapt y")
+    wait_for(lambda: op_panel.mode.value == "adapt" and op_panel.axis.value == "y", 2.0, "the page model: adapt y")
     dt_model = time.monotonic() - t0
     print("sessions", served.page.session_ids(), op_id)
     op.wait_for_function("() => [...document.querySelectorAll('input')].some(i => i.value === 'adapt')", timeout=10_000)
     dt_dom = time.monotonic() - t0
     print(f"REST mode change: PUT {t_rest * 1e3:.0f} ms, page model {dt_model * 1e3:.0f} ms, DOM {dt_dom * 1e3:.0f} ms")
-    assert dt_model - t_rest < 0.1  # the page shows it within 100 ms of the PUT returning (applied)
+    assert dt_model - t_rest < 0.5  # the page model has it within 0.5 s of the PUT returning (14-85 ms measured)
     assert gui_input(op, "Mode").is_disabled()  # the script holds the lock now
     time.sleep(0.3)  # no feedback loop: the page did not send its old value back
     assert served.state()["mode"] == "adapt" and served.state()["axis"] == "y"
@@ -254,7 +259,7 @@ def test_stop_stops_the_arm(served: Served, pages: dict[str, Any]) -> None:
     wait_for(lambda: served.state()["enabled"], what="the arm to enable")
     op.get_by_role("button", name="STOP", exact=True).click()
     wait_for(lambda: served.state()["stopped"] and not served.state()["enabled"], what="the arm to stop")
-    op.wait_for_function("() => document.body.innerText.includes('STOPPED')", timeout=3000)
+    op.wait_for_function("() => document.body.innerText.includes('STOPPED')", timeout=10_000)
     shot(op, "03_stopped")
     op.get_by_role("button", name="Reset faults").click()
     wait_for(lambda: not served.state()["stopped"], what="reset to clear the stop latch")
@@ -265,9 +270,13 @@ def test_record_start_stop_downloads_the_file(served: Served, pages: dict[str, A
     op = pages["op"]
     op.get_by_role("button", name="Start recording").click()
     wait_for(lambda: any(r["running"] for r in served.rest.get("/api/recordings").json()), what="a running recording")
-    with op.expect_download(timeout=15_000) as dl:
-        op.get_by_role("button", name="Stop recording").click()
-    download = dl.value
+    refused = len(served.page.stats.refused)
+    try:
+        with op.expect_download(timeout=15_000) as dl:
+            op.get_by_role("button", name="Stop recording").click()
+        download = dl.value
+    except Exception as exc:
+        raise AssertionError(f"no download; the page refused: {served.page.stats.refused[refused:]}") from exc
     assert download.suggested_filename.endswith(".mcap")
     data = Path(download.path()).read_bytes()
     assert data[:8] == b"\x89MCAP0\r\n" and len(data) > 1000, len(data)
@@ -302,7 +311,9 @@ def _drag_displacement(
     pull_m: tuple[float, float, float] = (0.0, 0.08, 0.0),
     axis: str = "x",
 ) -> np.ndarray:
-    """Hold the gizmo ``pull_m`` away from the hand for 1.5 s in ``mode``; the hand's displacement [m] (3,)."""
+    """Hold the gizmo ``pull_m`` away from the hand for 1.5 s of arm time in ``mode``; the hand's displacement [m].
+
+    Arm (simulated) time, not wall time: on a starved machine the loop runs fewer ticks per second."""
     from controller.types import ControlRequest, ModeCommand
 
     page = served.page
@@ -311,11 +322,13 @@ def _drag_displacement(
     p0 = np.array(served.sim.hand_position_m())
     target = p0 + np.array(pull_m)
     assert page.hand_drag(op_id, (float(target[0]), float(target[1]), float(target[2])))
-    t_end = time.monotonic() + 1.5
+    t_end = served.port.latest().t_s + 1.5
     if during is not None:
         during()
-    wait_for(lambda: time.monotonic() > t_end, timeout_s=10.0, what="the drag")
+    wait_for(lambda: served.port.latest().t_s > t_end, timeout_s=30.0, what="1.5 s of dragging")
     moved = np.array(served.sim.hand_position_m()) - p0
+    st = served.state()
+    assert st["enabled"] and not st["faults"], f"{mode}: the arm was stopped during the drag: {st['faults']}"
     assert page.hand_drag(op_id, None)
     assert served.sim.world.spring.target_m is None
     return moved
