@@ -45,6 +45,7 @@ _FLOAT_BOUNDS: dict[str, tuple[float, float]] = {
     "tare_samples": (1.0, 10000.0),
     "joint_speed_fraction": (0.05, 1.0),
     "current_settle_s": (0.0, 5.0),
+    "current_observer_per_s": (0.1, 1000.0),
     "current_cutoff_hz": (0.1, 100.0),
 }
 
@@ -63,10 +64,9 @@ class ControllerConfig:
     q_cmd moves each joint at most this fraction of ArmModel.max_speed_rad_s (drives that cap their
     own speed just under the limit then never fall behind the command); current_settle_s: with
     force_source 'current', the force reads zero (not detectable) while the drives are disabled and for
-    this long after they are enabled, while their hold current winds up; current_cutoff_hz: low-pass
-    corner of the current-based estimate, kept well under the drives' position-loop bandwidth (~16 Hz):
-    the current that makes a joint track a new set-point is not an external force, and a faster
-    filter closes an unstable loop through it.
+    this long after they are enabled, while their hold current winds up; current_observer_per_s: the
+    bandwidth K_O of the momentum observer that takes the drives' tracking effort out of the current
+    (``controller.force``); current_cutoff_hz: low-pass corner after it.
     """
 
     force_source: ForceSource = "sensor"
@@ -84,7 +84,8 @@ class ControllerConfig:
     law: Law = "admittance"
     joint_speed_fraction: float = 0.9
     current_settle_s: float = 0.3
-    current_cutoff_hz: float = 1.0
+    current_observer_per_s: float = 150.0
+    current_cutoff_hz: float = 30.0
 
     def __post_init__(self) -> None:
         if self.force_source not in ("sensor", "current"):
@@ -115,7 +116,9 @@ class Controller:
             raise ValueError(f"config must be a ControllerConfig, got {type(config).__name__}")
         cfg = self.config
         self._sensor = SensorForce(arm, cutoff_hz=cfg.force_cutoff_hz, tare_samples=cfg.tare_samples)
-        self._current = CurrentForce(arm, cutoff_hz=cfg.current_cutoff_hz)
+        self._current = CurrentForce(
+            arm, observer_gain_per_s=cfg.current_observer_per_s, cutoff_hz=cfg.current_cutoff_hz
+        )
         self._mode = DEFAULT_MODE
         self._push_axis = axis_index(DEFAULT_MODE.axis)
         self._gains = preset_gains(DEFAULT_MODE)

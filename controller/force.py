@@ -7,15 +7,22 @@ is tared as the mean of the first ``tare_samples`` readings after construction o
 must be free then; the estimate is 0 while taring), with the tool weight taken out at each sample's
 pose; then F_ext = R (f_ee - bias) - m_tool g. Low-pass filtered.
 
-Motor currents (``CurrentForce``, thesis section 4.4): joint torque tau = k I with k = N eta k_t per
+Motor currents (``CurrentForce``, thesis section 4.4): joint torque tau_m = k I with k = N eta k_t per
 joint (``JointSpec.torque_per_amp_nm``, or fitted by ``calibrate_current``; optionally a different k
-for negative currents). Statics: tau = g(q) - J^T F_ext + tau_friction, so the residual
-r = g(q) - tau (+ the friction model) = J^T F_ext. Friction: moving (|dq| above a threshold) the
-Coulomb + viscous model c sign(dq) + b dq is added; at rest the static friction is anywhere in
-[-c, c], so r is passed through a dead zone of width c (soft: r - c sign(r) outside, 0 inside;
-the estimate is biased low by c / lever arm). ``detectable`` is False when every joint's residual
-is inside its band: a small force there is unobservable, not zero (the thesis saw loads under about
-1 kg vanish in the current). F = (J J^T + lambda^2 I)^-1 J r on the task rows, then low-pass.
+for negative currents). The joints are position controlled, so most of the current that moves them is
+the drives' own tracking effort (the reflected rotor inertia, N^2 J_rotor ~ 17 kg m^2 on the shoulder,
+dominates): taken as external force it feeds the set-point's motion back into the admittance as a
+stiff spring, which a low-pass only destabilises. The external joint torque is therefore estimated
+with a generalised-momentum observer (De Luca and Mattone 2003; Haddadin et al. 2017): with p = M(q) dq
+(M with the rotor inertias),
+    r = K_O (p - p(0) - int(tau_m - tau_f - g(q) + C^T(q, dq) dq + r) dt),
+so that dr/dt = K_O (tau_ext - r): a first-order lag of the true external torque, free of acceleration
+(no differentiated encoder) and of the tracking torque. Friction tau_f: moving (|dq| above a
+threshold) the Coulomb + viscous model c sign(dq) + b dq; at rest the static friction is anywhere in
+[-c, c] and not modelled, so r is passed through a dead zone of width c (soft: r - c sign(r) outside,
+0 inside; the estimate is biased low by c / lever arm). ``detectable`` is False when every joint's
+residual is inside its band: a small force there is unobservable, not zero (the thesis saw loads
+under about 1 kg vanish in the current). F = (J J^T + lambda^2 I)^-1 J r on the task rows, then low-pass.
 """
 
 from __future__ import annotations
@@ -79,15 +86,17 @@ class SensorForce:
 
 
 class CurrentForce:
-    """Force from motor currents (module doc). torque_per_amp_nm (nq,) [N m/A]: default from the
+    """Force from motor currents (module doc). observer_gain_per_s: K_O [1/s], the momentum observer's
+    bandwidth; cutoff_hz: the low-pass after it; torque_per_amp_nm (nq,) [N m/A]: default from the
     description; torque_per_amp_neg_nm: for negative currents (default the same); friction_band_nm
-    (nq,): static band c (default the description's Coulomb friction); damping_n: lambda of the damped
+    (nq,): static band c (default the description's Coulomb friction); damping_m: lambda of the damped
     pseudo-inverse [m]; moving_rad_s: |dq| above which a joint counts as moving."""
 
     def __init__(
         self,
         arm: ArmModel,
         *,
+        observer_gain_per_s: float = 50.0,
         cutoff_hz: float = 10.0,
         torque_per_amp_nm: Sequence[float] | np.ndarray | None = None,
         torque_per_amp_neg_nm: Sequence[float] | np.ndarray | None = None,
@@ -97,6 +106,7 @@ class CurrentForce:
     ) -> None:
         joints = arm.description.joints
         self.arm = arm
+        self.observer_gain_per_s = check_float("observer_gain_per_s", observer_gain_per_s, 0.1, 1000.0)
         self.cutoff_hz = check_float("cutoff_hz", cutoff_hz, 0.1, 1000.0)
         self.k_pos = self._per_joint("torque_per_amp_nm", torque_per_amp_nm, [j.torque_per_amp_nm for j in joints])
         self.k_neg = self._per_joint("torque_per_amp_neg_nm", torque_per_amp_neg_nm, self.k_pos)
@@ -111,8 +121,13 @@ class CurrentForce:
         self.moving_rad_s = check_float("moving_rad_s", moving_rad_s, 0.0, 10.0)
         self.rows = np.flatnonzero(arm.task_axes)
         self.force_n = np.zeros(3)
+        #: The observer's estimate of the external joint torque, before the dead zone [N m] (nq,).
+        self.tau_ext_nm = np.zeros(arm.nq)
         self.residual_nm = np.zeros(arm.nq)
         self.detectable = False
+        self._p0 = np.zeros(arm.nq)
+        self._integral = np.zeros(arm.nq)
+        self._started = False
         self._alpha_dt = -1.0
         self._alpha = 1.0
         self._eye = np.eye(len(self.rows))
@@ -125,8 +140,10 @@ class CurrentForce:
         return a
 
     def tare(self) -> None:
-        """Zero the filtered estimate (the current model needs no bias)."""
+        """Zero the estimate and restart the observer at the next update (the current model needs no bias)."""
         self.force_n[:] = 0.0
+        self.tau_ext_nm[:] = 0.0
+        self._started = False
 
     def joint_torque_nm(self, current_a: np.ndarray) -> np.ndarray:
         """Motor torque at the joints (nq,) [N m] from the signed currents (nq,) [A]."""
@@ -134,12 +151,25 @@ class CurrentForce:
 
     def update(self, q: np.ndarray, dq: np.ndarray, current_a: np.ndarray, J: np.ndarray, dt_s: float) -> np.ndarray:
         """New filtered estimate (3,) [N] from q, dq, currents (nq,) and J (6, nq) at q."""
+        arm = self.arm
         k = self.k_pos if self._same_k else np.where(current_a >= 0.0, self.k_pos, self.k_neg)
-        r = self.arm.gravity_torque(q) - k * current_a
+        g = arm.gravity_torque(q)
+        p = arm.momentum(q, dq, g)
         band = self.band_nm
         moving = np.abs(dq) > self.moving_rad_s
+        # dp/dt without the external torque: tau_m - tau_f - g + C^T dq
+        dp_known = k * current_a - g + arm.coriolis_transpose_velocity(q, dq)
         if moving.any():
-            r += moving * (band * np.sign(dq) + self.viscous * dq)
+            dp_known -= moving * (band * np.sign(dq) + self.viscous * dq)
+        if not self._started:  # start where the statics put it: r = g - tau_m (+ friction), no transient
+            self._started = True
+            self.tau_ext_nm[:] = -dp_known
+            self._p0[:] = p
+            self._integral[:] = -self.tau_ext_nm / self.observer_gain_per_s
+        else:
+            self._integral += (dp_known + self.tau_ext_nm) * dt_s
+            self.tau_ext_nm[:] = self.observer_gain_per_s * (p - self._p0 - self._integral)
+        r = self.tau_ext_nm.copy()
         # static joints: dead zone of width band (soft); moving joints: as is
         mag = np.abs(r)
         shrink = np.minimum(mag, band) * ~moving

@@ -31,6 +31,9 @@ class ArmModel:
         self.q_max_rad = np.array([j.q_max_rad for j in self.description.joints])
         self.max_speed_rad_s = np.array([j.max_speed_rad_s for j in self.description.joints])
         self.task_axes = np.array(self.description.task_axes, dtype=bool)
+        #: Rotor inertia seen at each joint, N^2 J_rotor [kg m^2] (nq,): part of the mass matrix.
+        self.reflected_inertia_kg_m2 = np.array([j.reflected_inertia_kg_m2 for j in self.description.joints])
+        self._zero_nq = np.zeros(self.nq)
 
     @classmethod
     def from_description(cls, desc: ArmDescription) -> ArmModel:
@@ -93,6 +96,27 @@ class ArmModel:
     def gravity_torque(self, q: np.ndarray) -> np.ndarray:
         """Joint torques that hold the arm (without payload) against gravity [N m], shape (nq,)."""
         return pin.computeGeneralizedGravity(self.model, self.data, q).copy()
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """Joint-space inertia M(q) with the reflected rotor inertias on the diagonal [kg m^2], (nq, nq)."""
+        M = pin.crba(self.model, self.data, q)
+        M = np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
+        M[np.diag_indices(self.nq)] += self.reflected_inertia_kg_m2
+        return M
+
+    def momentum(self, q: np.ndarray, dq: np.ndarray, gravity_nm: np.ndarray) -> np.ndarray:
+        """Generalised momentum p = M(q) dq [N m s] (nq,), rotor inertias included; ``gravity_nm`` is
+        g(q) (the hot path has it already): RNEA with zero velocity and dq as acceleration is M dq + g."""
+        out: np.ndarray = pin.rnea(self.model, self.data, q, self._zero_nq, dq) - gravity_nm
+        out += self.reflected_inertia_kg_m2 * dq
+        return out
+
+    def coriolis_transpose_velocity(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """C(q, dq)^T dq [N m] (nq,): with dM/dt = C + C^T, the momentum p = M dq obeys
+        dp/dt = tau_motor + tau_ext - tau_friction - g(q) + C^T dq."""
+        C = pin.computeCoriolisMatrix(self.model, self.data, q, dq)
+        out: np.ndarray = C.T @ dq
+        return out
 
     def payload_gravity_torque(self, q: np.ndarray, mass_kg: float) -> np.ndarray:
         """Joint torques that hold a point mass at the end-effector against gravity [N m], shape (nq,)."""

@@ -1,16 +1,17 @@
 """An ideal arm: the joints reach the command each tick. A real in-process ``hardware.Arm`` backend.
 
-No dynamics: ``command(q)`` (the tick's sync point) advances time by one control period and, while
+No simulated dynamics: ``command(q)`` (the tick's sync point) advances time by one control period and, while
 enabled, sets q = clip(q_cmd, limits) and dq = (q - q_prev) / period. An external force on the hand
 (base axes) and a payload at the end-effector origin can be set from any thread (atomic swaps of
 frozen values). What it reports is the statics of that situation:
 
 - wrench (EE axes, when ``ft_sensor``): R^T (F_ext + (m_payload + m_tool) g), torques 0 (the force
   acts at the EE origin; the tool's moment is not modelled);
-- current_a: the motor currents that hold gravity, the payload and the push through the gear model,
-  tau = g(q) + J^T F_hold with F_hold = -(F_ext + m_payload g), plus, for a moving joint, the
-  description's Coulomb + viscous friction c sign(dq) + b dq; I = tau / torque_per_amp. At rest no
-  friction torque is added (the hold current is the statics, inside the friction band).
+- current_a: the motor currents of an infinitely stiff drive making that motion, through the gear
+  model: the inverse dynamics tau = M(q) ddq + C(q, dq) dq + g(q) + J^T F_hold with the reflected rotor
+  inertias in M, ddq = (dq - dq_prev) / period and F_hold = -(F_ext + m_payload g), plus, for a moving
+  joint, the description's Coulomb + viscous friction c sign(dq) + b dq; I = tau / torque_per_amp. At
+  rest no friction torque is added (the hold current is the statics, inside the friction band).
 
 Starts disabled at ``q0_rad`` (default the home pose). enable/disable/stop/reset as the Arm docstring;
 ``command`` raises ValueError (and changes nothing) for a wrong shape or a non-finite value.
@@ -55,6 +56,8 @@ class IdealArm:
             raise ValueError(f"q0_rad must be {desc.nq} finite numbers")
         self._q = np.clip(q0, self._lo, self._hi)
         self._dq = np.zeros(desc.nq)
+        self._ddq = np.zeros(desc.nq)
+        self._armature = np.array([j.reflected_inertia_kg_m2 for j in desc.joints])
         self._t = 0.0
         self._force = frozen_array((0.0, 0.0, 0.0))
         self._payload_kg = 0.0
@@ -89,7 +92,7 @@ class IdealArm:
         pin.updateFramePlacement(model, data, fid)
         R = data.oMf[fid].rotation
         f_on_hand = self._force + self._payload_kg * self._g
-        tau = pin.computeGeneralizedGravity(model, data, q) - J[:3].T @ f_on_hand
+        tau = pin.rnea(model, data, q, self._dq, self._ddq) + self._armature * self._ddq - J[:3].T @ f_on_hand
         moving = np.abs(self._dq) > 1e-9
         if moving.any():  # the drives also overcome joint friction while moving
             tau = tau + moving * (self._coulomb * np.sign(self._dq) + self._viscous * self._dq)
@@ -117,9 +120,12 @@ class IdealArm:
         self._t += self.control_period_s
         if not self._enabled or self._stopped or self._faults:
             self._dq = np.zeros(self._desc.nq)
+            self._ddq = np.zeros(self._desc.nq)
             return
         q_new = np.clip(q_cmd, self._lo, self._hi)
-        self._dq = (q_new - self._q) / self.control_period_s
+        dq = (q_new - self._q) / self.control_period_s
+        self._ddq = (dq - self._dq) / self.control_period_s
+        self._dq = dq
         self._q = q_new
 
     def enable(self) -> None:
@@ -134,11 +140,13 @@ class IdealArm:
     def disable(self) -> None:
         self._enabled = False
         self._dq = np.zeros(self._desc.nq)
+        self._ddq = np.zeros(self._desc.nq)
 
     def stop(self) -> None:
         self._stopped = True
         self._enabled = False
         self._dq = np.zeros(self._desc.nq)
+        self._ddq = np.zeros(self._desc.nq)
 
     def reset(self) -> None:
         self._stopped = False

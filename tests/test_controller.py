@@ -139,9 +139,9 @@ def test_speed_limits_per_tick() -> None:
 
 
 def test_current_force_source_follows_a_push() -> None:
-    # The ideal arm's currents carry no tracking (acceleration) torque, so the estimate may be fast here;
-    # the default 1 Hz corner is for real drives (see ControllerConfig.current_cutoff_hz).
-    _arm, ideal, ctl = _setup(ControllerConfig(force_source="current", current_cutoff_hz=10.0))
+    # The ideal arm's currents carry the torque that accelerates the joints (17 kg m^2 of rotor on the
+    # shoulder): the momentum observer must take it out, or the estimate fights the motion.
+    _arm, ideal, ctl = _setup(ControllerConfig(force_source="current"))
     p0 = _run(ideal, ctl, 400, FOLLOW)[-1].ee_position_m  # past current_settle_s after enable
     ideal.set_external_force((0.0, 0.0, 30.0))
     s = _run(ideal, ctl, 400)[-1]

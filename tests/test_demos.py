@@ -8,7 +8,7 @@ import pytest
 from server.experiments.demos import run_demo
 
 
-@pytest.mark.parametrize("force_source", ["sensor"])
+@pytest.mark.parametrize("force_source", ["sensor", "current"])
 def test_follow_moves_with_push_and_stays_where_released(force_source: str) -> None:
     r = run_demo("follow", force_source=force_source, progress=False)
     moved, drift = (c.value for c in r.checks)
@@ -34,6 +34,23 @@ def test_push_settles_to_20_newton_within_two_seconds() -> None:
     assert settle <= 2.0, r.report()
     assert overshoot < 0.20, r.report()
     assert final <= 1.0, r.report()
+
+
+def test_hold_and_adapt_with_the_force_from_motor_currents() -> None:
+    """The momentum observer takes the drives' tracking effort out of the current: the thesis' payload sags
+    by F/K (biased low by the static friction band) and adapt still moves along its axis only."""
+    hold = run_demo("hold", force_source="current", progress=False)
+    assert hold.passed, hold.report()
+    adapt = run_demo("adapt", force_source="current", progress=False)
+    assert adapt.checks[0].value >= 10.0, adapt.report()
+
+
+def test_push_with_the_force_from_motor_currents_settles_within_the_friction_band() -> None:
+    r = run_demo("push", force_source="current", progress=False)
+    assert r.passed, r.report()
+    settle, overshoot, final = (c.value for c in r.checks)
+    assert "+-3 N" in r.checks[0].name and settle <= 3.0, r.report()
+    assert overshoot < 0.20 and final <= 3.0, r.report()
 
 
 def test_simpartner_follow_and_hold() -> None:

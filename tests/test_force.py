@@ -82,6 +82,47 @@ def test_small_payload_vanishes_in_the_current_large_one_does_not() -> None:
     assert est.detectable and f[2] == pytest.approx(-5.0 * 9.81, rel=0.15)
 
 
+def _swing(arm, ideal: IdealArm, est: CurrentForce, seconds: float) -> tuple[np.ndarray, float]:
+    """Swing shoulder and elbow (0.3 rad at 1.5 Hz, up to 27 rad/s^2); returns the estimates (n, 3) [N]
+    and the largest joint torque [N m] the acceleration alone needed."""
+    q0 = ideal.read().q_rad.copy()
+    out, tau_acc = [], 0.0
+    for i in range(round(seconds / DT)):
+        t = (i + 1) * DT
+        q = q0.copy()
+        q[1:3] += 0.3 * np.sin(2 * np.pi * 1.5 * t) * np.array([1.0, -1.0])
+        ideal.command(q)
+        st = ideal.read()
+        est.update(st.q_rad, st.dq_rad_s, st.current_a, arm.jacobian(st.q_rad), DT)
+        out.append(est.force_n.copy())
+        ddq = 0.3 * (2 * np.pi * 1.5) ** 2 * abs(np.sin(2 * np.pi * 1.5 * t))
+        tau_acc = max(tau_acc, float(arm.mass_matrix(st.q_rad)[1, 1] * ddq))
+    return np.array(out), tau_acc
+
+
+def test_momentum_observer_ignores_the_torque_that_accelerates_the_joints() -> None:
+    """The drives' tracking current (rotor inertia: 17 kg m^2 on the shoulder) is not an external force."""
+    arm = workpartner_arm()
+    ideal = IdealArm(arm.description)
+    ideal.enable()
+    est = CurrentForce(arm, observer_gain_per_s=150.0, cutoff_hz=30.0)
+    f, tau_acc = _swing(arm, ideal, est, 2.0)
+    assert tau_acc > 400.0  # as a force at the hand (~0.5 m), that is ~1 kN
+    assert np.abs(f[200:]).max() < 1.0, np.abs(f[200:]).max(axis=0)  # friction-free ideal: only the lag
+    ideal.set_external_force((30.0, 0.0, -20.0))
+    f, _ = _swing(arm, ideal, est, 1.0)
+    np.testing.assert_allclose(f[100:].mean(axis=0), (30.0, 0.0, -20.0), atol=1.0)
+    # a step in the external force is seen through the observer's first-order lag 1/K_O and the low-pass
+    est.tare()
+    ideal.set_external_force((0.0, 0.0, 0.0))
+    _swing(arm, ideal, est, 0.3)
+    ideal.set_external_force((0.0, 0.0, 20.0))
+    f, _ = _swing(arm, ideal, est, 0.1)
+    lag_s = 1.0 / 150.0 + 1.0 / (2 * np.pi * 30.0)
+    rise = int(np.argmax(f[:, 2] > 20.0 * (1 - np.exp(-1.0)))) * DT
+    assert 0.5 * lag_s < rise < 1.5 * lag_s, (rise, lag_s)
+
+
 def test_calibration_recovers_torque_constants_and_friction_offset() -> None:
     arm = workpartner_arm()
     ideal = IdealArm(arm.description)
@@ -109,6 +150,9 @@ def test_bad_parameters_raise_naming_them() -> None:
     arm = workpartner_arm()
     with pytest.raises(ValueError, match="cutoff_hz"):
         SensorForce(arm, cutoff_hz=-1.0)
+    for bad in (0.0, -5.0, float("nan"), float("inf"), 1e6):
+        with pytest.raises(ValueError, match="observer_gain_per_s"):
+            CurrentForce(arm, observer_gain_per_s=bad)
     with pytest.raises(ValueError, match="tare_samples"):
         SensorForce(arm, tare_samples=0)
     with pytest.raises(ValueError, match="torque_per_amp_nm"):

@@ -190,6 +190,8 @@ def test_current_readout_is_noisy_and_quantised_per_mille() -> None:
     arm = SimArm(desc, seed=9)
     arm.enable()
     q0 = arm.read().q_rad.copy()
+    for _ in range(300):  # the hold current winds up first
+        arm.command(q0)
     samples = []
     for _ in range(500):
         arm.command(q0)

@@ -22,8 +22,10 @@ constant bias (seeded, up to ``FT_BIAS_N``) and noise ``FT_NOISE_N``; torques ab
 are zero plus noise (all forces act at that point).
 
 Readout: ``q_rad`` is the encoder position (quantised to one count), ``dq_rad_s`` the joint velocity (the
-drive's velocity observer, modelled exact), ``current_a`` the drive's active current with noise and
-per-mille quantisation (``hardware.sim.drive``), ``wrench`` the F/T sensor or None.
+drive's velocity observer, modelled exact), ``current_a`` the drive's active current averaged over the
+control period (the drive filters its current readout; a single loop sample would alias the loop's
+sub-period activity into the force estimate), with noise and per-mille quantisation
+(``hardware.sim.drive``), ``wrench`` the F/T sensor or None.
 
 Bare dynamics (no drives, friction and stops switchable): ``hardware.sim.dynamics.RigidArm``; ``SimArm(...,
 friction=False)`` runs the drives on a frictionless arm.
@@ -89,6 +91,7 @@ class SimArm:
             raise ValueError("q0_rad must be within the joint limits")
         self._dyn.set_state(q0)
         self._drives = DriveBank(desc, self._dyn.inertia_diag)
+        self._mean_current_a = np.zeros(desc.nq)  # the active current averaged over the last period [A]
         self._period = float(control_period_s)
         self._nsub = max(substeps, math.ceil(self._period / MAX_PHYSICS_DT_S - 1e-9))
         self._dt = self._period / self._nsub
@@ -145,6 +148,7 @@ class SimArm:
             self._check_faults()
         else:
             self._drives.current_a[:] = 0.0
+            self._mean_current_a[:] = 0.0
             self._dyn.lock()
         self._t += self._period
         self._update_outputs()
@@ -171,6 +175,7 @@ class SimArm:
         self._stopping = False
         self._dyn.lock()
         self._drives.current_a[:] = 0.0
+        self._mean_current_a[:] = 0.0
         self._update_outputs()
 
     def stop(self) -> None:
@@ -247,13 +252,17 @@ class SimArm:
         # Hard stops are only evaluated when a joint could reach a limit within this period.
         stops = dyn.near_limits(2.0 * self._period * float(np.abs(dyn.v).max()) + STOP_MARGIN_RAD)
         contact = forces.any_contact
+        mean = self._mean_current_a
+        mean[:] = 0.0
         for k in range(n):
             tau = drives.update(dyn.q, dyn.v, (k + 1) / n, dt)
+            mean += drives.current_a
             if contact:
                 p, J = dyn.hand()
                 f, _ = forces.contact(t + k * dt, p, J @ dyn.v)
                 tau = tau + J.T @ f
             dyn.step(tau, dt, stops)
+        mean /= n
 
     def _check_faults(self) -> None:
         dyn = self._dyn
@@ -273,6 +282,7 @@ class SimArm:
         self._stopping = False
         self._dyn.lock()
         self._drives.current_a[:] = 0.0
+        self._mean_current_a[:] = 0.0
 
     def _update_outputs(self) -> None:
         """Ground truth and the cached ArmState at the current sim time."""
@@ -291,7 +301,7 @@ class SimArm:
         self._hand = frozen_array(p)
         noise = self._rng.standard_normal(n + 6)
         lsb = self._current_lsb_a
-        current = np.rint((self._drives.current_a + CURRENT_NOISE_A * noise[:n]) / lsb) * lsb
+        current = np.rint((self._mean_current_a + CURRENT_NOISE_A * noise[:n]) / lsb) * lsb
         wrench = None
         if self._ft:
             w = noise[n:] * self._ft_noise

@@ -18,6 +18,11 @@ from server.experiments.rig import Rig
 DEMOS = ("follow", "hold", "adapt", "push")
 #: The thesis' payload (section 4.3, figure 4.11) [kg].
 THESIS_PAYLOAD_KG = 3.11
+#: Push with the force from motor currents: the contact force is known only to within the joints' static
+#: friction (at rest against the wall each joint holds up to its Coulomb level c unseen; mapped to the hand
+#: along x that is up to 11 N at the demo's pose), so the force band is +-3 N instead of +-1 N (and the time
+#: and overshoot bounds widen with it). Measured over seeds 0-5: final error 0.06-2.5 N, overshoot 15-18 %.
+CURRENT_PUSH_TOLERANCE = 3.0
 
 
 @dataclass(frozen=True)
@@ -138,7 +143,8 @@ def demo_push_trace(
     contact = -trace.contact_force_n[:, 0]
     estimate = -trace.force_n[:, 0]
     t = trace.t_s - t0
-    outside = np.nonzero(np.abs(contact - target_n) > 1.0)[0]
+    band_n = 1.0 * tolerance
+    outside = np.nonzero(np.abs(contact - target_n) > band_n)[0]
     if outside.size == 0:
         settle_s = 0.0
     elif outside[-1] + 1 < t.size:
@@ -148,9 +154,9 @@ def demo_push_trace(
     overshoot = max(0.0, float(contact.max()) / target_n - 1.0)
     result = DemoResult(
         "push", rig.model.description.name, "", "", (
-            Check(f"settling time to {target_n:g} N +-1 N", settle_s, 2.0 * tolerance, "s"),
+            Check(f"settling time to {target_n:g} N +-{band_n:g} N", settle_s, 2.0 * tolerance, "s"),
             Check("overshoot", overshoot, 0.20 * tolerance, ""),
-            Check("final contact force error", abs(float(contact[-1]) - target_n), 1.0 * tolerance, "N"),
+            Check("final contact force error", abs(float(contact[-1]) - target_n), band_n, "N"),
         ), f"contact force {contact[-1]:.2f} N (target {target_n:g} N), settled in {settle_s:.2f} s",
     )  # fmt: skip
     return result, t, contact, estimate
@@ -162,10 +168,13 @@ def demo_push(rig: Rig, tolerance: float = 1.0) -> DemoResult:
 
 
 def run_demo(
-    name: str, arm: str = "workpartner", backend: str = "sim", force_source: str = "sensor", tolerance: float = 1.0,
-    progress: bool = True,
+    name: str, arm: str = "workpartner", backend: str = "sim", force_source: str = "sensor",
+    tolerance: float | None = None, progress: bool = True,
 ) -> DemoResult:  # fmt: skip
-    """Run one demo on a fresh rig; ``tolerance`` widens every bound (can-sim: 2)."""
+    """Run one demo on a fresh rig; ``tolerance`` widens the bounds (can-sim: 2; default 1, and
+    ``CURRENT_PUSH_TOLERANCE`` for push with the force from currents)."""
+    if tolerance is None:
+        tolerance = CURRENT_PUSH_TOLERANCE if (name, force_source) == ("push", "current") else 1.0
     if name not in DEMOS:
         raise ValueError(f"demo must be one of {DEMOS}, got {name!r}")
     fn = {"follow": demo_follow, "hold": demo_hold, "adapt": demo_adapt, "push": demo_push}[name]
