@@ -41,6 +41,7 @@ class _Counter(can.Listener):
         kind = {0x000: "NMT", 0x080: "SYNC"}.get(cid) or {
             0x080: "EMCY",
             0x180: "TPDO1",
+            0x380: "TPDO3",
             0x200: "RPDO1",
             0x580: "SDO",
             0x600: "SDO",

@@ -85,12 +85,17 @@ class SensorForce:
         return self.force_n
 
 
+#: The momentum observer's gain per control period is capped at this (K_O dt <= 0.25): at 250 Hz over CAN
+#: the full 150 /s let the sampled data's errors through (follow drifted 4.5 mm after release, 1.5 mm capped).
+OBSERVER_GAIN_PER_PERIOD = 0.25
+
+
 class CurrentForce:
-    """Force from motor currents (module doc). observer_gain_per_s: K_O [1/s], the momentum observer's
-    bandwidth; cutoff_hz: the low-pass after it; torque_per_amp_nm (nq,) [N m/A]: default from the
-    description; torque_per_amp_neg_nm: for negative currents (default the same); friction_band_nm
-    (nq,): static band c (default the description's Coulomb friction); damping_m: lambda of the damped
-    pseudo-inverse [m]; moving_rad_s: |dq| above which a joint counts as moving."""
+    """Force from motor currents (module doc). observer_gain_per_s: K_O [1/s], the momentum observer's bandwidth
+    (at most ``OBSERVER_GAIN_PER_PERIOD / dt``); cutoff_hz: the low-pass after it; torque_per_amp_nm (nq,)
+    [N m/A]: default from the description; torque_per_amp_neg_nm: for negative currents (default the same);
+    friction_band_nm (nq,): static band c (default the description's Coulomb friction); damping_m: lambda of
+    the damped pseudo-inverse [m]; moving_rad_s: |dq| above which a joint counts as moving."""
 
     def __init__(
         self,
@@ -128,6 +133,7 @@ class CurrentForce:
         self._p0 = np.zeros(arm.nq)
         self._integral = np.zeros(arm.nq)
         self._started = False
+        self._gain = self.observer_gain_per_s
         self._alpha_dt = -1.0
         self._alpha = 1.0
         self._eye = np.eye(len(self.rows))
@@ -161,14 +167,18 @@ class CurrentForce:
         dp_known = k * current_a - g + arm.coriolis_transpose_velocity(q, dq)
         if moving.any():
             dp_known -= moving * (band * np.sign(dq) + self.viscous * dq)
+        if dt_s != self._alpha_dt:
+            self._alpha, self._alpha_dt = lowpass_alpha(self.cutoff_hz, dt_s), dt_s
+            self._gain = min(self.observer_gain_per_s, OBSERVER_GAIN_PER_PERIOD / dt_s)
+            self._started = False
         if not self._started:  # start where the statics put it: r = g - tau_m (+ friction), no transient
             self._started = True
             self.tau_ext_nm[:] = -dp_known
             self._p0[:] = p
-            self._integral[:] = -self.tau_ext_nm / self.observer_gain_per_s
+            self._integral[:] = -self.tau_ext_nm / self._gain
         else:
             self._integral += (dp_known + self.tau_ext_nm) * dt_s
-            self.tau_ext_nm[:] = self.observer_gain_per_s * (p - self._p0 - self._integral)
+            self.tau_ext_nm[:] = self._gain * (p - self._p0 - self._integral)
         r = self.tau_ext_nm.copy()
         # static joints: dead zone of width band (soft); moving joints: as is
         mag = np.abs(r)
@@ -178,8 +188,6 @@ class CurrentForce:
         self.residual_nm[:] = r
         Jt = J[self.rows]
         self._raw[self.rows] = _solve_spd(Jt @ Jt.T + self.lam2 * self._eye, Jt @ r)
-        if dt_s != self._alpha_dt:
-            self._alpha, self._alpha_dt = lowpass_alpha(self.cutoff_hz, dt_s), dt_s
         self.force_n += self._alpha * (self._raw - self.force_n)
         return self.force_n
 

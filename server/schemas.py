@@ -75,7 +75,12 @@ class ExternalForceBody(Body):
 class WallBody(Body):
     enabled: bool = True
     point_m: _vec3(-5.0, 5.0) = [0.6, 0.0, 0.0]  # type: ignore[valid-type]
-    normal: _vec3(-1.0, 1.0) = [1.0, 0.0, 0.0]  # type: ignore[valid-type]
+    #: Any non-zero vector (normalised by the server); the schema says "not all zeros" so that generated
+    #: clients (and schemathesis) know the one value it refuses.
+    normal: Annotated[
+        _vec3(-1.0, 1.0),  # type: ignore[valid-type]
+        Field(json_schema_extra={"not": {"items": {"const": 0.0}}}),
+    ] = [1.0, 0.0, 0.0]
     stiffness_n_per_m: Annotated[float, Field(ge=0.0, le=1e6, allow_inf_nan=False)] = 5000.0
     damping_ns_per_m: Annotated[float, Field(ge=0.0, le=1e4, allow_inf_nan=False)] = 50.0
 

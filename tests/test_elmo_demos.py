@@ -47,3 +47,35 @@ def test_wrench_side_channel_only_in_can_sim() -> None:
         assert arm.read().wrench is None
     finally:
         arm.close()
+
+
+def test_velocity_comes_from_the_drives_velocity_actual_tpdo3() -> None:
+    """dq is the drives' 0x606C at the SYNC instant (the sim's velocity to one count/s), not a difference
+    of positions, which lags half a period: at 250 Hz the current-based force needs the instant."""
+    import numpy as np
+
+    from hardware.description import workpartner_description
+    from hardware.elmo import open_can_sim
+
+    desc = workpartner_description()
+    arm = open_can_sim(desc, seed=5)
+    try:
+        arm.enable()
+        q0 = arm.read().q_rad.copy()
+        for k in range(1, 60):  # a ramp that accelerates: position differences would lag it
+            arm.command(q0 + 2e-5 * k * k * np.array([1.0, -1.0, 1.0, 1.0, 1.0]))
+            s = arm.read()
+        truth = arm.emulator.sim.read().dq_rad_s  # type: ignore[attr-defined]
+        one_count_per_s = np.array([1.0 / j.counts_per_rad for j in desc.joints])
+        assert np.all(np.abs(s.dq_rad_s - truth) <= one_count_per_s), (s.dq_rad_s, truth)
+        assert np.all(np.abs(truth) > 0.01)  # it was moving
+    finally:
+        arm.close()
+
+
+@pytest.mark.parametrize("demo", ["follow", "hold", "push"])
+def test_force_from_currents_through_can_sim(demo: str) -> None:
+    """The momentum observer over the CAN path at 250 Hz: follow, hold and push within the simulator's own
+    bounds (push: its friction band, ``CURRENT_PUSH_TOLERANCE``)."""
+    r = run_demo(demo, backend="can-sim", force_source="current", progress=False)
+    assert r.passed, r.report()

@@ -3,6 +3,7 @@ plus the optional traffic log and its CANopen decoder (``hardware.elmo.replay``)
 
 from __future__ import annotations
 
+import re
 import struct
 from pathlib import Path
 
@@ -71,7 +72,7 @@ def test_startup_frame_by_frame(bench: object) -> None:
         assert bytes(frames[hb].data) == b"\x05"
         for n in NODES:
             writes = _sdo_writes(frames, n)
-            # 3. The SDO writes, in this order: IP period, mode, TPDO1 map, RPDO1 map, heartbeats.
+            # 3. The SDO writes, in this order: IP period, mode, TPDO1 map, TPDO3 map, RPDO1 map, heartbeats.
             assert writes == [
                 (0x60C2, 1, 4),  # 4 ms = 1 / 250 Hz
                 (0x60C2, 2, 0xFD),  # -3: milliseconds
@@ -84,6 +85,12 @@ def test_startup_frame_by_frame(bench: object) -> None:
                 (0x1A00, 3, 0x60780010),  # current actual
                 (0x1A00, 0, 3),
                 (0x1800, 1, 0x180 + n),
+                (0x1802, 1, 0x80000380 + n),  # TPDO3 (PDO2 is Elmo's binary interpreter)
+                (0x1802, 2, 1),
+                (0x1A02, 0, 0),
+                (0x1A02, 1, 0x606C0020),  # velocity actual
+                (0x1A02, 0, 1),
+                (0x1802, 1, 0x380 + n),
                 (0x1400, 1, 0x80000200 + n),
                 (0x1400, 2, 255),
                 (0x1600, 0, 0),
@@ -123,6 +130,9 @@ def test_startup_frame_by_frame(bench: object) -> None:
         tpdos = [m for m in frames[sync:] if 0x180 < m.arbitration_id < 0x200]
         assert sorted(m.arbitration_id for m in tpdos) == [0x180 + n for n in NODES]
         assert all(m.dlc == 8 for m in tpdos)
+        velocities = [m for m in frames[sync:] if 0x380 < m.arbitration_id < 0x400]
+        assert sorted(m.arbitration_id for m in velocities) == [0x380 + n for n in NODES]
+        assert all(m.dlc == 4 for m in velocities)
         # The drives report what start-up read.
         assert [d.mode for d in arm.drive_info] == [7] * 5
         assert arm.drive_info[0].vendor_id == 0x9A and arm.drive_info[0].rated_current_ma == 5000
@@ -176,6 +186,7 @@ def test_log_and_replay_decoder(tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert "SYNC" in out
     assert "node 1 RPDO1 controlword 0x001F" in out  # enable operation + IP enable bit
     assert "node 5 TPDO1 statusword 0x1237 (operation enabled)" in out
+    assert re.search(r"node 3 TPDO3 velocity -?\d+ counts/s", out)
     assert "node 2 heartbeat operational" in out or "NMT enter pre-operational -> node 2" in out
     assert replay.main(["--node", "3", "--limit", "4", str(log)]) == 0
     lines = capsys.readouterr().out.strip().splitlines()

@@ -36,6 +36,16 @@ def test_position_round_trip_every_joint(joint: JointSpec) -> None:
 
 
 @pytest.mark.parametrize("joint", _all_joints(), ids=lambda j: f"{j.name}{'-neg' if j.direction < 0 else ''}")
+def test_velocity_round_trip_every_joint(joint: JointSpec) -> None:
+    u = JointUnits.from_joint(joint)
+    for dq in (-0.7, -1e-4, 0.0, 3e-6, 0.25):
+        c = u.rad_s_to_counts_s(dq)
+        assert abs(u.counts_s_to_rad_s(c) - dq) <= 0.5 / joint.counts_per_rad + 1e-15  # half a count per second
+    assert u.rad_s_to_counts_s(1.0) == round(joint.direction * joint.counts_per_rad)  # no offset in a velocity
+    assert u.rad_s_to_counts_s(1e9 * joint.direction) == 2**31 - 1  # saturated
+
+
+@pytest.mark.parametrize("joint", _all_joints(), ids=lambda j: f"{j.name}{'-neg' if j.direction < 0 else ''}")
 def test_current_round_trip_every_joint(joint: JointSpec) -> None:
     u = JointUnits.from_joint(joint)
     assert u.rated_current_ma == 5000

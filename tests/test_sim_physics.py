@@ -446,3 +446,11 @@ def test_bad_arguments_raise_value_error() -> None:
     with pytest.raises(ValueError, match="q_rad"):
         arm.command(np.array([0.0, np.nan]))
     assert arm.t_s == t
+
+
+def test_wall_normal_any_nonzero_vector_is_normalised_the_zero_vector_refused() -> None:
+    """The API's schema says 'not all zeros'; everything else it allows must be accepted (schemathesis)."""
+    assert Wall(True, (0.6, 0.0, 0.0), (5e-324, 0.0, -5e-324)).normal == pytest.approx((2**-0.5, 0.0, -(2**-0.5)))
+    assert Wall(True, (0.6, 0.0, 0.0), (0.0, -0.3, 0.0)).normal == (0.0, -1.0, 0.0)
+    with pytest.raises(ValueError, match="normal"):
+        Wall(True, (0.6, 0.0, 0.0), (0.0, -0.0, 0.0))

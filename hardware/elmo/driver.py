@@ -3,25 +3,27 @@
 Start-up (``open_elmo_arm``), per node unless stated: NMT reset communication, wait for the boot-up
 frame; SDO reads of identity 0x1018, supported modes 0x6502, rated current 0x6075 and position actual
 0x6064; mode: interpolated position (7) when 0x6502 offers it (0x60C2 = SYNC period in ms), else profile
-position (1), confirmed by reading 0x6061; TPDO1 = statusword 0x6041 + position actual 0x6064 + current
-actual 0x6078 on every SYNC (transmission type 1); RPDO1 = controlword 0x6040 + set-point (0x60C1 sub1
-in IP, 0x607A in PP), asynchronous (255) so a controlword acts at once; producer heartbeat 0x1017 and
-consumer heartbeat 0x1016 (the console's own heartbeat 0x700 + 127, sent by this driver); NMT start;
-one SYNC to read the first sample. Any SDO abort/timeout fails start-up with ``ArmError`` naming node
-and object; nothing is left enabled (no drive is ever enabled during start-up) and the nodes are put
-back to pre-operational.
+position (1), confirmed by reading 0x6061; TPDO1 = statusword 0x6041 + position actual 0x6064 + current actual
+0x6078 and TPDO3 = velocity actual 0x606C, on every SYNC (transmission type 1); RPDO1 = controlword 0x6040 +
+set-point (0x60C1 sub1 in IP, 0x607A in PP), asynchronous (255) so a controlword acts at once; producer
+heartbeat 0x1017 and consumer heartbeat 0x1016 (the console's own heartbeat 0x700 + 127, sent by this driver);
+NMT start; one SYNC to read the first sample. Any SDO abort/timeout fails start-up with ``ArmError`` naming
+node and object; nothing is left enabled (no drive is ever enabled during start-up) and the nodes are put back
+to pre-operational.
 
-Tick (``command``): waits (one period; 50 ms unpaced) for the answers to the previous SYNC, paces
-to the SYNC period on a real bus, then one RPDO1 per drive (controlword from the drive's last statusword and the goal,
-``cia402.next_controlword``), then SYNC. ``read`` waits likewise for the TPDOs answering
-the last SYNC and converts them (``JointUnits``). Time ``t_s`` is SYNC count x period (the drives'
-sample clock); ``dq_rad_s`` is the position difference between samples.
+Tick (``command``): waits (one period; 50 ms unpaced) for the answers to the previous SYNC, paces to the SYNC
+period on a real bus, then one RPDO1 per drive (controlword from the drive's last statusword and the goal,
+``cia402.next_controlword``), then SYNC. ``read`` waits likewise for the TPDOs answering the last SYNC and
+converts them (``JointUnits``). Time ``t_s`` is SYNC count x period (the drives' sample clock); ``dq_rad_s``
+is the drives' velocity actual 0x606C (TPDO3), the velocity at the sample instant: the momentum observer of
+the current-based force needs it (a difference of 4 ms position samples lags by half a period and let the
+drives' tracking torque leak into the force, measured unstable).
 
 Faults (latched, each stops: all drives get quick stop; ``reset()`` clears them when the cause is gone;
 ``reset()`` never enables): ``emcy`` (EMCY frame; 0x603F / 0x2081 sub5 read afterwards in a worker and
 added to the message), ``heartbeat_lost`` (no heartbeat for 3 producer periods), ``nmt_state`` (a node
-left operational), ``drive_fault`` (statusword in FAULT without EMCY), ``stale_data`` (TPDO1 missing
-for 2 SYNC cycles), ``bus_error`` (an error frame, or a send failing).
+left operational), ``drive_fault`` (statusword in FAULT without EMCY), ``stale_data`` (TPDO1 or TPDO3
+missing for 2 SYNC cycles), ``bus_error`` (an error frame, or a send failing).
 
 Wrench: a real bus carries no F/T sensor (``wrench`` None). ``wrench_source`` (used by can-sim only)
 is a simulated-sensor side channel: a callable returning the simulated wrist wrench of the last SYNC.
@@ -50,6 +52,7 @@ from hardware.elmo.cia402 import Goal, State
 from hardware.elmo.units import JointUnits
 
 _TPDO = struct.Struct("<Hih")  # statusword, position actual, current actual
+_VELOCITY = struct.Struct("<i")  # TPDO3: velocity actual
 _RPDO = struct.Struct("<Hi")  # controlword, set-point
 _STATE_TIMEOUT_S = 1.0
 
@@ -151,9 +154,11 @@ class ElmoArm:
         self._sw = [0] * n
         self._pos = [0] * n
         self._cur = [0] * n
-        self._seen = [0] * n  # SYNC count when the node's TPDO last arrived
-        self._rx_mask = 0
-        self._all_mask = (1 << n) - 1
+        self._vel = [0] * n  # TPDO3: velocity actual [counts/s]
+        self._seen = [0] * n  # SYNC count when the node's TPDO1 last arrived
+        self._vel_seen = [0] * n  # and its TPDO3
+        self._rx_mask = 0  # bit i: TPDO1 of node i; bit n + i: its TPDO3
+        self._all_mask = (1 << 2 * n) - 1
         self._rx_event = threading.Event()
         self._hb_time = [time.monotonic()] * n
         self._hb_state = [-1] * n
@@ -170,9 +175,6 @@ class ElmoArm:
         self._master_hb: canopen.network.PeriodicMessageTask | None = None
         self._started = False
         self._closed = False
-        self._prev_q: np.ndarray | None = None
-        self._prev_sample = -1
-        self._dq = np.zeros(n)
         self._state: ArmState | None = None
         self._pace = pace
         # Real bus: wait at most one period for the TPDOs answering the last SYNC. Unpaced (virtual bus,
@@ -194,16 +196,13 @@ class ElmoArm:
         sample = min(self._seen) if self._seen else 0
         q = np.array([u.counts_to_rad(c) for u, c in zip(self.units, self._pos, strict=True)])
         cur = np.array([u.permille_to_a(r) for u, r in zip(self.units, self._cur, strict=True)])
-        if self._prev_q is not None and sample > self._prev_sample:
-            self._dq = (q - self._prev_q) / ((sample - self._prev_sample) * self.period_s)
-        if sample != self._prev_sample:
-            self._prev_q, self._prev_sample = q, sample
+        dq = np.array([u.counts_s_to_rad_s(v) for u, v in zip(self.units, self._vel, strict=True)])
         wrench = self._wrench_source() if self._wrench_source is not None else None
         faults = tuple(self._faults.values())
         self._state = ArmState(
             t_s=sample * self.period_s,
             q_rad=frozen_array(q),
-            dq_rad_s=frozen_array(self._dq),
+            dq_rad_s=frozen_array(dq),
             current_a=frozen_array(cur),
             wrench=None if wrench is None else frozen_array(wrench),
             enabled=self._is_enabled(),
@@ -299,6 +298,7 @@ class ElmoArm:
             self._faults.clear()
         # Missing TPDOs count again from here: a drive still silent is stale 2 SYNCs later.
         self._seen = [max(s, self._sync_count - 1) for s in self._seen]
+        self._vel_seen = [max(s, self._sync_count - 1) for s in self._vel_seen]
         try:
             states = [cia402.decode(self._read_statusword(i)) for i in range(len(self.node_ids))]
         except ArmError as exc:
@@ -356,6 +356,7 @@ class ElmoArm:
             node.nmt.add_heartbeat_callback(self._heartbeat_cb(i))
             node.emcy.add_callback(self._emcy_cb(i))
             net.subscribe(ob.TPDO1_BASE + nid, self._tpdo_cb(i))
+            net.subscribe(ob.TPDO3_BASE + nid, self._velocity_cb(i))
             self._nodes.append(node)
         for nid in self.node_ids:
             net.send_message(ob.NMT_COB, bytes([ob.NMT_RESET_COMMUNICATION, nid]))
@@ -398,6 +399,7 @@ class ElmoArm:
                 1,
                 [(ob.STATUSWORD, 0, 16), (ob.POSITION_ACTUAL, 0, 32), (ob.CURRENT_ACTUAL, 0, 16)],
             )
+            self._map_pdo(i, ob.TPDO3_COMM, ob.TPDO3_MAP, ob.TPDO3_BASE + nid, 1, [(ob.VELOCITY_ACTUAL, 0, 32)])
             self._map_pdo(
                 i, ob.RPDO1_COMM, ob.RPDO1_MAP, ob.RPDO1_BASE + nid, 255, [(ob.CONTROLWORD, 0, 16), (*setpoint, 32)]
             )
@@ -425,8 +427,13 @@ class ElmoArm:
         self._sync_count += 1
         net.send_message(ob.SYNC_COB, b"")
         if not self._rx_event.wait(max(0.5, 20 * self.period_s)):
-            missing = [self._name(i) for i in range(len(self.node_ids)) if not self._rx_mask >> i & 1]
-            raise ArmError("no TPDO1 after NMT start and SYNC from " + ", ".join(missing))
+            n = len(self.node_ids)
+            missing = [
+                f"{self._name(i)} ({'TPDO1' if not self._rx_mask >> i & 1 else 'TPDO3'})"
+                for i in range(n)
+                if (self._rx_mask >> i & 1) == 0 or (self._rx_mask >> (n + i) & 1) == 0
+            ]
+            raise ArmError("no TPDO after NMT start and SYNC from " + ", ".join(missing))
 
     def _confirm_mode(self, i: int, mode: int) -> None:
         deadline = time.monotonic() + 0.5
@@ -536,11 +543,16 @@ class ElmoArm:
                     f"{self.heartbeat_ms} ms) not received for {1000 * (now - self._hb_time[i]):.0f} ms (> 3 periods)",
                 )
             missed = self._sync_count - self._seen[i]
-            if self._sync_count > 0 and missed >= 2 and f"stale_data:{nid}" not in self._faults:
+            missed_vel = self._sync_count - self._vel_seen[i]
+            if self._sync_count > 0 and max(missed, missed_vel) >= 2 and f"stale_data:{nid}" not in self._faults:
+                what = (
+                    f"TPDO1 0x{ob.TPDO1_BASE + nid:03X} (statusword 0x6041, position 0x6064, current 0x6078)"
+                    if missed >= 2
+                    else f"TPDO3 0x{ob.TPDO3_BASE + nid:03X} (velocity 0x606C)"
+                )
                 self._add_fault(
                     f"stale_data:{nid}",
-                    f"{self._name(i)}: TPDO1 0x{ob.TPDO1_BASE + nid:03X} (statusword 0x6041, position 0x6064, "
-                    f"current 0x6078) missing for {missed} SYNC cycles: data stale",
+                    f"{self._name(i)}: {what} missing for {max(missed, missed_vel)} SYNC cycles: data stale",
                 )
             if cia402.decode(self._sw[i]) is State.FAULT and not any(k.endswith(f":{nid}") for k in self._faults):
                 self._add_fault(f"drive_fault:{nid}", f"{self._name(i)}: statusword 0x{self._sw[i]:04X} reports FAULT")
@@ -577,6 +589,20 @@ class ElmoArm:
                 self._rx_event.set()
 
         return on_tpdo
+
+    def _velocity_cb(self, i: int) -> Callable[[int, bytearray, float], None]:
+        bit = 1 << (len(self.node_ids) + i)
+
+        def on_velocity(can_id: int, data: bytearray, ts: float) -> None:
+            if len(data) != 4:
+                return
+            (self._vel[i],) = _VELOCITY.unpack(data)
+            self._vel_seen[i] = self._sync_count
+            self._rx_mask |= bit
+            if self._rx_mask == self._all_mask:
+                self._rx_event.set()
+
+        return on_velocity
 
     def _heartbeat_cb(self, i: int) -> Callable[[int], None]:
         def on_heartbeat(state: int) -> None:

@@ -8,7 +8,8 @@ master-heartbeat consumer and EMCY.
 Timing: RPDO1 is asynchronous (transmission type 255): a controlword acts at once, a set-point is
 used at the next SYNC. On each SYNC the emulator commands the sim with every drive's set-point
 (``sim.command(q)``, one control period of physics), reads it back (``sim.read()``) and sends each
-drive's TPDO1 (position actual counts, current actual per-mille, statusword).
+drive's TPDO1 (position actual counts, current actual per-mille, statusword) and TPDO3 (velocity actual
+counts/s, the sim's joint velocity at the SYNC instant) when the master mapped them.
 
 Power mapping onto the one sim (``hardware.Arm`` protocol only): any drive in QUICK STOP ACTIVE or
 FAULT -> ``sim.stop()``; all drives out of those again -> ``sim.reset()``; all drives OPERATION
@@ -81,14 +82,14 @@ class EmulatedDrive:
         self.hold_counts = 0
         self.pos_counts = 0
         self.current_raw = 0
+        self.vel_counts_s = 0
         self.error_code = 0
         self.error_register = 0
         self.motor_fault_reason = 0
         self.setpoint_ack = False
         self.pp_pending = 0
-        self.tpdo: list[_Mapped] = []
-        self.tpdo_cob = 0
-        self.tpdo_trans = 255
+        #: (COB-ID, transmission type, mapping) of TPDO1 and TPDO3.
+        self.tpdos: list[tuple[int, int, list[_Mapped]]] = []
         self.rpdo: list[_Mapped] = []
         self.rpdo_cob = 0
         self.consumer_ms = 0
@@ -97,7 +98,7 @@ class EmulatedDrive:
         # Fault injection.
         self.sdo_aborts: dict[tuple[int, int | None], int] = {}
         self.sdo_silent = False
-        self.drop_tpdos = 0  # number of TPDOs to drop; -1 = all
+        self.drop_tpdos = 0  # number of SYNC answers (TPDO1 + TPDO3) to drop; -1 = all
 
     @property
     def nid(self) -> int:
@@ -131,7 +132,7 @@ class EmulatedDrive:
             ob.ERROR_CODE: self.error_code,
             ob.ERROR_REGISTER: self.error_register,
             ob.TARGET_POSITION: self.pp_counts,
-            ob.VELOCITY_ACTUAL: 0,
+            ob.VELOCITY_ACTUAL: self.vel_counts_s,
             ob.IP_DATA: self.ip_counts if subindex == 1 else None,
             ob.ELMO_EXTENDED_ERROR: self.motor_fault_reason if subindex == 5 else None,
         }.get(index)
@@ -205,9 +206,10 @@ class EmulatedDrive:
         return out
 
     def rebuild(self) -> None:
-        self.tpdo = self._mapping(ob.TPDO1_MAP)
-        self.tpdo_cob = self._u(ob.TPDO1_COMM, 1)
-        self.tpdo_trans = self._u(ob.TPDO1_COMM, 2)
+        self.tpdos = [
+            (self._u(comm, 1), self._u(comm, 2), self._mapping(mapping))
+            for comm, mapping in ((ob.TPDO1_COMM, ob.TPDO1_MAP), (ob.TPDO3_COMM, ob.TPDO3_MAP))
+        ]
         self.rpdo = self._mapping(ob.RPDO1_MAP)
         cob = self._u(ob.RPDO1_COMM, 1)
         if cob != self.rpdo_cob:
@@ -219,17 +221,21 @@ class EmulatedDrive:
             self.rpdo_cob = cob
         self.dirty = False
 
-    def pack_tpdo(self) -> bytes | None:
-        if self.tpdo_cob & ob.COB_ID_INVALID or not 1 <= self.tpdo_trans <= 240:
-            return None
-        data = b""
-        for m in self.tpdo:
-            v = self.value(m.index, m.subindex)
-            fmt = _FMT[m.bits]
-            if m.index in (ob.STATUSWORD, ob.CONTROLWORD):
-                fmt = fmt.upper()
-            data += struct.pack("<" + fmt, v or 0)
-        return data
+    def pack_tpdos(self) -> list[tuple[int, bytes]]:
+        """(COB-ID, payload) of every valid TPDO sent on SYNC (transmission type 1..240)."""
+        out = []
+        for cob, trans, mapping in self.tpdos:
+            if cob & ob.COB_ID_INVALID or not 1 <= trans <= 240:
+                continue
+            data = b""
+            for m in mapping:
+                v = self.value(m.index, m.subindex)
+                fmt = _FMT[m.bits]
+                if m.index in (ob.STATUSWORD, ob.CONTROLWORD):
+                    fmt = fmt.upper()
+                data += struct.pack("<" + fmt, v or 0)
+            out.append((cob & 0x7FF, data))
+        return out
 
     def apply_rpdo(self, data: bytes | bytearray) -> None:
         offset, cw = 0, None
@@ -413,17 +419,16 @@ class DriveEmulator:
             for i, d in enumerate(drives):
                 d.pos_counts = d.units.rad_to_counts(float(st.q_rad[i]))
                 d.current_raw = d.units.a_to_permille(float(st.current_a[i]))
+                d.vel_counts_s = d.units.rad_s_to_counts_s(float(st.dq_rad_s[i]))
             self.last_wrench = st.wrench if self._wrench else None
             for d in drives:
                 if not d.operational:
                     continue
-                payload = d.pack_tpdo()
-                if payload is None:
-                    continue
-                if d.drop_tpdos:
+                if d.drop_tpdos:  # the drive's whole SYNC answer is lost
                     d.drop_tpdos -= 1 if d.drop_tpdos > 0 else 0
                     continue
-                self.network.send_message(d.tpdo_cob & 0x7FF, payload)
+                for cob, payload in d.pack_tpdos():
+                    self.network.send_message(cob, payload)
 
     def _update_sim_power(self) -> None:
         states = [d.state for d in self.drives.values()]
@@ -478,7 +483,7 @@ class DriveEmulator:
         self.drives[node_id].sdo_silent = silent
 
     def drop_tpdo(self, node_id: int, count: int = -1) -> None:
-        """Drop the next ``count`` TPDOs of ``node_id`` (-1: all until called with 0)."""
+        """Drop the next ``count`` SYNC answers (TPDOs) of ``node_id`` (-1: all until called with 0)."""
         self.drives[node_id].drop_tpdos = count
 
     def bus_off(self) -> None:

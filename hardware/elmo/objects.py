@@ -12,6 +12,7 @@ NMT_COB = 0x000
 SYNC_COB = 0x080
 EMCY_BASE = 0x080
 TPDO1_BASE = 0x180
+TPDO3_BASE = 0x380  # PDO2 (0x280/0x300) is Elmo's binary interpreter: cyclic data in PDO1/3/4
 RPDO1_BASE = 0x200
 SDO_TX_BASE = 0x580  # server -> client (drive answers)
 SDO_RX_BASE = 0x600  # client -> server (master requests)
@@ -42,6 +43,8 @@ RPDO1_COMM = 0x1400
 RPDO1_MAP = 0x1600
 TPDO1_COMM = 0x1800
 TPDO1_MAP = 0x1A00
+TPDO3_COMM = 0x1802
+TPDO3_MAP = 0x1A02
 ELMO_EXTENDED_ERROR = 0x2081  # sub5: motor fault reason
 ERROR_CODE = 0x603F
 CONTROLWORD = 0x6040
@@ -69,6 +72,8 @@ OBJECT_NAMES = {
     RPDO1_MAP: "RPDO1 mapping",
     TPDO1_COMM: "TPDO1 communication",
     TPDO1_MAP: "TPDO1 mapping",
+    TPDO3_COMM: "TPDO3 communication",
+    TPDO3_MAP: "TPDO3 mapping",
     ELMO_EXTENDED_ERROR: "Elmo extended error",
     ERROR_CODE: "error code",
     CONTROLWORD: "controlword",

@@ -1,9 +1,9 @@
 """Print a CAN log (BLF, ASC, ... anything ``can.LogReader`` reads) decoded as CANopen, by node.
 
 ``wpconsole can-replay LOG`` calls ``main([LOG, ...])``. Decodes NMT, SYNC, EMCY (with the error-code
-text), TPDO1/RPDO1 as this driver maps them (statusword + position + current; controlword + set-point),
-other PDOs as raw bytes, SDO requests/responses/aborts (index, sub-index, object name, value), heartbeat
-and boot-up, and error frames.
+text), TPDO1/TPDO3/RPDO1 as this driver maps them (statusword + position + current; velocity; controlword
++ set-point), other PDOs as raw bytes, SDO requests/responses/aborts (index, sub-index, object name,
+value), heartbeat and boot-up, and error frames.
 """
 
 from __future__ import annotations
@@ -92,10 +92,12 @@ def decode_frame(msg: can.Message) -> str:
     if func == ob.RPDO1_BASE and len(data) == 6:
         cw, sp = struct.unpack("<Hi", data)
         return f"node {node} RPDO1 controlword 0x{cw:04X}, set-point {sp} counts"
+    if func == ob.TPDO3_BASE and len(data) == 4:
+        return f"node {node} TPDO3 velocity {struct.unpack('<i', data)[0]} counts/s"
     if func in (0x180, 0x280, 0x380, 0x480):
-        return f"node {node} TPDO{(func - 0x100) // 0x100} {data.hex()}"
+        return f"node {node} TPDO{(func - 0x180) // 0x100 + 1} {data.hex()}"
     if func in (0x200, 0x300, 0x400, 0x500):
-        return f"node {node} RPDO{(func - 0x100) // 0x100} {data.hex()}"
+        return f"node {node} RPDO{(func - 0x200) // 0x100 + 1} {data.hex()}"
     if func == ob.SDO_TX_BASE:
         return f"node {node} {_sdo(data, request=False)}"
     if func == ob.SDO_RX_BASE:

@@ -2,6 +2,7 @@
 
 Position: ``counts = zero_offset + direction * q_rad * counts_per_rad`` with
 ``counts_per_rad = encoder_counts_per_motor_rev * gear_ratio / (2 pi)`` (the encoder sits on the motor).
+Velocity: 0x606C in counts/s, the same scale and sign without the offset.
 Current: 0x6078 is per-mille of the motor rated current 0x6075 (mA, Elmo), signed like the motor torque;
 the joint-side sign is ``direction`` times the drive's sign, so ``current_a`` is signed like the joint torque.
 """
@@ -50,6 +51,15 @@ class JointUnits:
     def counts_to_rad(self, counts: int) -> float:
         """Encoder counts -> joint angle [rad]."""
         return (counts - self.zero_offset_counts) * self.direction / self.counts_per_rad
+
+    def counts_s_to_rad_s(self, counts_s: int) -> float:
+        """0x606C velocity actual [counts/s] -> joint velocity [rad/s]."""
+        return counts_s * self.direction / self.counts_per_rad
+
+    def rad_s_to_counts_s(self, dq_rad_s: float) -> int:
+        """Joint velocity [rad/s] -> 0x606C [counts/s] (INT32, saturated)."""
+        c = round(self.direction * dq_rad_s * self.counts_per_rad)
+        return max(INT32_MIN, min(INT32_MAX, c))
 
     def permille_to_a(self, raw: int) -> float:
         """0x6078 (per-mille of 0x6075) -> joint-signed motor current [A]."""

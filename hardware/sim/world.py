@@ -76,10 +76,12 @@ class Wall:
     def __post_init__(self) -> None:
         object.__setattr__(self, "point_m", check_vec3("point_m", self.point_m, -5.0, 5.0))
         n = check_vec3("normal", self.normal, -1.0, 1.0)
-        norm = math.sqrt(sum(c * c for c in n))
-        if norm < 1e-6:
+        scale = max(abs(c) for c in n)  # scaled first: a denormal normal would square to zero
+        if scale == 0.0:
             raise ValueError("normal must be a non-zero vector")
-        object.__setattr__(self, "normal", tuple(c / norm for c in n))
+        scaled = [c / scale for c in n]
+        norm = math.sqrt(sum(c * c for c in scaled))
+        object.__setattr__(self, "normal", tuple(c / norm for c in scaled))
         object.__setattr__(
             self, "stiffness_n_per_m", check_float("stiffness_n_per_m", self.stiffness_n_per_m, 0.0, 1e6)
         )
