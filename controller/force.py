@@ -101,7 +101,7 @@ class CurrentForce:
         self,
         arm: ArmModel,
         *,
-        observer_gain_per_s: float = 50.0,
+        observer_gain_per_s: float = 150.0,
         cutoff_hz: float = 10.0,
         torque_per_amp_nm: Sequence[float] | np.ndarray | None = None,
         torque_per_amp_neg_nm: Sequence[float] | np.ndarray | None = None,

@@ -3,7 +3,7 @@
 No simulated dynamics: ``command(q)`` (the tick's sync point) advances time by one control period and, while
 enabled, sets q = clip(q_cmd, limits) and dq = (q - q_prev) / period. An external force on the hand
 (base axes) and a payload at the end-effector origin can be set from any thread (atomic swaps of
-frozen values). What it reports is the statics of that situation:
+frozen values). What it reports:
 
 - wrench (EE axes, when ``ft_sensor``): R^T (F_ext + (m_payload + m_tool) g), torques 0 (the force
   acts at the EE origin; the tool's moment is not modelled);

@@ -95,7 +95,7 @@ class WallBody(Body):
 
 
 class RecordingBody(Body):
-    name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")] | None = None
+    name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")] | None = None  # ID_PATTERN
 
 
 # --- responses --------------------------------------------------------------------------------------

@@ -90,6 +90,8 @@ def test_validation_is_422_naming_the_field_and_changes_nothing(srv: Served, lea
     assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "target_force_n"
     r = srv.client.put("/api/sim/wall", json={"normal": [0, 0, 0]}, headers=H)
     assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "normal"
+    r = srv.client.post("/api/recordings", json={"name": "run.1"}, headers=H)  # a dot would shadow ".mcap"
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "name"
     raw = '{"force_n": [NaN, 0, 0]}'  # Python's json parser accepts NaN: the model must refuse it
     r = srv.client.put("/api/sim/external_force", content=raw, headers={**H, "Content-Type": "application/json"})
     assert r.status_code == 422 and "force_n" in r.json()["detail"][0]["loc"]
