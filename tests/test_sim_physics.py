@@ -454,3 +454,21 @@ def test_wall_normal_any_nonzero_vector_is_normalised_the_zero_vector_refused() 
     assert Wall(True, (0.6, 0.0, 0.0), (0.0, -0.3, 0.0)).normal == (0.0, -1.0, 0.0)
     with pytest.raises(ValueError, match="normal"):
         Wall(True, (0.6, 0.0, 0.0), (0.0, -0.0, 0.0))
+
+
+def test_velocity_readout_is_the_encoder_difference_over_the_last_sub_step() -> None:
+    """The drive's velocity estimate: whole encoder counts per 0.5 ms sub-step, near the true velocity."""
+    desc = workpartner_description()
+    arm = SimArm(desc, seed=2)
+    arm.enable()
+    q0 = arm.read().q_rad.copy()
+    dt_sub = 0.001 / 2
+    counts = np.array([j.counts_per_rad for j in desc.joints])
+    for k in range(1, 300):
+        arm.command(q0 + 0.1 * (k * 0.001) * np.array([1.0, -1.0, 1.0, 1.0, 1.0]))  # 0.1 rad/s ramps
+    dq = arm.read().dq_rad_s
+    steps = dq * dt_sub * counts
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)  # whole counts per sub-step
+    np.testing.assert_allclose(np.abs(dq), 0.1, atol=1.0 / (dt_sub * counts.min()) + 0.005)
+    arm.disable()
+    assert np.all(arm.read().dq_rad_s == 0.0)

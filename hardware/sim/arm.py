@@ -21,8 +21,9 @@ applies on the hand (person + hand spring + wall + static payload weight m g), i
 constant bias (seeded, up to ``FT_BIAS_N``) and noise ``FT_NOISE_N``; torques about the end-effector origin
 are zero plus noise (all forces act at that point).
 
-Readout: ``q_rad`` is the encoder position (quantised to one count), ``dq_rad_s`` the joint velocity (the
-drive's velocity observer, modelled exact), ``current_a`` the drive's active current averaged over the
+Readout: ``q_rad`` is the encoder position (quantised to one count), ``dq_rad_s`` the drive's velocity
+estimate: the encoder difference over its last physics sub-step (0.5 ms at 1 kHz; one count per sub-step
+is 2.8 mrad/s on the shoulder), ``current_a`` the drive's active current averaged over the
 control period (the drive filters its current readout; a single loop sample would alias the loop's
 sub-period activity into the force estimate), with noise and per-mille quantisation
 (``hardware.sim.drive``), ``wrench`` the F/T sensor or None.
@@ -92,6 +93,7 @@ class SimArm:
         self._dyn.set_state(q0)
         self._drives = DriveBank(desc, self._dyn.inertia_diag)
         self._mean_current_a = np.zeros(desc.nq)  # the active current averaged over the last period [A]
+        self._velocity_rad_s = np.zeros(desc.nq)  # the drive's velocity estimate [rad/s]
         self._period = float(control_period_s)
         self._nsub = max(substeps, math.ceil(self._period / MAX_PHYSICS_DT_S - 1e-9))
         self._dt = self._period / self._nsub
@@ -149,6 +151,7 @@ class SimArm:
         else:
             self._drives.current_a[:] = 0.0
             self._mean_current_a[:] = 0.0
+            self._velocity_rad_s = np.zeros(self._desc.nq)
             self._dyn.lock()
         self._t += self._period
         self._update_outputs()
@@ -176,6 +179,7 @@ class SimArm:
         self._dyn.lock()
         self._drives.current_a[:] = 0.0
         self._mean_current_a[:] = 0.0
+        self._velocity_rad_s = np.zeros(self._desc.nq)
         self._update_outputs()
 
     def stop(self) -> None:
@@ -261,8 +265,11 @@ class SimArm:
                 p, J = dyn.hand()
                 f, _ = forces.contact(t + k * dt, p, J @ dyn.v)
                 tau = tau + J.T @ f
+            if k == n - 1:
+                before = drives.encoder(dyn.q)
             dyn.step(tau, dt, stops)
         mean /= n
+        self._velocity_rad_s = (drives.encoder(dyn.q) - before) / dt
 
     def _check_faults(self) -> None:
         dyn = self._dyn
@@ -283,6 +290,7 @@ class SimArm:
         self._dyn.lock()
         self._drives.current_a[:] = 0.0
         self._mean_current_a[:] = 0.0
+        self._velocity_rad_s = np.zeros(self._desc.nq)
 
     def _update_outputs(self) -> None:
         """Ground truth and the cached ArmState at the current sim time."""
@@ -311,7 +319,7 @@ class SimArm:
         self._state = ArmState(
             t_s=self._t,
             q_rad=frozen_array(self._drives.encoder(dyn.q)),
-            dq_rad_s=frozen_array(dyn.v),
+            dq_rad_s=frozen_array(self._velocity_rad_s),
             current_a=frozen_array(current),
             wrench=wrench,
             enabled=self._enabled,
