@@ -472,3 +472,34 @@ def test_velocity_readout_is_the_encoder_difference_over_the_last_sub_step() -> 
     np.testing.assert_allclose(np.abs(dq), 0.1, atol=1.0 / (dt_sub * counts.min()) + 0.005)
     arm.disable()
     assert np.all(arm.read().dq_rad_s == 0.0)
+
+
+def test_i2t_folds_a_blocked_drive_back_to_its_rated_current_and_restores_the_peak() -> None:
+    """WHI-5/60: 10 A peak for I2T_PEAK_S (3 s), then 5 A continuous until the I^2t integral has halved."""
+    from hardware.sim.drive import I2T_PEAK_S, DriveBank
+
+    desc = workpartner_description()
+    drives = DriveBank(desc, RigidArm(desc).inertia_diag)
+    q = np.array(desc.home_q_rad, dtype=float)
+    zero = np.zeros(desc.nq)
+    drives.hold(q)
+    drives.ref[1] += 0.05  # the shoulder is blocked 50 mrad short of its reference
+    drives.ref_start[:] = drives.ref
+    dt = 0.0005
+    currents = []
+    for _ in range(round((I2T_PEAK_S + 1.0) / dt)):
+        drives.update(q, zero, 1.0, dt)
+        currents.append(abs(drives.current_a[1]))
+    i_peak, i_rated = desc.joints[1].peak_current_a, desc.joints[1].rated_current_a
+    at = np.array(currents)
+    assert np.all(at[: round((I2T_PEAK_S - 0.05) / dt)] == pytest.approx(i_peak))
+    assert np.all(at[round((I2T_PEAK_S + 0.05) / dt) :] == pytest.approx(i_rated))
+    assert drives.folded[1] and not drives.folded[0]
+    drives.hold(q)  # unblocked: no current, the drive cools at I_rated^2 per second
+    cool_s = 0.5 * drives.i2t_budget[1] / i_rated**2
+    for _ in range(round((cool_s - 0.1) / dt)):
+        drives.update(q, zero, 1.0, dt)
+    assert drives.limit_a[1] == i_rated
+    for _ in range(round(0.2 / dt)):
+        drives.update(q, zero, 1.0, dt)
+    assert drives.limit_a[1] == i_peak and not drives.folded.any()

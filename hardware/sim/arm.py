@@ -156,6 +156,11 @@ class SimArm:
         self._t += self._period
         self._update_outputs()
 
+    @property
+    def current_limit_a(self) -> np.ndarray:
+        """Each drive's present current limit [A] (nq,): the peak, or the rated current once I^2t is spent."""
+        return self._drives.limit_a.copy()
+
     def enable(self) -> None:
         """Release the brakes and hold the current pose; ArmError when stopped, faulted or closed."""
         if self._closed:

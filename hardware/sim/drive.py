@@ -9,8 +9,13 @@ Per joint (joint-side units; the motor-side loop of an Elmo drive is the same lo
   (software position limits); velocity feed-forward = reference change / period; set-points within the
   speed limit (the controller's) pass unchanged;
 - loop: ``tau* = Kp e + Ki int(e) + Kd (v_ff - v)`` with e = reference - encoder position, current
-  ``I = clip(tau* / (N eta k_t), +-peak_current_a)``, integrator clamped (anti-windup) while the current
-  saturates; the drive's velocity estimate is modelled as exact (an ideal encoder velocity observer);
+  ``I = clip(tau* / (N eta k_t), +-limit)``, integrator clamped (anti-windup) while the current
+  saturates; the limit is ``peak_current_a`` until the I^2t budget is spent (``I2T_PEAK_S`` seconds at the
+  peak: the thermal integral of I^2 - I_rated^2 reaches (I_peak^2 - I_rated^2) I2T_PEAK_S), then
+  ``rated_current_a`` (the WHI-5/60's 5 A continuous) until the integral has fallen back under half its
+  budget (an Elmo drive folds its current back this way rather than faulting); the loop's own velocity
+  is the exact joint velocity (an ideal observer inside the drive; what the drive reports is
+  ``SimArm``'s encoder difference);
 - gains from a triple pole at ``-BANDWIDTH_RAD_S`` on the joint's inertia at home (rotor N^2 J + links):
   ``Kp = 3 J w^2, Ki = J w^3, Kd = 3 J w``;
 - encoder: position quantised to 1 / counts_per_rad;
@@ -34,6 +39,9 @@ SPEED_MARGIN = 0.95
 SPEED_CAP_BAND = 0.04
 #: Reference acceleration limit: time to reach full speed [s].
 ACCEL_TIME_S = 0.05
+#: How long a drive may deliver its peak current before folding back to the rated current [s] (assumed: a
+#: typical Elmo peak duration; the thesis does not give the drives' PL[2]).
+I2T_PEAK_S = 3.0
 #: Standard deviation of the current readout noise [A] (the thesis' active current is visibly noisy).
 CURRENT_NOISE_A = 0.03
 
@@ -51,12 +59,16 @@ class DriveBank:
         self.torque_per_a = np.array([j.torque_per_amp_nm for j in desc.joints])
         self.peak_a = np.array([j.peak_current_a for j in desc.joints])
         self.rated_a = np.array([j.rated_current_a for j in desc.joints])
+        self.i2t_budget = (self.peak_a**2 - self.rated_a**2) * I2T_PEAK_S  # [A^2 s]
+        self.i2t = np.zeros(desc.nq)  # thermal integral of I^2 - I_rated^2, >= 0 [A^2 s]
+        self.folded = np.zeros(desc.nq, dtype=bool)  # current limited to rated_a (I^2t spent)
+        self.limit_a = self.peak_a.copy()
+        self._rated2 = self.rated_a**2
         self.counts_per_rad = np.array([j.counts_per_rad for j in desc.joints])
         self.amp_per_nm = 1.0 / self.torque_per_a
         self.kp_a = self.kp * self.amp_per_nm
         self.ki_a = self.ki * self.amp_per_nm
         self.kd_a = self.kd * self.amp_per_nm
-        self.neg_peak_a = -self.peak_a
         self.rad_per_count = 1.0 / self.counts_per_rad
         self.max_speed = SPEED_MARGIN * np.array([j.max_speed_rad_s for j in desc.joints])
         self.max_accel = self.max_speed / ACCEL_TIME_S
@@ -136,9 +148,11 @@ class DriveBank:
         current += self.ff_a
         # Velocity limit: current that would speed a joint up fades out near max_speed_rad_s.
         cap = np.minimum(np.maximum((self.limit_speed - np.abs(v_rad_s)) * self._inv_cap_band, 0.0), 1.0)
-        hi = np.where(v_rad_s > 0.0, self.peak_a * cap, self.peak_a)
-        lo = np.where(v_rad_s < 0.0, self.neg_peak_a * cap, self.neg_peak_a)
+        limit = self.limit_a
+        hi = np.where(v_rad_s > 0.0, limit * cap, limit)
+        lo = np.where(v_rad_s < 0.0, -limit * cap, -limit)
         clipped = np.minimum(np.maximum(current, lo), hi)
+        self._thermal(clipped, dt_s)
         sat = clipped != current
         if sat.any():
             # Anti-windup: the integrator only moves on joints whose current is not saturated.
@@ -147,6 +161,17 @@ class DriveBank:
         self.error = e
         self.current_a = clipped
         return self.torque_per_a * clipped
+
+    def _thermal(self, current_a: np.ndarray, dt_s: float) -> None:
+        """I^2t: integrate I^2 - I_rated^2 (never below 0); fold back at the budget, restore under half."""
+        i2t = self.i2t
+        i2t += (current_a * current_a - self._rated2) * dt_s
+        np.maximum(i2t, 0.0, out=i2t)
+        if self.folded.any() or (i2t >= self.i2t_budget).any():
+            folded = np.where(self.folded, i2t > 0.5 * self.i2t_budget, i2t >= self.i2t_budget)
+            if not np.array_equal(folded, self.folded):
+                self.folded = folded
+                self.limit_a = np.where(folded, self.rated_a, self.peak_a)
 
     def _feed_forward(self) -> None:
         """Per-period part of the loop output [A]: Kd v_ff + acceleration feed-forward."""
