@@ -49,6 +49,16 @@ def test_cli_push_experiment(tmp_path: Path) -> None:
         rows = list(csv.DictReader(f))
     assert abs(float(rows[-1]["contact_force_n"]) - 20.0) <= 1.0
     assert (tmp_path / "push.png").exists() and (tmp_path / "push.md").exists()
+    assert "+-1 N | " in (tmp_path / "push.md").read_text()
+
+
+def test_cli_push_experiment_from_currents_is_judged_within_the_friction_band(tmp_path: Path) -> None:
+    assert main(["experiment", "push", "--force-source", "current", "--out", str(tmp_path), "--no-progress"]) == 0
+    table = (tmp_path / "push.md").read_text()
+    assert "settling time to 20 N +-3 N" in table and "| NO |" not in table, table
+    with (tmp_path / "push.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert abs(float(rows[-1]["contact_force_n"]) - 20.0) <= 3.0
 
 
 def test_cli_current_vs_mass(tmp_path: Path) -> None:

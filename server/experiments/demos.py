@@ -167,6 +167,11 @@ def demo_push(rig: Rig, tolerance: float = 1.0) -> DemoResult:
     return demo_push_trace(rig, tolerance=tolerance)[0]
 
 
+def default_tolerance(demo: str, force_source: str) -> float:
+    """How much a demo's bounds widen by default: 1, and ``CURRENT_PUSH_TOLERANCE`` for push from currents."""
+    return CURRENT_PUSH_TOLERANCE if (demo, force_source) == ("push", "current") else 1.0
+
+
 def run_demo(
     name: str, arm: str = "workpartner", backend: str = "sim", force_source: str = "sensor",
     tolerance: float | None = None, progress: bool = True,
@@ -174,7 +179,7 @@ def run_demo(
     """Run one demo on a fresh rig; ``tolerance`` widens the bounds (can-sim: 2; default 1, and
     ``CURRENT_PUSH_TOLERANCE`` for push with the force from currents)."""
     if tolerance is None:
-        tolerance = CURRENT_PUSH_TOLERANCE if (name, force_source) == ("push", "current") else 1.0
+        tolerance = default_tolerance(name, force_source)
     if name not in DEMOS:
         raise ValueError(f"demo must be one of {DEMOS}, got {name!r}")
     fn = {"follow": demo_follow, "hold": demo_hold, "adapt": demo_adapt, "push": demo_push}[name]

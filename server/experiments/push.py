@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from server.experiments.demos import DemoResult, demo_push_trace
+from server.experiments.demos import DemoResult, default_tolerance, demo_push_trace
 from server.experiments.report import markdown_table, new_figure, save_figure, write_csv, write_markdown
 from server.experiments.rig import Rig
 
@@ -15,8 +15,9 @@ def run_push(
     out: Path, *, target_n: float = 20.0, wall_n_per_m: float = 5000.0, arm: str = "workpartner",
     backend: str = "sim", force_source: str = "sensor", seed: int = 0, progress: bool = True,
 ) -> DemoResult:  # fmt: skip
+    tolerance = default_tolerance("push", force_source)  # the demo's +-1 N, or the friction band from currents
     with Rig(arm, backend, force_source, seed=seed, progress=progress) as rig:
-        result, t, contact, estimate = demo_push_trace(rig, target_n, wall_n_per_m)
+        result, t, contact, estimate = demo_push_trace(rig, target_n, wall_n_per_m, tolerance=tolerance)
     write_csv(
         out / "push.csv", ("t_s", "contact_force_n", "estimated_force_n", "target_force_n"),
         [(float(a), float(b), float(c), target_n) for a, b, c in zip(t, contact, estimate, strict=True)],
@@ -34,7 +35,7 @@ def run_push(
     ax.plot(t, contact, label="contact force (wall)")
     ax.plot(t, estimate, alpha=0.7, label=f"estimated ({force_source})")
     ax.axhline(target_n, color="k", ls="--", label="target")
-    ax.fill_between(t, target_n - 1, target_n + 1, color="k", alpha=0.08)
+    ax.fill_between(t, target_n - tolerance, target_n + tolerance, color="k", alpha=0.08)  # +-1 N x tolerance
     ax.set_xlabel("time since push command [s]")
     ax.set_ylabel("force along x [N]")
     ax.set_ylim(bottom=min(-1.0, float(np.min(contact)) - 1))
