@@ -75,7 +75,13 @@ def test_velocity_comes_from_the_drives_velocity_actual_tpdo3() -> None:
 
 @pytest.mark.parametrize("demo", ["follow", "hold", "push"])
 def test_force_from_currents_through_can_sim(demo: str) -> None:
-    """The momentum observer over the CAN path at 250 Hz: follow, hold and push within the simulator's own
-    bounds (push: its friction band, ``CURRENT_PUSH_TOLERANCE``)."""
-    r = run_demo(demo, backend="can-sim", force_source="current", progress=False)
+    """The momentum observer over the CAN path at 250 Hz: follow and hold within 2x (this file's CAN
+    convention), push within its friction band (``CURRENT_PUSH_TOLERANCE``, +-3 N)."""
+    from server.experiments.demos import CURRENT_PUSH_TOLERANCE
+
+    tolerance = CURRENT_PUSH_TOLERANCE if demo == "push" else 2.0
+    r = run_demo(demo, backend="can-sim", force_source="current", tolerance=tolerance, progress=False)
     assert r.passed, r.report()
+    if demo == "follow":
+        moved, _drift = (c.value for c in r.checks)
+        assert moved >= 0.05, r.report()  # the simulator's own bound for the motion
