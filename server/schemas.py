@@ -95,7 +95,8 @@ class WallBody(Body):
 
 
 class RecordingBody(Body):
-    name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")] | None = None  # ID_PATTERN
+    #: What recorder.ID_PATTERN accepts (no dot: it would shadow the ".mcap" / ".csv" suffix of the download).
+    name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")] | None = None
 
 
 # --- responses --------------------------------------------------------------------------------------

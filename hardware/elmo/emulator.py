@@ -9,7 +9,7 @@ Timing: RPDO1 is asynchronous (transmission type 255): a controlword acts at onc
 used at the next SYNC. On each SYNC the emulator commands the sim with every drive's set-point
 (``sim.command(q)``, one control period of physics), reads it back (``sim.read()``) and sends each
 drive's TPDO1 (position actual counts, current actual per-mille, statusword) and TPDO3 (velocity actual
-counts/s, the sim's joint velocity at the SYNC instant) when the master mapped them.
+counts/s, the sim's velocity readout at the SYNC instant) when the master mapped them.
 
 Power mapping onto the one sim (``hardware.Arm`` protocol only): any drive in QUICK STOP ACTIVE or
 FAULT -> ``sim.stop()``; all drives out of those again -> ``sim.reset()``; all drives OPERATION

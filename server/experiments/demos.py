@@ -21,7 +21,7 @@ THESIS_PAYLOAD_KG = 3.11
 #: Push with the force from motor currents: the contact force is known only to within the joints' static
 #: friction (at rest against the wall each joint holds up to its Coulomb level c unseen; mapped to the hand
 #: along x that is up to 11 N at the demo's pose), so the force band is +-3 N instead of +-1 N (and the time
-#: and overshoot bounds widen with it). Measured over seeds 0-5: final error 0.06-2.5 N, overshoot 15-18 %.
+#: and overshoot bounds widen with it). Measured over seeds 0-5: final error 1.5-2.7 N, overshoot 17-20 %.
 CURRENT_PUSH_TOLERANCE = 3.0
 
 
