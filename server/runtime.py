@@ -88,7 +88,9 @@ def build_runtime(settings: Settings, token: str | None = None) -> Runtime:
     try:
         model = ArmModel.from_description(arm.description)
         overrides = {
-            k: getattr(settings, k) for k in ("deadband_n", "force_limit_n") if getattr(settings, k) is not None
+            k: getattr(settings, k)
+            for k in ("deadband_n", "force_limit_n", "current_observer_per_s", "current_cutoff_hz")
+            if getattr(settings, k) is not None
         }
         controller = Controller(model, ControllerConfig(force_source=settings.force_source, **overrides))
         loop = ControlLoop(

@@ -37,6 +37,10 @@ class Settings(BaseSettings):
     #: Controller overrides (None = the controller's default): force deadband [N], force limit [N].
     deadband_n: Annotated[float | None, Field(ge=0.0, le=50.0)] = None
     force_limit_n: Annotated[float | None, Field(gt=0.0, le=1000.0)] = None
+    #: Force from currents (None = the controller's default): momentum observer bandwidth [1/s] (lower it when
+    #: the drives' velocity 0x606C is noisy) and the low-pass after it [Hz].
+    current_observer_per_s: Annotated[float | None, Field(ge=0.1, le=1000.0)] = None
+    current_cutoff_hz: Annotated[float | None, Field(ge=0.1, le=100.0)] = None
     token: SecretStr | None = None
     read_requires_token: bool = False
     lease_timeout_s: Annotated[float, Field(gt=0.0, le=3600.0)] = 5.0

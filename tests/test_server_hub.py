@@ -126,3 +126,19 @@ def test_the_watchdog_setting_reaches_the_loop_and_absurd_values_are_refused(tmp
     for bad in (0.0, -1.0, float("nan"), float("inf"), 60.0):
         with pytest.raises(ValidationError, match="watchdog_s"):
             load_settings(watchdog_s=bad)
+
+
+def test_current_force_settings_reach_the_controller(tmp_path: Path) -> None:
+    from server.runtime import build_runtime
+
+    cfg = tmp_path / "console.toml"
+    cfg.write_text('force_source = "current"\ncurrent_observer_per_s = 40.0\ncurrent_cutoff_hz = 12.5\n')
+    runtime = build_runtime(load_settings(cfg, recordings_dir=str(tmp_path), arm="simpartner"))
+    try:
+        c = runtime.loop.controller.config  # type: ignore[attr-defined]
+        assert (c.force_source, c.current_observer_per_s, c.current_cutoff_hz) == ("current", 40.0, 12.5)
+    finally:
+        runtime.shutdown()
+    for key, bad in (("current_observer_per_s", 0.0), ("current_cutoff_hz", float("nan")), ("current_cutoff_hz", 1e4)):
+        with pytest.raises(ValidationError, match=key):
+            load_settings(**{key: bad})
