@@ -124,6 +124,27 @@ def test_external_force_moves_the_hand_in_follow(srv: Served, lease: str) -> Non
     assert moved, "a 10 N push for 0.5 s in follow did not move the hand 1 cm"
 
 
+def test_served_follow_with_the_force_from_motor_currents(tmp_path: Path) -> None:
+    """`wpconsole serve --force-source current`: a 15 N push for 1 s moves the hand as with the sensor, and
+    the arm stays where it was released (timed in arm time, so a stalled machine cannot fail it)."""
+    with serve(recordings_dir=tmp_path, force_source="current") as s:
+        H = s.auth(s.acquire("current"))
+        assert s.client.post("/api/enable", headers=H).json()["enabled"]
+        s.client.put("/api/mode", json={"mode": "follow"}, headers=H).raise_for_status()
+        t0 = s.state()["t_s"]
+        assert wait_for(lambda: s.state()["t_s"] > t0 + 0.5, 10.0)  # past the drives' 0.3 s settling
+        x0 = s.state()["ee_position_m"][0]
+        r = s.client.put("/api/sim/external_force", json={"force_n": [15.0, 0.0, 0.0], "duration_s": 1.0}, headers=H)
+        t_push = s.state()["t_s"]
+        assert r.status_code == 200 and wait_for(lambda: s.state()["t_s"] > t_push + 1.5, 10.0)
+        s.client.post("/api/control/renew", headers=H)
+        released = s.state()
+        assert released["ee_position_m"][0] - x0 > 0.05 and not released["faults"], released
+        t1 = released["t_s"]
+        assert wait_for(lambda: s.state()["t_s"] > t1 + 0.5, 10.0)
+        assert abs(s.state()["ee_position_m"][0] - released["ee_position_m"][0]) < 0.005
+
+
 def test_lock_conflict_names_the_holder_and_forced_acquire_is_logged(
     srv: Served, caplog: pytest.LogCaptureFixture
 ) -> None:
