@@ -115,7 +115,9 @@ def test_heartbeat_lost_within_three_periods(arm: ElmoArm) -> None:
     f = next(f for f in s.faults if f.code == "heartbeat_lost")
     assert "node 2 (shoulder_pitch)" in f.message and "0x702" in f.message and "0x1017" in f.message
     silent_ms = int(re.search(r"not received for (\d+) ms", f.message).group(1))  # type: ignore[union-attr]
-    assert 300 <= silent_ms <= 330, f.message  # reported one tick after 3 periods of silence
+    # Reported at the first tick after 3 periods of silence. An unpaced tick on the virtual bus waits up to
+    # 50 ms for the emulator's TPDOs (ElmoArm._answer_wait_s): CI once saw 333 ms.
+    assert 300 <= silent_ms <= 360, f.message  # + 10 ms for the tick itself
     assert s.stopped and not s.enabled
     # reset while the heartbeat is still missing: the fault stays.
     arm.reset()
