@@ -312,7 +312,7 @@ def test_thread_runs_paced_and_stops() -> None:
         assert fut.result(timeout=2.0) is None
         t0 = time.monotonic()
         n0 = loop.latest().tick  # type: ignore[union-attr]
-        deadline = t0 + 0.5
+        deadline = t0 + 1.0  # a 1 s window: one of this VM's 15-35 ms stalls costs under 4 % of it
         while time.monotonic() < deadline:
             time.sleep(0.05)
         n1 = loop.latest().tick  # type: ignore[union-attr]
