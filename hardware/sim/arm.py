@@ -149,10 +149,7 @@ class SimArm:
             self._integrate()
             self._check_faults()
         else:
-            self._drives.current_a[:] = 0.0
-            self._mean_current_a[:] = 0.0
-            self._velocity_rad_s = np.zeros(self._desc.nq)
-            self._dyn.lock()
+            self._brake()
         self._t += self._period
         self._update_outputs()
 
@@ -181,10 +178,7 @@ class SimArm:
         """Brakes on, power stage off: the pose is held, set-points are ignored."""
         self._enabled = False
         self._stopping = False
-        self._dyn.lock()
-        self._drives.current_a[:] = 0.0
-        self._mean_current_a[:] = 0.0
-        self._velocity_rad_s = np.zeros(self._desc.nq)
+        self._brake()
         self._update_outputs()
 
     def stop(self) -> None:
@@ -292,6 +286,10 @@ class SimArm:
         self._faults = (*self._faults, Fault(code=code, message=message, t_s=self._t, source="arm"))
         self._enabled = False
         self._stopping = False
+        self._brake()
+
+    def _brake(self) -> None:
+        """Brakes on, power stage off: the joints locked, no current, no velocity."""
         self._dyn.lock()
         self._drives.current_a[:] = 0.0
         self._mean_current_a[:] = 0.0
