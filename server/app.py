@@ -8,8 +8,10 @@ naming the field), the loop's refusal (409 with its reason).
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import math
+import os
 from collections.abc import AsyncIterator, Callable
 from typing import Annotated, Any
 
@@ -28,6 +30,7 @@ from server.runtime import Runtime, build_runtime
 from server.schemas import (
     AcquireBody,
     ConfigOut,
+    ControlHealth,
     ControlOut,
     Error,
     ExternalForceBody,
@@ -88,7 +91,13 @@ def create_app(runtime: Runtime | None = None, settings: Settings | None = None)
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         if runtime is not None:
-            yield
+            beating = getattr(runtime, "heartbeat", None)  # the console process's sign of life
+            task = asyncio.create_task(beating()) if beating is not None else None
+            try:
+                yield
+            finally:
+                if task is not None:
+                    task.cancel()
             return
         rt = build_runtime(settings or Settings())
         rt.start()
@@ -155,8 +164,14 @@ def create_app(runtime: Runtime | None = None, settings: Settings | None = None)
     # --- reading ----------------------------------------------------------------------------------
     @app.get("/api/health", response_model=Health)
     def health() -> Health:
-        snap = rt().hub.latest()
-        return Health(status="ok" if snap else "starting", backend=rt().hub.backend, ticks=snap.tick if snap else 0)
+        proc = rt().process_status()
+        return Health(
+            status="control_lost" if proc.ticks and not proc.alive else "ok" if proc.ticks else "starting",
+            backend=rt().hub.backend,
+            ticks=proc.ticks,
+            control=ControlHealth(pid=proc.pid, alive=proc.alive, ticks=proc.ticks),
+            console_pid=os.getpid(),
+        )
 
     @app.get("/api/config", response_model=ConfigOut, responses=READ)
     def config(authorization: Auth = None) -> ConfigOut:

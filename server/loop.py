@@ -19,7 +19,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -49,6 +49,16 @@ class ControllerLike(Protocol):
 
     @property
     def gains(self) -> Gains: ...
+
+
+class TickIO(Protocol):
+    """What a loop exchanges with another process once per tick (``server.control.io``): ``poll`` runs at
+    the start of a tick (take commands, watch the console; never blocks), ``publish`` after it (the
+    tick's snapshot out, the commands taken in ``poll`` answered)."""
+
+    def poll(self, loop: ControlLoop) -> None: ...
+
+    def publish(self, snap: Snapshot) -> None: ...
 
 
 class Subscription:
@@ -207,6 +217,7 @@ class ControlLoop:
         self._stale_ticks = 0
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
+        self.io: TickIO | None = None
 
     # --- API for other threads ------------------------------------------------------------------
     def submit(self, command: ControlRequest | ArmCommand) -> Future[None]:
@@ -307,6 +318,8 @@ class ControlLoop:
         if self.paced and period is not None and period > self.watchdog_s:
             self._add_fault("watchdog", f"loop stalled: {period * 1e3:.1f} ms between ticks", 0.0)
 
+        if self.io is not None:
+            self._exchange(self.io.poll, self)
         request, applied = self._take_inbox()
         state = self.arm.read()
         bad = _finite_state(state)
@@ -361,7 +374,16 @@ class ControlLoop:
                 fut.set_result(None)
             else:
                 fut.set_exception(err)
+        if self.io is not None:
+            self._exchange(self.io.publish, snap)
         return snap
+
+    def _exchange(self, call: Callable[[Any], None], arg: object) -> None:
+        """One ``TickIO`` call; a failure latches ``ipc_error`` (the arm stops) and never ends the loop."""
+        try:
+            call(arg)
+        except Exception as exc:
+            self._add_fault("ipc_error", f"shared-memory exchange failed: {type(exc).__name__}: {exc}", 0.0)
 
     def _take_inbox(self) -> tuple[ControlRequest | None, list[tuple[Future[None], Exception | None]]]:
         """Merge queued requests (later fields win) and apply arm actions in order."""
@@ -412,6 +434,10 @@ class ControlLoop:
             return Refused("enable refused: faults are active; reset first")
         self.arm.enable()
         return None
+
+    def add_fault(self, code: str, message: str, t_s: float = 0.0) -> None:
+        """Latch a loop fault (loop thread only, e.g. from ``TickIO.poll``): the tick stops the arm."""
+        self._add_fault(code, message, t_s)
 
     def _add_fault(self, code: str, message: str, t_s: float) -> None:
         if any(f.code == code for f in self._loop_faults):

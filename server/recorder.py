@@ -21,7 +21,7 @@ from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
 from mcap.reader import NonSeekingReader
@@ -29,7 +29,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 from controller.types import Snapshot
-from server.loop import ControlLoop, Subscription
+from server.loop import Subscription
 from server.schemas import StateOut, state_dict
 from web.port import ControlStatus, Refused
 
@@ -44,6 +44,18 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     "/faults": ("wpconsole.Faults", {**_OBJ, "properties": {"t_s": {"type": "number"}, "faults": {"type": "array"}}}),
     "/events": ("wpconsole.Event", {**_OBJ, "properties": {"event": {"type": "string"}, "t_s": {"type": "number"}}}),
 }
+
+
+class SnapshotSource(Protocol):
+    """Where recordings take every tick's snapshot from: the in-process loop, or the recorder's feed of the
+    control process's state stream (``server.recorder_service``)."""
+
+    rt_priority: int | None
+    rt_error: str | None
+
+    def subscribe(self, maxlen: int = ...) -> Subscription: ...
+
+    def unsubscribe(self, sub: Subscription) -> None: ...
 
 
 class _FlushingFile:
@@ -84,7 +96,7 @@ class Recording:
     """One MCAP file fed by a loop subscription. ``control``: the lock status for each /state sample."""
 
     def __init__(
-        self, rec_id: str, name: str, path: Path, loop: ControlLoop, control: Callable[[], ControlStatus]
+        self, rec_id: str, name: str, path: Path, loop: SnapshotSource, control: Callable[[], ControlStatus]
     ) -> None:
         self.id, self.name, self.path = rec_id, name, path
         self.control = control
@@ -204,7 +216,7 @@ class Recording:
 class Recordings:
     """All recordings of this server in ``directory`` (created). Thread-safe for the REST handlers."""
 
-    def __init__(self, directory: Path, loop: ControlLoop, control: Callable[[], ControlStatus]) -> None:
+    def __init__(self, directory: Path, loop: SnapshotSource, control: Callable[[], ControlStatus]) -> None:
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
         self._loop = loop

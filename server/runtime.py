@@ -9,13 +9,16 @@ from __future__ import annotations
 
 import gc
 import logging
+import os
 import sys
 from dataclasses import dataclass
 
 from controller.kinematics import ArmModel
-from hardware.backends import DEFAULT_RATE_HZ, open_backend, sim_world
+from hardware.backends import sim_world
 from hardware.base import Arm
 from server.auth import generate_token
+from server.control import ControlProcessStatus
+from server.control.build import build_loop, open_arm
 from server.hub import Hub
 from server.loop import ControlLoop
 from server.recorder import Recordings
@@ -48,6 +51,11 @@ class Runtime:
         self.hub.start()
         self.started = True
 
+    def process_status(self) -> ControlProcessStatus:
+        """The loop runs in this process: its pid is ours."""
+        snap = self.loop.latest()
+        return ControlProcessStatus(pid=os.getpid(), alive=self.loop.running, ticks=snap.tick if snap else 0)
+
     def shutdown(self) -> None:
         """Safe stop: arm disabled (holding), recordings finalised, threads stopped, arm closed. Idempotent."""
         if not self.started:
@@ -72,35 +80,11 @@ class Runtime:
 
 def build_runtime(settings: Settings, token: str | None = None) -> Runtime:
     """Open the backend named in ``settings`` and wire the loop, hub and recordings (not started)."""
-    from controller import Controller, ControllerConfig
-
     token = token or (settings.token.get_secret_value() if settings.token else None) or generate_token()
-    rate = settings.rate_hz or DEFAULT_RATE_HZ[settings.backend]
-    arm = open_backend(
-        settings.backend,
-        settings.arm,
-        rate,
-        settings.seed,
-        can_interface=settings.can_interface,
-        can_channel=settings.can_channel,
-        can_bitrate=settings.can_bitrate,
-    )
+    arm = open_arm(settings)
     try:
         model = ArmModel.from_description(arm.description)
-        overrides = {
-            k: getattr(settings, k)
-            for k in ("deadband_n", "force_limit_n", "current_observer_per_s", "current_cutoff_hz")
-            if getattr(settings, k) is not None
-        }
-        controller = Controller(model, ControllerConfig(force_source=settings.force_source, **overrides))
-        loop = ControlLoop(
-            arm,
-            controller,
-            rate_hz=rate,
-            backend=settings.backend,
-            rt_priority=settings.rt_priority,
-            watchdog_s=settings.watchdog_s,
-        )
+        loop = build_loop(settings, arm)
         hub = Hub(
             loop,
             ArmModel.from_description(arm.description),

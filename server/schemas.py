@@ -108,10 +108,22 @@ class Ok(BaseModel):
     ok: bool = True
 
 
+class ControlHealth(BaseModel):
+    """The process that runs the control loop: its pid, whether it ticks (a new tick within 0.3 s), its tick."""
+
+    pid: int | None
+    alive: bool
+    ticks: int
+
+
 class Health(BaseModel):
-    status: Literal["ok", "starting"]
+    """status: ``ok`` when the loop ticks, ``starting`` before its first tick, ``control_lost`` when it stopped."""
+
+    status: Literal["ok", "starting", "control_lost"]
     backend: str
     ticks: int
+    control: ControlHealth
+    console_pid: int
 
 
 class LeaseOut(BaseModel):

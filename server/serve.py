@@ -1,10 +1,10 @@
-"""``wpconsole serve``: one process with uvicorn (REST + WebSocket), the control loop thread over the
-chosen backend, and the viser operator page.
+"""``wpconsole serve``: the supervisor of a control process (the arm and the loop) and a console process
+(uvicorn with REST + WebSocket, and the viser operator page), see ``server.supervisor``.
 
 Settings: defaults < ``--config FILE`` (TOML) < ``WPCONSOLE_*`` environment < command-line options.
 Prints the URLs and the operator token once (generated unless ``WPCONSOLE_TOKEN`` is set). Ctrl-C and
-SIGTERM shut down cleanly: uvicorn stops serving, then the arm is held and disabled, recordings are
-finalised and the arm is closed. Bad input: a message on stderr and exit code 2.
+SIGTERM shut down cleanly: the console stops serving, then the arm is held and disabled and closed,
+then recordings are finalised. Bad input: a message on stderr and exit code 2.
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
-import os
 import signal
 import sys
 import threading
@@ -79,26 +78,23 @@ def _bad_input(msg: str) -> int:
     return 2
 
 
-def _start_page(runtime: Any, settings: Settings) -> Any:
-    """The viser page (``web.console.ConsolePage``) when it is available, else None."""
+def start_page(port: Any, settings: Settings) -> Any:
+    """The viser page (``web.console.ConsolePage``) over ``port`` when it is asked for, else None."""
     if not settings.viser:
         return None
-    try:
-        from web.console import ConsolePage
-    except ImportError:
-        return None
+    from web.console import ConsolePage
+
     api_url = f"http://{settings.host}:{settings.port}" if settings.port else None
-    page = ConsolePage(runtime.hub, host=settings.host, port_num=settings.viser_port, api_url=api_url)
+    page = ConsolePage(port, host=settings.host, port_num=settings.viser_port, api_url=api_url)
     page.start()
     return page
 
 
 def run_serve(args: argparse.Namespace) -> int:
-    """Serve until Ctrl-C / SIGTERM; 0 on a clean shutdown, 2 on bad input, 1 when start-up failed."""
-    import uvicorn
-
-    from server.app import create_app
-    from server.runtime import build_runtime
+    """Supervise the control and console processes until Ctrl-C / SIGTERM; 0 on a clean shutdown, 2 on bad
+    input, 1 when start-up failed."""
+    from server.auth import generate_token
+    from server.supervisor import Supervisor
 
     try:
         settings = settings_from_args(args)
@@ -108,42 +104,37 @@ def run_serve(args: argparse.Namespace) -> int:
     except (ValueError, OSError) as exc:
         return _bad_input(str(exc))
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    sys.setswitchinterval(settings.switch_interval_s)
+    token = (settings.token.get_secret_value() if settings.token else None) or generate_token()
+    supervisor = Supervisor(settings, token)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: supervisor.request_stop())
     try:
-        runtime = build_runtime(settings)
-    except ValueError as exc:
-        return _bad_input(str(exc))
-    except Exception as exc:
-        print(f"wpconsole serve: could not open the {settings.backend!r} backend: {exc}", file=sys.stderr)
-        return 1
-    page = None
-    try:
-        runtime.start()
-        _below_the_loop(runtime)
-        page = _start_page(runtime, settings)
-        app = create_app(runtime)
-        config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning", lifespan="on")
-        server = _ConsoleServer(config)
-        _announce_when_up(server, runtime, page, settings)
-        server.run()
+        try:
+            supervisor.start()
+        except RuntimeError as exc:
+            print(f"wpconsole serve: could not start: {exc}", file=sys.stderr)
+            return 1
+        _announce(supervisor)
+        supervisor.watch()
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM must not cut the safe shutdown short
-        if page is not None:
-            page.stop()
-        runtime.shutdown()
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        supervisor.shutdown()
         print("wpconsole serve: arm disabled, recordings finalised, bye", flush=True)
     return 0
 
 
-def _below_the_loop(runtime: Any) -> None:
-    """Under a real-time control thread, run the serving threads (this one and the threads it starts:
-    uvicorn's worker pool, viser) just below it: a server thread preempted by other processes while it
-    holds the GIL would stall the control thread for a whole OS time slice (priority inversion)."""
-    loop = runtime.loop
-    if loop.rt_priority is None or loop.rt_error is not None:
-        return
-    with contextlib.suppress(AttributeError, OSError, ValueError):
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, loop.rt_priority - 2)))
+def _announce(supervisor: Any) -> None:
+    s = supervisor.settings
+    lines = [
+        f"wpconsole serve: {s.backend} backend, {s.arm} arm, {supervisor.rate_hz:g} Hz",
+        f"  REST + WebSocket: http://{s.host}:{s.port}/api  (docs: http://{s.host}:{s.port}/docs)",
+    ]
+    if s.viser:
+        lines.append(f"  operator page:    http://{s.host}:{s.viser_port}")
+    lines.append(f"  processes:        control pid {supervisor.control.pid}, console pid {supervisor.console.pid}")
+    lines.append(f"  operator token:   {supervisor.token}")
+    print("\n".join(lines), flush=True)
 
 
 def _console_server_class() -> type:
@@ -151,7 +142,7 @@ def _console_server_class() -> type:
 
     class ConsoleServer(uvicorn.Server):
         """uvicorn's server, but a SIGTERM/SIGINT is not re-raised after its graceful stop: the console
-        still has to disable the arm and finalise recordings (uvicorn would kill the process first)."""
+        still has to release its shared memory (uvicorn would kill the process first)."""
 
         @contextlib.contextmanager
         def capture_signals(self) -> Iterator[None]:
@@ -168,37 +159,9 @@ def _console_server_class() -> type:
     return ConsoleServer
 
 
-def _ConsoleServer(config: Any) -> Any:  # a factory standing in for the class
+def console_server(config: Any) -> Any:
+    """A uvicorn server for the console process (see ``_console_server_class``)."""
     return _console_server_class()(config)
-
-
-def _announce_when_up(server: Any, runtime: Any, page: Any, settings: Settings) -> None:
-    """Print the URLs and the token once uvicorn is listening (the port may be ephemeral)."""
-    import time
-
-    def announce() -> None:
-        while not server.started:
-            if server.should_exit:
-                return
-            time.sleep(0.02)
-        port = settings.port
-        servers = getattr(server, "servers", None) or []
-        for s in servers:
-            for sock in s.sockets:
-                port = sock.getsockname()[1]
-                break
-        lines = [
-            f"wpconsole serve: {settings.backend} backend, {settings.arm} arm, {runtime.loop.rate_hz:g} Hz",
-            f"  REST + WebSocket: http://{settings.host}:{port}/api  (docs: http://{settings.host}:{port}/docs)",
-        ]
-        if page is not None:
-            lines.append(f"  operator page:    http://{settings.host}:{page.viser_port}")
-        if runtime.loop.rt_error:
-            lines.append(f"  note: control thread without real-time priority ({runtime.loop.rt_error})")
-        lines.append(f"  operator token:   {runtime.token}")
-        print("\n".join(lines), flush=True)
-
-    threading.Thread(target=announce, name="announce", daemon=True).start()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -54,6 +54,8 @@ class Settings(BaseSettings):
     #: The loop faults when two ticks are further apart than this [s] (None: max(0.25 s, 50 periods)).
     watchdog_s: Annotated[float | None, Field(ge=0.01, le=10.0)] = None
     viser: bool = True
+    #: The control process stops the arm (fault ``console_lost``) after this long without a console heartbeat [s].
+    console_timeout_s: Annotated[float, Field(ge=0.1, le=10.0)] = 0.5
 
     @classmethod
     def settings_customise_sources(

@@ -1,0 +1,51 @@
+"""The control side of a console, built from settings: the backend arm, the controller and the loop over them.
+
+One builder for both ways a console runs: in the control process of ``wpconsole serve`` and in-process
+(headless tests, ``create_app(settings=...)``).
+"""
+
+from __future__ import annotations
+
+from controller.kinematics import ArmModel
+from hardware.backends import DEFAULT_RATE_HZ, open_backend
+from hardware.base import Arm
+from server.loop import ControlLoop
+from server.settings import Settings
+
+#: Controller settings that ``Settings`` may override (None there = the controller's default).
+CONTROLLER_OVERRIDES = ("deadband_n", "force_limit_n", "current_observer_per_s", "current_cutoff_hz")
+
+
+def control_rate_hz(settings: Settings) -> float:
+    """The loop's rate: the setting, or the backend's default."""
+    return settings.rate_hz or DEFAULT_RATE_HZ[settings.backend]
+
+
+def open_arm(settings: Settings) -> Arm:
+    """The backend arm named in ``settings`` (opened, not enabled)."""
+    return open_backend(
+        settings.backend,
+        settings.arm,
+        control_rate_hz(settings),
+        settings.seed,
+        can_interface=settings.can_interface,
+        can_channel=settings.can_channel,
+        can_bitrate=settings.can_bitrate,
+    )
+
+
+def build_loop(settings: Settings, arm: Arm) -> ControlLoop:
+    """The controller and the loop over ``arm`` (not started)."""
+    from controller import Controller, ControllerConfig
+
+    model = ArmModel.from_description(arm.description)
+    overrides = {k: getattr(settings, k) for k in CONTROLLER_OVERRIDES if getattr(settings, k) is not None}
+    controller = Controller(model, ControllerConfig(force_source=settings.force_source, **overrides))
+    return ControlLoop(
+        arm,
+        controller,
+        rate_hz=control_rate_hz(settings),
+        backend=settings.backend,
+        rt_priority=settings.rt_priority,
+        watchdog_s=settings.watchdog_s,
+    )

@@ -1,0 +1,114 @@
+"""The control process's side of the shared memory, run inside the tick (``ControlLoop.io``).
+
+``poll`` (tick start): the console's heartbeat (none for ``console_timeout_s`` after one was seen:
+latch ``console_lost``, which stops the arm), then every waiting command: decoded and validated, handed
+to the loop's inbox (controller requests, arm actions) or to the simulated world, or refused at once.
+``publish`` (tick end): one ``StateSample`` out (a copy into shared memory, never blocking: safe
+overflow), then the answer to each command taken in this tick. Nothing here waits, logs or allocates
+beyond the few small values of a command.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from concurrent.futures import Future
+from typing import Any
+
+from hardware.backends import SimWorld
+from hardware.sim.world import ExternalForce, HandSpring, Payload, Wall
+from server.ipc import bus
+from server.ipc.bus import Reply
+from server.ipc.commands import decode_command
+from server.ipc.state import StatePacker
+from server.loop import ControlLoop
+
+WORLD_TYPES = (Payload, ExternalForce, HandSpring, Wall)
+#: The console is lost after this long without a heartbeat [s].
+CONSOLE_TIMEOUT_S = 0.5
+
+
+def _reply(ok: bool, reason: str = "") -> Reply:
+    r = Reply()
+    r.ok = 1 if ok else 0
+    r.reason = reason.encode("utf-8", "replace")[: bus.REASON_BYTES - 1]
+    return r
+
+
+class ControlIO:
+    """State out, commands and heartbeats in, for one loop. ``world``: the simulated world (None: real arm)."""
+
+    def __init__(
+        self,
+        node: Any,
+        instance: str,
+        pid: int,
+        *,
+        world: SimWorld | None,
+        clock: Callable[[], float],
+        console_timeout_s: float = CONSOLE_TIMEOUT_S,
+    ) -> None:
+        self._pub = bus.state_service(node, instance).publisher_builder().create()
+        self._server = bus.command_service(node, instance).server_builder().create()
+        self._beats = bus.heartbeat_service(node, instance).subscriber_builder().buffer_size(4).create()
+        self._packer = StatePacker(pid)
+        self._world = world
+        self._clock = clock
+        self.console_timeout_s = console_timeout_s
+        self.last_beat_s: float | None = None
+        self.console_pid: int | None = None
+        self._console_lost = False
+        self._answers: list[tuple[Any, Future[None] | None, Reply | None]] = []
+
+    # --- tick start -------------------------------------------------------------------------------
+    def poll(self, loop: ControlLoop) -> None:
+        self._watch_console(loop)
+        while (request := self._server.receive()) is not None:
+            self._answers.append(self._take(loop, request))
+
+    def _watch_console(self, loop: ControlLoop) -> None:
+        now = self._clock()
+        while (beat := self._beats.receive()) is not None:
+            self.console_pid = int(beat.payload().contents.pid)
+            beat.delete()
+            self.last_beat_s = now
+            self._console_lost = False
+        if self.last_beat_s is None or self._console_lost:
+            return
+        silent = now - self.last_beat_s
+        if silent > self.console_timeout_s:
+            self._console_lost = True
+            loop.add_fault(
+                "console_lost",
+                f"no heartbeat from the console (pid {self.console_pid}) for {silent:.2f} s: the arm holds; "
+                "reset when the console is back",
+            )
+
+    def _take(self, loop: ControlLoop, request: Any) -> tuple[Any, Future[None] | None, Reply | None]:
+        try:
+            command = decode_command(request.payload().contents)
+        except ValueError as exc:
+            return request, None, _reply(False, f"bad command: {exc}")
+        if isinstance(command, WORLD_TYPES):
+            if self._world is None:
+                return request, None, _reply(False, "simulated-world commands are not available on this backend")
+            self._world.set_world(command)
+            return request, None, _reply(True)
+        return request, loop.submit(command), None  # type: ignore[arg-type]
+
+    # --- tick end ---------------------------------------------------------------------------------
+    def publish(self, snap: Any) -> None:
+        world = getattr(self._world, "world", None)
+        self._pub.send_copy(self._packer.pack(snap, world))
+        if not self._answers:
+            return
+        keep: list[tuple[Any, Future[None] | None, Reply | None]] = []
+        for request, fut, reply in self._answers:
+            if reply is None and fut is not None:
+                if not fut.done():
+                    keep.append((request, fut, None))
+                    continue
+                exc = fut.exception()
+                reply = _reply(exc is None, "" if exc is None else str(exc))
+            request.send_copy(reply)
+            request.delete()
+        self._answers = keep

@@ -1,0 +1,262 @@
+"""The per-tick state sample: one fixed-layout ctypes structure, packed in the control process and decoded
+into the same frozen ``Snapshot`` on the other side.
+
+Layout: integer header (tick, control pid, flags, mode, counters), a flat run of float64 (``FLOATS`` says
+which field sits where, one source for both directions), the simulated world as numbers
+(``server.ipc.codec``), and the fault and note texts. The texts change rarely: the packer re-encodes them
+only when the fault or note tuples change (identity first, then equality), so a tick costs a few numpy
+slice copies and one ``memmove`` — no JSON, no pickle, no allocation per field.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.types import AXES, MODES, Gains, LoopStats, ModeCommand, Snapshot, Step
+from hardware.base import ArmState, Fault
+from hardware.sim.world import SimWorld
+from server.ipc import codec
+
+#: Most joints a sample carries.
+MAX_JOINTS = 6
+#: (field, length) of the float run, in order. Joint-sized fields take MAX_JOINTS slots.
+FLOATS: tuple[tuple[str, int], ...] = (
+    ("t_s", 1),
+    ("arm_t_s", 1),
+    ("q_rad", MAX_JOINTS),
+    ("dq_rad_s", MAX_JOINTS),
+    ("current_a", MAX_JOINTS),
+    ("wrench", 6),
+    ("q_cmd_rad", MAX_JOINTS),
+    ("setpoint_m", 3),
+    ("anchor_m", 3),
+    ("ee_position_m", 3),
+    ("force_n", 3),
+    ("target_force_n", 1),
+    ("mass_kg", 3),
+    ("damping_ns_per_m", 3),
+    ("stiffness_n_per_m", 3),
+    ("rate_hz", 1),
+    ("achieved_rate_hz", 1),
+    ("period_mean_ms", 1),
+    ("period_p99_ms", 1),
+    ("jitter_ms", 1),
+    ("tick_p99_ms", 1),
+)
+SLICES: dict[str, slice] = {}
+_at = 0
+for _name, _n in FLOATS:
+    SLICES[_name] = slice(_at, _at + _n)
+    _at += _n
+N_FLOATS = _at
+#: Numbers of the simulated world (``SimWorld`` through the codec).
+N_WORLD = len(codec.encode(SimWorld()))
+TEXT_BYTES = 8192
+#: Flag bits.
+ARM_ENABLED, ARM_STOPPED, HAS_WRENCH, FORCE_DETECTABLE, ENABLED, STOPPED, HAS_WORLD = (1 << i for i in range(7))
+_SEP_FIELD, _SEP_ITEM = "\x1e", "\x1f"
+
+
+class StateSample(ctypes.Structure):
+    """One tick of the control process, as it lies in shared memory."""
+
+    _fields_ = [
+        ("tick", ctypes.c_uint64),
+        ("pid", ctypes.c_int64),
+        ("nq", ctypes.c_int32),
+        ("flags", ctypes.c_uint32),
+        ("mode", ctypes.c_int32),
+        ("axis", ctypes.c_int32),
+        ("overruns", ctypes.c_int64),
+        ("ticks", ctypes.c_int64),
+        ("text_version", ctypes.c_uint64),
+        ("text_len", ctypes.c_int32),
+        ("floats", ctypes.c_double * N_FLOATS),
+        ("world", ctypes.c_double * N_WORLD),
+        ("text", ctypes.c_char * TEXT_BYTES),
+    ]
+
+
+def _encode_texts(
+    groups: tuple[tuple[Fault, ...], tuple[Fault, ...], tuple[Fault, ...]], notes: tuple[str, ...]
+) -> bytes:
+    items = [
+        _SEP_FIELD.join((tag, f.code, f.message, repr(f.t_s), f.source))
+        for tag, faults in zip("asl", groups, strict=True)
+        for f in faults
+    ]
+    items += [_SEP_FIELD.join(("n", note)) for note in notes]
+    data = _SEP_ITEM.join(items).encode("utf-8", "replace")
+    return data[:TEXT_BYTES]
+
+
+def _decode_texts(data: bytes) -> tuple[dict[str, tuple[Fault, ...]], tuple[str, ...]]:
+    faults: dict[str, list[Fault]] = {"a": [], "s": [], "l": []}
+    notes: list[str] = []
+    for item in data.decode("utf-8", "replace").split(_SEP_ITEM) if data else ():
+        parts = item.split(_SEP_FIELD)
+        if parts[0] == "n" and len(parts) == 2:
+            notes.append(parts[1])
+        elif parts[0] in faults and len(parts) == 5:
+            faults[parts[0]].append(Fault(parts[1], parts[2], float(parts[3]), parts[4]))
+    return {k: tuple(v) for k, v in faults.items()}, tuple(notes)
+
+
+class StatePacker:
+    """Packs snapshots into one reusable ``StateSample`` (owned by the control thread)."""
+
+    def __init__(self, pid: int) -> None:
+        self.sample = StateSample()
+        self.sample.pid = pid
+        self._f = np.ctypeslib.as_array(self.sample.floats)
+        self._w = np.ctypeslib.as_array(self.sample.world)
+        self._texts: tuple[object, ...] = ((), (), (), ())
+        self._world: SimWorld | None = None
+
+    def pack(self, snap: Snapshot, world: SimWorld | None = None) -> StateSample:
+        """Fill the sample from ``snap`` (and the simulated world, when there is one); returns it."""
+        s, f, arm, step = self.sample, self._f, snap.arm, snap.step
+        nq = arm.q_rad.shape[0]
+        s.tick, s.nq = snap.tick, nq
+        f[0] = snap.t_s
+        f[1] = arm.t_s
+        for name, values in (("q_rad", arm.q_rad), ("dq_rad_s", arm.dq_rad_s), ("current_a", arm.current_a)):
+            f[SLICES[name].start : SLICES[name].start + nq] = values
+        f[SLICES["q_cmd_rad"].start : SLICES["q_cmd_rad"].start + nq] = step.q_cmd_rad
+        if arm.wrench is not None:
+            f[SLICES["wrench"]] = arm.wrench
+        for name in ("setpoint_m", "anchor_m", "ee_position_m", "force_n"):
+            f[SLICES[name]] = getattr(step, name)
+        g = step.gains
+        f[SLICES["mass_kg"]] = g.mass_kg
+        f[SLICES["damping_ns_per_m"]] = g.damping_ns_per_m
+        f[SLICES["stiffness_n_per_m"]] = g.stiffness_n_per_m
+        f[SLICES["target_force_n"].start] = step.mode.target_force_n
+        st = snap.loop
+        at = SLICES["rate_hz"].start
+        f[at : at + 6] = (
+            st.rate_hz,
+            st.achieved_rate_hz,
+            st.period_mean_ms,
+            st.period_p99_ms,
+            st.jitter_ms,
+            st.tick_p99_ms,
+        )
+        s.overruns, s.ticks = st.overruns, st.ticks
+        s.mode, s.axis = MODES.index(step.mode.mode), AXES.index(step.mode.axis)
+        flags = 0
+        for bit, on in (
+            (ARM_ENABLED, arm.enabled),
+            (ARM_STOPPED, arm.stopped),
+            (HAS_WRENCH, arm.wrench is not None),
+            (FORCE_DETECTABLE, step.force_detectable),
+            (ENABLED, snap.enabled),
+            (STOPPED, snap.stopped),
+            (HAS_WORLD, world is not None),
+        ):
+            if on:
+                flags |= bit
+        s.flags = flags
+        if world is not None and world is not self._world:
+            self._world = world
+            self._w[:] = codec.encode(world)
+        self._pack_texts(arm.faults, step.faults, snap.faults, step.notes)
+        return s
+
+    def _pack_texts(self, *texts: tuple[object, ...]) -> None:
+        old = self._texts
+        if all(a is b for a, b in zip(texts, old, strict=True)) or texts == old:
+            self._texts = texts
+            return
+        self._texts = texts
+        data = _encode_texts((texts[0], texts[1], texts[2]), texts[3])  # type: ignore[arg-type]
+        self.sample.text = data
+        self.sample.text_len = len(data)
+        self.sample.text_version += 1
+
+
+@dataclass(frozen=True)
+class Decoded:
+    """A snapshot and what travels beside it: the control process's pid and the simulated world."""
+
+    snapshot: Snapshot
+    pid: int
+    world: SimWorld | None
+
+
+class StateDecoder:
+    """Decodes samples of one control process into ``Snapshot`` values (texts parsed once per change)."""
+
+    def __init__(self, backend: str) -> None:
+        self.backend = backend
+        self._text_version = -1
+        self._texts: tuple[dict[str, tuple[Fault, ...]], tuple[str, ...]] = ({"a": (), "s": (), "l": ()}, ())
+        self._world_key: bytes | None = None
+        self._world: SimWorld | None = None
+
+    def decode(self, s: StateSample) -> Decoded:
+        f = np.ctypeslib.as_array(s.floats).copy()
+        f.setflags(write=False)
+        nq = int(s.nq)
+        if s.text_version != self._text_version:
+            self._text_version = s.text_version
+            self._texts = _decode_texts(bytes(s.text[: s.text_len]))
+        faults, notes = self._texts
+        flags = int(s.flags)
+
+        def joints(name: str) -> np.ndarray:
+            return f[SLICES[name].start : SLICES[name].start + nq]
+
+        arm = ArmState(
+            t_s=float(f[1]),
+            q_rad=joints("q_rad"),
+            dq_rad_s=joints("dq_rad_s"),
+            current_a=joints("current_a"),
+            wrench=f[SLICES["wrench"]] if flags & HAS_WRENCH else None,
+            enabled=bool(flags & ARM_ENABLED),
+            stopped=bool(flags & ARM_STOPPED),
+            faults=faults["a"],
+        )
+        gains = Gains(
+            mass_kg=tuple(f[SLICES["mass_kg"]]),  # type: ignore[arg-type]
+            damping_ns_per_m=tuple(f[SLICES["damping_ns_per_m"]]),  # type: ignore[arg-type]
+            stiffness_n_per_m=tuple(f[SLICES["stiffness_n_per_m"]]),  # type: ignore[arg-type]
+        )
+        step = Step(
+            q_cmd_rad=joints("q_cmd_rad"),
+            setpoint_m=f[SLICES["setpoint_m"]],
+            anchor_m=f[SLICES["anchor_m"]],
+            ee_position_m=f[SLICES["ee_position_m"]],
+            force_n=f[SLICES["force_n"]],
+            force_detectable=bool(flags & FORCE_DETECTABLE),
+            mode=ModeCommand(MODES[s.mode], AXES[s.axis], float(f[SLICES["target_force_n"].start])),
+            gains=gains,
+            faults=faults["s"],
+            notes=notes,
+        )
+        at = SLICES["rate_hz"].start
+        rate, achieved, mean, p99, jitter, tick99 = (float(x) for x in f[at : at + 6])
+        stats = LoopStats(rate, achieved, mean, p99, jitter, tick99, overruns=int(s.overruns), ticks=int(s.ticks))
+        snap = Snapshot(
+            tick=int(s.tick),
+            t_s=float(f[0]),
+            backend=self.backend,
+            arm=arm,
+            step=step,
+            enabled=bool(flags & ENABLED),
+            stopped=bool(flags & STOPPED),
+            faults=faults["l"],
+            loop=stats,
+        )
+        return Decoded(snap, int(s.pid), self._decode_world(s) if flags & HAS_WORLD else None)
+
+    def _decode_world(self, s: StateSample) -> SimWorld:
+        key = bytes(s.world)
+        if key != self._world_key:
+            self._world_key = key
+            self._world = codec.decode(SimWorld, list(s.world))
+        assert self._world is not None
+        return self._world

@@ -1,0 +1,202 @@
+"""``wpconsole serve`` as a supervisor: it starts the control process and the console process, hosts the
+recorder, and watches them.
+
+- The control process (``python -m server.control``) owns the arm and the loop. If it dies, the console
+  shows ``control_lost`` within ``CONTROL_TIMEOUT_S``; the supervisor starts a new one, which comes up
+  disabled with ``control_restarted`` latched (the simulated arm dies with its process; on CAN the drives'
+  consumer heartbeat stops them when the master heartbeat stops).
+- The console process (``python -m server.console``) serves REST, WebSocket and the viser page. If it
+  dies or hangs (no heartbeat for ``HANG_AFTER_S``), the control process has already stopped the arm
+  (``console_lost``); the supervisor kills what is left and starts a new console on the same ports, with
+  the control lock free. Nothing re-enables by itself.
+- The recorder (``server.recorder_service``) runs here, so recordings outlive a console crash.
+SIGTERM / Ctrl-C: the console stops serving, the control process disables the arm, the recordings are
+finalised, in that order. The children run in their own sessions: only the supervisor sees the terminal's
+signals, and the kernel sends them SIGTERM if the supervisor dies.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from server.control.build import control_rate_hz
+from server.control.process import SETTINGS_ENV
+from server.ipc import bus
+from server.recorder_service import RecorderService
+from server.settings import Settings
+
+log = logging.getLogger("wpconsole.supervisor")
+
+WATCH_PERIOD_S = 0.1
+#: A console process that has not beaten for this long after its first beat is hung [s].
+HANG_AFTER_S = 2.0
+#: Longest start-up of a process before it counts as failed [s].
+START_TIMEOUT_S = 60.0
+TOKEN_ENV = "WPCONSOLE_TOKEN"
+
+
+def free_port(host: str) -> int:
+    """A port the OS reports free now (for ``--port 0``: a restarted console must reuse the same one)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class Child:
+    """One supervised process: what it is, its Popen and how often it was replaced."""
+
+    name: str
+    module: str
+    proc: subprocess.Popen[bytes] | None = None
+    started_s: float = 0.0
+    restarts: int = 0
+    extra: list[str] = field(default_factory=list)
+
+    @property
+    def pid(self) -> int | None:
+        return None if self.proc is None else self.proc.pid
+
+
+class Supervisor:
+    """Runs one console instance: ``start()``, then ``watch()`` until ``request_stop()``, then ``shutdown()``."""
+
+    def __init__(self, settings: Settings, token: str) -> None:
+        port = settings.port or free_port(settings.host)
+        viser_port = settings.viser_port or free_port(settings.host)
+        self.settings = settings.model_copy(update={"port": port, "viser_port": viser_port})
+        self.token = token
+        self.instance = f"wp{os.getpid()}"
+        self.control = Child("control", "server.control")
+        self.console = Child("console", "server.console")
+        self.recorder = RecorderService(self.instance, self.settings.recordings_dir, self.settings.backend)
+        self._stop = threading.Event()
+        self._beats: Any = None
+        self.last_beat_s: float | None = None
+        self.rate_hz = control_rate_hz(self.settings)
+
+    # --- lifecycle ---------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Recorder, control process (until it ticks), console process (until it beats and listens)."""
+        self._beats = bus.heartbeat_service(bus.open_node(), self.instance).subscriber_builder().buffer_size(4).create()
+        self.recorder.start()
+        self._spawn(self.control)
+        self._await(lambda: self.recorder.last_tick > 0, self.control, "tick")
+        self._spawn(self.console)
+        self._await(self._console_ready, self.console, "serve")
+
+    def request_stop(self) -> None:
+        self._stop.set()
+
+    def watch(self) -> None:
+        """Restart what died or hung until ``request_stop()``."""
+        while not self._stop.wait(WATCH_PERIOD_S):
+            self.watch_once()
+
+    def watch_once(self) -> None:
+        self._take_beats()
+        rc = self._exited(self.control)
+        if rc is not None:
+            log.error("the control process (pid %s) ended with code %s: starting a new one", self.control.pid, rc)
+            self._spawn(self.control, restarted=f"the previous one ended with code {rc}")
+        rc = self._exited(self.console)
+        if rc is not None:
+            log.error("the console process (pid %s) ended with code %s: starting a new one", self.console.pid, rc)
+            self._spawn(self.console)
+        elif self._console_hung():
+            log.error("the console process (pid %s) stopped its heartbeat: killing it", self.console.pid)
+            self._kill(self.console)
+
+    def shutdown(self) -> None:
+        """Console first (stops serving), then the control process (disables the arm), then the recordings."""
+        self._terminate(self.console)
+        rc = self._terminate(self.control)
+        arm = "disabled" if rc == 0 else f"the control process ended with code {rc}"
+        self.recorder.recordings.log("/events", {"event": "shutdown", "arm": arm})
+        self.recorder.stop()
+
+    # --- helpers -----------------------------------------------------------------------------------
+    def _env(self) -> dict[str, str]:
+        env = dict(os.environ)
+        env[SETTINGS_ENV] = self.settings.model_dump_json(exclude={"token"})
+        env[TOKEN_ENV] = self.token
+        return env
+
+    def _spawn(self, child: Child, restarted: str | None = None) -> None:
+        args = [sys.executable, "-m", child.module, self.instance]
+        if restarted is not None:
+            args += ["--restarted", restarted]
+            child.restarts += 1
+        child.proc = subprocess.Popen(args, env=self._env(), start_new_session=True)
+        child.started_s = time.monotonic()
+        if child is self.console:
+            self.last_beat_s = None
+
+    def _await(self, ready: Any, child: Child, what: str) -> None:
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not ready():
+            rc = self._exited(child)
+            if rc is not None:
+                raise RuntimeError(f"the {child.name} process ended with code {rc} before it could {what}")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the {child.name} process did not {what} within {START_TIMEOUT_S:g} s")
+            self._take_beats()
+            time.sleep(0.02)
+
+    def _console_ready(self) -> bool:
+        self._take_beats()
+        if self.last_beat_s is None:
+            return False
+        try:
+            with socket.create_connection((self.settings.host, self.settings.port), timeout=0.5):
+                return True
+        except OSError:
+            return False
+
+    def _take_beats(self) -> None:
+        while (beat := self._beats.receive()) is not None:
+            pid = int(beat.payload().contents.pid)
+            beat.delete()
+            if pid == self.console.pid:
+                self.last_beat_s = time.monotonic()
+
+    def _console_hung(self) -> bool:
+        now = time.monotonic()
+        if self.last_beat_s is None:
+            return now - self.console.started_s > START_TIMEOUT_S
+        return now - self.last_beat_s > HANG_AFTER_S
+
+    @staticmethod
+    def _exited(child: Child) -> int | None:
+        return None if child.proc is None else child.proc.poll()
+
+    @staticmethod
+    def _kill(child: Child) -> None:
+        if child.proc is not None and child.proc.poll() is None:
+            child.proc.kill()
+            child.proc.wait(5.0)
+
+    @staticmethod
+    def _terminate(child: Child, timeout_s: float = 10.0) -> int | None:
+        """SIGTERM, then SIGKILL after ``timeout_s``; the exit code (None when it never ran)."""
+        proc = child.proc
+        if proc is None:
+            return None
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                log.error("the %s process did not stop in %.0f s: killing it", child.name, timeout_s)
+                proc.kill()
+                proc.wait(5.0)
+        return proc.returncode

@@ -1,0 +1,92 @@
+"""Test support: ``wpconsole serve`` as a real subprocess (supervisor, control process, console process)."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import httpx
+from server_support import TOKEN
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+class ServeProcess:
+    """``wpconsole serve`` on free ports; ``output`` collects what it prints (read by a thread)."""
+
+    def __init__(self, tmp: Path, *args: str, viser: bool = False) -> None:
+        env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN}
+        cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--recordings-dir", str(tmp), *args]
+        cmd += ["--viser-port", "0"] if viser else ["--no-viser"]
+        self.p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.output: list[str] = []
+        self._announced = threading.Event()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+        self._announced.wait(90.0)
+        out = "".join(self.output)
+        m = re.search(r"REST \+ WebSocket: (http://127\.0\.0\.1:\d+)/api", out)
+        assert m and "operator token" in out, out
+        self.url = m.group(1)
+        self.client = httpx.Client(base_url=self.url, timeout=10.0)
+
+    def _read(self) -> None:
+        assert self.p.stdout is not None
+        for line in self.p.stdout:
+            self.output.append(line)
+            if "operator token" in line:
+                self._announced.set()
+        self._announced.set()
+
+    def h(self, lease: str | None = None) -> dict[str, str]:
+        h = {"Authorization": f"Bearer {TOKEN}"}
+        if lease:
+            h["X-Control-Lease"] = lease
+        return h
+
+    def acquire(self, owner: str = "t") -> str:
+        r = self.client.post("/api/control/acquire", json={"owner": owner, "force": True}, headers=self.h())
+        assert r.status_code == 200, r.text
+        lease: str = r.json()["lease"]
+        return lease
+
+    def start_recording(self, lease: str | None = None, name: str = "sig") -> str:
+        lease = lease or self.acquire()
+        assert self.client.post("/api/enable", headers=self.h(lease)).json()["enabled"]
+        r = self.client.post("/api/recordings", json={"name": name}, headers=self.h(lease))
+        assert r.status_code == 200, r.text
+        rec_id: str = r.json()["id"]
+        return rec_id
+
+    def health(self) -> dict | None:  # type: ignore[type-arg]
+        try:
+            r = self.client.get("/api/health", timeout=1.0)
+        except httpx.HTTPError:
+            return None
+        return r.json() if r.status_code == 200 else None  # type: ignore[no-any-return]
+
+    def finish(self, timeout: float = 30.0) -> tuple[int, str]:
+        self.client.close()
+        self.p.wait(timeout)
+        self._reader.join(5.0)
+        return self.p.returncode, "".join(self.output)
+
+    def kill(self) -> None:
+        if self.p.poll() is None:
+            self.p.kill()
+            self.p.wait(10)
+
+
+def wait_until(predicate, timeout_s: float, poll_s: float = 0.02):  # type: ignore[no-untyped-def]
+    """Poll ``predicate`` until truthy or the deadline; returns (value, seconds waited)."""
+    t0 = time.monotonic()
+    while True:
+        v = predicate()
+        if v or time.monotonic() - t0 > timeout_s:
+            return v, time.monotonic() - t0
+        time.sleep(poll_s)
