@@ -145,6 +145,8 @@ class Snapshot:
     """What the loop publishes after each tick (latest value wins).
 
     faults: every active fault (arm, controller, loop); stopped: the stop latch (cleared by reset only).
+    period_s: time since the previous tick started [s] (0 on the first); compute_s: this tick's work [s]
+    (from its start to the arm's command, before the snapshot is published).
     """
 
     tick: int
@@ -156,3 +158,5 @@ class Snapshot:
     stopped: bool
     faults: tuple[Fault, ...]
     loop: LoopStats
+    period_s: float = 0.0
+    compute_s: float = 0.0

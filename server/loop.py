@@ -365,6 +365,8 @@ class ControlLoop:
             stopped=state.stopped or self._stopped_by_loop,
             faults=faults,
             loop=self._timing.stats,
+            period_s=period or 0.0,
+            compute_s=compute,
         )
         self._latest = snap
         for sub in self._subs:

@@ -93,7 +93,7 @@ def start_page(port: Any, settings: Settings) -> Any:
 def run_serve(args: argparse.Namespace) -> int:
     """Supervise the control and console processes until Ctrl-C / SIGTERM; 0 on a clean shutdown, 2 on bad
     input, 1 when start-up failed."""
-    from server.auth import generate_token
+    from server.auth import TokenCheck, generate_token
     from server.supervisor import Supervisor
 
     try:
@@ -105,6 +105,10 @@ def run_serve(args: argparse.Namespace) -> int:
         return _bad_input(str(exc))
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     token = (settings.token.get_secret_value() if settings.token else None) or generate_token()
+    try:
+        TokenCheck(token)
+    except ValueError as exc:
+        return _bad_input(f"WPCONSOLE_TOKEN: {exc}")
     supervisor = Supervisor(settings, token)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: supervisor.request_stop())
@@ -115,7 +119,11 @@ def run_serve(args: argparse.Namespace) -> int:
             print(f"wpconsole serve: could not start: {exc}", file=sys.stderr)
             return 1
         _announce(supervisor)
-        supervisor.watch()
+        try:
+            supervisor.watch()
+        except RuntimeError as exc:
+            print(f"wpconsole serve: giving up: {exc}", file=sys.stderr)
+            return 1
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM must not cut the safe shutdown short
         signal.signal(signal.SIGINT, signal.SIG_IGN)

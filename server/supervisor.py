@@ -41,6 +41,9 @@ WATCH_PERIOD_S = 0.1
 HANG_AFTER_S = 2.0
 #: Longest start-up of a process before it counts as failed [s].
 START_TIMEOUT_S = 60.0
+#: A process that ends this soon after its start died early [s]; ``MAX_EARLY_DEATHS`` in a row end the console.
+EARLY_DEATH_S = 10.0
+MAX_EARLY_DEATHS = 3
 TOKEN_ENV = "WPCONSOLE_TOKEN"
 
 
@@ -60,6 +63,7 @@ class Child:
     proc: subprocess.Popen[bytes] | None = None
     started_s: float = 0.0
     restarts: int = 0
+    early_deaths: int = 0
     extra: list[str] = field(default_factory=list)
 
     @property
@@ -98,7 +102,7 @@ class Supervisor:
         self._stop.set()
 
     def watch(self) -> None:
-        """Restart what died or hung until ``request_stop()``."""
+        """Restart what died or hung until ``request_stop()``; RuntimeError when a process keeps dying."""
         while not self._stop.wait(WATCH_PERIOD_S):
             self.watch_once()
 
@@ -106,11 +110,11 @@ class Supervisor:
         self._take_beats()
         rc = self._exited(self.control)
         if rc is not None:
-            log.error("the control process (pid %s) ended with code %s: starting a new one", self.control.pid, rc)
+            self._count_death(self.control, rc)
             self._spawn(self.control, restarted=f"the previous one ended with code {rc}")
         rc = self._exited(self.console)
         if rc is not None:
-            log.error("the console process (pid %s) ended with code %s: starting a new one", self.console.pid, rc)
+            self._count_death(self.console, rc)
             self._spawn(self.console)
         elif self._console_hung():
             log.error("the console process (pid %s) stopped its heartbeat: killing it", self.console.pid)
@@ -125,6 +129,13 @@ class Supervisor:
         self.recorder.stop()
 
     # --- helpers -----------------------------------------------------------------------------------
+    def _count_death(self, child: Child, rc: int) -> None:
+        early = time.monotonic() - child.started_s < EARLY_DEATH_S
+        child.early_deaths = child.early_deaths + 1 if early else 0
+        if child.early_deaths >= MAX_EARLY_DEATHS:
+            raise RuntimeError(f"the {child.name} process ended {child.early_deaths} times right after its start")
+        log.error("the %s process (pid %s) ended with code %s: starting a new one", child.name, child.pid, rc)
+
     def _env(self) -> dict[str, str]:
         env = dict(os.environ)
         env[SETTINGS_ENV] = self.settings.model_dump_json(exclude={"token"})

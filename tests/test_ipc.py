@@ -93,6 +93,7 @@ def test_state_sample_decodes_to_the_same_snapshot() -> None:
         b.faults,
         b.loop,
     )
+    assert (a.period_s, a.compute_s) == (b.period_s, b.compute_s) and b.compute_s > 0
     for name in ("q_rad", "dq_rad_s", "current_a", "wrench"):
         np.testing.assert_array_equal(getattr(a.arm, name), getattr(b.arm, name))
     assert (a.arm.enabled, a.arm.stopped, a.arm.faults) == (b.arm.enabled, b.arm.stopped, b.arm.faults)

@@ -45,6 +45,8 @@ FLOATS: tuple[tuple[str, int], ...] = (
     ("period_p99_ms", 1),
     ("jitter_ms", 1),
     ("tick_p99_ms", 1),
+    ("period_s", 1),
+    ("compute_s", 1),
 )
 SLICES: dict[str, slice] = {}
 _at = 0
@@ -146,6 +148,8 @@ class StatePacker:
             st.tick_p99_ms,
         )
         s.overruns, s.ticks = st.overruns, st.ticks
+        f[SLICES["period_s"].start] = snap.period_s
+        f[SLICES["compute_s"].start] = snap.compute_s
         s.mode, s.axis = MODES.index(step.mode.mode), AXES.index(step.mode.axis)
         flags = 0
         for bit, on in (
@@ -250,6 +254,8 @@ class StateDecoder:
             stopped=bool(flags & STOPPED),
             faults=faults["l"],
             loop=stats,
+            period_s=float(f[SLICES["period_s"].start]),
+            compute_s=float(f[SLICES["compute_s"].start]),
         )
         return Decoded(snap, int(s.pid), self._decode_world(s) if flags & HAS_WORLD else None)
 
