@@ -214,3 +214,16 @@ def test_codec_refuses_types_without_a_layout() -> None:
     with pytest.raises(TypeError, match="no fixed-layout encoding"):
         codec.encode(Odd("x"))
     assert codec.decode(SimWorld, codec.encode(SimWorld())) == SimWorld()
+
+
+def test_texts_that_do_not_fit_are_dropped_whole() -> None:
+    from hardware.base import Fault
+    from server.ipc.state import TEXT_BYTES, _decode_texts, _encode_texts
+
+    faults = tuple(Fault(f"code{i}", "x" * 1000, float(i), "loop") for i in range(20))
+    data = _encode_texts((), faults[:2], faults, ("a note",))
+    assert len(data) <= TEXT_BYTES
+    groups, notes = _decode_texts(data)
+    got = groups["l"]
+    assert 3 <= len(got) < 20 and [f.code for f in got] == [f"code{i}" for i in range(len(got))]
+    assert all(len(f.message) == 300 for f in got) and groups["s"] == got[:2] and groups["a"] == ()

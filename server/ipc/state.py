@@ -56,7 +56,9 @@ for _name, _n in FLOATS:
 N_FLOATS = _at
 #: Numbers of the simulated world (``SimWorld`` through the codec).
 N_WORLD = len(codec.encode(SimWorld()))
-TEXT_BYTES = 8192
+TEXT_BYTES = 2048
+#: A fault message or note is cut to this many characters in the sample (codes and sources never are).
+MESSAGE_CHARS = 300
 #: Flag bits.
 ARM_ENABLED, ARM_STOPPED, HAS_WRENCH, FORCE_DETECTABLE, ENABLED, STOPPED, HAS_WORLD = (1 << i for i in range(7))
 _SEP_FIELD, _SEP_ITEM = "\x1e", "\x1f"
@@ -83,16 +85,25 @@ class StateSample(ctypes.Structure):
 
 
 def _encode_texts(
-    groups: tuple[tuple[Fault, ...], tuple[Fault, ...], tuple[Fault, ...]], notes: tuple[str, ...]
+    arm: tuple[Fault, ...], step: tuple[Fault, ...], every: tuple[Fault, ...], notes: tuple[str, ...]
 ) -> bytes:
+    """Each fault of the snapshot once, tagged with where else it stands (a: the arm's, s: the step's),
+    then the notes; whole items only, as many as fit in ``TEXT_BYTES``."""
     items = [
-        _SEP_FIELD.join((tag, f.code, f.message, repr(f.t_s), f.source))
-        for tag, faults in zip("asl", groups, strict=True)
-        for f in faults
+        _SEP_FIELD.join(
+            ("f" + "a" * (f in arm) + "s" * (f in step), f.code, f.message[:MESSAGE_CHARS], repr(f.t_s), f.source)
+        )
+        for f in every
     ]
-    items += [_SEP_FIELD.join(("n", note)) for note in notes]
-    data = _SEP_ITEM.join(items).encode("utf-8", "replace")
-    return data[:TEXT_BYTES]
+    items += [_SEP_FIELD.join(("n", note[:MESSAGE_CHARS])) for note in notes]
+    out, size = [], 0
+    for item in items:
+        data = item.encode("utf-8", "replace")
+        if size + len(data) + 1 > TEXT_BYTES:
+            break
+        out.append(data)
+        size += len(data) + 1
+    return _SEP_ITEM.encode().join(out)
 
 
 def _decode_texts(data: bytes) -> tuple[dict[str, tuple[Fault, ...]], tuple[str, ...]]:
@@ -102,8 +113,11 @@ def _decode_texts(data: bytes) -> tuple[dict[str, tuple[Fault, ...]], tuple[str,
         parts = item.split(_SEP_FIELD)
         if parts[0] == "n" and len(parts) == 2:
             notes.append(parts[1])
-        elif parts[0] in faults and len(parts) == 5:
-            faults[parts[0]].append(Fault(parts[1], parts[2], float(parts[3]), parts[4]))
+        elif parts[0].startswith("f") and len(parts) == 5:
+            fault = Fault(parts[1], parts[2], float(parts[3]), parts[4])
+            faults["l"].append(fault)
+            for tag in parts[0][1:]:
+                faults[tag].append(fault)
     return {k: tuple(v) for k, v in faults.items()}, tuple(notes)
 
 
@@ -176,7 +190,7 @@ class StatePacker:
             self._texts = texts
             return
         self._texts = texts
-        data = _encode_texts((texts[0], texts[1], texts[2]), texts[3])  # type: ignore[arg-type]
+        data = _encode_texts(*texts)  # type: ignore[arg-type]
         self.sample.text = data
         self.sample.text_len = len(data)
         self.sample.text_version += 1
