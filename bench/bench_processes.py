@@ -42,7 +42,12 @@ from server.ipc.state import SLICES, StateSample  # noqa: E402
 
 TOKEN = "bench-processes-token"
 REPO = Path(__file__).resolve().parents[1]
-CHROMIUM_ARGS = ["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader", "--disable-background-networking"]
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--use-gl=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+]
 
 
 class TickReader:
@@ -56,7 +61,12 @@ class TickReader:
         self._thread.start()
 
     def _run(self) -> None:
-        sub = bus.state_service(bus.open_node(), self._instance).subscriber_builder().buffer_size(bus.RECORDER_BUFFER).create()
+        sub = (
+            bus.state_service(bus.open_node(), self._instance)
+            .subscriber_builder()
+            .buffer_size(bus.RECORDER_BUFFER)
+            .create()
+        )
         p, c, size = SLICES["period_s"].start, SLICES["compute_s"].start, ctypes.sizeof(StateSample)
         while not self._stop.wait(0.05):
             while (s := sub.receive()) is not None:

@@ -122,3 +122,33 @@ def test_a_refusal_from_the_loop_reaches_rest_with_its_reason(served: ServeProce
     r = served.client.post("/api/enable", headers=served.h(lease))
     assert r.status_code == 409
     assert r.json()["detail"] == "enable refused: the arm is stopped; reset first"
+
+
+def test_a_backend_that_cannot_open_ends_serve_with_1(tmp_path: Path) -> None:
+    """No drives on the bus: the control process cannot start, serve says why and exits 1 (not 2: the input
+    was valid)."""
+    import subprocess
+    import sys
+
+    from serve_process import REPO
+
+    cmd = [sys.executable, "-m", "server.cli", "serve", "--backend", "can", "--can-interface", "virtual"]
+    cmd += ["--can-channel", f"empty{os.getpid()}", "--port", "0", "--no-viser", "--recordings-dir", str(tmp_path)]
+    r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120, env={**os.environ})
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "could not open the 'can' backend" in r.stderr and "no boot-up frame (0x701)" in r.stderr
+    assert "the control process ended with code 1 before it could tick" in r.stderr
+
+
+def test_a_control_process_that_keeps_dying_ends_serve(served: ServeProcess) -> None:
+    pids: list[int] = []
+    for _ in range(3):
+        health, _ = wait_until(
+            lambda: (h := served.health()) and h["control"]["alive"] and h["control"]["pid"] not in pids and h, 30.0
+        )
+        assert health, f"no new control process after {pids}"
+        pids.append(health["control"]["pid"])
+        os.kill(pids[-1], signal.SIGKILL)
+    code, out = served.finish(timeout=30.0)
+    assert code == 1, out
+    assert "giving up: the control process ended 3 times right after its start" in out

@@ -47,7 +47,11 @@ def run(instance: str, restarted: str | None) -> int:
     from server.ipc import bus
 
     settings = child_settings()
-    arm = open_arm(settings)
+    try:
+        arm = open_arm(settings)
+    except Exception as exc:
+        print(f"wpconsole control: could not open the {settings.backend!r} backend: {exc}", file=sys.stderr, flush=True)
+        return 1
     try:
         loop = build_loop(settings, arm)
         from hardware.backends import sim_world
