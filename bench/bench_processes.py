@@ -35,10 +35,10 @@ import websockets
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench_loop import environment_floor  # noqa: E402
+from bench_loop import environment_floor
 
-from server.ipc import bus  # noqa: E402
-from server.ipc.state import SLICES, StateSample  # noqa: E402
+from server.ipc import bus
+from server.ipc.state import SLICES, StateSample
 
 TOKEN = "bench-processes-token"
 REPO = Path(__file__).resolve().parents[1]

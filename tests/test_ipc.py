@@ -224,6 +224,7 @@ def test_texts_that_do_not_fit_are_dropped_whole() -> None:
     data = _encode_texts((), faults[:2], faults, ("a note",))
     assert len(data) <= TEXT_BYTES
     groups, notes = _decode_texts(data)
+    assert notes == ()  # the note did not fit after the faults: dropped whole
     got = groups["l"]
     assert 3 <= len(got) < 20 and [f.code for f in got] == [f"code{i}" for i in range(len(got))]
     assert all(len(f.message) == 300 for f in got) and groups["s"] == got[:2] and groups["a"] == ()
