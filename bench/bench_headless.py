@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from hardware.sim.world import ExternalForce
+from hardware.world import ExternalForce
 from server.experiments.rig import Rig
 
 SIM_SECONDS = 5.0

@@ -23,11 +23,10 @@ import numpy as np
 
 from controller import Controller
 from controller.kinematics import ArmModel
-from controller.types import ControlRequest, ModeCommand
+from controller.types import ArmCommand, ControlRequest, ControlStatus, ModeCommand
 from hardware.backends import open_backend
 from server.loop import ControlLoop
 from server.recorder import Recordings
-from web.port import ArmCommand, ControlStatus
 
 
 def environment_floor(rate_hz: float, rt_priority: int, seconds: float = 5.0) -> str:
@@ -99,8 +98,8 @@ def main() -> int:
     while time.monotonic() < t_end:
         time.sleep(0.2)
     loop.stop()
-    if rec is not None:
-        rec.stop()
+    if recs is not None and rec is not None:
+        recs.stop(rec.id)
     snap = loop.latest()
     arm.close()
 
@@ -129,11 +128,10 @@ def main() -> int:
     print(f"  overruns (loop)      {stats.overruns} of {total} ({100 * stats.overruns / max(total, 1):.3f} %)")
     if snap is not None and snap.faults:
         print(f"  faults               {[f.code for f in snap.faults]}")
-    if rec is not None:
-        info = rec.info()
-        print(
-            f"  recorder             {info.samples} samples, {info.drops} drops, {rec.path.stat().st_size / 1e6:.1f} MB"
-        )
+    info = recs.get(rec.id) if recs is not None and rec is not None else None
+    path = recs.mcap_path(info.id) if recs is not None and info is not None else None
+    if info is not None and path is not None:
+        print(f"  recorder             {info.samples} samples, {info.drops} drops, {path.stat().st_size / 1e6:.1f} MB")
     ok = p99 < 1.5 * nominal_ms and stats.overruns / max(total, 1) < 0.001
     print(f"  goal (p99 < {1.5 * nominal_ms:.2f} ms, < 0.1 % overruns): {'met' if ok else 'NOT met'}")
     return 0

@@ -17,7 +17,7 @@ import numpy as np
 
 from hardware.description import ArmDescription, simpartner_description, workpartner_description
 from hardware.sim import SimArm
-from hardware.sim.world import HandSpring, Payload
+from hardware.world import HandSpring, Payload
 
 
 def run(name: str, make: Callable[[], ArmDescription], period_s: float, spring: bool, seconds: float) -> None:

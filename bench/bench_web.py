@@ -96,7 +96,7 @@ def loop_figures(loop: Any, seconds: float) -> dict[str, float]:
 
 def guide_in_circles(hub: Any, lease: str, stop: threading.Event) -> None:
     """Pull the hand around a 4 cm circle at 0.25 Hz with the hand spring (the gizmo's path)."""
-    from hardware.sim.world import HandSpring
+    from hardware.world import HandSpring
 
     p0 = hub.world.hand_position_m().copy()
     t0 = time.monotonic()
@@ -123,11 +123,10 @@ def main() -> int:
         return 1
     from playwright.sync_api import sync_playwright
 
-    from controller.types import ControlRequest, ModeCommand
+    from controller.types import ArmCommand, ControlRequest, ModeCommand
     from server.runtime import build_runtime
     from server.settings import load_settings
     from web.console import ConsolePage
-    from web.port import ArmCommand
 
     with tempfile.TemporaryDirectory() as rec_dir:
         if args.nice_browsers:

@@ -158,6 +158,11 @@ class Controller:
     def gains(self) -> Gains:
         return self._gains
 
+    @property
+    def force_limit_n(self) -> float:
+        """|F| above this latches ``force_limit`` [N] (``config.force_limit_n``)."""
+        return self.config.force_limit_n
+
     def reset(self) -> None:
         """Clear latched controller faults; the next step re-anchors at the measured pose."""
         self._faults.clear()
@@ -226,6 +231,8 @@ class Controller:
             self._need_anchor = True
             if gains is None:
                 gains = preset_gains(request.mode)
+        if request.gains_change is not None:
+            gains = request.gains_change.apply_to(gains if gains is not None else self._gains)
         if gains is not None:
             self._gains = gains
             self._adm.set_gains(gains)

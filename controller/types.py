@@ -1,8 +1,10 @@
-"""Frozen, validated values that cross the controller's boundary: gains, modes, requests, steps, snapshots.
+"""Frozen, validated values that cross the controller's boundary: gains, modes, requests, steps, snapshots,
+and the commands every front end sends the control loop (``Command``).
 
 Everything here is immutable and checked on construction: an invalid value raises ``ValueError``
 naming the parameter, so nothing invalid can reach the control loop. Vectors are per translational
-axis (x, y, z) in base axes.
+axis (x, y, z) in base axes. The loop answers a command it cannot carry out in its current state with
+``CommandRefused`` (its reason in ``args[0]``); the server maps that to 409.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import numpy as np
 
 from hardware.base import ArmState, Fault
 from hardware.values import Vec3, check_vec3
+from hardware.world import WorldCommand
 
 Mode = Literal["follow", "hold", "adapt", "push"]
 Axis = Literal["x", "y", "z"]
@@ -88,15 +91,88 @@ class ModeCommand:
 
 
 @dataclass(frozen=True)
+class GainsChange:
+    """Some of the gains (None keeps the one in force), merged onto the gains in force at the tick that
+    applies it, so two concurrent partial edits never undo each other. Bounds in ``GAIN_BOUNDS``."""
+
+    mass_kg: Vec3 | None = None
+    damping_ns_per_m: Vec3 | None = None
+    stiffness_n_per_m: Vec3 | None = None
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value is not None:
+                lo, hi = GAIN_BOUNDS[f.name]
+                object.__setattr__(self, f.name, check_vec3(f.name, value, lo, hi))
+
+    def changes(self) -> dict[str, Vec3]:
+        """The fields that are set, by name."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
+
+    def apply_to(self, gains: Gains) -> Gains:
+        """``gains`` with these fields replaced."""
+        changes = self.changes()
+        return gains.with_changes(**changes) if changes else gains
+
+    def then(self, later: GainsChange) -> GainsChange:
+        """This change followed by ``later`` (later fields win)."""
+        return replace(self, **later.changes())  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
 class ControlRequest:
     """The operator's latest wishes for the controller; None leaves a part unchanged.
 
     A mode change loads that mode's preset gains (``controller.modes.PRESETS``) unless ``gains`` is
-    given in the same request. Applied bumplessly at the start of a step.
+    given in the same request. ``gains_change`` is merged onto the resulting gains (the ones in force,
+    the preset, or ``gains``). Applied bumplessly at the start of a step.
     """
 
     mode: ModeCommand | None = None
     gains: Gains | None = None
+    gains_change: GainsChange | None = None
+
+    def merged(self, later: ControlRequest) -> ControlRequest:
+        """One request with the effect of this one followed by ``later`` (how the loop folds its inbox)."""
+        mode, gains, change = self.mode, self.gains, self.gains_change
+        if later.mode is not None:
+            mode, gains, change = later.mode, None, None  # a mode change loads its preset unless gains come with it
+        if later.gains is not None:
+            gains, change = later.gains, None
+        if later.gains_change is not None:
+            if gains is not None:
+                gains = later.gains_change.apply_to(gains)
+            else:
+                change = later.gains_change if change is None else change.then(later.gains_change)
+        return ControlRequest(mode=mode, gains=gains, gains_change=change)
+
+
+@dataclass(frozen=True)
+class ArmCommand:
+    """enable, disable, stop (latched), reset (clears faults and the stop latch, never enables)."""
+
+    action: ArmAction
+
+    def __post_init__(self) -> None:
+        if self.action not in ARM_ACTIONS:
+            raise ValueError(f"action must be one of {ARM_ACTIONS}, got {self.action!r}")
+
+
+#: Everything a front end may send the control loop (world commands: simulated backends only).
+Command = ControlRequest | ArmCommand | WorldCommand
+
+
+class CommandRefused(Exception):
+    """The loop refused a command in its current state (e.g. enable while faulted); ``args[0]`` is why."""
+
+
+@dataclass(frozen=True)
+class ControlStatus:
+    """Who holds the control lock: held, and owner (a display name)."""
+
+    held: bool
+    owner: str | None = None
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,9 @@
 
 ``open_backend("sim" | "can-sim" | "can" | "ideal", arm="workpartner" | "simpartner", rate_hz=...)``
 returns a ``hardware.Arm``. ``sim_world(arm)`` gives the simulated world of a simulated backend (or None
-on the real arm), which is how the server and the browser push, load and wall the simulated arm.
+on the real arm), which the control loop applies world commands to (push, load, wall the simulated arm).
+The backend names and the control rate bounds are defined here once; settings, the CLI and the loop derive
+theirs from them.
 """
 
 from __future__ import annotations
@@ -11,19 +13,38 @@ from typing import Any, Literal, Protocol, get_args
 
 from hardware.base import Arm
 from hardware.description import ArmDescription, simpartner_description, workpartner_description
-from hardware.sim.world import WorldCommand
+from hardware.world import SimWorld, WorldCommand
 
 Backend = Literal["sim", "can-sim", "can", "ideal"]
 BACKENDS: tuple[Backend, ...] = get_args(Backend)
-ARMS = ("workpartner", "simpartner")
+#: The backends with a simulated arm you can drive from the experiments (the CAN one through emulated drives).
+SIMULATED_BACKENDS: tuple[Backend, ...] = ("sim", "can-sim")
+ArmName = Literal["workpartner", "simpartner"]
+ARMS: tuple[ArmName, ...] = get_args(ArmName)
 #: Default control rate per backend [Hz]: CAN is limited by the bus (FIELD-NOTES: 250 Hz ~ 45 % load).
 DEFAULT_RATE_HZ: dict[str, float] = {"sim": 1000.0, "ideal": 1000.0, "can-sim": 250.0, "can": 250.0}
+#: Control rates any backend accepts [Hz], inclusive.
+RATE_BOUNDS_HZ = (1.0, 5000.0)
+#: Control (SYNC) rates of a CAN backend [Hz], inclusive.
+CAN_RATE_BOUNDS_HZ = (20.0, 500.0)
 
 
-class SimWorld(Protocol):
-    """The part of a simulated arm that the world commands reach."""
+def check_rate(backend: str, rate_hz: float) -> float:
+    """``rate_hz`` when ``backend`` accepts it, ValueError naming the bounds otherwise."""
+    lo, hi = CAN_RATE_BOUNDS_HZ if backend in ("can", "can-sim") else RATE_BOUNDS_HZ
+    if not lo <= rate_hz <= hi:  # NaN fails too
+        where = " on a CAN backend (SYNC rate)" if backend in ("can", "can-sim") else ""
+        raise ValueError(f"rate_hz must be within [{lo:g}, {hi:g}]{where}, got {rate_hz!r}")
+    return rate_hz
+
+
+class WorldTarget(Protocol):
+    """The part of a simulated arm that the world commands reach (``hardware.sim.SimArm``)."""
 
     def set_world(self, cmd: WorldCommand) -> None: ...
+
+    @property
+    def world(self) -> SimWorld: ...
 
 
 def description_by_name(arm: str) -> ArmDescription:
@@ -50,11 +71,7 @@ def open_backend(
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     desc = description_by_name(arm)
-    rate = DEFAULT_RATE_HZ[backend] if rate_hz is None else float(rate_hz)
-    if not 1.0 <= rate <= 5000.0:
-        raise ValueError(f"rate_hz must be within [1, 5000], got {rate_hz!r}")
-    if backend in ("can", "can-sim") and not 20.0 <= rate <= 500.0:
-        raise ValueError(f"rate_hz must be within [20, 500] on a CAN backend (SYNC rate), got {rate_hz!r}")
+    rate = check_rate(backend, DEFAULT_RATE_HZ[backend] if rate_hz is None else float(rate_hz))
     if backend == "sim":
         from hardware.sim import SimArm
 
@@ -75,7 +92,7 @@ def open_backend(
     return open_elmo_arm(can_interface, can_channel, joints=desc.joints, **kwargs)
 
 
-def sim_world(arm: Arm) -> SimWorld | None:
+def sim_world(arm: Arm) -> WorldTarget | None:
     """The simulated world behind ``arm`` (sim: the arm; can-sim: its emulator's sim), None on real hardware."""
     if hasattr(arm, "set_world"):
         return arm  # type: ignore[return-value]

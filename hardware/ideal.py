@@ -25,8 +25,8 @@ import pinocchio as pin
 from hardware.base import ArmError, ArmState, Fault, frozen_array
 from hardware.description import ArmDescription
 from hardware.model import build_pinocchio_arm
-from hardware.sim.world import MAX_EXTERNAL_FORCE_N
 from hardware.values import check_float, check_vec3
+from hardware.world import MAX_EXTERNAL_FORCE_N
 
 
 class IdealArm:

@@ -21,9 +21,10 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
 from controller.modes import PRESETS
-from controller.types import GAIN_BOUNDS, MAX_TARGET_FORCE_N, ControlRequest
-from hardware.sim.world import MAX_EXTERNAL_FORCE_N
+from controller.types import GAIN_BOUNDS, MAX_TARGET_FORCE_N, ArmCommand, Command, ControlRequest
+from hardware.world import MAX_EXTERNAL_FORCE_N
 from server.auth import bearer_token
+from server.errors import LockConflict, NotAvailable, PortError, Refused
 from server.runtime import Runtime, build_runtime
 from server.schemas import (
     AcquireBody,
@@ -45,7 +46,6 @@ from server.schemas import (
     gains_dict,
 )
 from server.settings import Settings
-from web.port import ArmCommand, Command, LockConflict, NotAvailable, PortError, Refused
 
 Auth = Annotated[str | None, Header(description="Bearer <operator token>")]
 Lease = Annotated[str | None, Header(description="the lease from POST /api/control/acquire")]
@@ -131,7 +131,7 @@ def create_app(runtime: Runtime | None = None, settings: Settings | None = None)
         hub = rt().hub
         snap = hub.latest()
         if snap is None:
-            snap = hub.loop.wait_tick(0, timeout_s=2.0)
+            snap = hub.wait_tick(0, timeout_s=2.0)
         if snap is None:
             raise Refused("no state yet: the control loop has not ticked")
         return Response(hub.state_json(snap), media_type="application/json")
@@ -149,7 +149,7 @@ def create_app(runtime: Runtime | None = None, settings: Settings | None = None)
             raise _field_error(exc) from None
         hub.apply(bearer_token(authorization), lease, command)
         after = hub.latest()
-        hub.loop.wait_tick(after.tick if after else 0, timeout_s=1.0)
+        hub.wait_tick(after.tick if after else 0, timeout_s=1.0)
         return state_response()
 
     # --- reading ----------------------------------------------------------------------------------
@@ -167,7 +167,7 @@ def create_app(runtime: Runtime | None = None, settings: Settings | None = None)
             backend=r.hub.backend,
             simulated=r.hub.simulated,
             arm=desc.name,
-            rate_hz=r.loop.rate_hz,
+            rate_hz=r.hub.rate_hz,
             joints=[
                 JointOut(name=j.name, q_min_rad=j.q_min_rad, q_max_rad=j.q_max_rad, max_speed_rad_s=j.max_speed_rad_s)
                 for j in desc.joints
@@ -199,9 +199,7 @@ def create_app(runtime: Runtime | None = None, settings: Settings | None = None)
 
     @app.put("/api/gains", responses={**STATE, **WRITE})
     def put_gains(body: GainsBody, authorization: Auth = None, x_control_lease: Lease = None) -> Response:
-        return apply(
-            authorization, x_control_lease, lambda: ControlRequest(gains=body.apply_to(rt().hub.current_gains()))
-        )
+        return apply(authorization, x_control_lease, lambda: ControlRequest(gains_change=body.to_change()))
 
     def _action(name: str) -> Callable[..., Response]:
         def handler(authorization: Auth = None, x_control_lease: Lease = None) -> Response:
@@ -276,11 +274,10 @@ def create_app(runtime: Runtime | None = None, settings: Settings | None = None)
 
     # --- recordings -------------------------------------------------------------------------------
     def rec_out(rec_id: str) -> RecordingOut:
-        rec = rt().recordings.get(rec_id)
-        if rec is None:
+        info = rt().recordings.get(rec_id)
+        if info is None:
             raise NotAvailable(f"no recording {rec_id!r}")
-        i = rec.info()
-        return RecordingOut(**i.__dict__)
+        return RecordingOut(**info.__dict__)
 
     def writer_ok(authorization: str | None, lease: str | None) -> None:
         hub = rt().hub

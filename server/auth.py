@@ -16,7 +16,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from web.port import ControlStatus, Forbidden, LockConflict, Unauthorized
+from controller.types import ControlStatus
+from server.errors import Forbidden, LockConflict, Unauthorized
 
 
 def generate_token() -> str:

@@ -1,10 +1,14 @@
 """The hub: the one path from every front end (REST, WebSocket, the viser page) to the control loop.
 
-Implements ``web.port.ConsolePort``: token check (constant time), lease check (409 naming the
-holder), command routing (controller requests and arm actions to the loop's inbox; simulated-world
-values straight to the simulator, which swaps them atomically), the lease inactivity timeout (the
-holder loses the lock and the arm holds: disabled), and an audit trail (``/command`` and ``/events``
-in running recordings; forced acquires and expiries also to the log, never the token).
+Implements ``web.port.ConsolePort``. Token check (constant time), lease check (409 naming the holder),
+command routing (every command, simulated-world values included, to the loop through ``ControlLink.submit``),
+the lease inactivity timeout (the holder loses the lock and the arm holds: disabled), and an audit trail
+(``/command`` and ``/events`` in running recordings; forced acquires and expiries also to the log, never the
+token). The hub uses the loop only through ``server.link.ControlLink`` and the recordings only through
+``server.link.RecordingStore``, so either may live in another process.
+
+REST checks token and lease once per request (its dependencies call ``check_token`` / ``check_lease``) and
+then ``dispatch``es; the WebSocket and the page call ``submit``, which runs the same checks.
 """
 
 from __future__ import annotations
@@ -15,17 +19,16 @@ import threading
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import asdict
+from pathlib import Path
 from typing import Any
 
 from controller.kinematics import ArmModel
-from controller.modes import DEFAULT_MODE, PRESETS
-from controller.types import ControlRequest, Gains, Snapshot
-from hardware.backends import SimWorld
+from controller.types import ArmCommand, Command, CommandRefused, ControlRequest, ControlStatus, Snapshot
+from hardware.world import SimWorld, WorldCommand, with_command
 from server.auth import ControlLock, TokenCheck
-from server.loop import ControlLoop
-from server.recorder import Recordings
+from server.errors import LockConflict, NotAvailable, PortError, Refused
+from server.link import ControlLink, RecordingStore
 from server.schemas import state_dict
-from web.port import ArmCommand, Command, ControlStatus, LockConflict, NotAvailable, PortError, Refused
 
 STOP = ArmCommand("stop")
 
@@ -36,24 +39,25 @@ APPLY_TIMEOUT_S = 2.0
 
 
 class Hub:
-    """Checks and routes commands. ``world``: the simulated world (None on the real arm)."""
+    """Checks and routes commands to ``link`` (the control loop); ``recordings`` for the audit trail."""
 
     def __init__(
         self,
-        loop: ControlLoop,
+        link: ControlLink,
         arm_model: ArmModel,
         *,
         token: str,
-        world: SimWorld | None = None,
-        recordings: Recordings | None = None,
+        recordings: RecordingStore | None = None,
         lease_timeout_s: float = 5.0,
         read_requires_token: bool = False,
     ) -> None:
-        self.loop = loop
+        self.link = link
         self._arm = arm_model
         self._token = TokenCheck(token)
         self.lock = ControlLock(lease_timeout_s)
-        self.world = world
+        #: The simulated world as set through this hub (the page shows it); None without a simulated world.
+        self._world: SimWorld | None = SimWorld() if link.simulated else None
+        self._route = threading.Lock()  # world updates and their submits in one order
         self.recordings = recordings
         self.read_requires_token = read_requires_token
         self._json_cache: tuple[int, ControlStatus, str] | None = None
@@ -63,24 +67,42 @@ class Hub:
     # --- ConsolePort ------------------------------------------------------------------------------
     @property
     def backend(self) -> str:
-        return self.loop.backend
+        return self.link.backend
 
     @property
     def simulated(self) -> bool:
-        return self.world is not None
+        return self.link.simulated
 
     @property
     def arm(self) -> ArmModel:
         return self._arm
 
+    @property
+    def force_limit_n(self) -> float:
+        return self.link.force_limit_n
+
+    @property
+    def rate_hz(self) -> float:
+        return self.link.rate_hz
+
     def latest(self) -> Snapshot | None:
-        return self.loop.latest()
+        return self.link.latest()
+
+    def wait_tick(self, after: int, timeout_s: float) -> Snapshot | None:
+        return self.link.wait_tick(after, timeout_s)
+
+    def world(self) -> SimWorld | None:
+        return self._world
 
     def control_status(self) -> ControlStatus:
         return self.lock.status()
 
     def acquire(self, token: str | None, owner: str, force: bool = False) -> str:
         self._token.check(token)
+        return self.acquire_as(owner, force)
+
+    def acquire_as(self, owner: str, force: bool = False) -> str:
+        """``acquire`` after the token was checked."""
         lease, displaced = self.lock.acquire(owner, force)
         if displaced is not None:
             log.warning("control lock forcibly taken from %r by %r", displaced.owner, owner)
@@ -91,76 +113,92 @@ class Hub:
 
     def release(self, token: str | None, lease: str) -> None:
         self._token.check(token)
+        self.release_lease(lease)
+
+    def release_lease(self, lease: str | None) -> None:
+        """``release`` after the token was checked (LockConflict for a missing or stale lease)."""
         held = self.lock.release(lease)
-        self.loop.submit(ArmCommand("disable"))
+        self.link.submit(ArmCommand("disable"))
         self._event("lock_released", owner=held.owner)
 
-    def send(self, token: str | None, lease: str | None, command: Command) -> None:
-        self.submit(token, lease, command)
-
-    # --- beyond the port --------------------------------------------------------------------------
-    def check_token(self, token: str | None) -> None:
-        self._token.check(token)
-
-    def check_read(self, token: str | None) -> None:
-        """Reading is open unless ``read_requires_token``."""
-        if self.read_requires_token:
-            self._token.check(token)
+    def send(self, token: str | None, lease: str | None, command: Command) -> Future[None]:
+        return self.submit(token, lease, command)
 
     def renew(self, token: str | None, lease: str | None) -> None:
         """Refresh the lease's inactivity timer."""
         self._token.check(token)
         self.lock.check(lease)
 
-    def submit(self, token: str | None, lease: str | None, command: Command) -> Future[None] | None:
-        """Check token and lease, then route ``command``; the loop's future (None for world commands).
+    def start_recording(self, token: str | None, lease: str | None, name: str) -> str:
+        recs = self._recordings()
+        self.renew(token, lease)
+        return recs.start(name).id
+
+    def stop_recording(self, token: str | None, lease: str | None, rec_id: str) -> Path | None:
+        recs = self._recordings()
+        self.renew(token, lease)
+        if recs.stop(rec_id) is None:
+            return None
+        return recs.mcap_path(rec_id)
+
+    def _recordings(self) -> RecordingStore:
+        if self.recordings is None:
+            raise NotAvailable("recordings are not served here: use the REST API")
+        return self.recordings
+
+    # --- beyond the port --------------------------------------------------------------------------
+    def check_token(self, token: str | None) -> None:
+        self._token.check(token)
+
+    def check_lease(self, lease: str | None, refresh: bool = True) -> str:
+        """The owner of ``lease`` when it holds the control lock (refreshing its timer); LockConflict otherwise."""
+        return self.lock.check(lease, refresh=refresh).owner
+
+    def check_read(self, token: str | None) -> None:
+        """Reading is open unless ``read_requires_token``."""
+        if self.read_requires_token:
+            self._token.check(token)
+
+    def submit(self, token: str | None, lease: str | None, command: Command) -> Future[None]:
+        """Check token and lease, then ``dispatch`` ``command``; the loop's future.
 
         STOP is the one exception to the lease: anyone with the operator token may stop the arm, whoever
         holds the lock (a person next to the arm must never have to take control first to stop it).
         """
+        return self.dispatch(command, self.authorize(token, lease, needs_lease=command != STOP))
+
+    def authorize(self, token: str | None, lease: str | None, *, needs_lease: bool = True) -> str:
+        """Check the token, then the lease (refreshing it) unless not ``needs_lease`` (STOP); the owner to record."""
         self._token.check(token)
-        if command == STOP:
-            stop = self.loop.submit(command)
-            self._command(command, self._stopper(lease))
-            return stop
-        held = self.lock.check(lease)
-        fut: Future[None] | None
+        return self.check_lease(lease) if needs_lease else self.stopper(lease)
+
+    def dispatch(self, command: Command, owner: str) -> Future[None]:
+        """Route an already checked ``command`` of ``owner`` to the loop (audited); the loop's future.
+        NotAvailable for simulated-world values without a simulated world."""
         if isinstance(command, ControlRequest | ArmCommand):
-            fut = self.loop.submit(command)
-        elif self.world is None:
-            raise NotAvailable(f"simulated-world commands are not available on the {self.backend!r} backend")
+            fut = self.link.submit(command)
         else:
-            self.world.set_world(command)
-            fut = None
-        self._command(command, held.owner)
+            fut = self._world_command(command)
+        self._command(command, owner)
         return fut
 
-    def _stopper(self, lease: str | None) -> str:
+    def _world_command(self, command: WorldCommand) -> Future[None]:
+        with self._route:
+            if self._world is None:
+                raise NotAvailable(f"simulated-world commands are not available on the {self.backend!r} backend")
+            self._world = with_command(self._world, command)
+            return self.link.submit(command)
+
+    def stopper(self, lease: str | None) -> str:
         """Who sent a STOP, for the record: the lock holder's name, or that the sender held no lease."""
         try:
-            return self.lock.check(lease, refresh=False).owner
+            return self.check_lease(lease, refresh=False)
         except LockConflict:
             return "token holder without the control lease"
 
     def apply(self, token: str | None, lease: str | None, command: Command, timeout_s: float = APPLY_TIMEOUT_S) -> None:
         """``submit`` and wait until the loop applied it; ``Refused`` with the loop's reason otherwise."""
-        fut = self.submit(token, lease, command)
-        if fut is None:
-            return
-        try:
-            fut.result(timeout=timeout_s)
-        except FutureTimeout:
-            raise Refused("the control loop did not apply the command in time") from None
-        except PortError:
-            raise
-        except Exception as exc:  # an arm refusal the loop did not wrap
-            raise Refused(str(exc)) from exc
-
-    def current_gains(self) -> Gains:
-        snap = self.loop.latest()
-        if snap is not None:
-            return snap.step.gains
-        return PRESETS[DEFAULT_MODE.mode]
+        wait_applied(self.submit(token, lease, command), timeout_s)
 
     def state_json(self, snap: Snapshot) -> str:
         """``state_dict`` as JSON, serialised once per tick however many clients ask."""
@@ -190,7 +228,7 @@ class Hub:
         while not self._watch_stop.wait(period):
             expired = self.lock.expire()
             if expired is not None:
-                self.loop.submit(ArmCommand("disable"))
+                self.link.submit(ArmCommand("disable"))
                 log.warning(
                     "control lease of %r expired after %.1f s without activity", expired.owner, self.lock.timeout_s
                 )
@@ -205,6 +243,20 @@ class Hub:
         if self.recordings is None:
             return
         self.recordings.log("/command", {"kind": type(command).__name__, "owner": owner, **_jsonable(command)})
+
+
+def wait_applied(fut: Future[None], timeout_s: float = APPLY_TIMEOUT_S) -> None:
+    """Wait for the loop to apply a command; ``Refused`` (409) with the loop's reason when it did not."""
+    try:
+        fut.result(timeout=timeout_s)
+    except FutureTimeout:
+        raise Refused("the control loop did not apply the command in time") from None
+    except PortError:
+        raise
+    except CommandRefused as exc:
+        raise Refused(str(exc.args[0]) if exc.args else "refused by the control loop") from None
+    except Exception as exc:  # an arm refusal the loop did not wrap
+        raise Refused(str(exc)) from exc
 
 
 def _jsonable(command: Command) -> dict[str, Any]:

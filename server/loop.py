@@ -1,6 +1,7 @@
 """The fixed-rate control loop: one thread runs ARCHITECTURE.md's tick over any ``hardware.Arm``.
 
-One tick: take requests from the inbox (a lock-free deque), apply arm actions, ``arm.read()``,
+Implements ``server.link.ControlLink`` in-process. One tick: take commands from the inbox (a lock-free
+deque): merge controller requests, apply arm actions and simulated-world values (``world``), ``arm.read()``,
 ``controller.step()``, the safety guard (finiteness, joint limits, joint speed, watchdog, overruns),
 ``arm.command()``, publish one immutable ``Snapshot`` (latest value wins) and hand it to every
 subscriber (bounded, never blocking). Any fault stops the arm (latched safe hold) until an explicit
@@ -23,9 +24,19 @@ from typing import Protocol
 
 import numpy as np
 
-from controller.types import ControlRequest, Gains, LoopStats, ModeCommand, Snapshot, Step
+from controller.types import (
+    ArmCommand,
+    Command,
+    CommandRefused,
+    ControlRequest,
+    Gains,
+    LoopStats,
+    ModeCommand,
+    Snapshot,
+    Step,
+)
+from hardware.backends import RATE_BOUNDS_HZ, WorldTarget
 from hardware.base import Arm, ArmError, ArmState, Fault, frozen_array
-from web.port import ArmCommand, Refused
 
 #: How many periods/ticks the timing statistics look back over.
 STATS_WINDOW = 2000
@@ -49,6 +60,9 @@ class ControllerLike(Protocol):
 
     @property
     def gains(self) -> Gains: ...
+
+    @property
+    def force_limit_n(self) -> float: ...
 
 
 class Subscription:
@@ -151,7 +165,8 @@ class ControlLoop:
     overrun_fault_after: this many consecutive overruns fault the loop; watchdog_s: a gap between
     ticks longer than this faults the loop (default max(0.25 s, 50 periods)); stale_after: this many
     ticks without the arm's time advancing while enabled faults it (stale state); rt_priority: run the
-    thread under SCHED_FIFO at this priority (1-99) when the OS allows it (``rt_error`` says why not).
+    thread under SCHED_FIFO at this priority (1-99) when the OS allows it (``rt_error`` says why not);
+    world: the simulated world that world commands go to (None: they are refused).
     Unpaced (headless) loops are ticked by their caller: overruns are counted there but the wall-clock watchdog and the
     overrun fault apply to paced loops only.
     """
@@ -170,9 +185,11 @@ class ControlLoop:
         watchdog_s: float | None = None,
         stale_after: int = 50,
         rt_priority: int | None = None,
+        world: WorldTarget | None = None,
     ) -> None:
-        if not (math.isfinite(rate_hz) and 1.0 <= rate_hz <= 10_000.0):
-            raise ValueError(f"rate_hz must be within [1, 10000], got {rate_hz!r}")
+        lo, hi = RATE_BOUNDS_HZ
+        if not (math.isfinite(rate_hz) and lo <= rate_hz <= hi):
+            raise ValueError(f"rate_hz must be within [{lo:g}, {hi:g}], got {rate_hz!r}")
         if overrun_fault_after < 1:
             raise ValueError(f"overrun_fault_after must be >= 1, got {overrun_fault_after}")
         self.arm = arm
@@ -188,11 +205,12 @@ class ControlLoop:
         self.stale_after = stale_after
         self.rt_priority = rt_priority
         self.rt_error: str | None = None
+        self.world = world
         desc = arm.description
         self._q_min = np.array([j.q_min_rad for j in desc.joints]) - LIMIT_TOL_RAD
         self._q_max = np.array([j.q_max_rad for j in desc.joints]) + LIMIT_TOL_RAD
         self._dq_max = np.array([j.max_speed_rad_s for j in desc.joints]) * SPEED_MARGIN
-        self._inbox: deque[tuple[ControlRequest | ArmCommand, Future[None]]] = deque()
+        self._inbox: deque[tuple[Command, Future[None]]] = deque()
         self._subs: list[Subscription] = []
         self._latest: Snapshot | None = None
         self._timing = _Timing(self.rate_hz)
@@ -208,12 +226,21 @@ class ControlLoop:
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
 
-    # --- API for other threads ------------------------------------------------------------------
-    def submit(self, command: ControlRequest | ArmCommand) -> Future[None]:
-        """Queue a request or arm action; the returned future resolves after the tick that applied it
-        (exception ``Refused`` when the loop refused it, e.g. enable while faulted or stopped)."""
-        if not isinstance(command, ControlRequest | ArmCommand):
-            raise TypeError(f"command must be a ControlRequest or ArmCommand, got {type(command).__name__}")
+    # --- API for other threads (server.link.ControlLink) ----------------------------------------
+    @property
+    def simulated(self) -> bool:
+        return self.world is not None
+
+    @property
+    def force_limit_n(self) -> float:
+        return self.controller.force_limit_n
+
+    def submit(self, command: Command) -> Future[None]:
+        """Queue a request, arm action or world value; the returned future resolves after the tick that
+        applied it (exception ``CommandRefused`` when the loop refused it, e.g. enable while faulted)."""
+        if not isinstance(command, Command):  # type: ignore[arg-type]
+            kind = type(command).__name__
+            raise TypeError(f"command must be a ControlRequest, ArmCommand or world value, got {kind}")
         fut: Future[None] = Future()
         self._inbox.append((command, fut))
         return fut
@@ -263,7 +290,7 @@ class ControlLoop:
         if self._thread is not None:
             self._thread.join(timeout_s)
             self._thread = None
-        self._fail_pending(Refused("control loop stopped"))
+        self._fail_pending(CommandRefused("control loop stopped"))
 
     @property
     def running(self) -> bool:
@@ -364,24 +391,24 @@ class ControlLoop:
         return snap
 
     def _take_inbox(self) -> tuple[ControlRequest | None, list[tuple[Future[None], Exception | None]]]:
-        """Merge queued requests (later fields win) and apply arm actions in order."""
-        mode: ModeCommand | None = None
-        gains: Gains | None = None
+        """Merge queued requests (``ControlRequest.merged``), apply arm actions and world values in order."""
+        request: ControlRequest | None = None
         applied: list[tuple[Future[None], Exception | None]] = []
         inbox = self._inbox
         while inbox:
             cmd, fut = inbox.popleft()
             if not fut.set_running_or_notify_cancel():
                 continue
-            if isinstance(cmd, ArmCommand):
+            if isinstance(cmd, ControlRequest):
+                request = cmd if request is None else request.merged(cmd)
+                applied.append((fut, None))
+            elif isinstance(cmd, ArmCommand):
                 applied.append((fut, self._apply_action(cmd)))
-                continue
-            if cmd.mode is not None:
-                mode, gains = cmd.mode, None  # a mode change loads its preset unless gains come with it
-            if cmd.gains is not None:
-                gains = cmd.gains
-            applied.append((fut, None))
-        request = None if mode is None and gains is None else ControlRequest(mode=mode, gains=gains)
+            elif self.world is None:
+                applied.append((fut, CommandRefused(f"no simulated world on the {self.backend!r} backend")))
+            else:
+                self.world.set_world(cmd)
+                applied.append((fut, None))
         return request, applied
 
     def _apply_action(self, cmd: ArmCommand) -> Exception | None:
@@ -401,15 +428,15 @@ class ControlLoop:
                 self._consecutive_overruns = 0
                 self._stale_ticks = 0
         except ArmError as exc:
-            return Refused(f"{cmd.action} refused by the arm: {exc}")
+            return CommandRefused(f"{cmd.action} refused by the arm: {exc}")
         return None
 
     def _enable(self) -> Exception | None:
         snap = self._latest
         if self._stopped_by_loop or (snap is not None and snap.stopped):
-            return Refused("enable refused: the arm is stopped; reset first")
+            return CommandRefused("enable refused: the arm is stopped; reset first")
         if self._loop_faults or (snap is not None and snap.faults):
-            return Refused("enable refused: faults are active; reset first")
+            return CommandRefused("enable refused: faults are active; reset first")
         self.arm.enable()
         return None
 

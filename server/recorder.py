@@ -19,7 +19,6 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,10 +27,11 @@ from mcap.reader import NonSeekingReader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
-from controller.types import Snapshot
+from controller.types import ControlStatus, Snapshot
+from server.errors import Refused
+from server.link import RecordingInfo
 from server.loop import ControlLoop, Subscription
 from server.schemas import StateOut, state_dict
-from web.port import ControlStatus, Refused
 
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
 CHUNK_SIZE = 256 * 1024
@@ -67,17 +67,6 @@ class _FlushingFile:
 
     def close(self) -> None:
         self._f.close()
-
-
-@dataclass(frozen=True)
-class RecordingInfo:
-    id: str
-    name: str
-    running: bool
-    samples: int
-    drops: int
-    started_s: float
-    stopped_s: float | None
 
 
 class Recording:
@@ -202,7 +191,9 @@ class Recording:
 
 
 class Recordings:
-    """All recordings of this server in ``directory`` (created). Thread-safe for the REST handlers."""
+    """All recordings of this server in ``directory`` (created). Thread-safe for the REST handlers.
+
+    Implements ``server.link.RecordingStore`` (frozen ``RecordingInfo`` values out)."""
 
     def __init__(self, directory: Path, loop: ControlLoop, control: Callable[[], ControlStatus]) -> None:
         self.directory = Path(directory)
@@ -212,7 +203,7 @@ class Recordings:
         self._recs: dict[str, Recording] = {}
         self._mutex = threading.Lock()
 
-    def start(self, name: str | None = None) -> Recording:
+    def start(self, name: str | None = None) -> RecordingInfo:
         label = name or "rec"
         if not ID_PATTERN.match(label):
             raise ValueError(f"name must match {ID_PATTERN.pattern}, got {name!r}")
@@ -228,16 +219,18 @@ class Recordings:
                 rec_id = f"{stamp}-{label}-{n}"
             rec = Recording(rec_id, label, self.directory / f"{rec_id}.mcap", self._loop, self._control)
             self._recs[rec_id] = rec
-            return rec
+            return rec.info()
 
-    def get(self, rec_id: str) -> Recording | None:
-        return self._recs.get(rec_id)
-
-    def stop(self, rec_id: str) -> Recording | None:
+    def get(self, rec_id: str) -> RecordingInfo | None:
         rec = self._recs.get(rec_id)
-        if rec is not None:
-            rec.stop()
-        return rec
+        return None if rec is None else rec.info()
+
+    def stop(self, rec_id: str) -> RecordingInfo | None:
+        rec = self._recs.get(rec_id)
+        if rec is None:
+            return None
+        rec.stop()
+        return rec.info()
 
     def list(self) -> list[RecordingInfo]:
         return [r.info() for r in self._recs.values()]

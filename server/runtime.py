@@ -13,6 +13,7 @@ import sys
 from dataclasses import dataclass
 
 from controller.kinematics import ArmModel
+from controller.types import ArmCommand
 from hardware.backends import DEFAULT_RATE_HZ, open_backend, sim_world
 from hardware.base import Arm
 from server.auth import generate_token
@@ -20,7 +21,6 @@ from server.hub import Hub
 from server.loop import ControlLoop
 from server.recorder import Recordings
 from server.settings import Settings
-from web.port import ArmCommand
 
 log = logging.getLogger("wpconsole.server")
 
@@ -100,12 +100,12 @@ def build_runtime(settings: Settings, token: str | None = None) -> Runtime:
             backend=settings.backend,
             rt_priority=settings.rt_priority,
             watchdog_s=settings.watchdog_s,
+            world=sim_world(arm),
         )
         hub = Hub(
             loop,
             ArmModel.from_description(arm.description),
             token=token,
-            world=sim_world(arm),
             lease_timeout_s=settings.lease_timeout_s,
             read_requires_token=settings.read_requires_token,
         )

@@ -1,5 +1,5 @@
 """Request and response bodies of the REST/WebSocket API (pydantic), and their mapping to the frozen
-controller/world types. Bounds come from ``controller.types`` and ``hardware.sim.world`` so that the
+controller/world types. Bounds come from ``controller.types`` and ``hardware.world`` so that the
 OpenAPI document states exactly what the loop accepts (``GET /api/config`` serves the same numbers).
 """
 
@@ -10,9 +10,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from controller.types import GAIN_BOUNDS, MAX_TARGET_FORCE_N, Gains, ModeCommand, Snapshot
-from hardware.sim.world import MAX_EXTERNAL_FORCE_N, ExternalForce, Payload, Wall
-from web.port import ControlStatus
+from controller.types import GAIN_BOUNDS, MAX_TARGET_FORCE_N, ControlStatus, Gains, GainsChange, ModeCommand, Snapshot
+from hardware.world import MAX_EXTERNAL_FORCE_N, ExternalForce, Payload, Wall
 
 
 def _vec3(lo: float, hi: float) -> Any:
@@ -47,9 +46,9 @@ class GainsBody(Body):
     damping_ns_per_m: _vec3(*GAIN_BOUNDS["damping_ns_per_m"]) | None = None  # type: ignore[valid-type]
     mass_kg: _vec3(*GAIN_BOUNDS["mass_kg"]) | None = None  # type: ignore[valid-type]
 
-    def apply_to(self, gains: Gains) -> Gains:
-        changes = {k: tuple(v) for k, v in self.model_dump().items() if v is not None}
-        return gains.with_changes(**changes)
+    def to_change(self) -> GainsChange:
+        """The partial change the loop merges onto the gains in force when it applies it."""
+        return GainsChange(**{k: tuple(v) for k, v in self.model_dump().items() if v is not None})
 
 
 class AcquireBody(Body):

@@ -1,17 +1,23 @@
-"""``/api/ws``: telemetry at ``?rate_hz=`` (1-100) with credit-based flow control, and commands.
+"""``/api/ws``: telemetry at ``?rate_hz=`` (1-100), and commands.
 
 Server -> client: one JSON text message per sample, the fields of ``GET /api/state`` plus ``seq``
 (1, 2, ...) and ``stamp_s`` (server wall clock when sent, ``time.time()``). Samples are the latest
 snapshot at send time (latest value wins: nothing queues in the server).
 
-Flow control: the client acknowledges with ``{"ack": <seq>}``; the server sends only while
-``seq - acked < window`` (``?window=``, default 8; 0 turns it off) and skips samples otherwise, so a
-client that stops reading holds at most ``window`` stale samples in the socket buffers and gets fresh
-data right after them when it reads again. A stalled client never slows the loop or other clients.
+Plain clients (the default): the server sends at the asked rate for as long as the client reads, no
+acknowledgements needed (``async for msg in ws`` is enough). A client that reads slower than that, or
+stops reading, skips samples: while its socket does not take the next one, its slots are skipped (never
+queued, never sent in a burst later), and neither the loop nor any other client waits for it.
+
+Credit window (``?ack=1``): the client acknowledges with ``{"ack": <seq>}``; the server sends only while
+``seq - acked < window`` (``?window=``, default 8) and skips samples otherwise, so a client that stops
+reading holds at most ``window`` stale samples in the socket buffers and gets fresh data right after them
+when it reads again.
 
 Commands (same bodies as REST): ``{"id": any, "cmd": "mode"|"gains"|"enable"|"disable"|"stop"|"reset"|
 "acquire"|"release"|"renew"|"payload"|"external_force"|"wall", "token": str, "lease": str, "body": {...}}``
--> ``{"type": "reply", "id": ..., "status": 200|401|403|404|409|422, "detail": str, ...}``.
+-> ``{"type": "reply", "id": ..., "status": 200|401|403|404|409|422, "detail": str, ...}``. The loop's
+refusals are 409 with its reason, as in REST.
 Read access with ``read_requires_token``: ``?token=`` or ``Authorization: Bearer``. A missing/wrong token or
 a bad ``rate_hz``/``window`` closes the socket with code 1008 and the reason.
 """
@@ -29,10 +35,11 @@ from fastapi import FastAPI, Query, WebSocket, WebSocketDisconnect, status
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
-from controller.types import ControlRequest
+from controller.types import ArmCommand, Command, ControlRequest
 from server.auth import bearer_token
+from server.errors import NotAvailable, PortError
+from server.hub import wait_applied
 from server.schemas import AcquireBody, ExternalForceBody, GainsBody, ModeBody, PayloadBody, WallBody
-from web.port import ArmCommand, Command, NotAvailable, PortError
 
 if TYPE_CHECKING:
     from server.hub import Hub
@@ -48,7 +55,7 @@ def _command(hub: Hub, cmd: str, body: dict[str, Any]) -> Command:
     if cmd == "mode":
         return ControlRequest(mode=ModeBody.model_validate(body).to_command())
     if cmd == "gains":
-        return ControlRequest(gains=GainsBody.model_validate(body).apply_to(hub.current_gains()))
+        return ControlRequest(gains_change=GainsBody.model_validate(body).to_change())
     if not hub.simulated and cmd in ("payload", "external_force", "wall"):
         raise NotAvailable(f"no simulated world on the {hub.backend!r} backend")
     if cmd == "payload":
@@ -77,9 +84,8 @@ def handle_command(hub: Hub, msg: dict[str, Any]) -> dict[str, Any]:
         elif cmd == "renew":
             hub.renew(token, lease)
         else:
-            hub.check_token(token)
-            hub.lock.check(lease, refresh=False)
-            hub.apply(token, lease, _command(hub, cmd, body))
+            owner = hub.authorize(token, lease, needs_lease=cmd != "stop")
+            wait_applied(hub.dispatch(_command(hub, cmd, body), owner))
     except PortError as exc:
         reply.update(status=exc.status, detail=str(exc.args[0]) if exc.args else "")
     except ValidationError as exc:
@@ -90,8 +96,17 @@ def handle_command(hub: Hub, msg: dict[str, Any]) -> dict[str, Any]:
     return reply
 
 
+#: Rates a client may ask for [Hz], inclusive.
+RATE_BOUNDS_HZ = (1.0, 100.0)
+#: Credit windows (``?ack=1``) a client may ask for [samples], inclusive.
+WINDOW_BOUNDS = (1, 10_000)
+
+
 class _Client:
-    def __init__(self, ws: WebSocket, hub: Hub, rate_hz: float, window: int) -> None:
+    """One connected socket. window: the credit window (None: a plain latest-value stream);
+    seq: samples sent; skipped: send slots skipped (the client was not taking them)."""
+
+    def __init__(self, ws: WebSocket, hub: Hub, rate_hz: float, window: int | None) -> None:
         self.ws, self.hub, self.rate_hz, self.window = ws, hub, rate_hz, window
         self.seq = 0
         self.acked = 0
@@ -111,9 +126,11 @@ class _Client:
             delay = next_t - aio.time()
             if delay > 0:
                 await asyncio.sleep(delay)
-            elif delay < -period:
-                next_t = aio.time()  # fell behind: do not burst
-            if self.window and self.seq - self.acked >= self.window:
+            elif delay < -period:  # the last send waited for a slow reader: skip the slots it missed
+                missed = int(-delay / period)
+                self.skipped += missed
+                next_t += missed * period
+            if self.window is not None and self.seq - self.acked >= self.window:
                 self.skipped += 1
                 continue
             snap = self.hub.latest()
@@ -142,25 +159,31 @@ class _Client:
 
 
 def add_websocket(app: FastAPI, runtime: Callable[[], Runtime]) -> None:
+    clients: set[_Client] = set()
+    app.state.ws_clients = clients  # the connected sockets (their counters), for tests and the bench
+
     @app.websocket("/api/ws")
     async def telemetry(
         websocket: WebSocket,
         rate_hz: Annotated[float, Query()] = 20.0,
-        window: Annotated[int, Query()] = 8,
+        ack: Annotated[bool, Query(description="1: credit-window flow control with {'ack': seq}")] = False,
+        window: Annotated[int, Query(description="the credit window with ack=1 [samples]")] = 8,
         token: Annotated[str | None, Query()] = None,
     ) -> None:
         hub = runtime().hub
         await websocket.accept()
         try:
             hub.check_read(token or bearer_token(websocket.headers.get("authorization")))
-            if not 1.0 <= rate_hz <= 100.0:
-                raise ValueError(f"rate_hz must be within [1, 100], got {rate_hz!r}")
-            if not 0 <= window <= 10_000:
-                raise ValueError(f"window must be within [0, 10000], got {window!r}")
+            lo, hi = RATE_BOUNDS_HZ
+            if not lo <= rate_hz <= hi:
+                raise ValueError(f"rate_hz must be within [{lo:g}, {hi:g}], got {rate_hz!r}")
+            if ack and not WINDOW_BOUNDS[0] <= window <= WINDOW_BOUNDS[1]:
+                raise ValueError(f"window must be within [{WINDOW_BOUNDS[0]}, {WINDOW_BOUNDS[1]}], got {window!r}")
         except (PortError, ValueError) as exc:
             await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=str(exc)[:120])
             return
-        client = _Client(websocket, hub, rate_hz, window)
+        client = _Client(websocket, hub, rate_hz, window if ack else None)
+        clients.add(client)
         tasks = [asyncio.create_task(client.sender()), asyncio.create_task(client.receiver())]
         try:
             done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
@@ -169,6 +192,7 @@ def add_websocket(app: FastAPI, runtime: Callable[[], Runtime]) -> None:
                 if err is not None and not isinstance(err, WebSocketDisconnect | RuntimeError | OSError):
                     raise err
         finally:
+            clients.discard(client)
             for t in tasks:
                 t.cancel()
             for t in tasks:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hardware.sim.world import ExternalForce
+from controller.types import ArmCommand
+from hardware.world import ExternalForce
 from server.experiments.rig import Rig, RigError
-from web.port import ArmCommand
 
 
 def test_pushing_to_full_stretch_stops_at_the_workspace_boundary() -> None:

@@ -8,11 +8,10 @@ import time
 import numpy as np
 import pytest
 
-from controller.types import ControlRequest, Gains, ModeCommand, Step
+from controller.types import ArmCommand, CommandRefused, ControlRequest, Gains, ModeCommand, Step
 from hardware.base import ArmError, ArmState, Fault, frozen_array
 from hardware.description import ArmDescription, simpartner_description
 from server.loop import ControlLoop
-from web.port import ArmCommand, Refused
 
 PRESET = Gains(mass_kg=(5.0,) * 3, damping_ns_per_m=(100.0,) * 3, stiffness_n_per_m=(0.0,) * 3)
 
@@ -113,6 +112,10 @@ class FakeController:
     @property
     def gains(self) -> Gains:
         return self._gains
+
+    @property
+    def force_limit_n(self) -> float:
+        return 150.0
 
     def reset(self) -> None:
         self.resets += 1
@@ -218,7 +221,7 @@ def test_fault_stops_and_only_reset_clears_reset_never_enables() -> None:
     assert arm.stopped and arm.stop_calls == 1
     fut = loop.submit(ArmCommand("enable"))
     advance(loop, clock, 1)
-    with pytest.raises(Refused, match="stopped"):
+    with pytest.raises(CommandRefused, match="stopped"):
         fut.result(timeout=0)
     q_held = arm.q.copy()
     advance(loop, clock, 100)
@@ -243,7 +246,7 @@ def test_stop_latches_and_enable_is_refused_until_reset() -> None:
     assert loop.latest().stopped and arm.stopped  # type: ignore[union-attr]
     f = loop.submit(ArmCommand("enable"))
     advance(loop, clock, 1)
-    assert isinstance(f.exception(timeout=0), Refused)
+    assert isinstance(f.exception(timeout=0), CommandRefused)
     advance(loop, clock, 50)
     assert loop.latest().stopped and not arm.enabled  # type: ignore[union-attr]
 
@@ -323,14 +326,14 @@ def test_thread_runs_paced_and_stops() -> None:
     assert not loop.running
     fut = loop.submit(ArmCommand("disable"))
     loop.stop()  # a stopped loop refuses what is still queued
-    assert isinstance(fut.exception(timeout=0), Refused)
+    assert isinstance(fut.exception(timeout=0), CommandRefused)
 
 
 def test_real_controller_on_the_sim_force_limit_holds_until_reset() -> None:
     from controller import Controller
     from controller.kinematics import ArmModel
     from hardware.sim import SimArm
-    from hardware.sim.world import ExternalForce
+    from hardware.world import ExternalForce
 
     arm = SimArm(simpartner_description(), control_period_s=0.001)
     loop = ControlLoop(
@@ -353,7 +356,7 @@ def test_real_controller_on_the_sim_force_limit_holds_until_reset() -> None:
     np.testing.assert_allclose(snap.arm.q_rad, q_held, atol=1e-6)  # the stopped arm holds, never re-enables
     fut = loop.submit(ArmCommand("enable"))
     loop.run_ticks(1)
-    assert isinstance(fut.exception(timeout=0), Refused)
+    assert isinstance(fut.exception(timeout=0), CommandRefused)
     loop.submit(ArmCommand("reset"))
     snap = loop.run_ticks(5)
     assert snap is not None and not snap.faults and not snap.stopped and not snap.enabled

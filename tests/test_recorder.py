@@ -11,10 +11,11 @@ from mcap.reader import make_reader
 
 from controller import Controller
 from controller.kinematics import ArmModel
+from controller.types import ArmCommand, ControlStatus
 from hardware.backends import open_backend
+from server.errors import Refused
 from server.loop import ControlLoop
 from server.recorder import CHUNK_SIZE, Recordings, export_csv, read_messages
-from web.port import ArmCommand, ControlStatus, Refused
 
 
 def make(tmp_path: Path) -> tuple[ControlLoop, Recordings]:
@@ -35,10 +36,9 @@ def test_every_tick_is_recorded_while_the_loop_runs_flat_out(tmp_path: Path) -> 
     loop.run_ticks(7_999)
     last = loop.latest()
     recs.log("/events", {"event": "marker"})
-    rec.stop()
+    info = recs.stop(rec.id)
     assert first is not None and last is not None
-    info = rec.info()
-    assert not info.running and info.drops == 0
+    assert info is not None and not info.running and info.drops == 0
     assert info.samples == last.tick - first.tick + 1 == 8_000
     path = tmp_path / f"{rec.id}.mcap"
     with open(path, "rb") as f:
@@ -62,7 +62,7 @@ def test_csv_export_of_the_state_channel(tmp_path: Path) -> None:
     rec = recs.start("csv")
     loop.run_ticks(300)
     assert recs.csv_path(rec.id) is None  # still running
-    rec.stop()
+    recs.stop(rec.id)
     out = recs.csv_path(rec.id)
     assert out is not None
     with open(out, newline="") as f:
@@ -79,7 +79,7 @@ def test_a_file_cut_short_reads_back_up_to_its_last_complete_chunk(tmp_path: Pat
     loop, recs = make(tmp_path)
     rec = recs.start("cut")
     loop.run_ticks(5000)
-    rec.stop()
+    recs.stop(rec.id)
     path = tmp_path / f"{rec.id}.mcap"
     data = path.read_bytes()
     assert len(data) > 4 * CHUNK_SIZE // 8
@@ -100,5 +100,5 @@ def test_names_are_checked_and_running_recordings_are_capped(tmp_path: Path) -> 
     with pytest.raises(Refused, match="at most 4"):
         recs.start("b")
     recs.stop_all()
-    assert all(not r.running for r in started)
+    assert all(not recs.get(r.id).running for r in started)  # type: ignore[union-attr]
     assert recs.mcap_path("../x") is None and recs.mcap_path("unknown") is None

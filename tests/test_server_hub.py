@@ -10,14 +10,15 @@ from pydantic import ValidationError
 
 from controller import Controller
 from controller.kinematics import ArmModel
-from controller.types import ControlRequest, ModeCommand
+from controller.types import ArmCommand, ControlRequest, ModeCommand
 from hardware.sim import SimArm
-from hardware.sim.world import HandSpring, Payload
+from hardware.world import HandSpring, Payload
 from server.auth import ControlLock, bearer_token
+from server.errors import Forbidden, LockConflict, Refused, Unauthorized
 from server.hub import Hub
 from server.loop import ControlLoop
 from server.settings import load_settings
-from web.port import ArmCommand, ConsolePort, Forbidden, LockConflict, Refused, Unauthorized
+from web.port import ConsolePort
 
 TOKEN = "hub-test-token-123"
 
@@ -27,8 +28,9 @@ def hub() -> Iterator[Hub]:
     from hardware.description import simpartner_description
 
     arm = SimArm(simpartner_description(), control_period_s=0.002)
-    loop = ControlLoop(arm, Controller(ArmModel.from_description(arm.description)), rate_hz=500.0, backend="sim")
-    h = Hub(loop, ArmModel.from_description(arm.description), token=TOKEN, world=arm, lease_timeout_s=0.3)
+    model = ArmModel.from_description(arm.description)
+    loop = ControlLoop(arm, Controller(model), rate_hz=500.0, backend="sim", world=arm)
+    h = Hub(loop, model, token=TOKEN, lease_timeout_s=0.3)
     loop.start()
     h.start()
     yield h
@@ -50,9 +52,10 @@ def test_hub_is_a_console_port_and_checks_token_then_lease(hub: Hub) -> None:
         port.send(TOKEN, None, ArmCommand("enable"))
     with pytest.raises(Forbidden):
         port.send("not-it", lease, ArmCommand("enable"))
-    port.send(TOKEN, lease, HandSpring(target_m=(0.4, 0.1, 0.0)))
-    assert hub.world.world.spring.target_m == (0.4, 0.1, 0.0)  # type: ignore[union-attr]
+    assert port.send(TOKEN, lease, HandSpring(target_m=(0.4, 0.1, 0.0))).result(timeout=2.0) is None
+    assert port.world().spring.target_m == (0.4, 0.1, 0.0)  # type: ignore[union-attr]
     hub.apply(TOKEN, lease, Payload(1.0))
+    assert port.world().payload == Payload(1.0) and port.force_limit_n == 150.0  # type: ignore[union-attr]
     hub.apply(TOKEN, lease, ControlRequest(mode=ModeCommand("follow")))
     assert port.latest().step.mode.mode == "follow"  # type: ignore[union-attr]
     hub.apply(TOKEN, lease, ArmCommand("stop"))
@@ -66,7 +69,7 @@ def test_an_idle_lease_expires_and_the_arm_is_disabled(hub: Hub) -> None:
     lease = hub.acquire(TOKEN, "idle")
     hub.apply(TOKEN, lease, ArmCommand("enable"))
     assert hub.latest().enabled  # type: ignore[union-attr]
-    snap = hub.loop.wait_tick(hub.latest().tick + 400, timeout_s=5.0)  # type: ignore[union-attr]  # ~0.8 s
+    snap = hub.wait_tick(hub.latest().tick + 400, timeout_s=5.0)  # type: ignore[union-attr]  # ~0.8 s
     assert snap is not None and not snap.enabled
     assert not hub.control_status().held
     with pytest.raises(LockConflict, match="acquire"):

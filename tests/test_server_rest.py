@@ -113,6 +113,15 @@ def test_stop_latches_enable_refused_reset_never_enables(srv: Served, lease: str
     assert srv.client.post("/api/enable", headers=H).json()["enabled"]
 
 
+def test_a_refusal_from_the_loop_is_a_409_with_the_loops_reason(srv: Served, lease: str) -> None:
+    H = srv.auth(lease)
+    assert srv.client.post("/api/stop", headers=H).json()["stopped"]
+    r = srv.client.post("/api/enable", headers=H)
+    assert r.status_code == 409 and r.json() == {"detail": "enable refused: the arm is stopped; reset first"}
+    assert not srv.state()["enabled"]
+    srv.client.post("/api/reset", headers=H)
+
+
 def test_external_force_moves_the_hand_in_follow(srv: Served, lease: str) -> None:
     H = srv.auth(lease)
     srv.client.post("/api/enable", headers=H)

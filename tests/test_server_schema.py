@@ -16,9 +16,9 @@ from hypothesis import HealthCheck, settings
 from server_support import TOKEN
 
 from server.app import create_app
+from server.errors import PortError
 from server.runtime import Runtime, build_runtime
 from server.settings import Settings
-from web.port import PortError
 
 CASES = {"n": 0, "statuses": set()}  # type: ignore[var-annotated]
 

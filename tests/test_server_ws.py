@@ -1,4 +1,5 @@
-"""WebSocket /api/ws: delivered rate, a stalled client gets fresh data on resuming, others unaffected."""
+"""WebSocket /api/ws: delivered rate, a stalled client (credit window, ?ack=1) gets fresh data on resuming,
+others unaffected; commands; bad parameters."""
 
 from __future__ import annotations
 
@@ -63,7 +64,7 @@ def test_stalled_client_gets_fresh_data_on_resume_and_others_keep_their_rate(srv
             read_sample(ws2)
             other_counts.append(count_for(ws2, 5.0))
 
-    with connect(ws_url(srv, "rate_hz=100")) as ws:
+    with connect(ws_url(srv, "rate_hz=100&ack=1")) as ws:  # the credit window, on request
         read_sample(ws)
         t = threading.Thread(target=other)
         t.start()
@@ -100,6 +101,10 @@ def test_commands_over_the_socket(srv: Served) -> None:
         assert cmd(id=4, cmd="mode", token=TOKEN, lease=lease, body={"mode": "fly"})["status"] == 422
         assert cmd(id=5, cmd="mode", token=TOKEN, lease=lease, body={"mode": "follow"})["status"] == 200
         assert cmd(id=6, cmd="payload", token=TOKEN, lease=lease, body={"mass_kg": 0.5})["status"] == 200
+        assert cmd(id=61, cmd="stop", token=TOKEN)["status"] == 200  # STOP: the token, not the lease
+        r = cmd(id=62, cmd="enable", token=TOKEN, lease=lease)  # the loop's refusal, as REST reports it
+        assert (r["status"], r["detail"]) == (409, "enable refused: the arm is stopped; reset first")
+        assert cmd(id=63, cmd="reset", token=TOKEN, lease=lease)["status"] == 200
         assert cmd(id=7, cmd="release", token=TOKEN, lease=lease)["status"] == 200
     assert srv.state()["mode"] == "follow"
 
@@ -120,5 +125,7 @@ def test_bad_rate_and_missing_token_close_with_1008(tmp_path: Path) -> None:
         assert code == 1008 and "wrong" in reason
         code, reason = closed_with(ws_url(s, f"rate_hz=500&token={TOKEN}"))
         assert code == 1008 and "rate_hz" in reason
+        code, reason = closed_with(ws_url(s, f"rate_hz=50&ack=1&window=0&token={TOKEN}"))
+        assert code == 1008 and "window" in reason
         with connect(ws_url(s, f"rate_hz=50&token={TOKEN}")) as ws:
             assert "q_rad" in read_sample(ws)

@@ -15,7 +15,7 @@ from hardware.sim import SimArm
 from hardware.sim.arm import FOLLOWING_ERROR_RAD, QUICK_STOP_S
 from hardware.sim.dynamics import RigidArm
 from hardware.sim.forces import WorldForces
-from hardware.sim.world import ExternalForce, HandSpring, Payload, SimWorld, Wall
+from hardware.world import ExternalForce, HandSpring, Payload, SimWorld, Wall
 
 ARMS: dict[str, Callable[[], ArmDescription]] = {
     "workpartner": workpartner_description,

@@ -266,6 +266,21 @@ def test_stop_stops_the_arm(served: Served, pages: dict[str, Any]) -> None:
     assert not served.state()["enabled"], "reset must not enable"
 
 
+def test_a_refusal_from_the_loop_shows_on_the_page(served: Served, pages: dict[str, Any]) -> None:
+    """Enable while stopped: the loop refuses it, and the page that clicked shows the loop's reason."""
+    op = pages["op"]
+    op.get_by_role("button", name="STOP", exact=True).click()
+    wait_for(lambda: served.state()["stopped"], what="the arm to stop")
+    refused = len(served.page.stats.refused)
+    op.get_by_role("button", name="Enable").click()
+    reason = "enable refused: the arm is stopped; reset first"
+    op.wait_for_function("(r) => document.body.innerText.includes(r)", arg=reason, timeout=10_000)
+    assert [r for _, r in served.page.stats.refused[refused:]] == [f"Enable: {reason}"]
+    shot(op, "06_refused_by_the_loop")
+    op.get_by_role("button", name="Reset faults").click()
+    wait_for(lambda: not served.state()["stopped"], what="reset to clear the stop latch")
+
+
 def test_record_start_stop_downloads_the_file(served: Served, pages: dict[str, Any]) -> None:
     op = pages["op"]
     op.get_by_role("button", name="Start recording").click()
@@ -288,7 +303,8 @@ def test_the_wall_and_payload_appear_in_the_3d_view(served: Served, pages: dict[
     page, op_id, viewer = served.page, pages["op_id"], pages["viewer"]
     page.world(op_id, "wall", (True, 0.75))  # what the Sim world tab's checkbox calls
     page.world(op_id, "payload", 2.0)
-    assert served.sim.world.wall.enabled and served.sim.world.payload.mass_kg == 2.0
+    sim = served.sim  # applied by the loop at its next tick
+    wait_for(lambda: sim.world.wall.enabled and sim.world.payload.mass_kg == 2.0, what="the loop to apply the world")
     visible = "(n) => { const o = window.__viserMutable.nodeRefFromName[n]; return !!o && o.visible; }"
     viewer.wait_for_function(visible, arg="/wall", timeout=10_000)  # every client sees the world
     viewer.wait_for_function(visible, arg="/payload", timeout=10_000)
@@ -330,7 +346,7 @@ def _drag_displacement(
     st = served.state()
     assert st["enabled"] and not st["faults"], f"{mode}: the arm was stopped during the drag: {st['faults']}"
     assert page.hand_drag(op_id, None)
-    assert served.sim.world.spring.target_m is None
+    wait_for(lambda: served.sim.world.spring.target_m is None, what="the loop to release the hand spring")
     return moved
 
 

@@ -14,10 +14,11 @@ control with the operator token. Every action re-checks that client's lease here
 token and lease again, so a forged callback from a viewer changes nothing. When the holder's
 browser disconnects, its lease is released (the server then holds the arm).
 
-Beyond the port, used when the server's hub has them (duck-typed, optional): ``renew(token, lease)``
-keeps a connected holder's lease alive (the hub expires idle leases) and checks it before recording;
-``recordings`` (start / stop / mcap_path) records and sends the file to the browser; ``world.world``
-shows walls and payloads set through REST; ``loop.controller.config.force_limit_n`` scales the arrow.
+The page uses nothing beyond its port: ``renew`` keeps a connected holder's lease alive (the hub expires
+idle leases); ``start_recording`` / ``stop_recording`` record and send the file to the browser; ``world()``
+shows walls and payloads set through REST; ``force_limit_n`` scales the arrow. ``send`` returns the loop's
+future: the update thread watches it and shows a refusal (e.g. enable while faulted) to the browser that
+sent the command, as a notification and in the fault log.
 """
 
 from __future__ import annotations
@@ -27,26 +28,28 @@ import threading
 import time
 import warnings
 from collections import deque
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import viser
 
-from controller.types import AXES, ControlRequest, Gains, ModeCommand, Snapshot
+from controller.types import AXES, ArmCommand, Command, ControlRequest, Gains, ModeCommand, Snapshot
 from hardware.base import Fault
-from hardware.sim.world import HandSpring, Payload, Wall
+from hardware.world import HandSpring, Payload, Wall
 from web.panel import PLOT_WINDOW_S, ClientPanel, PanelInfo
-from web.port import ArmCommand, Command, ConsolePort, LockConflict, PortError
+from web.port import ConsolePort, LeaseRefused, RequestRefused
 from web.scene import ArmScene
 from web.status import arm_state_word, fault_markdown, scene_key, status_markdown
 
 __all__ = ["ConsolePage", "PageStats", "arm_state_word", "fault_markdown", "scene_key", "status_markdown"]
 
-DEFAULT_FORCE_LIMIT_N = 150.0
 #: A gains change builds on what this client sent last if that is younger than this [s].
 PENDING_GAINS_S = 0.3
 FAULT_LOG_LEN = 50
+#: A command the loop has not answered within this long is reported as unanswered [s].
+ANSWER_TIMEOUT_S = 5.0
 MAX_REFUSED_KEPT = 500
 #: Plot samples per second of loop time (each plot update resends the whole 10 s window to every client).
 PLOT_SAMPLE_HZ = 25.0
@@ -54,24 +57,6 @@ PLOT_SAMPLE_HZ = 25.0
 MIRROR_HZ = 50.0
 #: Status strip, fault log, lock owner and lease renewal [s].
 STATUS_PERIOD_S = 0.2
-
-
-def _force_limit_n(port: Any) -> float:
-    """The controller's force limit [N] when the port exposes it (server hub: loop.controller.config)."""
-    for path in (("force_limit_n",), ("loop", "controller", "config", "force_limit_n")):
-        obj = port
-        for name in path:
-            obj = getattr(obj, name, None)
-        if isinstance(obj, int | float) and obj > 0:
-            return float(obj)
-    return DEFAULT_FORCE_LIMIT_N
-
-
-def _world_values(port: Any) -> tuple[Wall | None, Payload | None]:
-    """Wall and payload of the simulated world when the port shows it (hub.world.world), else (None, None)."""
-    world = getattr(getattr(port, "world", None), "world", None)
-    wall, payload = getattr(world, "wall", None), getattr(world, "payload", None)
-    return (wall if isinstance(wall, Wall) else None, payload if isinstance(payload, Payload) else None)
 
 
 def _presets() -> dict[str, Gains]:
@@ -131,7 +116,7 @@ class ConsolePage:
         self.scene_hz = scene_hz
         self.plot_every = plot_every
         self.api_url = api_url
-        self.force_limit_n = _force_limit_n(port)
+        self.force_limit_n = port.force_limit_n
         self.presets = _presets()
         self.stats = PageStats()
         self._sessions: dict[int, _Session] = {}
@@ -151,6 +136,8 @@ class ConsolePage:
         self._owner_text = ""
         self._next_status_t = 0.0
         self._last_scene_key: bytes = b""
+        #: Commands sent and not yet answered by the loop: (client id, what, future, sent at [s, monotonic]).
+        self._pending: deque[tuple[int, str, Future[None], float]] = deque()
 
     # --- lifecycle --------------------------------------------------------------------------------
     @property
@@ -224,9 +211,9 @@ class ConsolePage:
             return
         if s.drag_target_m is not None:
             s.drag_target_m = None
-            with contextlib.suppress(PortError):
+            with contextlib.suppress(RequestRefused):
                 self.port.send(s.token, lease, HandSpring(None))
-        with contextlib.suppress(PortError):
+        with contextlib.suppress(RequestRefused):
             self.port.release(s.token, lease)
 
     def session_ids(self) -> list[int]:
@@ -270,7 +257,7 @@ class ConsolePage:
             return
         try:
             lease = self.port.acquire(token or None, s.owner)
-        except PortError as e:
+        except RequestRefused as e:
             self._refuse(client_id, s, f"Take control: {e}")
             return
         s.token, s.lease = token or None, lease
@@ -303,14 +290,15 @@ class ConsolePage:
             self._refuse(client_id, s, f"{what}: take control first")
             return False
         try:
-            self.port.send(s.token, s.lease, command)
-        except LockConflict as e:
+            fut = self.port.send(s.token, s.lease, command)
+        except LeaseRefused as e:
             self._lost_control(s)
             self._refuse(client_id, s, f"{what}: {e}")
             return False
-        except PortError as e:
+        except RequestRefused as e:
             self._refuse(client_id, s, f"{what}: {e}")
             return False
+        self._pending.append((client_id, what, fut, time.monotonic()))
         return True
 
     def set_mode(self, client_id: int, mode: str, axis: str, target_force_n: float) -> None:
@@ -365,41 +353,38 @@ class ConsolePage:
             # STOP is on every page: without a lease the port decides (it may accept a stop with the token).
             token = s.panel.token.value if s is not None else None
             try:
-                self.port.send(token or None, None, ArmCommand("stop"))
-            except PortError as e:
+                fut = self.port.send(token or None, None, ArmCommand("stop"))
+                self._pending.append((client_id, "STOP", fut, time.monotonic()))
+            except RequestRefused as e:
                 self._refuse(client_id, s, f"STOP: {e}. Take control, or use the REST API / hardware stop.")
             return
         self.send(client_id, ArmCommand(action), action.capitalize())  # type: ignore[arg-type]
 
     def recording(self, client_id: int, start: bool) -> None:
-        """Start/stop an MCAP recording through the server's recordings (lease checked by ``renew``);
-        on stop the file is sent to this browser. Without them on the port: point at the REST API."""
+        """Start/stop an MCAP recording through the port (lease checked there); on stop the file is sent
+        to this browser."""
         s = self._get(client_id)
         if s is None or s.lease is None:
             self._refuse(client_id, s, "Recording: take control first")
             return
-        recs, renew = getattr(self.port, "recordings", None), getattr(self.port, "renew", None)
-        if recs is None or renew is None:
-            self._notify(s, "Recording", f"Use the REST API: POST {self.api_url or ''}/api/recordings", color="blue")
+        if start and s.recording_id is not None:
+            self._refuse(client_id, s, f"Recording {s.recording_id} is already running")
             return
-        try:
-            renew(s.token, s.lease)
-        except PortError as e:
-            self._refuse(client_id, s, f"Recording: {e}")
-            return
-        if start:
-            if s.recording_id is not None:
-                self._refuse(client_id, s, f"Recording {s.recording_id} is already running")
-                return
-            s.recording_id = recs.start("console").id
-            s.panel.rec_info.content = f"Recording `{s.recording_id}` ..."
-            return
-        rec_id, s.recording_id = s.recording_id, None
-        if rec_id is None:
+        if not start and s.recording_id is None:
             self._refuse(client_id, s, "No recording running from this page")
             return
-        recs.stop(rec_id)
-        path = recs.mcap_path(rec_id)
+        try:
+            if start:
+                s.recording_id = self.port.start_recording(s.token, s.lease, "console")
+                s.panel.rec_info.content = f"Recording `{s.recording_id}` ..."
+                return
+            rec_id = s.recording_id
+            assert rec_id is not None
+            path = self.port.stop_recording(s.token, s.lease, rec_id)
+        except RequestRefused as e:
+            self._refuse(client_id, s, f"Recording: {e}")
+            return
+        s.recording_id = None
         url = f"{self.api_url or ''}/api/recordings/{rec_id}.mcap"
         s.panel.rec_info.content = f"Stopped `{rec_id}`; download: [{rec_id}.mcap]({url})"
         if path is not None:
@@ -475,6 +460,7 @@ class ConsolePage:
         while not self._stop.wait(max(0.0, next_t - time.monotonic())):
             now = time.monotonic()
             next_t = max(next_t + period, now - period)
+            self._answers(now)
             snap = self.port.latest()
             if snap is None:
                 continue
@@ -490,6 +476,21 @@ class ConsolePage:
             except Exception as e:  # a broken frame must not end the page; show it instead
                 self._status_error(e)
             self.stats.busy_s += time.thread_time() - c0
+
+    def _answers(self, now: float) -> None:
+        """Show the loop's refusals of commands sent from this page to the browser that sent them."""
+        pending = self._pending
+        for _ in range(len(pending)):
+            client_id, what, fut, sent = pending.popleft()
+            if not fut.done():
+                if now - sent < ANSWER_TIMEOUT_S:
+                    pending.append((client_id, what, fut, sent))
+                else:
+                    self._refuse(client_id, self._get(client_id), f"{what}: the control loop did not answer")
+                continue
+            exc = fut.exception()
+            if exc is not None:
+                self._refuse(client_id, self._get(client_id), f"{what}: {exc.args[0] if exc.args else exc}")
 
     def _mirror(self, snap: Snapshot) -> None:
         with self._lock:
@@ -552,9 +553,9 @@ class ConsolePage:
             if key not in self._seen_faults:
                 self._seen_faults.add(key)
                 self._fault_log.append(f)
-        wall, payload = _world_values(self.port)
-        if (wall, payload) != (None, None) and (wall, payload) != (self._wall, self._payload):
-            self._wall, self._payload, self._world_dirty = wall, payload, True
+        world = self.port.world()
+        if world is not None and (world.wall, world.payload) != (self._wall, self._payload):
+            self._wall, self._payload, self._world_dirty = world.wall, world.payload, True
         md = status_markdown(snap, self.port.backend, status.owner if status.held else None)
         faults = fault_markdown(list(self._fault_log))
         for s in sessions:
@@ -568,17 +569,13 @@ class ConsolePage:
         self._owner_text = owner_text
 
     def _still_holds(self, s: _Session, lease: str) -> bool:
-        """Whether ``lease`` still holds the lock; renews it where the port can (a connected holder keeps
-        its lease; it ends when the browser disconnects)."""
-        renew = getattr(self.port, "renew", None)
-        if renew is not None:
-            try:
-                renew(s.token, lease)
-                return True
-            except PortError:
-                return False
-        st = self.port.control_status()  # fresh: the lease may have been taken after the strip's read
-        return st.held and st.owner == s.owner
+        """Whether ``lease`` still holds the lock; renews it (a connected holder keeps its lease; it ends
+        when the browser disconnects)."""
+        try:
+            self.port.renew(s.token, lease)
+            return True
+        except RequestRefused:
+            return False
 
     def _status_error(self, e: Exception) -> None:
         with self._lock:

@@ -1,72 +1,31 @@
-"""What the server hands the web page: read snapshots, take the control lock, send commands.
+"""What the page needs from the server: read snapshots, take the control lock, send commands, record.
 
 ``web`` never touches the arm. It talks to the server exactly like a REST client does, through this
-port, which ``server`` implements (the same checks as REST: token, lease, validation). Errors carry
-the HTTP status a REST client would get, so every front end reports them the same way.
+port, which the server's hub implements (the same checks as REST: token, lease, validation). The page
+declares here everything it uses and nothing more; it never reaches past the port.
+
+Refusals: a call the server refuses raises ``RequestRefused`` (``str(exc)`` is the reason);
+``LeaseRefused`` means the caller does not hold the control lock (any more). A command the control loop
+refuses arrives later, as the exception of the future ``send`` returns.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from concurrent.futures import Future
+from pathlib import Path
 from typing import Protocol
 
 from controller.kinematics import ArmModel
-from controller.types import ArmAction, ControlRequest, Snapshot
-from hardware.sim.world import WorldCommand
+from controller.types import Command, ControlStatus, Snapshot
+from hardware.world import SimWorld
 
 
-class PortError(Exception):
-    """A refused request; ``status`` is the HTTP status REST answers with, ``args[0]`` the reason."""
-
-    status: int = 400
+class RequestRefused(Exception):
+    """The server refused a request of the page; ``args[0]`` is the reason."""
 
 
-class Unauthorized(PortError):
-    """No token (401)."""
-
-    status = 401
-
-
-class Forbidden(PortError):
-    """Wrong token (403)."""
-
-    status = 403
-
-
-class LockConflict(PortError):
-    """The control lock is held by someone else, or not acquired (409); the message names the holder."""
-
-    status = 409
-
-
-class NotAvailable(PortError):
-    """Not on this backend (404), e.g. simulated-world commands on the real arm."""
-
-    status = 404
-
-
-class Refused(PortError):
-    """The loop refused the request in its current state (409), e.g. enable while faulted."""
-
-    status = 409
-
-
-@dataclass(frozen=True)
-class ArmCommand:
-    """enable, disable, stop (latched), reset (clears faults and the stop latch, never enables)."""
-
-    action: ArmAction
-
-
-Command = ControlRequest | ArmCommand | WorldCommand
-
-
-@dataclass(frozen=True)
-class ControlStatus:
-    """Who holds the control lock: held, owner (a display name) and since when [s, monotonic]."""
-
-    held: bool
-    owner: str | None = None
+class LeaseRefused(RequestRefused):
+    """The caller does not hold the control lock (never had it, released, expired or taken over)."""
 
 
 class ConsolePort(Protocol):
@@ -76,28 +35,50 @@ class ConsolePort(Protocol):
     def backend(self) -> str: ...
 
     @property
-    def simulated(self) -> bool: ...
+    def simulated(self) -> bool:
+        """Whether simulated-world commands (payload, push, hand spring, wall) are available."""
+        ...
 
     @property
     def arm(self) -> ArmModel: ...
+
+    @property
+    def force_limit_n(self) -> float:
+        """The controller's force limit [N] (scales the force arrow)."""
+        ...
 
     def latest(self) -> Snapshot | None:
         """The newest snapshot, or None before the first tick."""
         ...
 
+    def world(self) -> SimWorld | None:
+        """The simulated world as last set through the server (any front end), None without one."""
+        ...
+
     def control_status(self) -> ControlStatus: ...
 
     def acquire(self, token: str | None, owner: str, force: bool = False) -> str:
-        """Take the control lock for ``owner``; returns a lease. Unauthorized/Forbidden/LockConflict."""
+        """Take the control lock for ``owner``; returns a lease. RequestRefused / LeaseRefused."""
         ...
 
     def release(self, token: str | None, lease: str) -> None:
-        """Give the lock back (holds the arm). Unknown or stale lease: LockConflict."""
+        """Give the lock back (holds the arm). Unknown or stale lease: LeaseRefused."""
         ...
 
-    def send(self, token: str | None, lease: str | None, command: Command) -> None:
-        """Check token and lease, then queue the command for the loop (or apply it to the sim world).
+    def renew(self, token: str | None, lease: str | None) -> None:
+        """Refresh the lease's inactivity timer; LeaseRefused when it no longer holds the lock."""
+        ...
 
-        Also refreshes the lease's activity timer. Raises a PortError subclass, changing nothing.
-        """
+    def send(self, token: str | None, lease: str | None, command: Command) -> Future[None]:
+        """Check token and lease (RequestRefused / LeaseRefused, changing nothing), then queue ``command``
+        for the control loop. The future resolves once the loop applied it; its exception, when the loop
+        refused it, carries the reason in ``args[0]``. Also refreshes the lease's activity timer."""
+        ...
+
+    def start_recording(self, token: str | None, lease: str | None, name: str) -> str:
+        """Start a recording (lease checked); returns its id."""
+        ...
+
+    def stop_recording(self, token: str | None, lease: str | None, rec_id: str) -> Path | None:
+        """Stop recording ``rec_id`` (lease checked); the path of its MCAP file (None when unknown)."""
         ...

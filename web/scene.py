@@ -19,7 +19,7 @@ from viser.extras import ViserUrdf
 
 from controller.kinematics import ArmModel
 from controller.types import Snapshot
-from hardware.sim.world import Payload, Wall
+from hardware.world import Payload, Wall
 
 #: Length of the force arrow at the force limit [m].
 ARROW_LENGTH_AT_LIMIT_M = 0.5

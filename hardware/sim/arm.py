@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import replace
 
 import numpy as np
 
@@ -48,7 +47,7 @@ from hardware.description import ArmDescription
 from hardware.sim.drive import CURRENT_NOISE_A, DriveBank
 from hardware.sim.dynamics import RigidArm
 from hardware.sim.forces import WorldForces
-from hardware.sim.world import ExternalForce, HandSpring, Payload, SimWorld, Wall, WorldCommand
+from hardware.world import SimWorld, WorldCommand, with_command
 
 #: Largest physics sub-step [s].
 MAX_PHYSICS_DT_S = 0.0005
@@ -206,18 +205,7 @@ class SimArm:
     def set_world(self, cmd: WorldCommand) -> None:
         """Replace one part of the world (payload, push, hand spring or wall); takes effect next command()."""
         with self._world_lock:
-            w = self._world
-            if isinstance(cmd, Payload):
-                w = replace(w, payload=cmd)
-            elif isinstance(cmd, ExternalForce):
-                w = replace(w, force=cmd)
-            elif isinstance(cmd, HandSpring):
-                w = replace(w, spring=cmd)
-            elif isinstance(cmd, Wall):
-                w = replace(w, wall=cmd)
-            else:
-                raise ValueError(f"cmd must be a Payload, ExternalForce, HandSpring or Wall, got {cmd!r}")
-            self._world = w
+            self._world = with_command(self._world, cmd)
 
     @property
     def world(self) -> SimWorld:

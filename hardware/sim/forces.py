@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from hardware.base import frozen_array
-from hardware.sim.world import SimWorld
+from hardware.world import SimWorld
 
 
 class WorldForces:

@@ -13,7 +13,7 @@ import numpy as np
 
 from controller.force import CurrentCalibration, calibrate_current
 from controller.kinematics import arm_by_name
-from hardware.sim.world import Payload
+from hardware.world import Payload
 from server.experiments.report import markdown_table, new_figure, save_figure, write_csv, write_markdown
 from server.experiments.rig import Rig
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.modes import PRESETS
-from hardware.sim.world import ExternalForce, Payload, Wall
+from hardware.world import ExternalForce, Payload, Wall
 from server.experiments.rig import Rig
 
 DEMOS = ("follow", "hold", "adapt", "push")

@@ -15,11 +15,10 @@ from tqdm import tqdm
 
 from controller import Controller, ControllerConfig
 from controller.kinematics import ArmModel, arm_by_name
-from controller.types import ControlRequest, Gains, ModeCommand, Snapshot
+from controller.types import ArmCommand, ControlRequest, Gains, ModeCommand, Snapshot
 from hardware.backends import DEFAULT_RATE_HZ, open_backend, sim_world
-from hardware.sim.world import WorldCommand
+from hardware.world import WorldCommand
 from server.loop import ControlLoop
-from web.port import ArmCommand
 
 
 class RigError(RuntimeError):
@@ -60,7 +59,9 @@ class Rig:
         self.world = world
         self.model: ArmModel = arm_by_name(arm)
         self.controller = Controller(self.model, ControllerConfig(force_source=force_source))  # type: ignore[arg-type]
-        self.loop = ControlLoop(self.arm, self.controller, rate_hz=self.rate_hz, backend=backend, paced=False)
+        self.loop = ControlLoop(
+            self.arm, self.controller, rate_hz=self.rate_hz, backend=backend, paced=False, world=world
+        )
         self.progress = progress
         self.last: Snapshot = self.loop.tick()
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from controller.modes import PRESETS
-from hardware.sim.world import ExternalForce, Payload
+from hardware.world import ExternalForce, Payload
 from server.experiments.demos import THESIS_PAYLOAD_KG
 from server.experiments.report import markdown_table, new_figure, save_figure, write_csv, write_markdown
 from server.experiments.rig import Rig

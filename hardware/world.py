@@ -1,19 +1,33 @@
 """What the simulated world contains besides the arm, as frozen values any thread may swap in.
 
-The simulator reads the current values at each physics step; a setter replaces a whole value
-(atomic reference assignment), so the control thread never sees a half-written world.
-Forces and positions are in base axes.
+Values only (no simulator here), so the page, the server and the CAN path may import them without
+``hardware.sim``. The simulator reads the current values at each physics step; ``SimArm.set_world``
+replaces a whole value (atomic reference assignment), so the control thread never sees a half-written
+world. Forces and positions are in base axes. The bounds below are the one source of each limit (the
+REST schemas derive theirs from them).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from hardware.values import Vec3, check_float, check_vec3
 
 #: Largest force [N] a simulated person may apply (well above the 150 N default force limit).
 MAX_EXTERNAL_FORCE_N = 500.0
+#: Largest payload [kg].
+MAX_PAYLOAD_KG = 20.0
+#: Longest push [s].
+MAX_DURATION_S = 3600.0
+#: Wall and hand-spring positions stay within +-this in each axis [m].
+MAX_POSITION_M = 5.0
+#: Bounds of the wall's contact stiffness [N/m] and damping [N s/m].
+WALL_STIFFNESS_BOUNDS = (0.0, 1e6)
+WALL_DAMPING_BOUNDS = (0.0, 1e4)
+#: Bounds of the hand spring's stiffness [N/m] and damping [N s/m].
+SPRING_STIFFNESS_BOUNDS = (0.0, 5000.0)
+SPRING_DAMPING_BOUNDS = (0.0, 500.0)
 
 
 @dataclass(frozen=True)
@@ -23,7 +37,7 @@ class Payload:
     mass_kg: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "mass_kg", check_float("mass_kg", self.mass_kg, 0.0, 20.0))
+        object.__setattr__(self, "mass_kg", check_float("mass_kg", self.mass_kg, 0.0, MAX_PAYLOAD_KG))
 
 
 @dataclass(frozen=True)
@@ -39,7 +53,7 @@ class ExternalForce:
         lim = MAX_EXTERNAL_FORCE_N
         object.__setattr__(self, "force_n", check_vec3("force_n", self.force_n, -lim, lim))
         if self.duration_s is not None:
-            object.__setattr__(self, "duration_s", check_float("duration_s", self.duration_s, 0.0, 3600.0))
+            object.__setattr__(self, "duration_s", check_float("duration_s", self.duration_s, 0.0, MAX_DURATION_S))
 
 
 @dataclass(frozen=True)
@@ -52,11 +66,12 @@ class HandSpring:
 
     def __post_init__(self) -> None:
         if self.target_m is not None:
-            object.__setattr__(self, "target_m", check_vec3("target_m", self.target_m, -5.0, 5.0))
-        object.__setattr__(
-            self, "stiffness_n_per_m", check_float("stiffness_n_per_m", self.stiffness_n_per_m, 0.0, 5000.0)
-        )
-        object.__setattr__(self, "damping_ns_per_m", check_float("damping_ns_per_m", self.damping_ns_per_m, 0.0, 500.0))
+            target = check_vec3("target_m", self.target_m, -MAX_POSITION_M, MAX_POSITION_M)
+            object.__setattr__(self, "target_m", target)
+        k = check_float("stiffness_n_per_m", self.stiffness_n_per_m, *SPRING_STIFFNESS_BOUNDS)
+        object.__setattr__(self, "stiffness_n_per_m", k)
+        d = check_float("damping_ns_per_m", self.damping_ns_per_m, *SPRING_DAMPING_BOUNDS)
+        object.__setattr__(self, "damping_ns_per_m", d)
 
 
 @dataclass(frozen=True)
@@ -74,7 +89,7 @@ class Wall:
     damping_ns_per_m: float = 50.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "point_m", check_vec3("point_m", self.point_m, -5.0, 5.0))
+        object.__setattr__(self, "point_m", check_vec3("point_m", self.point_m, -MAX_POSITION_M, MAX_POSITION_M))
         n = check_vec3("normal", self.normal, -1.0, 1.0)
         scale = max(abs(c) for c in n)  # scaled first: a denormal normal would square to zero
         if scale == 0.0:
@@ -82,10 +97,10 @@ class Wall:
         scaled = [c / scale for c in n]
         norm = math.sqrt(sum(c * c for c in scaled))
         object.__setattr__(self, "normal", tuple(c / norm for c in scaled))
-        object.__setattr__(
-            self, "stiffness_n_per_m", check_float("stiffness_n_per_m", self.stiffness_n_per_m, 0.0, 1e6)
-        )
-        object.__setattr__(self, "damping_ns_per_m", check_float("damping_ns_per_m", self.damping_ns_per_m, 0.0, 1e4))
+        k = check_float("stiffness_n_per_m", self.stiffness_n_per_m, *WALL_STIFFNESS_BOUNDS)
+        object.__setattr__(self, "stiffness_n_per_m", k)
+        d = check_float("damping_ns_per_m", self.damping_ns_per_m, *WALL_DAMPING_BOUNDS)
+        object.__setattr__(self, "damping_ns_per_m", d)
 
 
 WorldCommand = Payload | ExternalForce | HandSpring | Wall
@@ -99,3 +114,16 @@ class SimWorld:
     force: ExternalForce = ExternalForce()
     spring: HandSpring = HandSpring()
     wall: Wall = Wall()
+
+
+def with_command(world: SimWorld, cmd: WorldCommand) -> SimWorld:
+    """``world`` with the part that ``cmd`` names replaced; ValueError for anything else."""
+    if isinstance(cmd, Payload):
+        return replace(world, payload=cmd)
+    if isinstance(cmd, ExternalForce):
+        return replace(world, force=cmd)
+    if isinstance(cmd, HandSpring):
+        return replace(world, spring=cmd)
+    if isinstance(cmd, Wall):
+        return replace(world, wall=cmd)
+    raise ValueError(f"cmd must be a Payload, ExternalForce, HandSpring or Wall, got {cmd!r}")

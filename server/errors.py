@@ -1,0 +1,46 @@
+"""The refusals of the server's front ends, with the HTTP status REST answers (WebSocket replies carry it too).
+
+Each subclasses ``web.port.RequestRefused`` (and ``LockConflict`` also ``web.port.LeaseRefused``), so the
+page catches them without knowing HTTP. The loop refuses with ``controller.types.CommandRefused``; the hub
+turns that into ``Refused`` (409) with the loop's reason.
+"""
+
+from __future__ import annotations
+
+from web.port import LeaseRefused, RequestRefused
+
+
+class PortError(RequestRefused):
+    """A refused request; ``status`` is the HTTP status REST answers with, ``args[0]`` the reason."""
+
+    status: int = 400
+
+
+class Unauthorized(PortError):
+    """No token (401)."""
+
+    status = 401
+
+
+class Forbidden(PortError):
+    """Wrong token (403)."""
+
+    status = 403
+
+
+class LockConflict(PortError, LeaseRefused):
+    """The control lock is held by someone else, or not acquired (409); the message names the holder."""
+
+    status = 409
+
+
+class NotAvailable(PortError):
+    """Not on this backend (404), e.g. simulated-world commands on the real arm."""
+
+    status = 404
+
+
+class Refused(PortError):
+    """The loop refused the request in its current state (409), e.g. enable while faulted."""
+
+    status = 409
