@@ -28,10 +28,9 @@ import asyncio
 import contextlib
 import json
 import time
-from collections.abc import Callable
 from typing import TYPE_CHECKING, Annotated, Any
 
-from fastapi import FastAPI, Query, WebSocket, WebSocketDisconnect, status
+from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect, status
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
@@ -43,7 +42,6 @@ from server.schemas import AcquireBody, ExternalForceBody, GainsBody, ModeBody, 
 
 if TYPE_CHECKING:
     from server.hub import Hub
-    from server.runtime import Runtime
 
 ACTIONS = ("enable", "disable", "stop", "reset")
 
@@ -158,43 +156,40 @@ class _Client:
                 await self.send(json.dumps(reply))
 
 
-def add_websocket(app: FastAPI, runtime: Callable[[], Runtime]) -> None:
-    clients: set[_Client] = set()
-    app.state.ws_clients = clients  # the connected sockets (their counters), for tests and the bench
+router = APIRouter()
 
-    @app.websocket("/api/ws")
-    async def telemetry(
-        websocket: WebSocket,
-        rate_hz: Annotated[float, Query()] = 20.0,
-        ack: Annotated[bool, Query(description="1: credit-window flow control with {'ack': seq}")] = False,
-        window: Annotated[int, Query(description="the credit window with ack=1 [samples]")] = 8,
-        token: Annotated[str | None, Query()] = None,
-    ) -> None:
-        hub = runtime().hub
-        await websocket.accept()
-        try:
-            hub.check_read(token or bearer_token(websocket.headers.get("authorization")))
-            lo, hi = RATE_BOUNDS_HZ
-            if not lo <= rate_hz <= hi:
-                raise ValueError(f"rate_hz must be within [{lo:g}, {hi:g}], got {rate_hz!r}")
-            if ack and not WINDOW_BOUNDS[0] <= window <= WINDOW_BOUNDS[1]:
-                raise ValueError(f"window must be within [{WINDOW_BOUNDS[0]}, {WINDOW_BOUNDS[1]}], got {window!r}")
-        except (PortError, ValueError) as exc:
-            await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=str(exc)[:120])
-            return
-        client = _Client(websocket, hub, rate_hz, window if ack else None)
-        clients.add(client)
-        tasks = [asyncio.create_task(client.sender()), asyncio.create_task(client.receiver())]
-        try:
-            done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
-            for t in done:
-                err = t.exception()
-                if err is not None and not isinstance(err, WebSocketDisconnect | RuntimeError | OSError):
-                    raise err
-        finally:
-            clients.discard(client)
-            for t in tasks:
-                t.cancel()
-            for t in tasks:
-                with contextlib.suppress(BaseException):
-                    await t
+
+@router.websocket("/api/ws")
+async def telemetry(
+    websocket: WebSocket,
+    rate_hz: Annotated[float, Query()] = 20.0,
+    ack: Annotated[bool, Query(description="1: credit-window flow control with {'ack': seq}")] = False,
+    window: Annotated[int, Query(description="the credit window with ack=1 [samples]")] = 8,
+    token: Annotated[str | None, Query()] = None,
+) -> None:
+    hub: Hub = websocket.app.state.runtime.hub
+    await websocket.accept()
+    try:
+        hub.check_read(token or bearer_token(websocket.headers.get("authorization")))
+        lo, hi = RATE_BOUNDS_HZ
+        if not lo <= rate_hz <= hi:
+            raise ValueError(f"rate_hz must be within [{lo:g}, {hi:g}], got {rate_hz!r}")
+        if ack and not WINDOW_BOUNDS[0] <= window <= WINDOW_BOUNDS[1]:
+            raise ValueError(f"window must be within [{WINDOW_BOUNDS[0]}, {WINDOW_BOUNDS[1]}], got {window!r}")
+    except (PortError, ValueError) as exc:
+        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=str(exc)[:120])
+        return
+    client = _Client(websocket, hub, rate_hz, window if ack else None)
+    tasks = [asyncio.create_task(client.sender()), asyncio.create_task(client.receiver())]
+    try:
+        done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+        for t in done:
+            err = t.exception()
+            if err is not None and not isinstance(err, WebSocketDisconnect | RuntimeError | OSError):
+                raise err
+    finally:
+        for t in tasks:
+            t.cancel()
+        for t in tasks:
+            with contextlib.suppress(BaseException):
+                await t

@@ -1,0 +1,53 @@
+"""Reading: ``GET /api/health``, ``/api/config``, ``/api/state``, ``/api/control``."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from fastapi.responses import Response
+
+from controller.modes import PRESETS
+from controller.types import GAIN_BOUNDS, MAX_TARGET_FORCE_N
+from hardware.world import MAX_EXTERNAL_FORCE_N
+from server.routes.deps import READ, STATE, HubDep, Reader, errors, state_response
+from server.schemas import ConfigOut, ControlOut, Health, JointOut, gains_dict
+
+router = APIRouter(prefix="/api")
+
+
+@router.get("/health", response_model=Health)
+def health(hub: HubDep) -> Health:
+    snap = hub.latest()
+    return Health(status="ok" if snap else "starting", backend=hub.backend, ticks=snap.tick if snap else 0)
+
+
+@router.get("/config", response_model=ConfigOut, responses=READ, dependencies=[Reader])
+def config(hub: HubDep) -> ConfigOut:
+    desc = hub.arm.description
+    return ConfigOut(
+        backend=hub.backend,
+        simulated=hub.simulated,
+        arm=desc.name,
+        rate_hz=hub.rate_hz,
+        joints=[
+            JointOut(name=j.name, q_min_rad=j.q_min_rad, q_max_rad=j.q_max_rad, max_speed_rad_s=j.max_speed_rad_s)
+            for j in desc.joints
+        ],
+        task_axes=list(desc.task_axes),
+        modes={m: gains_dict(g) for m, g in PRESETS.items()},  # type: ignore[misc]
+        gain_bounds={k: list(v) for k, v in GAIN_BOUNDS.items()},
+        max_target_force_n=MAX_TARGET_FORCE_N,
+        max_external_force_n=MAX_EXTERNAL_FORCE_N,
+        lease_timeout_s=hub.lock.timeout_s,
+        read_requires_token=hub.read_requires_token,
+    )
+
+
+@router.get("/state", responses={**STATE, **READ, **errors(409)}, dependencies=[Reader])
+def state(hub: HubDep) -> Response:
+    return state_response(hub)
+
+
+@router.get("/control", response_model=ControlOut, responses=READ, dependencies=[Reader])
+def control(hub: HubDep) -> ControlOut:
+    st = hub.control_status()
+    return ControlOut(held=st.held, owner=st.owner)
