@@ -27,11 +27,12 @@ from controller.force import CurrentForce, SensorForce
 from controller.ik import dls_settings, solve_prepared
 from controller.kinematics import ArmModel
 from controller.modes import DEFAULT_MODE, law_input, preset_gains
-from controller.types import ControlRequest, ForceSource, Gains, ModeCommand, Step, axis_index
+from controller.types import FORCE_SOURCES, ControlRequest, ForceSource, Gains, ModeCommand, Step, axis_index
 from hardware.base import ArmState, Fault, frozen_array
 from hardware.values import check_float
 
-_FLOAT_BOUNDS: dict[str, tuple[float, float]] = {
+#: Bounds of the numeric settings, inclusive [unit of the field] (server settings derive theirs from these).
+CONFIG_BOUNDS: dict[str, tuple[float, float]] = {
     "force_limit_n": (1.0, 1000.0),
     "max_speed_m_s": (1e-3, 2.0),
     "max_offset_m": (1e-3, 2.0),
@@ -88,13 +89,13 @@ class ControllerConfig:
     current_cutoff_hz: float = 30.0
 
     def __post_init__(self) -> None:
-        if self.force_source not in ("sensor", "current"):
+        if self.force_source not in FORCE_SOURCES:
             raise ValueError(f"force_source must be 'sensor' or 'current', got {self.force_source!r}")
         if self.law not in LAWS:
             raise ValueError(f"law must be one of {LAWS}, got {self.law!r}")
         for f in fields(self):
-            if f.name in _FLOAT_BOUNDS:
-                lo, hi = _FLOAT_BOUNDS[f.name]
+            if f.name in CONFIG_BOUNDS:
+                lo, hi = CONFIG_BOUNDS[f.name]
                 v = check_float(f.name, getattr(self, f.name), lo, hi)
                 if f.name in ("ik_max_iterations", "tare_samples"):
                     if v != int(v):

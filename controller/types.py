@@ -24,6 +24,7 @@ Axis = Literal["x", "y", "z"]
 ForceSource = Literal["sensor", "current"]
 ArmAction = Literal["enable", "disable", "stop", "reset"]
 MODES: tuple[Mode, ...] = get_args(Mode)
+FORCE_SOURCES: tuple[ForceSource, ...] = get_args(ForceSource)
 AXES: tuple[Axis, ...] = get_args(Axis)
 ARM_ACTIONS: tuple[ArmAction, ...] = get_args(ArmAction)
 

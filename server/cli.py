@@ -11,7 +11,8 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from hardware.backends import ARMS
+from controller.types import FORCE_SOURCES
+from hardware.backends import ARMS, SIMULATED_BACKENDS
 
 EXPERIMENTS = ("stiffness-sweep", "current-vs-mass", "push")
 
@@ -48,7 +49,7 @@ def _nonneg_float(text: str) -> float:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arm", choices=ARMS, default="workpartner")
-    p.add_argument("--backend", choices=("sim", "can-sim"), default="sim", help="simulated arm, or through CAN")
+    p.add_argument("--backend", choices=SIMULATED_BACKENDS, default="sim", help="simulated arm, or through CAN")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -124,14 +125,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = sub.add_parser("demo", help="run a thesis demonstration case headless and print what happened")
     demo.add_argument("demo", choices=("follow", "hold", "adapt", "push", "all"))
-    demo.add_argument("--force-source", choices=("sensor", "current"), default="sensor")
+    demo.add_argument("--force-source", choices=FORCE_SOURCES, default="sensor")
     _common(demo)
     demo.set_defaults(func=_run_demo)
 
     exp = sub.add_parser("experiment", help="reproduce a thesis experiment: CSV, PNG and markdown into --out")
     exp.add_argument("experiment", choices=EXPERIMENTS)
     exp.add_argument("--out", default="out", help="output folder (created)")
-    exp.add_argument("--force-source", choices=("sensor", "current"), default="sensor")
+    exp.add_argument("--force-source", choices=FORCE_SOURCES, default="sensor")
     exp.add_argument("--stiffness", type=_float_list, help="comma-separated K values [N/m] (stiffness-sweep)")
     exp.add_argument("--payload-kg", type=_nonneg_float, help="payload [kg] (stiffness-sweep; default 3.11)")
     exp.add_argument("--push-n", type=float, help="a push along x [N] instead of the payload (stiffness-sweep)")

@@ -11,7 +11,17 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from controller.types import GAIN_BOUNDS, MAX_TARGET_FORCE_N, ControlStatus, Gains, GainsChange, ModeCommand, Snapshot
-from hardware.world import MAX_EXTERNAL_FORCE_N, ExternalForce, Payload, Wall
+from hardware.world import (
+    MAX_DURATION_S,
+    MAX_EXTERNAL_FORCE_N,
+    MAX_PAYLOAD_KG,
+    MAX_POSITION_M,
+    WALL_DAMPING_BOUNDS,
+    WALL_STIFFNESS_BOUNDS,
+    ExternalForce,
+    Payload,
+    Wall,
+)
 
 
 def _vec3(lo: float, hi: float) -> Any:
@@ -57,7 +67,7 @@ class AcquireBody(Body):
 
 
 class PayloadBody(Body):
-    mass_kg: Annotated[float, Field(ge=0.0, le=20.0, allow_inf_nan=False)]
+    mass_kg: Annotated[float, Field(ge=0.0, le=MAX_PAYLOAD_KG, allow_inf_nan=False)]
 
     def to_world(self) -> Payload:
         return Payload(self.mass_kg)
@@ -65,23 +75,30 @@ class PayloadBody(Body):
 
 class ExternalForceBody(Body):
     force_n: _vec3(-MAX_EXTERNAL_FORCE_N, MAX_EXTERNAL_FORCE_N)  # type: ignore[valid-type]
-    duration_s: Annotated[float, Field(ge=0.0, le=3600.0, allow_inf_nan=False)] | None = None
+    duration_s: Annotated[float, Field(ge=0.0, le=MAX_DURATION_S, allow_inf_nan=False)] | None = None
 
     def to_world(self, now_s: float) -> ExternalForce:
         return ExternalForce(tuple(self.force_n), start_s=now_s, duration_s=self.duration_s)  # type: ignore[arg-type]
 
 
+_WALL = Wall()  # the defaults
+
+
+def _bounded(bounds: tuple[float, float]) -> Any:
+    return Annotated[float, Field(ge=bounds[0], le=bounds[1], allow_inf_nan=False)]
+
+
 class WallBody(Body):
     enabled: bool = True
-    point_m: _vec3(-5.0, 5.0) = [0.6, 0.0, 0.0]  # type: ignore[valid-type]
+    point_m: _vec3(-MAX_POSITION_M, MAX_POSITION_M) = list(_WALL.point_m)  # type: ignore[valid-type]
     #: Any non-zero vector (normalised by the server); the schema says "not all zeros" so that generated
     #: clients (and schemathesis) know the one value it refuses.
     normal: Annotated[
         _vec3(-1.0, 1.0),  # type: ignore[valid-type]
         Field(json_schema_extra={"not": {"items": {"const": 0.0}}}),
-    ] = [1.0, 0.0, 0.0]
-    stiffness_n_per_m: Annotated[float, Field(ge=0.0, le=1e6, allow_inf_nan=False)] = 5000.0
-    damping_ns_per_m: Annotated[float, Field(ge=0.0, le=1e4, allow_inf_nan=False)] = 50.0
+    ] = list(_WALL.normal)
+    stiffness_n_per_m: _bounded(WALL_STIFFNESS_BOUNDS) = _WALL.stiffness_n_per_m  # type: ignore[valid-type]
+    damping_ns_per_m: _bounded(WALL_DAMPING_BOUNDS) = _WALL.damping_ns_per_m  # type: ignore[valid-type]
 
     def to_world(self) -> Wall:
         return Wall(

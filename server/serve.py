@@ -21,6 +21,8 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from controller.types import FORCE_SOURCES
+from hardware.backends import ARMS, BACKENDS
 from server.settings import Settings, load_settings
 
 log = logging.getLogger("wpconsole.server")
@@ -35,14 +37,14 @@ def add_serve_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def add_serve_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--backend", choices=("sim", "can-sim", "can", "ideal"), default=None, help="default: sim")
-    p.add_argument("--arm", choices=("workpartner", "simpartner"), default=None, help="default: workpartner")
+    p.add_argument("--backend", choices=BACKENDS, default=None, help="default: sim")
+    p.add_argument("--arm", choices=ARMS, default=None, help="default: workpartner")
     p.add_argument("--host", default=None, help="bind address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=None, help="REST/WebSocket port (default 8000, 0 = ephemeral)")
     p.add_argument("--viser-port", type=int, default=None, help="viser page port (default 8080, 0 = ephemeral)")
     p.add_argument("--no-viser", action="store_true", help="do not serve the viser page")
     p.add_argument("--rate-hz", type=float, default=None, help="control rate (default: sim 1000, CAN 250)")
-    p.add_argument("--force-source", choices=("sensor", "current"), default=None)
+    p.add_argument("--force-source", choices=FORCE_SOURCES, default=None)
     p.add_argument("--recordings-dir", default=None, help="where recordings go (default ./recordings)")
     p.add_argument("--lease-timeout-s", type=float, default=None)
     p.add_argument("--watchdog-s", type=float, default=None, help="loop stall fault (default max(0.25 s, 50 periods))")

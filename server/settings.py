@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import contextvars
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any
 
-from pydantic import Field, SecretStr
+from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import (
     BaseSettings,
     PydanticBaseSettingsSource,
@@ -18,7 +18,16 @@ from pydantic_settings import (
     TomlConfigSettingsSource,
 )
 
+from controller.controller import CONFIG_BOUNDS
+from controller.types import ForceSource
+from hardware.backends import RATE_BOUNDS_HZ, ArmName, Backend, check_rate
+
 _CONFIG_PATH: contextvars.ContextVar[Path | None] = contextvars.ContextVar("wpconsole_config", default=None)
+
+
+def _config_bounds(name: str) -> Any:
+    lo, hi = CONFIG_BOUNDS[name]
+    return Field(ge=lo, le=hi)
 
 
 class Settings(BaseSettings):
@@ -26,21 +35,23 @@ class Settings(BaseSettings):
 
     model_config = SettingsConfigDict(env_prefix="WPCONSOLE_", extra="forbid")
 
-    backend: Literal["sim", "can-sim", "can", "ideal"] = "sim"
-    arm: Literal["workpartner", "simpartner"] = "workpartner"
+    backend: Backend = "sim"
+    arm: ArmName = "workpartner"
     host: str = "127.0.0.1"
     port: Annotated[int, Field(ge=0, le=65535)] = 8000
     viser_port: Annotated[int, Field(ge=0, le=65535)] = 8080
-    rate_hz: Annotated[float | None, Field(ge=1.0, le=5000.0)] = None
+    #: Within ``hardware.backends.RATE_BOUNDS_HZ``, and ``CAN_RATE_BOUNDS_HZ`` on a CAN backend.
+    rate_hz: Annotated[float | None, Field(ge=RATE_BOUNDS_HZ[0], le=RATE_BOUNDS_HZ[1])] = None
     seed: int = 0
-    force_source: Literal["sensor", "current"] = "sensor"
-    #: Controller overrides (None = the controller's default): force deadband [N], force limit [N].
-    deadband_n: Annotated[float | None, Field(ge=0.0, le=50.0)] = None
-    force_limit_n: Annotated[float | None, Field(gt=0.0, le=1000.0)] = None
+    force_source: ForceSource = "sensor"
+    #: Controller overrides (None = the controller's default; bounds ``controller.controller.CONFIG_BOUNDS``):
+    #: force deadband [N], force limit [N].
+    deadband_n: Annotated[float | None, _config_bounds("deadband_n")] = None
+    force_limit_n: Annotated[float | None, _config_bounds("force_limit_n")] = None
     #: Force from currents (None = the controller's default): momentum observer bandwidth [1/s] (lower it when
     #: the drives' velocity 0x606C is noisy) and the low-pass after it [Hz].
-    current_observer_per_s: Annotated[float | None, Field(ge=0.1, le=1000.0)] = None
-    current_cutoff_hz: Annotated[float | None, Field(ge=0.1, le=100.0)] = None
+    current_observer_per_s: Annotated[float | None, _config_bounds("current_observer_per_s")] = None
+    current_cutoff_hz: Annotated[float | None, _config_bounds("current_cutoff_hz")] = None
     token: SecretStr | None = None
     read_requires_token: bool = False
     lease_timeout_s: Annotated[float, Field(gt=0.0, le=3600.0)] = 5.0
@@ -54,6 +65,12 @@ class Settings(BaseSettings):
     #: The loop faults when two ticks are further apart than this [s] (None: max(0.25 s, 50 periods)).
     watchdog_s: Annotated[float | None, Field(ge=0.01, le=10.0)] = None
     viser: bool = True
+
+    @model_validator(mode="after")
+    def _rate_fits_the_backend(self) -> Settings:
+        if self.rate_hz is not None:
+            check_rate(self.backend, self.rate_hz)
+        return self
 
     @classmethod
     def settings_customise_sources(

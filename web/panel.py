@@ -19,6 +19,7 @@ import viser
 import viser.uplot as uplot
 
 from controller.types import AXES, GAIN_BOUNDS, MAX_TARGET_FORCE_N, MODES, Gains, Snapshot
+from hardware.world import SPRING_STIFFNESS_BOUNDS
 
 #: Slider positions below this log10 value mean K = 0 (the slider spans 10^0.8 .. 10^5 N/m).
 LOG_K_MIN, LOG_K_ZERO_BELOW, LOG_K_MAX = 0.8, 1.0, 5.0
@@ -190,7 +191,12 @@ class ClientPanel:
         gui, a, cid = self.client.gui, self.actions, self.cid
         self.spring_k = self._input(
             gui.add_number(
-                "Hand spring [N/m]", 200.0, min=0.0, max=5000.0, step=10.0, hint="Drag the gizmo at the hand"
+                "Hand spring [N/m]",
+                200.0,
+                min=0.0,
+                max=SPRING_STIFFNESS_BOUNDS[1],
+                step=10.0,
+                hint="Drag the gizmo at the hand",
             )
         )
         self.payload_kg = self._input(gui.add_number("Payload [kg]", 0.0, min=0.0, max=20.0, step=0.1))
