@@ -25,6 +25,7 @@ lint: $(VENV)/.dev-installed
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy
+	$(VENV)/bin/lint-imports
 
 test: $(VENV)/.dev-installed chromium lint
 	$(VENV)/bin/pytest -q $(PYTEST_ARGS)
