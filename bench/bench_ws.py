@@ -61,7 +61,7 @@ async def sample_loop(client: httpx.AsyncClient, seconds: float) -> tuple[list[f
 async def ws_client(url: str, rate_hz: float, seconds: float, out: list[tuple[int, list[float]]]) -> None:
     lat: list[float] = []
     n = 0
-    async with websockets.connect(f"{url}/api/ws?rate_hz={rate_hz:g}", max_size=None) as ws:
+    async with websockets.connect(f"{url}/api/ws?rate_hz={rate_hz:g}&ack=1", max_size=None) as ws:
         await ws.recv()
         end = time.monotonic() + seconds
         while time.monotonic() < end:

@@ -101,6 +101,7 @@ def run_serve(args: argparse.Namespace) -> int:
 
     from server.app import create_app
     from server.runtime import build_runtime
+    from server.ws import BoundedWebSocketProtocol
 
     try:
         settings = settings_from_args(args)
@@ -124,7 +125,9 @@ def run_serve(args: argparse.Namespace) -> int:
         _below_the_loop(runtime)
         page = _start_page(runtime, settings)
         app = create_app(runtime)
-        config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning", lifespan="on")
+        config = uvicorn.Config(
+            app, host=settings.host, port=settings.port, log_level="warning", lifespan="on", ws=BoundedWebSocketProtocol
+        )
         server = _ConsoleServer(config)
         _announce_when_up(server, runtime, page, settings)
         server.run()

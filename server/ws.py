@@ -7,7 +7,10 @@ snapshot at send time (latest value wins: nothing queues in the server).
 Plain clients (the default): the server sends at the asked rate for as long as the client reads, no
 acknowledgements needed (``async for msg in ws`` is enough). A client that reads slower than that, or
 stops reading, skips samples: while its socket does not take the next one, its slots are skipped (never
-queued, never sent in a burst later), and neither the loop nor any other client waits for it.
+queued, never sent in a burst later), and neither the loop nor any other client waits for it. Served with
+``BoundedWebSocketProtocol`` (``uvicorn.Config(ws=...)``), a socket holds at most ``SEND_BUFFER_BYTES`` on
+the server side, so a stalled client reads about a second of old samples on resuming, then fresh ones
+(without it the kernel's send-buffer autotuning lets megabytes, tens of seconds, pile up).
 
 Credit window (``?ack=1``): the client acknowledges with ``{"ack": <seq>}``; the server sends only while
 ``seq - acked < window`` (``?window=``, default 8) and skips samples otherwise, so a client that stops
@@ -27,12 +30,14 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import socket
 import time
 from typing import TYPE_CHECKING, Annotated, Any
 
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect, status
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
+from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
 from controller.types import ArmCommand, Command, ControlRequest
 from server.auth import bearer_token
@@ -92,6 +97,24 @@ def handle_command(hub: Hub, msg: dict[str, Any]) -> dict[str, Any]:
     except ValueError as exc:
         reply.update(status=422, detail=str(exc))
     return reply
+
+
+#: What one WebSocket may hold unsent on the server [bytes]: the kernel's send buffer, and as much again
+#: in asyncio's (above it, a send waits and the sender skips slots). ~60 samples of ~1.1 kB.
+SEND_BUFFER_BYTES = 32 * 1024
+
+
+class BoundedWebSocketProtocol(WebSocketsSansIOProtocol):
+    """uvicorn's WebSocket protocol with bounded send buffers, so a stalled reader holds little stale data."""
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        super().connection_made(transport)
+        sock = transport.get_extra_info("socket")
+        if sock is not None:
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES)
+        if isinstance(transport, asyncio.WriteTransport):
+            transport.set_write_buffer_limits(high=SEND_BUFFER_BYTES)
 
 
 #: Rates a client may ask for [Hz], inclusive.

@@ -14,6 +14,7 @@ import uvicorn
 from server.app import create_app
 from server.runtime import Runtime, build_runtime
 from server.settings import Settings
+from server.ws import BoundedWebSocketProtocol
 
 TOKEN = "test-operator-token-0123456789"
 
@@ -49,7 +50,10 @@ def serve(**settings: object) -> Iterator[Served]:
     s = Settings(token=TOKEN, viser=False, **settings)  # type: ignore[arg-type]
     runtime = build_runtime(s)
     runtime.start()
-    server = uvicorn.Server(uvicorn.Config(create_app(runtime), host="127.0.0.1", port=0, log_level="warning"))
+    config = uvicorn.Config(
+        create_app(runtime), host="127.0.0.1", port=0, log_level="warning", ws=BoundedWebSocketProtocol
+    )
+    server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, name="uvicorn-test", daemon=True)
     thread.start()
     try:

@@ -91,7 +91,8 @@ def test_a_plain_client_gets_50_hz_for_10_s_and_a_stalled_one_slows_nobody(srv: 
     assert all(b["seq"] == a["seq"] + 1 for a, b in itertools.pairwise(msgs))
     # The loop kept ticking beside the stalled client (ticks per server second, against before it came).
     assert tick_rate(msgs[alone:]) / tick_rate(msgs[:alone]) > 0.9
-    # The stalled client: never sent more than its slots (nothing queued in the server to burst out later);
-    # what the socket buffers held comes first on resuming, then fresh samples.
-    assert first["seq"] >= 1 and m["seq"] <= 100 * (time.time() - stall_start) + 2
-    assert stale <= m["seq"]
+    # The stalled client skipped most of its slots (nothing queued in the server to burst out later), and on
+    # resuming read what its socket buffers held (bounded: BoundedWebSocketProtocol), then fresh samples.
+    slots = 100 * stall_s
+    assert first["seq"] >= 1 and m["seq"] < 0.3 * slots
+    assert stale < 200, f"{stale} stale samples: the socket buffers held {stale / 100:.1f} s of the stall"
