@@ -94,11 +94,11 @@ def loop_figures(loop: Any, seconds: float) -> dict[str, float]:
     }
 
 
-def guide_in_circles(hub: Any, lease: str, stop: threading.Event) -> None:
-    """Pull the hand around a 4 cm circle at 0.25 Hz with the hand spring (the gizmo's path)."""
+def guide_in_circles(hub: Any, sim: Any, lease: str, stop: threading.Event) -> None:
+    """Pull the hand around a 4 cm circle at 0.25 Hz with the hand spring (the gizmo's path); ``sim``: the SimArm."""
     from hardware.world import HandSpring
 
-    p0 = hub.world.hand_position_m().copy()
+    p0 = sim.hand_position_m().copy()
     t0 = time.monotonic()
     while not stop.wait(0.02):
         a = 2 * math.pi * 0.25 * (time.monotonic() - t0)
@@ -142,7 +142,7 @@ def main() -> int:
             hub.send(TOKEN, lease, ArmCommand("enable"))
             hub.send(TOKEN, lease, ControlRequest(mode=ModeCommand("follow")))
             stop = threading.Event()
-            guide = threading.Thread(target=guide_in_circles, args=(hub, lease, stop), daemon=True)
+            guide = threading.Thread(target=guide_in_circles, args=(hub, runtime.arm, lease, stop), daemon=True)
             guide.start()
             time.sleep(2.0)
             base = loop_figures(runtime.loop, args.seconds)
