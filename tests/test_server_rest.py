@@ -122,6 +122,30 @@ def test_a_refusal_from_the_loop_is_a_409_with_the_loops_reason(srv: Served, lea
     srv.client.post("/api/reset", headers=H)
 
 
+def test_token_and_lease_are_checked_once_per_request(srv: Served, lease: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    hub = srv.runtime.hub
+    calls = {"token": 0, "lease": 0}
+    check_token, check_lease = hub._token.check, hub.lock.check
+
+    def count_token(token: str | None) -> None:
+        calls["token"] += 1
+        check_token(token)
+
+    def count_lease(lease: str | None, refresh: bool = True) -> object:
+        calls["lease"] += 1
+        return check_lease(lease, refresh)
+
+    monkeypatch.setattr(hub._token, "check", count_token)
+    monkeypatch.setattr(hub.lock, "check", count_lease)
+    for method, path, body in (("PUT", "/api/mode", {"mode": "follow"}), ("PUT", "/api/sim/payload", {"mass_kg": 0.0})):
+        calls.update(token=0, lease=0)
+        assert srv.client.request(method, path, json=body, headers=srv.auth(lease)).status_code == 200
+        assert calls == {"token": 1, "lease": 1}, (path, calls)
+    calls.update(token=0, lease=0)
+    assert srv.client.post("/api/reset", headers=srv.auth(lease)).status_code == 200
+    assert calls == {"token": 1, "lease": 1}
+
+
 def test_external_force_moves_the_hand_in_follow(srv: Served, lease: str) -> None:
     H = srv.auth(lease)
     srv.client.post("/api/enable", headers=H)
