@@ -1,6 +1,7 @@
 """The FastAPI app: REST under ``/api`` (the routers of ``server.routes``) and the telemetry WebSocket ``/api/ws``.
 
-``create_app(runtime)`` serves an existing ``Runtime`` (``wpconsole serve`` owns its lifecycle);
+``create_app(runtime)`` serves an existing runtime (anything with ``hub`` and ``recordings``:
+``server.routes.deps.Served``; ``wpconsole serve`` owns its lifecycle);
 ``create_app(settings=...)`` builds, starts and shuts one down in the app's lifespan (tests, schemathesis).
 Every handler goes through the hub: token (401/403), lease (409 naming the holder), validation (422
 naming the field), the loop's refusal (409 with its reason); token and lease are checked once per request
@@ -21,13 +22,13 @@ from starlette.routing import Match
 
 from server.errors import PortError
 from server.routes import arm, control, recordings, sim, state
-from server.routes.deps import json_safe
-from server.runtime import Runtime, build_runtime
+from server.routes.deps import Served, json_safe
+from server.runtime import build_runtime
 from server.settings import Settings
 from server.ws import router as ws_router
 
 
-def create_app(runtime: Runtime | None = None, settings: Settings | None = None) -> FastAPI:
+def create_app(runtime: Served | None = None, settings: Settings | None = None) -> FastAPI:
     """The app over ``runtime`` (not owned), or over a runtime built from ``settings`` in the lifespan."""
 
     @contextlib.asynccontextmanager
