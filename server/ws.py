@@ -20,7 +20,7 @@ when it reads again.
 Commands (same bodies as REST): ``{"id": any, "cmd": "mode"|"gains"|"enable"|"disable"|"stop"|"reset"|
 "acquire"|"release"|"renew"|"payload"|"external_force"|"wall", "token": str, "lease": str, "body": {...}}``
 -> ``{"type": "reply", "id": ..., "status": 200|401|403|404|409|422, "detail": str, ...}``. The loop's
-refusals are 409 with its reason, as in REST.
+refusals are 409 with its reason, and ``stop`` needs the token but not the lease, as in REST.
 Read access with ``read_requires_token``: ``?token=`` or ``Authorization: Bearer``. A missing/wrong token or
 a bad ``rate_hz``/``window`` closes the socket with code 1008 and the reason.
 """
