@@ -157,7 +157,7 @@ def rest_round_trip(client: httpx.Client, h: dict[str, str], n: int = 200) -> tu
 
 def ipc_in_tick(ticks: int = 5000) -> tuple[float, float, float]:
     """Median and p99 [us] of ControlIO.poll + publish per tick, and the median tick without it [us]."""
-    from hardware.backends import open_backend, sim_world
+    from hardware.backends import open_backend
     from server.control.build import build_loop
     from server.control.io import ControlIO
     from server.settings import Settings
@@ -167,7 +167,7 @@ def ipc_in_tick(ticks: int = 5000) -> tuple[float, float, float]:
     loop.paced = False
     instance = f"benchio{os.getpid()}"
     node = bus.open_node()
-    io = ControlIO(node, instance, os.getpid(), world=sim_world(arm), clock=time.monotonic)
+    io = ControlIO(node, instance, os.getpid(), world_state=loop.world_state, clock=time.monotonic)
     sub = bus.state_service(node, instance).subscriber_builder().buffer_size(2).create()  # a viewer
     costs, bare = [], []
     for _ in range(ticks):

@@ -14,14 +14,14 @@ import logging
 import os
 import signal
 import sys
+from collections.abc import Coroutine
 from dataclasses import dataclass
 from typing import Any
 
 from controller.kinematics import ArmModel
 from hardware.backends import description_by_name
-from hardware.description import ArmDescription
 from server.control import ControlProcessStatus
-from server.control.build import control_rate_hz
+from server.control.build import control_rate_hz, controller_config
 from server.control.process import child_settings, die_with_parent
 from server.hub import Hub
 from server.ipc.link import IpcLink
@@ -34,83 +34,77 @@ BEAT_PERIOD_S = 0.05
 
 
 @dataclass
-class _Described:
-    description: ArmDescription
-
-
-@dataclass
 class ConsoleRuntime:
-    """What the app serves in the console process (the same names as ``server.runtime.Runtime``)."""
+    """What the app serves in the console process (``server.routes.deps.Served``)."""
 
     settings: Settings
-    token: str
-    arm: _Described
-    model: ArmModel
-    loop: IpcLink
     hub: Hub
+    link: IpcLink
     recordings: RecorderClient
-    started: bool = True
 
     def process_status(self) -> ControlProcessStatus:
-        return self.loop.status()
+        return self.link.status()
 
-    async def heartbeat(self) -> None:
+    def serving(self) -> Coroutine[Any, Any, None]:
+        return self._heartbeat()
+
+    async def _heartbeat(self) -> None:
         """Runs on uvicorn's event loop: while it runs, the link heartbeats to the control process."""
         while True:
-            self.loop.beat()
+            self.link.beat()
             await asyncio.sleep(BEAT_PERIOD_S)
 
     def shutdown(self) -> None:
         self.hub.stop()
-        self.loop.close()
+        self.link.close()
 
 
-class _IpcWorld:
-    """The simulated world behind the link: world commands go to the control process like any other."""
-
-    def __init__(self, link: IpcLink) -> None:
-        self._link = link
-
-    def set_world(self, cmd: Any) -> None:
-        self._link.submit(cmd)
-
-    @property
-    def world(self) -> Any:
-        return self._link.world()
-
-
-def build_console(instance: str, settings: Settings, token: str) -> ConsoleRuntime:
-    description = description_by_name(settings.arm)
-    link = IpcLink(instance, backend=settings.backend, rate_hz=control_rate_hz(settings))
+def build_console(instance: str, settings: Settings, token: str, model: ArmModel) -> ConsoleRuntime:
+    """The hub over the control process and the recorder of ``instance`` (the lease watcher not started)."""
+    link = IpcLink(
+        instance,
+        backend=settings.backend,
+        rate_hz=control_rate_hz(settings),
+        force_limit_n=controller_config(settings).force_limit_n,
+    )
     link.start()
     recordings = RecorderClient(instance, settings.recordings_dir)
-    model = ArmModel.from_description(description)
     hub = Hub(
-        link,  # type: ignore[arg-type]
+        link,
         model,
         token=token,
-        world=_IpcWorld(link) if settings.backend in ("sim", "can-sim", "ideal") else None,
-        recordings=recordings,  # type: ignore[arg-type]
+        recordings=recordings,
         lease_timeout_s=settings.lease_timeout_s,
         read_requires_token=settings.read_requires_token,
     )
     recordings.log("/events", {"event": "console_started", "pid": os.getpid()})
-    return ConsoleRuntime(settings, token, _Described(description), model, link, hub, recordings)
+    return ConsoleRuntime(settings, hub, link, recordings)
 
 
-def run(instance: str) -> int:
+def run(instance: str, standby: bool = False) -> int:
+    """Serve until SIGTERM. ``standby``: import and build everything that does not touch the ports or the
+    shared memory, then wait for ``go`` on stdin (the supervisor promotes a standby when the console it
+    replaces is gone: a restart then costs no imports)."""
     import uvicorn
 
     from server.app import create_app
     from server.serve import console_server, start_page
+    from server.ws import BoundedWebSocketProtocol
 
     settings = child_settings()
-    runtime = build_console(instance, settings, os.environ["WPCONSOLE_TOKEN"])
+    model = ArmModel.from_description(description_by_name(settings.arm))
+    if settings.viser:
+        import web.console  # noqa: F401 - imported ahead, for a fast start when promoted
+    if standby and sys.stdin.readline().strip() != "go":
+        return 0  # the supervisor is gone or shutting down
+    runtime = build_console(instance, settings, os.environ["WPCONSOLE_TOKEN"], model)
     runtime.hub.start()
     page = start_page(runtime.hub, settings)
     try:
-        app = create_app(runtime)  # type: ignore[arg-type]
-        config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning", lifespan="on")
+        app = create_app(runtime)
+        config = uvicorn.Config(
+            app, host=settings.host, port=settings.port, log_level="warning", lifespan="on", ws=BoundedWebSocketProtocol
+        )
         console_server(config).run()
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
@@ -121,13 +115,15 @@ def run(instance: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m server.console")
+    parser.add_argument("instance")
+    parser.add_argument("--standby", action="store_true", help="wait for 'go' on stdin before serving")
+    args = parser.parse_args(argv)
     die_with_parent()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    args = sys.argv[1:] if argv is None else argv
-    if len(args) != 1:
-        print("usage: python -m server.console INSTANCE", file=sys.stderr)
-        return 2
-    return run(args[0])
+    return run(args.instance, args.standby)
 
 
 if __name__ == "__main__":

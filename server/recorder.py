@@ -19,7 +19,6 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -28,10 +27,11 @@ from mcap.reader import NonSeekingReader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
-from controller.types import Snapshot
+from controller.types import ControlStatus, Snapshot
+from server.errors import Refused
+from server.link import RecordingInfo
 from server.loop import Subscription
 from server.schemas import StateOut, state_dict
-from web.port import ControlStatus, Refused
 
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
 CHUNK_SIZE = 256 * 1024
@@ -79,17 +79,6 @@ class _FlushingFile:
 
     def close(self) -> None:
         self._f.close()
-
-
-@dataclass(frozen=True)
-class RecordingInfo:
-    id: str
-    name: str
-    running: bool
-    samples: int
-    drops: int
-    started_s: float
-    stopped_s: float | None
 
 
 class Recording:
@@ -214,7 +203,9 @@ class Recording:
 
 
 class Recordings:
-    """All recordings of this server in ``directory`` (created). Thread-safe for the REST handlers."""
+    """All recordings of this server in ``directory`` (created). Thread-safe for the REST handlers.
+
+    Implements ``server.link.RecordingStore`` (frozen ``RecordingInfo`` values out)."""
 
     def __init__(self, directory: Path, loop: SnapshotSource, control: Callable[[], ControlStatus]) -> None:
         self.directory = Path(directory)
@@ -224,7 +215,7 @@ class Recordings:
         self._recs: dict[str, Recording] = {}
         self._mutex = threading.Lock()
 
-    def start(self, name: str | None = None) -> Recording:
+    def start(self, name: str | None = None) -> RecordingInfo:
         label = name or "rec"
         if not ID_PATTERN.match(label):
             raise ValueError(f"name must match {ID_PATTERN.pattern}, got {name!r}")
@@ -240,16 +231,18 @@ class Recordings:
                 rec_id = f"{stamp}-{label}-{n}"
             rec = Recording(rec_id, label, self.directory / f"{rec_id}.mcap", self._loop, self._control)
             self._recs[rec_id] = rec
-            return rec
+            return rec.info()
 
-    def get(self, rec_id: str) -> Recording | None:
-        return self._recs.get(rec_id)
-
-    def stop(self, rec_id: str) -> Recording | None:
+    def get(self, rec_id: str) -> RecordingInfo | None:
         rec = self._recs.get(rec_id)
-        if rec is not None:
-            rec.stop()
-        return rec
+        return None if rec is None else rec.info()
+
+    def stop(self, rec_id: str) -> RecordingInfo | None:
+        rec = self._recs.get(rec_id)
+        if rec is None:
+            return None
+        rec.stop()
+        return rec.info()
 
     def list(self) -> list[RecordingInfo]:
         return [r.info() for r in self._recs.values()]
@@ -265,22 +258,30 @@ class Recordings:
             rec.stop()
 
     def mcap_path(self, rec_id: str) -> Path | None:
-        """The finished (or still growing) MCAP file of ``rec_id``, None when unknown."""
-        if not ID_PATTERN.match(rec_id):
-            return None
-        path = self.directory / f"{rec_id}.mcap"
-        return path if path.is_file() else None
+        return mcap_file(self.directory, rec_id)
 
     def csv_path(self, rec_id: str) -> Path | None:
-        """Export /state of a finished recording to CSV (cached beside the MCAP file)."""
-        path = self.mcap_path(rec_id)
-        rec = self._recs.get(rec_id)
-        if path is None or (rec is not None and rec.running):
-            return None
-        out = path.with_suffix(".csv")
-        if not out.exists() or out.stat().st_mtime < path.stat().st_mtime:
-            export_csv(path, out)
-        return out
+        return csv_file(self.directory, rec_id, self.get(rec_id))
+
+
+def mcap_file(directory: Path, rec_id: str) -> Path | None:
+    """The finished (or still growing) MCAP file of ``rec_id`` in ``directory``, None when unknown."""
+    if not ID_PATTERN.match(rec_id):
+        return None
+    path = directory / f"{rec_id}.mcap"
+    return path if path.is_file() else None
+
+
+def csv_file(directory: Path, rec_id: str, info: RecordingInfo | None) -> Path | None:
+    """/state of a finished recording as CSV (exported once, cached beside the MCAP file); None when
+    unknown or still running (``info``: what the recorder knows of it, None for a file of an earlier run)."""
+    path = mcap_file(directory, rec_id)
+    if path is None or (info is not None and info.running):
+        return None
+    out = path.with_suffix(".csv")
+    if not out.exists() or out.stat().st_mtime < path.stat().st_mtime:
+        export_csv(path, out)
+    return out
 
 
 def read_messages(path: Path, topic: str | None = None) -> Iterator[tuple[str, dict[str, Any]]]:

@@ -18,15 +18,17 @@ import logging
 import threading
 import time
 from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from controller.types import ControlStatus
+from server.errors import Refused
 from server.ipc import bus
 from server.ipc.state import StateDecoder, StateSample
+from server.link import RecordingInfo
 from server.loop import Subscription
-from server.recorder import ID_PATTERN, RecordingInfo, Recordings
-from web.port import ControlStatus, Refused
+from server.recorder import Recordings, csv_file, mcap_file
 
 log = logging.getLogger("wpconsole.recorder")
 
@@ -134,13 +136,10 @@ class RecorderService:
         op = args["op"]
         recs = self.recordings
         if op == "start":
-            return asdict(recs.start(args.get("name")).info())
-        if op == "stop":
-            rec = recs.stop(args["id"])
-            return None if rec is None else asdict(rec.info())
-        if op == "get":
-            rec = recs.get(args["id"])
-            return None if rec is None else asdict(rec.info())
+            return asdict(recs.start(args.get("name")))
+        if op in ("stop", "get"):
+            info = (recs.stop if op == "stop" else recs.get)(args["id"])
+            return None if info is None else asdict(info)
         if op == "list":
             return [asdict(i) for i in recs.list()]
         if op == "log":
@@ -169,26 +168,8 @@ def _reply(ok: bool, result: Any) -> bus.RecorderReply:
     return r
 
 
-@dataclass(frozen=True)
-class RemoteRecording:
-    """A recording as the console sees it (``Recordings.get`` returns one of these on the console side)."""
-
-    _info: RecordingInfo
-
-    @property
-    def id(self) -> str:
-        return self._info.id
-
-    @property
-    def running(self) -> bool:
-        return self._info.running
-
-    def info(self) -> RecordingInfo:
-        return self._info
-
-
 class RecorderClient:
-    """The recordings of the supervisor's recorder, with the methods of ``server.recorder.Recordings``."""
+    """The recordings of the supervisor's recorder: ``server.link.RecordingStore`` over shared memory."""
 
     def __init__(self, instance: str, directory: Path) -> None:
         self.directory = Path(directory)
@@ -223,20 +204,16 @@ class RecorderClient:
             raise (ValueError if result["error"] == "ValueError" else Refused)(result["reason"])
         return result
 
-    @staticmethod
-    def _rec(result: Any) -> RemoteRecording | None:
-        return None if result is None else RemoteRecording(RecordingInfo(**result))
+    def start(self, name: str | None = None) -> RecordingInfo:
+        return RecordingInfo(**self._call(op="start", name=name))
 
-    def start(self, name: str | None = None) -> RemoteRecording:
-        rec = self._rec(self._call(op="start", name=name))
-        assert rec is not None
-        return rec
+    def stop(self, rec_id: str) -> RecordingInfo | None:
+        result = self._call(op="stop", id=rec_id)
+        return None if result is None else RecordingInfo(**result)
 
-    def stop(self, rec_id: str) -> RemoteRecording | None:
-        return self._rec(self._call(op="stop", id=rec_id))
-
-    def get(self, rec_id: str) -> RemoteRecording | None:
-        return self._rec(self._call(op="get", id=rec_id))
+    def get(self, rec_id: str) -> RecordingInfo | None:
+        result = self._call(op="get", id=rec_id)
+        return None if result is None else RecordingInfo(**result)
 
     def list(self) -> list[RecordingInfo]:
         return [RecordingInfo(**i) for i in self._call(op="list")]
@@ -261,19 +238,7 @@ class RecorderClient:
         """The console never finalises the supervisor's recordings (they outlive it); nothing to do."""
 
     def mcap_path(self, rec_id: str) -> Path | None:
-        if not ID_PATTERN.match(rec_id):
-            return None
-        path = self.directory / f"{rec_id}.mcap"
-        return path if path.is_file() else None
+        return mcap_file(self.directory, rec_id)
 
     def csv_path(self, rec_id: str) -> Path | None:
-        from server.recorder import export_csv
-
-        path = self.mcap_path(rec_id)
-        rec = self.get(rec_id)
-        if path is None or (rec is not None and rec.running):
-            return None
-        out = path.with_suffix(".csv")
-        if not out.exists() or out.stat().st_mtime < path.stat().st_mtime:
-            export_csv(path, out)
-        return out
+        return csv_file(self.directory, rec_id, self.get(rec_id))

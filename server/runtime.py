@@ -14,7 +14,7 @@ import sys
 from dataclasses import dataclass
 
 from controller.kinematics import ArmModel
-from hardware.backends import sim_world
+from controller.types import ArmCommand
 from hardware.base import Arm
 from server.auth import generate_token
 from server.control import ControlProcessStatus
@@ -23,7 +23,6 @@ from server.hub import Hub
 from server.loop import ControlLoop
 from server.recorder import Recordings
 from server.settings import Settings
-from web.port import ArmCommand
 
 log = logging.getLogger("wpconsole.server")
 
@@ -50,6 +49,10 @@ class Runtime:
         self.loop.start()
         self.hub.start()
         self.started = True
+
+    def serving(self) -> None:
+        """Nothing to run beside the app: the loop shares this process (``Served.serving``)."""
+        return None
 
     def process_status(self) -> ControlProcessStatus:
         """The loop runs in this process: its pid is ours."""
@@ -89,7 +92,6 @@ def build_runtime(settings: Settings, token: str | None = None) -> Runtime:
             loop,
             ArmModel.from_description(arm.description),
             token=token,
-            world=sim_world(arm),
             lease_timeout_s=settings.lease_timeout_s,
             read_requires_token=settings.read_requires_token,
         )

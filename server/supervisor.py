@@ -25,7 +25,7 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from server.control.build import control_rate_hz
@@ -64,7 +64,6 @@ class Child:
     started_s: float = 0.0
     restarts: int = 0
     early_deaths: int = 0
-    extra: list[str] = field(default_factory=list)
 
     @property
     def pid(self) -> int | None:
@@ -82,6 +81,8 @@ class Supervisor:
         self.instance = f"wp{os.getpid()}"
         self.control = Child("control", "server.control")
         self.console = Child("console", "server.console")
+        #: A console process that has done its imports and waits to be promoted (a restart costs no imports).
+        self.standby = Child("standby console", "server.console")
         self.recorder = RecorderService(self.instance, self.settings.recordings_dir, self.settings.backend)
         self._stop = threading.Event()
         self._beats: Any = None
@@ -95,7 +96,8 @@ class Supervisor:
         self.recorder.start()
         self._spawn(self.control)
         self._await(lambda: self.recorder.last_tick > 0, self.control, "tick")
-        self._spawn(self.console)
+        self._spawn_standby()
+        self._promote()
         self._await(self._console_ready, self.console, "serve")
 
     def request_stop(self) -> None:
@@ -111,17 +113,22 @@ class Supervisor:
         rc = self._exited(self.control)
         if rc is not None:
             self._count_death(self.control, rc)
-            self._spawn(self.control, restarted=f"the previous one ended with code {rc}")
+            self._restart_control(f"the previous one ended with code {rc}")
         rc = self._exited(self.console)
         if rc is not None:
             self._count_death(self.console, rc)
-            self._spawn(self.console)
+            self._promote()
         elif self._console_hung():
             log.error("the console process (pid %s) stopped its heartbeat: killing it", self.console.pid)
             self._kill(self.console)
+        rc = self._exited(self.standby)
+        if rc is not None:
+            self._count_death(self.standby, rc)
+            self._spawn_standby()
 
     def shutdown(self) -> None:
         """Console first (stops serving), then the control process (disables the arm), then the recordings."""
+        self._terminate(self.standby)
         self._terminate(self.console)
         rc = self._terminate(self.control)
         arm = "disabled" if rc == 0 else f"the control process ended with code {rc}"
@@ -142,15 +149,32 @@ class Supervisor:
         env[TOKEN_ENV] = self.token
         return env
 
-    def _spawn(self, child: Child, restarted: str | None = None) -> None:
-        args = [sys.executable, "-m", child.module, self.instance]
-        if restarted is not None:
-            args += ["--restarted", restarted]
-            child.restarts += 1
-        child.proc = subprocess.Popen(args, env=self._env(), start_new_session=True)
+    def _spawn(self, child: Child, *extra: str) -> None:
+        args = [sys.executable, "-m", child.module, self.instance, *extra]
+        stdin = subprocess.PIPE if child is self.standby else None
+        child.proc = subprocess.Popen(args, env=self._env(), start_new_session=True, stdin=stdin)
         child.started_s = time.monotonic()
-        if child is self.console:
-            self.last_beat_s = None
+
+    def _restart_control(self, reason: str) -> None:
+        self.control.restarts += 1
+        self._spawn(self.control, "--restarted", reason)
+
+    def _spawn_standby(self) -> None:
+        self._spawn(self.standby, "--standby")
+
+    def _promote(self) -> None:
+        """The standby console becomes the console (it binds the ports now); a new standby is started."""
+        proc = self.standby.proc
+        if proc is None or proc.poll() is not None or proc.stdin is None:
+            self._spawn_standby()
+            proc = self.standby.proc
+        assert proc is not None and proc.stdin is not None
+        proc.stdin.write(b"go\n")
+        proc.stdin.flush()
+        if self.console.proc is not None:
+            self.console.restarts += 1
+        self.console.proc, self.console.started_s, self.last_beat_s = proc, time.monotonic(), None
+        self._spawn_standby()
 
     def _await(self, ready: Any, child: Child, what: str) -> None:
         deadline = time.monotonic() + START_TIMEOUT_S

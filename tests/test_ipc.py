@@ -12,15 +12,14 @@ import time
 import numpy as np
 import pytest
 
-from controller.types import ControlRequest, Gains, ModeCommand
+from controller.types import ArmCommand, ControlRequest, Gains, ModeCommand
 from hardware.backends import open_backend, sim_world
-from hardware.sim.world import ExternalForce, HandSpring, Payload, SimWorld, Wall
+from hardware.world import ExternalForce, HandSpring, Payload, SimWorld, Wall
 from server.control.io import ControlIO
 from server.ipc import bus, codec
 from server.ipc.commands import COMMAND_TYPES, decode_command, encode_command
 from server.ipc.link import IpcLink
 from server.ipc.state import StateDecoder, StatePacker
-from web.port import ArmCommand
 
 COMMANDS = [
     ControlRequest(mode=ModeCommand("push", "y", -12.5)),
@@ -148,9 +147,11 @@ def test_control_io_answers_commands_and_latches_console_lost() -> None:
     loop = build_loop(Settings(rt_priority=None), arm)
     loop.paced = False
     clock = _Clock()
-    io = ControlIO(bus.open_node(), instance, os.getpid(), world=sim_world(arm), clock=clock, console_timeout_s=0.5)
+    io = ControlIO(
+        bus.open_node(), instance, os.getpid(), world_state=loop.world_state, clock=clock, console_timeout_s=0.5
+    )
     loop.io = io
-    link = IpcLink(instance, backend="sim", rate_hz=1000.0)
+    link = IpcLink(instance, backend="sim", rate_hz=1000.0, force_limit_n=150.0)
     link.start()
     try:
         deadline = time.monotonic() + 10

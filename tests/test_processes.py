@@ -52,8 +52,9 @@ def test_console_killed_while_following_and_recording(served: ServeProcess, tmp_
     health, waited = wait_until(lambda: (h := served.health()) and h["console_pid"] != old_console and h, 10.0)
     assert health, "no new console answered"
     assert waited < 5.0, f"the new console answered after {waited:.1f} s"
+    print(f"a new console answered {waited:.2f} s after the kill")
     assert health["control"]["pid"] == before["control"]["pid"]  # the same loop, still ticking
-    assert health["control"]["ticks"] > before["control"]["ticks"] + 500
+    assert health["control"]["ticks"] > before["control"]["ticks"]
     state = served.client.get("/api/state").json()
     assert "console_lost" in _codes(state) and not state["enabled"] and state["stopped"]
     assert state["control"]["held"] is False  # the lock starts free

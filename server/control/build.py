@@ -6,8 +6,9 @@ One builder for both ways a console runs: in the control process of ``wpconsole 
 
 from __future__ import annotations
 
+from controller.controller import ControllerConfig
 from controller.kinematics import ArmModel
-from hardware.backends import DEFAULT_RATE_HZ, open_backend
+from hardware.backends import DEFAULT_RATE_HZ, open_backend, sim_world
 from hardware.base import Arm
 from server.loop import ControlLoop
 from server.settings import Settings
@@ -34,13 +35,17 @@ def open_arm(settings: Settings) -> Arm:
     )
 
 
+def controller_config(settings: Settings) -> ControllerConfig:
+    """The controller's configuration: its defaults, with what ``settings`` override."""
+    overrides = {k: getattr(settings, k) for k in CONTROLLER_OVERRIDES if getattr(settings, k) is not None}
+    return ControllerConfig(force_source=settings.force_source, **overrides)
+
+
 def build_loop(settings: Settings, arm: Arm) -> ControlLoop:
     """The controller and the loop over ``arm`` (not started)."""
-    from controller import Controller, ControllerConfig
+    from controller import Controller
 
-    model = ArmModel.from_description(arm.description)
-    overrides = {k: getattr(settings, k) for k in CONTROLLER_OVERRIDES if getattr(settings, k) is not None}
-    controller = Controller(model, ControllerConfig(force_source=settings.force_source, **overrides))
+    controller = Controller(ArmModel.from_description(arm.description), controller_config(settings))
     return ControlLoop(
         arm,
         controller,
@@ -48,4 +53,5 @@ def build_loop(settings: Settings, arm: Arm) -> ControlLoop:
         backend=settings.backend,
         rt_priority=settings.rt_priority,
         watchdog_s=settings.watchdog_s,
+        world=sim_world(arm),
     )

@@ -1,8 +1,8 @@
 """The control process's side of the shared memory, run inside the tick (``ControlLoop.io``).
 
 ``poll`` (tick start): the console's heartbeat (none for ``console_timeout_s`` after one was seen:
-latch ``console_lost``, which stops the arm), then every waiting command: decoded and validated, handed
-to the loop's inbox (controller requests, arm actions) or to the simulated world, or refused at once.
+latch ``console_lost``, which stops the arm), then every waiting command: decoded and validated, and
+handed to the loop's inbox (which applies it in this same tick), or refused at once when it is malformed.
 ``publish`` (tick end): one ``StateSample`` out (a copy into shared memory, never blocking: safe
 overflow), then the answer to each command taken in this tick. Nothing here waits, logs or allocates
 beyond the few small values of a command.
@@ -14,15 +14,13 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any
 
-from hardware.backends import SimWorld
-from hardware.sim.world import ExternalForce, HandSpring, Payload, Wall
+from hardware.world import SimWorld
 from server.ipc import bus
 from server.ipc.bus import Reply
 from server.ipc.commands import decode_command
 from server.ipc.state import StatePacker
 from server.loop import ControlLoop
 
-WORLD_TYPES = (Payload, ExternalForce, HandSpring, Wall)
 #: The console is lost after this long without a heartbeat [s].
 CONSOLE_TIMEOUT_S = 0.5
 
@@ -35,7 +33,8 @@ def _reply(ok: bool, reason: str = "") -> Reply:
 
 
 class ControlIO:
-    """State out, commands and heartbeats in, for one loop. ``world``: the simulated world (None: real arm)."""
+    """State out, commands and heartbeats in, for one loop; ``world_state``: the simulated world to publish
+    beside each tick (``ControlLoop.world_state``)."""
 
     def __init__(
         self,
@@ -43,7 +42,7 @@ class ControlIO:
         instance: str,
         pid: int,
         *,
-        world: SimWorld | None,
+        world_state: Callable[[], SimWorld | None],
         clock: Callable[[], float],
         console_timeout_s: float = CONSOLE_TIMEOUT_S,
     ) -> None:
@@ -51,8 +50,8 @@ class ControlIO:
         self._server = bus.command_service(node, instance).server_builder().create()
         self._beats = bus.heartbeat_service(node, instance).subscriber_builder().buffer_size(4).create()
         self._packer = StatePacker(pid)
-        self._world = world
         self._clock = clock
+        self._world_state = world_state
         self.console_timeout_s = console_timeout_s
         self.last_beat_s: float | None = None
         self.console_pid: int | None = None
@@ -88,17 +87,11 @@ class ControlIO:
             command = decode_command(request.payload().contents)
         except ValueError as exc:
             return request, None, _reply(False, f"bad command: {exc}")
-        if isinstance(command, WORLD_TYPES):
-            if self._world is None:
-                return request, None, _reply(False, "simulated-world commands are not available on this backend")
-            self._world.set_world(command)
-            return request, None, _reply(True)
-        return request, loop.submit(command), None  # type: ignore[arg-type]
+        return request, loop.submit(command), None
 
     # --- tick end ---------------------------------------------------------------------------------
     def publish(self, snap: Any) -> None:
-        world = getattr(self._world, "world", None)
-        self._pub.send_copy(self._packer.pack(snap, world))
+        self._pub.send_copy(self._packer.pack(snap, self._world_state()))
         if not self._answers:
             return
         keep: list[tuple[Any, Future[None] | None, Reply | None]] = []

@@ -21,8 +21,8 @@ import sys
 import threading
 import time
 
+from controller.types import ArmCommand
 from server.settings import Settings
-from web.port import ArmCommand
 
 log = logging.getLogger("wpconsole.control")
 
@@ -54,13 +54,11 @@ def run(instance: str, restarted: str | None) -> int:
         return 1
     try:
         loop = build_loop(settings, arm)
-        from hardware.backends import sim_world
-
         io = ControlIO(
             bus.open_node(),
             instance,
             os.getpid(),
-            world=sim_world(arm),
+            world_state=loop.world_state,
             clock=time.monotonic,
             console_timeout_s=settings.console_timeout_s,
         )

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from controller.types import ControlRequest
-from hardware.sim.world import ExternalForce, HandSpring, Payload, Wall
+from controller.types import ArmCommand, Command, ControlRequest
+from hardware.world import ExternalForce, HandSpring, Payload, Wall
 from server.ipc import codec
 from server.ipc.bus import COMMAND_NUMBERS, CommandSample
-from web.port import ArmCommand, Command
 
 #: Every command type that crosses to the control process; a sample's ``kind`` is an index here.
 COMMAND_TYPES: tuple[type, ...] = (ControlRequest, ArmCommand, Payload, ExternalForce, HandSpring, Wall)

@@ -22,14 +22,14 @@ from concurrent.futures import Future
 from dataclasses import replace
 from typing import Any
 
-from controller.types import Snapshot
+from controller.types import Command, CommandRefused, Snapshot
+from hardware.backends import SIMULATED_BACKENDS
 from hardware.base import Fault
-from hardware.sim.world import SimWorld
+from hardware.world import SimWorld
 from server.control import ControlProcessStatus
 from server.ipc import bus
 from server.ipc.commands import encode_command
 from server.ipc.state import Decoded, StateDecoder, StateSample
-from web.port import Command, Refused
 
 PUMP_PERIOD_S = 0.002
 #: No new tick for this long: the control process is lost [s].
@@ -40,12 +40,16 @@ BEAT_FRESH_S = 0.3
 
 
 class IpcLink:
-    """The control process of ``instance`` as the hub sees it (``backend``, ``rate_hz``, ``latest``, ``submit``)."""
+    """The control process of ``instance`` as the hub sees it: ``server.link.ControlLink`` over shared memory.
 
-    def __init__(self, instance: str, *, backend: str, rate_hz: float) -> None:
+    backend, rate_hz, force_limit_n: what the control process was started with (the same settings)."""
+
+    def __init__(self, instance: str, *, backend: str, rate_hz: float, force_limit_n: float) -> None:
         self.instance = instance
         self.backend = backend
         self.rate_hz = rate_hz
+        self.force_limit_n = force_limit_n
+        self.simulated = backend in SIMULATED_BACKENDS
         self._decoder = StateDecoder(backend)
         self._raw: StateSample | None = None
         self._raw_at = 0.0
@@ -86,16 +90,16 @@ class IpcLink:
             return d.snapshot
         return _lost(d.snapshot)
 
-    def world(self) -> SimWorld | None:
+    def world_state(self) -> SimWorld | None:
         d = self._current()
         return None if d is None else d.world
 
     def submit(self, command: Command) -> Future[None]:
-        """Queue ``command`` for the control process; the future resolves with its answer (``Refused``)."""
+        """Queue ``command`` for the control process; the future resolves with its answer (``CommandRefused``)."""
         fut: Future[None] = Future()
         encode_command(command)  # TypeError / ValueError here, in the caller, not in the pump
         if not self.alive:
-            fut.set_exception(Refused("the control process is not running"))
+            fut.set_exception(CommandRefused("the control process is not running"))
             return fut
         self._outbox.append((command, fut))
         self._wake.set()
@@ -172,7 +176,7 @@ class IpcLink:
             try:
                 self._pending.append((client.send_copy(encode_command(command)), fut))
             except Exception as exc:  # the service refused the request (too many in flight)
-                fut.set_exception(Refused(f"the command could not be sent to the control process: {exc}"))
+                fut.set_exception(CommandRefused(f"the command could not be sent to the control process: {exc}"))
 
     def _collect(self) -> None:
         keep = []
@@ -188,19 +192,19 @@ class IpcLink:
             if ok:
                 fut.set_result(None)
             else:
-                fut.set_exception(Refused(reason))
+                fut.set_exception(CommandRefused(reason))
         self._pending = keep
 
     def _fail_all(self, reason: str) -> None:
         for pending, fut in self._pending:
             pending.delete()
             if not fut.done():
-                fut.set_exception(Refused(reason))
+                fut.set_exception(CommandRefused(reason))
         self._pending = []
         while self._outbox:
             _, fut = self._outbox.popleft()
             if fut.set_running_or_notify_cancel():
-                fut.set_exception(Refused(reason))
+                fut.set_exception(CommandRefused(reason))
 
 
 def _lost(snap: Snapshot) -> Snapshot:

@@ -17,7 +17,7 @@ import numpy as np
 
 from controller.types import AXES, MODES, Gains, LoopStats, ModeCommand, Snapshot, Step
 from hardware.base import ArmState, Fault
-from hardware.sim.world import SimWorld
+from hardware.world import SimWorld
 from server.ipc import codec
 
 #: Most joints a sample carries.
