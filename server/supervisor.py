@@ -7,8 +7,9 @@ recorder, and watches them.
   consumer heartbeat stops them when the master heartbeat stops).
 - The console process (``python -m server.console``) serves REST, WebSocket and the viser page. If it
   dies or hangs (no heartbeat for ``HANG_AFTER_S``), the control process has already stopped the arm
-  (``console_lost``); the supervisor kills what is left and starts a new console on the same ports, with
-  the control lock free. Nothing re-enables by itself.
+  (``console_lost``); the supervisor kills what is left and promotes the standby console (started with
+  ``--standby``: imports done, waiting for ``go`` on stdin) on the same ports, with the control lock free,
+  and starts a new standby. Nothing re-enables by itself.
 - The recorder (``server.recorder_service``) runs here, so recordings outlive a console crash.
 SIGTERM / Ctrl-C: the console stops serving, the control process disables the arm, the recordings are
 finalised, in that order. The children run in their own sessions: only the supervisor sees the terminal's

@@ -229,3 +229,27 @@ def test_texts_that_do_not_fit_are_dropped_whole() -> None:
     got = groups["l"]
     assert 3 <= len(got) < 20 and [f.code for f in got] == [f"code{i}" for i in range(len(got))]
     assert all(len(f.message) == 300 for f in got) and groups["s"] == got[:2] and groups["a"] == ()
+
+
+def test_a_new_console_is_a_lost_console_even_when_it_came_up_in_time() -> None:
+    """The heartbeat carries the console's pid: another pid means the old console (and its operator) is gone."""
+    instance = f"test{os.getpid()}pid"
+    from server.control.build import build_loop
+    from server.settings import Settings
+
+    arm = open_backend("ideal", "simpartner", 1000.0)
+    loop = build_loop(Settings(backend="ideal", arm="simpartner", rt_priority=None), arm)
+    loop.paced = False
+    node = bus.open_node()
+    io = ControlIO(node, instance, os.getpid(), world_state=loop.world_state, clock=_Clock())
+    loop.io = io
+    beats = bus.heartbeat_service(node, instance).publisher_builder().create()
+    beats.send_copy(bus.Heartbeat(pid=1111, seq=1))
+    loop.tick()
+    beats.send_copy(bus.Heartbeat(pid=1111, seq=2))
+    assert not loop.tick().faults
+    beats.send_copy(bus.Heartbeat(pid=2222, seq=1))
+    snap = loop.tick()
+    assert [f.code for f in snap.faults] == ["console_lost"]
+    assert "the console (pid 1111) was replaced by pid 2222" in snap.faults[0].message
+    arm.close()

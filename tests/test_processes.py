@@ -103,6 +103,8 @@ def test_control_killed_is_reported_and_restarted_disabled(served: ServeProcess)
     assert lost, "the lost control process was not reported"
     assert time.monotonic() - t0 < 1.0
     assert lost["status"] == "control_lost"
+    state = served.client.get("/api/state").json()  # a new control process needs seconds to tick
+    assert "control_lost" in _codes(state) and not state["enabled"], state
     restarted, _ = wait_until(
         lambda: (h := served.health()) and h["control"]["alive"] and h["control"]["pid"] != old["control"]["pid"] and h,
         30.0,

@@ -100,9 +100,15 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
 
     # Two software-rendered browsers share 2 cores with the loop, with or without SCHED_FIFO (CI may refuse it):
     # stalls of 0.3-0.9 s were measured there, and the default 0.25 s watchdog would stop the arm mid-test.
-    # The watchdog itself is tested in test_loop.py; these tests are about the page.
+    # The watchdog itself is tested in test_loop.py; these tests are about the page. Likewise a script's
+    # lease here lives 30 s (a browser step took 6 s at load 13): its expiry is tested in test_server_hub.py.
     settings = load_settings(
-        None, recordings_dir=str(tmp_path_factory.mktemp("rec")), port=0, viser_port=0, watchdog_s=5.0
+        None,
+        recordings_dir=str(tmp_path_factory.mktemp("rec")),
+        port=0,
+        viser_port=0,
+        watchdog_s=5.0,
+        lease_timeout_s=30.0,
     )
     runtime = build_runtime(settings, token=TOKEN)
     runtime.start()
@@ -230,19 +236,26 @@ def test_a_rest_mode_change_appears_in_the_page_without_feedback(served: Served,
     auth = {"Authorization": f"Bearer {served.token}"}
     lease = rest.post("/api/control/acquire", json={"owner": "script"}, headers=auth).raise_for_status().json()["lease"]
     hdr = {**auth, "X-Control-Lease": lease}
-    op_panel = served.page.panel(op_id)
+    op_panel, stats = served.page.panel(op_id), served.page.stats
+    refused_before = len(stats.refused)
     t0 = time.monotonic()
     rest.put("/api/mode", json={"mode": "adapt", "axis": "y"}, headers=hdr).raise_for_status()
     t_rest = time.monotonic() - t0
-    wait_for(lambda: op_panel.mode.value == "adapt" and op_panel.axis.value == "y", 2.0, "the page model: adapt y")
+    # "Within a frame", counted in the page's own passes (wall time on a loaded 2-core CI says little):
+    # the pass after the one running when the PUT returned shows the new mode.
+    after = stats.updates + 2
+    wait_for(lambda: stats.updates >= after, 5.0, "two passes of the page")
+    assert (op_panel.mode.value, op_panel.axis.value) == ("adapt", "y")
     dt_model = time.monotonic() - t0
-    print("sessions", served.page.session_ids(), op_id)
     op.wait_for_function("() => [...document.querySelectorAll('input')].some(i => i.value === 'adapt')", timeout=10_000)
     dt_dom = time.monotonic() - t0
     print(f"REST mode change: PUT {t_rest * 1e3:.0f} ms, page model {dt_model * 1e3:.0f} ms, DOM {dt_dom * 1e3:.0f} ms")
-    assert dt_model - t_rest < 0.5  # the page model has it within 0.5 s of the PUT returning (14-85 ms measured)
     assert gui_input(op, "Mode").is_disabled()  # the script holds the lock now
-    time.sleep(0.3)  # no feedback loop: the page did not send its old value back
+    # No echo: the page sends nothing back. An echo from a page without the lock would be refused and
+    # counted; ten more passes later there is none, and the loop still has the REST value.
+    later = stats.updates + 10
+    wait_for(lambda: stats.updates >= later, 5.0, "ten more passes of the page")
+    assert stats.refused[refused_before:] == []
     assert served.state()["mode"] == "adapt" and served.state()["axis"] == "y"
     assert served.state()["owner"] == "script"
     rest.post("/api/control/release", headers=hdr).raise_for_status()

@@ -62,6 +62,13 @@ def test_status_strip_and_fault_log_texts() -> None:
     assert up_direction((0.0, 0.0, -9.81)) == "+z" and up_direction((0.0, -9.81, 0.0)) == "+y"
 
 
+def test_a_lost_control_process_is_a_banner_above_the_status() -> None:
+    assert not status_markdown(_snap(), "sim", None).startswith(">")
+    lost = Fault("control_lost", "the control process stopped answering after tick 9", 1.0, "server")
+    md = status_markdown(_snap(faults=(lost,), enabled=False), "sim", None)
+    assert md.startswith("> **⚠ The control process is not running: the arm is stopped.") and "**FAULT**" in md
+
+
 def test_bad_page_settings_raise_value_error_naming_them() -> None:
     with pytest.raises(ValueError, match="scene_hz"):
         ConsolePage(None, scene_hz=0.0)  # type: ignore[arg-type]

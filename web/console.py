@@ -86,6 +86,8 @@ class _Session:
 class PageStats:
     """Counters of the update thread (for tests and the bench): frames pushed, refused actions."""
 
+    #: Passes of the update thread that showed a snapshot (a scene frame or a mirror of the inputs).
+    updates: int = 0
     scene_frames: int = 0
     plot_frames: int = 0
     #: CPU time the update thread spent on frames and mirroring [s] (thread time, not wall time).
@@ -473,6 +475,7 @@ class ConsolePage:
                     frame += 1
                 else:
                     self._mirror(snap)
+                self.stats.updates += 1
             except Exception as e:  # a broken frame must not end the page; show it instead
                 self._status_error(e)
             self.stats.busy_s += time.thread_time() - c0

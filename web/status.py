@@ -29,14 +29,30 @@ def arm_state_word(snap: Snapshot) -> str:
     return "ENABLED" if snap.enabled else "disabled"
 
 
+#: Faults that concern the console's processes, shown as a banner above the status strip.
+BANNERS: dict[str, str] = {
+    "control_lost": "The control process is not running: the arm is stopped. A new one is being started; "
+    "it comes up disabled.",
+    "control_restarted": "The control process was restarted: the arm is disabled. Reset, then enable.",
+    "console_lost": "The console was lost and replaced: the arm was stopped. Reset, then enable.",
+}
+
+
+def banner_markdown(snap: Snapshot) -> str:
+    """The banner lines for the process faults in ``snap`` (empty when there are none)."""
+    codes = {f.code for f in snap.faults}
+    return "".join(f"> **⚠ {text}**\n\n" for code, text in BANNERS.items() if code in codes)
+
+
 def status_markdown(snap: Snapshot, backend: str, owner: str | None) -> str:
-    """The status strip: backend, loop rate and p99 period, arm state, mode, control owner, force."""
+    """The status strip (under a banner for process faults): backend, loop rate and p99 period, arm state,
+    mode, control owner, force."""
     loop = snap.loop
     m = snap.step.mode
     f = float(np.linalg.norm(snap.step.force_n))
     mode = m.mode + (f" ({m.axis})" if m.mode in ("adapt", "push") else "")
     force = f"{f:.1f} N" if snap.step.force_detectable else f"< detectable ({f:.1f} N)"
-    return (
+    return banner_markdown(snap) + (
         f"**{arm_state_word(snap)}** · mode **{mode}** · backend `{backend}`  \n"
         f"loop {loop.achieved_rate_hz:.0f}/{loop.rate_hz:.0f} Hz · p99 period {loop.period_p99_ms:.2f} ms · "
         f"overruns {loop.overruns}  \n"

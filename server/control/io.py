@@ -65,10 +65,18 @@ class ControlIO:
             self._answers.append(self._take(loop, request))
 
     def _watch_console(self, loop: ControlLoop) -> None:
+        """A console that went silent, or another console than the one that beat before (the first one died
+        and a new one came up faster than the timeout): either way the operator who held it is gone."""
         now = self._clock()
         while (beat := self._beats.receive()) is not None:
-            self.console_pid = int(beat.payload().contents.pid)
+            pid = int(beat.payload().contents.pid)
             beat.delete()
+            if self.console_pid is not None and pid != self.console_pid:
+                loop.add_fault(
+                    "console_lost",
+                    f"the console (pid {self.console_pid}) was replaced by pid {pid}: the arm holds; reset to go on",
+                )
+            self.console_pid = pid
             self.last_beat_s = now
             self._console_lost = False
         if self.last_beat_s is None or self._console_lost:
