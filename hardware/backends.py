@@ -46,7 +46,8 @@ def open_backend(
     can_bitrate: int = 1_000_000,
     can_log: str | None = None,
 ) -> Arm:
-    """Open the named backend at the control rate ``rate_hz`` (default per backend); ValueError on bad names."""
+    """Open the named backend at the control rate ``rate_hz`` (default per backend); ValueError on bad names.
+    ``can_log``: a CAN traffic log (BLF/ASC/... by suffix) on the 'can' and 'can-sim' backends."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     desc = description_by_name(arm)
@@ -66,7 +67,7 @@ def open_backend(
     if backend == "can-sim":
         from hardware.elmo import open_can_sim
 
-        return open_can_sim(desc, sync_rate_hz=rate, seed=seed, ft_sensor=ft_sensor)
+        return open_can_sim(desc, sync_rate_hz=rate, seed=seed, ft_sensor=ft_sensor, log_path=can_log)
     from hardware.elmo import open_elmo_arm
 
     if can_interface is None or can_channel is None:

@@ -15,11 +15,17 @@ puts ``tests/`` on ``sys.path``, so the module imports as ``arm_contract``)::
 Time: the checks advance the arm only through ``command()`` (one call = one control period
 ``cfg.period_s``), as a loop would; they never sleep. A backend whose ``command()`` does not advance time
 by itself (a real bus) must pace inside ``command()`` or its factory must provide a virtual clock.
+
+State changes: ``enable()``, ``disable()``, ``stop()`` and ``reset()`` are requests that return at once
+(``STATE_CHANGE_RETURN_S``); their progress shows in ``read()``: ``enabled`` turns True within
+``STATE_CHANGE_S`` of ticks after ``enable()`` (a CAN arm walks its drives one step per SYNC), ``stopped``
+turns False within ``STATE_CHANGE_S`` after ``reset()``, which never enables.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -29,6 +35,10 @@ import pytest
 from hardware.base import Arm, ArmError, ArmState
 
 ArmFactory = Callable[[], Arm]
+#: A state change request returns within this [s] (nothing waits on a bus or the drives).
+STATE_CHANGE_RETURN_S = 1e-3
+#: Within this much arm time [s] of ticks a requested enable or reset shows in read().
+STATE_CHANGE_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -84,9 +94,39 @@ def _ramp(arm: Arm, q_from: np.ndarray, q_to: np.ndarray, cfg: ContractConfig) -
     return worst
 
 
+def _until(arm: Arm, done: Callable[[ArmState], bool], cfg: ContractConfig, what: str) -> tuple[int, ArmState]:
+    """Hold the measured pose tick by tick until ``done(read())``; (ticks taken, state). Fails after
+    ``STATE_CHANGE_S`` of arm time."""
+    s = arm.read()
+    for k in range(_ticks(STATE_CHANGE_S, cfg) + 1):
+        if done(s):
+            return k, s
+        arm.command(s.q_rad)
+        s = arm.read()
+    raise AssertionError(f"{what} not shown within {STATE_CHANGE_S} s: {s}")
+
+
+def _enable(arm: Arm, cfg: ContractConfig) -> ArmState:
+    """Request enable and tick until read() shows it."""
+    arm.enable()
+    return _until(arm, lambda s: s.enabled, cfg, "enabled")[1]
+
+
+def _reset(arm: Arm, cfg: ContractConfig) -> ArmState:
+    """Request reset and tick until the stop latch is clear."""
+    arm.reset()
+    return _until(arm, lambda s: not s.stopped, cfg, "reset (stopped False)")[1]
+
+
+def _timed(call: Callable[[], None]) -> float:
+    t0 = time.perf_counter()
+    call()
+    return time.perf_counter() - t0
+
+
 def _enable_and_move(arm: Arm, cfg: ContractConfig) -> np.ndarray:
     """Enable, hold a moment, do the small move; return the pose reached."""
-    arm.enable()
+    _enable(arm, cfg)
     q0 = arm.read().q_rad.copy()
     _run(arm, q0, 0.1, cfg)
     target = _move_target(arm, q0, cfg)
@@ -142,7 +182,7 @@ def check_enable_follows_small_move(make_arm: ArmFactory, cfg: ContractConfig = 
     arm = make_arm()
     try:
         q0 = arm.read().q_rad.copy()
-        arm.enable()
+        _enable(arm, cfg)
         s = _run(arm, q0, 0.2, cfg)
         assert s.enabled and not s.stopped and s.faults == ()
         drift = float(np.max(np.abs(s.q_rad - q0)))
@@ -211,11 +251,15 @@ def check_reset_clears_but_does_not_enable(make_arm: ArmFactory, cfg: ContractCo
         arm.stop()
         _run(arm, q1, 0.2, cfg)
         arm.reset()
-        s = _run(arm, _away(arm, q1, cfg), 0.3, cfg)
+        away = _away(arm, q1, cfg)
+        for _ in range(_ticks(0.3, cfg)):  # the reset's progress never enables, nor follows
+            arm.command(away)
+            s = arm.read()
+            assert not s.enabled, "reset enabled the arm"
         assert not s.stopped and not s.enabled and s.faults == ()
         drift = float(np.max(np.abs(s.q_rad - q1)))
         assert drift <= cfg.hold_tol_rad, f"reset arm moved {drift:.2e} rad"
-        arm.enable()
+        _enable(arm, cfg)
         q2 = arm.read().q_rad.copy()
         target = _move_target(arm, q2, cfg)
         _ramp(arm, q2, target, cfg)
@@ -231,7 +275,7 @@ def check_command_rejects_bad_input(make_arm: ArmFactory, cfg: ContractConfig = 
     """command() with a wrong shape or a non-finite value raises ValueError and moves nothing."""
     arm = make_arm()
     try:
-        arm.enable()
+        _enable(arm, cfg)
         q0 = _run(arm, arm.read().q_rad, 0.05, cfg).q_rad.copy()
         n = arm.description.nq
         bad_nan = q0.copy()
@@ -252,11 +296,41 @@ def check_command_rejects_bad_input(make_arm: ArmFactory, cfg: ContractConfig = 
 def check_close_idempotent(make_arm: ArmFactory, cfg: ContractConfig = ContractConfig()) -> None:
     """close() disables and may be called again without error."""
     arm = make_arm()
-    arm.enable()
+    _enable(arm, cfg)
     _run(arm, arm.read().q_rad, 0.05, cfg)
     arm.close()
     arm.close()
     assert not arm.read().enabled
+
+
+def check_state_changes_return_at_once(make_arm: ArmFactory, cfg: ContractConfig = ContractConfig()) -> None:
+    """enable(), disable(), stop(), reset() return within STATE_CHANGE_RETURN_S; progress shows in read():
+    enabled within STATE_CHANGE_S after enable, stopped False within STATE_CHANGE_S after reset (never
+    enabled by it); enabled stays True while nothing is requested."""
+    arm = make_arm()
+    try:
+        arm.command(arm.read().q_rad)
+        took = {"enable": _timed(arm.enable)}
+        k, s = _until(arm, lambda s: s.enabled, cfg, "enabled after enable()")
+        assert k * cfg.period_s <= STATE_CHANGE_S and not s.stopped and s.faults == ()
+        s = _run(arm, s.q_rad, 0.1, cfg)
+        assert s.enabled, "enabled went away by itself"
+        took["disable"] = _timed(arm.disable)
+        _k, s = _until(arm, lambda s: not s.enabled, cfg, "disabled after disable()")
+        _enable(arm, cfg)
+        took["stop"] = _timed(arm.stop)
+        s = arm.read()
+        assert s.stopped and not s.enabled, "stop() must show at once"
+        _run(arm, s.q_rad, 0.1, cfg)
+        took["reset"] = _timed(arm.reset)
+        k, s = _until(arm, lambda s: not s.stopped, cfg, "stop latch cleared after reset()")
+        assert not s.enabled and s.faults == ()
+        s = _run(arm, s.q_rad, 0.2, cfg)
+        assert not s.enabled and not s.stopped, "reset enabled the arm"
+        slow = {name: f"{1e3 * t:.2f} ms" for name, t in took.items() if t > STATE_CHANGE_RETURN_S}
+        assert not slow, f"state changes must return at once (<= {1e3 * STATE_CHANGE_RETURN_S:g} ms): {slow}"
+    finally:
+        arm.close()
 
 
 ALL_CHECKS: tuple[Callable[[ArmFactory, ContractConfig], None], ...] = (
@@ -269,4 +343,5 @@ ALL_CHECKS: tuple[Callable[[ArmFactory, ContractConfig], None], ...] = (
     check_reset_clears_but_does_not_enable,
     check_command_rejects_bad_input,
     check_close_idempotent,
+    check_state_changes_return_at_once,
 )

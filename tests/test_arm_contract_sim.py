@@ -1,13 +1,16 @@
-"""The ``hardware.Arm`` contract (tests/arm_contract.py) on ``SimArm``: both arms, 1 kHz and a 4 ms CAN period."""
+"""The ``hardware.Arm`` contract (tests/arm_contract.py) on ``SimArm`` (both arms, 1 kHz and a 4 ms CAN period)
+and on ``IdealArm`` (the controller tests' perfect position servo)."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import pytest
 from arm_contract import ALL_CHECKS, ArmFactory, ContractConfig
 
 from hardware.description import simpartner_description, workpartner_description
+from hardware.ideal import IdealArm
 from hardware.sim import SimArm
 
 CASES: dict[str, tuple[ArmFactory, ContractConfig]] = {
@@ -17,6 +20,7 @@ CASES: dict[str, tuple[ArmFactory, ContractConfig]] = {
         lambda: SimArm(workpartner_description(), control_period_s=0.004, seed=3),
         ContractConfig(period_s=0.004),
     ),
+    "ideal-1ms": (lambda: IdealArm(workpartner_description()), ContractConfig()),
 }
 
 
@@ -45,12 +49,22 @@ class _ResetEnables(SimArm):
         self.enable()
 
 
+class _BlockingEnable(SimArm):
+    """A broken arm: enable() waits for the drives (as the CAN driver's SDO walk once did)."""
+
+    def enable(self) -> None:
+        time.sleep(0.01)
+        super().enable()
+
+
 @pytest.mark.parametrize(
     ("broken", "check"),
     [
         (_FollowsWhileDisabled, "check_disable_holds"),
         (_FollowsWhileDisabled, "check_stop_latches_and_ignores"),
         (_ResetEnables, "check_reset_clears_but_does_not_enable"),
+        (_ResetEnables, "check_state_changes_return_at_once"),
+        (_BlockingEnable, "check_state_changes_return_at_once"),
     ],
 )
 def test_contract_catches_a_broken_arm(broken: type[SimArm], check: str) -> None:

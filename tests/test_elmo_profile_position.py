@@ -47,8 +47,11 @@ def test_profile_position_only_drive() -> None:
         assert not any(w[1] == 0x60C2 for w in writes)
         assert [d.mode for d in arm.drive_info] == [1, 1]
 
-        arm.enable()
+        arm.enable()  # returns at once; the drives walk to operation enabled in the next SYNCs
         q0 = arm.read().q_rad.copy()
+        for _ in range(3):
+            arm.command(q0)
+        assert arm.read().enabled
         target = q0 + np.array([0.05, -0.04])
         _frames(observer)
         for k in range(1, 101):

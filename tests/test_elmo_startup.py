@@ -168,11 +168,14 @@ def test_log_and_replay_decoder(tmp_path: Path, capsys: pytest.CaptureFixture[st
     log = tmp_path / "traffic.asc"
     arm = open_elmo_arm("virtual", chan, node_ids=NODES, description=desc, log_path=str(log))
     try:
-        arm.enable()
+        arm.enable()  # returns at once: the walk to operation enabled runs in the ticks
         q = arm.read().q_rad
         for _ in range(3):
             arm.read()
             arm.command(q)
+        assert arm.read().enabled
+        arm.command(q)
+        arm.read()
     finally:
         arm.close()
     assert replay.main([str(log)]) == 0
@@ -188,6 +191,7 @@ def test_log_and_replay_decoder(tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert "node 5 TPDO1 statusword 0x1237 (operation enabled)" in out
     assert re.search(r"node 3 TPDO3 velocity -?\d+ counts/s", out)
     assert "node 2 heartbeat operational" in out or "NMT enter pre-operational -> node 2" in out
+    assert "77F [1] 05                console heartbeat (node 127) operational" in out
     assert replay.main(["--node", "3", "--limit", "4", str(log)]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert len(lines) == 4 and all(" node 3 " in line or "-> node 3" in line for line in lines)

@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import itertools
 import os
+from collections.abc import Callable
 
 from hardware.base import Arm
 from hardware.description import ArmDescription
-from hardware.elmo.driver import ElmoArm, open_elmo_arm
+from hardware.elmo.connect import open_elmo_arm
+from hardware.elmo.driver import ElmoArm
 from hardware.elmo.emulator import DriveEmulator
 
 _channels = itertools.count()
@@ -29,6 +31,7 @@ def open_can_sim(
     sim: Arm | None = None,
     channel: str | None = None,
     log_path: str | None = None,
+    setup: Callable[[DriveEmulator], None] | None = None,
 ) -> ElmoArm:
     """An ``ElmoArm`` on a fresh virtual channel with one emulated drive per joint of ``desc``.
 
@@ -36,6 +39,8 @@ def open_can_sim(
     ft_sensor)``). ``arm.emulator`` is the ``DriveEmulator`` (fault injection; ``arm.emulator.sim`` the
     simulated world). The F/T sensor is not on CAN: its simulated wrench reaches ``ArmState.wrench``
     through a side channel (``None`` with ``ft_sensor=False``). Closing the arm closes the emulator.
+    ``log_path``: the driver's CAN log (BLF/ASC by suffix); ``setup(emulator)`` runs before the driver opens
+    (fault injection that start-up must already see, e.g. ``reverse_direction``).
     """
     if sim is None:
         from hardware.sim import SimArm
@@ -45,6 +50,8 @@ def open_can_sim(
     node_ids = tuple(range(1, desc.nq + 1))
     emulator = DriveEmulator(desc, sim, chan, node_ids=node_ids, profile_position_only=profile_position_only)
     try:
+        if setup is not None:
+            setup(emulator)
         arm = open_elmo_arm(
             "virtual",
             chan,

@@ -17,11 +17,19 @@ CW_SHUTDOWN = 0x06
 CW_SWITCH_ON = 0x07
 CW_ENABLE_OPERATION = 0x0F
 CW_FAULT_RESET = 0x80
+#: Controlword bits the device-control commands are made of (CiA 402 table: bit 1 enable voltage, bit 2
+#: quick stop, active low, bit 3 enable operation).
+CW_BIT_SWITCH_ON = 0x01
+CW_BIT_ENABLE_VOLTAGE = 0x02
+CW_BIT_QUICK_STOP = 0x04
+CW_BIT_ENABLE_OPERATION = 0x08
 #: Mode-specific bit 4: IP mode "enable interpolation", PP mode "new set-point".
 CW_BIT4 = 0x10
 #: PP mode bit 5: change set immediately.
 CW_CHANGE_IMMEDIATELY = 0x20
 
+#: Statusword bit 9: remote (the drive follows the controlword from the bus).
+SW_REMOTE = 0x0200
 SW_TARGET_REACHED = 0x0400
 #: Mode-specific bit 12: IP mode "IP active", PP mode "set-point acknowledge".
 SW_BIT12 = 0x1000
@@ -71,6 +79,32 @@ def decode(statusword: int) -> State:
         if statusword & mask == value:
             return state
     return State.NOT_READY
+
+
+class Command(enum.Enum):
+    """A device-control command, as a drive reads it from a controlword."""
+
+    FAULT_RESET = "fault reset"  # bit 7 (it acts on the rising edge)
+    DISABLE_VOLTAGE = "disable voltage"
+    QUICK_STOP = "quick stop"
+    SHUTDOWN = "shutdown"
+    SWITCH_ON = "switch on"  # also "disable operation" from operation enabled
+    ENABLE_OPERATION = "enable operation"
+
+
+def command_of(controlword: int) -> Command:
+    """The command a controlword carries (CiA 402 device-control table; bits 0-3 and 7)."""
+    if controlword & CW_FAULT_RESET:
+        return Command.FAULT_RESET
+    if not controlword & CW_BIT_ENABLE_VOLTAGE:
+        return Command.DISABLE_VOLTAGE
+    if not controlword & CW_BIT_QUICK_STOP:
+        return Command.QUICK_STOP
+    if not controlword & CW_BIT_SWITCH_ON:
+        return Command.SHUTDOWN
+    if not controlword & CW_BIT_ENABLE_OPERATION:
+        return Command.SWITCH_ON
+    return Command.ENABLE_OPERATION
 
 
 class Goal(enum.Enum):

@@ -25,6 +25,8 @@ SDO, TPDO or EMCY) until ``recover_bus()``.
 
 from __future__ import annotations
 
+import collections
+import dataclasses
 import struct
 import threading
 import time
@@ -41,12 +43,16 @@ from hardware.description import ArmDescription
 from hardware.elmo import objects as ob
 from hardware.elmo.cia402 import (
     CW_BIT4,
+    CW_FAULT_RESET,
     MODE_INTERPOLATED_POSITION,
     MODE_PROFILE_POSITION,
     STATUSWORD_OF,
     SW_BIT12,
+    SW_REMOTE,
     SW_TARGET_REACHED,
+    Command,
     State,
+    command_of,
 )
 from hardware.elmo.units import JointUnits
 
@@ -57,6 +63,7 @@ CAN_ERR_BUSOFF = 0x40
 #: Position window for "target reached" [counts].
 TARGET_WINDOW_COUNTS = 100
 _FMT = {8: "b", 16: "h", 32: "i"}
+SYNC_TIMES_KEPT = 20_000
 
 
 @dataclass
@@ -99,6 +106,9 @@ class EmulatedDrive:
         self.sdo_aborts: dict[tuple[int, int | None], int] = {}
         self.sdo_silent = False
         self.drop_tpdos = 0  # number of SYNC answers (TPDO1 + TPDO3) to drop; -1 = all
+        #: EMCY codes of past faults, newest first (0x1003, two entries as in our EDS).
+        self.error_history: list[int] = []
+        self.refuse_enable = False  # enable operation acts as switch on (e.g. the enable input is off)
 
     @property
     def nid(self) -> int:
@@ -109,7 +119,7 @@ class EmulatedDrive:
         return self.node.nmt.state == "OPERATIONAL"
 
     def statusword(self) -> int:
-        sw = STATUSWORD_OF[self.state] | 0x0200  # bit 9 remote
+        sw = STATUSWORD_OF[self.state] | SW_REMOTE
         if self.state is State.OPERATION_ENABLED:
             if self.mode == MODE_INTERPOLATED_POSITION and self.cw & CW_BIT4:
                 sw |= SW_BIT12
@@ -131,39 +141,44 @@ class EmulatedDrive:
             ob.CURRENT_ACTUAL: self.current_raw,
             ob.ERROR_CODE: self.error_code,
             ob.ERROR_REGISTER: self.error_register,
+            ob.ERROR_HISTORY: self._history(subindex),
             ob.TARGET_POSITION: self.pp_counts,
             ob.VELOCITY_ACTUAL: self.vel_counts_s,
             ob.IP_DATA: self.ip_counts if subindex == 1 else None,
             ob.ELMO_EXTENDED_ERROR: self.motor_fault_reason if subindex == 5 else None,
         }.get(index)
 
+    def _history(self, subindex: int) -> int:
+        if subindex == 0:
+            return len(self.error_history)
+        return self.error_history[subindex - 1] if subindex <= len(self.error_history) else 0
+
     # --- controlword ---------------------------------------------------------------------------------
 
     def apply_controlword(self, cw: int) -> None:
         prev, self.cw = self.cw, cw
-        s = self.state
+        s, command = self.state, command_of(cw)
         if s is State.FAULT:
-            if cw & 0x80 and not prev & 0x80:
+            if command is Command.FAULT_RESET and not prev & CW_FAULT_RESET:  # rising edge of bit 7
                 self.state = State.SWITCH_ON_DISABLED
                 self.error_code = self.error_register = self.motor_fault_reason = 0
                 self.node.emcy.reset()  # EMCY 0x0000: error reset
             return
-        if cw & 0x80:
+        if command is Command.FAULT_RESET:
             return
-        if cw & 0x02 == 0:  # disable voltage
+        if command is Command.DISABLE_VOLTAGE:
             self.state = State.SWITCH_ON_DISABLED
-        elif cw & 0x06 == 0x02:  # quick stop
-            self.state = State.QUICK_STOP_ACTIVE if s is State.OPERATION_ENABLED else State.SWITCH_ON_DISABLED
-            if s is State.QUICK_STOP_ACTIVE:
-                self.state = s
+        elif command is Command.QUICK_STOP:
+            moving = s in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE)
+            self.state = State.QUICK_STOP_ACTIVE if moving else State.SWITCH_ON_DISABLED
         elif s is State.QUICK_STOP_ACTIVE:
             pass  # quick stop option code 6: stay until disable voltage
-        elif cw & 0x0F == 0x06:  # shutdown
+        elif command is Command.SHUTDOWN:
             self.state = State.READY
-        elif cw & 0x0F == 0x07:  # switch on / disable operation
+        elif command is Command.SWITCH_ON or (command is Command.ENABLE_OPERATION and self.refuse_enable):
             if s in (State.READY, State.SWITCHED_ON, State.OPERATION_ENABLED):
                 self.state = State.SWITCHED_ON
-        elif cw & 0x0F == 0x0F and s in (State.READY, State.SWITCHED_ON, State.OPERATION_ENABLED):
+        elif s in (State.READY, State.SWITCHED_ON, State.OPERATION_ENABLED):  # enable operation
             if s is not State.OPERATION_ENABLED:
                 self.hold_counts = self.pos_counts
                 self.ip_counts = self.pp_counts = self.pos_counts
@@ -181,6 +196,7 @@ class EmulatedDrive:
         self.error_code = code
         self.error_register = 0x01 | (0x10 if code & 0xFF00 == 0x8100 else 0)
         self.motor_fault_reason = reason
+        self.error_history = [code, *self.error_history][:2]
         if not self.emu.silent:
             self.node.emcy.send(code, self.error_register, struct.pack("<I", reason)[:4] + b"\x00")
 
@@ -284,6 +300,8 @@ class DriveEmulator:
         self._sim_mode = "disabled"
         self._sim_faults_seen = 0
         self._last_master_hb = 0.0
+        #: Reception times of the last SYNC frames [s, the bus's timestamps]: the emulated drives' clock.
+        self.sync_times_s: collections.deque[float] = collections.deque(maxlen=SYNC_TIMES_KEPT)
         self._bus = can.Bus(interface=interface, channel=channel)
         self.network = canopen.Network(self._bus)
         self.network.NOTIFIER_SHUTDOWN_TIMEOUT = 1.0
@@ -351,6 +369,8 @@ class DriveEmulator:
                 ):
                     raise SdoAbortedError(0x06090030)  # value range of parameter exceeded
                 drive.mode = value
+            elif index == ob.ERROR_HISTORY and subindex == 0 and value == 0:
+                drive.error_history = []
             elif index == ob.CONTROLWORD:
                 drive.apply_controlword(value)
                 self._update_sim_power()
@@ -402,6 +422,7 @@ class DriveEmulator:
             if self.silent:
                 return
             self.sync_count += 1
+            self.sync_times_s.append(ts)
             drives = list(self.drives.values())
             for d in drives:
                 if d.dirty:
@@ -505,6 +526,26 @@ class DriveEmulator:
             for d in self.drives.values():
                 ms = int.from_bytes(d.node.get_data(ob.PRODUCER_HEARTBEAT, 0), "little")
                 d.node.nmt.start_heartbeat(ms)
+
+    def refuse_enable(self, node_id: int, refuse: bool = True) -> None:
+        """Drive ``node_id`` will not enter OPERATION ENABLED (enable operation acts as switch on)."""
+        self.drives[node_id].refuse_enable = refuse
+
+    def reboot(self, node_id: int) -> None:
+        """Drive ``node_id`` loses power and boots again: 402 state and object dictionary back to their
+        defaults (no PDO mapping, no heartbeat), boot-up frame, pre-operational."""
+        with self.lock:
+            self._boot(self.drives[node_id], full=True)
+            self._update_sim_power()
+
+    def reverse_direction(self, node_id: int) -> None:
+        """Drive ``node_id`` counts the other way than the arm's description says (motor and encoder, e.g. a
+        wrong polarity): its joint moves opposite to its set-points and its current has the other sign."""
+        with self.lock:
+            d = self.drives[node_id]
+            q = d.units.counts_to_rad(d.pos_counts)
+            d.units = dataclasses.replace(d.units, direction=-d.units.direction)
+            d.pos_counts = d.units.rad_to_counts(q)
 
     def drive_state(self, node_id: int) -> State:
         return self.drives[node_id].state

@@ -26,6 +26,9 @@ NMT_STOP = 0x02
 NMT_PRE_OPERATIONAL = 0x80
 NMT_RESET_NODE = 0x81
 NMT_RESET_COMMUNICATION = 0x82
+#: Heartbeat states (CiA 301): boot-up 0, stopped 4, operational 5, pre-operational 127.
+NMT_BOOT_UP_STATE = 0
+NMT_OPERATIONAL_STATE = 5
 NMT_STATE_NAMES = {0: "boot-up", 4: "stopped", 5: "operational", 127: "pre-operational"}
 NMT_COMMAND_NAMES = {
     NMT_START: "start",
@@ -35,7 +38,10 @@ NMT_COMMAND_NAMES = {
     NMT_RESET_COMMUNICATION: "reset communication",
 }
 
+DEVICE_TYPE = 0x1000
 ERROR_REGISTER = 0x1001
+ERROR_HISTORY = 0x1003  # sub0: number of errors, sub1 newest
+SOFTWARE_VERSION = 0x100A  # manufacturer software version (string), where offered
 CONSUMER_HEARTBEAT = 0x1016
 PRODUCER_HEARTBEAT = 0x1017
 IDENTITY = 0x1018
@@ -52,6 +58,7 @@ STATUSWORD = 0x6041
 MODES_OF_OPERATION = 0x6060
 MODES_DISPLAY = 0x6061
 POSITION_ACTUAL = 0x6064
+SENSOR_SELECTION = 0x606A  # source of 0x606C: 0 position encoder, 1 velocity sensor
 VELOCITY_ACTUAL = 0x606C
 RATED_CURRENT = 0x6075
 CURRENT_ACTUAL = 0x6078
@@ -63,8 +70,10 @@ SUPPORTED_MODES = 0x6502
 COB_ID_INVALID = 0x80000000
 
 OBJECT_NAMES = {
-    0x1000: "device type",
+    DEVICE_TYPE: "device type",
     ERROR_REGISTER: "error register",
+    ERROR_HISTORY: "pre-defined error field",
+    SOFTWARE_VERSION: "manufacturer software version",
     CONSUMER_HEARTBEAT: "consumer heartbeat",
     PRODUCER_HEARTBEAT: "producer heartbeat",
     IDENTITY: "identity",
@@ -81,6 +90,7 @@ OBJECT_NAMES = {
     MODES_OF_OPERATION: "modes of operation",
     MODES_DISPLAY: "modes of operation display",
     POSITION_ACTUAL: "position actual",
+    SENSOR_SELECTION: "sensor selection code",
     VELOCITY_ACTUAL: "velocity actual",
     RATED_CURRENT: "motor rated current",
     CURRENT_ACTUAL: "current actual",

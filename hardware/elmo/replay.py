@@ -3,7 +3,7 @@
 ``wpconsole can-replay LOG`` calls ``main([LOG, ...])``. Decodes NMT, SYNC, EMCY (with the error-code
 text), TPDO1/TPDO3/RPDO1 as this driver maps them (statusword + position + current; velocity; controlword
 + set-point), other PDOs as raw bytes, SDO requests/responses/aborts (index, sub-index, object name,
-value), heartbeat and boot-up, and error frames.
+value), heartbeat and boot-up, the console's own heartbeat (0x700 + 127), and error frames.
 """
 
 from __future__ import annotations
@@ -106,6 +106,8 @@ def decode_frame(msg: can.Message) -> str:
         state = data[0] & 0x7F
         if state == 0:
             return f"node {node} boot-up"
+        if node == ob.MASTER_NODE_ID:
+            return f"console heartbeat (node {node}) {ob.NMT_STATE_NAMES.get(state, f'state {state}')}"
         return f"node {node} heartbeat {ob.NMT_STATE_NAMES.get(state, f'state {state}')}"
     return f"id 0x{cid:03X} {data.hex()}"
 
