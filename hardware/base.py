@@ -11,6 +11,14 @@ set-point is then ignored and the arm holds).
 
 Safe state: a disabled or stopped arm holds its pose (drive position hold and/or brakes) and ignores
 set-points. ``stop()`` latches: only ``reset()`` clears it, and ``reset()`` never enables.
+
+State changes never block: ``enable()``, ``disable()``, ``stop()`` and ``reset()`` are requests that
+return at once (<= 1 ms; nothing waits on a bus, a drive or a socket); their progress shows in later
+``read()`` results while the loop keeps ticking (on CAN the drives are walked one CiA 402 step per SYNC):
+``enabled`` turns True once every joint follows set-points, within 1 s, else the arm latches an
+``enable_timeout`` fault naming what did not get there and disables all; ``stopped`` shows at once after
+``stop()``; after ``reset()`` ``stopped`` turns False within 1 s when the causes are gone, else a fault
+says what is still wrong.
 """
 
 from __future__ import annotations
@@ -77,10 +85,14 @@ class Arm(Protocol):
       raise for a drive fault: report it in ``faults``.
     - ``command(q_rad)``: take joint set-points [rad], shape (nq,); ignore them (and hold) while
       disabled, stopped or faulted; this is the tick's synchronisation point (see module doc).
-    - ``enable()``: power on and hold the current pose; raise ``ArmError`` when stopped or faulted.
-    - ``disable()``: hold the pose (brakes/position hold) and stop following set-points.
-    - ``stop()``: quick stop and latch; the arm holds and stays disabled until ``reset()``.
-    - ``reset()``: clear faults and the stop latch if their cause is gone; never enables.
+    - ``enable()``: request power on, holding the current pose; return at once (``read().enabled`` turns
+      True within 1 s, else an ``enable_timeout`` fault and all disabled); raise ``ArmError`` at once when
+      stopped or faulted.
+    - ``disable()``: hold the pose (brakes/position hold) and stop following set-points; return at once.
+    - ``stop()``: quick stop and latch, shown in the next ``read()``; the arm holds and stays disabled until
+      a ``reset()`` completes.
+    - ``reset()``: request clearing faults and the stop latch if their cause is gone; return at once;
+      ``read().stopped`` turns False within 1 s (else a fault says why not); never enables.
     - ``close()``: disable and release resources; idempotent.
     """
 

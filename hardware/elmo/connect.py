@@ -9,6 +9,7 @@ import can
 import numpy as np
 
 from hardware.description import ArmDescription, JointSpec, workpartner_description
+from hardware.elmo.cyclic import VIRTUAL_ANSWER_WAIT_S
 from hardware.elmo.driver import ElmoArm
 from hardware.elmo.link import ErrorFrames, LockedLogger, Network
 
@@ -72,6 +73,7 @@ def open_elmo_arm(
         wrench_source=wrench_source,
         on_close=on_close,
         pace=interface != "virtual" if pace is None else pace,
+        answer_wait_s=max(1.0 / sync_rate_hz, VIRTUAL_ANSWER_WAIT_S) if interface == "virtual" else None,
     )
     net.listeners.append(ErrorFrames(arm.on_error_frame))  # type: ignore[arg-type]
     net.connect()

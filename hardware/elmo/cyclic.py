@@ -20,15 +20,17 @@ from hardware.elmo.link import Network
 TPDO1 = struct.Struct("<Hih")  # statusword, position actual, current actual
 TPDO3 = struct.Struct("<i")  # velocity actual
 RPDO1 = struct.Struct("<Hi")  # controlword, set-point
-#: Unpaced (virtual bus, emulated drives = the clock): wait up to this long for the answers of a SYNC, so a
-#: GIL-starved emulator thread is not "stale".
-UNPACED_ANSWER_WAIT_S = 0.05
+#: On the in-process virtual bus (emulated drives in threads of this process) wait up to this long for the
+#: answers of a SYNC, so a GIL-starved emulator thread is not "stale"; on a real bus one period.
+VIRTUAL_ANSWER_WAIT_S = 0.05
 
 
 class Exchange:
     """Latest TPDO data per drive and the sending side of the cycle (one thread sends: the loop's)."""
 
-    def __init__(self, network: Network, node_ids: tuple[int, ...], period_s: float, pace: bool) -> None:
+    def __init__(
+        self, network: Network, node_ids: tuple[int, ...], period_s: float, pace: bool, answer_wait_s: float
+    ) -> None:
         n = len(node_ids)
         self.network = network
         self.node_ids = node_ids
@@ -45,7 +47,7 @@ class Exchange:
         self._all_mask = (1 << 2 * n) - 1
         self._rx_event = threading.Event()
         self._last_sync = 0.0
-        self._answer_wait_s = period_s if pace else max(period_s, UNPACED_ANSWER_WAIT_S)
+        self._answer_wait_s = answer_wait_s
 
     def subscribe(self) -> None:
         for i, nid in enumerate(self.node_ids):

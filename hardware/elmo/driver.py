@@ -25,6 +25,7 @@ simulated-sensor side channel: a callable returning the simulated wrist wrench o
 from __future__ import annotations
 
 import contextlib
+import queue
 import threading
 from collections.abc import Callable
 
@@ -67,6 +68,7 @@ class ElmoArm:
         wrench_source: Callable[[], np.ndarray | None] | None = None,
         on_close: Callable[[], None] | None = None,
         pace: bool = True,
+        answer_wait_s: float | None = None,
     ) -> None:
         self._desc = desc
         self.network = network
@@ -81,7 +83,7 @@ class ElmoArm:
         self.units = [JointUnits.from_joint(j) for j in desc.joints]
         self.drive_info: tuple[DriveInfo, ...] = ()
         self.mode = cia402.MODE_INTERPOLATED_POSITION
-        self.x = Exchange(network, node_ids, self.period_s, pace)
+        self.x = Exchange(network, node_ids, self.period_s, pace, answer_wait_s or self.period_s)
         self.faults = FaultBook(lambda: self.x.sync_count * self.period_s)
         self.walk = StateWalk(len(node_ids), self.period_s)
         self.supervisor = Supervisor(self.x, self.names, heartbeat_ms, self._fault)
@@ -89,6 +91,9 @@ class ElmoArm:
         self.master_heartbeat = MasterHeartbeat(network, master_heartbeat_ms)
         self.sdo = SdoAccess([], self.names)
         self._hold = [0] * len(node_ids)
+        #: SDO work after start-up (re-configuration, EMCY details) runs here, beside the ticks.
+        self._jobs: queue.SimpleQueue[Callable[[], None] | None] = queue.SimpleQueue()
+        self._worker = threading.Thread(target=self._work, name="elmo-sdo-worker", daemon=True)
         self._started = False
         self._closed = False
 
@@ -183,7 +188,7 @@ class ElmoArm:
         rebooted = set(self.supervisor.rebooted)
         self.walk.request_reset(self.x.sync_count, rebooted)
         if rebooted:
-            threading.Thread(target=self._reconfigure, args=(sorted(rebooted),), daemon=True).start()
+            self._jobs.put(lambda: self._reconfigure(sorted(rebooted)))
 
     def close(self) -> None:
         """Disable the drives, stop the master heartbeat, NMT pre-operational, release the bus. Idempotent."""
@@ -230,6 +235,7 @@ class ElmoArm:
                     f"{self.boot_timeout_s:.1f} s after NMT reset communication"
                 )
         self.master_heartbeat.start()
+        self._worker.start()
         infos = [self._configure(i) for i in range(len(self.node_ids))]
         if len({d.mode for d in infos}) != 1:
             raise ArmError(
@@ -264,6 +270,7 @@ class ElmoArm:
                     raise ArmError(f"{self.names[i]}: mode {info.mode} after re-configuration, not {self.mode}")
                 self.drive_info = tuple(info if k == i else d for k, d in enumerate(self.drive_info))
                 sup.restart_clock(i)
+                self.x.seen[i] = self.x.vel_seen[i] = self.x.sync_count  # its TPDOs count from now
                 self.network.send_message(ob.NMT_COB, bytes([ob.NMT_START, self.node_ids[i]]))
                 sup.rebooted.discard(i)
                 self.walk.reconfigured(i)
@@ -271,6 +278,11 @@ class ElmoArm:
                 self._fault(f"reset_failed:{self.node_ids[i]}", f"{self.names[i]}: re-configuration failed: {exc}")
             finally:
                 sup.configuring.discard(i)
+
+    def _work(self) -> None:
+        while (job := self._jobs.get()) is not None:
+            with contextlib.suppress(Exception):  # each job reports its own failure as a fault
+                job()
 
     def _release_nodes(self) -> None:
         """NMT pre-operational to every node, best effort (the bus may already be gone)."""
@@ -346,7 +358,7 @@ class ElmoArm:
         with contextlib.suppress(can.CanError):
             for k in range(len(self.node_ids)):
                 self.x.send_rpdo(k, cia402.CW_QUICK_STOP, self.x.pos[k])
-        threading.Thread(target=self._explain_emcy, args=(i, key), daemon=True).start()
+        self._jobs.put(lambda: self._explain_emcy(i, key))
 
     def _explain_emcy(self, i: int, key: str) -> None:
         """Worker thread: read 0x603F and 0x2081 sub5 and add them to the EMCY fault message."""
@@ -366,6 +378,7 @@ class ElmoArm:
 
     def _shutdown(self) -> None:
         self.master_heartbeat.stop()
+        self._jobs.put(None)
         self.x.release()
         with contextlib.suppress(Exception):
             self.network.disconnect()

@@ -16,11 +16,13 @@ FAULT -> ``sim.stop()``; all drives out of those again -> ``sim.reset()``; all d
 ENABLED -> ``sim.enable()``; otherwise -> ``sim.disable()`` (brakes hold). A sim fault (e.g. its
 following-error monitor) puts every drive in FAULT with EMCY 0x8611 / 0x1000.
 
-Fault injection (for tests): ``inject_emcy``, ``stop_heartbeat``, ``abort_sdo``, ``timeout_sdo``,
-``drop_tpdo``, ``bus_off`` / ``recover_bus``. The virtual bus has no error states, so bus-off is
-simulated as a real controller would show it: one error frame carrying the SocketCAN bus-off class
-(``CAN_ERR_BUSOFF`` = 0x40 in the id) goes out, then the emulated drives fall silent (no heartbeat,
-SDO, TPDO or EMCY) until ``recover_bus()``.
+Fault injection (for tests and ``bringup --sim-fault``): ``inject_emcy`` (optionally persisting through fault
+resets until ``clear_cause``), ``stop_heartbeat``, ``abort_sdo``, ``timeout_sdo``, ``drop_tpdo``, ``bus_off`` /
+``recover_bus``, ``refuse_enable``, ``reboot`` (power cycle: defaults, boot-up), ``reverse_direction``.
+``sync_times_s`` keeps the reception time of each SYNC (the emulated drives' clock). The virtual bus has no
+error states, so bus-off is simulated as a real controller would show it: one error frame carrying the
+SocketCAN bus-off class (``CAN_ERR_BUSOFF`` = 0x40 in the id) goes out, then the emulated drives fall silent
+(no heartbeat, SDO, TPDO or EMCY) until ``recover_bus()``.
 """
 
 from __future__ import annotations
@@ -108,6 +110,7 @@ class EmulatedDrive:
         self.drop_tpdos = 0  # number of SYNC answers (TPDO1 + TPDO3) to drop; -1 = all
         #: EMCY codes of past faults, newest first (0x1003, two entries as in our EDS).
         self.error_history: list[int] = []
+        self.fault_persists = False  # a fault reset does not clear the fault (its cause is still there)
         self.refuse_enable = False  # enable operation acts as switch on (e.g. the enable input is off)
 
     @property
@@ -159,7 +162,8 @@ class EmulatedDrive:
         prev, self.cw = self.cw, cw
         s, command = self.state, command_of(cw)
         if s is State.FAULT:
-            if command is Command.FAULT_RESET and not prev & CW_FAULT_RESET:  # rising edge of bit 7
+            edge = command is Command.FAULT_RESET and not prev & CW_FAULT_RESET  # rising edge of bit 7
+            if edge and not self.fault_persists:
                 self.state = State.SWITCH_ON_DISABLED
                 self.error_code = self.error_register = self.motor_fault_reason = 0
                 self.node.emcy.reset()  # EMCY 0x0000: error reset
@@ -299,7 +303,8 @@ class DriveEmulator:
         self._wrench = wrench_side_channel
         self._sim_mode = "disabled"
         self._sim_faults_seen = 0
-        self._last_master_hb = 0.0
+        #: Monotonic time of the last master heartbeat received (0: none yet; the consumer check starts with it).
+        self.last_master_heartbeat_s = 0.0
         #: Reception times of the last SYNC frames [s, the bus's timestamps]: the emulated drives' clock.
         self.sync_times_s: collections.deque[float] = collections.deque(maxlen=SYNC_TIMES_KEPT)
         self._bus = can.Bus(interface=interface, channel=channel)
@@ -406,7 +411,7 @@ class DriveEmulator:
         d.node.nmt.send_command(ob.NMT_PRE_OPERATIONAL)
 
     def on_master_heartbeat(self, can_id: int, data: bytearray, ts: float) -> None:
-        self._last_master_hb = time.monotonic()
+        self.last_master_heartbeat_s = time.monotonic()
 
     def on_rpdo(self, can_id: int, data: bytearray, ts: float) -> None:
         with self.lock:
@@ -477,18 +482,24 @@ class DriveEmulator:
             with self.lock:
                 now = time.monotonic()
                 for d in self.drives.values():
-                    late = self._last_master_hb and now - self._last_master_hb > d.consumer_ms / 1000.0
+                    late = self.last_master_heartbeat_s and now - self.last_master_heartbeat_s > d.consumer_ms / 1000.0
                     if d.consumer_ms and late and d.operational and d.state is not State.FAULT:
                         d.fault(0x8130)
                         self._update_sim_power()
 
     # --- fault injection -----------------------------------------------------------------------------
 
-    def inject_emcy(self, node_id: int, code: int = 0x7300, reason: int = 0x08) -> None:
-        """Drive ``node_id`` faults: 0x603F = ``code``, 0x2081 sub5 = ``reason``, EMCY sent."""
+    def inject_emcy(self, node_id: int, code: int = 0x7300, reason: int = 0x08, persists: bool = False) -> None:
+        """Drive ``node_id`` faults: 0x603F = ``code``, 0x2081 sub5 = ``reason``, EMCY sent. ``persists``: fault
+        resets do not clear it until ``clear_cause(node_id)``."""
         with self.lock:
+            self.drives[node_id].fault_persists = persists
             self.drives[node_id].fault(code, reason)
             self._update_sim_power()
+
+    def clear_cause(self, node_id: int) -> None:
+        """The cause of a persistent fault of ``node_id`` is gone: the next fault reset clears it."""
+        self.drives[node_id].fault_persists = False
 
     def stop_heartbeat(self, node_id: int) -> None:
         """Drive ``node_id`` stops producing its heartbeat (everything else keeps working)."""

@@ -1,0 +1,255 @@
+"""State changes on the virtual bus, frame by frame: enable/disable/stop/reset return at once and are walked
+in the cyclic exchange (controlwords in RPDO1 every SYNC, statuswords from TPDO1); SYNC never pauses and no
+SDO goes out after start-up; a drive that will not enable or not clear its fault says so within 1.2 s; a
+drive that reboots is a fault naming it, is re-configured on reset and nothing enables by itself."""
+
+from __future__ import annotations
+
+import struct
+import time
+from collections.abc import Callable, Iterator
+
+import can
+import numpy as np
+import pytest
+
+from hardware.base import ArmState
+from hardware.description import workpartner_description
+from hardware.elmo import ElmoArm, open_elmo_arm
+from hardware.elmo.cansim import new_channel_name
+from hardware.elmo.cia402 import State
+from hardware.elmo.emulator import DriveEmulator
+from hardware.sim import SimArm
+
+NODES = (1, 2, 3, 4, 5)
+PERIOD_S = 0.004
+#: Frames only the master sends (what a state change could put on the bus by itself).
+MASTER_IDS = {0x000, 0x080} | {0x200 + n for n in NODES} | {0x600 + n for n in NODES}
+
+
+def _recv_all(bus: can.BusABC) -> list[can.Message]:
+    out = []
+    while (msg := bus.recv(timeout=0)) is not None:
+        out.append(msg)
+    return out
+
+
+def _from_master(frames: list[can.Message]) -> list[can.Message]:
+    return [m for m in frames if m.arbitration_id in MASTER_IDS]
+
+
+class Bench:
+    def __init__(self, pace: bool) -> None:
+        desc = workpartner_description()
+        chan = new_channel_name()
+        self.observer = can.Bus(interface="virtual", channel=chan)
+        self.emu = DriveEmulator(desc, SimArm(desc, control_period_s=PERIOD_S), chan, node_ids=NODES)
+        self.arm: ElmoArm = open_elmo_arm("virtual", chan, node_ids=NODES, description=desc, pace=pace)
+        self.arm.read()
+        _recv_all(self.observer)
+        #: Every frame seen since start-up ended.
+        self.log: list[can.Message] = []
+
+    def drain(self) -> list[can.Message]:
+        new = _recv_all(self.observer)
+        self.log += new
+        return new
+
+    def tick(self, n: int = 1) -> ArmState:
+        for _ in range(n):
+            s = self.arm.read()
+            self.arm.command(s.q_rad)
+        return self.arm.read()
+
+    def until(self, cond: Callable[[ArmState], bool], max_ticks: int) -> tuple[int, ArmState]:
+        for k in range(1, max_ticks + 1):
+            s = self.tick()
+            if cond(s):
+                return k, s
+        raise AssertionError(f"not reached in {max_ticks} ticks: {self.arm.read()}")
+
+    def timed(self, call: Callable[[], None]) -> tuple[float, list[can.Message]]:
+        """(seconds the call took, frames the master put on the bus during it)."""
+        self.drain()
+        t0 = time.perf_counter()
+        call()
+        took = time.perf_counter() - t0
+        return took, _from_master(self.drain())
+
+    def close(self) -> None:
+        self.arm.close()
+        self.observer.shutdown()
+        self.emu.close()
+
+
+@pytest.fixture
+def bench() -> Iterator[Bench]:
+    b = Bench(pace=False)
+    yield b
+    b.close()
+
+
+def _has(code: str) -> Callable[[ArmState], bool]:
+    return lambda s: any(f.code == code for f in s.faults)
+
+
+def test_sync_never_pauses_during_enable_and_reset_and_no_sdo_after_start() -> None:
+    """Paced at 250 Hz on the wall clock as on a real bus; SYNC intervals on the emulated drives' clock (the
+    reception times of SYNC), during state changes beside steady blocks of the same run (the VM is noisy)."""
+    b = Bench(pace=True)
+    try:
+        calls: dict[str, list[float]] = {"enable": [], "stop": [], "reset": [], "disable": []}
+        steady_idx: list[int] = []
+        for _ in range(5):
+            n0 = len(b.emu.sync_times_s)
+            b.tick(25)  # a steady block: the baseline
+            steady_idx += range(n0, len(b.emu.sync_times_s) - 1)
+            took, frames = b.timed(b.arm.enable)
+            calls["enable"].append(took)
+            assert frames == [], "enable() itself sent frames"
+            assert not b.arm.read().enabled  # the request is walked in the next SYNCs
+            k, _s = b.until(lambda s: s.enabled, 10)
+            assert k <= 3  # (shutdown, switch on,) enable operation: one step per SYNC
+            b.tick(5)
+            took, frames = b.timed(b.arm.stop)
+            calls["stop"].append(took)
+            assert [m.arbitration_id for m in frames] == [0x200 + n for n in NODES]  # quick stop at once
+            assert all(struct.unpack_from("<H", m.data)[0] == 0x02 for m in frames)
+            b.tick(5)
+            took, frames = b.timed(b.arm.reset)
+            calls["reset"].append(took)
+            assert frames == [], "reset() itself sent frames"
+            k, s = b.until(lambda s: not s.stopped, 10)
+            assert not s.enabled and s.faults == ()
+            b.tick(3)
+            took, _frames = b.timed(b.arm.disable)
+            calls["disable"].append(took)
+        b.drain()
+        sdo = [m for m in b.log if 0x600 < m.arbitration_id < 0x680]
+        assert sdo == [], f"{len(sdo)} SDO requests after start-up"
+        # Every tick sent one SYNC after its RPDO1s; stop() and disable() each sent one extra RPDO1 round.
+        syncs = sum(1 for m in b.log if m.arbitration_id == 0x080)
+        assert syncs == sum(1 for m in b.log if m.arbitration_id == 0x201) - 2 * 5
+        dt_ms = np.diff(np.array(b.emu.sync_times_s)) * 1e3
+        steady = dt_ms[steady_idx]
+        walking = np.delete(dt_ms, steady_idx)
+        ok_steady = float(np.mean(np.abs(steady - 4.0) <= 1.0))
+        ok_walking = float(np.mean(np.abs(walking - 4.0) <= 1.0))
+        print(
+            f"SYNC interval [ms] steady median {np.median(steady):.3f} p99 {np.percentile(steady, 99):.3f}, "
+            f"{100 * ok_steady:.0f} % within 4 +- 1 ms; during enable/stop/reset median {np.median(walking):.3f} "
+            f"p99 {np.percentile(walking, 99):.3f} max {walking.max():.3f}, {100 * ok_walking:.0f} % within; "
+            f"calls max [ms] { {k: round(1e3 * max(v), 3) for k, v in calls.items()} }"
+        )
+        assert abs(np.median(walking) - 4.0) <= 1.0
+        assert walking.min() >= 4.0 - 1.0, "two SYNCs closer than the period"
+        assert ok_walking >= ok_steady - 0.1, "state changes put SYNCs off their period more than steady ticks"
+        # (No bound on the largest interval: this shared VM stalls whole processes for tens of ms, steady or not.)
+        for name, took_s in calls.items():
+            assert min(took_s) <= 1e-3, f"{name}() took {[round(1e3 * t, 3) for t in took_s]} ms"
+    finally:
+        b.close()
+
+
+def test_enable_timeout_names_the_drive_and_disables_all(bench: Bench) -> None:
+    bench.emu.refuse_enable(3)
+    took, frames = bench.timed(bench.arm.enable)
+    assert took <= 1e-3 and frames == []
+    t0 = bench.arm.read().t_s
+    _k, s = bench.until(_has("enable_timeout"), 400)
+    f = next(f for f in s.faults if f.code == "enable_timeout")
+    assert f.t_s - t0 <= 1.2, f.t_s - t0  # on the drives' (SYNC) clock
+    assert "node 3 (elbow) in switched on" in f.message
+    assert all(f"node {n} " not in f.message for n in (1, 2, 4, 5)), f.message
+    s = bench.tick(2)
+    assert not s.enabled
+    assert [bench.emu.drive_state(n) for n in NODES] == [State.SWITCHED_ON] * 5  # disabled, not quick-stopped
+    assert not bench.emu.sim.read().enabled
+    # Reset clears it; nothing enables; with the cause gone, enable works.
+    bench.arm.reset()
+    _k, s = bench.until(lambda s: s.faults == () and not s.stopped, 250)
+    s = bench.tick(20)
+    assert not s.enabled and all(bench.emu.drive_state(n) is not State.OPERATION_ENABLED for n in NODES)
+    bench.emu.refuse_enable(3, False)
+    bench.arm.enable()
+    k, s = bench.until(lambda s: s.enabled, 10)
+    assert k <= 3 and s.faults == ()
+
+
+def test_reset_that_cannot_clear_a_fault_says_so(bench: Bench) -> None:
+    bench.arm.enable()
+    bench.until(lambda s: s.enabled, 10)
+    bench.emu.inject_emcy(2, code=0x2310, persists=True)
+    bench.until(_has("emcy"), 5)
+    bench.tick(5)
+    took, frames = bench.timed(bench.arm.reset)
+    assert took <= 1e-3 and frames == []
+    t0 = bench.arm.read().t_s
+    _k, s = bench.until(_has("reset_failed"), 400)
+    f = next(f for f in s.faults if f.code == "reset_failed")
+    assert f.t_s - t0 <= 1.2 and "node 2 (shoulder_pitch): still in fault 1.0 s after reset" in f.message
+    assert s.stopped and not s.enabled
+    # The fault reset was tried as a rising edge of bit 7, again and again: 0x80 after 0x00.
+    bench.emu.clear_cause(2)
+    bench.drain()
+    bench.arm.reset()
+    _k, s = bench.until(lambda s: not s.stopped, 10)
+    cws = [struct.unpack_from("<H", m.data)[0] for m in bench.drain() if m.arbitration_id == 0x202]
+    assert cws[0] == 0x80 and s.faults == () and not s.enabled
+
+
+def test_drive_reboot_is_a_fault_and_reset_reconfigures_it(bench: Bench) -> None:
+    bench.arm.enable()
+    bench.until(lambda s: s.enabled, 10)
+    bench.tick(10)
+    bench.emu.reboot(3)  # power cut on drive 3: boot-up frame, defaults, pre-operational
+    _k, s = bench.until(_has("reboot"), 5)
+    f = next(f for f in s.faults if f.code == "reboot")
+    assert "node 3 (elbow)" in f.message and "0x703" in f.message and "rebooted" in f.message
+    assert s.stopped and not s.enabled
+    s = bench.tick(20)
+    assert all(bench.emu.drive_state(n) is not State.OPERATION_ENABLED for n in NODES)
+    bench.drain()
+    took, _frames = bench.timed(bench.arm.reset)
+    assert took <= 1e-3
+    for _ in range(250):  # the re-configuration runs beside the ticks; nothing enables meanwhile
+        s = bench.tick()
+        assert not s.enabled and all(bench.emu.drive_state(n) is not State.OPERATION_ENABLED for n in NODES)
+        if not s.stopped:
+            break
+    assert not s.stopped and s.faults == (), s.faults
+    frames = bench.drain()
+    writes = {n: sum(1 for m in frames if m.arbitration_id == 0x600 + n and m.data[0] & 0xE0 == 0x20) for n in NODES}
+    assert writes == {1: 0, 2: 0, 3: 26, 4: 0, 5: 0}  # the start-up configuration, on the rebooted drive only
+    assert any(m.arbitration_id == 0 and bytes(m.data) == b"\x01\x03" for m in frames)  # NMT start node 3
+    assert bench.emu.drives[3].operational and bench.emu.drives[3].mode == 7
+    s = bench.tick(50)
+    assert not s.enabled and s.faults == ()
+    bench.arm.enable()
+    q0 = bench.until(lambda s: s.enabled, 10)[1].q_rad.copy()
+    target = q0 + np.array([0.0, 0.0, 0.02, 0.0, 0.0])
+    for k in range(1, 51):
+        bench.arm.command(q0 + (target - q0) * k / 50)
+        bench.arm.read()
+    s = bench.tick(0)
+    for _ in range(50):
+        bench.arm.command(target)
+        s = bench.arm.read()
+    assert abs(s.q_rad[2] - target[2]) < 2e-3 and s.faults == ()
+
+
+def test_master_heartbeat_loss_faults_the_drives(bench: Bench) -> None:
+    bench.arm.enable()
+    bench.until(lambda s: s.enabled, 10)
+    bench.until(lambda s: bench.emu.last_master_heartbeat_s > 0.0, 100)  # the drives' check has started
+    bench.arm.master_heartbeat.stop()  # the console's 0x77F falls silent; the drives consume it (0x1016)
+    t0 = time.monotonic()
+    _k, s = bench.until(_has("emcy"), 1000)
+    dt = time.monotonic() - t0
+    # 0x1016 tolerates 3 master periods (300 ms) after the last heartbeat, sent up to 100 ms before the stop.
+    assert 0.2 <= dt <= 0.6, dt
+    f = next(f for f in s.faults if f.code == "emcy")
+    assert "0x8130 (life guard / heartbeat error)" in f.message
+    assert s.stopped and not s.enabled
+    bench.tick(2)
+    assert all(bench.emu.drive_state(n) is State.FAULT for n in NODES)
