@@ -140,7 +140,7 @@ class ElmoArm:
         cws, sps = [], []
         for i in range(len(self.node_ids)):
             state = cia402.decode(x.sw[i])
-            if following:
+            if following and self.walk.targets(i):
                 j = self._desc.joints[i]
                 sp = self.units[i].rad_to_counts(min(max(q[i], j.q_min_rad), j.q_max_rad))
             else:
@@ -157,6 +157,16 @@ class ElmoArm:
         """Request OPERATION ENABLED on every drive, holding its actual position; returns at once.
         ``read().enabled`` turns True when all are there; not within 1 s: ``enable_timeout``.
         ArmError when closed, stopped or faulted."""
+        self._request_enable(None)
+
+    def enable_joint(self, i: int) -> None:
+        """Like ``enable()`` for joint ``i`` alone (bring-up): the other drives are disabled (brakes hold) and
+        ``read().enabled`` means joint ``i`` follows; set-points of the other joints are ignored."""
+        if not 0 <= i < len(self.node_ids):
+            raise ValueError(f"joint index must be within [0, {len(self.node_ids) - 1}], got {i!r}")
+        self._request_enable(i)
+
+    def _request_enable(self, only: int | None) -> None:
         if self._closed:
             raise ArmError("enable refused: the CAN arm is closed")
         if self.walk.stopped:
@@ -164,9 +174,9 @@ class ElmoArm:
         snap = self.faults.snapshot
         if snap:
             raise ArmError(f"enable refused: faulted ({snap[0].code}: {snap[0].message})")
-        if not self._is_enabled():
+        if not self._is_enabled() or only != self.walk.only:
             self._hold = list(self.x.pos)
-        self.walk.request_enable(self.x.sync_count)
+        self.walk.request_enable(self.x.sync_count, only)
 
     def disable(self) -> None:
         """Disable operation (drives switched on, drive function off: brakes / gears hold); RPDO1 at once."""
@@ -316,7 +326,8 @@ class ElmoArm:
         w = self.walk
         if w.goal is not cia402.Goal.ENABLED or w.stopped or self.faults or not self._started:
             return False
-        return all(cia402.decode(sw) is State.OPERATION_ENABLED for sw in self.x.sw)
+        sws = self.x.sw
+        return all(cia402.decode(sws[i]) is State.OPERATION_ENABLED for i in range(len(sws)) if w.targets(i))
 
     def _supervise(self) -> None:
         """Per tick: supervision checks, then the progress of a pending enable or reset."""

@@ -551,11 +551,14 @@ class DriveEmulator:
 
     def reverse_direction(self, node_id: int) -> None:
         """Drive ``node_id`` counts the other way than the arm's description says (motor and encoder, e.g. a
-        wrong polarity): its joint moves opposite to its set-points and its current has the other sign."""
+        wrong polarity, its zero set at the present pose): the present pose still reads right, but the joint
+        moves opposite to its set-points and its current has the other sign."""
         with self.lock:
             d = self.drives[node_id]
-            q = d.units.counts_to_rad(d.pos_counts)
-            d.units = dataclasses.replace(d.units, direction=-d.units.direction)
+            u = d.units
+            q = u.counts_to_rad(d.pos_counts)
+            zero = round(u.zero_offset_counts + 2 * u.direction * q * u.counts_per_rad)
+            d.units = dataclasses.replace(u, direction=-u.direction, zero_offset_counts=zero)
             d.pos_counts = d.units.rad_to_counts(q)
 
     def drive_state(self, node_id: int) -> State:

@@ -61,15 +61,22 @@ class StateWalk:
         self.enable_deadline: int | None = None
         self.reset: _Reset | None = None
         self.last_cw = [0] * n
+        #: Enable only this drive (bring-up jogs one joint at a time); None: all drives.
+        self.only: int | None = None
 
     @property
     def resetting(self) -> bool:
         return self.reset is not None
 
-    def request_enable(self, sync_count: int) -> None:
-        if self.goal is not Goal.ENABLED:
+    def request_enable(self, sync_count: int, only: int | None = None) -> None:
+        if self.goal is not Goal.ENABLED or only != self.only:
             self.goal = Goal.ENABLED
+            self.only = only
             self.enable_deadline = sync_count + self.timeout_syncs
+
+    def targets(self, i: int) -> bool:
+        """Drive ``i`` is one the request is about (all, or the one enabled alone)."""
+        return self.only is None or self.only == i
 
     def request_disable(self) -> None:
         self.goal = Goal.DISABLED
@@ -104,7 +111,7 @@ class StateWalk:
             else:
                 cw = cia402.next_controlword(state, Goal.DISABLED)
         else:
-            goal = Goal.QUICK_STOP if self.stopped else self.goal
+            goal = Goal.QUICK_STOP if self.stopped else self.goal if self.targets(i) else Goal.DISABLED
             if faulted and goal is Goal.ENABLED:
                 goal = Goal.QUICK_STOP
             cw = cia402.next_controlword(state, goal)
@@ -130,11 +137,13 @@ class StateWalk:
                 return Progress(Outcome.RESET_TIMEOUT, bad)
             return Progress(Outcome.NONE)
         if self.enable_deadline is not None:
-            if all(s is State.OPERATION_ENABLED for s in states):
+            if all(s is State.OPERATION_ENABLED for i, s in enumerate(states) if self.targets(i)):
                 self.enable_deadline = None
             elif sync_count >= self.enable_deadline:
                 self.enable_deadline = None
                 self.goal = Goal.DISABLED
-                bad = tuple((i, s) for i, s in enumerate(states) if s is not State.OPERATION_ENABLED)
+                bad = tuple(
+                    (i, s) for i, s in enumerate(states) if self.targets(i) and s is not State.OPERATION_ENABLED
+                )
                 return Progress(Outcome.ENABLE_TIMEOUT, bad)
         return Progress(Outcome.NONE)
