@@ -140,6 +140,10 @@ def build_parser() -> argparse.ArgumentParser:
     _common(exp)
     exp.set_defaults(func=_run_experiment)
 
+    from server.bringup.cli import add_bringup_parser
+
+    add_bringup_parser(sub)
+
     replay = sub.add_parser("can-replay", help="print a CAN log (BLF/ASC) decoded as CANopen")
     replay.add_argument("log")
     replay.add_argument("replay_args", nargs=argparse.REMAINDER)

@@ -84,6 +84,7 @@ def build_runtime(settings: Settings, token: str | None = None) -> Runtime:
         can_interface=settings.can_interface,
         can_channel=settings.can_channel,
         can_bitrate=settings.can_bitrate,
+        can_log=None if settings.can_log is None else str(settings.can_log),
     )
     try:
         model = ArmModel.from_description(arm.description)

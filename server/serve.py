@@ -50,6 +50,8 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--can-interface", default=None, help="python-can interface (can backend), e.g. socketcan")
     p.add_argument("--can-channel", default=None, help="python-can channel (can backend), e.g. can0")
     p.add_argument("--can-bitrate", type=int, default=None)
+    p.add_argument("--can-log", default=None, help="CAN traffic log, BLF or ASC by suffix (can, can-sim backends)")
+    p.add_argument("--require-bringup", default=None, help="refuse to start without this passing bringup.json")
 
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
@@ -68,6 +70,8 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         "can_interface": args.can_interface,
         "can_channel": args.can_channel,
         "can_bitrate": args.can_bitrate,
+        "can_log": args.can_log,
+        "require_bringup": args.require_bringup,
     }
     if args.no_viser:
         overrides["viser"] = False
@@ -110,6 +114,9 @@ def run_serve(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     sys.setswitchinterval(settings.switch_interval_s)
     try:
+        from server.bringup.report import check_required
+
+        check_required(settings)  # a passing bring-up report for these drives, when asked for
         runtime = build_runtime(settings)
     except ValueError as exc:
         return _bad_input(str(exc))

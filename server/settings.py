@@ -48,6 +48,10 @@ class Settings(BaseSettings):
     can_interface: str | None = None
     can_channel: str | None = None
     can_bitrate: Annotated[int, Field(gt=0)] = 1_000_000
+    #: CAN traffic log (BLF or ASC by suffix) on the can and can-sim backends; ``wpconsole can-replay`` reads it.
+    can_log: Path | None = None
+    #: A ``wpconsole bringup`` report (bringup.json) that must have passed for these drives before serving.
+    require_bringup: Path | None = None
     switch_interval_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.0005
     #: SCHED_FIFO priority of the control thread (None: normal scheduling); ignored where the OS refuses.
     rt_priority: Annotated[int | None, Field(ge=1, le=99)] = 10

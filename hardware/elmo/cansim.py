@@ -32,6 +32,7 @@ def open_can_sim(
     channel: str | None = None,
     log_path: str | None = None,
     setup: Callable[[DriveEmulator], None] | None = None,
+    node_ids: tuple[int, ...] | None = None,
 ) -> ElmoArm:
     """An ``ElmoArm`` on a fresh virtual channel with one emulated drive per joint of ``desc``.
 
@@ -40,14 +41,14 @@ def open_can_sim(
     simulated world). The F/T sensor is not on CAN: its simulated wrench reaches ``ArmState.wrench``
     through a side channel (``None`` with ``ft_sensor=False``). Closing the arm closes the emulator.
     ``log_path``: the driver's CAN log (BLF/ASC by suffix); ``setup(emulator)`` runs before the driver opens
-    (fault injection that start-up must already see, e.g. ``reverse_direction``).
+    (fault injection that start-up must already see, e.g. ``reverse_direction``); ``node_ids``: default 1..nq.
     """
     if sim is None:
         from hardware.sim import SimArm
 
         sim = SimArm(desc, control_period_s=1.0 / sync_rate_hz, seed=seed, ft_sensor=ft_sensor)
     chan = channel or new_channel_name()
-    node_ids = tuple(range(1, desc.nq + 1))
+    node_ids = tuple(range(1, desc.nq + 1)) if node_ids is None else tuple(node_ids)
     emulator = DriveEmulator(desc, sim, chan, node_ids=node_ids, profile_position_only=profile_position_only)
     try:
         if setup is not None:

@@ -12,8 +12,9 @@ drive's TPDO1 (position actual counts, current actual per-mille, statusword) and
 counts/s, the sim's velocity readout at the SYNC instant) when the master mapped them.
 
 Power mapping onto the one sim (``hardware.Arm`` protocol only): any drive in QUICK STOP ACTIVE or
-FAULT -> ``sim.stop()``; all drives out of those again -> ``sim.reset()``; all drives OPERATION
-ENABLED -> ``sim.enable()``; otherwise -> ``sim.disable()`` (brakes hold). A sim fault (e.g. its
+FAULT -> ``sim.stop()``; all drives out of those again -> ``sim.reset()``; any drive OPERATION ENABLED ->
+``sim.enable()``, the joints of the other drives held where their brakes engaged (current 0); otherwise ->
+``sim.disable()`` (brakes hold). A sim fault (e.g. its
 following-error monitor) puts every drive in FAULT with EMCY 0x8611 / 0x1000.
 
 Fault injection (for tests and ``bringup --sim-fault``): ``inject_emcy`` (optionally persisting through fault
@@ -89,6 +90,8 @@ class EmulatedDrive:
         self.ip_counts = 0
         self.pp_counts = 0
         self.hold_counts = 0
+        #: Where the brake holds this joint while its drive is not enabled (another drive may drive the sim).
+        self.brake_counts = 0
         self.pos_counts = 0
         self.current_raw = 0
         self.vel_counts_s = 0
@@ -159,8 +162,15 @@ class EmulatedDrive:
     # --- controlword ---------------------------------------------------------------------------------
 
     def apply_controlword(self, cw: int) -> None:
+        self._apply_controlword(cw)
+        if self.state is not State.OPERATION_ENABLED and not self.emu.sim_driven:
+            self.brake_counts = self.pos_counts
+
+    def _apply_controlword(self, cw: int) -> None:
         prev, self.cw = self.cw, cw
         s, command = self.state, command_of(cw)
+        if s is State.OPERATION_ENABLED and command is not Command.ENABLE_OPERATION:
+            self.brake_counts = self.pos_counts  # leaves operation: the brake holds it here
         if s is State.FAULT:
             edge = command is Command.FAULT_RESET and not prev & CW_FAULT_RESET  # rising edge of bit 7
             if edge and not self.fault_persists:
@@ -206,7 +216,7 @@ class EmulatedDrive:
 
     def target_counts(self) -> int:
         if self.state is not State.OPERATION_ENABLED:
-            return self.pos_counts
+            return self.brake_counts
         if self.mode == MODE_INTERPOLATED_POSITION:
             return self.ip_counts if self.cw & CW_BIT4 else self.hold_counts
         if self.mode == MODE_PROFILE_POSITION:
@@ -326,7 +336,7 @@ class DriveEmulator:
             node.data_store.setdefault(ob.IDENTITY, {}).update(
                 {2: struct.pack("<I", 0x57484935), 4: struct.pack("<I", 0x00E70000 + nid)}
             )
-            drive.pos_counts = units.rad_to_counts(float(st.q_rad[len(self.drives)]))
+            drive.pos_counts = drive.brake_counts = units.rad_to_counts(float(st.q_rad[len(self.drives)]))
             node.add_read_callback(self._reader(drive))
             node.add_write_callback(self._writer(drive))
             self.network.unsubscribe(node.sdo.rx_cobid, node.sdo.on_request)
@@ -444,7 +454,10 @@ class DriveEmulator:
             self._sim_faults_seen = len(st.faults)
             for i, d in enumerate(drives):
                 d.pos_counts = d.units.rad_to_counts(float(st.q_rad[i]))
-                d.current_raw = d.units.a_to_permille(float(st.current_a[i]))
+                driven = d.state in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE)
+                d.current_raw = d.units.a_to_permille(float(st.current_a[i])) if driven else 0
+                if not self.sim_driven and d.state is not State.OPERATION_ENABLED:
+                    d.brake_counts = d.pos_counts
                 d.vel_counts_s = d.units.rad_s_to_counts_s(float(st.dq_rad_s[i]))
             self.last_wrench = st.wrench if self._wrench else None
             for d in drives:
@@ -468,13 +481,18 @@ class DriveEmulator:
             self.sim.reset()
             self._sim_faults_seen = 0
             self._sim_mode = "disabled"
-        if all(s is State.OPERATION_ENABLED for s in states):
+        if any(s is State.OPERATION_ENABLED for s in states):  # the others hold at their brake_counts
             if self._sim_mode != "enabled":
                 self.sim.enable()
                 self._sim_mode = "enabled"
         elif self._sim_mode == "enabled":
             self.sim.disable()
             self._sim_mode = "disabled"
+
+    @property
+    def sim_driven(self) -> bool:
+        """The sim is enabled (some drive in operation enabled): undriven joints hold at their brakes."""
+        return self._sim_mode == "enabled"
 
     def _watch(self) -> None:
         """Master-heartbeat consumer (0x1016): a drive whose master heartbeat stops faults (EMCY 0x8130)."""
@@ -559,7 +577,7 @@ class DriveEmulator:
             q = u.counts_to_rad(d.pos_counts)
             zero = round(u.zero_offset_counts + 2 * u.direction * q * u.counts_per_rad)
             d.units = dataclasses.replace(u, direction=-u.direction, zero_offset_counts=zero)
-            d.pos_counts = d.units.rad_to_counts(q)
+            d.pos_counts = d.brake_counts = d.units.rad_to_counts(q)
 
     def drive_state(self, node_id: int) -> State:
         return self.drives[node_id].state
