@@ -31,14 +31,19 @@ class LockedLogger(can.Listener):
     def __init__(self, path: str) -> None:
         self._log = can.Logger(path)
         self._lock = threading.Lock()
+        self._stopped = False
 
     def on_message_received(self, msg: can.Message) -> None:
         with self._lock:
-            self._log.on_message_received(msg)
+            if not self._stopped:
+                self._log.on_message_received(msg)
 
     def stop(self) -> None:
+        """Finish the file; idempotent (the notifier stops its listeners too)."""
         with self._lock:
-            self._log.stop()
+            if not self._stopped:
+                self._stopped = True
+                self._log.stop()
 
 
 class ErrorFrames(can.Listener):
