@@ -127,4 +127,10 @@ class Rig:
         return Trace(t, ee, sp, f, fa, fc, cur)
 
     def enable(self) -> None:
+        """Enable and tick until the arm shows it (a CAN arm walks its drives one step per SYNC)."""
         self.send(ArmCommand("enable"))
+        for _ in range(round(1.2 * self.rate_hz)):
+            if self.last.enabled:
+                return
+            self.last = self.loop.tick()
+        raise RigError(f"the arm did not enable within 1.2 s: {self.last.faults}")
