@@ -25,8 +25,6 @@ simulated-sensor side channel: a callable returning the simulated wrist wrench o
 from __future__ import annotations
 
 import contextlib
-import queue
-import threading
 from collections.abc import Callable
 
 import can
@@ -39,7 +37,7 @@ from hardware.elmo import cia402
 from hardware.elmo import objects as ob
 from hardware.elmo.cia402 import State
 from hardware.elmo.cyclic import Exchange
-from hardware.elmo.link import MasterHeartbeat, Network, SdoAccess
+from hardware.elmo.link import MasterHeartbeat, Network, SdoAccess, Worker
 from hardware.elmo.startup import DriveConfig, DriveInfo, configure_drive
 from hardware.elmo.states import Outcome, StateWalk
 from hardware.elmo.supervision import DISABLING_CODES, FaultBook, Supervisor
@@ -92,8 +90,7 @@ class ElmoArm:
         self.sdo = SdoAccess([], self.names)
         self._hold = [0] * len(node_ids)
         #: SDO work after start-up (re-configuration, EMCY details) runs here, beside the ticks.
-        self._jobs: queue.SimpleQueue[Callable[[], None] | None] = queue.SimpleQueue()
-        self._worker = threading.Thread(target=self._work, name="elmo-sdo-worker", daemon=True)
+        self._worker = Worker("elmo-sdo-worker")
         self._started = False
         self._closed = False
 
@@ -198,7 +195,7 @@ class ElmoArm:
         rebooted = set(self.supervisor.rebooted)
         self.walk.request_reset(self.x.sync_count, rebooted)
         if rebooted:
-            self._jobs.put(lambda: self._reconfigure(sorted(rebooted)))
+            self._worker.put(lambda: self._reconfigure(sorted(rebooted)))
 
     def close(self) -> None:
         """Disable the drives, stop the master heartbeat, NMT pre-operational, release the bus. Idempotent."""
@@ -289,11 +286,6 @@ class ElmoArm:
             finally:
                 sup.configuring.discard(i)
 
-    def _work(self) -> None:
-        while (job := self._jobs.get()) is not None:
-            with contextlib.suppress(Exception):  # each job reports its own failure as a fault
-                job()
-
     def _release_nodes(self) -> None:
         """NMT pre-operational to every node, best effort (the bus may already be gone)."""
         with contextlib.suppress(can.CanError, RuntimeError):
@@ -333,9 +325,11 @@ class ElmoArm:
         """Per tick: supervision checks, then the progress of a pending enable or reset."""
         if not self._started or self._closed:
             return
-        x = self.x
+        x, walk = self.x, self.walk
         self.supervisor.check(self.faults)
-        p = self.walk.progress([cia402.decode(sw) for sw in x.sw], x.seen, x.sync_count)
+        if walk.reset is None and walk.enable_deadline is None:
+            return  # nothing under way
+        p = walk.progress([cia402.decode(sw) for sw in x.sw], x.seen, x.sync_count)
         if p.outcome is Outcome.RESET_DONE:
             self.faults.clear()
             x.refresh_seen()
@@ -369,27 +363,14 @@ class ElmoArm:
         with contextlib.suppress(can.CanError):
             for k in range(len(self.node_ids)):
                 self.x.send_rpdo(k, cia402.CW_QUICK_STOP, self.x.pos[k])
-        self._jobs.put(lambda: self._explain_emcy(i, key))
-
-    def _explain_emcy(self, i: int, key: str) -> None:
-        """Worker thread: read 0x603F and 0x2081 sub5 and add them to the EMCY fault message."""
-        try:
-            code = self.sdo.read(i, ob.ERROR_CODE, 0, "<H")
-            reason = self.sdo.read(i, ob.ELMO_EXTENDED_ERROR, 5, "<I")
-            extra = (
-                f"; 0x603F error code = 0x{code:04X} ({ob.emcy_text(code)});"
-                f" 0x2081 sub5 motor fault reason = 0x{reason:08X}"
-            )
-        except ArmError as exc:
-            extra = f"; error details unreadable ({exc})"
-        self.faults.extend_message(key, extra)
+        self._worker.put(lambda: self.supervisor.explain_emcy(self.sdo, self.faults, i, key))
 
     def on_error_frame(self, msg: can.Message) -> None:
         self.supervisor.on_error_frame(msg, getattr(self.network.bus, "channel_info", "?"))
 
     def _shutdown(self) -> None:
         self.master_heartbeat.stop()
-        self._jobs.put(None)
+        self._worker.stop()
         self.x.release()
         with contextlib.suppress(Exception):
             self.network.disconnect()

@@ -5,12 +5,14 @@
 - ``MasterHeartbeat``: the console's own heartbeat (0x700 + 127, state operational) from a small thread
   through ``Network.send_message``, so it is in the log too (python-can's periodic tasks bypass it).
 - ``SdoAccess``: expedited SDO reads/writes that raise ``ArmError`` naming node, object and reason.
-  SDO runs at start-up and in the re-configuration of a rebooted drive, never in a tick.
+  SDO runs at start-up, and afterwards only in the ``Worker`` thread (re-configuring a rebooted drive,
+  reading an EMCY's details), never in a tick.
 """
 
 from __future__ import annotations
 
 import contextlib
+import queue
 import struct
 import threading
 import time
@@ -100,6 +102,29 @@ class MasterHeartbeat:
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=1.0)
         self._thread = None
+
+
+class Worker:
+    """One thread running jobs (SDO after start-up: re-configuration, EMCY details) beside the ticks;
+    ``put`` never waits. A job reports its own failure (as a fault); an escaping exception is dropped."""
+
+    def __init__(self, name: str) -> None:
+        self._jobs: queue.SimpleQueue[Callable[[], None] | None] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def put(self, job: Callable[[], None]) -> None:
+        self._jobs.put(job)
+
+    def stop(self) -> None:
+        self._jobs.put(None)
+
+    def _run(self) -> None:
+        while (job := self._jobs.get()) is not None:
+            with contextlib.suppress(Exception):
+                job()
 
 
 class SdoAccess:

@@ -20,11 +20,12 @@ from collections.abc import Callable
 import can
 import canopen
 
-from hardware.base import Fault
+from hardware.base import ArmError, Fault
 from hardware.elmo import cia402
 from hardware.elmo import objects as ob
 from hardware.elmo.cia402 import State
 from hardware.elmo.cyclic import Exchange
+from hardware.elmo.link import SdoAccess
 
 #: Faults after which the drives are disabled rather than quick-stopped.
 DISABLING_CODES = ("enable_timeout",)
@@ -184,6 +185,19 @@ class Supervisor:
                 self.on_emcy(i, key)
 
         return on_emcy
+
+    def explain_emcy(self, sdo: SdoAccess, faults: FaultBook, i: int, key: str) -> None:
+        """Worker thread: read 0x603F and 0x2081 sub5 of drive ``i`` and add them to its EMCY fault message."""
+        try:
+            code = sdo.read(i, ob.ERROR_CODE, 0, "<H")
+            reason = sdo.read(i, ob.ELMO_EXTENDED_ERROR, 5, "<I")
+            extra = (
+                f"; 0x603F error code = 0x{code:04X} ({ob.emcy_text(code)});"
+                f" 0x2081 sub5 motor fault reason = 0x{reason:08X}"
+            )
+        except ArmError as exc:
+            extra = f"; error details unreadable ({exc})"
+        faults.extend_message(key, extra)
 
     def on_error_frame(self, msg: can.Message, channel: object) -> None:
         cls = msg.arbitration_id
