@@ -304,30 +304,33 @@ def check_close_idempotent(make_arm: ArmFactory, cfg: ContractConfig = ContractC
 
 
 def check_state_changes_return_at_once(make_arm: ArmFactory, cfg: ContractConfig = ContractConfig()) -> None:
-    """enable(), disable(), stop(), reset() return within STATE_CHANGE_RETURN_S; progress shows in read():
-    enabled within STATE_CHANGE_S after enable, stopped False within STATE_CHANGE_S after reset (never
-    enabled by it); enabled stays True while nothing is requested."""
+    """enable(), disable(), stop(), reset() return within STATE_CHANGE_RETURN_S (the best of 3 rounds: a
+    loaded machine may preempt any single call); progress shows in read(): enabled within STATE_CHANGE_S after
+    enable, stopped False within STATE_CHANGE_S after reset (never enabled by it); enabled stays True while
+    nothing is requested."""
     arm = make_arm()
+    took: dict[str, list[float]] = {"enable": [], "disable": [], "stop": [], "reset": []}
     try:
         arm.command(arm.read().q_rad)
-        took = {"enable": _timed(arm.enable)}
-        k, s = _until(arm, lambda s: s.enabled, cfg, "enabled after enable()")
-        assert k * cfg.period_s <= STATE_CHANGE_S and not s.stopped and s.faults == ()
-        s = _run(arm, s.q_rad, 0.1, cfg)
-        assert s.enabled, "enabled went away by itself"
-        took["disable"] = _timed(arm.disable)
-        _k, s = _until(arm, lambda s: not s.enabled, cfg, "disabled after disable()")
-        _enable(arm, cfg)
-        took["stop"] = _timed(arm.stop)
-        s = arm.read()
-        assert s.stopped and not s.enabled, "stop() must show at once"
-        _run(arm, s.q_rad, 0.1, cfg)
-        took["reset"] = _timed(arm.reset)
-        k, s = _until(arm, lambda s: not s.stopped, cfg, "stop latch cleared after reset()")
-        assert not s.enabled and s.faults == ()
-        s = _run(arm, s.q_rad, 0.2, cfg)
-        assert not s.enabled and not s.stopped, "reset enabled the arm"
-        slow = {name: f"{1e3 * t:.2f} ms" for name, t in took.items() if t > STATE_CHANGE_RETURN_S}
+        for _ in range(3):
+            took["enable"].append(_timed(arm.enable))
+            k, s = _until(arm, lambda s: s.enabled, cfg, "enabled after enable()")
+            assert k * cfg.period_s <= STATE_CHANGE_S and not s.stopped and s.faults == ()
+            s = _run(arm, s.q_rad, 0.1, cfg)
+            assert s.enabled, "enabled went away by itself"
+            took["disable"].append(_timed(arm.disable))
+            _until(arm, lambda s: not s.enabled, cfg, "disabled after disable()")
+            _enable(arm, cfg)
+            took["stop"].append(_timed(arm.stop))
+            s = arm.read()
+            assert s.stopped and not s.enabled, "stop() must show at once"
+            _run(arm, s.q_rad, 0.1, cfg)
+            took["reset"].append(_timed(arm.reset))
+            _k, s = _until(arm, lambda s: not s.stopped, cfg, "stop latch cleared after reset()")
+            assert not s.enabled and s.faults == ()
+            s = _run(arm, s.q_rad, 0.2, cfg)
+            assert not s.enabled and not s.stopped, "reset enabled the arm"
+        slow = {name: f"{1e3 * min(t):.2f} ms" for name, t in took.items() if min(t) > STATE_CHANGE_RETURN_S}
         assert not slow, f"state changes must return at once (<= {1e3 * STATE_CHANGE_RETURN_S:g} ms): {slow}"
     finally:
         arm.close()

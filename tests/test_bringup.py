@@ -148,3 +148,25 @@ def test_serve_refuses_to_start_without_a_passing_report(tmp_path: Path, capsys:
     assert serve_main(argv) == 2
     err = capsys.readouterr().err
     assert "--require-bringup" in err and "cannot read" in err
+
+
+def test_bringup_on_the_can_backend_against_drives_on_a_virtual_channel(tmp_path: Path) -> None:
+    """The ``can`` path (open_elmo_arm with interface and channel), here python-can's virtual interface with
+    emulated drives on it; its passing report lets ``serve --backend can`` through the bring-up check."""
+    from hardware.description import workpartner_description
+    from hardware.elmo.cansim import new_channel_name
+    from hardware.elmo.emulator import DriveEmulator
+    from hardware.sim import SimArm
+
+    desc = workpartner_description()
+    chan = new_channel_name()
+    emu = DriveEmulator(desc, SimArm(desc, control_period_s=0.004), chan)
+    try:
+        out = tmp_path / "can"
+        argv = ["bringup", "--backend", "can", "--can-interface", "virtual", "--can-channel", chan]
+        assert cli_main([*argv, "--jog", "--yes", "--out", str(out)]) == 0
+    finally:
+        emu.close()
+    data = json.loads((out / "bringup.json").read_text())
+    assert data["backend"] == "can" and data["channel"] == chan and data["jogged"] == NODES
+    check_required(_settings(out / "bringup.json", backend="can"))
