@@ -253,3 +253,30 @@ def test_master_heartbeat_loss_faults_the_drives(bench: Bench) -> None:
     assert s.stopped and not s.enabled
     bench.tick(2)
     assert all(bench.emu.drive_state(n) is State.FAULT for n in NODES)
+
+
+def test_control_loop_sees_enable_later_and_enable_timeout_as_a_fault() -> None:
+    """The served loop's tick calls arm.enable() and moves on; the snapshots show enabled a few ticks later.
+    A drive that will not enable: the loop's snapshot carries enable_timeout and the arm ends stopped."""
+    from server.experiments.rig import Rig
+    from web.port import ArmCommand
+
+    with Rig(backend="can-sim", progress=False) as rig:
+        rig.send(ArmCommand("enable"))  # the tick that applied it
+        assert not rig.last.enabled
+        ticks = 0
+        while not rig.last.enabled:
+            rig.last = rig.loop.tick()
+            ticks += 1
+        assert ticks <= 3 and rig.last.faults == ()
+        rig.send(ArmCommand("disable"))
+        rig.arm.emulator.refuse_enable(4)  # type: ignore[attr-defined]
+        rig.send(ArmCommand("enable"))
+        t0 = rig.last.t_s
+        while not rig.last.faults:
+            rig.last = rig.loop.tick()
+            assert rig.last.t_s - t0 <= 1.2, "no enable_timeout within 1.2 s"
+        assert [f.code for f in rig.last.faults] == ["enable_timeout"]
+        assert "node 4 (wrist_pitch)" in rig.last.faults[0].message
+        rig.last = rig.loop.tick()
+        assert rig.last.stopped and not rig.last.enabled

@@ -82,6 +82,8 @@ class Report:
         ]
         if self.sim_fault:
             lines.append(f"- simulated fault: `{self.sim_fault}`")
+        for c in self.failures():
+            lines.append(f"- **FAIL** {c.stage}, {f'node {c.node}' if c.node else 'bus'}, {c.name}: {c.message}")
         lines += ["", "| stage | node | check | status | values | note |", "| --- | --- | --- | --- | --- | --- |"]
         for c in self.checks:
             values = ", ".join(f"{k} = {_fmt(v)}" for k, v in c.values.items())
