@@ -89,11 +89,14 @@ class MasterHeartbeat:
 
     def _run(self) -> None:
         frame = bytes([ob.NMT_OPERATIONAL_STATE])
+        next_t = time.monotonic()
         while True:
             # The bus gone or failing: supervision reports it from the tick.
             with contextlib.suppress(can.CanError, RuntimeError, AttributeError):
                 self.network.send_message(ob.HEARTBEAT_BASE + ob.MASTER_NODE_ID, frame)
-            if self._stop.wait(self.period_s):
+            now = time.monotonic()
+            next_t = max(next_t + self.period_s, now)  # absolute deadlines: a late wake-up does not add up
+            if self._stop.wait(next_t - now):
                 return
 
     def stop(self) -> None:
