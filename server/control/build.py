@@ -32,6 +32,7 @@ def open_arm(settings: Settings) -> Arm:
         can_interface=settings.can_interface,
         can_channel=settings.can_channel,
         can_bitrate=settings.can_bitrate,
+        can_log=None if settings.can_log is None else str(settings.can_log),
     )
 
 
