@@ -17,12 +17,18 @@ with a generalised-momentum observer (De Luca and Mattone 2003; Haddadin et al. 
 (M with the rotor inertias),
     r = K_O (p - p(0) - int(tau_m - tau_f - g(q) + C^T(q, dq) dq + r) dt),
 so that dr/dt = K_O (tau_ext - r): a first-order lag of the true external torque, free of acceleration
-(no differentiated encoder) and of the tracking torque. Friction tau_f: moving (|dq| above a
-threshold) the Coulomb + viscous model c sign(dq) + b dq; at rest the static friction is anywhere in
-[-c, c] and not modelled, so r is passed through a dead zone of width c (soft: r - c sign(r) outside,
-0 inside; the estimate is biased low by c / lever arm). ``detectable`` is False when every joint's
-residual is inside its band: a small force there is unobservable, not zero (the thesis saw loads
-under about 1 kg vanish in the current). F = (J J^T + lambda^2 I)^-1 J r on the task rows, then low-pass.
+(no differentiated encoder) and of the tracking torque. Friction tau_f, as a harmonic-drive joint shows it
+(stiction, rest hysteresis; ``hardware.sim.dynamics``): moving (|dq| above a threshold) the Coulomb +
+viscous model c sign(dq) + b dq; at rest the joint keeps the friction it had when it stopped, so the
+estimate takes c times the direction of its last motion (a play operator on q of ``play_counts`` encoder
+counts remembers it, also for motions too slow for the velocity readout). What it cannot see: at rest the
+true static friction can be anywhere in [-c_s, c_s] (breakaway c_s), a change of the external torque
+inside the band moves nothing and changes no current. So r is passed through a dead zone (soft: r - w
+sign(r) outside, 0 inside) of width w = c_s before the joint has moved (nothing known) and w =
+``memory_band_nm`` (default c_s - c: how far the rest friction can sit from its sliding value) after;
+``blind_band_nm`` is that width per joint and ``detectable`` is False when every joint's residual is
+inside it: a small force there is unobservable, not zero (the thesis saw loads under about 1 kg vanish in
+the current). F = (J J^T + lambda^2 I)^-1 J r on the task rows, then low-pass.
 """
 
 from __future__ import annotations
@@ -85,6 +91,8 @@ class SensorForce:
         return self.force_n
 
 
+#: Corner of the low-pass on the velocity readout that tells sliding from rest [Hz].
+VELOCITY_CUTOFF_HZ = 20.0
 #: The momentum observer's gain per control period is capped at this (K_O dt <= 0.25): at 250 Hz over CAN
 #: the full 150 /s let the sampled data's errors through (follow drifted 4.5 mm after release, 1.5 mm capped).
 OBSERVER_GAIN_PER_PERIOD = 0.25
@@ -94,8 +102,10 @@ class CurrentForce:
     """Force from motor currents (module doc). observer_gain_per_s: K_O [1/s], the momentum observer's bandwidth
     (at most ``OBSERVER_GAIN_PER_PERIOD / dt``); cutoff_hz: the low-pass after it; torque_per_amp_nm (nq,)
     [N m/A]: default from the description; torque_per_amp_neg_nm: for negative currents (default the same);
-    friction_band_nm (nq,): static band c (default the description's Coulomb friction); damping_m: lambda of
-    the damped pseudo-inverse [m]; moving_rad_s: |dq| above which a joint counts as moving."""
+    friction_band_nm (nq,): the breakaway band c_s (default the description's ``static_friction_nm``);
+    memory_band_nm (nq,): the dead zone once a joint has moved (default c_s - c); damping_m: lambda of
+    the damped pseudo-inverse [m]; moving_rad_s: |dq| above which a joint counts as moving; play_counts:
+    width of the play operator that remembers the direction of the last motion [encoder counts]."""
 
     def __init__(
         self,
@@ -106,8 +116,10 @@ class CurrentForce:
         torque_per_amp_nm: Sequence[float] | np.ndarray | None = None,
         torque_per_amp_neg_nm: Sequence[float] | np.ndarray | None = None,
         friction_band_nm: Sequence[float] | np.ndarray | None = None,
+        memory_band_nm: Sequence[float] | np.ndarray | None = None,
         damping_m: float = 0.02,
         moving_rad_s: float = 0.01,
+        play_counts: float = 15.0,
     ) -> None:
         joints = arm.description.joints
         self.arm = arm
@@ -117,19 +129,34 @@ class CurrentForce:
         self.k_neg = self._per_joint("torque_per_amp_neg_nm", torque_per_amp_neg_nm, self.k_pos)
         if np.any(self.k_pos <= 0.0) or np.any(self.k_neg <= 0.0):
             raise ValueError("torque_per_amp_nm must be > 0 for every joint")
-        self.band_nm = self._per_joint("friction_band_nm", friction_band_nm, [j.coulomb_friction_nm for j in joints])
+        self.coulomb_nm = np.array([j.coulomb_friction_nm for j in joints])
+        self.band_nm = self._per_joint("friction_band_nm", friction_band_nm, [j.static_friction_nm for j in joints])
         if np.any(self.band_nm < 0.0):
             raise ValueError("friction_band_nm must be >= 0 for every joint")
+        default_memory = np.maximum(self.band_nm - self.coulomb_nm, 0.0)
+        self.memory_band_nm = self._per_joint("memory_band_nm", memory_band_nm, default_memory)
+        if np.any(self.memory_band_nm < 0.0):
+            raise ValueError("memory_band_nm must be >= 0 for every joint")
         self._same_k = bool(np.array_equal(self.k_pos, self.k_neg))
         self.viscous = np.array([j.viscous_friction_nm_s_per_rad for j in joints])
         self.lam2 = check_float("damping_m", damping_m, 0.0, 1.0) ** 2
         self.moving_rad_s = check_float("moving_rad_s", moving_rad_s, 0.0, 10.0)
+        counts = check_float("play_counts", play_counts, 0.0, 1e6)
+        self.play_rad = np.array([counts / max(j.counts_per_rad, 1e-9) for j in joints])
         self.rows = np.flatnonzero(arm.task_axes)
         self.force_n = np.zeros(3)
         #: The observer's estimate of the external joint torque, before the dead zone [N m] (nq,).
         self.tau_ext_nm = np.zeros(arm.nq)
         self.residual_nm = np.zeros(arm.nq)
+        #: What the estimate cannot see at rest: the dead zone's width per joint now [N m] (nq,).
+        self.blind_band_nm = self.band_nm.copy()
+        #: Direction of each joint's last motion (+1, -1; 0 before it moved) (nq,).
+        self.last_direction = np.zeros(arm.nq)
         self.detectable = False
+        self._anchor_q = np.full(arm.nq, np.nan)
+        self._v_f = np.zeros(arm.nq)
+        self._v_alpha = 1.0
+        self._inv_moving = 1.0 / max(self.moving_rad_s, 1e-9)
         self._p0 = np.zeros(arm.nq)
         self._integral = np.zeros(arm.nq)
         self._started = False
@@ -155,22 +182,47 @@ class CurrentForce:
         """Motor torque at the joints (nq,) [N m] from the signed currents (nq,) [A]."""
         return np.where(current_a >= 0.0, self.k_pos, self.k_neg) * current_a
 
+    def _remember_motion(self, q: np.ndarray, dq: np.ndarray) -> None:
+        """The direction of each joint's last motion: the velocity's sign while |dq| is above ``moving_rad_s``,
+        else a play operator on q (width ``play_rad``), which also sees motions too slow for the readout."""
+        anchor = self._anchor_q
+        if not self._started or np.isnan(anchor[0]):
+            anchor[:] = q
+        over = q - anchor
+        up = (over > self.play_rad) | (dq > self.moving_rad_s)
+        down = (over < -self.play_rad) | (dq < -self.moving_rad_s)
+        if up.any() or down.any():
+            d = self.last_direction
+            d[up] = 1.0
+            d[down] = -1.0
+            np.clip(anchor, q - self.play_rad, q + self.play_rad, out=anchor)
+            self.blind_band_nm = np.where(d == 0.0, self.band_nm, self.memory_band_nm)
+
     def update(self, q: np.ndarray, dq: np.ndarray, current_a: np.ndarray, J: np.ndarray, dt_s: float) -> np.ndarray:
         """New filtered estimate (3,) [N] from q, dq, currents (nq,) and J (6, nq) at q."""
         arm = self.arm
         k = self.k_pos if self._same_k else np.where(current_a >= 0.0, self.k_pos, self.k_neg)
         g = arm.gravity_torque(q)
         p = arm.momentum(q, dq, g)
-        band = self.band_nm
-        moving = np.abs(dq) > self.moving_rad_s
-        # dp/dt without the external torque: tau_m - tau_f - g + C^T dq
-        dp_known = k * current_a - g + arm.coriolis_transpose_velocity(q, dq)
-        if moving.any():
-            dp_known -= moving * (band * np.sign(dq) + self.viscous * dq)
         if dt_s != self._alpha_dt:
             self._alpha, self._alpha_dt = lowpass_alpha(self.cutoff_hz, dt_s), dt_s
+            self._v_alpha = lowpass_alpha(VELOCITY_CUTOFF_HZ, dt_s)
             self._gain = min(self.observer_gain_per_s, OBSERVER_GAIN_PER_PERIOD / dt_s)
             self._started = False
+        # how much each joint is at rest (1) or sliding (0), from the low-passed velocity readout: a
+        # continuous blend, since a switch on the noisy readout flips the dead zone on and off (a relay)
+        v_f = self._v_f
+        v_f += self._v_alpha * (dq - v_f)
+        rest = np.maximum(1.0 - np.abs(v_f) * self._inv_moving, 0.0)
+        moving = rest == 0.0
+        self._remember_motion(q, dq)
+        # dp/dt without the external torque: tau_m - tau_f - g + C^T dq; tau_f: sliding model, or at rest
+        # the sliding friction of the last motion
+        dp_known = k * current_a - g + arm.coriolis_transpose_velocity(q, dq)
+        # a joint turning (slow, against its last direction) already slides the other way
+        turning = dq * self.last_direction < 0.0
+        dp_known -= self.coulomb_nm * np.where(turning, np.sign(dq), self.last_direction)
+        dp_known -= self.viscous * dq
         if not self._started:  # start where the statics put it: r = g - tau_m (+ friction), no transient
             self._started = True
             self.tau_ext_nm[:] = -dp_known
@@ -180,9 +232,10 @@ class CurrentForce:
             self._integral += (dp_known + self.tau_ext_nm) * dt_s
             self.tau_ext_nm[:] = self._gain * (p - self._p0 - self._integral)
         r = self.tau_ext_nm.copy()
-        # static joints: dead zone of width band (soft); moving joints: as is
+        # static joints: dead zone of the blind band (soft); moving joints: as is
+        band = self.blind_band_nm
         mag = np.abs(r)
-        shrink = np.minimum(mag, band) * ~moving
+        shrink = np.minimum(mag, band) * rest
         self.detectable = bool(np.any(moving | (mag > band)))
         r -= np.sign(r) * shrink
         self.residual_nm[:] = r

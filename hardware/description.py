@@ -65,6 +65,15 @@ class JointSpec:
     direction: int
     zero_offset_counts: int
     link: LinkInertia
+    #: Breakaway (static) friction [N m]: the torque that starts a joint at rest; 0 means the Coulomb level.
+    breakaway_friction_nm: float = 0.0
+    #: Stribeck velocity [rad/s]: the friction falls from breakaway to Coulomb over about this joint speed.
+    stribeck_rad_s: float = 0.002
+
+    @property
+    def static_friction_nm(self) -> float:
+        """Breakaway friction [N m]: ``breakaway_friction_nm``, or the Coulomb level when that is 0."""
+        return max(self.breakaway_friction_nm, self.coulomb_friction_nm)
 
     @property
     def torque_per_amp_nm(self) -> float:
@@ -140,6 +149,16 @@ _ROTOR = 3.3e-6
 # counts/joint rev; the thesis' "400000 ticks ~ 30 deg" (section 4.4.1) implies a finer count at the
 # shoulder: per-joint values are parameters of the drive backend and are checked on the real arm.
 _COUNTS = 2000
+# Friction of a harmonic-drive joint (assumed; what the numbers rest on): harmonic drives show stiction
+# (breakaway above the sliding level) and a hysteresis of the held torque at rest (Tuttle and Seering 1996,
+# a nonlinear model of a harmonic-drive transmission); the thesis gives no friction numbers. Breakaway
+# 1.3 x Coulomb is an assumed, typical ratio. The magnitudes are set from the thesis' figure 4.14: coming
+# to rest from above or below leaves the held torque anywhere within about +-Coulomb of gravity; the
+# shoulder's 2.5 N m makes that spread 5 N m = 1.04 kg at the 0.49 m home lever (section 4.4.1: loads under
+# 1.03-1.3 kg not distinguishable in the active current, linear above). The elbow and wrist scale with
+# their gears (1.2 and 0.5 N m). Stribeck velocity 2 mrad/s at the joint (about 40 rpm at the motor).
+BREAKAWAY_RATIO = 1.3
+STRIBECK_RAD_S = 0.002
 # assumed: motor speed limit 8000 rpm -> joint speed = 837.8 rad/s / gear ratio.
 _MOTOR_MAX_RAD_S = 8000.0 * 2.0 * math.pi / 60.0
 
@@ -155,6 +174,7 @@ def _joint(
     viscous: float,
     direction: int = 1,
 ) -> JointSpec:
+    """One joint of the tables below; breakaway friction ``BREAKAWAY_RATIO`` times the Coulomb level."""
     return JointSpec(
         name=name,
         alpha_prev_rad=alpha_deg * _DEG,
@@ -176,6 +196,8 @@ def _joint(
         direction=direction,
         zero_offset_counts=0,
         link=link,
+        breakaway_friction_nm=BREAKAWAY_RATIO * coulomb_nm,
+        stribeck_rad_s=STRIBECK_RAD_S,
     )
 
 
@@ -193,9 +215,10 @@ def workpartner_description(tool: Tool | None = None) -> ArmDescription:
     yaw +-100 deg, shoulder -90..+90, elbow -160..+10, wrist inclination +-100, wrist rotation +-180.
     Link masses: the thesis gives none; assumed from a 10 kg-payload aluminium arm of 0.6 m:
     shoulder housing 2.0 kg (on the yaw axis), upper arm 3.0 kg, forearm 2.0 kg, wrist 1.0 kg + 0.5 kg.
-    Friction: assumed Coulomb 1.5 N m at the joint for the big gears, which puts the friction band of
-    the shoulder at ~1 kg at the hand, as the thesis measured (section 4.4.1: loads under 1.03-1.3 kg
-    not distinguishable in active current).
+    Friction: assumed Coulomb 2.5 N m (breakaway 3.25 N m) at the joint for the big gears, which puts the
+    rest-hysteresis band of the shoulder (+-Coulomb around gravity) at ~1 kg at the hand, as the thesis
+    measured (section 4.4.1: loads under 1.03-1.3 kg not distinguishable in active current); see
+    ``BREAKAWAY_RATIO`` for what the numbers rest on.
     """
     links = (
         LinkInertia(2.0, (0.0, 0.0, 0.05), _box_inertia(2.0, 0.12, 0.12, 0.15)),
@@ -205,11 +228,11 @@ def workpartner_description(tool: Tool | None = None) -> ArmDescription:
         LinkInertia(0.5, (0.0, 0.0, 0.03), _box_inertia(0.5, 0.06, 0.06, 0.06)),
     )
     joints = (
-        _joint("shoulder_yaw", 0.0, 0.0, (-100.0, 100.0), 2272.4, links[0], 1.5, 2.0),
-        _joint("shoulder_pitch", -90.0, 0.0, (-90.0, 90.0), 2272.4, links[1], 1.5, 2.0),
-        _joint("elbow", 0.0, 0.3, (-160.0, 10.0), 1520.0, links[2], 1.0, 1.5),
-        _joint("wrist_pitch", 0.0, 0.3, (-100.0, 100.0), 957.6, links[3], 0.4, 0.5),
-        _joint("wrist_roll", -90.0, 0.0, (-180.0, 180.0), 957.6, links[4], 0.4, 0.5),
+        _joint("shoulder_yaw", 0.0, 0.0, (-100.0, 100.0), 2272.4, links[0], 2.5, 2.0),
+        _joint("shoulder_pitch", -90.0, 0.0, (-90.0, 90.0), 2272.4, links[1], 2.5, 2.0),
+        _joint("elbow", 0.0, 0.3, (-160.0, 10.0), 1520.0, links[2], 1.2, 1.5),
+        _joint("wrist_pitch", 0.0, 0.3, (-100.0, 100.0), 957.6, links[3], 0.5, 0.5),
+        _joint("wrist_roll", -90.0, 0.0, (-180.0, 180.0), 957.6, links[4], 0.5, 0.5),
     )
     tool = tool or Tool()
     reach = 0.6 + math.sqrt(sum(c * c for c in tool.offset_m))
@@ -238,8 +261,8 @@ def simpartner_description(l1_m: float = 0.3, l2_m: float = 0.3) -> ArmDescripti
     link1 = LinkInertia(3.0, (l1_m / 2, 0.0, 0.0), _box_inertia(3.0, l1_m, 0.08, 0.08))
     link2 = LinkInertia(2.0, (l2_m / 2, 0.0, 0.0), _box_inertia(2.0, l2_m, 0.07, 0.07))
     joints = (
-        _joint("shoulder", 0.0, 0.0, (-170.0, 170.0), 2272.4, link1, 1.5, 2.0),
-        _joint("elbow", 0.0, l1_m, (-170.0, 170.0), 1520.0, link2, 1.0, 1.5),
+        _joint("shoulder", 0.0, 0.0, (-170.0, 170.0), 2272.4, link1, 2.5, 2.0),
+        _joint("elbow", 0.0, l1_m, (-170.0, 170.0), 1520.0, link2, 1.2, 1.5),
     )
     return ArmDescription(
         name="simpartner",

@@ -153,12 +153,12 @@ def test_held_payload_draws_the_gravity_current(name: str) -> None:
     loaded = _mean_current(arm, q0, 1.0)
     kt = _torque_per_amp(desc)
     expected = _hold_torque(desc, q0, PAYLOAD_KG) / kt
-    band = np.array([j.coulomb_friction_nm for j in desc.joints]) / kt
+    band = np.array([j.static_friction_nm for j in desc.joints]) / kt  # rest: anywhere within breakaway
     margin = band + 0.01  # friction band + readout noise/quantisation of a 1 s mean
     assert np.all(np.abs(loaded - expected) <= margin), (loaded, expected, band)
     # The payload's share is far outside the band on the shoulder: the test can tell.
     payload_share = (expected - _hold_torque(desc, q0, 0.0) / kt)[1 if name == "workpartner" else 0]
-    assert abs(payload_share) > 5 * band[0]
+    assert abs(payload_share) > 4 * band[0]
     np.testing.assert_allclose(arm.read().q_rad, q0, atol=2e-5)
     assert abs((loaded - empty)[1 if name == "workpartner" else 0]) > 0.3
 
@@ -176,9 +176,10 @@ def test_stiction_makes_the_held_current_depend_on_the_approach() -> None:
             arm.command(q0 + (start - q0) * k / 1000)
         for k in range(1, 1001):
             arm.command(start + (q0 - start) * k / 1000)
+        _mean_current(arm, q0, 0.2)  # the stop's deceleration transient
         currents.append(_mean_current(arm, q0, 1.0))
     kt = _torque_per_amp(desc)
-    band = np.array([j.coulomb_friction_nm for j in desc.joints]) / kt
+    band = np.array([j.static_friction_nm for j in desc.joints]) / kt  # rest: anywhere within breakaway
     expected = _hold_torque(desc, q0, 0.0) / kt
     for c in currents:
         assert np.all(np.abs(c - expected) <= band + 0.01)

@@ -16,6 +16,10 @@ Per joint (joint-side units; the motor-side loop of an Elmo drive is the same lo
   budget (an Elmo drive folds its current back this way rather than faulting); the loop's own velocity
   is the exact joint velocity (an ideal observer inside the drive; what the drive reports is
   ``SimArm``'s encoder difference);
+- integral dead band: the integrator does not act on the last ``INTEGRATOR_DEADBAND_COUNTS`` of the
+  error (soft: it integrates e - clip(e, +-band)), as position drives hold a stuck joint instead of
+  hunting it through the stiction band count by count (assumed; the thesis does not give the drives'
+  settings). With stiction this is what lets a joint rest with the friction anywhere in its band;
 - gains from a triple pole at ``-BANDWIDTH_RAD_S`` on the joint's inertia at home (rotor N^2 J + links):
   ``Kp = 3 J w^2, Ki = J w^3, Kd = 3 J w``;
 - encoder: position quantised to 1 / counts_per_rad;
@@ -42,6 +46,8 @@ ACCEL_TIME_S = 0.05
 #: How long a drive may deliver its peak current before folding back to the rated current [s] (assumed: a
 #: typical Elmo peak duration; the thesis does not give the drives' PL[2]).
 I2T_PEAK_S = 3.0
+#: The position error the integrator ignores [encoder counts] (see the module doc).
+INTEGRATOR_DEADBAND_COUNTS = 3.0
 #: Standard deviation of the current readout noise [A] (the thesis' active current is visibly noisy).
 CURRENT_NOISE_A = 0.03
 
@@ -70,6 +76,7 @@ class DriveBank:
         self.ki_a = self.ki * self.amp_per_nm
         self.kd_a = self.kd * self.amp_per_nm
         self.rad_per_count = 1.0 / self.counts_per_rad
+        self.deadband_rad = INTEGRATOR_DEADBAND_COUNTS * self.rad_per_count
         self.max_speed = SPEED_MARGIN * np.array([j.max_speed_rad_s for j in desc.joints])
         self.max_accel = self.max_speed / ACCEL_TIME_S
         self.limit_speed = np.array([j.max_speed_rad_s for j in desc.joints])
@@ -141,7 +148,7 @@ class DriveBank:
         """
         e = self.ref_start + self.dref * frac
         e -= np.rint(q_rad * self.counts_per_rad) * self.rad_per_count
-        integ = self.integ + e * dt_s
+        integ = self.integ + (e - np.minimum(np.maximum(e, -self.deadband_rad), self.deadband_rad)) * dt_s
         current = self.kp_a * e
         current += self.ki_a * integ
         current -= self.kd_a * v_rad_s

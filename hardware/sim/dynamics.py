@@ -7,11 +7,15 @@
   copy is updated when the payload changes, so gravity, inertia and Coriolis effects of the payload are
   exact and the system stays conservative).
 
-Friction is a LuGre-type bristle model without Stribeck peak (Coulomb level ``F_c`` per joint): a
-bristle deflection z [rad] with ``dz/dt = v - |v| z / z_max``, ``z_max = F_c / sigma0``; friction torque
-``sigma0 z + sigma1 dz/dt + b v``. At rest it holds any load within +-F_c (true stiction: small loads
-vanish in the motor current, as the thesis measured), in sliding it is F_c sign(v) + b v. The
-pre-sliding deflection at full friction is ``PRESLIDE_RAD`` (a few encoder counts).
+Friction is the LuGre bristle model with a Stribeck peak (Canudas de Wit et al. 1995), as geared joints
+show it: a bristle deflection z [rad] with ``dz/dt = v - |v| z / z_max(v)``, ``z_max(v) = s(v) / sigma0``,
+``s(v) = F_c + (F_s - F_c) exp(-(v / v_s)^2)``; friction torque ``sigma0 z + sigma1 dz/dt + b v``.
+- stiction: at rest it holds any load within +-F_s (breakaway ``JointSpec.static_friction_nm``); sliding
+  it falls to F_c sign(v) + b v (Coulomb ``coulomb_friction_nm``) above the Stribeck velocity v_s;
+- rest hysteresis: at rest z keeps the deflection it had when the joint stopped, so a joint held still by
+  its position loop holds a torque anywhere in the band, depending on how it got there (coming down it
+  stops with the friction holding the load up, coming up with the friction against the motor).
+The pre-sliding deflection at breakaway is ``PRESLIDE_RAD`` (under one encoder count).
 
 Hard stops: beyond a joint limit, a stiff spring-damper that only pushes back.
 
@@ -59,15 +63,16 @@ class RigidArm:
         self.stops_enabled = stops
         self.q_min = np.array([j.q_min_rad for j in desc.joints])
         self.q_max = np.array([j.q_max_rad for j in desc.joints])
-        self.coulomb_nm = np.array([j.coulomb_friction_nm for j in desc.joints])
+        self.coulomb_nm = np.maximum([j.coulomb_friction_nm for j in desc.joints], 1e-9)
+        self.breakaway_nm = np.array([j.static_friction_nm for j in desc.joints])
         self.viscous = np.array([j.viscous_friction_nm_s_per_rad for j in desc.joints])
-        self.sigma0 = self.coulomb_nm / PRESLIDE_RAD
-        self.inv_z_max = np.full(self.nq, 1.0 / PRESLIDE_RAD)
+        self._inv_vs = 1.0 / np.array([j.stribeck_rad_s for j in desc.joints])
+        self.sigma0 = np.maximum(self.breakaway_nm, 1e-9) / PRESLIDE_RAD
         # Joint inertia scale at home: armature + link inertia on the diagonal, for stop and bristle damping.
         self.inertia_diag = np.diag(self.mass_matrix(np.array(desc.home_q_rad))).copy()
         self.sigma1 = 2.0 * 0.7 * np.sqrt(self.sigma0 * self.inertia_diag)
         self._s1_plus_b = self.sigma1 + self.viscous
-        self._s1_over_zmax = self.sigma1 * self.inv_z_max
+        self._stribeck_nm = self.breakaway_nm - self.coulomb_nm
         self._q_mid = (self.q_min + self.q_max) / 2.0
         self._q_half = (self.q_max - self.q_min) / 2.0
         self.k_stop = self.inertia_diag * STOP_OMEGA_RAD_S**2
@@ -135,12 +140,15 @@ class RigidArm:
         q, v = self.q, self.v
         tau = tau_nm
         if self.friction_enabled:
-            # LuGre without Stribeck: F = s0 z + s1 dz + b v with dz = v - |v| z / z_max, i.e.
-            # F = s0 z + (s1 + b) v - (s1 / z_max) |v| z  (opposes motion).
+            # LuGre: F = s0 z + s1 dz + b v with dz = v - |v| z / z_max(v), i.e.
+            # F = s0 z + (s1 + b) v - (s0 s1 / s(v)) |v| z  (opposes motion).
             z = self.z
+            w = v * self._inv_vs
+            # |v| s0 / s(v): the bristles' relaxation rate per unit deflection [1/s]
+            relax = np.abs(v) * self.sigma0 / (self.coulomb_nm + self._stribeck_nm * np.exp(-w * w))
             fr = self.sigma0 * z
             fr += self._s1_plus_b * v
-            fr -= self._s1_over_zmax * (np.abs(v) * z)
+            fr -= self.sigma1 * relax * z
             self.friction_nm = fr
             tau = tau - fr
         if stops and self.stops_enabled:
@@ -155,9 +163,11 @@ class RigidArm:
         v += a
         q += v * dt_s
         if self.friction_enabled:
-            # Implicit update of the bristle state: z' = (z + v dt) / (1 + |v| dt / z_max).
+            # Implicit update of the bristle state: z' = (z + v dt) / (1 + dt |v| / z_max(v)).
+            w = v * self._inv_vs
+            relax = np.abs(v) * self.sigma0 / (self.coulomb_nm + self._stribeck_nm * np.exp(-w * w))
             z = self.z + v * dt_s
-            z /= 1.0 + np.abs(v) * (dt_s * self.inv_z_max)
+            z /= 1.0 + dt_s * relax
             self.z = z
 
     def _stop_torque(self, over: np.ndarray) -> np.ndarray:

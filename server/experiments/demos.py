@@ -98,8 +98,10 @@ def demo_hold(rig: Rig, stiffness_n_per_m: float = 40000.0, tolerance: float = 1
     axis, g = _gravity_axis(rig)
     z0 = float(rig.last.step.ee_position_m[axis])
     rig.set_world(Payload(THESIS_PAYLOAD_KG))
-    rig.run(2.0, "payload")
-    sag = float(z0 - rig.last.step.ee_position_m[axis]) * math.copysign(1.0, -g)
+    trace = rig.run(2.0, "payload")
+    # the mean over the last 0.2 s: the force from currents leaves the held hand dithering by its noise
+    tail = trace.ee_position_m[-max(1, round(0.2 * rig.rate_hz)) :, axis]
+    sag = float(z0 - float(np.mean(tail))) * math.copysign(1.0, -g)
     expected = THESIS_PAYLOAD_KG * abs(g) / stiffness_n_per_m
     err = abs(sag - expected)
     limit = max(0.10 * expected, 1e-4) * tolerance
@@ -174,7 +176,7 @@ def default_tolerance(demo: str, force_source: str) -> float:
 
 def run_demo(
     name: str, arm: str = "workpartner", backend: str = "sim", force_source: str = "sensor",
-    tolerance: float | None = None, progress: bool = True,
+    tolerance: float | None = None, progress: bool = True, sim_perturb: int | None = None,
 ) -> DemoResult:  # fmt: skip
     """Run one demo on a fresh rig; ``tolerance`` widens the bounds (can-sim: 2; default 1, and
     ``CURRENT_PUSH_TOLERANCE`` for push with the force from currents)."""
@@ -183,6 +185,6 @@ def run_demo(
     if name not in DEMOS:
         raise ValueError(f"demo must be one of {DEMOS}, got {name!r}")
     fn = {"follow": demo_follow, "hold": demo_hold, "adapt": demo_adapt, "push": demo_push}[name]
-    with Rig(arm, backend, force_source, progress=progress) as rig:
+    with Rig(arm, backend, force_source, progress=progress, sim_perturb=sim_perturb) as rig:
         result = fn(rig, tolerance=tolerance)  # type: ignore[operator]
     return DemoResult(name, arm, backend, force_source, result.checks, result.summary)
