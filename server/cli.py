@@ -46,11 +46,26 @@ def _nonneg_float(text: str) -> float:
     return v
 
 
+def _trials(text: str) -> int:
+    if not text.isdigit() or not 1 <= int(text) <= 100:
+        raise argparse.ArgumentTypeError(f"must be an integer in [1, 100], got {text!r}")
+    return int(text)
+
+
+def _seed(text: str) -> int:
+    if not text.isdigit():
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer seed, got {text!r}")
+    return int(text)
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--arm", choices=ARMS, default="workpartner")
     p.add_argument("--backend", choices=("sim", "can-sim"), default="sim", help="simulated arm, or through CAN")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--sim-perturb", type=_seed, metavar="SEED", help="simulate an arm that differs from its description"
+    )
 
 
 def _run_demo(args: argparse.Namespace) -> int:
@@ -61,7 +76,10 @@ def _run_demo(args: argparse.Namespace) -> int:
     ok = True
     for name in names:
         try:
-            result = run_demo(name, args.arm, args.backend, args.force_source, progress=not args.no_progress)
+            result = run_demo(
+                name, args.arm, args.backend, args.force_source, progress=not args.no_progress,
+                sim_perturb=args.sim_perturb,
+            )  # fmt: skip
         except RigError as exc:
             print(f"demo {name}: FAULT: {exc}")
             return 1
@@ -82,21 +100,24 @@ def _run_experiment(args: argparse.Namespace) -> int:
             rows = run_sweep(
                 out, stiffness=args.stiffness or DEFAULT_STIFFNESS_N_PER_M, arm=args.arm, backend=args.backend,
                 force_source=args.force_source, payload_kg=args.payload_kg, push_n=args.push_n, seed=args.seed,
-                progress=progress,
+                progress=progress, sim_perturb=args.sim_perturb,
             )  # fmt: skip
             print((out / "stiffness_sweep.md").read_text())
             del rows
         elif args.experiment == "current-vs-mass":
             from server.experiments.current import run_current_vs_mass
 
-            run_current_vs_mass(out, arm=args.arm, backend=args.backend, seed=args.seed, progress=progress)
+            run_current_vs_mass(
+                out, arm=args.arm, backend=args.backend, seed=args.seed, progress=progress, trials=args.trials,
+                sim_perturb=args.sim_perturb,
+            )  # fmt: skip
             print((out / "current_vs_mass.md").read_text())
         else:
             from server.experiments.push import run_push
 
             result = run_push(
                 out, target_n=args.target_n, wall_n_per_m=args.wall_stiffness, arm=args.arm, backend=args.backend,
-                force_source=args.force_source, seed=args.seed, progress=progress,
+                force_source=args.force_source, seed=args.seed, progress=progress, sim_perturb=args.sim_perturb,
             )  # fmt: skip
             print((out / "push.md").read_text())
             if not result.passed:
@@ -136,6 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--payload-kg", type=_nonneg_float, help="payload [kg] (stiffness-sweep; default 3.11)")
     exp.add_argument("--push-n", type=float, help="a push along x [N] instead of the payload (stiffness-sweep)")
     exp.add_argument("--target-n", type=_positive_float, default=20.0, help="push target force [N] (push)")
+    exp.add_argument(
+        "--trials", type=_trials, default=1, help="approaches of each load from each side (current-vs-mass)"
+    )
     exp.add_argument("--wall-stiffness", type=_positive_float, default=5000.0, help="wall stiffness [N/m] (push)")
     _common(exp)
     exp.set_defaults(func=_run_experiment)

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import csv
-import itertools
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from server.cli import main
@@ -61,16 +61,40 @@ def test_cli_push_experiment_from_currents_is_judged_within_the_friction_band(tm
     assert abs(float(rows[-1]["contact_force_n"]) - 20.0) <= 3.0
 
 
-def test_cli_current_vs_mass(tmp_path: Path) -> None:
-    assert main(["experiment", "current-vs-mass", "--out", str(tmp_path), "--no-progress"]) == 0
+def _spread_over_slope(rows: list[dict[str, str]], column: str, linear_from_kg: float) -> tuple[float, float]:
+    """From the CSV alone: (mean trial spread / slope of the means [kg], R^2 of the means at >= linear_from_kg)."""
+    loads = sorted({float(r["mass_kg"]) for r in rows})
+    per = {m: [float(r[column]) for r in rows if float(r["mass_kg"]) == m] for m in loads}
+    means = np.array([np.mean(per[m]) for m in loads])
+    spread = float(np.mean([np.ptp(per[m]) for m in loads]))
+    lin = np.array(loads) >= linear_from_kg
+    x = np.array(loads)[lin]
+    slope, intercept = np.polyfit(x, means[lin], 1)
+    resid = means[lin] - (intercept + slope * x)
+    r2 = 1.0 - float(np.sum(resid**2)) / float(np.sum((means[lin] - means[lin].mean()) ** 2))
+    return spread / abs(slope), r2
+
+
+def test_cli_current_vs_mass_with_trials_reproduces_figure_4_14(tmp_path: Path) -> None:
+    """Thesis figure 4.14: loads under about 1 kg overlap in the active current, the means are linear above 1.3 kg."""
+    argv = ["experiment", "current-vs-mass", "--trials", "4", "--out", str(tmp_path), "--no-progress"]
+    assert main(argv) == 0
     with (tmp_path / "current_vs_mass.csv").open() as f:
         rows = list(csv.DictReader(f))
+    assert len(rows) == 11 * 4 * 2
+    assert {r["approach"] for r in rows} == {"up", "down"} and {r["trial"] for r in rows} == {"0", "1", "2", "3"}
     masses = [float(r["mass_kg"]) for r in rows]
-    shoulder = [float(r["current_shoulder_pitch_a"]) for r in rows]
     assert masses[0] == 0.0 and masses[-1] == 5.0
-    # Above the friction band the current grows with the load (thesis figure 4.14).
-    heavy = [i for m, i in zip(masses, shoulder, strict=True) if m >= 1.5]
-    assert all(abs(b) > abs(a) for a, b in itertools.pairwise(heavy))
+    smallest_kg, r2 = _spread_over_slope(rows, "current_shoulder_pitch_a", 1.3)
+    assert 0.7 <= smallest_kg <= 1.8, smallest_kg
+    assert r2 >= 0.99, r2
+    # the approach from below holds more current than the one from above at every load (rest hysteresis)
+    up = np.array([float(r["current_shoulder_pitch_a"]) for r in rows if r["approach"] == "up"])
+    down = np.array([float(r["current_shoulder_pitch_a"]) for r in rows if r["approach"] == "down"])
+    assert np.all(np.abs(up) > np.abs(down))
+    md = (tmp_path / "current_vs_mass.md").read_text()
+    assert "smallest distinguishable mass [kg]" in md and "| shoulder_pitch |" in md
+    assert (tmp_path / "current_vs_mass.png").stat().st_size > 5000
 
 
 @pytest.mark.parametrize(
@@ -81,6 +105,8 @@ def test_cli_current_vs_mass(tmp_path: Path) -> None:
         ["experiment", "stiffness-sweep", "--stiffness", "nan"],
         ["experiment", "stiffness-sweep", "--payload-kg", "inf"],
         ["experiment", "push", "--target-n", "0"],
+        ["experiment", "current-vs-mass", "--trials", "0"],
+        ["experiment", "current-vs-mass", "--trials", "x"],
         ["demo", "hold", "--arm", "robonaut"],
     ],
 )

@@ -1,39 +1,124 @@
 """Active current against payload mass (thesis figure 4.14) and the fitted force-estimator calibration.
 
-For each payload a fresh simulated arm holds its home pose stiffly; the mean active current of every
-joint over one second is recorded. Small loads vanish inside the gear-friction band (the thesis saw
-loads under 1.03-1.3 kg indistinguishable); above it the current grows linearly with the mass.
+The thesis held the arm with the drive alone (Elmo Composer, a position loop and a load) and averaged
+five identical experiments per load. Here a simulated arm holds its home pose under its drives' position
+loops (through the ``hardware.Arm`` seam, no admittance controller in between) and each load is approached
+``trials`` times from both sides: the joints are moved away from the hold pose and brought back to it from
+below (``up``, against gravity) or from above (``down``), at a distance and speed that differ per trial
+(seeded). The mean active current of every joint over a window at rest is one sample. Stiction and rest
+hysteresis (``hardware.sim.dynamics``) leave the held current anywhere within the friction band depending
+on the approach, so loads closer than the band (about 1 kg at the shoulder) overlap; the trial means grow
+linearly with the mass (the thesis: linear above 1.3 kg).
+
+Outputs: ``current_vs_mass.csv`` (``mass_kg, trial, approach, current_<joint>_a``), ``.md`` (the samples'
+means and spread, the line fitted on the means above ``LINEAR_FROM_KG``, the smallest distinguishable mass
+per joint = mean trial spread / slope, and the force-estimator calibration) and ``.png``.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from controller.force import CurrentCalibration, calibrate_current
-from controller.kinematics import arm_by_name
+from controller.kinematics import ArmModel, arm_by_name
+from hardware.backends import open_backend, sim_world
+from hardware.base import Arm
 from hardware.sim.world import Payload
 from server.experiments.report import markdown_table, new_figure, save_figure, write_csv, write_markdown
-from server.experiments.rig import Rig
+from server.experiments.rig import RigError
 
 DEFAULT_MASSES_KG = tuple(float(m) for m in np.round(np.arange(0.0, 5.01, 0.5), 2))
 #: The thesis found the current linear in the load above 1.3 kg (section 4.4.1).
 LINEAR_FROM_KG = 1.3
+APPROACHES = ("up", "down")
+#: Control period of the measurement [s]; how far [rad] and how fast [s] a trial approaches; rest windows [s].
+PERIOD_S = 0.001
+APPROACH_RAD = (0.02, 0.06)
+APPROACH_S = (0.3, 0.6)
+SETTLE_S = 0.3
+MEASURE_S = 0.4
 
 
-def mean_currents(
-    mass_kg: float, *, arm: str, backend: str, seed: int, progress: bool
-) -> tuple[np.ndarray, np.ndarray]:
-    """(mean current per joint [A] (nq,), the hold pose q [rad] (nq,)) with ``mass_kg`` at the hand."""
-    with Rig(arm, backend, "sensor", seed=seed, progress=progress) as rig:
-        rig.enable()
-        rig.mode("hold")
-        rig.run(0.3, f"{mass_kg:g} kg settle")
-        rig.set_world(Payload(mass_kg))
-        rig.run(1.5, f"{mass_kg:g} kg load")
-        trace = rig.run(1.0, f"{mass_kg:g} kg measure")
-        return trace.current_a.mean(axis=0), rig.last.arm.q_rad.copy()
+@dataclass(frozen=True)
+class JointFit:
+    """Per joint: line I = intercept + slope m on the trial means at or above LINEAR_FROM_KG, its R^2, the mean
+    spread (max - min) of the trials at one load [A] and the smallest distinguishable mass = spread / |slope|."""
+
+    name: str
+    intercept_a: float
+    slope_a_per_kg: float
+    r_squared: float
+    spread_a: float
+    distinguishable_kg: float
+
+
+def fit_joint(name: str, masses_kg: np.ndarray, current_a: np.ndarray) -> JointFit:
+    """Fit one joint's samples (masses (n,), currents (n,)): the means per distinct mass and their line."""
+    loads = np.unique(masses_kg)
+    means = np.array([current_a[masses_kg == m].mean() for m in loads])
+    spread = float(np.mean([np.ptp(current_a[masses_kg == m]) for m in loads]))
+    lin = loads >= LINEAR_FROM_KG
+    if lin.sum() < 2:
+        raise ValueError(f"masses_kg: need at least two loads at or above {LINEAR_FROM_KG} kg to fit")
+    slope, intercept = np.polyfit(loads[lin], means[lin], 1)
+    resid = means[lin] - (intercept + slope * loads[lin])
+    ss_tot = float(np.sum((means[lin] - means[lin].mean()) ** 2))
+    r2 = 1.0 - float(np.sum(resid**2)) / ss_tot if ss_tot > 0.0 else 0.0
+    dist = spread / abs(slope) if abs(slope) > 1e-6 else float("inf")
+    return JointFit(name, float(intercept), float(slope), r2, spread, dist)
+
+
+def _ramp(arm: Arm, q_from: np.ndarray, q_to: np.ndarray, seconds: float) -> None:
+    n = max(1, round(seconds / PERIOD_S))
+    for k in range(1, n + 1):
+        arm.command(q_from + (q_to - q_from) * (k / n))
+
+
+def _hold_mean(arm: Arm, q: np.ndarray, seconds: float) -> np.ndarray:
+    n = max(1, round(seconds / PERIOD_S))
+    total = np.zeros(q.shape)
+    for _ in range(n):
+        arm.command(q)
+        state = arm.read()
+        if state.faults:
+            raise RigError(f"the arm faulted: {state.faults[0].code}: {state.faults[0].message}")
+        total += state.current_a
+    return total / n
+
+
+def measure(
+    arm: Arm, model: ArmModel, masses_kg: tuple[float, ...], trials: int, seed: int, progress: bool
+) -> list[tuple[float, int, str, np.ndarray]]:
+    """(mass, trial, approach, mean current per joint) for every load, trial and side (module doc)."""
+    from tqdm import tqdm
+
+    world = sim_world(arm)
+    if world is None:
+        raise RigError("current-vs-mass needs a simulated world to hang the loads on")
+    rng = np.random.default_rng(seed)
+    q0 = model.home_q_rad.copy()
+    up = np.sign(model.gravity_torque(q0))  # moving along +g(q) raises the arm
+    up[up == 0.0] = 1.0
+    arm.enable()
+    out = []
+    bar = tqdm(total=len(masses_kg) * trials * 2, desc="current-vs-mass", disable=not progress, leave=False)
+    for m in masses_kg:
+        world.set_world(Payload(m))
+        _hold_mean(arm, q0, SETTLE_S)
+        for t in range(trials):
+            for side in APPROACHES:
+                dist = rng.uniform(*APPROACH_RAD)
+                start = q0 - up * dist if side == "up" else q0 + up * dist
+                _ramp(arm, q0, start, 0.2)
+                _ramp(arm, start, q0, rng.uniform(*APPROACH_S))
+                _hold_mean(arm, q0, SETTLE_S)
+                out.append((m, t, side, _hold_mean(arm, q0, MEASURE_S)))
+                bar.update(1)
+    bar.close()
+    return out
 
 
 def calibration_table(names: list[str], fit: CurrentCalibration) -> str:
@@ -48,48 +133,77 @@ def calibration_table(names: list[str], fit: CurrentCalibration) -> str:
         "Fitted calibration of the current-based force estimator",
         ("joint", "k [N m/A]", "fitted", "I0 [A]", "dI/dm [A/kg]", "friction band [N m]", "min mass [kg]", "R^2"),
         rows,
-        note=f"Line I = I0 + m dI/dm fitted on the {fit.n_samples} loads at or above {LINEAR_FROM_KG} kg.",
+        note=f"Line I = I0 + m dI/dm fitted on all {fit.n_samples} samples at or above {LINEAR_FROM_KG} kg.",
     )
+
+
+def fit_table(fits: list[JointFit]) -> str:
+    rows = [(f.name, f.intercept_a, f.slope_a_per_kg, f.r_squared, f.spread_a, f.distinguishable_kg) for f in fits]
+    return markdown_table(
+        "Linear fit and the smallest distinguishable mass per joint",
+        ("joint", "I0 [A]", "dI/dm [A/kg]", f"R^2 of the means >= {LINEAR_FROM_KG} kg", "trial spread [A]",
+         "smallest distinguishable mass [kg]"),
+        rows,
+        note="Line fitted on the trial means (as the thesis averaged five experiments); trial spread: max - min of "
+        "the samples at one load, averaged over the loads; distinguishable mass = spread / |slope|.",
+    )  # fmt: skip
 
 
 def run_current_vs_mass(
     out: Path, *, masses_kg: tuple[float, ...] = DEFAULT_MASSES_KG, arm: str = "workpartner",
-    backend: str = "sim", seed: int = 0, progress: bool = True,
-) -> CurrentCalibration:  # fmt: skip
-    """Measure, fit on the linear region, and write current_vs_mass.{csv,png,md}."""
+    backend: str = "sim", seed: int = 0, progress: bool = True, trials: int = 1, sim_perturb: int | None = None,
+) -> list[JointFit]:  # fmt: skip
+    """Measure, fit, and write current_vs_mass.{csv,png,md}; returns the fit of every joint."""
+    if not (isinstance(trials, int) and 1 <= trials <= 100):
+        raise ValueError(f"trials must be an integer in [1, 100], got {trials!r}")
     model = arm_by_name(arm)
-    measured = [mean_currents(m, arm=arm, backend=backend, seed=seed, progress=progress) for m in masses_kg]
-    currents = np.array([c for c, _ in measured])
-    q_hold = np.mean([q for _, q in measured], axis=0)
-    linear = [(m, c) for m, c in zip(masses_kg, currents, strict=True) if m >= LINEAR_FROM_KG]
-    if len(linear) < 2:
-        raise ValueError(f"masses_kg: need at least two loads at or above {LINEAR_FROM_KG} kg to fit")
-    fit = calibrate_current(model, q_hold, linear)
+    rate = 1.0 / PERIOD_S if backend == "sim" else None
+    hw = open_backend(backend, arm, rate, seed, sim_perturb=sim_perturb)
+    try:
+        samples = measure(hw, model, masses_kg, trials, seed, progress)
+    finally:
+        hw.close()
     names = [j.name for j in model.description.joints]
-    table = [(m, *map(float, row)) for m, row in zip(masses_kg, currents, strict=True)]
-    write_csv(out / "current_vs_mass.csv", ("mass_kg", *[f"current_{n}_a" for n in names]), table)
+    masses = np.array([s[0] for s in samples])
+    currents = np.array([s[3] for s in samples])
+    fits = [fit_joint(n, masses, currents[:, j]) for j, n in enumerate(names)]
+    linear = [(m, c) for m, c in zip(masses, currents, strict=True) if m >= LINEAR_FROM_KG]
+    calib = calibrate_current(model, model.home_q_rad, linear)
+    rows = [(m, t, side, *map(float, c)) for m, t, side, c in samples]
+    write_csv(out / "current_vs_mass.csv", ("mass_kg", "trial", "approach", *[f"current_{n}_a" for n in names]), rows)
+    loads = np.unique(masses)
+    summary = [(float(m), *[float(currents[masses == m, j].mean()) for j in range(len(names))]) for m in loads]
     write_markdown(
         out / "current_vs_mass.md",
         markdown_table(
-            f"Mean active current vs payload on {arm} ({backend})", ("mass [kg]", *[f"{n} [A]" for n in names]),
-            table,
+            f"Mean active current vs payload on {arm} ({backend}), {trials} trial(s) from each side",
+            ("mass [kg]", *[f"{n} [A]" for n in names]), summary,
             note="Thesis figure 4.14: 0.43 kg -> 0.4325 A but 0.65 kg -> 0.404 A (noise below ~1.03 kg), "
             "linear above 1.3 kg.",
         )
-        + "\n"
-        + calibration_table(names, fit),
+        + "\n" + fit_table(fits) + "\n" + calibration_table(names, calib),
     )  # fmt: skip
-    fig, ax = new_figure(f"Mean active current vs payload ({arm})")
-    for j, n in enumerate(names):
-        if np.ptp(currents[:, j]) > 1e-3:
-            ax.plot(masses_kg, currents[:, j], "o-", label=n)
-            ms = np.array([0.0, max(masses_kg)])
-            ax.plot(ms, fit.intercept_a[j] + fit.slope_a_per_kg[j] * ms, ":", color="grey")
-    band = [float(v) for v in fit.min_detectable_mass_kg if np.isfinite(v)]
+    _plot(out / "current_vs_mass.png", arm, masses, currents, [s[2] for s in samples], fits)
+    return fits
+
+
+def _plot(
+    path: Path, arm: str, masses: np.ndarray, currents: np.ndarray, sides: list[str], fits: list[JointFit]
+) -> None:
+    fig, ax = new_figure(f"Active current vs payload, every trial ({arm})")
+    up = np.array([s == "up" for s in sides])
+    band = []
+    for j, f in enumerate(fits):
+        if not f.distinguishable_kg < 5.0:  # joints the payload does not load
+            continue
+        line = ax.plot(masses[up], currents[up, j], "^", alpha=0.5, label=f"{f.name} (up / down)")[0]
+        ax.plot(masses[~up], currents[~up, j], "v", alpha=0.5, color=line.get_color())
+        ms = np.array([0.0, float(masses.max())])
+        ax.plot(ms, f.intercept_a + f.slope_a_per_kg * ms, ":", color=line.get_color())
+        band.append(f.distinguishable_kg)
     if band:
-        ax.axvspan(0.0, max(band), color="r", alpha=0.08, label="friction band (min detectable mass)")
+        ax.axvspan(0.0, max(band), color="r", alpha=0.08, label="trials overlap (smallest distinguishable mass)")
     ax.set_xlabel("payload mass [kg]")
-    ax.set_ylabel("mean active current [A]")
+    ax.set_ylabel("mean active current at rest [A]")
     ax.legend()
-    save_figure(fig, out / "current_vs_mass.png")
-    return fit
+    save_figure(fig, path)
