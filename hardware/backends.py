@@ -45,8 +45,10 @@ def open_backend(
     can_channel: str | int | None = None,
     can_bitrate: int = 1_000_000,
     can_log: str | None = None,
+    sim_perturb: int | None = None,
 ) -> Arm:
-    """Open the named backend at the control rate ``rate_hz`` (default per backend); ValueError on bad names."""
+    """Open the named backend at the control rate ``rate_hz`` (default per backend); ValueError on bad names.
+    sim_perturb: a seed for a simulated arm that differs from its description (``hardware.sim.perturb``)."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     desc = description_by_name(arm)
@@ -58,15 +60,19 @@ def open_backend(
     if backend == "sim":
         from hardware.sim import SimArm
 
-        return SimArm(desc, control_period_s=1.0 / rate, seed=seed, ft_sensor=ft_sensor)
+        return SimArm(desc, control_period_s=1.0 / rate, seed=seed, ft_sensor=ft_sensor, sim_perturb=sim_perturb)
+    if sim_perturb is not None and backend != "can-sim":
+        raise ValueError(f"sim_perturb needs a simulated arm (sim or can-sim), not {backend!r}")
     if backend == "ideal":
         from hardware.ideal import IdealArm
 
         return IdealArm(desc, control_period_s=1.0 / rate, ft_sensor=ft_sensor)
     if backend == "can-sim":
         from hardware.elmo import open_can_sim
+        from hardware.sim import SimArm
 
-        return open_can_sim(desc, sync_rate_hz=rate, seed=seed, ft_sensor=ft_sensor)
+        sim = SimArm(desc, control_period_s=1.0 / rate, seed=seed, ft_sensor=ft_sensor, sim_perturb=sim_perturb)
+        return open_can_sim(desc, sync_rate_hz=rate, seed=seed, ft_sensor=ft_sensor, sim=sim)
     from hardware.elmo import open_elmo_arm
 
     if can_interface is None or can_channel is None:

@@ -84,6 +84,7 @@ def build_runtime(settings: Settings, token: str | None = None) -> Runtime:
         can_interface=settings.can_interface,
         can_channel=settings.can_channel,
         can_bitrate=settings.can_bitrate,
+        sim_perturb=settings.sim_perturb,
     )
     try:
         model = ArmModel.from_description(arm.description)

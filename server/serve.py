@@ -50,6 +50,9 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--can-interface", default=None, help="python-can interface (can backend), e.g. socketcan")
     p.add_argument("--can-channel", default=None, help="python-can channel (can backend), e.g. can0")
     p.add_argument("--can-bitrate", type=int, default=None)
+    p.add_argument(
+        "--sim-perturb", type=int, default=None, metavar="SEED", help="simulate an arm unlike its description"
+    )
 
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
@@ -68,6 +71,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         "can_interface": args.can_interface,
         "can_channel": args.can_channel,
         "can_bitrate": args.can_bitrate,
+        "sim_perturb": args.sim_perturb,
     }
     if args.no_viser:
         overrides["viser"] = False

@@ -33,6 +33,8 @@ class Settings(BaseSettings):
     viser_port: Annotated[int, Field(ge=0, le=65535)] = 8080
     rate_hz: Annotated[float | None, Field(ge=1.0, le=5000.0)] = None
     seed: int = 0
+    #: Simulate an arm that differs from its description by up to +-30 % (seed; ``hardware.sim.perturb``).
+    sim_perturb: Annotated[int | None, Field(ge=0)] = None
     force_source: Literal["sensor", "current"] = "sensor"
     #: Controller overrides (None = the controller's default): force deadband [N], force limit [N].
     deadband_n: Annotated[float | None, Field(ge=0.0, le=50.0)] = None

@@ -48,6 +48,7 @@ from hardware.description import ArmDescription
 from hardware.sim.drive import CURRENT_NOISE_A, DriveBank
 from hardware.sim.dynamics import RigidArm
 from hardware.sim.forces import WorldForces
+from hardware.sim.perturb import perturb_description
 from hardware.sim.world import ExternalForce, HandSpring, Payload, SimWorld, Wall, WorldCommand
 
 #: Largest physics sub-step [s].
@@ -77,13 +78,16 @@ class SimArm:
         ft_sensor: bool = True,
         q0_rad: np.ndarray | None = None,
         friction: bool = True,
+        sim_perturb: int | None = None,
     ) -> None:
         if not (isinstance(control_period_s, (int, float)) and 1e-5 <= control_period_s <= 1.0):
             raise ValueError(f"control_period_s must be within [1e-5, 1] s, got {control_period_s!r}")
         if not (isinstance(substeps, int) and 1 <= substeps <= 1000):
             raise ValueError(f"substeps must be an integer in [1, 1000], got {substeps!r}")
         self._desc = desc
-        self._dyn = RigidArm(desc, friction=friction)
+        # the arm simulated: the description, or one that differs from it (``hardware.sim.perturb``)
+        self._true = desc if sim_perturb is None else perturb_description(desc, sim_perturb)
+        self._dyn = RigidArm(self._true, friction=friction)
         n = desc.nq
         q0 = np.array(desc.home_q_rad if q0_rad is None else q0_rad, dtype=float)
         if q0.shape != (n,) or not np.all(np.isfinite(q0)):
@@ -91,7 +95,7 @@ class SimArm:
         if np.any(q0 < self._dyn.q_min) or np.any(q0 > self._dyn.q_max):
             raise ValueError("q0_rad must be within the joint limits")
         self._dyn.set_state(q0)
-        self._drives = DriveBank(desc, self._dyn.inertia_diag)
+        self._drives = DriveBank(self._true, self._dyn.inertia_diag)
         self._mean_current_a = np.zeros(desc.nq)  # the active current averaged over the last period [A]
         self._velocity_rad_s = np.zeros(desc.nq)  # the drive's velocity estimate [rad/s]
         self._period = float(control_period_s)
@@ -123,7 +127,13 @@ class SimArm:
 
     @property
     def description(self) -> ArmDescription:
+        """What the arm is believed to be (the description it was built with)."""
         return self._desc
+
+    @property
+    def true_description(self) -> ArmDescription:
+        """What the simulated arm really is: the description, or its perturbation (``sim_perturb``)."""
+        return self._true
 
     def read(self) -> ArmState:
         return self._state

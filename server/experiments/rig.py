@@ -50,9 +50,10 @@ class Rig:
         rate_hz: float | None = None,
         seed: int = 0,
         progress: bool = True,
+        sim_perturb: int | None = None,
     ) -> None:
         self.rate_hz = DEFAULT_RATE_HZ[backend] if rate_hz is None else rate_hz
-        self.arm = open_backend(backend, arm, self.rate_hz, seed)
+        self.arm = open_backend(backend, arm, self.rate_hz, seed, sim_perturb=sim_perturb)
         world = sim_world(self.arm)
         if world is None:
             self.arm.close()

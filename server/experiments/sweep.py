@@ -43,10 +43,10 @@ class SweepRow:
 
 def sweep_point(
     stiffness_n_per_m: float, *, arm: str, backend: str, force_source: str, payload_kg: float | None,
-    push_n: float | None, seed: int, progress: bool,
+    push_n: float | None, seed: int, progress: bool, sim_perturb: int | None = None,
 ) -> SweepRow:  # fmt: skip
     """One stiffness: settle, load, wait ~8 time constants (at least 2 s), measure."""
-    with Rig(arm, backend, force_source, seed=seed, progress=progress) as rig:
+    with Rig(arm, backend, force_source, seed=seed, progress=progress, sim_perturb=sim_perturb) as rig:
         k = stiffness_n_per_m
         d = min(2.0 * math.sqrt(k * SWEEP_MASS_KG), 1.0e4)
         gains = PRESETS["hold"].with_changes(
@@ -78,11 +78,11 @@ def sweep_point(
 def run_sweep(
     out: Path, *, stiffness: tuple[float, ...] = DEFAULT_STIFFNESS_N_PER_M, arm: str = "workpartner",
     backend: str = "sim", force_source: str = "sensor", payload_kg: float | None = None,
-    push_n: float | None = None, seed: int = 0, progress: bool = True,
+    push_n: float | None = None, seed: int = 0, progress: bool = True, sim_perturb: int | None = None,
 ) -> list[SweepRow]:  # fmt: skip
     rows = [
         sweep_point(k, arm=arm, backend=backend, force_source=force_source, payload_kg=payload_kg,
-                    push_n=push_n, seed=seed, progress=progress)
+                    push_n=push_n, seed=seed, progress=progress, sim_perturb=sim_perturb)
         for k in stiffness
     ]  # fmt: skip
     write_csv(
