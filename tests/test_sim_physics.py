@@ -504,3 +504,44 @@ def test_i2t_folds_a_blocked_drive_back_to_its_rated_current_and_restores_the_pe
     for _ in range(round(0.2 / dt)):
         drives.update(q, zero, 1.0, dt)
     assert drives.limit_a[1] == i_peak and not drives.folded.any()
+
+
+def test_a_joint_breaks_away_above_its_sliding_friction() -> None:
+    """Stiction: the yaw joint (no gravity) stays put under a torque ramp until the breakaway level, then slides
+    with the friction falling to the Coulomb level."""
+    desc = workpartner_description()
+    dyn = RigidArm(desc, stops=False)
+    j = desc.joints[0]
+    dt, start_q = 0.0005, dyn.q[0]
+    moved_at = None
+    for k in range(8000):  # 0 -> 1.6 x breakaway over 4 s
+        tau = np.zeros(desc.nq)
+        tau[0] = 1.6 * j.static_friction_nm * k / 8000
+        dyn.step(tau + dyn.gravity_torque(dyn.q), dt)
+        if moved_at is None and abs(dyn.q[0] - start_q) > 1e-4:
+            moved_at = tau[0]
+    assert moved_at is not None
+    assert 0.95 * j.static_friction_nm <= moved_at <= 1.1 * j.static_friction_nm, (moved_at, j.static_friction_nm)
+    assert j.static_friction_nm > 1.2 * j.coulomb_friction_nm
+    sliding = dyn.friction_nm[0] - j.viscous_friction_nm_s_per_rad * dyn.v[0]
+    assert sliding == pytest.approx(j.coulomb_friction_nm, rel=0.05)
+
+
+def test_rest_hysteresis_spans_the_coulomb_band() -> None:
+    """Held still after coming from below or above, the shoulder holds gravity +- about its Coulomb friction."""
+    desc = workpartner_description()
+    q0 = np.array(desc.home_q_rad)
+    held = []
+    for side in (+1.0, -1.0):
+        arm = SimArm(desc, seed=5)
+        arm.enable()
+        start = q0 + side * 0.03
+        for k in range(1, 301):
+            arm.command(q0 + (start - q0) * k / 300)
+        for k in range(1, 501):
+            arm.command(start + (q0 - start) * k / 500)
+        _mean_current(arm, q0, 0.2)
+        held.append(_mean_current(arm, q0, 0.5)[1] * desc.joints[1].torque_per_amp_nm)
+    spread = abs(held[0] - held[1])
+    c = desc.joints[1].coulomb_friction_nm
+    assert 1.5 * c <= spread <= 2.0 * desc.joints[1].static_friction_nm, (held, c)
