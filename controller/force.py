@@ -138,6 +138,9 @@ class CurrentForce:
         if np.any(self.memory_band_nm < 0.0):
             raise ValueError("memory_band_nm must be >= 0 for every joint")
         self._same_k = bool(np.array_equal(self.k_pos, self.k_neg))
+        #: Offset of each drive's current readout [A] (``JointSpec.current_offset_a``), taken out first.
+        self.current_offset_a = np.array([j.current_offset_a for j in joints])
+        self._offset = bool(np.any(self.current_offset_a))
         self.viscous = np.array([j.viscous_friction_nm_s_per_rad for j in joints])
         self.lam2 = check_float("damping_m", damping_m, 0.0, 1.0) ** 2
         self.moving_rad_s = check_float("moving_rad_s", moving_rad_s, 0.0, 10.0)
@@ -201,6 +204,8 @@ class CurrentForce:
     def update(self, q: np.ndarray, dq: np.ndarray, current_a: np.ndarray, J: np.ndarray, dt_s: float) -> np.ndarray:
         """New filtered estimate (3,) [N] from q, dq, currents (nq,) and J (6, nq) at q."""
         arm = self.arm
+        if self._offset:
+            current_a = current_a - self.current_offset_a
         k = self.k_pos if self._same_k else np.where(current_a >= 0.0, self.k_pos, self.k_neg)
         g = arm.gravity_torque(q)
         p = arm.momentum(q, dq, g)

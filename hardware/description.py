@@ -69,6 +69,8 @@ class JointSpec:
     breakaway_friction_nm: float = 0.0
     #: Stribeck velocity [rad/s]: the friction falls from breakaway to Coulomb over about this joint speed.
     stribeck_rad_s: float = 0.002
+    #: Offset of the drive's current readout [A] (read = true + offset); 0 unless calibrated.
+    current_offset_a: float = 0.0
 
     @property
     def static_friction_nm(self) -> float:

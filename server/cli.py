@@ -164,6 +164,10 @@ def build_parser() -> argparse.ArgumentParser:
     _common(exp)
     exp.set_defaults(func=_run_experiment)
 
+    from server.calibrate.cli import add_calibrate_parser
+
+    add_calibrate_parser(sub, _seed)
+
     replay = sub.add_parser("can-replay", help="print a CAN log (BLF/ASC) decoded as CANopen")
     replay.add_argument("log")
     replay.add_argument("replay_args", nargs=argparse.REMAINDER)

@@ -13,6 +13,7 @@ import numpy as np
 
 from controller.modes import PRESETS
 from hardware.sim.world import ExternalForce, Payload, Wall
+from server.calibrate.schema import Calibration
 from server.experiments.rig import Rig
 
 DEMOS = ("follow", "hold", "adapt", "push")
@@ -177,6 +178,7 @@ def default_tolerance(demo: str, force_source: str) -> float:
 def run_demo(
     name: str, arm: str = "workpartner", backend: str = "sim", force_source: str = "sensor",
     tolerance: float | None = None, progress: bool = True, sim_perturb: int | None = None,
+    calibration: Calibration | None = None,
 ) -> DemoResult:  # fmt: skip
     """Run one demo on a fresh rig; ``tolerance`` widens the bounds (can-sim: 2; default 1, and
     ``CURRENT_PUSH_TOLERANCE`` for push with the force from currents)."""
@@ -185,6 +187,6 @@ def run_demo(
     if name not in DEMOS:
         raise ValueError(f"demo must be one of {DEMOS}, got {name!r}")
     fn = {"follow": demo_follow, "hold": demo_hold, "adapt": demo_adapt, "push": demo_push}[name]
-    with Rig(arm, backend, force_source, progress=progress, sim_perturb=sim_perturb) as rig:
+    with Rig(arm, backend, force_source, progress=progress, sim_perturb=sim_perturb, calibration=calibration) as rig:
         result = fn(rig, tolerance=tolerance)  # type: ignore[operator]
     return DemoResult(name, arm, backend, force_source, result.checks, result.summary)

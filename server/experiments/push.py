@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from server.calibrate.schema import Calibration
 from server.experiments.demos import DemoResult, default_tolerance, demo_push_trace
 from server.experiments.report import markdown_table, new_figure, save_figure, write_csv, write_markdown
 from server.experiments.rig import Rig
@@ -14,10 +15,12 @@ from server.experiments.rig import Rig
 def run_push(
     out: Path, *, target_n: float = 20.0, wall_n_per_m: float = 5000.0, arm: str = "workpartner",
     backend: str = "sim", force_source: str = "sensor", seed: int = 0, progress: bool = True,
-    sim_perturb: int | None = None,
+    sim_perturb: int | None = None, calibration: Calibration | None = None,
 ) -> DemoResult:  # fmt: skip
     tolerance = default_tolerance("push", force_source)  # the demo's +-1 N, or the friction band from currents
-    with Rig(arm, backend, force_source, seed=seed, progress=progress, sim_perturb=sim_perturb) as rig:
+    with Rig(
+        arm, backend, force_source, seed=seed, progress=progress, sim_perturb=sim_perturb, calibration=calibration
+    ) as rig:
         result, t, contact, estimate = demo_push_trace(rig, target_n, wall_n_per_m, tolerance=tolerance)
     write_csv(
         out / "push.csv", ("t_s", "contact_force_n", "estimated_force_n", "target_force_n"),

@@ -14,10 +14,11 @@ import numpy as np
 from tqdm import tqdm
 
 from controller import Controller, ControllerConfig
-from controller.kinematics import ArmModel, arm_by_name
+from controller.kinematics import ArmModel
 from controller.types import ControlRequest, Gains, ModeCommand, Snapshot
 from hardware.backends import DEFAULT_RATE_HZ, open_backend, sim_world
 from hardware.sim.world import WorldCommand
+from server.calibrate.schema import Calibration, calibrated_description
 from server.loop import ControlLoop
 from web.port import ArmCommand
 
@@ -51,6 +52,7 @@ class Rig:
         seed: int = 0,
         progress: bool = True,
         sim_perturb: int | None = None,
+        calibration: Calibration | None = None,
     ) -> None:
         self.rate_hz = DEFAULT_RATE_HZ[backend] if rate_hz is None else rate_hz
         self.arm = open_backend(backend, arm, self.rate_hz, seed, sim_perturb=sim_perturb)
@@ -59,7 +61,8 @@ class Rig:
             self.arm.close()
             raise RigError(f"backend {backend!r} has no simulated world")
         self.world = world
-        self.model: ArmModel = arm_by_name(arm)
+        # the controller's model: the description, with a calibration's values in place of the assumed ones
+        self.model = ArmModel.from_description(calibrated_description(self.arm.description, calibration))
         self.controller = Controller(self.model, ControllerConfig(force_source=force_source))  # type: ignore[arg-type]
         self.loop = ControlLoop(self.arm, self.controller, rate_hz=self.rate_hz, backend=backend, paced=False)
         self.progress = progress

@@ -15,6 +15,7 @@ import numpy as np
 
 from controller.modes import PRESETS
 from hardware.sim.world import ExternalForce, Payload
+from server.calibrate.schema import Calibration
 from server.experiments.demos import THESIS_PAYLOAD_KG
 from server.experiments.report import markdown_table, new_figure, save_figure, write_csv, write_markdown
 from server.experiments.rig import Rig
@@ -44,9 +45,12 @@ class SweepRow:
 def sweep_point(
     stiffness_n_per_m: float, *, arm: str, backend: str, force_source: str, payload_kg: float | None,
     push_n: float | None, seed: int, progress: bool, sim_perturb: int | None = None,
+    calibration: Calibration | None = None,
 ) -> SweepRow:  # fmt: skip
     """One stiffness: settle, load, wait ~8 time constants (at least 2 s), measure."""
-    with Rig(arm, backend, force_source, seed=seed, progress=progress, sim_perturb=sim_perturb) as rig:
+    with Rig(
+        arm, backend, force_source, seed=seed, progress=progress, sim_perturb=sim_perturb, calibration=calibration
+    ) as rig:
         k = stiffness_n_per_m
         d = min(2.0 * math.sqrt(k * SWEEP_MASS_KG), 1.0e4)
         gains = PRESETS["hold"].with_changes(
@@ -79,10 +83,11 @@ def run_sweep(
     out: Path, *, stiffness: tuple[float, ...] = DEFAULT_STIFFNESS_N_PER_M, arm: str = "workpartner",
     backend: str = "sim", force_source: str = "sensor", payload_kg: float | None = None,
     push_n: float | None = None, seed: int = 0, progress: bool = True, sim_perturb: int | None = None,
+    calibration: Calibration | None = None,
 ) -> list[SweepRow]:  # fmt: skip
     rows = [
         sweep_point(k, arm=arm, backend=backend, force_source=force_source, payload_kg=payload_kg,
-                    push_n=push_n, seed=seed, progress=progress, sim_perturb=sim_perturb)
+                    push_n=push_n, seed=seed, progress=progress, sim_perturb=sim_perturb, calibration=calibration)
         for k in stiffness
     ]  # fmt: skip
     write_csv(
