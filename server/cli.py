@@ -10,6 +10,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from hardware.backends import ARMS
 
@@ -63,14 +64,26 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=("sim", "can-sim"), default="sim", help="simulated arm, or through CAN")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument(
-        "--sim-perturb", type=_seed, metavar="SEED", help="simulate an arm that differs from its description"
-    )
+    p.add_argument("--sim-perturb", type=_seed, metavar="SEED", help="simulate an arm unlike its description")
+    p.add_argument("--config", default=None, help="a calibration.toml (calibrate identify) for the controller")
+
+
+def _calibration(args: argparse.Namespace) -> Any:
+    """The --config calibration (None without); ValueError with the reason for a bad file."""
+    from server.calibrate.schema import load_calibration
+
+    return None if args.config is None else load_calibration(args.config)
 
 
 def _run_demo(args: argparse.Namespace) -> int:
     from server.experiments.demos import run_demo
     from server.experiments.rig import RigError
+
+    try:
+        cal = _calibration(args)
+    except ValueError as exc:
+        print(f"wpconsole demo: error: --config: {exc}", file=sys.stderr)
+        return 2
 
     names = [args.demo] if args.demo != "all" else ["follow", "hold", "adapt", "push"]
     ok = True
@@ -78,7 +91,7 @@ def _run_demo(args: argparse.Namespace) -> int:
         try:
             result = run_demo(
                 name, args.arm, args.backend, args.force_source, progress=not args.no_progress,
-                sim_perturb=args.sim_perturb,
+                sim_perturb=args.sim_perturb, calibration=cal,
             )  # fmt: skip
         except RigError as exc:
             print(f"demo {name}: FAULT: {exc}")
@@ -94,13 +107,18 @@ def _run_experiment(args: argparse.Namespace) -> int:
     out = Path(args.out)
     progress = not args.no_progress
     try:
+        cal = _calibration(args)
+    except ValueError as exc:
+        print(f"wpconsole experiment: error: --config: {exc}", file=sys.stderr)
+        return 2
+    try:
         if args.experiment == "stiffness-sweep":
             from server.experiments.sweep import DEFAULT_STIFFNESS_N_PER_M, run_sweep
 
             rows = run_sweep(
                 out, stiffness=args.stiffness or DEFAULT_STIFFNESS_N_PER_M, arm=args.arm, backend=args.backend,
                 force_source=args.force_source, payload_kg=args.payload_kg, push_n=args.push_n, seed=args.seed,
-                progress=progress, sim_perturb=args.sim_perturb,
+                progress=progress, sim_perturb=args.sim_perturb, calibration=cal,
             )  # fmt: skip
             print((out / "stiffness_sweep.md").read_text())
             del rows
@@ -118,6 +136,7 @@ def _run_experiment(args: argparse.Namespace) -> int:
             result = run_push(
                 out, target_n=args.target_n, wall_n_per_m=args.wall_stiffness, arm=args.arm, backend=args.backend,
                 force_source=args.force_source, seed=args.seed, progress=progress, sim_perturb=args.sim_perturb,
+                calibration=cal,
             )  # fmt: skip
             print((out / "push.md").read_text())
             if not result.passed:

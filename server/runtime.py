@@ -16,6 +16,7 @@ from controller.kinematics import ArmModel
 from hardware.backends import DEFAULT_RATE_HZ, open_backend, sim_world
 from hardware.base import Arm
 from server.auth import generate_token
+from server.calibrate.schema import calibrated_description
 from server.hub import Hub
 from server.loop import ControlLoop
 from server.recorder import Recordings
@@ -87,7 +88,7 @@ def build_runtime(settings: Settings, token: str | None = None) -> Runtime:
         sim_perturb=settings.sim_perturb,
     )
     try:
-        model = ArmModel.from_description(arm.description)
+        model = ArmModel.from_description(calibrated_description(arm.description, settings.calibration))
         overrides = {
             k: getattr(settings, k)
             for k in ("deadband_n", "force_limit_n", "current_observer_per_s", "current_cutoff_hz")

@@ -18,6 +18,8 @@ from pydantic_settings import (
     TomlConfigSettingsSource,
 )
 
+from server.calibrate.schema import Calibration
+
 _CONFIG_PATH: contextvars.ContextVar[Path | None] = contextvars.ContextVar("wpconsole_config", default=None)
 
 
@@ -35,6 +37,9 @@ class Settings(BaseSettings):
     seed: int = 0
     #: Simulate an arm that differs from its description by up to +-30 % (seed; ``hardware.sim.perturb``).
     sim_perturb: Annotated[int | None, Field(ge=0)] = None
+    #: Measured values replacing the description's in the controller's model (``calibrate identify`` writes
+    #: a ``[calibration]`` table; ``--config DIR/calibration.toml``); schema in ``server.calibrate.schema``.
+    calibration: Calibration | None = None
     force_source: Literal["sensor", "current"] = "sensor"
     #: Controller overrides (None = the controller's default): force deadband [N], force limit [N].
     deadband_n: Annotated[float | None, Field(ge=0.0, le=50.0)] = None

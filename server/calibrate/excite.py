@@ -26,12 +26,12 @@ from hardware.description import ArmDescription
 from hardware.sim.world import Payload
 
 TOPIC = "/identification"
-SWEEP_RAD = 0.2
+SWEEP_RAD = 0.12
 #: Time of the raised-cosine speed ramp at each end of a pass [s] (the acceleration excites the inertia).
 RAMP_S = 0.25
 #: Samples slower than this fraction of the pass speed are skipped (stiction, Stribeck: not in the model).
 SLOW_FRACTION = 0.2
-SPEED_FRACTIONS = (0.3, 0.6)
+SPEED_FRACTIONS = (0.25, 0.85)
 #: One message per this many control periods.
 DECIMATE = 4
 DEFAULT_PAYLOAD_KG = 2.0
@@ -118,6 +118,7 @@ def _pass(
             s = arm.read()
             msg = {
                 "t_s": s.t_s, "q_rad": list(map(float, s.q_rad)), "v_rad_s": float(vel[k]), "joint": j,
+                "dq_rad_s": float(s.dq_rad_s[j]),
                 "a_rad_s2": float(acc[k]), "current_a": list(map(float, current)), "payload_kg": payload_kg,
             }  # fmt: skip
             t_ns = round(s.t_s * 1e9)
@@ -143,14 +144,14 @@ def speed_profile(distance: float, speed: float, period_s: float) -> tuple[np.nd
     return sign * pos, sign * vel, sign * acc
 
 
-def read_samples(path: Path, nq: int) -> Samples:
+def read_samples(path: Path, nq: int, measured_velocity: bool = True) -> Samples:
     """The samples of an excitation MCAP (ValueError when it holds none)."""
     q, v, a, cur, joint, pay = [], [], [], [], [], []
     with path.open("rb") as f:
         for _, _, message in make_reader(f).iter_messages(topics=[TOPIC]):
             m = json.loads(message.data)
             vel = np.zeros(nq)
-            vel[m["joint"]] = m["v_rad_s"]
+            vel[m["joint"]] = m["dq_rad_s"] if measured_velocity else m["v_rad_s"]
             accel = np.zeros(nq)
             accel[m["joint"]] = m["a_rad_s2"]
             q.append(m["q_rad"])
