@@ -22,6 +22,49 @@ def add_calibrate_parser(sub: Any, seed_type: Any) -> None:
     ident.add_argument("--can-interface", default=None, help="python-can interface (can backend)")
     ident.add_argument("--can-channel", default=None, help="python-can channel (can backend)")
     ident.set_defaults(func=run_calibrate)
+    pay = what.add_parser("payload", help="what the hand holds, from the wrist sensor at several poses")
+    pay.add_argument("--backend", choices=("sim", "can-sim"), default="sim")
+    pay.add_argument("--arm", choices=ARMS, default="workpartner")
+    pay.add_argument("--out", required=True, help="output folder (created)")
+    pay.add_argument("--config", default=None, help="a calibration.toml to extend with the tool")
+    pay.add_argument("--sim-payload-kg", type=float, default=0.0, help="what the simulated hand holds [kg]")
+    pay.add_argument("--sim-perturb", type=seed_type, metavar="SEED", help="simulate an arm unlike its description")
+    pay.add_argument("--seed", type=int, default=0)
+    pay.set_defaults(func=run_payload_command)
+
+
+def run_payload_command(args: argparse.Namespace) -> int:
+    from controller.kinematics import ArmModel
+    from hardware.backends import DEFAULT_RATE_HZ, open_backend, sim_world
+    from hardware.sim.world import Payload
+    from server.calibrate.excite import ExcitationError
+    from server.calibrate.payload import run_payload
+    from server.calibrate.schema import calibrated_description, load_calibration
+
+    if not 0.0 <= args.sim_payload_kg <= 50.0:
+        print("wpconsole calibrate: error: --sim-payload-kg must be within [0, 50] kg")
+        return 2
+    try:
+        base = None if args.config is None else load_calibration(args.config)
+    except ValueError as exc:
+        print(f"wpconsole calibrate: error: --config: {exc}")
+        return 2
+    rate = DEFAULT_RATE_HZ[args.backend]
+    arm = open_backend(args.backend, args.arm, rate, args.seed, sim_perturb=args.sim_perturb)
+    try:
+        world = sim_world(arm)
+        if world is not None:
+            world.set_world(Payload(args.sim_payload_kg))
+        model = ArmModel.from_description(calibrated_description(arm.description, base))
+        est = run_payload(arm, model, Path(args.out), 1.0 / rate, base)
+    except ExcitationError as exc:
+        print(f"calibrate payload: FAULT: {exc}")
+        return 1
+    finally:
+        arm.close()
+    print((Path(args.out) / "payload.md").read_text())
+    print(f"payload {est.mass_kg:.3f} kg; wrote {Path(args.out) / 'calibration.toml'}")
+    return 0
 
 
 def run_calibrate(args: argparse.Namespace) -> int:

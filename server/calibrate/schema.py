@@ -43,18 +43,31 @@ class LinkCalibration(BaseModel):
     com_m: tuple[Finite, Finite, Finite]
 
 
+class ToolCalibration(BaseModel):
+    """What the hand holds (``calibrate payload``): mass [kg], centre of mass [m] in end-effector axes."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    mass_kg: Annotated[float, Field(ge=0.0, le=100.0, allow_inf_nan=False)]
+    com_m: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.0)
+
+
 class Calibration(BaseModel):
-    """The whole calibration of one arm (joints in the description's order; links optional)."""
+    """The whole calibration of one arm (joints in the description's order, or none; links and tool optional)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
     arm: str
-    joints: tuple[JointCalibration, ...]
+    joints: tuple[JointCalibration, ...] = ()
     links: tuple[LinkCalibration, ...] = ()
+    tool: ToolCalibration | None = None
 
 
 def apply_calibration(desc: ArmDescription, cal: Calibration) -> ArmDescription:
     """``desc`` with the calibrated values in place of the assumed ones; ValueError when they do not match."""
     names = [j.name for j in desc.joints]
+    if cal.tool is not None:
+        desc = replace(desc, tool=replace(desc.tool, mass_kg=cal.tool.mass_kg, com_m=cal.tool.com_m))
+    if cal.arm == desc.name and not cal.joints:
+        return desc
     if cal.arm != desc.name or [j.name for j in cal.joints] != names:
         raise ValueError(f"calibration is for {cal.arm} {[j.name for j in cal.joints]}, not {desc.name} {names}")
     if cal.links and len(cal.links) != desc.nq:
@@ -121,4 +134,6 @@ def dump_calibration(cal: Calibration, header: str = "") -> str:
         ]
     for link in cal.links:
         lines += ["", "[[calibration.links]]"] + [f"{k} = {_toml_value(v)}" for k, v in link.model_dump().items()]
+    if cal.tool is not None:
+        lines += ["", "[calibration.tool]"] + [f"{k} = {_toml_value(v)}" for k, v in cal.tool.model_dump().items()]
     return "\n".join(lines) + "\n"
