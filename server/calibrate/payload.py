@@ -3,9 +3,10 @@
 The arm (any ``hardware.Arm`` with a wrist sensor) is enabled where it stands and moved through ``POSES``:
 the home pose with the last two joints turned by the listed angles (the wrist's pitch and roll on
 WorkPartner), each reached at half the joints' speed limits (at least ``MOVE_S``), held ``SETTLE_S``, its
-wrench averaged over ``MEASURE_S``. ``controller.payload.identify_tool`` then gives the mass, the centre of
-mass where the poses allow and the sensor's bias. Writes ``DIR/calibration.toml`` (the ``--config`` calibration, if given, plus the tool: with it
-loaded, both force estimates take the tool's weight out at every pose) and ``DIR/payload.md``.
+wrench averaged over ``MEASURE_S``. ``controller.payload.identify_tool`` then gives the mass, the centre
+of mass where the poses allow and the sensor's bias. Writes ``DIR/calibration.toml`` (the ``--config``
+calibration, if given, plus the tool: with it loaded, both force estimates take the tool's weight out at
+every pose) and ``DIR/payload.md``.
 """
 
 from __future__ import annotations
