@@ -23,6 +23,7 @@ import numpy as np
 
 from controller import safety
 from controller.admittance import DT_MAX_S, DT_MIN_S, LAWS, Admittance, Law
+from controller.crosscheck import ForceCrossCheck
 from controller.force import CurrentForce, SensorForce
 from controller.ik import dls_settings, solve_prepared
 from controller.kinematics import ArmModel
@@ -47,6 +48,8 @@ _FLOAT_BOUNDS: dict[str, tuple[float, float]] = {
     "current_settle_s": (0.0, 5.0),
     "current_observer_per_s": (0.1, 1000.0),
     "current_cutoff_hz": (0.1, 100.0),
+    "cross_check_n": (0.0, 1000.0),
+    "cross_check_s": (0.0, 3600.0),
 }
 
 
@@ -66,7 +69,9 @@ class ControllerConfig:
     force_source 'current', the force reads zero (not detectable) while the drives are disabled and for
     this long after they are enabled, while their hold current winds up; current_observer_per_s: the
     bandwidth K_O of the momentum observer that takes the drives' tracking effort out of the current
-    (``controller.force``); current_cutoff_hz: low-pass corner after it.
+    (``controller.force``); current_cutoff_hz: low-pass corner after it; cross_check: with the sensor as
+    the source, also estimate the force from currents and compare (``controller.crosscheck``): the drift
+    alarm when they differ by more than cross_check_n [N] for cross_check_s [s].
     """
 
     force_source: ForceSource = "sensor"
@@ -86,10 +91,15 @@ class ControllerConfig:
     current_settle_s: float = 0.3
     current_observer_per_s: float = 150.0
     current_cutoff_hz: float = 30.0
+    cross_check: bool = False
+    cross_check_n: float = 10.0
+    cross_check_s: float = 1.0
 
     def __post_init__(self) -> None:
         if self.force_source not in ("sensor", "current"):
             raise ValueError(f"force_source must be 'sensor' or 'current', got {self.force_source!r}")
+        if not isinstance(self.cross_check, bool):
+            raise ValueError(f"cross_check must be a bool, got {self.cross_check!r}")
         if self.law not in LAWS:
             raise ValueError(f"law must be one of {LAWS}, got {self.law!r}")
         for f in fields(self):
@@ -119,6 +129,8 @@ class Controller:
         self._current = CurrentForce(
             arm, observer_gain_per_s=cfg.current_observer_per_s, cutoff_hz=cfg.current_cutoff_hz
         )
+        both = cfg.cross_check and cfg.force_source == "sensor"
+        self._cross = ForceCrossCheck(cfg.cross_check_n, cfg.cross_check_s) if both else None
         self._mode = DEFAULT_MODE
         self._push_axis = axis_index(DEFAULT_MODE.axis)
         self._gains = preset_gains(DEFAULT_MODE)
@@ -197,6 +209,8 @@ class Controller:
             force, detectable = self._zero3, False
         else:
             force, detectable = self._estimate_force(state, J, dt)
+        if self._cross is not None:
+            self._cross_check(state, force, J, dt, notes)
         f_mag = math.sqrt(float(force @ force))
         if f_mag > self.config.force_limit_n:
             self._latch("force_limit", f"force {f_mag:.1f} N over the limit {self.config.force_limit_n:g} N", state.t_s)
@@ -247,6 +261,20 @@ class Controller:
             return f, not self._sensor.taring
         f = self._current.update(state.q_rad, state.dq_rad_s, state.current_a, J, dt)
         return f, self._current.detectable
+
+    def _cross_check(self, state: ArmState, sensor_n: np.ndarray, J: np.ndarray, dt: float, notes: list[str]) -> None:
+        """The force from currents alongside the sensor's, and the drift alarm (``controller.crosscheck``)."""
+        cross, cur = self._cross, self._current
+        assert cross is not None
+        if not self._drives_settled(state):
+            cur.tare()
+            cross.reset()
+            return
+        f = cur.update(state.q_rad, state.dq_rad_s, state.current_a, J, dt)
+        blind = cur.blind_force_n(J)  # what the friction band can hide at rest
+        if cross.update(sensor_n, f, blind, dt):
+            d = cross.difference_n
+            notes.append(f"force estimates disagree: |sensor - current| = {math.sqrt(float(d @ d)):.1f} N")
 
     def _track(self, q: np.ndarray, p: np.ndarray) -> None:
         self._q_cmd[:] = q
@@ -317,4 +345,6 @@ class Controller:
             gains=self._gains,
             faults=self._fault_tuple,
             notes=tuple(notes),
+            force_difference_n=None if self._cross is None else frozen_array(self._cross.difference_n),
+            force_drift=self._cross is not None and self._cross.drifting,
         )

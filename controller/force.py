@@ -181,6 +181,11 @@ class CurrentForce:
         self.tau_ext_nm[:] = 0.0
         self._started = False
 
+    def blind_force_n(self, J: np.ndarray) -> float:
+        """How large a force at the hand [N] the dead zone hides now: the blind band mapped like the residual."""
+        Jt = J[self.rows]
+        return float(np.linalg.norm(_solve_spd(Jt @ Jt.T + self.lam2 * self._eye, Jt @ self.blind_band_nm)))
+
     def joint_torque_nm(self, current_a: np.ndarray) -> np.ndarray:
         """Motor torque at the joints (nq,) [N m] from the signed currents (nq,) [A]."""
         return np.where(current_a >= 0.0, self.k_pos, self.k_neg) * current_a

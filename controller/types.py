@@ -109,7 +109,10 @@ class Step:
     force_detectable: False where the estimate is inside the friction band (current-based force:
     a small force there is unobservable, not zero); mode, gains: in force after this step;
     faults: latched controller faults (until ``Controller.reset``); notes: why a set-point was refused
-    or limited in this step (workspace, IK, joint limit, speed), empty when nothing was.
+    or limited in this step (workspace, IK, joint limit, speed), empty when nothing was;
+    force_difference_n (3,): with ``ControllerConfig.cross_check``, the sensor's estimate minus the one from
+    motor currents computed alongside [N] (None without); force_drift: the two have disagreed by more than
+    ``cross_check_n`` for ``cross_check_s`` (``controller.crosscheck``).
     """
 
     q_cmd_rad: np.ndarray
@@ -122,6 +125,8 @@ class Step:
     gains: Gains
     faults: tuple[Fault, ...] = ()
     notes: tuple[str, ...] = ()
+    force_difference_n: np.ndarray | None = None
+    force_drift: bool = False
 
 
 @dataclass(frozen=True)

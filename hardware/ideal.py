@@ -11,7 +11,8 @@ frozen values). What it reports:
   model: the inverse dynamics tau = M(q) ddq + C(q, dq) dq + g(q) + J^T F_hold with the reflected rotor
   inertias in M, ddq = (dq - dq_prev) / period and F_hold = -(F_ext + m_payload g), plus, for a moving
   joint, the description's Coulomb + viscous friction c sign(dq) + b dq; I = tau / torque_per_amp. At
-  rest no friction torque is added (the hold current is the statics, inside the friction band).
+  rest the joint keeps the Coulomb friction of its last motion, c sign(last dq) (rest hysteresis, as in
+  ``hardware.sim.dynamics``; 0 before it moved): the hold current is the statics plus that.
 
 Starts disabled at ``q0_rad`` (default the home pose). enable/disable/stop/reset as the Arm docstring;
 ``command`` raises ValueError (and changes nothing) for a wrong shape or a non-finite value.
@@ -56,6 +57,7 @@ class IdealArm:
             raise ValueError(f"q0_rad must be {desc.nq} finite numbers")
         self._q = np.clip(q0, self._lo, self._hi)
         self._dq = np.zeros(desc.nq)
+        self._last_sign = np.zeros(desc.nq)  # direction of each joint's last motion (rest hysteresis)
         self._ddq = np.zeros(desc.nq)
         self._armature = np.array([j.reflected_inertia_kg_m2 for j in desc.joints])
         self._t = 0.0
@@ -93,9 +95,8 @@ class IdealArm:
         R = data.oMf[fid].rotation
         f_on_hand = self._force + self._payload_kg * self._g
         tau = pin.rnea(model, data, q, self._dq, self._ddq) + self._armature * self._ddq - J[:3].T @ f_on_hand
-        moving = np.abs(self._dq) > 1e-9
-        if moving.any():  # the drives also overcome joint friction while moving
-            tau = tau + moving * (self._coulomb * np.sign(self._dq) + self._viscous * self._dq)
+        # the drives overcome joint friction while moving; at rest it keeps the last motion's Coulomb level
+        tau = tau + self._coulomb * self._last_sign + self._viscous * self._dq
         wrench = None
         if self.ft_sensor:
             f_sensor = R.T @ (f_on_hand + self._desc.tool.mass_kg * self._g)
@@ -127,6 +128,9 @@ class IdealArm:
         self._ddq = (dq - self._dq) / self.control_period_s
         self._dq = dq
         self._q = q_new
+        moving = np.abs(dq) > 1e-9
+        if moving.any():
+            self._last_sign = np.where(moving, np.sign(dq), self._last_sign)
 
     def enable(self) -> None:
         if self._closed:

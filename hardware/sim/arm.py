@@ -229,6 +229,10 @@ class SimArm:
                 raise ValueError(f"cmd must be a Payload, ExternalForce, HandSpring or Wall, got {cmd!r}")
             self._world = w
 
+    def drift_ft_bias(self, force_n: tuple[float, float, float]) -> None:
+        """Add ``force_n`` [N] (sensor axes) to the F/T sensor's bias: a strain gauge drifting (for tests)."""
+        self._ft_bias[:3] += np.asarray(force_n, dtype=float)
+
     @property
     def world(self) -> SimWorld:
         """The current world value (frozen)."""
