@@ -68,3 +68,17 @@ def test_perturbation_needs_a_simulated_backend() -> None:
 def test_cli_bad_perturb_seed_exits_2(argv: list[str]) -> None:
     proc = subprocess.run([sys.executable, "-m", "server.cli", *argv], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "sim-perturb" in proc.stderr
+
+
+def test_serve_settings_build_a_perturbed_sim_behind_the_described_model() -> None:
+    from server.runtime import build_runtime
+    from server.settings import load_settings
+
+    runtime = build_runtime(load_settings(None, sim_perturb=4, viser=False))
+    try:
+        arm = runtime.arm
+        assert isinstance(arm, SimArm)
+        assert arm.true_description == perturb_description(workpartner_description(), 4)
+        assert runtime.model.description == workpartner_description()  # the controller believes the datasheet
+    finally:
+        arm.close()

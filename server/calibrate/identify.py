@@ -21,6 +21,8 @@ from server.calibrate.excite import DEFAULT_PAYLOAD_KG, read_samples, run_excita
 from server.calibrate.schema import Calibration, JointCalibration, LinkCalibration, dump_calibration
 from server.experiments.report import markdown_table, new_figure, save_figure, write_csv, write_markdown
 
+#: Control rate of the excitation on the simulator [Hz] (the physics keeps its 0.5 ms steps; half the ticks).
+SIM_RATE_HZ = 500.0
 HOLDOUT_BLOCK = 100
 HOLDOUT_EVERY = 5
 
@@ -88,7 +90,7 @@ def run_identify(
 ) -> Identification:  # fmt: skip
     """Run the whole identification (module doc) and write its files."""
     desc = description_by_name(arm)
-    rate = DEFAULT_RATE_HZ[backend]
+    rate = SIM_RATE_HZ if backend == "sim" else DEFAULT_RATE_HZ[backend]
     kwargs = {"can_interface": can_interface, "can_channel": can_channel} if backend == "can" else {}
     hw = open_backend(backend, arm, rate, seed, sim_perturb=sim_perturb, **kwargs)  # type: ignore[arg-type]
     try:

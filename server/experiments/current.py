@@ -24,7 +24,7 @@ import numpy as np
 
 from controller.force import CurrentCalibration, calibrate_current
 from controller.kinematics import ArmModel, arm_by_name
-from hardware.backends import open_backend, sim_world
+from hardware.backends import DEFAULT_RATE_HZ, open_backend, sim_world
 from hardware.base import Arm
 from hardware.sim.world import Payload
 from server.experiments.report import markdown_table, new_figure, save_figure, write_csv, write_markdown
@@ -34,8 +34,7 @@ DEFAULT_MASSES_KG = tuple(float(m) for m in np.round(np.arange(0.0, 5.01, 0.5), 
 #: The thesis found the current linear in the load above 1.3 kg (section 4.4.1).
 LINEAR_FROM_KG = 1.3
 APPROACHES = ("up", "down")
-#: Control period of the measurement [s]; how far [rad] and how fast [s] a trial approaches; rest windows [s].
-PERIOD_S = 0.001
+#: How far [rad] and how fast [s] a trial approaches; rest windows [s].
 APPROACH_RAD = (0.02, 0.06)
 APPROACH_S = (0.3, 0.6)
 SETTLE_S = 0.3
@@ -71,14 +70,14 @@ def fit_joint(name: str, masses_kg: np.ndarray, current_a: np.ndarray) -> JointF
     return JointFit(name, float(intercept), float(slope), r2, spread, dist)
 
 
-def _ramp(arm: Arm, q_from: np.ndarray, q_to: np.ndarray, seconds: float) -> None:
-    n = max(1, round(seconds / PERIOD_S))
+def _ramp(arm: Arm, q_from: np.ndarray, q_to: np.ndarray, seconds: float, period_s: float) -> None:
+    n = max(1, round(seconds / period_s))
     for k in range(1, n + 1):
         arm.command(q_from + (q_to - q_from) * (k / n))
 
 
-def _hold_mean(arm: Arm, q: np.ndarray, seconds: float) -> np.ndarray:
-    n = max(1, round(seconds / PERIOD_S))
+def _hold_mean(arm: Arm, q: np.ndarray, seconds: float, period_s: float) -> np.ndarray:
+    n = max(1, round(seconds / period_s))
     total = np.zeros(q.shape)
     for _ in range(n):
         arm.command(q)
@@ -90,7 +89,7 @@ def _hold_mean(arm: Arm, q: np.ndarray, seconds: float) -> np.ndarray:
 
 
 def measure(
-    arm: Arm, model: ArmModel, masses_kg: tuple[float, ...], trials: int, seed: int, progress: bool
+    arm: Arm, model: ArmModel, masses_kg: tuple[float, ...], trials: int, seed: int, progress: bool, period_s: float
 ) -> list[tuple[float, int, str, np.ndarray]]:
     """(mass, trial, approach, mean current per joint) for every load, trial and side (module doc)."""
     from tqdm import tqdm
@@ -107,15 +106,15 @@ def measure(
     bar = tqdm(total=len(masses_kg) * trials * 2, desc="current-vs-mass", disable=not progress, leave=False)
     for m in masses_kg:
         world.set_world(Payload(m))
-        _hold_mean(arm, q0, SETTLE_S)
+        _hold_mean(arm, q0, SETTLE_S, period_s)
         for t in range(trials):
             for side in APPROACHES:
                 dist = rng.uniform(*APPROACH_RAD)
                 start = q0 - up * dist if side == "up" else q0 + up * dist
-                _ramp(arm, q0, start, 0.2)
-                _ramp(arm, start, q0, rng.uniform(*APPROACH_S))
-                _hold_mean(arm, q0, SETTLE_S)
-                out.append((m, t, side, _hold_mean(arm, q0, MEASURE_S)))
+                _ramp(arm, q0, start, 0.2, period_s)
+                _ramp(arm, start, q0, rng.uniform(*APPROACH_S), period_s)
+                _hold_mean(arm, q0, SETTLE_S, period_s)
+                out.append((m, t, side, _hold_mean(arm, q0, MEASURE_S, period_s)))
                 bar.update(1)
     bar.close()
     return out
@@ -157,10 +156,10 @@ def run_current_vs_mass(
     if not (isinstance(trials, int) and 1 <= trials <= 100):
         raise ValueError(f"trials must be an integer in [1, 100], got {trials!r}")
     model = arm_by_name(arm)
-    rate = 1.0 / PERIOD_S if backend == "sim" else None
+    rate = DEFAULT_RATE_HZ[backend]
     hw = open_backend(backend, arm, rate, seed, sim_perturb=sim_perturb)
     try:
-        samples = measure(hw, model, masses_kg, trials, seed, progress)
+        samples = measure(hw, model, masses_kg, trials, seed, progress, 1.0 / rate)
     finally:
         hw.close()
     names = [j.name for j in model.description.joints]
