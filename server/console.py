@@ -21,7 +21,7 @@ from typing import Any
 from controller.kinematics import ArmModel
 from hardware.backends import description_by_name
 from server.control import ControlProcessStatus
-from server.control.build import control_rate_hz, controller_config
+from server.control.build import control_rate_hz, controller_config, controller_model
 from server.control.process import child_settings, die_with_parent
 from server.hub import Hub
 from server.ipc.link import IpcLink
@@ -92,7 +92,7 @@ def run(instance: str, standby: bool = False) -> int:
     from server.ws import BoundedWebSocketProtocol
 
     settings = child_settings()
-    model = ArmModel.from_description(description_by_name(settings.arm))
+    model = controller_model(settings, description_by_name(settings.arm))
     if settings.viser:
         import web.console  # noqa: F401 - imported ahead, for a fast start when promoted
     if standby and sys.stdin.readline().strip() != "go":

@@ -18,7 +18,7 @@ from controller.types import ArmCommand
 from hardware.base import Arm
 from server.auth import generate_token
 from server.control import ControlProcessStatus
-from server.control.build import build_loop, open_arm
+from server.control.build import build_loop, controller_model, open_arm
 from server.hub import Hub
 from server.loop import ControlLoop
 from server.recorder import Recordings
@@ -86,7 +86,7 @@ def build_runtime(settings: Settings, token: str | None = None) -> Runtime:
     token = token or (settings.token.get_secret_value() if settings.token else None) or generate_token()
     arm = open_arm(settings)
     try:
-        model = ArmModel.from_description(arm.description)
+        model = controller_model(settings, arm.description)
         loop = build_loop(settings, arm)
         hub = Hub(
             loop,

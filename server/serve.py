@@ -53,6 +53,9 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--can-bitrate", type=int, default=None)
     p.add_argument("--can-log", default=None, help="CAN traffic log, BLF or ASC by suffix (can, can-sim backends)")
     p.add_argument("--require-bringup", default=None, help="refuse to start without this passing bringup.json")
+    p.add_argument(
+        "--sim-perturb", type=int, default=None, metavar="SEED", help="simulate an arm unlike its description"
+    )
 
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
@@ -73,6 +76,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         "can_bitrate": args.can_bitrate,
         "can_log": args.can_log,
         "require_bringup": args.require_bringup,
+        "sim_perturb": args.sim_perturb,
     }
     if args.no_viser:
         overrides["viser"] = False

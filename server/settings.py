@@ -21,6 +21,7 @@ from pydantic_settings import (
 from controller.controller import CONFIG_BOUNDS
 from controller.types import ForceSource
 from hardware.backends import RATE_BOUNDS_HZ, ArmName, Backend, check_rate
+from server.calibrate.schema import Calibration
 
 _CONFIG_PATH: contextvars.ContextVar[Path | None] = contextvars.ContextVar("wpconsole_config", default=None)
 
@@ -43,6 +44,11 @@ class Settings(BaseSettings):
     #: Within ``hardware.backends.RATE_BOUNDS_HZ``, and ``CAN_RATE_BOUNDS_HZ`` on a CAN backend.
     rate_hz: Annotated[float | None, Field(ge=RATE_BOUNDS_HZ[0], le=RATE_BOUNDS_HZ[1])] = None
     seed: int = 0
+    #: Simulate an arm that differs from its description by up to +-30 % (seed; ``hardware.sim.perturb``).
+    sim_perturb: Annotated[int | None, Field(ge=0)] = None
+    #: Measured values replacing the description's in the controller's model (``calibrate identify`` writes
+    #: a ``[calibration]`` table; ``--config DIR/calibration.toml``); schema in ``server.calibrate.schema``.
+    calibration: Calibration | None = None
     force_source: ForceSource = "sensor"
     #: Controller overrides (None = the controller's default; bounds ``controller.controller.CONFIG_BOUNDS``):
     #: force deadband [N], force limit [N].

@@ -47,6 +47,7 @@ from hardware.description import ArmDescription
 from hardware.sim.drive import CURRENT_NOISE_A, DriveBank
 from hardware.sim.dynamics import RigidArm
 from hardware.sim.forces import WorldForces
+from hardware.sim.perturb import perturb_description
 from hardware.world import SimWorld, WorldCommand, with_command
 
 #: Largest physics sub-step [s].
@@ -76,13 +77,16 @@ class SimArm:
         ft_sensor: bool = True,
         q0_rad: np.ndarray | None = None,
         friction: bool = True,
+        sim_perturb: int | None = None,
     ) -> None:
         if not (isinstance(control_period_s, (int, float)) and 1e-5 <= control_period_s <= 1.0):
             raise ValueError(f"control_period_s must be within [1e-5, 1] s, got {control_period_s!r}")
         if not (isinstance(substeps, int) and 1 <= substeps <= 1000):
             raise ValueError(f"substeps must be an integer in [1, 1000], got {substeps!r}")
         self._desc = desc
-        self._dyn = RigidArm(desc, friction=friction)
+        # the arm simulated: the description, or one that differs from it (``hardware.sim.perturb``)
+        self._true = desc if sim_perturb is None else perturb_description(desc, sim_perturb)
+        self._dyn = RigidArm(self._true, friction=friction)
         n = desc.nq
         q0 = np.array(desc.home_q_rad if q0_rad is None else q0_rad, dtype=float)
         if q0.shape != (n,) or not np.all(np.isfinite(q0)):
@@ -90,7 +94,7 @@ class SimArm:
         if np.any(q0 < self._dyn.q_min) or np.any(q0 > self._dyn.q_max):
             raise ValueError("q0_rad must be within the joint limits")
         self._dyn.set_state(q0)
-        self._drives = DriveBank(desc, self._dyn.inertia_diag)
+        self._drives = DriveBank(self._true, self._dyn.inertia_diag)
         self._mean_current_a = np.zeros(desc.nq)  # the active current averaged over the last period [A]
         self._velocity_rad_s = np.zeros(desc.nq)  # the drive's velocity estimate [rad/s]
         self._period = float(control_period_s)
@@ -122,7 +126,13 @@ class SimArm:
 
     @property
     def description(self) -> ArmDescription:
+        """What the arm is believed to be (the description it was built with)."""
         return self._desc
+
+    @property
+    def true_description(self) -> ArmDescription:
+        """What the simulated arm really is: the description, or its perturbation (``sim_perturb``)."""
+        return self._true
 
     def read(self) -> ArmState:
         return self._state
@@ -206,6 +216,10 @@ class SimArm:
         """Replace one part of the world (payload, push, hand spring or wall); takes effect next command()."""
         with self._world_lock:
             self._world = with_command(self._world, cmd)
+
+    def drift_ft_bias(self, force_n: tuple[float, float, float]) -> None:
+        """Add ``force_n`` [N] (sensor axes) to the F/T sensor's bias: a strain gauge drifting (for tests)."""
+        self._ft_bias[:3] += np.asarray(force_n, dtype=float)
 
     @property
     def world(self) -> SimWorld:

@@ -10,6 +10,8 @@ from controller.controller import ControllerConfig
 from controller.kinematics import ArmModel
 from hardware.backends import DEFAULT_RATE_HZ, open_backend, sim_world
 from hardware.base import Arm
+from hardware.description import ArmDescription
+from server.calibrate.schema import calibrated_description
 from server.loop import ControlLoop
 from server.settings import Settings
 
@@ -33,6 +35,7 @@ def open_arm(settings: Settings) -> Arm:
         can_channel=settings.can_channel,
         can_bitrate=settings.can_bitrate,
         can_log=None if settings.can_log is None else str(settings.can_log),
+        sim_perturb=settings.sim_perturb,
     )
 
 
@@ -42,11 +45,17 @@ def controller_config(settings: Settings) -> ControllerConfig:
     return ControllerConfig(force_source=settings.force_source, **overrides)
 
 
+def controller_model(settings: Settings, description: ArmDescription) -> ArmModel:
+    """The model the controller (and the page) believe: the description, with the calibration's measured
+    values where ``settings`` carry one (``calibrate identify``)."""
+    return ArmModel.from_description(calibrated_description(description, settings.calibration))
+
+
 def build_loop(settings: Settings, arm: Arm) -> ControlLoop:
     """The controller and the loop over ``arm`` (not started)."""
     from controller import Controller
 
-    controller = Controller(ArmModel.from_description(arm.description), controller_config(settings))
+    controller = Controller(controller_model(settings, arm.description), controller_config(settings))
     return ControlLoop(
         arm,
         controller,
