@@ -28,6 +28,7 @@ from controller.force import CurrentForce, SensorForce
 from controller.ik import dls_settings, solve_prepared
 from controller.kinematics import ArmModel
 from controller.modes import DEFAULT_MODE, law_input, preset_gains
+from controller.payload import measured_payload_kg
 from controller.types import FORCE_SOURCES, ControlRequest, ForceSource, Gains, ModeCommand, Step, axis_index
 from hardware.base import ArmState, Fault, frozen_array
 from hardware.values import check_float
@@ -51,6 +52,7 @@ CONFIG_BOUNDS: dict[str, tuple[float, float]] = {
     "current_cutoff_hz": (0.1, 100.0),
     "cross_check_n": (0.0, 1000.0),
     "cross_check_s": (0.0, 3600.0),
+    "payload_tolerance_kg": (0.0, 20.0),
 }
 
 
@@ -72,7 +74,8 @@ class ControllerConfig:
     bandwidth K_O of the momentum observer that takes the drives' tracking effort out of the current
     (``controller.force``); current_cutoff_hz: low-pass corner after it; cross_check: with the sensor as
     the source, also estimate the force from currents and compare (``controller.crosscheck``): the drift
-    alarm when they differ by more than cross_check_n [N] for cross_check_s [s].
+    alarm when they differ by more than cross_check_n [N] for cross_check_s [s]; payload_tolerance_kg: with a
+    payload configured, enable is refused while the wrist sensor measures a mass further from it than this.
     """
 
     force_source: ForceSource = "sensor"
@@ -95,6 +98,7 @@ class ControllerConfig:
     cross_check: bool = False
     cross_check_n: float = 10.0
     cross_check_s: float = 1.0
+    payload_tolerance_kg: float = 0.5
 
     def __post_init__(self) -> None:
         if self.force_source not in FORCE_SOURCES:
@@ -186,6 +190,39 @@ class Controller:
         """Restart the force sensor's bias average (the hand must be free)."""
         self._sensor.tare()
         self._current.tare()
+
+    @property
+    def payload_kg(self) -> float:
+        return self._sensor.payload_kg
+
+    def set_payload(self, mass_kg: float) -> None:
+        """The mass the hand holds [kg] (``PayloadConfig``): both force estimates take its weight out."""
+        self._sensor.set_payload(mass_kg)
+        self._current.set_payload(mass_kg)
+
+    def rebias(self, reanchor: bool = True) -> None:
+        """Re-tare the wrist sensor at the present pose (``SensorRebias``). The tare zeroes the force the
+        set-point answers to, so with ``reanchor`` the admittance restarts at rest at the present set-point
+        (anchor = set-point): it does not spring back by F/K."""
+        self._sensor.tare()
+        if reanchor:
+            self._anchor[:] = self._setpoint
+            self._adm.reset()
+
+    def payload_problem(self) -> str | None:
+        """Why enable must be refused: a payload is configured and the wrist sensor measures a mass more
+        than ``payload_tolerance_kg`` from it; None when it matches, none is configured or nothing measures."""
+        configured = self._sensor.payload_kg
+        if configured <= 0.0 or self.config.force_source != "sensor" or self._sensor.taring:
+            return None
+        measured = measured_payload_kg(configured, self._sensor.force_n, self.arm.description.gravity_m_s2)
+        tol = self.config.payload_tolerance_kg
+        if abs(measured - configured) <= tol:
+            return None
+        return (
+            f"enable refused: payload configured {configured:.2f} kg but the wrist sensor measures {measured:.2f} kg"
+            f" (more than {tol:g} kg apart); identify or set the payload first"
+        )
 
     # --- the tick ----------------------------------------------------------------------------------
     def step(self, state: ArmState, request: ControlRequest | None, dt_s: float) -> Step:
@@ -355,4 +392,6 @@ class Controller:
             notes=tuple(notes),
             force_difference_n=None if self._cross is None else frozen_array(self._cross.difference_n),
             force_drift=self._cross is not None and self._cross.drifting,
+            force_current_n=None if self._cross is None else frozen_array(self._current.force_n),
+            payload_kg=self._sensor.payload_kg,
         )

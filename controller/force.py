@@ -57,7 +57,10 @@ class SensorForce:
         if not isinstance(tare_samples, int) or not 1 <= tare_samples <= 100000:
             raise ValueError(f"tare_samples must be an int in [1, 100000], got {tare_samples!r}")
         self.tare_samples = tare_samples
-        self._tool_weight_n = arm.description.tool.mass_kg * np.asarray(arm.description.gravity_m_s2, dtype=float)
+        self.arm_tool_kg = float(arm.description.tool.mass_kg)
+        self._gravity = np.asarray(arm.description.gravity_m_s2, dtype=float)
+        self._tool_weight_n = arm.description.tool.mass_kg * self._gravity
+        self.payload_kg = 0.0
         self.bias_n = np.zeros(3)
         self.force_n = np.zeros(3)
         self.detectable = True
@@ -70,8 +73,13 @@ class SensorForce:
     def taring(self) -> bool:
         return self._count < self.tare_samples
 
+    def set_payload(self, mass_kg: float) -> None:
+        """A point mass held at the end-effector [kg]: its weight is taken out beside the tool's (and at a tare)."""
+        self.payload_kg = float(mass_kg)
+        self._tool_weight_n = (self.arm_tool_kg + self.payload_kg) * self._gravity
+
     def tare(self) -> None:
-        """Restart the bias average (hand free) and zero the estimate."""
+        """Restart the bias average (hand free, or holding just the configured payload) and zero the estimate."""
         self._sum[:] = 0.0
         self._count = 0
         self.force_n[:] = 0.0
@@ -168,6 +176,15 @@ class CurrentForce:
         self._alpha = 1.0
         self._eye = np.eye(len(self.rows))
         self._raw = np.zeros(3)
+        self._gravity = np.asarray(arm.description.gravity_m_s2, dtype=float)
+        #: Weight of the configured payload at the end-effector [N] (base axes), taken out with g(q).
+        self.payload_weight_n = np.zeros(3)
+        self._payload = False
+
+    def set_payload(self, mass_kg: float) -> None:
+        """A point mass held at the end-effector [kg]: its gravity torque -J_v^T m g joins g(q)."""
+        self.payload_weight_n[:] = float(mass_kg) * self._gravity
+        self._payload = mass_kg > 0.0
 
     def _per_joint(self, name: str, value: object, default: object) -> np.ndarray:
         a = np.array(default if value is None else value, dtype=float)
@@ -214,6 +231,8 @@ class CurrentForce:
         k = self.k_pos if self._same_k else np.where(current_a >= 0.0, self.k_pos, self.k_neg)
         g = arm.gravity_torque(q)
         p = arm.momentum(q, dq, g)
+        if self._payload:  # the payload's gravity torque joins the arm's (not its momentum: a point mass)
+            g -= J[:3].T @ self.payload_weight_n
         if dt_s != self._alpha_dt:
             self._alpha, self._alpha_dt = lowpass_alpha(self.cutoff_hz, dt_s), dt_s
             self._v_alpha = lowpass_alpha(VELOCITY_CUTOFF_HZ, dt_s)

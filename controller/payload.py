@@ -71,3 +71,33 @@ def identify_tool(
     y, *_ = np.linalg.lstsq(T, W[:, 3:].reshape(-1), rcond=None)
     com = tuple(float(c) for c in y[:3]) if abs(m) > 1e-3 and _full_rank(T) else None
     return ToolEstimate(m, com, tuple(map(float, bf)), tuple(map(float, y[3:6])), rms, len(R))  # type: ignore[arg-type]
+
+
+def measured_payload_kg(configured_kg: float, force_n: np.ndarray, gravity_m_s2: Sequence[float]) -> float:
+    """The mass the hand holds [kg], from a force estimate at rest (3,) [N, base axes] that already takes out
+    ``configured_kg``: what is left along gravity is the difference, m = m_conf + F . g / |g|^2."""
+    g = np.asarray(gravity_m_s2, dtype=float)
+    return float(configured_kg + (np.asarray(force_n, dtype=float) @ g) / (g @ g))
+
+
+@dataclass(frozen=True)
+class CurrentMass:
+    """The held mass from motor currents at rest: mass_kg [kg] and uncertainty_kg [kg], the most the joints'
+    static friction band can shift it (what the currents cannot see; the thesis' figure 4.14)."""
+
+    mass_kg: float
+    uncertainty_kg: float
+
+
+def mass_from_currents(
+    p_nm_per_kg: np.ndarray, tau_motor_nm: np.ndarray, gravity_nm: np.ndarray, band_nm: np.ndarray
+) -> CurrentMass:
+    """Least squares of the joints' hold torque beyond the arm's own gravity, tau_m - g(q) = m p + tau_f, for
+    m; p (nq,): the payload's gravity torque per kg at the pose [N m/kg]; band_nm (nq,): |tau_f| at most.
+    ValueError when no joint feels a payload at this pose."""
+    p = np.asarray(p_nm_per_kg, dtype=float)
+    pp = float(p @ p)
+    if pp < 1e-6:
+        raise ValueError("mass_from_currents: no joint feels a payload at this pose")
+    m = float(p @ (np.asarray(tau_motor_nm, dtype=float) - np.asarray(gravity_nm, dtype=float))) / pp
+    return CurrentMass(m, float(np.abs(p) @ np.asarray(band_nm, dtype=float)) / pp)

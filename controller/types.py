@@ -17,7 +17,7 @@ import numpy as np
 
 from hardware.base import ArmState, Fault
 from hardware.values import Vec3, check_vec3
-from hardware.world import WorldCommand
+from hardware.world import MAX_PAYLOAD_KG, WorldCommand
 
 Mode = Literal["follow", "hold", "adapt", "push"]
 Axis = Literal["x", "y", "z"]
@@ -160,8 +160,35 @@ class ArmCommand:
             raise ValueError(f"action must be one of {ARM_ACTIONS}, got {self.action!r}")
 
 
+@dataclass(frozen=True)
+class PayloadConfig:
+    """The mass the hand holds [kg] (0 = none), a point mass at the end-effector origin: both force estimates
+    take its weight out, and enable is refused while the wrist sensor measures a mass more than
+    ``ControllerConfig.payload_tolerance_kg`` from it (``Controller.payload_problem``)."""
+
+    mass_kg: float = 0.0
+
+    def __post_init__(self) -> None:
+        m = float(self.mass_kg)
+        if not (math.isfinite(m) and 0.0 <= m <= MAX_PAYLOAD_KG):
+            raise ValueError(f"mass_kg must be finite and within [0, {MAX_PAYLOAD_KG:g}] kg, got {self.mass_kg!r}")
+        object.__setattr__(self, "mass_kg", m)
+
+
+@dataclass(frozen=True)
+class SensorRebias:
+    """Re-tare the wrist F/T sensor at the present pose (the hand held as it is now). reanchor: the admittance
+    re-anchors at the present set-point so that the tare does not move it (off only to show the jump)."""
+
+    reanchor: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.reanchor, bool):
+            raise ValueError(f"reanchor must be a bool, got {self.reanchor!r}")
+
+
 #: Everything a front end may send the control loop (world commands: simulated backends only).
-Command = ControlRequest | ArmCommand | WorldCommand
+Command = ControlRequest | ArmCommand | PayloadConfig | SensorRebias | WorldCommand
 
 
 class CommandRefused(Exception):
@@ -189,7 +216,9 @@ class Step:
     or limited in this step (workspace, IK, joint limit, speed), empty when nothing was;
     force_difference_n (3,): with ``ControllerConfig.cross_check``, the sensor's estimate minus the one from
     motor currents computed alongside [N] (None without); force_drift: the two have disagreed by more than
-    ``cross_check_n`` for ``cross_check_s`` (``controller.crosscheck``).
+    ``cross_check_n`` for ``cross_check_s`` (``controller.crosscheck``); force_current_n (3,): that
+    current-based estimate itself [N] (None without cross_check); payload_kg: the configured payload
+    (``PayloadConfig``) whose weight both estimates take out [kg].
     """
 
     q_cmd_rad: np.ndarray
@@ -204,6 +233,8 @@ class Step:
     notes: tuple[str, ...] = ()
     force_difference_n: np.ndarray | None = None
     force_drift: bool = False
+    force_current_n: np.ndarray | None = None
+    payload_kg: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -74,6 +74,7 @@ def build_console(instance: str, settings: Settings, token: str, model: ArmModel
         model,
         token=token,
         recordings=recordings,
+        force_source=settings.force_source,
         lease_timeout_s=settings.lease_timeout_s,
         read_requires_token=settings.read_requires_token,
     )

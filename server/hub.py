@@ -23,7 +23,17 @@ from pathlib import Path
 from typing import Any
 
 from controller.kinematics import ArmModel
-from controller.types import ArmCommand, Command, CommandRefused, ControlRequest, ControlStatus, Snapshot
+from controller.types import (
+    ArmCommand,
+    Command,
+    CommandRefused,
+    ControlRequest,
+    ControlStatus,
+    ForceSource,
+    PayloadConfig,
+    SensorRebias,
+    Snapshot,
+)
 from hardware.world import SimWorld, WorldCommand
 from server.auth import ControlLock, TokenCheck
 from server.errors import LockConflict, NotAvailable, PortError, Refused
@@ -50,8 +60,11 @@ class Hub:
         recordings: RecordingStore | None = None,
         lease_timeout_s: float = 5.0,
         read_requires_token: bool = False,
+        force_source: ForceSource = "sensor",
     ) -> None:
         self.link = link
+        #: Where the loop's ``force_n`` comes from (``ControllerConfig.force_source``).
+        self.force_source = force_source
         self._arm = arm_model
         self._token = TokenCheck(token)
         self.lock = ControlLock(lease_timeout_s)
@@ -172,7 +185,7 @@ class Hub:
     def dispatch(self, command: Command, owner: str) -> Future[None]:
         """Route an already checked ``command`` of ``owner`` to the loop (audited); the loop's future.
         NotAvailable for simulated-world values without a simulated world."""
-        if isinstance(command, ControlRequest | ArmCommand):
+        if isinstance(command, ControlRequest | ArmCommand | PayloadConfig | SensorRebias):
             fut = self.link.submit(command)
         else:
             fut = self._world_command(command)

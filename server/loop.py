@@ -32,6 +32,8 @@ from controller.types import (
     Gains,
     LoopStats,
     ModeCommand,
+    PayloadConfig,
+    SensorRebias,
     Snapshot,
     Step,
 )
@@ -64,6 +66,12 @@ class ControllerLike(Protocol):
 
     @property
     def force_limit_n(self) -> float: ...
+
+    def set_payload(self, mass_kg: float) -> None: ...
+
+    def rebias(self, reanchor: bool = True) -> None: ...
+
+    def payload_problem(self) -> str | None: ...
 
 
 class TickIO(Protocol):
@@ -433,6 +441,12 @@ class ControlLoop:
                 applied.append((fut, None))
             elif isinstance(cmd, ArmCommand):
                 applied.append((fut, self._apply_action(cmd)))
+            elif isinstance(cmd, PayloadConfig):
+                self.controller.set_payload(cmd.mass_kg)
+                applied.append((fut, None))
+            elif isinstance(cmd, SensorRebias):
+                self.controller.rebias(cmd.reanchor)
+                applied.append((fut, None))
             elif self.world is None:
                 applied.append((fut, CommandRefused(f"no simulated world on the {self.backend!r} backend")))
             else:
@@ -466,6 +480,9 @@ class ControlLoop:
             return CommandRefused("enable refused: the arm is stopped; reset first")
         if self._loop_faults or (snap is not None and snap.faults):
             return CommandRefused("enable refused: faults are active; reset first")
+        payload = self.controller.payload_problem()
+        if payload is not None:
+            return CommandRefused(payload)
         self.arm.enable()
         return None
 

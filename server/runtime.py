@@ -90,8 +90,9 @@ def build_runtime(settings: Settings, token: str | None = None) -> Runtime:
         loop = build_loop(settings, arm)
         hub = Hub(
             loop,
-            ArmModel.from_description(arm.description),
+            ArmModel.from_description(model.description),  # its own data (not the loop's), the same numbers
             token=token,
+            force_source=settings.force_source,
             lease_timeout_s=settings.lease_timeout_s,
             read_requires_token=settings.read_requires_token,
         )

@@ -73,6 +73,24 @@ class PayloadBody(Body):
         return Payload(self.mass_kg)
 
 
+class PayloadConfigBody(Body):
+    """The mass the hand holds [kg] (0: none); both force estimates take its weight out."""
+
+    mass_kg: Annotated[float, Field(ge=0.0, le=MAX_PAYLOAD_KG, allow_inf_nan=False)]
+
+
+class PayloadOut(BaseModel):
+    """``POST /api/payload/identify``: the held mass from the wrist sensor (null without one) and from the motor
+    currents with what their friction band can hide [kg]; ``mass_kg``: the one stored as the payload."""
+
+    mass_kg: float
+    sensor_mass_kg: float | None
+    current_mass_kg: float | None
+    current_uncertainty_kg: float | None
+    samples: int
+    duration_s: float
+
+
 class ExternalForceBody(Body):
     force_n: _vec3(-MAX_EXTERNAL_FORCE_N, MAX_EXTERNAL_FORCE_N)  # type: ignore[valid-type]
     duration_s: Annotated[float, Field(ge=0.0, le=MAX_DURATION_S, allow_inf_nan=False)] | None = None
@@ -194,6 +212,13 @@ class StateOut(BaseModel):
     loop: LoopOut
     control: ControlOut
     notes: list[str]
+    #: With the cross-check on (``cross_check`` setting): the estimate from motor currents beside the sensor's
+    #: (``wrench_n``), the sensor's minus it [N], and the drift alarm (they disagreed too long); else null.
+    force_current_n: Vec3OrNull | None
+    force_difference_n: Vec3OrNull | None
+    force_drift: bool
+    #: The configured payload at the hand whose weight both estimates take out [kg].
+    payload_kg: float
 
 
 class JointOut(BaseModel):
@@ -278,4 +303,8 @@ def state_dict(snap: Snapshot, control: ControlStatus) -> dict[str, Any]:
         },
         "control": {"held": control.held, "owner": control.owner},
         "notes": list(step.notes),
+        "force_current_n": None if step.force_current_n is None else _floats(step.force_current_n),
+        "force_difference_n": None if step.force_difference_n is None else _floats(step.force_difference_n),
+        "force_drift": step.force_drift,
+        "payload_kg": step.payload_kg,
     }

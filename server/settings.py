@@ -58,6 +58,11 @@ class Settings(BaseSettings):
     #: the drives' velocity 0x606C is noisy) and the low-pass after it [Hz].
     current_observer_per_s: Annotated[float | None, _config_bounds("current_observer_per_s")] = None
     current_cutoff_hz: Annotated[float | None, _config_bounds("current_cutoff_hz")] = None
+    #: Estimate the force from currents beside the wrist sensor's, their difference and the drift alarm
+    #: (``controller.crosscheck``). None = on whenever the sensor is the force source (a sensor is there).
+    cross_check: bool | None = None
+    #: With a payload configured, enable is refused while the sensor measures a mass this far from it [kg].
+    payload_tolerance_kg: Annotated[float, _config_bounds("payload_tolerance_kg")] = 0.5
     token: SecretStr | None = None
     read_requires_token: bool = False
     lease_timeout_s: Annotated[float, Field(gt=0.0, le=3600.0)] = 5.0

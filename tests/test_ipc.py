@@ -8,11 +8,12 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from controller.types import ArmCommand, ControlRequest, Gains, ModeCommand
+from controller.types import ArmCommand, ControlRequest, Gains, ModeCommand, PayloadConfig, SensorRebias
 from hardware.backends import open_backend, sim_world
 from hardware.world import ExternalForce, HandSpring, Payload, SimWorld, Wall
 from server.control.io import ControlIO
@@ -33,6 +34,8 @@ COMMANDS = [
     HandSpring(None),
     HandSpring((0.4, 0.1, 0.9), 300.0, 12.0),
     Wall(True, (0.6, 0.0, 0.0), (0.0, 0.0, -1.0), 50000.0, 100.0),
+    PayloadConfig(1.5),
+    SensorRebias(reanchor=False),
 ]
 
 
@@ -55,6 +58,7 @@ def test_command_types_cover_every_kind() -> None:
         (5, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 5000.0, 50.0], "normal"),  # a zero normal
         (99, [], "unknown command kind"),
         (2, [], "too few numbers"),
+        (6, [math.inf], "mass_kg"),  # PayloadConfig: no infinite payload
     ],
 )
 def test_bad_command_bytes_are_refused_with_the_field(kind: int, numbers: list[float], match: str) -> None:
@@ -75,11 +79,13 @@ def test_state_sample_decodes_to_the_same_snapshot() -> None:
     world = sim_world(arm)
     assert world is not None
     world.set_world(Wall(True, (0.7, 0.0, 0.0), (1.0, 0.0, 0.0), 8000.0, 40.0))
+    loop.submit(PayloadConfig(1.25))
     loop.submit(ArmCommand("enable"))
     loop.run_ticks(5)
     loop.submit(ArmCommand("stop"))
     snap = loop.run_ticks(3)
     assert snap is not None and snap.stopped
+    assert snap.step.payload_kg == 1.25 and snap.step.force_current_n is not None  # cross-check on by default
     packer, decoder = StatePacker(pid=1234), StateDecoder(snap.backend)
     got = decoder.decode(packer.pack(snap, world.world))  # type: ignore[attr-defined]
     assert got.pid == 1234 and got.world == world.world  # type: ignore[attr-defined]
@@ -104,6 +110,15 @@ def test_state_sample_decodes_to_the_same_snapshot() -> None:
         b.step.notes,
         b.step.force_detectable,
     )
+    for name in ("force_current_n", "force_difference_n"):
+        np.testing.assert_array_equal(getattr(a.step, name), getattr(b.step, name))
+    assert (a.step.payload_kg, a.step.force_drift) == (1.25, False)
+    # the drift flag and the absence of the second estimate cross too
+    drifting = replace(b, step=replace(b.step, force_drift=True))
+    assert decoder.decode(packer.pack(drifting)).snapshot.step.force_drift is True  # type: ignore[attr-defined]
+    alone = replace(b, step=replace(b.step, force_current_n=None, force_difference_n=None))
+    got_alone = decoder.decode(packer.pack(alone)).snapshot.step  # type: ignore[attr-defined]
+    assert got_alone.force_current_n is None and got_alone.force_difference_n is None and not got_alone.force_drift
     arm.close()
 
 

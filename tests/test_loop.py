@@ -121,6 +121,15 @@ class FakeController:
         self.resets += 1
         self.fault = None
 
+    def set_payload(self, mass_kg: float) -> None:
+        self.payload_kg = mass_kg
+
+    def rebias(self, reanchor: bool = True) -> None:
+        self.rebiased = reanchor
+
+    def payload_problem(self) -> str | None:
+        return None
+
     def step(self, state: ArmState, request: ControlRequest | None, dt_s: float) -> Step:
         if request is not None:
             self.requests.append(request)

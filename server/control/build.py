@@ -42,7 +42,13 @@ def open_arm(settings: Settings) -> Arm:
 def controller_config(settings: Settings) -> ControllerConfig:
     """The controller's configuration: its defaults, with what ``settings`` override."""
     overrides = {k: getattr(settings, k) for k in CONTROLLER_OVERRIDES if getattr(settings, k) is not None}
-    return ControllerConfig(force_source=settings.force_source, **overrides)
+    cross = settings.cross_check if settings.cross_check is not None else settings.force_source == "sensor"
+    return ControllerConfig(
+        force_source=settings.force_source,
+        cross_check=cross,
+        payload_tolerance_kg=settings.payload_tolerance_kg,
+        **overrides,
+    )
 
 
 def controller_model(settings: Settings, description: ArmDescription) -> ArmModel:

@@ -4,13 +4,22 @@ from __future__ import annotations
 
 from typing import Any
 
-from controller.types import ArmCommand, Command, ControlRequest
+from controller.types import ArmCommand, Command, ControlRequest, PayloadConfig, SensorRebias
 from hardware.world import ExternalForce, HandSpring, Payload, Wall
 from server.ipc import codec
 from server.ipc.bus import COMMAND_NUMBERS, CommandSample
 
 #: Every command type that crosses to the control process; a sample's ``kind`` is an index here.
-COMMAND_TYPES: tuple[type, ...] = (ControlRequest, ArmCommand, Payload, ExternalForce, HandSpring, Wall)
+COMMAND_TYPES: tuple[type, ...] = (
+    ControlRequest,
+    ArmCommand,
+    Payload,
+    ExternalForce,
+    HandSpring,
+    Wall,
+    PayloadConfig,
+    SensorRebias,
+)
 
 
 def encode_command(command: Command) -> CommandSample:

@@ -47,6 +47,9 @@ FLOATS: tuple[tuple[str, int], ...] = (
     ("tick_p99_ms", 1),
     ("period_s", 1),
     ("compute_s", 1),
+    ("force_current_n", 3),
+    ("force_difference_n", 3),
+    ("payload_kg", 1),
 )
 SLICES: dict[str, slice] = {}
 _at = 0
@@ -60,7 +63,9 @@ TEXT_BYTES = 2048
 #: A fault message or note is cut to this many characters in the sample (codes and sources never are).
 MESSAGE_CHARS = 300
 #: Flag bits.
-ARM_ENABLED, ARM_STOPPED, HAS_WRENCH, FORCE_DETECTABLE, ENABLED, STOPPED, HAS_WORLD = (1 << i for i in range(7))
+ARM_ENABLED, ARM_STOPPED, HAS_WRENCH, FORCE_DETECTABLE, ENABLED, STOPPED, HAS_WORLD, HAS_CROSS, FORCE_DRIFT = (
+    1 << i for i in range(9)
+)
 _SEP_FIELD, _SEP_ITEM = "\x1e", "\x1f"
 
 
@@ -146,6 +151,11 @@ class StatePacker:
             f[SLICES["wrench"]] = arm.wrench
         for name in ("setpoint_m", "anchor_m", "ee_position_m", "force_n"):
             f[SLICES[name]] = getattr(step, name)
+        cross = step.force_difference_n is not None and step.force_current_n is not None
+        if cross:
+            f[SLICES["force_current_n"]] = step.force_current_n
+            f[SLICES["force_difference_n"]] = step.force_difference_n
+        f[SLICES["payload_kg"].start] = step.payload_kg
         g = step.gains
         f[SLICES["mass_kg"]] = g.mass_kg
         f[SLICES["damping_ns_per_m"]] = g.damping_ns_per_m
@@ -174,6 +184,8 @@ class StatePacker:
             (ENABLED, snap.enabled),
             (STOPPED, snap.stopped),
             (HAS_WORLD, world is not None),
+            (HAS_CROSS, cross),
+            (FORCE_DRIFT, step.force_drift),
         ):
             if on:
                 flags |= bit
@@ -254,6 +266,10 @@ class StateDecoder:
             gains=gains,
             faults=faults["s"],
             notes=notes,
+            force_difference_n=f[SLICES["force_difference_n"]] if flags & HAS_CROSS else None,
+            force_drift=bool(flags & FORCE_DRIFT),
+            force_current_n=f[SLICES["force_current_n"]] if flags & HAS_CROSS else None,
+            payload_kg=float(f[SLICES["payload_kg"].start]),
         )
         at = SLICES["rate_hz"].start
         rate, achieved, mean, p99, jitter, tick99 = (float(x) for x in f[at : at + 6])
