@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -114,3 +116,17 @@ def test_the_scene_poses_the_arm_like_viser_urdf_update_cfg() -> None:
             assert min(np.abs(a - b).max(), np.abs(a + b).max()) < 1e-9  # q and -q: the same rotation
     finally:
         server.stop()
+
+
+def test_the_drift_alarm_is_a_banner_and_both_estimates_and_the_payload_are_in_the_status() -> None:
+    base = _snap(force=(0.0, 0.0, -15.0))
+    step = replace(
+        base.step,
+        force_current_n=frozen_array(np.array([0.0, 0.0, -3.0])),
+        force_difference_n=frozen_array(np.array([0.0, 0.0, -12.0])),
+        payload_kg=1.5,
+    )
+    md = status_markdown(replace(base, step=step), "sim", None)
+    assert not md.startswith(">") and "|F| 15.0 N (currents 3.0 N) · payload 1.50 kg" in md
+    drifting = status_markdown(replace(base, step=replace(step, force_drift=True)), "sim", None)
+    assert drifting.startswith("> **⚠ Force estimates disagree") and "**ENABLED**" in drifting  # an alarm, not a stop

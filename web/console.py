@@ -53,6 +53,8 @@ ANSWER_TIMEOUT_S = 5.0
 MAX_REFUSED_KEPT = 500
 #: Plot samples per second of loop time (each plot update resends the whole 10 s window to every client).
 PLOT_SAMPLE_HZ = 25.0
+#: The current-based force where there is none (no cross-check): NaN, a gap in the plot.
+_NO_FORCE = np.full(3, np.nan)
 #: The panels mirror the loop's mode and gains at least this often [Hz] (REST -> page within 100 ms).
 MIRROR_HZ = 50.0
 #: Status strip, fault log, lock owner and lease renewal [s].
@@ -130,7 +132,7 @@ class ConsolePage:
         self._wall: Wall | None = None
         self._payload: Payload | None = None
         self._world_dirty = True
-        self._history: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque(
+        self._history: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = deque(
             maxlen=int(PLOT_WINDOW_S * PLOT_SAMPLE_HZ * 1.2) + 2
         )
         self._fault_log: deque[Fault] = deque(maxlen=FAULT_LOG_LEN)
@@ -515,6 +517,7 @@ class ConsolePage:
                     np.asarray(step.force_n, dtype=float),
                     (np.asarray(step.setpoint_m) - np.asarray(step.anchor_m)) * 1000.0,
                     np.asarray(snap.arm.current_a, dtype=float),
+                    _NO_FORCE if step.force_current_n is None else np.asarray(step.force_current_n, dtype=float),
                 )
             )
         key = scene_key(snap, drag)
@@ -544,8 +547,9 @@ class ConsolePage:
         force = np.array([h[1] for h in hist]).T
         offset = np.array([h[2] for h in hist]).T
         current = np.array([h[3] for h in hist]).T
+        force_current = np.array([h[4] for h in hist]).T
         for s in sessions:
-            s.panel.show_plots(t, force, offset, current)
+            s.panel.show_plots(t, np.vstack([force, force_current]), offset, current)
         self.stats.plot_frames += 1
 
     def _push_status(self, sessions: list[_Session], snap: Snapshot) -> None:

@@ -177,7 +177,17 @@ class ClientPanel:
             uplot.Series(label="y", stroke="#2ca02c", width=1.5),
             uplot.Series(label="z", stroke="#1f77b4", width=1.5),
         )
-        self.plot_force = gui.add_uplot((empty,) * 4, xyz, title="Force on the hand [N]", scales=x, aspect=2.0)
+        # the sensor's estimate solid, the one from motor currents (cross-check) dashed beside it
+        both = (
+            *xyz,
+            *(
+                uplot.Series(label=f"{a} (currents)", stroke=c["stroke"], width=1.0, dash=(6.0, 4.0))
+                for a, c in zip("xyz", xyz[1:], strict=True)
+            ),
+        )
+        self.plot_force = gui.add_uplot(
+            (empty,) * 7, both, title="Force on the hand [N]: sensor, currents (dashed)", scales=x, aspect=2.0
+        )
         self.plot_offset = gui.add_uplot((empty,) * 4, xyz, title="Set-point offset [mm]", scales=x, aspect=2.0)
         colors = ("#d62728", "#2ca02c", "#1f77b4", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2")
         nq = self.nq
@@ -246,7 +256,8 @@ class ClientPanel:
         self._assign(self.mass, tuple(round(float(v), 3) for v in g.mass_kg), now)
 
     def show_plots(self, t: np.ndarray, force: np.ndarray, offset_mm: np.ndarray, current: np.ndarray) -> None:
-        """Plot data: t (n,) relative [s]; force (3, n) [N]; offset_mm (3, n); current (nq, n) [A]."""
+        """Plot data: t (n,) relative [s]; force (6, n) [N]: the force estimate, then the one from currents (NaN
+        without the cross-check); offset_mm (3, n); current (nq, n) [A]."""
         if self.pause.value:
             return
         self.plot_force.data = (t, *force)

@@ -38,10 +38,21 @@ BANNERS: dict[str, str] = {
 }
 
 
+#: The drift alarm's banner: the two force estimates disagree (an alarm, not a stop: module doc of
+#: ``controller.crosscheck``).
+DRIFT_BANNER = (
+    "Force estimates disagree: the wrist sensor and the motor currents differ by more than the set force for the"
+    " set time. Check the sensor (re-bias) and the payload."
+)
+
+
 def banner_markdown(snap: Snapshot) -> str:
-    """The banner lines for the process faults in ``snap`` (empty when there are none)."""
+    """The banner lines for the process faults and the force drift alarm in ``snap`` (empty when there are none)."""
     codes = {f.code for f in snap.faults}
-    return "".join(f"> **⚠ {text}**\n\n" for code, text in BANNERS.items() if code in codes)
+    lines = [text for code, text in BANNERS.items() if code in codes]
+    if snap.step.force_drift:
+        lines.append(DRIFT_BANNER)
+    return "".join(f"> **⚠ {text}**\n\n" for text in lines)
 
 
 def status_markdown(snap: Snapshot, backend: str, owner: str | None) -> str:
@@ -52,6 +63,10 @@ def status_markdown(snap: Snapshot, backend: str, owner: str | None) -> str:
     f = float(np.linalg.norm(snap.step.force_n))
     mode = m.mode + (f" ({m.axis})" if m.mode in ("adapt", "push") else "")
     force = f"{f:.1f} N" if snap.step.force_detectable else f"< detectable ({f:.1f} N)"
+    fc = snap.step.force_current_n
+    if fc is not None:
+        force += f" (currents {float(np.linalg.norm(fc)):.1f} N)"
+    force += f" · payload {snap.step.payload_kg:.2f} kg"
     return banner_markdown(snap) + (
         f"**{arm_state_word(snap)}** · mode **{mode}** · backend `{backend}`  \n"
         f"loop {loop.achieved_rate_hz:.0f}/{loop.rate_hz:.0f} Hz · p99 period {loop.period_p99_ms:.2f} ms · "
