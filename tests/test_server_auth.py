@@ -21,6 +21,9 @@ ENDPOINTS: list[tuple[str, str, dict | None]] = [  # type: ignore[type-arg]
     ("PUT", "/api/sim/external_force", {"force_n": [0.0, 0.0, 0.0]}),
     ("PUT", "/api/sim/wall", {"enabled": False}),
     ("POST", "/api/recordings", {"name": "matrix"}),
+    ("POST", "/api/ft/rebias", None),
+    ("POST", "/api/payload/identify", None),  # the owner's call enables the arm first (it needs it enabled)
+    ("PUT", "/api/payload", {"mass_kg": 0.0}),
     ("POST", "/api/control/renew", None),
     ("POST", "/api/control/release", None),
 ]
@@ -39,6 +42,8 @@ def call(srv: Served, method: str, path: str, body: dict | None, headers: dict[s
 @pytest.mark.parametrize(("method", "path", "body"), ENDPOINTS, ids=[p for _, p, _ in ENDPOINTS])
 def test_matrix(srv: Served, method: str, path: str, body: dict | None) -> None:  # type: ignore[type-arg]
     owner = srv.acquire("owner", force=True)
+    if path == "/api/payload/identify":
+        assert srv.client.post("/api/enable", headers=srv.auth(owner)).status_code == 200
     state_before = srv.state()
     r = call(srv, method, path, body, {"X-Control-Lease": owner})
     assert r.status_code == 401, r.text
@@ -51,16 +56,20 @@ def test_matrix(srv: Served, method: str, path: str, body: dict | None) -> None:
     r = call(srv, method, path, body, srv.auth("someone-elses-lease"))  # another owner's (stale) lease
     assert r.status_code == 409 and "owner" in r.json()["detail"], r.text
     after = srv.state()
-    assert (after["mode"], after["gains"], after["stopped"], after["enabled"]) == (
+    assert (after["mode"], after["gains"], after["stopped"], after["enabled"], after["payload_kg"]) == (
         state_before["mode"],
         state_before["gains"],
         state_before["stopped"],
         state_before["enabled"],
+        state_before["payload_kg"],
     )  # refused requests changed nothing
     r = call(srv, method, path, body, srv.auth(owner))
     assert r.status_code == 200, r.text
     if path == "/api/recordings":
         srv.client.post(f"/api/recordings/{r.json()['id']}/stop", headers=srv.auth(owner))
+    if path == "/api/payload/identify":
+        assert srv.state()["payload_kg"] == r.json()["mass_kg"]  # stored
+        assert srv.client.post("/api/disable", headers=srv.auth(owner)).status_code == 200
 
 
 def test_stop_needs_the_token_but_not_the_lease(srv: Served) -> None:
