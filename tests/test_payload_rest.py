@@ -4,12 +4,14 @@ force estimates side by side in ``/api/state``."""
 
 from __future__ import annotations
 
+import json
 import re
 from collections.abc import Iterator
 
 import numpy as np
 import pytest
 from server_support import Served, serve
+from websockets.sync.client import connect
 
 from controller.types import SensorRebias
 
@@ -139,3 +141,7 @@ def test_both_estimates_side_by_side_in_state(srv: Served) -> None:
     np.testing.assert_allclose(diff, sensor - current, atol=1e-9)
     assert current[2] < -20.0  # the currents see the push too (beyond their friction band)
     assert state["force_drift"] is False
+    with connect(srv.url.replace("http://", "ws://") + "/api/ws?rate_hz=50") as ws:  # the WebSocket carries them
+        sample = json.loads(ws.recv(timeout=5.0))
+    assert sample["force_current_n"][2] < -20.0 and len(sample["force_difference_n"]) == 3
+    assert (sample["force_drift"], sample["payload_kg"]) == (False, 0.0)
