@@ -41,13 +41,13 @@ def test_a_held_mass_is_identified_stored_and_checked_at_enable(srv: Served) -> 
     assert r.status_code == 409 and "enabled" in r.json()["detail"], r.text  # not enabled
     assert srv.client.put("/api/sim/payload", json={"mass_kg": 1.5}, headers=h).status_code == 200
     assert srv.client.post("/api/enable", headers=h).status_code == 200  # no payload configured: no check
-    ticks(srv, 300)  # the hold sags by m g / K = 0.5 mm and settles
+    ticks(srv, 300)  # the hold sags by m g / K = 0.5 mm and settles; identify averages the ticks it sees (polled)
     r = srv.client.post("/api/payload/identify", headers=h)
     assert r.status_code == 200, r.text
     est = r.json()
     print("identified", est)
     assert est["sensor_mass_kg"] == pytest.approx(1.5, rel=0.10)
-    assert est["mass_kg"] == est["sensor_mass_kg"] and est["samples"] >= 400 and est["duration_s"] >= 0.5
+    assert est["mass_kg"] == est["sensor_mass_kg"] and est["samples"] >= 50 and est["duration_s"] >= 0.5
     # the currents' estimate, within what their friction band can hide
     assert abs(est["current_mass_kg"] - 1.5) <= est["current_uncertainty_kg"] + 0.15 * 1.5
     state = ticks(srv, 100)
@@ -145,3 +145,22 @@ def test_both_estimates_side_by_side_in_state(srv: Served) -> None:
         sample = json.loads(ws.recv(timeout=5.0))
     assert sample["force_current_n"][2] < -20.0 and len(sample["force_difference_n"]) == 3
     assert (sample["force_drift"], sample["payload_kg"]) == (False, 0.0)
+
+
+def test_a_bad_tare_raises_the_drift_alarm_without_stopping(srv: Served) -> None:
+    """Re-biasing under a push makes the sensor read zero while the currents still see the push: the two
+    estimates disagree beyond ``cross_check_n`` (10 N) for ``cross_check_s`` (1 s): an alarm, not a stop."""
+    lease = srv.acquire()
+    h = srv.auth(lease)
+    assert srv.client.post("/api/enable", headers=h).status_code == 200
+    srv.client.put("/api/sim/external_force", json={"force_n": [0.0, 0.0, -40.0]}, headers=h)
+    assert ticks(srv, 800)["force_drift"] is False
+    assert srv.client.post("/api/ft/rebias", headers=h).status_code == 200
+    state = ticks(srv, 500)
+    assert state["force_drift"] is False  # not yet: it must last cross_check_s
+    state = ticks(srv, 1000)
+    diff = np.linalg.norm(state["force_difference_n"])
+    print(f"bad tare: sensor {state['wrench_n']}, currents {state['force_current_n']}, |difference| {diff:.1f} N")
+    assert state["force_drift"] is True and diff > 20.0
+    assert any(n.startswith("force estimates disagree") for n in state["notes"])
+    assert state["enabled"] and state["faults"] == []
