@@ -41,7 +41,9 @@ def test_a_held_mass_is_identified_stored_and_checked_at_enable(srv: Served) -> 
     assert r.status_code == 409 and "enabled" in r.json()["detail"], r.text  # not enabled
     assert srv.client.put("/api/sim/payload", json={"mass_kg": 1.5}, headers=h).status_code == 200
     assert srv.client.post("/api/enable", headers=h).status_code == 200  # no payload configured: no check
-    ticks(srv, 300)  # the hold sags by m g / K = 0.5 mm and settles; identify averages the ticks it sees (polled)
+    held = ticks(
+        srv, 500
+    )  # the hold sags by m g / K = 0.5 mm and settles; identify averages the ticks it sees (polled)
     r = srv.client.post("/api/payload/identify", headers=h)
     assert r.status_code == 200, r.text
     est = r.json()
@@ -52,7 +54,10 @@ def test_a_held_mass_is_identified_stored_and_checked_at_enable(srv: Served) -> 
     assert abs(est["current_mass_kg"] - 1.5) <= est["current_uncertainty_kg"] + 0.15 * 1.5
     state = ticks(srv, 100)
     assert state["payload_kg"] == est["mass_kg"]
-    assert np.linalg.norm(state["wrench_n"]) < 1.0  # the payload's weight is taken out of the force
+    print("currents' force holding 1.5 kg: before", held["force_current_n"], "after", state["force_current_n"])
+    assert held["force_current_n"][2] < -5.0  # the currents saw the weight as a push down
+    assert np.linalg.norm(state["wrench_n"]) < 1.0  # the payload's weight is taken out of both estimates
+    assert np.linalg.norm(state["force_current_n"]) < 2.0
     # a configured 3 kg with 1.5 kg held: enable refused by the loop, naming both masses
     assert srv.client.put("/api/payload", json={"mass_kg": 3.0}, headers=h).json()["payload_kg"] == 3.0
     assert srv.client.post("/api/disable", headers=h).status_code == 200
