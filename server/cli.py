@@ -61,7 +61,10 @@ def _run_demo(args: argparse.Namespace) -> int:
     ok = True
     for name in names:
         try:
-            result = run_demo(name, args.arm, args.backend, args.force_source, progress=not args.no_progress)
+            result = run_demo(
+                name, args.arm, args.backend, args.force_source, tolerance=args.tolerance,
+                progress=not args.no_progress, force_limit_n=args.force_limit_n,
+            )  # fmt: skip
         except RigError as exc:
             print(f"demo {name}: FAULT: {exc}")
             return 1
@@ -125,6 +128,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="run a thesis demonstration case headless and print what happened")
     demo.add_argument("demo", choices=("follow", "hold", "adapt", "push", "all"))
     demo.add_argument("--force-source", choices=("sensor", "current"), default="sensor")
+    demo.add_argument("--tolerance", type=_positive_float, help="factor on every check's bound (default 1; can-sim: 2)")
+    demo.add_argument("--force-limit-n", type=_positive_float, help="the controller's force limit [N], 1-1000")
     _common(demo)
     demo.set_defaults(func=_run_demo)
 
@@ -152,6 +157,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if getattr(args, "push_n", None) is not None and not (abs(args.push_n) < 500.0 and args.push_n != 0.0):
         parser.error("--push-n must be a non-zero force within +-500 N")
+    if getattr(args, "force_limit_n", None) is not None and not 1.0 <= args.force_limit_n <= 1000.0:
+        parser.error("--force-limit-n must be within [1, 1000] N")
     func: Callable[[argparse.Namespace], int] | None = getattr(args, "func", None)
     if func is None:  # the serve parser dispatches through run_serve
         from server.serve import run_serve

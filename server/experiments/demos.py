@@ -174,15 +174,16 @@ def default_tolerance(demo: str, force_source: str) -> float:
 
 def run_demo(
     name: str, arm: str = "workpartner", backend: str = "sim", force_source: str = "sensor",
-    tolerance: float | None = None, progress: bool = True,
+    tolerance: float | None = None, progress: bool = True, force_limit_n: float | None = None,
 ) -> DemoResult:  # fmt: skip
     """Run one demo on a fresh rig; ``tolerance`` widens the bounds (can-sim: 2; default 1, and
-    ``CURRENT_PUSH_TOLERANCE`` for push with the force from currents)."""
+    ``CURRENT_PUSH_TOLERANCE`` for push with the force from currents); ``force_limit_n``: the controller's
+    force limit [N] (None: its default). A run that faults raises ``RigError``."""
     if tolerance is None:
         tolerance = default_tolerance(name, force_source)
     if name not in DEMOS:
         raise ValueError(f"demo must be one of {DEMOS}, got {name!r}")
     fn = {"follow": demo_follow, "hold": demo_hold, "adapt": demo_adapt, "push": demo_push}[name]
-    with Rig(arm, backend, force_source, progress=progress) as rig:
+    with Rig(arm, backend, force_source, progress=progress, force_limit_n=force_limit_n) as rig:
         result = fn(rig, tolerance=tolerance)  # type: ignore[operator]
     return DemoResult(name, arm, backend, force_source, result.checks, result.summary)

@@ -50,6 +50,7 @@ class Rig:
         rate_hz: float | None = None,
         seed: int = 0,
         progress: bool = True,
+        force_limit_n: float | None = None,
     ) -> None:
         self.rate_hz = DEFAULT_RATE_HZ[backend] if rate_hz is None else rate_hz
         self.arm = open_backend(backend, arm, self.rate_hz, seed)
@@ -59,7 +60,9 @@ class Rig:
             raise RigError(f"backend {backend!r} has no simulated world")
         self.world = world
         self.model: ArmModel = arm_by_name(arm)
-        self.controller = Controller(self.model, ControllerConfig(force_source=force_source))  # type: ignore[arg-type]
+        limit = {} if force_limit_n is None else {"force_limit_n": force_limit_n}
+        config = ControllerConfig(force_source=force_source, **limit)  # type: ignore[arg-type]
+        self.controller = Controller(self.model, config)
         self.loop = ControlLoop(self.arm, self.controller, rate_hz=self.rate_hz, backend=backend, paced=False)
         self.progress = progress
         self.last: Snapshot = self.loop.tick()
