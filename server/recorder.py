@@ -2,7 +2,8 @@
 
 Channels: ``/state`` (the fields of ``GET /api/state``, one message per tick), ``/command`` (accepted
 operator commands), ``/faults`` (the active fault set, whenever it changes), ``/events`` (lock changes,
-start/stop, drops, shutdown). A ``Recording`` drains a loop ``Subscription`` (bounded, never blocks the
+start/stop, shutdown, and ``samples_dropped`` with the count whenever a writer slower than the loop let the
+queue overflow). A ``Recording`` drains a loop ``Subscription`` (bounded, never blocks the
 loop) from its own thread. The file is opened unbuffered, so every finished chunk is in the kernel: a
 killed process loses at most the chunk being filled (read such a file with ``NonSeekingReader``).
 ``finish()`` writes the summary; ``csv_path()`` exports the ``/state`` channel to CSV.
@@ -35,6 +36,8 @@ from web.port import ControlStatus, Refused
 
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
 CHUNK_SIZE = 256 * 1024
+#: Snapshots a recording may have queued before the loop drops (and counts) new ones: 2 min at 1 kHz.
+QUEUE_DEPTH = 120_000
 #: Recordings that may run at once (each one encodes every tick: more would load the control thread's core).
 MAX_RUNNING = 4
 _OBJ: dict[str, Any] = {"type": "object"}
@@ -84,7 +87,13 @@ class Recording:
     """One MCAP file fed by a loop subscription. ``control``: the lock status for each /state sample."""
 
     def __init__(
-        self, rec_id: str, name: str, path: Path, loop: ControlLoop, control: Callable[[], ControlStatus]
+        self,
+        rec_id: str,
+        name: str,
+        path: Path,
+        loop: ControlLoop,
+        control: Callable[[], ControlStatus],
+        queue_depth: int = QUEUE_DEPTH,
     ) -> None:
         self.id, self.name, self.path = rec_id, name, path
         self.control = control
@@ -106,8 +115,9 @@ class Recording:
         self._t0_arm: float | None = None
         self._last_fault_codes: tuple[str, ...] | None = None  # the first sample always writes /faults
         self._seq = 0
+        self._drops_logged = 0
         self._stop = threading.Event()
-        self._sub: Subscription = loop.subscribe(maxlen=120_000)
+        self._sub: Subscription = loop.subscribe(maxlen=queue_depth)
         self._thread = threading.Thread(target=self._run, name=f"recorder-{rec_id}", daemon=True)
         self.log("/events", {"event": "recording_started", "name": name})
         self._thread.start()
@@ -164,6 +174,11 @@ class Recording:
             topic, msg = side.popleft()
             self._add(topic, msg, time.time_ns())
         batch = self._sub.drain()
+        drops = self._sub.drops
+        if drops != self._drops_logged:
+            event = {"event": "samples_dropped", "drops": drops - self._drops_logged, "total": drops}
+            self._add("/events", {"t_s": time.time() - self.started_s, **event}, time.time_ns())
+            self._drops_logged = drops
         if not batch:
             return
         control = self.control()
@@ -204,7 +219,10 @@ class Recording:
 class Recordings:
     """All recordings of this server in ``directory`` (created). Thread-safe for the REST handlers."""
 
-    def __init__(self, directory: Path, loop: ControlLoop, control: Callable[[], ControlStatus]) -> None:
+    def __init__(
+        self, directory: Path, loop: ControlLoop, control: Callable[[], ControlStatus], queue_depth: int = QUEUE_DEPTH
+    ) -> None:
+        self.queue_depth = queue_depth
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
         self._loop = loop
@@ -226,7 +244,8 @@ class Recordings:
             while rec_id in self._recs or (self.directory / f"{rec_id}.mcap").exists():
                 n += 1
                 rec_id = f"{stamp}-{label}-{n}"
-            rec = Recording(rec_id, label, self.directory / f"{rec_id}.mcap", self._loop, self._control)
+            path = self.directory / f"{rec_id}.mcap"
+            rec = Recording(rec_id, label, path, self._loop, self._control, self.queue_depth)
             self._recs[rec_id] = rec
             return rec
 
