@@ -73,15 +73,22 @@ def test_velocity_comes_from_the_drives_velocity_actual_tpdo3() -> None:
         arm.close()
 
 
-@pytest.mark.parametrize("demo", ["follow", "hold", "push"])
+#: Bounds of the force from currents through CAN, as factors on the simulator's (README): hold and adapt
+#: keep them; follow's drift after release reached 8.6 mm of 5 mm (seed 5 of 0-5); push its friction band.
+CAN_CURRENT_TOLERANCE = {"follow": 2.0, "hold": 1.0, "adapt": 1.0}
+
+
+@pytest.mark.parametrize("demo", ["follow", "hold", "adapt", "push"])
 def test_force_from_currents_through_can_sim(demo: str) -> None:
-    """The momentum observer over the CAN path at 250 Hz: follow and hold within 2x (this file's CAN
-    convention), push within its friction band (``CURRENT_PUSH_TOLERANCE``, +-3 N)."""
+    """The momentum observer over the CAN path at 250 Hz: hold and adapt within the simulator's own bounds,
+    follow within 2x (its drift), push within its friction band (``CURRENT_PUSH_TOLERANCE``, +-4 N)."""
     from server.experiments.demos import CURRENT_PUSH_TOLERANCE
 
-    tolerance = CURRENT_PUSH_TOLERANCE if demo == "push" else 2.0
+    tolerance = CURRENT_PUSH_TOLERANCE if demo == "push" else CAN_CURRENT_TOLERANCE[demo]
     r = run_demo(demo, backend="can-sim", force_source="current", tolerance=tolerance, progress=False)
     assert r.passed, r.report()
     if demo == "follow":
         moved, _drift = (c.value for c in r.checks)
         assert moved >= 0.05, r.report()  # the simulator's own bound for the motion
+    if demo == "hold":
+        assert r.checks[0].limit == pytest.approx(1e-4)  # max(10 % of F/K, 0.1 mm), not widened

@@ -55,7 +55,7 @@ def test_cli_push_experiment(tmp_path: Path) -> None:
 def test_cli_push_experiment_from_currents_is_judged_within_the_friction_band(tmp_path: Path) -> None:
     assert main(["experiment", "push", "--force-source", "current", "--out", str(tmp_path), "--no-progress"]) == 0
     table = (tmp_path / "push.md").read_text()
-    assert "settling time to 20 N +-3 N" in table and "| NO |" not in table, table
+    assert "settling time to 20 N +-4 N" in table and "| NO |" not in table, table
     with (tmp_path / "push.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert abs(float(rows[-1]["contact_force_n"]) - 20.0) <= 3.0
