@@ -16,6 +16,8 @@ from server.runtime import Runtime, build_runtime
 from server.settings import Settings
 
 TOKEN = "test-operator-token-0123456789"
+#: The served loop's watchdog in server tests [s].
+WATCHDOG_S = 5.0
 
 
 @dataclass
@@ -45,7 +47,10 @@ class Served:
 
 @contextlib.contextmanager
 def serve(**settings: object) -> Iterator[Served]:
-    """A started Runtime behind uvicorn on 127.0.0.1:<ephemeral>; shut down on exit."""
+    """A started Runtime behind uvicorn on 127.0.0.1:<ephemeral>; shut down on exit. The loop's watchdog is
+    ``WATCHDOG_S`` unless given: a loaded 2-core CI stalls threads for more than the default 0.25 s
+    (tests/test_watchdog_default.py proves that default trips)."""
+    settings.setdefault("watchdog_s", WATCHDOG_S)
     s = Settings(token=TOKEN, viser=False, **settings)  # type: ignore[arg-type]
     runtime = build_runtime(s)
     runtime.start()

@@ -107,17 +107,24 @@ def test_heartbeat_lost_within_three_periods(arm: ElmoArm) -> None:
     _tick(arm, q, 5)
     arm.emulator.stop_heartbeat(2)  # type: ignore[attr-defined]
     t0 = time.monotonic()
-    _until(arm, q, _has("heartbeat_lost"), 2000)
-    dt = time.monotonic() - t0
+    starts: list[float] = []  # when each tick's command() began
+    for _ in range(2000):
+        starts.append(time.monotonic())
+        arm.command(q)
+        s = arm.read()
+        if _has("heartbeat_lost")(s):
+            break
+    detected = time.monotonic()
     # The last heartbeat came up to one period (100 ms) before the injection; 3 periods later it is lost.
-    assert 0.2 <= dt <= 0.5, f"detected after {dt:.3f} s"
-    s = arm.read()
+    assert detected - t0 >= 0.2, f"detected after {detected - t0:.3f} s"
     f = next(f for f in s.faults if f.code == "heartbeat_lost")
     assert "node 2 (shoulder_pitch)" in f.message and "0x702" in f.message and "0x1017" in f.message
     silent_ms = int(re.search(r"not received for (\d+) ms", f.message).group(1))  # type: ignore[union-attr]
-    # Reported at the first tick after 3 periods of silence. An unpaced tick on the virtual bus waits up to
-    # 50 ms for the emulator's TPDOs (ElmoArm._answer_wait_s): CI once saw 333 ms.
-    assert 300 <= silent_ms <= 360, f.message  # + 10 ms for the tick itself
+    # Reported at the first check (every command() and read()) after 3 periods of silence: the check before
+    # ran no earlier than the previous tick's command(), so the silence is 300 ms plus at most that span
+    # (measured here, not assumed: an unpaced virtual-bus tick waits up to 50 ms, longer on a loaded machine).
+    span_ms = 1000.0 * (detected - starts[-2])
+    assert 300 <= silent_ms <= 300 + span_ms + 1, (f.message, span_ms)
     assert s.stopped and not s.enabled
     # reset while the heartbeat is still missing: the fault stays.
     arm.reset()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -310,14 +309,12 @@ def test_thread_runs_paced_and_stops() -> None:
         assert snap is not None and snap.tick > 100
         fut = loop.submit(ArmCommand("enable"))
         assert fut.result(timeout=2.0) is None
-        t0 = time.monotonic()
         n0 = loop.latest().tick  # type: ignore[union-attr]
-        deadline = t0 + 1.0  # a 1 s window: one of this VM's 15-35 ms stalls costs under 4 % of it
-        while time.monotonic() < deadline:
-            time.sleep(0.05)
-        n1 = loop.latest().tick  # type: ignore[union-attr]
-        rate = (n1 - n0) / (time.monotonic() - t0)
-        assert 400 < rate < 560
+        assert loop.wait_tick(n0 + 500, timeout_s=10.0).tick > n0 + 500  # type: ignore[union-attr]
+        # The loop's own period record, not a wall-clock window: a stall of this loaded VM moves a few
+        # periods, not the median.
+        periods = loop._timing.periods[: min(loop._timing.n_periods, 2000)]
+        assert 1.8e-3 < float(np.median(periods)) < 2.2e-3, np.median(periods)
     finally:
         loop.stop()
     assert not loop.running

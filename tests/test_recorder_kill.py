@@ -22,7 +22,7 @@ MESSAGE_OVERHEAD_BYTES = 31
 
 
 def test_sigkill_loses_at_most_the_chunk_being_filled(tmp_path: Path) -> None:
-    env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN}
+    env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN, "WPCONSOLE_WATCHDOG_S": "5"}
     cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--no-viser", "--recordings-dir", str(tmp_path)]
     p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:

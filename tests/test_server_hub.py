@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -27,8 +28,11 @@ def hub() -> Iterator[Hub]:
     from hardware.description import simpartner_description
 
     arm = SimArm(simpartner_description(), control_period_s=0.002)
-    loop = ControlLoop(arm, Controller(ArmModel.from_description(arm.description)), rate_hz=500.0, backend="sim")
-    h = Hub(loop, ArmModel.from_description(arm.description), token=TOKEN, world=arm, lease_timeout_s=0.3)
+    loop = ControlLoop(
+        arm, Controller(ArmModel.from_description(arm.description)), rate_hz=500.0, backend="sim", watchdog_s=5.0
+    )
+    # A lease no loaded machine lets lapse by accident; the expiry test moves the lock's clock instead.
+    h = Hub(loop, ArmModel.from_description(arm.description), token=TOKEN, world=arm, lease_timeout_s=60.0)
     loop.start()
     h.start()
     yield h
@@ -66,9 +70,18 @@ def test_an_idle_lease_expires_and_the_arm_is_disabled(hub: Hub) -> None:
     lease = hub.acquire(TOKEN, "idle")
     hub.apply(TOKEN, lease, ArmCommand("enable"))
     assert hub.latest().enabled  # type: ignore[union-attr]
-    snap = hub.loop.wait_tick(hub.latest().tick + 400, timeout_s=5.0)  # type: ignore[union-attr]  # ~0.8 s
+    hub.lock.check(lease)  # active now
+    real = hub.lock.clock
+    hub.lock.clock = lambda: real() + 59.0  # 59 s of silence: still held
+    snap = hub.loop.wait_tick(hub.latest().tick + 150, timeout_s=5.0)  # type: ignore[union-attr]  # > 2 watcher rounds
+    assert snap is not None and snap.enabled and hub.control_status().owner == "idle"
+    hub.lock.clock = lambda: real() + 61.0  # 61 s: the watcher (every 0.1 s) expires it
+    deadline = time.monotonic() + 5.0
+    while hub.control_status().held:
+        assert time.monotonic() < deadline, "the lease did not expire"
+        time.sleep(0.01)
+    snap = hub.loop.wait_tick(hub.latest().tick + 5, timeout_s=5.0)  # type: ignore[union-attr]  # disable applied
     assert snap is not None and not snap.enabled
-    assert not hub.control_status().held
     with pytest.raises(LockConflict, match="acquire"):
         hub.send(TOKEN, lease, ArmCommand("enable"))
 

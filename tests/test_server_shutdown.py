@@ -25,7 +25,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 class Proc:
     def __init__(self, tmp: Path, viser: bool = False) -> None:
-        env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN}
+        env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN, "WPCONSOLE_WATCHDOG_S": "5"}  # a loaded CI stalls 0.25 s
         cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--recordings-dir", str(tmp)]
         cmd += ["--viser-port", "0"] if viser else ["--no-viser"]
         self.p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
