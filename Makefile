@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 PYTHON ?= python3
 
-.PHONY: run test bench lint chromium clean
+.PHONY: run test bench lint chromium clean mutate
 
 $(VENV)/.run-installed: pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -31,6 +31,10 @@ test: $(VENV)/.dev-installed chromium lint
 
 bench: $(VENV)/.dev-installed
 	for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+# Mutation testing of the safety code (mutmut, niced, one worker; not part of `make test`): build/mutation/score.json.
+mutate: $(VENV)/.dev-installed
+	$(PY) tools/mutation_score.py $(MUTATE_ARGS)
 
 clean:
 	rm -rf $(VENV) build .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,21 @@
+"""Under ``make mutate`` (mutmut sets MUTANT_UNDER_TEST) run a mutant's tests fastest first, by the
+durations mutmut measured in its stats run: most mutants are killed by the first test that fails (-x)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    stats = Path("mutmut-stats.json")
+    if not os.environ.get("MUTANT_UNDER_TEST") or not stats.is_file():
+        return
+    try:
+        durations: dict[str, float] = json.loads(stats.read_text())["duration_by_test"]
+    except (OSError, ValueError, KeyError):
+        return
+    items.sort(key=lambda item: durations.get(item.nodeid, 1e9))

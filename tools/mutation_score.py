@@ -1,0 +1,126 @@
+"""Mutation testing of the safety-critical code with mutmut; writes build/mutation/score.json.
+
+    python tools/mutation_score.py [--module controller/safety.py ...] [--no-run]
+
+Runs ``mutmut run --max-children 1`` (configured in pyproject.toml's [tool.mutmut]: the files, the targeted
+tests, the mutants directory) on the functions in SCOPE, then counts every mutant mutmut has a result for:
+killed (a test failed, timed out or crashed) against survived (every covering test passed, or no test ran
+it). Mutants not yet checked (a run cut short, a module not run) are counted apart. Survivors are listed in
+the JSON; docs/mutation.md says why each one left is equivalent or harmless.
+"""
+
+from __future__ import annotations
+
+import argparse
+import fnmatch
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MUTANTS = ROOT / "build" / "mutation" / "mutants"
+OUT = ROOT / "build" / "mutation" / "score.json"
+_LOOP = "server.loop.xǁControlLoopǁ"
+#: The safety-critical functions of each module, as mutmut mutant-name patterns.
+SCOPE: dict[str, list[str]] = {
+    "controller/safety.py": ["controller.safety.*"],
+    # The guard, the fault and latch handling, the inbox that applies enable/stop/reset, the drop counting.
+    "server/loop.py": [
+        "server.loop.x__finite_state__mutmut_*",
+        "server.loop.xǁSubscriptionǁput__mutmut_*",
+        *(
+            f"{_LOOP}{name}__mutmut_*"
+            for name in (
+                "submit",
+                "tick",
+                "_take_inbox",
+                "_apply_action",
+                "_enable",
+                "_add_fault",
+                "_watch_staleness",
+                "_guard",
+                "_safe_q",
+                "_hold_step",
+                "_fail_pending",
+            )
+        ),
+    ],
+    "server/auth.py": ["server.auth.*"],
+    # The data path of a recording (every tick written, drops counted and logged, a cut file readable) and the
+    # cap on running recordings; not the CSV export nor the real-time priority (needs CAP_SYS_NICE).
+    "server/recorder.py": [
+        *(
+            f"server.recorder.xǁRecordingǁ{name}__mutmut_*"
+            for name in ("__init__", "log", "stop", "_run", "_write_batch", "_write_snapshot", "_add", "_finish")
+        ),
+        "server.recorder.xǁ_FlushingFileǁ*",
+        "server.recorder.x_read_messages__mutmut_*",
+        *(f"server.recorder.xǁRecordingsǁ{name}__mutmut_*" for name in ("start", "log", "stop", "stop_all")),
+    ],
+}
+KILLED = {"killed", "timeout", "segfault", "caught by type check"}
+NOT_CHECKED = {"not checked", "check was interrupted by user", "skipped"}
+
+
+def in_scope(module: str, name: str) -> bool:
+    return any(fnmatch.fnmatchcase(name, p) for p in SCOPE[module])
+
+
+def results(module: str) -> dict[str, str]:
+    """mutant name -> mutmut status, for the mutants of ``module`` in SCOPE."""
+    from mutmut.stats import status_by_exit_code
+
+    meta = MUTANTS / f"{module}.meta"
+    if not meta.exists():
+        return {}
+    codes = json.loads(meta.read_text())["exit_code_by_key"]
+    return {k: status_by_exit_code[v] for k, v in codes.items() if in_scope(module, k)}
+
+
+def score(modules: list[str]) -> dict[str, object]:
+    out: dict[str, object] = {}
+    per: dict[str, dict[str, object]] = {}
+    for module in modules:
+        res = results(module)
+        checked = {k: v for k, v in res.items() if v not in NOT_CHECKED}
+        killed = sum(1 for v in checked.values() if v in KILLED)
+        survivors = sorted(k for k, v in checked.items() if v not in KILLED)
+        per[module] = {
+            "killed": killed,
+            "survived": len(survivors),
+            "total": len(checked),
+            "not_checked": len(res) - len(checked),
+            "survivors": survivors,
+        }
+    out["modules"] = per
+    out["killed"] = sum(int(m["killed"]) for m in per.values())  # type: ignore[call-overload]
+    out["total"] = sum(int(m["total"]) for m in per.values())  # type: ignore[call-overload]
+    out["score"] = round(out["killed"] / out["total"], 4) if out["total"] else None  # type: ignore[operator]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--module", action="append", choices=sorted(SCOPE), help="only these (default: all)")
+    p.add_argument("--no-run", action="store_true", help="only rebuild score.json from the last results")
+    args = p.parse_args(argv)
+    modules = args.module or sorted(SCOPE)
+    if not args.no_run:
+        patterns = [pat for m in modules for pat in SCOPE[m]]
+        mutmut = Path(sys.executable).with_name("mutmut")
+        r = subprocess.run(["nice", "-n", "19", str(mutmut), "run", "--max-children", "1", *patterns], cwd=ROOT)
+        if r.returncode not in (0, 1):  # 1: some mutants survived
+            print(f"mutmut run exited {r.returncode}", file=sys.stderr)
+            return r.returncode
+    result = score(sorted(SCOPE))
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(json.dumps(result, indent=2, ensure_ascii=False) + "\n")
+    for module, m in result["modules"].items():  # type: ignore[attr-defined]
+        print(f"{module:24} killed {m['killed']:4} / {m['total']:4}  (not checked {m['not_checked']})")
+    print(f"{'all':24} killed {result['killed']:4} / {result['total']:4}  score {result['score']}  -> {OUT}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
