@@ -5,8 +5,10 @@
 Runs ``mutmut run --max-children 1`` (configured in pyproject.toml's [tool.mutmut]: the files, the targeted
 tests, the mutants directory) on the functions in SCOPE, then counts every mutant mutmut has a result for:
 killed (a test failed, timed out or crashed) against survived (every covering test passed, or no test ran
-it). Mutants not yet checked (a run cut short, a module not run) are counted apart. Survivors are listed in
-the JSON; docs/mutation.md says why each one left is equivalent or harmless.
+it). Mutants not yet checked (a run cut short, a module not run) are counted apart. Results accumulate in
+build/mutation/results.json (``--survivors`` re-runs only the mutants that survived; delete the file for a
+fresh count). Survivors are listed in the JSON; docs/mutation.md says why each one left is equivalent or
+harmless.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 MUTANTS = ROOT / "build" / "mutation" / "mutants"
 OUT = ROOT / "build" / "mutation" / "score.json"
+ARCHIVE = ROOT / "build" / "mutation" / "results.json"
 _LOOP = "server.loop.xǁControlLoopǁ"
 #: The safety-critical functions of each module, as mutmut mutant-name patterns.
 SCOPE: dict[str, list[str]] = {
@@ -68,14 +71,23 @@ def in_scope(module: str, name: str) -> bool:
 
 
 def results(module: str) -> dict[str, str]:
-    """mutant name -> mutmut status, for the mutants of ``module`` in SCOPE."""
+    """mutant name -> mutmut status, for the mutants of ``module`` in SCOPE: mutmut's last results, over
+    the archive of earlier runs (a mutant killed before stays killed when only survivors are re-run)."""
     from mutmut.stats import status_by_exit_code
 
     meta = MUTANTS / f"{module}.meta"
-    if not meta.exists():
-        return {}
-    codes = json.loads(meta.read_text())["exit_code_by_key"]
-    return {k: status_by_exit_code[v] for k, v in codes.items() if in_scope(module, k)}
+    archive = json.loads(ARCHIVE.read_text()) if ARCHIVE.exists() else {}
+    res = {k: v for k, v in archive.get(module, {}).items() if in_scope(module, k)}
+    if meta.exists():
+        codes = json.loads(meta.read_text())["exit_code_by_key"]
+        for k, v in codes.items():
+            status = status_by_exit_code[v]
+            if in_scope(module, k) and (status not in NOT_CHECKED or k not in res):
+                res[k] = status
+    archive[module] = res
+    ARCHIVE.parent.mkdir(parents=True, exist_ok=True)
+    ARCHIVE.write_text(json.dumps(archive, indent=1, ensure_ascii=False) + "\n")
+    return res
 
 
 def score(modules: list[str]) -> dict[str, object]:
@@ -104,10 +116,13 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--module", action="append", choices=sorted(SCOPE), help="only these (default: all)")
     p.add_argument("--no-run", action="store_true", help="only rebuild score.json from the last results")
+    p.add_argument("--survivors", action="store_true", help="re-run only the survivors of earlier runs")
     args = p.parse_args(argv)
     modules = args.module or sorted(SCOPE)
     if not args.no_run:
         patterns = [pat for m in modules for pat in SCOPE[m]]
+        if args.survivors:
+            patterns = [k for m in modules for k, v in results(m).items() if v not in KILLED | NOT_CHECKED]
         mutmut = Path(sys.executable).with_name("mutmut")
         r = subprocess.run(["nice", "-n", "19", str(mutmut), "run", "--max-children", "1", *patterns], cwd=ROOT)
         if r.returncode not in (0, 1):  # 1: some mutants survived

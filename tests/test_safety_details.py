@@ -1,0 +1,206 @@
+"""The exact words and values of the safety code that mutation testing (``make mutate``) found unchecked:
+the token and lock refusals an operator reads, the loop's fault records, and the hold step it publishes
+when it refuses the controller's output."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+
+import numpy as np
+import pytest
+
+from controller import Controller
+from controller.kinematics import ArmModel
+from hardware.description import workpartner_description
+from hardware.sim import SimArm
+from server.auth import ControlLock, TokenCheck, bearer_token, generate_token
+from server.loop import ControlLoop
+from web.port import ArmCommand, Forbidden, LockConflict, Unauthorized
+
+# --- the operator token ----------------------------------------------------------------------------------
+
+
+def test_token_check_refusals_read_exactly() -> None:
+    with pytest.raises(ValueError, match=r"^token must be at least 8 characters$"):
+        TokenCheck("1234567")
+    check = TokenCheck("12345678")  # 8 characters is enough
+    check.check("12345678")
+    for missing in (None, ""):
+        with pytest.raises(Unauthorized) as err:
+            check.check(missing)
+        assert str(err.value) == "missing operator token: send Authorization: Bearer <token>"
+    with pytest.raises(Forbidden) as forbidden:
+        check.check("12345679")
+    assert str(forbidden.value) == "wrong operator token"
+
+
+def test_generated_tokens_carry_32_random_bytes() -> None:
+    tokens = {generate_token() for _ in range(20)}
+    assert len(tokens) == 20
+    assert all(re.fullmatch(r"[A-Za-z0-9_-]{43}", t) for t in tokens)  # 32 bytes, URL-safe base64
+
+
+def test_bearer_parsing() -> None:
+    assert bearer_token("Bearer abc") == "abc" and bearer_token("BEARER abc") == "abc"
+    assert bearer_token("Bearer  abc ") == "abc"
+    for bad in (None, "", "Bearer", "Bearer   ", "Basic abc", "abc"):
+        assert bearer_token(bad) is None, bad
+
+
+# --- the control lock ------------------------------------------------------------------------------------
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_lock_timeout_must_be_positive() -> None:
+    for bad in (0.0, -1.0):
+        with pytest.raises(ValueError) as err:
+            ControlLock(bad)
+        assert str(err.value) == f"timeout_s must be > 0, got {bad!r}"
+    assert ControlLock(0.5).timeout_s == 0.5  # under a second is allowed
+
+
+def test_lock_refusals_name_the_holder_exactly() -> None:
+    clock = Clock()
+    lock = ControlLock(5.0, clock=clock)
+    assert (lock.status().held, lock.status().owner) == (False, None)
+    with pytest.raises(LockConflict) as err:
+        lock.check("anything")
+    assert str(err.value) == "control lock not held: POST /api/control/acquire first"
+    lease, displaced = lock.acquire("alice")
+    assert displaced is None and lease.owner == "alice" and lease.since_s == 100.0 and len(lease.id) >= 16
+    assert (lock.status().held, lock.status().owner) == (True, "alice")
+    clock.t = 101.5
+    with pytest.raises(LockConflict) as err:
+        lock.acquire("bob")
+    assert str(err.value) == "control lock held by 'alice' since 1.5 s; send {\"force\": true} to take it over"
+    for wrong in (None, "", lease.id + "x"):
+        with pytest.raises(LockConflict) as err:
+            lock.check(wrong)
+        assert str(err.value) == "control lock held by 'alice': send its lease in X-Control-Lease"
+    taken, old = lock.acquire("bob", force=True)
+    assert old == lease and taken.owner == "bob" and taken.id != lease.id
+    with pytest.raises(LockConflict, match="'bob'"):
+        lock.release(lease.id)  # the displaced lease cannot release the new holder
+    assert lock.release(taken.id) == taken and not lock.status().held
+
+
+def test_lease_timer_refreshes_on_use_only_and_expires_strictly_after_the_timeout() -> None:
+    clock = Clock()
+    lock = ControlLock(5.0, clock=clock)
+    lease, _ = lock.acquire("a")
+    clock.t = 104.0
+    assert lock.check(lease.id, refresh=False) == lease  # a look that does not count as activity
+    clock.t = 105.0
+    assert lock.expire() is None  # exactly the timeout: not yet
+    clock.t = 104.0
+    lock.check(lease.id)  # activity at 104
+    clock.t = 109.0
+    assert lock.expire() is None
+    clock.t = 109.01
+    assert lock.expire() == lease and not lock.status().held
+    assert lock.expire() is None
+
+
+# --- the loop's faults and its hold step -----------------------------------------------------------------
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 10.0
+
+    def __call__(self) -> float:
+        return self.t
+
+    def sleep(self, dt: float) -> None:
+        self.t += dt
+
+
+def _paced_loop() -> tuple[ControlLoop, SimArm, FakeClock]:
+    arm = SimArm(workpartner_description(), control_period_s=0.001)
+    clock = FakeClock()
+    loop = ControlLoop(
+        arm, Controller(ArmModel.from_description(arm.description)), rate_hz=1000.0, backend="t", clock=clock,
+        sleep=clock.sleep, stale_after=3,
+    )  # fmt: skip
+    return loop, arm, clock
+
+
+def test_loop_faults_are_recorded_once_each_with_time_and_source() -> None:
+    loop, arm, clock = _paced_loop()
+    loop.submit(ArmCommand("enable"))
+    for _ in range(5):
+        loop.tick()
+        clock.t += 0.001
+    frozen = arm.read()  # the arm's time stops (enabled): stale after 3 ticks
+    arm.read = lambda: frozen  # type: ignore[method-assign]
+    for _ in range(5):
+        snap = loop.tick()
+        clock.t += 0.001
+    assert [f.code for f in snap.faults] == ["stale_state"]
+    stale = snap.faults[0]
+    assert (stale.source, stale.t_s, stale.message) == ("loop", frozen.t_s, "arm time did not advance for 3 ticks")
+    clock.t += 0.3
+    loop.tick()  # a stall: a second, different loop fault beside the first
+    clock.t += 0.3
+    snap = loop.tick()  # and another: still one watchdog fault
+    assert [f.code for f in snap.faults] == ["stale_state", "watchdog"]
+    dog = snap.faults[1]
+    assert (dog.source, dog.t_s) == ("loop", 0.0) and re.fullmatch(
+        r"loop stalled: 30\d\.\d ms between ticks", dog.message
+    )
+
+
+def test_the_hold_step_keeps_the_refused_steps_values_and_says_why() -> None:
+    arm = SimArm(workpartner_description(), control_period_s=0.001)
+    ctrl = Controller(ArmModel.from_description(arm.description))
+    loop = ControlLoop(arm, ctrl, rate_hz=1000.0, backend="t", paced=False)
+    loop.submit(ArmCommand("enable"))
+    good = loop.run_ticks(50)
+    assert good is not None and good.step.notes == ()
+    real_step = ctrl.step
+    produced = []
+
+    def nan_step(*args: object) -> object:
+        step = real_step(*args)  # type: ignore[arg-type]
+        produced.append(step)
+        q = np.array(step.q_cmd_rad)
+        q[0] = math.nan
+        return dataclasses.replace(step, q_cmd_rad=q)
+
+    ctrl.step = nan_step  # type: ignore[method-assign]
+    snap = loop.tick()
+    refused, s = produced[-1], snap.step
+    assert s.notes == ("hold: controller output unusable",)
+    np.testing.assert_array_equal(s.q_cmd_rad, snap.arm.q_rad)
+    for name in ("setpoint_m", "anchor_m", "ee_position_m", "force_n", "force_detectable", "mode", "gains", "faults"):
+        assert getattr(s, name) is getattr(refused, name), name
+    assert [f.code for f in snap.faults] == ["guard_nonfinite"]
+
+
+def test_a_bad_first_reading_holds_with_an_empty_step() -> None:
+    """Before any good tick there is no step to copy: the hold step is zeros, not detectable, the
+    controller's mode and gains, and the set-point is the home pose (ignored: the arm is stopped)."""
+    arm = SimArm(workpartner_description(), control_period_s=0.001)
+    ctrl = Controller(ArmModel.from_description(arm.description))
+    loop = ControlLoop(arm, ctrl, rate_hz=1000.0, backend="t", paced=False)
+    good = arm.read()
+    q = np.array(good.q_rad)
+    q[2] = math.inf
+    arm.read = lambda: dataclasses.replace(good, q_rad=q)  # type: ignore[method-assign]
+    snap = loop.tick()
+    s = snap.step
+    assert [f.code for f in snap.faults] == ["bad_state"] and snap.stopped
+    assert s.notes == ("hold: controller output unusable",) and s.faults == ()
+    for name in ("setpoint_m", "anchor_m", "ee_position_m", "force_n"):
+        np.testing.assert_array_equal(getattr(s, name), np.zeros(3), err_msg=name)
+    assert s.force_detectable is False and s.mode == ctrl.mode and s.gains == ctrl.gains
+    np.testing.assert_array_equal(s.q_cmd_rad, workpartner_description().home_q_rad)
