@@ -66,6 +66,7 @@ def test_lock_timeout_must_be_positive() -> None:
             ControlLock(bad)
         assert str(err.value) == f"timeout_s must be > 0, got {bad!r}"
     assert ControlLock(0.5).timeout_s == 0.5  # under a second is allowed
+    assert ControlLock().timeout_s == 5.0  # README: the lock falls back after 5 s without a request
 
 
 def test_lock_refusals_name_the_holder_exactly() -> None:
@@ -76,7 +77,8 @@ def test_lock_refusals_name_the_holder_exactly() -> None:
         lock.check("anything")
     assert str(err.value) == "control lock not held: POST /api/control/acquire first"
     lease, displaced = lock.acquire("alice")
-    assert displaced is None and lease.owner == "alice" and lease.since_s == 100.0 and len(lease.id) >= 16
+    assert displaced is None and lease.owner == "alice" and lease.since_s == 100.0
+    assert re.fullmatch(r"[A-Za-z0-9_-]{22}", lease.id)  # 16 random bytes
     assert (lock.status().held, lock.status().owner) == (True, "alice")
     clock.t = 101.5
     with pytest.raises(LockConflict) as err:
@@ -204,3 +206,24 @@ def test_a_bad_first_reading_holds_with_an_empty_step() -> None:
         np.testing.assert_array_equal(getattr(s, name), np.zeros(3), err_msg=name)
     assert s.force_detectable is False and s.mode == ctrl.mode and s.gains == ctrl.gains
     np.testing.assert_array_equal(s.q_cmd_rad, workpartner_description().home_q_rad)
+
+
+def test_a_bad_reading_after_good_ones_holds_the_last_command() -> None:
+    """q reads NaN: the set-point sent is the last one commanded (the measured pose is unusable), not home."""
+    arm = SimArm(workpartner_description(), control_period_s=0.001)
+    loop = ControlLoop(arm, Controller(ArmModel.from_description(arm.description)), rate_hz=1000.0, backend="t",
+                       paced=False)  # fmt: skip
+    loop.submit(ArmCommand("enable"))
+    last = loop.run_ticks(20)
+    assert last is not None
+    good = arm.read()
+    q = np.array(good.q_rad)
+    q[0] = math.nan
+    arm.read = lambda: dataclasses.replace(good, q_rad=q)  # type: ignore[method-assign]
+    sent: list[np.ndarray] = []
+    command = arm.command
+    arm.command = lambda q_rad: (sent.append(np.array(q_rad)), command(q_rad))  # type: ignore[method-assign,func-returns-value]
+    snap = loop.tick()
+    assert [f.code for f in snap.faults] == ["bad_state"]
+    np.testing.assert_array_equal(sent[-1], last.step.q_cmd_rad)
+    np.testing.assert_array_equal(snap.step.q_cmd_rad, last.step.q_cmd_rad)

@@ -6,8 +6,8 @@ Runs ``mutmut run --max-children 1`` (configured in pyproject.toml's [tool.mutmu
 tests, the mutants directory) on the functions in SCOPE, then counts every mutant mutmut has a result for:
 killed (a test failed, timed out or crashed) against survived (every covering test passed, or no test ran
 it). Mutants not yet checked (a run cut short, a module not run) are counted apart. Results accumulate in
-build/mutation/results.json (``--survivors`` re-runs only the mutants that survived; delete the file for a
-fresh count). Survivors are listed in the JSON; docs/mutation.md says why each one left is equivalent or
+build/mutation/results.json (``--resume`` runs only the mutants not killed yet; delete the file for a fresh
+count). Survivors are listed in the JSON; docs/mutation.md says why each one left is equivalent or
 harmless.
 """
 
@@ -116,13 +116,13 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--module", action="append", choices=sorted(SCOPE), help="only these (default: all)")
     p.add_argument("--no-run", action="store_true", help="only rebuild score.json from the last results")
-    p.add_argument("--survivors", action="store_true", help="re-run only the survivors of earlier runs")
+    p.add_argument("--resume", action="store_true", help="run only the mutants not killed in earlier runs")
     args = p.parse_args(argv)
     modules = args.module or sorted(SCOPE)
     if not args.no_run:
         patterns = [pat for m in modules for pat in SCOPE[m]]
-        if args.survivors:
-            patterns = [k for m in modules for k, v in results(m).items() if v not in KILLED | NOT_CHECKED]
+        if args.resume:
+            patterns = [k for m in modules for k, v in results(m).items() if v not in KILLED]
         mutmut = Path(sys.executable).with_name("mutmut")
         r = subprocess.run(["nice", "-n", "19", str(mutmut), "run", "--max-children", "1", *patterns], cwd=ROOT)
         if r.returncode not in (0, 1):  # 1: some mutants survived
