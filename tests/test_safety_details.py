@@ -227,3 +227,37 @@ def test_a_bad_reading_after_good_ones_holds_the_last_command() -> None:
     assert [f.code for f in snap.faults] == ["bad_state"]
     np.testing.assert_array_equal(sent[-1], last.step.q_cmd_rad)
     np.testing.assert_array_equal(snap.step.q_cmd_rad, last.step.q_cmd_rad)
+
+
+def test_the_loop_names_what_it_refuses() -> None:
+    arm = SimArm(workpartner_description(), control_period_s=0.001)
+    loop = ControlLoop(arm, Controller(ArmModel.from_description(arm.description)), rate_hz=1000.0, backend="t",
+                       paced=False)  # fmt: skip
+    with pytest.raises(TypeError) as err:
+        loop.submit("enable")  # type: ignore[arg-type]
+    assert str(err.value) == "command must be a ControlRequest or ArmCommand, got str"
+    loop.run_ticks(2)
+    arm.close()
+    fut = loop.submit(ArmCommand("enable"))
+    loop.tick()
+    assert str(fut.exception(timeout=0)) == "enable refused by the arm: enable refused: the simulated arm is closed"
+
+
+def test_reset_restarts_the_overrun_count() -> None:
+    """After an overrun fault and a reset, it takes the full count of consecutive overruns to fault again."""
+    loop, arm, clock = _paced_loop()
+    loop.overrun_fault_after = 10
+    command = arm.command
+
+    def slow(q: np.ndarray) -> None:
+        command(q)
+        clock.t += 0.0015  # every tick overruns its 1 ms period
+
+    arm.command = slow  # type: ignore[method-assign]
+    for k in range(1, 11):
+        snap = loop.tick()
+        assert ("overrun" in [f.code for f in snap.faults]) == (k == 10), k
+    loop.submit(ArmCommand("reset"))
+    for k in range(1, 11):
+        snap = loop.tick()
+        assert ("overrun" in [f.code for f in snap.faults]) == (k == 10), k
