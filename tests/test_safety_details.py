@@ -261,3 +261,41 @@ def test_reset_restarts_the_overrun_count() -> None:
     for k in range(1, 11):
         snap = loop.tick()
         assert ("overrun" in [f.code for f in snap.faults]) == (k == 10), k
+
+
+def test_late_ticks_count_as_overruns_even_when_quick() -> None:
+    """A tick started more than two periods after the previous one overran, however short its compute."""
+    loop, _arm, clock = _paced_loop()
+    loop.overrun_fault_after = 5
+    loop.tick()
+    for gap_s, overruns in ((0.0019, 0), (0.0021, 1)):
+        clock.t += gap_s
+        loop.tick()
+        assert loop.stats.overruns == overruns, gap_s
+    for _ in range(3):
+        clock.t += 0.0025
+        assert loop.tick().faults == ()
+    clock.t += 0.0025
+    snap = loop.tick()  # the fifth late tick in a row
+    assert [f.code for f in snap.faults] == ["overrun"] and snap.stopped
+    assert snap.faults[0].message == "5 consecutive ticks overran the period"
+
+
+def test_the_snapshot_of_a_fault_tick_says_disabled_though_the_reading_was_enabled() -> None:
+    arm = SimArm(workpartner_description(), control_period_s=0.001)
+    loop = ControlLoop(arm, Controller(ArmModel.from_description(arm.description)), rate_hz=1000.0, backend="t",
+                       paced=False)  # fmt: skip
+    loop.submit(ArmCommand("enable"))
+    for k in range(1, 4):
+        state = arm.read()
+        snap = loop.tick()
+        assert snap.tick == k and snap.backend == "t" and snap.loop.ticks == k
+        assert snap.arm is state and snap.t_s == state.t_s  # this tick's reading (SimArm caches it)
+    assert snap.enabled and snap.arm.enabled and not snap.stopped
+    good = arm.read()
+    q = np.array(good.q_rad)
+    q[1] = math.nan
+    arm.read = lambda: dataclasses.replace(good, q_rad=q)  # type: ignore[method-assign]
+    snap = loop.tick()
+    assert snap.arm.enabled and not snap.arm.stopped  # what the arm said before the loop stopped it
+    assert not snap.enabled and snap.stopped and snap.tick == 4
