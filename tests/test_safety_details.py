@@ -286,10 +286,11 @@ def test_the_snapshot_of_a_fault_tick_says_disabled_though_the_reading_was_enabl
     loop = ControlLoop(arm, Controller(ArmModel.from_description(arm.description)), rate_hz=1000.0, backend="t",
                        paced=False)  # fmt: skip
     loop.submit(ArmCommand("enable"))
-    for k in range(1, 4):
+    assert loop.tick().tick == 1
+    for k in range(2, 5):
         state = arm.read()
         snap = loop.tick()
-        assert snap.tick == k and snap.backend == "t" and snap.loop.ticks == k
+        assert snap.tick == k and snap.backend == "t" and snap.loop is loop._timing.stats
         assert snap.arm is state and snap.t_s == state.t_s  # this tick's reading (SimArm caches it)
     assert snap.enabled and snap.arm.enabled and not snap.stopped
     good = arm.read()
@@ -298,4 +299,4 @@ def test_the_snapshot_of_a_fault_tick_says_disabled_though_the_reading_was_enabl
     arm.read = lambda: dataclasses.replace(good, q_rad=q)  # type: ignore[method-assign]
     snap = loop.tick()
     assert snap.arm.enabled and not snap.arm.stopped  # what the arm said before the loop stopped it
-    assert not snap.enabled and snap.stopped and snap.tick == 4
+    assert not snap.enabled and snap.stopped and snap.tick == 5
