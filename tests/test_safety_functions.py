@@ -46,17 +46,17 @@ def test_state_problem_names_the_bad_field() -> None:
 
 def test_workspace_shell_is_measured_from_the_shoulder_and_includes_its_boundaries() -> None:
     shoulder = np.array([1.0, -2.0, 0.5])
-    d = np.array([0.6, 0.0, 0.8])  # unit direction
-    ok = {"shoulder_m": shoulder, "reach_m": 0.6, "margin_m": 0.1, "min_radius_m": 0.12}
-    assert safety.workspace_problem(shoulder + 0.5 * d, **ok) is None  # exactly reach - margin
-    assert safety.workspace_problem(shoulder + 0.12 * d, **ok) is None  # exactly the folded-arm radius
+    up = np.array([0.0, 0.0, 1.0])
+    ok = {"shoulder_m": shoulder, "reach_m": 0.625, "margin_m": 0.125, "min_radius_m": 0.125}
+    assert safety.workspace_problem(shoulder + 0.5 * up, **ok) is None  # exactly reach - margin (exact floats)
+    assert safety.workspace_problem(shoulder - 0.125 * up, **ok) is None  # exactly the folded-arm radius
     assert (
-        safety.workspace_problem(shoulder + 0.5001 * d, **ok)
-        == "set-point 0.5001 m from the shoulder, beyond reach 0.600 m - margin 0.100 m"
+        safety.workspace_problem(shoulder + 0.5001 * up, **ok)
+        == "set-point 0.5001 m from the shoulder, beyond reach 0.625 m - margin 0.125 m"
     )
     assert (
-        safety.workspace_problem(shoulder + 0.1199 * d, **ok)
-        == "set-point 0.1199 m from the shoulder, inside the folded-arm radius 0.120 m"
+        safety.workspace_problem(shoulder + 0.1249 * up, **ok)
+        == "set-point 0.1249 m from the shoulder, inside the folded-arm radius 0.125 m"
     )
 
 
