@@ -300,3 +300,26 @@ def test_the_snapshot_of_a_fault_tick_says_disabled_though_the_reading_was_enabl
     snap = loop.tick()
     assert snap.arm.enabled and not snap.arm.stopped  # what the arm said before the loop stopped it
     assert not snap.enabled and snap.stopped and snap.tick == 5
+
+
+@pytest.mark.parametrize(("side", "beyond_rad", "fault"), [("min", 0.0, False), ("min", -0.005, True),
+                                                           ("max", 0.0, False), ("max", 0.005, True)])  # fmt: skip
+def test_the_guard_allows_a_set_point_on_the_tolerance_and_refuses_one_past_it_on_both_sides(
+    side: str, beyond_rad: float, fault: bool
+) -> None:
+    """The loop's bounds are the joint limits widened by LIMIT_TOL_RAD: on them is allowed, past them not."""
+    arm = SimArm(workpartner_description(), control_period_s=0.001)
+    ctrl = Controller(ArmModel.from_description(arm.description))
+    loop = ControlLoop(arm, ctrl, rate_hz=1000.0, backend="t", paced=False)
+    bound = loop._q_min[2] if side == "min" else loop._q_max[2]
+    real_step = ctrl.step
+
+    def at_bound(*args: object) -> object:
+        step = real_step(*args)  # type: ignore[arg-type]
+        q = np.array(step.q_cmd_rad)
+        q[2] = bound + beyond_rad
+        return dataclasses.replace(step, q_cmd_rad=q)
+
+    ctrl.step = at_bound  # type: ignore[method-assign]
+    snap = loop.tick()  # disabled: no speed check, only the limits
+    assert ("guard_joint_limit" in [f.code for f in snap.faults]) == fault, snap.faults
