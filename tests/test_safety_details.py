@@ -323,3 +323,25 @@ def test_the_guard_allows_a_set_point_on_the_tolerance_and_refuses_one_past_it_o
     ctrl.step = at_bound  # type: ignore[method-assign]
     snap = loop.tick()  # disabled: no speed check, only the limits
     assert ("guard_joint_limit" in [f.code for f in snap.faults]) == fault, snap.faults
+
+
+@pytest.mark.parametrize("side", ["min", "max"])
+def test_the_guard_names_the_joint_past_its_bound_not_one_on_it(side: str) -> None:
+    arm = SimArm(workpartner_description(), control_period_s=0.001)
+    ctrl = Controller(ArmModel.from_description(arm.description))
+    loop = ControlLoop(arm, ctrl, rate_hz=1000.0, backend="t", paced=False)
+    bounds = loop._q_min if side == "min" else loop._q_max
+    past = -0.005 if side == "min" else 0.005
+    real_step = ctrl.step
+
+    def corrupt(*args: object) -> object:
+        step = real_step(*args)  # type: ignore[arg-type]
+        q = np.array(step.q_cmd_rad)
+        q[1], q[2] = bounds[1], bounds[2] + past  # shoulder_pitch on its bound, the elbow past its own
+        return dataclasses.replace(step, q_cmd_rad=q)
+
+    ctrl.step = corrupt  # type: ignore[method-assign]
+    snap = loop.tick()
+    f = next(f for f in snap.faults if f.code == "guard_joint_limit")
+    assert f.message == f"set-point of elbow outside its limits: {bounds[2] + past:.4f} rad"
+    assert (f.t_s, f.source) == (snap.t_s, "loop")
