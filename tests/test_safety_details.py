@@ -345,3 +345,33 @@ def test_the_guard_names_the_joint_past_its_bound_not_one_on_it(side: str) -> No
     f = next(f for f in snap.faults if f.code == "guard_joint_limit")
     assert f.message == f"set-point of elbow outside its limits: {bounds[2] + past:.4f} rad"
     assert (f.t_s, f.source) == (snap.t_s, "loop")
+
+
+@pytest.mark.parametrize(("factor", "enabled", "fault"), [(0.9, True, False), (1.1, True, True), (20.0, False, False)])
+def test_the_speed_guard_names_the_joint_over_its_own_limit_and_only_while_enabled(
+    factor: float, enabled: bool, fault: bool
+) -> None:
+    """shoulder_pitch (the slowest joint) 10 % over its guard limit is named, though faster joints have higher
+    limits; 10 % under passes; a disabled arm ignores set-points, so their speed is not checked."""
+    arm = SimArm(workpartner_description(), control_period_s=0.001)
+    ctrl = Controller(ArmModel.from_description(arm.description))
+    loop = ControlLoop(arm, ctrl, rate_hz=1000.0, backend="t", paced=False)
+    if enabled:
+        loop.submit(ArmCommand("enable"))
+    loop.run_ticks(20)
+    step_rad = factor * loop._dq_max[1] * loop.period_s
+    real_step = ctrl.step
+
+    def jump(*args: object) -> object:
+        step = real_step(*args)  # type: ignore[arg-type]
+        q = np.array(step.q_cmd_rad)
+        q[1] += step_rad
+        return dataclasses.replace(step, q_cmd_rad=q)
+
+    ctrl.step = jump  # type: ignore[method-assign]
+    snap = loop.tick()
+    codes = [f.code for f in snap.faults]
+    assert ("guard_speed" in codes) == fault, snap.faults
+    if fault:
+        f = snap.faults[codes.index("guard_speed")]
+        assert re.fullmatch(r"set-point of shoulder_pitch moves at [\d.]+ rad/s", f.message), f.message
