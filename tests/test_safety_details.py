@@ -362,11 +362,14 @@ def test_the_speed_guard_names_the_joint_over_its_own_limit_and_only_while_enabl
     step_rad = factor * loop._dq_max[1] * loop.period_s
     real_step = ctrl.step
 
+    produced = []
+
     def jump(*args: object) -> object:
         step = real_step(*args)  # type: ignore[arg-type]
         q = np.array(step.q_cmd_rad)
         q[1] += step_rad
-        return dataclasses.replace(step, q_cmd_rad=q)
+        produced.append(dataclasses.replace(step, q_cmd_rad=q))
+        return produced[-1]
 
     ctrl.step = jump  # type: ignore[method-assign]
     snap = loop.tick()
@@ -375,3 +378,35 @@ def test_the_speed_guard_names_the_joint_over_its_own_limit_and_only_while_enabl
     if fault:
         f = snap.faults[codes.index("guard_speed")]
         assert re.fullmatch(r"set-point of shoulder_pitch moves at [\d.]+ rad/s", f.message), f.message
+        assert (f.t_s, f.source) == (snap.t_s, "loop")
+        assert snap.step.setpoint_m is produced[-1].setpoint_m  # the hold step keeps the refused step's values
+        assert snap.step.notes == ("hold: controller output unusable",)
+
+
+def test_a_non_finite_time_and_a_refusing_controller_fault_with_their_reasons() -> None:
+    arm = SimArm(workpartner_description(), control_period_s=0.001)
+    ctrl = Controller(ArmModel.from_description(arm.description))
+    loop = ControlLoop(arm, ctrl, rate_hz=1000.0, backend="t", paced=False)
+    loop.run_ticks(3)
+    good = arm.read()
+    arm.read = lambda: dataclasses.replace(good, t_s=math.nan)  # type: ignore[method-assign]
+    snap = loop.tick()
+    f = snap.faults[0]
+    assert (f.code, f.message, f.t_s, f.source) == ("bad_state", "arm reported non-finite t_s", 0.0, "loop")
+
+    arm2 = SimArm(workpartner_description(), control_period_s=0.001)
+    ctrl2 = Controller(ArmModel.from_description(arm2.description))
+    loop2 = ControlLoop(arm2, ctrl2, rate_hz=1000.0, backend="t", paced=False)
+
+    def refuse(*args: object) -> object:
+        raise ValueError("dt_s out of range")
+
+    ctrl2.step = refuse  # type: ignore[method-assign]
+    snap = loop2.tick()
+    f = snap.faults[0]
+    assert (f.code, f.message, f.source) == (
+        "controller_error",
+        "controller refused the state: dt_s out of range",
+        "loop",
+    )
+    assert snap.stopped and snap.step.notes == ("hold: controller output unusable",)
