@@ -409,4 +409,5 @@ def test_a_non_finite_time_and_a_refusing_controller_fault_with_their_reasons() 
         "controller refused the state: dt_s out of range",
         "loop",
     )
+    assert f.t_s == snap.t_s == 0.0
     assert snap.stopped and snap.step.notes == ("hold: controller output unusable",)
