@@ -47,6 +47,7 @@ def test_a_writer_slower_than_the_loop_reports_its_drops_exactly(
     info = rec.info()
     assert info.drops > 0, "the writer kept up: the test did not load it"
     assert info.samples + info.drops == published == 4000
+    print(f"published {published}, written {info.samples}, dropped {info.drops}")
     path = tmp_path / f"{rec.id}.mcap"
     ticks = [m["tick"] for _, m in read_messages(path, "/state")]
     assert len(ticks) == info.samples
