@@ -279,6 +279,7 @@ def test_late_ticks_count_as_overruns_even_when_quick() -> None:
     snap = loop.tick()  # the fifth late tick in a row
     assert [f.code for f in snap.faults] == ["overrun"] and snap.stopped
     assert snap.faults[0].message == "5 consecutive ticks overran the period"
+    assert (snap.faults[0].t_s, snap.faults[0].source) == (snap.t_s, "loop")
 
 
 def test_the_snapshot_of_a_fault_tick_says_disabled_though_the_reading_was_enabled() -> None:
@@ -411,3 +412,15 @@ def test_a_non_finite_time_and_a_refusing_controller_fault_with_their_reasons() 
     )
     assert f.t_s == snap.t_s == 0.0
     assert snap.stopped and snap.step.notes == ("hold: controller output unusable",)
+
+
+def test_a_cancelled_command_does_not_hold_up_the_ones_behind_it() -> None:
+    arm = SimArm(workpartner_description(), control_period_s=0.001)
+    loop = ControlLoop(arm, Controller(ArmModel.from_description(arm.description)), rate_hz=1000.0, backend="t",
+                       paced=False)  # fmt: skip
+    loop.submit(ArmCommand("enable"))
+    loop.tick()
+    assert loop.submit(ArmCommand("disable")).cancel()
+    stop = loop.submit(ArmCommand("stop"))
+    snap = loop.tick()
+    assert stop.done() and stop.exception(timeout=0) is None and snap.stopped
