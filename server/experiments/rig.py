@@ -52,6 +52,7 @@ class Rig:
         progress: bool = True,
         sim_perturb: int | None = None,
         calibration: Calibration | None = None,
+        force_limit_n: float | None = None,
     ) -> None:
         self.rate_hz = DEFAULT_RATE_HZ[backend] if rate_hz is None else rate_hz
         self.arm = open_backend(backend, arm, self.rate_hz, seed, sim_perturb=sim_perturb)
@@ -62,7 +63,9 @@ class Rig:
         self.world = world
         # the controller's model: the description, with a calibration's values in place of the assumed ones
         self.model = ArmModel.from_description(calibrated_description(self.arm.description, calibration))
-        self.controller = Controller(self.model, ControllerConfig(force_source=force_source))  # type: ignore[arg-type]
+        limit = {} if force_limit_n is None else {"force_limit_n": force_limit_n}
+        config = ControllerConfig(force_source=force_source, **limit)  # type: ignore[arg-type]
+        self.controller = Controller(self.model, config)
         self.loop = ControlLoop(
             self.arm, self.controller, rate_hz=self.rate_hz, backend=backend, paced=False, world=world
         )
