@@ -118,6 +118,31 @@ class Subscription:
         return len(self._q)
 
 
+class Subscriptions:
+    """Who gets every snapshot: ``subscribe``/``unsubscribe`` from any thread (the list is replaced, never
+    changed in place), ``put`` from the one thread that produces the snapshots."""
+
+    def __init__(self) -> None:
+        self._subs: list[Subscription] = []
+
+    def subscribe(self, maxlen: int = 20_000) -> Subscription:
+        """A queue that receives every snapshot from now on (drops counted if it overflows)."""
+        sub = Subscription(maxlen)
+        self._subs = [*self._subs, sub]
+        return sub
+
+    def unsubscribe(self, sub: Subscription) -> None:
+        sub.closed = True
+        self._subs = [s for s in self._subs if s is not sub]
+
+    def __bool__(self) -> bool:
+        return bool(self._subs)
+
+    def put(self, snap: Snapshot) -> None:
+        for sub in self._subs:
+            sub.put(snap)
+
+
 class _Timing:
     """Ring buffers of tick periods and compute times [s]; stats computed every STATS_EVERY ticks."""
 
@@ -230,7 +255,7 @@ class ControlLoop:
         self._q_max = np.array([j.q_max_rad for j in desc.joints]) + LIMIT_TOL_RAD
         self._dq_max = np.array([j.max_speed_rad_s for j in desc.joints]) * SPEED_MARGIN
         self._inbox: deque[tuple[Command, Future[None]]] = deque()
-        self._subs: list[Subscription] = []
+        self._subs = Subscriptions()
         self._latest: Snapshot | None = None
         self._timing = _Timing(self.rate_hz)
         self._loop_faults: tuple[Fault, ...] = ()
@@ -275,13 +300,10 @@ class ControlLoop:
 
     def subscribe(self, maxlen: int = 20_000) -> Subscription:
         """A queue that receives every tick's snapshot from now on (drops counted if it overflows)."""
-        sub = Subscription(maxlen)
-        self._subs = [*self._subs, sub]
-        return sub
+        return self._subs.subscribe(maxlen)
 
     def unsubscribe(self, sub: Subscription) -> None:
-        sub.closed = True
-        self._subs = [s for s in self._subs if s is not sub]
+        self._subs.unsubscribe(sub)
 
     @property
     def stats(self) -> LoopStats:
@@ -409,8 +431,7 @@ class ControlLoop:
             compute_s=compute,
         )
         self._latest = snap
-        for sub in self._subs:
-            sub.put(snap)
+        self._subs.put(snap)
         for fut, err in applied:
             if err is None:
                 fut.set_result(None)

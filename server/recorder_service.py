@@ -27,7 +27,7 @@ from server.errors import Refused
 from server.ipc import bus
 from server.ipc.state import StateDecoder, StateSample
 from server.link import RecordingInfo
-from server.loop import Subscription
+from server.loop import Subscriptions
 from server.recorder import Recordings, csv_file, mcap_file
 
 log = logging.getLogger("wpconsole.recorder")
@@ -39,23 +39,11 @@ LOCK_FREE = ("lock_released", "lock_expired", "console_started")
 REQUEST_TIMEOUT_S = 5.0
 
 
-class _Feed:
+class _Feed(Subscriptions):
     """The recordings' snapshot source: subscriptions filled from the decoded state stream."""
 
     rt_priority: int | None = None
     rt_error: str | None = None
-
-    def __init__(self) -> None:
-        self.subs: list[Subscription] = []
-
-    def subscribe(self, maxlen: int = 120_000) -> Subscription:
-        sub = Subscription(maxlen)
-        self.subs = [*self.subs, sub]
-        return sub
-
-    def unsubscribe(self, sub: Subscription) -> None:
-        sub.closed = True
-        self.subs = [s for s in self.subs if s is not sub]
 
 
 class RecorderService:
@@ -107,10 +95,8 @@ class RecorderService:
             raw = StateSample.from_buffer_copy(ctypes.string_at(s.payload_ptr, size))
             s.delete()
             self._track(int(raw.tick), int(raw.pid))
-            if self._feed.subs:
-                snap = decoder.decode(raw).snapshot
-                for target in self._feed.subs:
-                    target.put(snap)
+            if self._feed:
+                self._feed.put(decoder.decode(raw).snapshot)
 
     def _track(self, tick: int, pid: int) -> None:
         if self.last_pid is not None and pid != self.last_pid:
