@@ -1,10 +1,10 @@
 """The console process: REST, WebSocket and the viser page over the control process's shared memory.
 
-Started by the supervisor as ``python -m server.console INSTANCE``, with the settings in
+Started by the supervisor as ``python -m server.console INSTANCE [--standby]``, with the settings in
 ``WPCONSOLE_CHILD_SETTINGS`` and the operator token in ``WPCONSOLE_TOKEN``. The hub (token and lease
 checks, one path for REST, WebSocket and the page) talks to the loop through ``IpcLink`` and to the
-recordings through ``RecorderClient``. The heartbeat comes from uvicorn's event loop (``ConsoleRuntime.beat``
-every ``BEAT_PERIOD_S``): a hung web server stops it and the control process stops the arm.
+recordings through ``RecorderClient``. The heartbeat comes from uvicorn's event loop (``ConsoleRuntime.serving``
+beats every ``BEAT_PERIOD_S``): a hung web server stops it and the control process stops the arm.
 """
 
 from __future__ import annotations

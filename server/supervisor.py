@@ -57,13 +57,12 @@ def free_port(host: str) -> int:
 
 @dataclass
 class Child:
-    """One supervised process: what it is, its Popen and how often it was replaced."""
+    """One supervised process: what it is, its Popen, when it started and how often in a row it died early."""
 
     name: str
     module: str
     proc: subprocess.Popen[bytes] | None = None
     started_s: float = 0.0
-    restarts: int = 0
     early_deaths: int = 0
 
     @property
@@ -157,7 +156,6 @@ class Supervisor:
         child.started_s = time.monotonic()
 
     def _restart_control(self, reason: str) -> None:
-        self.control.restarts += 1
         self._spawn(self.control, "--restarted", reason)
 
     def _spawn_standby(self) -> None:
@@ -172,8 +170,6 @@ class Supervisor:
         assert proc is not None and proc.stdin is not None
         proc.stdin.write(b"go\n")
         proc.stdin.flush()
-        if self.console.proc is not None:
-            self.console.restarts += 1
         self.console.proc, self.console.started_s, self.last_beat_s = proc, time.monotonic(), None
         self._spawn_standby()
 
