@@ -40,11 +40,9 @@ from controller.types import (
 from hardware.backends import RATE_BOUNDS_HZ, WorldTarget
 from hardware.base import Arm, ArmError, ArmState, Fault, frozen_array
 from hardware.world import SimWorld
+from server.subscriptions import Subscription, Subscriptions
+from server.timing import LoopTiming
 
-#: How many periods/ticks the timing statistics look back over.
-STATS_WINDOW = 2000
-#: Statistics are recomputed every this many ticks (percentiles are not free).
-STATS_EVERY = 100
 #: The guard allows commanded joint speed up to this factor over each joint's limit.
 SPEED_MARGIN = 1.5
 #: Tolerance on joint limits for the guard [rad].
@@ -82,112 +80,6 @@ class TickIO(Protocol):
     def poll(self, loop: ControlLoop) -> None: ...
 
     def publish(self, snap: Snapshot) -> None: ...
-
-
-class Subscription:
-    """A bounded FIFO of snapshots filled by the loop thread; the loop never blocks on it.
-
-    ``maxlen``: capacity in snapshots; when full, the new snapshot is dropped and ``drops`` counts it.
-    ``deque.append``/``popleft`` are atomic in CPython, so no lock is taken on the hot path.
-    """
-
-    def __init__(self, maxlen: int) -> None:
-        if maxlen < 1:
-            raise ValueError(f"maxlen must be >= 1, got {maxlen}")
-        self.maxlen = maxlen
-        self.drops = 0
-        self._q: deque[Snapshot] = deque()
-        self.closed = False
-
-    def put(self, snap: Snapshot) -> None:
-        """Called by the loop thread only."""
-        if len(self._q) >= self.maxlen:
-            self.drops += 1
-        else:
-            self._q.append(snap)
-
-    def drain(self) -> list[Snapshot]:
-        """Every queued snapshot, oldest first (consumer side)."""
-        out = []
-        q = self._q
-        while q:
-            out.append(q.popleft())
-        return out
-
-    def __len__(self) -> int:
-        return len(self._q)
-
-
-class Subscriptions:
-    """Who gets every snapshot: ``subscribe``/``unsubscribe`` from any thread (the list is replaced, never
-    changed in place), ``put`` from the one thread that produces the snapshots."""
-
-    def __init__(self) -> None:
-        self._subs: list[Subscription] = []
-
-    def subscribe(self, maxlen: int = 20_000) -> Subscription:
-        """A queue that receives every snapshot from now on (drops counted if it overflows)."""
-        sub = Subscription(maxlen)
-        self._subs = [*self._subs, sub]
-        return sub
-
-    def unsubscribe(self, sub: Subscription) -> None:
-        sub.closed = True
-        self._subs = [s for s in self._subs if s is not sub]
-
-    def __bool__(self) -> bool:
-        return bool(self._subs)
-
-    def put(self, snap: Snapshot) -> None:
-        for sub in self._subs:
-            sub.put(snap)
-
-
-class _Timing:
-    """Ring buffers of tick periods and compute times [s]; stats computed every STATS_EVERY ticks."""
-
-    def __init__(self, rate_hz: float) -> None:
-        self.rate_hz = rate_hz
-        self.periods = np.zeros(STATS_WINDOW)
-        self.computes = np.zeros(STATS_WINDOW)
-        self.n_periods = 0
-        self.n_ticks = 0
-        self.overruns = 0
-        self.stats = LoopStats(rate_hz=rate_hz)
-
-    def record(self, period_s: float | None, compute_s: float, overrun: bool) -> None:
-        if period_s is not None:
-            self.periods[self.n_periods % STATS_WINDOW] = period_s
-            self.n_periods += 1
-        self.computes[self.n_ticks % STATS_WINDOW] = compute_s
-        self.n_ticks += 1
-        if overrun:
-            self.overruns += 1
-        if self.n_ticks % STATS_EVERY == 0 or self.n_ticks < 3:
-            self.stats = self.compute()
-
-    def compute(self) -> LoopStats:
-        n_p = min(self.n_periods, STATS_WINDOW)
-        n_c = min(self.n_ticks, STATS_WINDOW)
-        if n_p:
-            p = self.periods[:n_p]
-            mean = float(p.mean())
-            p99 = float(np.percentile(p, 99))
-            jitter = float(p.std())
-            achieved = 1.0 / mean if mean > 0 else 0.0
-        else:
-            mean = p99 = jitter = achieved = 0.0
-        tick99 = float(np.percentile(self.computes[:n_c], 99)) if n_c else 0.0
-        return LoopStats(
-            rate_hz=self.rate_hz,
-            achieved_rate_hz=achieved,
-            period_mean_ms=mean * 1e3,
-            period_p99_ms=p99 * 1e3,
-            jitter_ms=jitter * 1e3,
-            tick_p99_ms=tick99 * 1e3,
-            overruns=self.overruns,
-            ticks=self.n_ticks,
-        )
 
 
 def _finite_state(state: ArmState) -> str | None:
@@ -257,7 +149,7 @@ class ControlLoop:
         self._inbox: deque[tuple[Command, Future[None]]] = deque()
         self._subs = Subscriptions()
         self._latest: Snapshot | None = None
-        self._timing = _Timing(self.rate_hz)
+        self._timing = LoopTiming(self.rate_hz)
         self._loop_faults: tuple[Fault, ...] = ()
         self._stopped_by_loop = False
         self._tick = 0

@@ -31,8 +31,8 @@ from mcap.writer import CompressionType, Writer
 from controller.types import ControlStatus, Snapshot
 from server.errors import Refused
 from server.link import RecordingInfo
-from server.loop import Subscription
 from server.schemas import StateOut, state_dict
+from server.subscriptions import Subscription
 
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
 CHUNK_SIZE = 256 * 1024

@@ -27,8 +27,8 @@ from server.errors import Refused
 from server.ipc import bus
 from server.ipc.state import StateDecoder, StateSample
 from server.link import RecordingInfo
-from server.loop import Subscriptions
 from server.recorder import Recordings, csv_file, mcap_file
+from server.subscriptions import Subscriptions
 
 log = logging.getLogger("wpconsole.recorder")
 

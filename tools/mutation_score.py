@@ -61,6 +61,8 @@ SCOPE: dict[str, list[str]] = {
         "server.recorder.x_read_messages__mutmut_*",
         *(f"server.recorder.xǁRecordingsǁ{name}__mutmut_*" for name in ("start", "log", "stop", "stop_all")),
     ],
+    # The bounded queues a recording drains (moved out of server/loop.py): drops counted, never blocking.
+    "server/subscriptions.py": ["server.subscriptions.*"],
 }
 KILLED = {"killed", "timeout", "segfault", "caught by type check"}
 NOT_CHECKED = {"not checked", "check was interrupted by user", "skipped"}
