@@ -90,7 +90,11 @@ def test_emcy_faults_quick_stops_all_and_names_node_and_objects(arm: ElmoArm) ->
     assert s.stopped and not s.enabled
     emu = arm.emulator  # type: ignore[attr-defined]
     assert emu.drive_state(3) is State.FAULT
-    assert [emu.drive_state(n) for n in (1, 2, 4, 5)] == [State.QUICK_STOP_ACTIVE] * 4
+    # The others get the quick-stop controlword in RPDO1 with the next SYNC (state changes never block):
+    # within two more ticks, counted on the bus, not on the clock.
+    others = (1, 2, 4, 5)
+    _until(arm, q, lambda _: all(emu.drive_state(n) is State.QUICK_STOP_ACTIVE for n in others), 2)
+    assert emu.drive_state(3) is State.FAULT
     # 0x603F and 0x2081 are read afterwards (worker thread) and added to the message.
     deadline = time.monotonic() + 1.0
     while "0x2081" not in next(f for f in arm.read().faults if f.code == "emcy").message:
