@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 
 import can
@@ -89,3 +90,18 @@ def _description(description: ArmDescription | None, joints: tuple[JointSpec, ..
         home = tuple(min(max(0.0, j.q_min_rad), j.q_max_rad) for j in joints)
         base = ArmDescription("elmo", tuple(joints), base.gravity_m_s2, home, base.task_axes)
     return base
+
+
+def other_master_heard(interface: str, channel: str | int, bitrate: int = 1_000_000, listen_s: float = 0.35) -> bool:
+    """Whether another console already drives this bus: its master heartbeat (0x700 + 127, every 100 ms) is
+    heard within ``listen_s``. A second master would fight the first one's SYNC and controlwords."""
+    from hardware.elmo import objects as ob
+
+    master = ob.HEARTBEAT_BASE + ob.MASTER_NODE_ID
+    with can.Bus(interface=interface, channel=channel, bitrate=bitrate) as bus:
+        deadline = time.monotonic() + listen_s
+        while (left := deadline - time.monotonic()) > 0:
+            msg = bus.recv(timeout=left)
+            if msg is not None and msg.arbitration_id == master and not msg.is_extended_id:
+                return True
+    return False

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -74,6 +75,16 @@ def run_calibrate(args: argparse.Namespace) -> int:
     if args.backend == "can" and (args.can_interface is None or args.can_channel is None):
         print("wpconsole calibrate: error: --can-interface and --can-channel are required with --backend can")
         return 2
+    if args.backend == "can":
+        from hardware.elmo import other_master_heard
+
+        if other_master_heard(args.can_interface, args.can_channel):
+            print(
+                "wpconsole calibrate: error: another console drives this bus (its heartbeat 0x77F is on the bus): "
+                "stop it first, identification needs the drives to itself",
+                file=sys.stderr,
+            )
+            return 2
     out = Path(args.out)
     try:
         r = run_identify(
