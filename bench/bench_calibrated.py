@@ -11,13 +11,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 
 import numpy as np
+from bench_controller import step_times_us
 
 from controller import Controller, ControllerConfig
 from controller.kinematics import ArmModel
-from controller.types import ControlRequest, ModeCommand
 from hardware.description import workpartner_description
 from hardware.ideal import IdealArm
 from hardware.sim.perturb import perturb_description
@@ -42,20 +41,7 @@ def demo_calibration() -> Calibration:
 def time_steps(model: ArmModel, force_source: str, n: int) -> np.ndarray:
     ideal = IdealArm(workpartner_description())
     ctl = Controller(model, ControllerConfig(force_source=force_source))  # type: ignore[arg-type]
-    ideal.enable()
-    ctl.step(ideal.read(), ControlRequest(mode=ModeCommand("follow")), 0.001)
-    times = np.empty(n)
-    for k in range(n + 200):
-        a = 2 * np.pi * k / 4000  # a slowly turning 15 N push keeps the set-point moving (IK every tick)
-        ideal.set_external_force((15 * np.cos(a), 15 * np.sin(a), 5.0 * np.sin(2 * a)))
-        state = ideal.read()
-        t0 = time.perf_counter_ns()
-        step = ctl.step(state, None, 0.001)
-        t1 = time.perf_counter_ns()
-        ideal.command(step.q_cmd_rad)
-        if k >= 200:
-            times[k - 200] = (t1 - t0) / 1000.0
-    return times
+    return step_times_us(ideal, ctl, n)
 
 
 def main() -> None:

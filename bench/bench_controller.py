@@ -13,15 +13,13 @@ from controller.types import ControlRequest, ModeCommand
 from hardware.ideal import IdealArm
 
 
-def run(force_source: str, n: int = 5000) -> tuple[float, float, float]:
-    arm = workpartner_arm()
-    ideal = IdealArm(arm.description)
-    ctl = Controller(arm, ControllerConfig(force_source=force_source))  # type: ignore[arg-type]
+def step_times_us(ideal: IdealArm, ctl: Controller, n: int) -> np.ndarray:
+    """``n`` timings [us] of ``ctl.step`` in follow over ``ideal``, after 200 warm-up steps; a slowly turning
+    15 N push keeps the set-point moving (IK work every tick)."""
     ideal.enable()
     ctl.step(ideal.read(), ControlRequest(mode=ModeCommand("follow")), 0.001)
     times = np.empty(n)
     for k in range(n + 200):
-        # a slowly turning 15 N push keeps the set-point moving (IK work every tick)
         a = 2 * np.pi * k / 4000
         ideal.set_external_force((15 * np.cos(a), 15 * np.sin(a), 5.0 * np.sin(2 * a)))
         state = ideal.read()
@@ -31,6 +29,13 @@ def run(force_source: str, n: int = 5000) -> tuple[float, float, float]:
         ideal.command(step.q_cmd_rad)
         if k >= 200:
             times[k - 200] = (t1 - t0) / 1000.0
+    return times
+
+
+def run(force_source: str, n: int = 5000) -> tuple[float, float, float]:
+    arm = workpartner_arm()
+    ctl = Controller(arm, ControllerConfig(force_source=force_source))  # type: ignore[arg-type]
+    times = step_times_us(IdealArm(arm.description), ctl, n)
     return float(np.percentile(times, 10)), float(np.median(times)), float(np.percentile(times, 99))
 
 

@@ -4,13 +4,12 @@
 from __future__ import annotations
 
 import os
-import time
 
 import numpy as np
+from bench_controller import step_times_us
 
 from controller import Controller, ControllerConfig
 from controller.kinematics import workpartner_arm
-from controller.types import ControlRequest, ModeCommand
 from hardware.ideal import IdealArm
 
 
@@ -19,19 +18,7 @@ def run(cross_check: bool, payload_kg: float, n: int = 4000) -> tuple[float, flo
     ideal = IdealArm(arm.description)
     ctl = Controller(arm, ControllerConfig(force_source="sensor", cross_check=cross_check))
     ctl.set_payload(payload_kg)
-    ideal.enable()
-    ctl.step(ideal.read(), ControlRequest(mode=ModeCommand("follow")), 0.001)
-    times = np.empty(n)
-    for k in range(n + 200):
-        a = 2 * np.pi * k / 4000  # a slowly turning push keeps the set-point moving
-        ideal.set_external_force((15 * np.cos(a), 15 * np.sin(a), 5.0 * np.sin(2 * a)))
-        state = ideal.read()
-        t0 = time.perf_counter_ns()
-        step = ctl.step(state, None, 0.001)
-        t1 = time.perf_counter_ns()
-        ideal.command(step.q_cmd_rad)
-        if k >= 200:
-            times[k - 200] = (t1 - t0) / 1000.0
+    times = step_times_us(ideal, ctl, n)
     return float(np.median(times)), float(np.percentile(times, 99))
 
 
