@@ -3,52 +3,33 @@ file holds every /state sample the recorder had written up to one chunk before t
 
 from __future__ import annotations
 
-import os
-import re
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
-import httpx
-from server_support import TOKEN
+from serve_process import ServeProcess
 
 from server.recorder import CHUNK_SIZE, read_messages
 
-REPO = Path(__file__).resolve().parents[1]
 #: An MCAP message record around its data: opcode 1 + length 8 + channel 2 + sequence 4 + two times 8 [bytes].
 MESSAGE_OVERHEAD_BYTES = 31
 
 
 def test_sigkill_loses_at_most_the_chunk_being_filled(tmp_path: Path) -> None:
-    env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN, "WPCONSOLE_WATCHDOG_S": "5"}
-    cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--no-viser", "--recordings-dir", str(tmp_path)]
-    p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    served = ServeProcess(tmp_path, "--watchdog-s", "5")
     try:
-        assert p.stdout is not None
-        url, lines = "", []
-        while "operator token" not in (line := p.stdout.readline()) and line:
-            lines.append(line)
-            if m := re.search(r"REST \+ WebSocket: (http://127\.0\.0\.1:\d+)/api", line):
-                url = m.group(1)
-        assert url, "".join(lines)
-        auth = {"Authorization": f"Bearer {TOKEN}"}
-        with httpx.Client(base_url=url, timeout=10.0) as c:
-            lease = c.post("/api/control/acquire", json={"owner": "kill"}, headers=auth).json()["lease"]
-            h = {**auth, "X-Control-Lease": lease}
-            assert c.post("/api/enable", headers=h).status_code == 200
-            rec_id = c.post("/api/recordings", json={"name": "kill"}, headers=h).json()["id"]
-            deadline = time.monotonic() + 30.0
-            while True:  # wait for several chunks' worth of samples (event: the recorder's own count)
-                info = next(r for r in c.get("/api/recordings").json() if r["id"] == rec_id)
-                if info["samples"] >= 1500:
-                    break
-                assert time.monotonic() < deadline, info
-                time.sleep(0.05)
-            written = info["samples"]  # what the recorder had handed to the MCAP writer just before the kill
-            p.send_signal(signal.SIGKILL)
-        p.wait(10)
+        c = served.client
+        rec_id = served.start_recording(name="kill")
+        deadline = time.monotonic() + 30.0
+        while True:  # wait for several chunks' worth of samples (event: the recorder's own count)
+            info = next(r for r in c.get("/api/recordings").json() if r["id"] == rec_id)
+            if info["samples"] >= 1500:
+                break
+            assert time.monotonic() < deadline, info
+            time.sleep(0.05)
+        written = info["samples"]  # what the recorder had handed to the MCAP writer just before the kill
+        served.p.send_signal(signal.SIGKILL)
+        served.p.wait(10)
         assert info["drops"] == 0
         path = tmp_path / f"{rec_id}.mcap"
         states = [m for _, m in read_messages(path, "/state")]
@@ -62,9 +43,7 @@ def test_sigkill_loses_at_most_the_chunk_being_filled(tmp_path: Path) -> None:
         assert lost <= per_chunk, f"lost {lost} written samples, one chunk holds at most {per_chunk}"
         assert len(ticks) >= written - per_chunk >= 1000
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait(10)
+        served.kill()
 
 
 def _json(msg: dict) -> str:  # type: ignore[type-arg]
