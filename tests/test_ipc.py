@@ -184,18 +184,17 @@ def test_control_io_answers_commands_and_latches_console_lost() -> None:
         while io.last_beat_s is None:  # the first heartbeat arms the console watch
             loop.tick()
             assert time.monotonic() < deadline
-        link._beat_at = -1e9  # the console's event loop stops beating
+        link.close()  # the console is gone: its pump (and so its heartbeat) has stopped
+        loop.tick()  # takes any beat still in flight
         clock.t += 0.49
         loop.tick()
         assert not loop.latest().faults  # type: ignore[union-attr]
         clock.t += 0.02
         snap = loop.tick()
         assert [f.code for f in snap.faults] == ["console_lost"] and not snap.enabled
-        refused = link.submit(ArmCommand("enable"))
-        while not refused.done():
-            loop.tick()
-            assert time.monotonic() < deadline
-        assert "reset first" in str(refused.exception())
+        refused = loop.submit(ArmCommand("enable"))
+        loop.tick()
+        assert "reset first" in str(refused.exception(timeout=0))
     finally:
         link.close()
         arm.close()
