@@ -74,9 +74,14 @@ class SensorForce:
         return self._count < self.tare_samples
 
     def set_payload(self, mass_kg: float) -> None:
-        """A point mass held at the end-effector [kg]: its weight is taken out beside the tool's (and at a tare)."""
+        """A point mass held at the end-effector [kg]: its weight is taken out beside the tool's (and at a tare).
+        The filtered estimate moves by the weight's change at once: the low-pass is linear, so shifting its input
+        by a constant shifts its state by the same (no 30 Hz lag for the enable check to read half-settled)."""
+        weight_n = (self.arm_tool_kg + float(mass_kg)) * self._gravity
+        if not self.taring:
+            self.force_n -= weight_n - self._tool_weight_n
         self.payload_kg = float(mass_kg)
-        self._tool_weight_n = (self.arm_tool_kg + self.payload_kg) * self._gravity
+        self._tool_weight_n = weight_n
 
     def tare(self) -> None:
         """Restart the bias average (hand free, or holding just the configured payload) and zero the estimate."""

@@ -10,7 +10,7 @@ import pytest
 
 from controller.force import SensorForce
 from controller.kinematics import ArmModel
-from controller.payload import identify_tool
+from controller.payload import identify_tool, measured_payload_kg
 from hardware.description import workpartner_description
 from hardware.sim import SimArm
 from hardware.sim.arm import FT_BIAS_N
@@ -90,3 +90,30 @@ def test_calibrate_bad_input_exits_2(argv: list[str]) -> None:
     proc = subprocess.run([sys.executable, "-m", "server.cli", *argv], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "error" in proc.stdout + proc.stderr
+
+
+def test_a_changed_payload_reads_at_once_without_the_filters_lag() -> None:
+    """The enable check reads the filtered sensor force just after ``PUT /api/payload``: the change must not
+    pass through the 30 Hz low-pass (over IPC the three commands land within ~10 ms, two corner periods)."""
+    desc = workpartner_description()
+    arm = SimArm(desc, seed=3)
+    model = ArmModel.from_description(desc)
+    est = SensorForce(model)
+    arm.command(model.home_q_rad)
+
+    def settle(n: int) -> np.ndarray:
+        for _ in range(n):
+            arm.command(model.home_q_rad)
+            s = arm.read()
+            est.update(model.rotation(s.q_rad), s.wrench, 0.001)  # type: ignore[arg-type]
+        return est.force_n.copy()
+
+    settle(200)  # tared hand free
+    arm.set_world(Payload(1.5))
+    settle(500)
+    est.set_payload(1.5)
+    f = settle(1)  # one tick after the change
+    assert np.linalg.norm(f) < 0.3, f  # the weight out at once
+    est.set_payload(3.0)
+    f = settle(1)
+    assert measured_payload_kg(3.0, f, desc.gravity_m_s2) == pytest.approx(1.5, abs=0.05)  # in the first tick
