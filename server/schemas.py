@@ -249,16 +249,6 @@ class ConfigOut(BaseModel):
     read_requires_token: bool
 
 
-class RecordingOut(BaseModel):
-    id: str
-    name: str
-    running: bool
-    samples: int
-    drops: int
-    started_s: float
-    stopped_s: float | None
-
-
 def _floats(a: Any) -> list[float | None]:
     """A JSON-safe list: non-finite values (a faulted arm's NaN) become null."""
     return [x if math.isfinite(x) else None for x in a.tolist()]

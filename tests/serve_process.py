@@ -17,10 +17,11 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 class ServeProcess:
-    """``wpconsole serve`` on free ports; ``output`` collects what it prints (read by a thread)."""
+    """``wpconsole serve`` on free ports; ``output`` collects what it prints (read by a thread). Settings come
+    from ``args`` alone: ``WPCONSOLE_*`` variables of the calling shell are not passed (the token is set)."""
 
     def __init__(self, tmp: Path, *args: str, viser: bool = False) -> None:
-        env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN}
+        env = {k: v for k, v in os.environ.items() if not k.startswith("WPCONSOLE_")} | {"WPCONSOLE_TOKEN": TOKEN}
         cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--recordings-dir", str(tmp), *args]
         cmd += ["--viser-port", "0"] if viser else ["--no-viser"]
         self.p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -9,41 +9,24 @@ import contextlib
 import os
 import re
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
-import httpx
-from server_support import TOKEN
-
-REPO = Path(__file__).resolve().parents[1]
+from serve_process import ServeProcess, wait_until
 
 
 def test_the_default_watchdog_trips_on_a_stalled_process(tmp_path: Path) -> None:
-    env = {k: v for k, v in os.environ.items() if k != "WPCONSOLE_WATCHDOG_S"} | {"WPCONSOLE_TOKEN": TOKEN}
-    cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--no-viser", "--recordings-dir", str(tmp_path)]
-    p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    served = ServeProcess(tmp_path)  # no --watchdog-s: the default
     control_pid = None
     try:
-        assert p.stdout is not None
-        url, lines = "", []
-        while "operator token" not in (line := p.stdout.readline()) and line:
-            lines.append(line)
-            if m := re.search(r"REST \+ WebSocket: (http://127\.0\.0\.1:\d+)/api", line):
-                url = m.group(1)
-        assert url, "".join(lines)
-        with httpx.Client(base_url=url, timeout=10.0) as c:
-            assert c.get("/api/config").status_code == 200
-            t0 = c.get("/api/state").json()["tick"]
-            control_pid = c.get("/api/health").json()["control"]["pid"]  # the process that runs the loop
-            os.kill(control_pid, signal.SIGSTOP)
-            time.sleep(0.6)
-            os.kill(control_pid, signal.SIGCONT)
-            deadline = time.monotonic() + 10.0
-            while (s := c.get("/api/state").json())["tick"] < t0 + 10 or not s["faults"]:
-                assert time.monotonic() < deadline, s
-                time.sleep(0.02)
+        c = served.client
+        t0 = c.get("/api/state").json()["tick"]
+        control_pid = c.get("/api/health").json()["control"]["pid"]  # the process that runs the loop
+        os.kill(control_pid, signal.SIGSTOP)
+        time.sleep(0.6)  # the stall itself, not a wait for an event
+        os.kill(control_pid, signal.SIGCONT)
+        s, _ = wait_until(lambda: (s := c.get("/api/state").json())["tick"] >= t0 + 10 and s["faults"] and s, 10.0)
+        assert s, "no fault reported after the stall"
         stalls = [
             float(m.group(1))
             for f in s["faults"]
@@ -55,6 +38,4 @@ def test_the_default_watchdog_trips_on_a_stalled_process(tmp_path: Path) -> None
         if control_pid is not None:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(control_pid, signal.SIGCONT)  # so that it can take the SIGTERM its parent's end sends
-        if p.poll() is None:
-            p.kill()
-            p.wait(10)
+        served.kill()

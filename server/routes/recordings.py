@@ -11,21 +11,21 @@ from fastapi.responses import FileResponse
 from server.errors import LockConflict, NotAvailable
 from server.link import RecordingInfo
 from server.routes.deps import READ, WRITE, Holder, Reader, RecordingsDep, errors, field_error
-from server.schemas import RecordingBody, RecordingOut
+from server.schemas import RecordingBody
 
 router = APIRouter(prefix="/api/recordings")
 RecId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,100}$")]
 FILE = {200: {"content": {"application/octet-stream": {}}}, **READ, **errors(404)}
 
 
-def _out(info: RecordingInfo | None, rec_id: str) -> RecordingOut:
+def _out(info: RecordingInfo | None, rec_id: str) -> RecordingInfo:
     if info is None:
         raise NotAvailable(f"no recording {rec_id!r}")
-    return RecordingOut(**info.__dict__)
+    return info
 
 
-@router.post("", response_model=RecordingOut, responses=WRITE)
-def start_recording(recs: RecordingsDep, _owner: Holder, body: RecordingBody | None = None) -> RecordingOut:
+@router.post("", response_model=RecordingInfo, responses=WRITE)
+def start_recording(recs: RecordingsDep, _owner: Holder, body: RecordingBody | None = None) -> RecordingInfo:
     try:
         info = recs.start(body.name if body else None)
     except ValueError as exc:
@@ -33,14 +33,14 @@ def start_recording(recs: RecordingsDep, _owner: Holder, body: RecordingBody | N
     return _out(info, info.id)
 
 
-@router.post("/{rec_id}/stop", response_model=RecordingOut, responses={**WRITE, **errors(404)})
-def stop_recording(rec_id: RecId, recs: RecordingsDep, _owner: Holder) -> RecordingOut:
+@router.post("/{rec_id}/stop", response_model=RecordingInfo, responses={**WRITE, **errors(404)})
+def stop_recording(rec_id: RecId, recs: RecordingsDep, _owner: Holder) -> RecordingInfo:
     return _out(recs.stop(rec_id), rec_id)
 
 
-@router.get("", response_model=list[RecordingOut], responses=READ, dependencies=[Reader])
-def list_recordings(recs: RecordingsDep) -> list[RecordingOut]:
-    return [RecordingOut(**i.__dict__) for i in recs.list()]
+@router.get("", response_model=list[RecordingInfo], responses=READ, dependencies=[Reader])
+def list_recordings(recs: RecordingsDep) -> list[RecordingInfo]:
+    return recs.list()
 
 
 @router.get("/{rec_id}.mcap", response_class=FileResponse, responses=FILE, dependencies=[Reader])
