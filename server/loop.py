@@ -40,13 +40,9 @@ from controller.types import (
 from hardware.backends import RATE_BOUNDS_HZ, WorldTarget
 from hardware.base import Arm, ArmError, ArmState, Fault, frozen_array
 from hardware.world import SimWorld
+from server.guard import SetpointGuard, finite_state, hold_step
 from server.subscriptions import Subscription, Subscriptions
 from server.timing import LoopTiming
-
-#: The guard allows commanded joint speed up to this factor over each joint's limit.
-SPEED_MARGIN = 1.5
-#: Tolerance on joint limits for the guard [rad].
-LIMIT_TOL_RAD = 1e-3
 
 
 class ControllerLike(Protocol):
@@ -80,18 +76,6 @@ class TickIO(Protocol):
     def poll(self, loop: ControlLoop) -> None: ...
 
     def publish(self, snap: Snapshot) -> None: ...
-
-
-def _finite_state(state: ArmState) -> str | None:
-    """Name of the first non-finite ArmState field, or None when all are finite."""
-    for name in ("q_rad", "dq_rad_s", "current_a"):
-        if not np.all(np.isfinite(getattr(state, name))):
-            return name
-    if state.wrench is not None and not np.all(np.isfinite(state.wrench)):
-        return "wrench"
-    if not math.isfinite(state.t_s):
-        return "t_s"
-    return None
 
 
 class ControlLoop:
@@ -142,10 +126,7 @@ class ControlLoop:
         self.rt_priority = rt_priority
         self.rt_error: str | None = None
         self.world = world
-        desc = arm.description
-        self._q_min = np.array([j.q_min_rad for j in desc.joints]) - LIMIT_TOL_RAD
-        self._q_max = np.array([j.q_max_rad for j in desc.joints]) + LIMIT_TOL_RAD
-        self._dq_max = np.array([j.max_speed_rad_s for j in desc.joints]) * SPEED_MARGIN
+        self.guard = SetpointGuard(arm.description, self.period_s)
         self._inbox: deque[tuple[Command, Future[None]]] = deque()
         self._subs = Subscriptions()
         self._latest: Snapshot | None = None
@@ -276,7 +257,7 @@ class ControlLoop:
             self._exchange(self.io.poll, self)
         request, applied = self._take_inbox()
         state = self.arm.read()
-        bad = _finite_state(state)
+        bad = finite_state(state)
         if bad is not None:
             self._add_fault("bad_state", f"arm reported non-finite {bad}", 0.0)
             step = self._hold_step(state)
@@ -418,25 +399,12 @@ class ControlLoop:
         self._last_arm_t = state.t_s
 
     def _guard(self, state: ArmState, step: Step) -> Step:
-        """Last line of defence on the joint set-points: finite, within limits, speed."""
-        q = step.q_cmd_rad
-        if q.shape != self._q_min.shape or not np.all(np.isfinite(q)):
-            self._add_fault("guard_nonfinite", "controller produced a non-finite or ill-shaped set-point", state.t_s)
-            return self._hold_step(state, step)
-        if np.any(q < self._q_min) or np.any(q > self._q_max):
-            j = int(np.argmax((q < self._q_min) | (q > self._q_max)))
-            name = self.arm.description.joints[j].name
-            self._add_fault("guard_joint_limit", f"set-point of {name} outside its limits: {q[j]:.4f} rad", state.t_s)
-            return self._hold_step(state, step)
-        if state.enabled and not state.stopped:
-            ref = self._last_cmd if self._last_cmd is not None else state.q_rad
-            speed = np.abs(q - ref) / self.period_s
-            if np.any(speed > self._dq_max + 1e-9):
-                j = int(np.argmax(speed - self._dq_max))
-                name = self.arm.description.joints[j].name
-                self._add_fault("guard_speed", f"set-point of {name} moves at {speed[j]:.3f} rad/s", state.t_s)
-                return self._hold_step(state, step)
-        return step
+        """Last line of defence on the joint set-points (``server.guard``): a refusal latches and holds."""
+        problem = self.guard.check(state, step.q_cmd_rad, self._last_cmd)
+        if problem is None:
+            return step
+        self._add_fault(*problem, state.t_s)
+        return self._hold_step(state, step)
 
     def _safe_q(self, state: ArmState) -> np.ndarray:
         """The set-point sent while faulted: the measured pose when finite, else the last command."""
@@ -448,33 +416,7 @@ class ControlLoop:
 
     def _hold_step(self, state: ArmState, like: Step | None = None) -> Step:
         """A Step that holds the arm where it is (used when the controller's output cannot be used)."""
-        base = like or self._last_step
-        q = self._safe_q(state)
-        zeros = frozen_array(np.zeros(3))
-        if base is None:
-            return Step(
-                q_cmd_rad=frozen_array(q),
-                setpoint_m=zeros,
-                anchor_m=zeros,
-                ee_position_m=zeros,
-                force_n=zeros,
-                force_detectable=False,
-                mode=self.controller.mode,
-                gains=self.controller.gains,
-                notes=("hold: controller output unusable",),
-            )
-        return Step(
-            q_cmd_rad=frozen_array(q),
-            setpoint_m=base.setpoint_m,
-            anchor_m=base.anchor_m,
-            ee_position_m=base.ee_position_m,
-            force_n=base.force_n,
-            force_detectable=base.force_detectable,
-            mode=base.mode,
-            gains=base.gains,
-            faults=base.faults,
-            notes=("hold: controller output unusable",),
-        )
+        return hold_step(like or self._last_step, self._safe_q(state), self.controller.mode, self.controller.gains)
 
     def _fail_pending(self, exc: Exception) -> None:
         while self._inbox:

@@ -313,7 +313,7 @@ def test_the_guard_allows_a_set_point_on_the_tolerance_and_refuses_one_past_it_o
     arm = SimArm(workpartner_description(), control_period_s=0.001)
     ctrl = Controller(ArmModel.from_description(arm.description))
     loop = ControlLoop(arm, ctrl, rate_hz=1000.0, backend="t", paced=False)
-    bound = loop._q_min[2] if side == "min" else loop._q_max[2]
+    bound = loop.guard.q_min_rad[2] if side == "min" else loop.guard.q_max_rad[2]
     real_step = ctrl.step
 
     def at_bound(*args: object) -> object:
@@ -332,7 +332,7 @@ def test_the_guard_names_the_joint_past_its_bound_not_one_on_it(side: str) -> No
     arm = SimArm(workpartner_description(), control_period_s=0.001)
     ctrl = Controller(ArmModel.from_description(arm.description))
     loop = ControlLoop(arm, ctrl, rate_hz=1000.0, backend="t", paced=False)
-    bounds = loop._q_min if side == "min" else loop._q_max
+    bounds = loop.guard.q_min_rad if side == "min" else loop.guard.q_max_rad
     past = -0.005 if side == "min" else 0.005
     real_step = ctrl.step
 
@@ -361,7 +361,7 @@ def test_the_speed_guard_names_the_joint_over_its_own_limit_and_only_while_enabl
     if enabled:
         loop.submit(ArmCommand("enable"))
     loop.run_ticks(20)
-    step_rad = factor * loop._dq_max[1] * loop.period_s
+    step_rad = factor * loop.guard.dq_max_rad_s[1] * loop.period_s
     real_step = ctrl.step
 
     produced = []

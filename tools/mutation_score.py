@@ -28,10 +28,8 @@ _LOOP = "server.loop.xǁControlLoopǁ"
 #: The safety-critical functions of each module, as mutmut mutant-name patterns.
 SCOPE: dict[str, list[str]] = {
     "controller/safety.py": ["controller.safety.*"],
-    # The guard, the fault and latch handling, the inbox that applies enable/stop/reset, the drop counting.
+    # The guard's use, the fault and latch handling, the inbox that applies enable/stop/reset.
     "server/loop.py": [
-        "server.loop.x__finite_state__mutmut_*",
-        "server.loop.xǁSubscriptionǁput__mutmut_*",
         *(
             f"{_LOOP}{name}__mutmut_*"
             for name in (
@@ -49,6 +47,8 @@ SCOPE: dict[str, list[str]] = {
             )
         ),
     ],
+    # The set-point checks themselves, the non-finite state check and the hold step (split out of the loop).
+    "server/guard.py": ["server.guard.*"],
     "server/auth.py": ["server.auth.*"],
     # The data path of a recording (every tick written, drops counted and logged, a cut file readable) and the
     # cap on running recordings; not the CSV export nor the real-time priority (needs CAP_SYS_NICE).
