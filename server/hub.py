@@ -3,9 +3,10 @@
 Implements ``web.port.ConsolePort``. Token check (constant time), lease check (409 naming the holder),
 command routing (every command, simulated-world values included, to the loop through ``ControlLink.submit``),
 the lease inactivity timeout (the holder loses the lock and the arm holds: disabled), and an audit trail
-(``/command`` and ``/events`` in running recordings; forced acquires and expiries also to the log, never the
-token). The hub uses the loop only through ``server.link.ControlLink`` and the recordings only through
-``server.link.RecordingStore``, so either may live in another process.
+(``/command`` and ``/events`` in running recordings, ``server.audit``: every command with its owner and outcome,
+every lock operation; forced acquires and expiries also to the log, never the token). The hub uses the loop
+only through ``server.link.ControlLink`` and the recordings only through ``server.link.RecordingStore``, so
+either may live in another process.
 
 REST checks token and lease once per request (its dependencies call ``check_token`` / ``check_lease``) and
 then ``dispatch``es; the WebSocket and the page call ``submit``, which runs the same checks.
@@ -16,11 +17,11 @@ from __future__ import annotations
 import json
 import logging
 import threading
+from collections.abc import Callable
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
-from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from controller.kinematics import ArmModel
 from controller.types import (
@@ -34,13 +35,16 @@ from controller.types import (
     SensorRebias,
     Snapshot,
 )
-from hardware.world import SimWorld, WorldCommand
+from hardware.world import SimWorld
+from server.audit import API, PAGE, Audit, command_fields
 from server.auth import ControlLock, TokenCheck
 from server.errors import LockConflict, NotAvailable, PortError, Refused
 from server.link import ControlLink, RecordingStore
 from server.schemas import state_dict
 
 STOP = ArmCommand("stop")
+DISABLE = ArmCommand("disable")
+T = TypeVar("T")
 
 log = logging.getLogger("wpconsole.server")
 
@@ -69,6 +73,7 @@ class Hub:
         self._token = TokenCheck(token)
         self.lock = ControlLock(lease_timeout_s)
         self.recordings = recordings
+        self.audit = Audit(link, lambda: self.recordings)
         self.read_requires_token = read_requires_token
         self._json_cache: tuple[int, ControlStatus, str] | None = None
         self._watch_stop = threading.Event()
@@ -108,31 +113,43 @@ class Hub:
         return self.lock.status()
 
     def acquire(self, token: str | None, owner: str, force: bool = False) -> str:
-        self._token.check(token)
+        self._checked(self._token.check, token, event="lock_acquire", owner=owner)
         return self.acquire_as(owner, force)
 
     def acquire_as(self, owner: str, force: bool = False) -> str:
         """``acquire`` after the token was checked."""
-        lease, displaced = self.lock.acquire(owner, force)
+        lease, displaced = self._checked(self.lock.acquire, owner, force, event="lock_acquire", owner=owner)
         if displaced is not None:
             log.warning("control lock forcibly taken from %r by %r", displaced.owner, owner)
-            self._event("lock_forced", owner=owner, previous_owner=displaced.owner)
+            self.audit.lock("lock_forced", owner, previous_owner=displaced.owner)
         else:
-            self._event("lock_acquired", owner=owner)
+            self.audit.lock("lock_acquired", owner)
         return lease.id
 
     def release(self, token: str | None, lease: str) -> None:
-        self._token.check(token)
+        self._checked(self._token.check, token, event="lock_release", owner=API)
         self.release_lease(lease)
 
     def release_lease(self, lease: str | None) -> None:
         """``release`` after the token was checked (LockConflict for a missing or stale lease)."""
-        held = self.lock.release(lease)
-        self.link.submit(ArmCommand("disable"))
-        self._event("lock_released", owner=held.owner)
+        held = self._checked(self.lock.release, lease, event="lock_release", owner=API)
+        self.audit.lock("lock_released", held.owner)
+        self._hold(held.owner)
+
+    def _hold(self, owner: str) -> None:
+        """The arm holds (disabled) when ``owner`` loses the lock; audited as their command."""
+        self.audit.watch(self.link.submit(DISABLE), DISABLE, owner)
+
+    def _checked(self, check: Callable[..., T], *args: Any, event: str, owner: str) -> T:
+        """``check(*args)``; a refusal (PortError) is audited as a refused lock operation, then raised."""
+        try:
+            return check(*args)
+        except PortError as exc:
+            self.audit.lock(event, owner, reason=str(exc.args[0]) if exc.args else type(exc).__name__)
+            raise
 
     def send(self, token: str | None, lease: str | None, command: Command) -> Future[None]:
-        return self.submit(token, lease, command)
+        return self.submit(token, lease, command, origin=PAGE)
 
     def renew(self, token: str | None, lease: str | None) -> None:
         """Refresh the lease's inactivity timer."""
@@ -169,30 +186,51 @@ class Hub:
         if self.read_requires_token:
             self._token.check(token)
 
-    def submit(self, token: str | None, lease: str | None, command: Command) -> Future[None]:
-        """Check token and lease, then ``dispatch`` ``command``; the loop's future.
+    def submit(self, token: str | None, lease: str | None, command: Command, origin: str = API) -> Future[None]:
+        """Check token and lease, then ``dispatch`` ``command``; the loop's future. ``origin``: the owner
+        audited for a refusal without a valid lease (``server.audit.API`` or ``PAGE``).
 
         STOP is the one exception to the lease: anyone with the operator token may stop the arm, whoever
         holds the lock (a person next to the arm must never have to take control first to stop it).
         """
-        return self.dispatch(command, self.authorize(token, lease, needs_lease=command != STOP))
+        kind = type(command).__name__
+        owner = self.authorize(token, lease, needs_lease=command != STOP, kind=kind, origin=origin, command=command)
+        return self.dispatch(command, owner)
 
-    def authorize(self, token: str | None, lease: str | None, *, needs_lease: bool = True) -> str:
-        """Check the token, then the lease (refreshing it) unless not ``needs_lease`` (STOP); the owner to record."""
-        self._token.check(token)
-        return self.check_lease(lease) if needs_lease else self.stopper(lease)
+    def authorize(
+        self,
+        token: str | None,
+        lease: str | None,
+        *,
+        needs_lease: bool = True,
+        kind: str = "command",
+        origin: str = API,
+        command: Command | None = None,
+    ) -> str:
+        """Check the token, then the lease (refreshing it) unless not ``needs_lease`` (STOP); the owner to record.
+        A refusal is audited (``kind`` of ``origin``) and raised."""
+        try:
+            self._token.check(token)
+            return self.check_lease(lease) if needs_lease else self.stopper(lease)
+        except PortError as exc:
+            self.audit.refused(kind, origin, str(exc.args[0]) if exc.args else type(exc).__name__, command)
+            raise
 
     def dispatch(self, command: Command, owner: str) -> Future[None]:
         """Route an already checked ``command`` of ``owner`` to the loop (audited); the loop's future.
         NotAvailable for simulated-world values without a simulated world."""
-        if isinstance(command, ControlRequest | ArmCommand | PayloadConfig | SensorRebias):
-            fut = self.link.submit(command)
-        else:
+        try:
             fut = self._world_command(command)
+        except PortError as exc:
+            self.audit.refused(type(command).__name__, owner, str(exc.args[0]), command)
+            raise
         self._command(command, owner)
+        self.audit.watch(fut, command, owner)
         return fut
 
-    def _world_command(self, command: WorldCommand) -> Future[None]:
+    def _world_command(self, command: Command) -> Future[None]:
+        if isinstance(command, ControlRequest | ArmCommand | PayloadConfig | SensorRebias):
+            return self.link.submit(command)
         if not self.simulated:
             raise NotAvailable(f"simulated-world commands are not available on the {self.backend!r} backend")
         return self.link.submit(command)
@@ -236,21 +274,17 @@ class Hub:
         while not self._watch_stop.wait(period):
             expired = self.lock.expire()
             if expired is not None:
-                self.link.submit(ArmCommand("disable"))
+                self._hold(expired.owner)
                 log.warning(
                     "control lease of %r expired after %.1f s without activity", expired.owner, self.lock.timeout_s
                 )
-                self._event("lock_expired", owner=expired.owner)
+                self.audit.lock("lock_expired", expired.owner)
 
     # --- audit ------------------------------------------------------------------------------------
-    def _event(self, event: str, **fields: Any) -> None:
-        if self.recordings is not None:
-            self.recordings.log("/events", {"event": event, **fields})
-
     def _command(self, command: Command, owner: str) -> None:
         if self.recordings is None:
             return
-        self.recordings.log("/command", {"kind": type(command).__name__, "owner": owner, **_jsonable(command)})
+        self.recordings.log("/command", {"kind": type(command).__name__, "owner": owner, **command_fields(command)})
 
 
 def wait_applied(fut: Future[None], timeout_s: float = APPLY_TIMEOUT_S) -> None:
@@ -265,8 +299,3 @@ def wait_applied(fut: Future[None], timeout_s: float = APPLY_TIMEOUT_S) -> None:
         raise Refused(str(exc.args[0]) if exc.args else "refused by the control loop") from None
     except Exception as exc:  # an arm refusal the loop did not wrap
         raise Refused(str(exc)) from exc
-
-
-def _jsonable(command: Command) -> dict[str, Any]:
-    d = asdict(command)
-    return json.loads(json.dumps(d, default=str))

@@ -3,7 +3,8 @@
 Channels: ``/state`` (the fields of ``GET /api/state``, one message per tick), ``/command`` (accepted
 operator commands), ``/faults`` (the active fault set, whenever it changes), ``/events`` (lock changes,
 start/stop, shutdown, and ``samples_dropped`` with the count whenever a writer slower than the loop let the
-queue overflow). A ``Recording`` drains a loop ``Subscription`` (bounded, never blocks the
+queue overflow; every command with its owner and outcome, ``server.audit``), ``/timing`` (each tick's
+``tick``, ``period_s``, ``compute_s``). A ``Recording`` drains a loop ``Subscription`` (bounded, never blocks the
 loop) from its own thread. The file is opened unbuffered, so every finished chunk is in the kernel: a
 killed process loses at most the chunk being filled (read such a file with ``NonSeekingReader``).
 ``finish()`` writes the summary; ``csv_path()`` exports the ``/state`` channel to CSV.
@@ -41,11 +42,14 @@ QUEUE_DEPTH = 120_000
 #: Recordings that may run at once (each one encodes every tick: more would load the control thread's core).
 MAX_RUNNING = 4
 _OBJ: dict[str, Any] = {"type": "object"}
+#: The fields of each ``/timing`` message (one per tick): its tick, ``Snapshot.period_s`` and ``compute_s`` [s].
+TIMING_FIELDS = ("tick", "period_s", "compute_s")
 SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     "/state": ("wpconsole.State", StateOut.model_json_schema()),
     "/command": ("wpconsole.Command", {**_OBJ, "properties": {"kind": {"type": "string"}, "t_s": {"type": "number"}}}),
     "/faults": ("wpconsole.Faults", {**_OBJ, "properties": {"t_s": {"type": "number"}, "faults": {"type": "array"}}}),
     "/events": ("wpconsole.Event", {**_OBJ, "properties": {"event": {"type": "string"}, "t_s": {"type": "number"}}}),
+    "/timing": ("wpconsole.Timing", {**_OBJ, "properties": {k: {"type": "number"} for k in TIMING_FIELDS}}),
 }
 
 
@@ -194,6 +198,7 @@ class Recording:
             self.first_tick = snap.tick
         t_ns = self._t0_ns + int(max(0.0, snap.t_s - self._t0_arm) * 1e9)
         self._add("/state", state_dict(snap, control), t_ns)
+        self._add("/timing", {"tick": snap.tick, "period_s": snap.period_s, "compute_s": snap.compute_s}, t_ns)
         self.samples += 1
         self.last_tick = snap.tick
         codes = tuple(f.code for f in snap.faults)

@@ -165,6 +165,8 @@ class RecorderClient:
         self._client = bus.recorder_service(node, instance).client_builder().create()
         self._logs: deque[tuple[str, dict[str, Any]]] = deque()
         self._log_ready = threading.Event()
+        self._logs_done = threading.Condition()
+        self._logs_queued = self._logs_sent = 0
         threading.Thread(target=self._send_logs, name="recorder-log", daemon=True).start()
 
     def _call(self, **args: Any) -> Any:
@@ -194,6 +196,10 @@ class RecorderClient:
         return RecordingInfo(**self._call(op="start", name=name))
 
     def stop(self, rec_id: str) -> RecordingInfo | None:
+        """Stop ``rec_id`` after the messages logged so far reached the recorder (the audit of the last commands)."""
+        with self._logs_done:
+            queued = self._logs_queued
+            self._logs_done.wait_for(lambda: self._logs_sent >= queued, REQUEST_TIMEOUT_S)
         result = self._call(op="stop", id=rec_id)
         return None if result is None else RecordingInfo(**result)
 
@@ -206,7 +212,9 @@ class RecorderClient:
 
     def log(self, topic: str, message: dict[str, Any]) -> None:
         """Queue a /command or /events message for the running recordings (sent in order, never waited for)."""
-        self._logs.append((topic, message))
+        with self._logs_done:
+            self._logs_queued += 1
+            self._logs.append((topic, message))
         self._log_ready.set()
 
     def _send_logs(self) -> None:
@@ -219,6 +227,9 @@ class RecorderClient:
                     self._call(op="log", topic=topic, message=message)
                 except (Refused, ValueError) as exc:
                     log.warning("a %s message did not reach the recorder: %s", topic, exc)
+                with self._logs_done:
+                    self._logs_sent += 1
+                    self._logs_done.notify_all()
 
     def stop_all(self) -> None:
         """The console never finalises the supervisor's recordings (they outlive it); nothing to do."""

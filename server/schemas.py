@@ -219,6 +219,8 @@ class StateOut(BaseModel):
     force_drift: bool
     #: The configured payload at the hand whose weight both estimates take out [kg].
     payload_kg: float
+    #: The admittance anchor x_0: the pose the set-point springs back to, base axes [m] (``wpconsole retune``).
+    anchor_m: Vec3OrNull
 
 
 class JointOut(BaseModel):
@@ -307,4 +309,5 @@ def state_dict(snap: Snapshot, control: ControlStatus) -> dict[str, Any]:
         "force_difference_n": None if step.force_difference_n is None else _floats(step.force_difference_n),
         "force_drift": step.force_drift,
         "payload_kg": step.payload_kg,
+        "anchor_m": _floats(step.anchor_m),
     }

@@ -87,7 +87,7 @@ def handle_command(hub: Hub, msg: dict[str, Any]) -> dict[str, Any]:
         elif cmd == "renew":
             hub.renew(token, lease)
         else:
-            owner = hub.authorize(token, lease, needs_lease=cmd != "stop")
+            owner = hub.authorize(token, lease, needs_lease=cmd != "stop", kind=f"ws {cmd}")
             wait_applied(hub.dispatch(_command(hub, cmd, body), owner))
     except PortError as exc:
         reply.update(status=exc.status, detail=str(exc.args[0]) if exc.args else "")

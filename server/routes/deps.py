@@ -17,9 +17,10 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
 from controller.types import Command
+from server.audit import API
 from server.auth import bearer_token
 from server.control import ControlProcessStatus
-from server.errors import Refused
+from server.errors import PortError, Refused
 from server.hub import Hub, wait_applied
 from server.link import RecordingStore
 from server.schemas import Error, StateOut
@@ -69,9 +70,18 @@ def token(authorization: Annotated[str | None, Header(description="Bearer <opera
 TokenDep = Annotated[str | None, Depends(token)]
 
 
-def operator(h: HubDep, tok: TokenDep) -> str | None:
+def _audited(request: Request, h: Hub, check: Callable[[], str | None]) -> str | None:
+    """``check()``; a refusal is audited as a refused command (the route as its kind, owner "api"), then raised."""
+    try:
+        return check()
+    except PortError as exc:
+        h.audit.refused(f"{request.method} {request.url.path}", API, str(exc.args[0]) if exc.args else "refused")
+        raise
+
+
+def operator(request: Request, h: HubDep, tok: TokenDep) -> str | None:
     """The operator token, checked (401 missing, 403 wrong)."""
-    h.check_token(tok)
+    _audited(request, h, lambda: h.check_token(tok))
     return tok
 
 
@@ -90,9 +100,11 @@ LeaseDep = Annotated[str | None, Depends(lease)]
 Operator = Annotated[str | None, Depends(operator)]
 
 
-def holder(h: HubDep, _token: Operator, the_lease: LeaseDep) -> str:
+def holder(request: Request, h: HubDep, _token: Operator, the_lease: LeaseDep) -> str:
     """The token, then the lease (refreshing its timer); the holder's name."""
-    return h.check_lease(the_lease)
+    owner = _audited(request, h, lambda: h.check_lease(the_lease))
+    assert owner is not None
+    return owner
 
 
 Holder = Annotated[str, Depends(holder)]
