@@ -193,6 +193,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_bringup_parser(sub)
     add_calibrate_parser(sub, _seed)
 
+    from server.retune_cli import add_retune_parser
+
+    add_retune_parser(sub)
+
     replay = sub.add_parser("can-replay", help="print a CAN log (BLF/ASC) decoded as CANopen")
     replay.add_argument("log")
     replay.add_argument("replay_args", nargs=argparse.REMAINDER)

@@ -1,0 +1,153 @@
+"""``wpconsole retune``: a real recording (the simulated arm under the real loop, written by the real recorder)
+replayed through the controller's own admittance law. With the recorded gains it reproduces the recorded
+set-point (a hold with a push, a gain change during the recording, follow with the joint-speed limit acting);
+at twice the stiffness the displacement of the hold under the constant push halves. Bad input: exit 2,
+nothing written."""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.writer import Writer
+
+from controller.modes import PRESETS
+from controller.types import ControlRequest, ControlStatus, GainsChange
+from hardware.world import ExternalForce
+from server.cli import main
+from server.experiments.rig import Rig
+from server.recorder import Recordings
+from server.retune import load_recording, replay, rms_m
+from server.retune_report import CSV_HEADER, SELF_CHECK_BOUND_M
+
+PUSH_N = 30.0
+
+
+@dataclass(frozen=True)
+class Recorded:
+    path: Path
+    push_start_s: float
+    push_end_s: float
+
+
+def _push(rig: Rig, force_n: tuple[float, float, float], seconds: float) -> None:
+    rig.set_world(ExternalForce(force_n, start_s=rig.sim_time_s))
+    rig.run(seconds)
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory: pytest.TempPathFactory) -> Recorded:
+    """Hold (preset K) under a constant 30 N push along x, release; K halved mid-recording and a push in y, z;
+    follow under a 10 N push (the joint-speed limit acts); 2.2 s at 1 kHz."""
+    tmp = tmp_path_factory.mktemp("retune")
+    with Rig("workpartner", "sim", progress=False) as rig:
+        recs = Recordings(tmp, rig.loop, lambda: ControlStatus(held=False))
+        info = recs.start("retune")
+        rig.enable()
+        rig.mode("hold")
+        rig.run(0.2)
+        start = rig.sim_time_s
+        _push(rig, (PUSH_N, 0.0, 0.0), 0.6)
+        end = rig.sim_time_s
+        _push(rig, (0.0, 0.0, 0.0), 0.3)
+        rig.send(ControlRequest(gains_change=GainsChange(stiffness_n_per_m=(15000.0,) * 3)))
+        _push(rig, (0.0, -20.0, 10.0), 0.4)
+        _push(rig, (0.0, 0.0, 0.0), 0.2)
+        rig.mode("follow")
+        _push(rig, (10.0, 5.0, 0.0), 0.3)
+        _push(rig, (0.0, 0.0, 0.0), 0.2)
+        recs.stop(info.id)
+    return Recorded(tmp / f"{info.id}.mcap", start, end)
+
+
+def _csv(path: Path) -> tuple[list[str], np.ndarray]:
+    with path.open() as f:
+        rows = list(csv.reader(f))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+def test_the_recorded_gains_reproduce_the_recorded_setpoint(recorded: Recorded, tmp_path: Path) -> None:
+    out = tmp_path / "same"
+    assert main(["retune", str(recorded.path), "--out", str(out)]) == 0
+    header, data = _csv(out / "retune.csv")
+    assert tuple(header) == CSV_HEADER
+    rec = load_recording(recorded.path)
+    assert len(data) == len(rec.t_s) > 2000 and rec.active.sum() > 2000
+    assert {g.stiffness_n_per_m for g in rec.gains} >= {PRESETS["hold"].stiffness_n_per_m, (15000.0,) * 3}
+    assert any(n.startswith("joint speed limited") for ns in rec.notes for n in ns)  # the follow part
+    err = np.linalg.norm(data[:, 1:4] - data[:, 4:7], axis=1)
+    rms = float(np.sqrt(np.mean(err**2)))
+    travel = float(np.ptp(data[:, 1:4], axis=0).max())
+    print(f"self-check: set-point RMS {rms * 1e3:.5f} mm, max {err.max() * 1e3:.5f} mm over {travel * 1e3:.1f} mm")
+    assert rms < SELF_CHECK_BOUND_M and travel > 0.02  # the follow part moved the set-point by > 2 cm
+    md = (out / "retune.md").read_text()
+    assert "passed" in md and "max_speed_m_s = 0.25" in md and "force_limit_n = 150" in md
+    assert (out / "retune.png").stat().st_size > 10_000
+
+
+def test_the_joint_speed_refusals_are_what_makes_the_self_check_exact(recorded: Recorded) -> None:
+    """Without replaying the recorded joint-speed scaling, follow's set-point runs ahead of the recorded one."""
+    rec = load_recording(recorded.path)
+    unscaled = type(rec)(**{**rec.__dict__, "notes": tuple(() for _ in rec.notes)})
+    exact = rms_m(replay(rec).setpoint_m, rec.setpoint_m, rec.active)
+    naive = rms_m(replay(unscaled).setpoint_m, rec.setpoint_m, rec.active)
+    print(f"self-check RMS {exact * 1e3:.5f} mm; without the recorded refusals {naive * 1e3:.5f} mm")
+    assert exact < naive / 10
+
+
+def test_twice_the_stiffness_halves_the_hold_displacement(recorded: Recorded, tmp_path: Path) -> None:
+    k = 2.0 * PRESETS["hold"].stiffness_n_per_m[0]
+    out = tmp_path / "stiff"
+    assert main(["retune", str(recorded.path), "--stiffness", f"{k:g},{k:g},{k:g}", "--out", str(out)]) == 0
+    _, data = _csv(out / "retune.csv")
+    t = data[:, 0]
+    before = np.searchsorted(t, recorded.push_start_s) - 1
+    end = np.searchsorted(t, recorded.push_end_s) - 1
+    recorded_dx = data[end, 1] - data[before, 1]
+    predicted_dx = data[end, 4] - data[before, 4]
+    ratio = predicted_dx / recorded_dx
+    print(f"hold under {PUSH_N:g} N: recorded {recorded_dx * 1e3:.4f} mm, at 2K {predicted_dx * 1e3:.4f} mm, "
+          f"ratio {ratio:.4f}")  # fmt: skip
+    assert recorded_dx == pytest.approx((PUSH_N - 0.5) / (k / 2), rel=0.03)  # F/K, after the 0.5 N deadband
+    assert ratio == pytest.approx(0.5, abs=0.01)
+
+
+def _no_state_mcap(path: Path) -> Path:
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("x", "jsonschema", b"{}")
+        ch = w.register_channel("/events", "json", sid)
+        w.add_message(ch, log_time=0, data=json.dumps({"event": "x"}).encode(), publish_time=0)
+        w.finish()
+    return path
+
+
+@pytest.mark.parametrize(
+    ("case", "args", "message"),
+    [
+        ("missing", ["retune", "{tmp}/nope.mcap"], "no such file"),
+        ("not mcap", ["retune", "{tmp}/text.mcap"], "not a readable MCAP"),
+        ("no /state", ["retune", "{tmp}/events.mcap"], "no /state"),
+        ("count", ["retune", "{rec}", "--stiffness", "1000,2000"], "--stiffness: three"),
+        ("nan", ["retune", "{rec}", "--damping", "nan,1,1"], "--damping: three finite"),
+        ("negative", ["retune", "{rec}", "--stiffness=-1,1,1"], "within [0, 100000]"),
+        ("absurd", ["retune", "{rec}", "--mass", "1e9,1,1"], "--mass: three finite"),
+        ("text", ["retune", "{rec}", "--mass", "a,b,c"], "comma-separated numbers"),
+    ],
+)
+def test_bad_input_exits_2_and_writes_nothing(
+    case: str, args: list[str], message: str, recorded: Recorded, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "text.mcap").write_text("not an mcap file at all")
+    _no_state_mcap(tmp_path / "events.mcap")
+    out = tmp_path / "out"
+    argv = [a.format(tmp=tmp_path, rec=recorded.path) for a in args] + ["--out", str(out)]
+    assert main(argv) == 2, case
+    err = capsys.readouterr().err
+    assert message in err and err.startswith("wpconsole retune: error:"), err
+    assert not out.exists()
