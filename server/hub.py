@@ -35,7 +35,7 @@ from controller.types import (
     SensorRebias,
     Snapshot,
 )
-from hardware.world import SimWorld
+from hardware.world import SimWorld, WorldCommand
 from server.audit import API, PAGE, Audit, command_fields
 from server.auth import ControlLock, TokenCheck
 from server.errors import LockConflict, NotAvailable, PortError, Refused
@@ -219,20 +219,19 @@ class Hub:
     def dispatch(self, command: Command, owner: str) -> Future[None]:
         """Route an already checked ``command`` of ``owner`` to the loop (audited); the loop's future.
         NotAvailable for simulated-world values without a simulated world."""
-        try:
-            fut = self._world_command(command)
-        except PortError as exc:
-            self.audit.refused(type(command).__name__, owner, str(exc.args[0]), command)
-            raise
+        if isinstance(command, ControlRequest | ArmCommand | PayloadConfig | SensorRebias):
+            fut = self.link.submit(command)
+        else:
+            fut = self._world_command(command, owner)
         self._command(command, owner)
         self.audit.watch(fut, command, owner)
         return fut
 
-    def _world_command(self, command: Command) -> Future[None]:
-        if isinstance(command, ControlRequest | ArmCommand | PayloadConfig | SensorRebias):
-            return self.link.submit(command)
+    def _world_command(self, command: WorldCommand, owner: str) -> Future[None]:
         if not self.simulated:
-            raise NotAvailable(f"simulated-world commands are not available on the {self.backend!r} backend")
+            reason = f"simulated-world commands are not available on the {self.backend!r} backend"
+            self.audit.refused(type(command).__name__, owner, reason, command)
+            raise NotAvailable(reason)
         return self.link.submit(command)
 
     def stopper(self, lease: str | None) -> str:

@@ -51,10 +51,12 @@ class RetuneError(ValueError):
 
 @dataclass(frozen=True)
 class Recording:
-    """The /state channel as arrays, n ticks: t_s (n,), force_n, setpoint_m, anchor_m, ee_position_m (n, 3)
+    """The /state channel as arrays, n ticks: tick, t_s (n,), force_n, setpoint_m, anchor_m, ee_position_m (n, 3)
     [N, m] (anchor_m None in recordings made before the anchor was recorded), active (n,) (enabled, not stopped,
-    no fault), modes and gains per tick, notes per tick, dt_s (the controller's period) and the arm."""
+    no fault), modes and gains per tick, notes per tick, dt_s (the controller's period) and the arm. Ticks the
+    recorder lost (a ``gap`` event) are stepped through with the force interpolated (``lost_ticks`` counts them)."""
 
+    tick: np.ndarray
     t_s: np.ndarray
     force_n: np.ndarray
     setpoint_m: np.ndarray
@@ -66,6 +68,11 @@ class Recording:
     notes: tuple[tuple[str, ...], ...]
     dt_s: float
     arm: ArmDescription
+
+    @property
+    def lost_ticks(self) -> int:
+        """Ticks missing between recorded ones (a restarted control process starts its ticks anew)."""
+        return int(np.sum(np.clip(np.diff(self.tick) - 1, 0, None)))
 
 
 def _gains(msg: dict[str, Any]) -> Gains:
@@ -103,6 +110,7 @@ def load_recording(path: Path, arm: str | None = None) -> Recording:
             raise RetuneError(f"{path}: loop rate {rate_hz:g} Hz outside the law's period range")
         has_anchor = all(s.get("anchor_m") is not None for s in states)
         rec = Recording(
+            tick=np.array([s["tick"] for s in states], dtype=np.int64),
             t_s=np.array([s["t_s"] for s in states], dtype=float),
             force_n=np.array([s["wrench_n"] for s in states], dtype=float),
             setpoint_m=np.array([s["setpoint_m"] for s in states], dtype=float),
@@ -140,20 +148,37 @@ class Replay:
     workspace_refused: int
 
 
+class _Law:
+    """``Controller._advance`` from the force to the offset: deadband (none on push's force axis),
+    ``law_input``, the held axes, ``Admittance.step``."""
+
+    def __init__(self, rec: Recording, cfg: ControllerConfig) -> None:
+        self.cfg, self.dt = cfg, rec.dt_s
+        self.hold = ~np.array(rec.arm.task_axes, dtype=bool)
+        self.adm = Admittance(rec.gains[0], max_offset_m=cfg.max_offset_m, max_speed_m_s=cfg.max_speed_m_s, law=cfg.law)
+        self._f_db, self._u = np.zeros(3), np.zeros(3)
+
+    def step(self, mode: ModeCommand, force_n: np.ndarray) -> np.ndarray:
+        f = deadband(force_n, self.cfg.deadband_n, self._f_db)
+        if mode.mode == "push":
+            f[axis_index(mode.axis)] = force_n[axis_index(mode.axis)]
+        u = law_input(mode, f, self._u)
+        u[self.hold] = 0.0
+        x = self.adm.step(u, self.dt)
+        self.adm.hold_axes(self.hold)
+        return x
+
+
 def replay(
     rec: Recording, changes: dict[str, tuple[float, float, float]] | None = None, config: ControllerConfig | None = None
 ) -> Replay:
     """The set-point the law gives for the recorded force with the recorded gains (``changes`` None: the
-    self-check, replaying the recorded refusals) or with ``changes`` (gain fields replaced in every tick)."""
+    self-check, replaying the recorded refusals) or with ``changes`` (gain fields replaced in every tick).
+    Ticks the recorder lost are stepped through with the force interpolated between their neighbours."""
     cfg = config or ControllerConfig()
-    recorded = changes is None
-    n, dt = len(rec.t_s), rec.dt_s
-    hold = ~np.array(rec.arm.task_axes, dtype=bool)
-    adm = Admittance(rec.gains[0], max_offset_m=cfg.max_offset_m, max_speed_m_s=cfg.max_speed_m_s, law=cfg.law)
-    out = np.empty((n, 3))
-    reanchored = np.zeros(n, dtype=bool)
+    law, n, dt = _Law(rec, cfg), len(rec.t_s), rec.dt_s
+    out, reanchored = np.empty((n, 3)), np.zeros(n, dtype=bool)
     anchor, setpoint = np.zeros(3), np.zeros(3)
-    f_db, u = np.zeros(3), np.zeros(3)
     speed_limited = offset_limited = refused = 0
     was_active = False
     for i in range(n):
@@ -166,27 +191,22 @@ def replay(
         changed = rec.anchor_m is not None and not np.array_equal(new_anchor, anchor)
         if not was_active or changed or (rec.anchor_m is None and mode != rec.modes[i - 1]):
             anchor, setpoint = new_anchor.copy(), new_anchor.copy()
-            adm.reset()
+            law.adm.reset()
             reanchored[i] = True
+        law.adm.set_gains(rec.gains[i] if changes is None else rec.gains[i].with_changes(**changes))
+        lost = int(rec.tick[i] - rec.tick[i - 1]) - 1 if was_active else 0
+        for k in range(1, lost + 1):
+            law.step(mode, rec.force_n[i - 1] + (rec.force_n[i] - rec.force_n[i - 1]) * (k / (lost + 1)))
         was_active = True
-        gains = rec.gains[i] if changes is None else rec.gains[i].with_changes(**changes)
-        adm.set_gains(gains)
-        f = deadband(rec.force_n[i], cfg.deadband_n, f_db)
-        if mode.mode == "push":
-            f[axis_index(mode.axis)] = rec.force_n[i][axis_index(mode.axis)]
-        law_input(mode, f, u)
-        u[hold] = 0.0
-        x = adm.step(u, dt)
-        adm.hold_axes(hold)
+        x = law.step(mode, rec.force_n[i])
         candidate = anchor + x
-        step_m = float(np.linalg.norm(candidate - setpoint))
-        speed_limited += step_m >= cfg.max_speed_m_s * dt * (1.0 - 1e-9)
+        speed_limited += float(np.linalg.norm(candidate - setpoint)) >= cfg.max_speed_m_s * dt * (1.0 - 1e-9)
         offset_limited += bool(np.any(np.abs(x) >= cfg.max_offset_m))
-        if recorded:
-            setpoint = _as_recorded(rec, i, adm, anchor, setpoint, candidate)
+        if changes is None:
+            setpoint = _as_recorded(rec, i, law.adm, anchor, setpoint, candidate)
         elif _outside(rec.arm, cfg, candidate):
             refused += 1
-            adm.reset(setpoint - anchor)
+            law.adm.reset(setpoint - anchor)
         else:
             setpoint = candidate
         out[i] = setpoint

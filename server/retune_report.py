@@ -113,7 +113,8 @@ def _markdown(path: Path, rec: Recording, r: RetuneResult, changes: dict[str, tu
     force = np.linalg.norm(rec.force_n[rec.active], axis=1).max(initial=0.0)
     verdict = "passed" if r.self_check_passed else "FAILED: the prediction below is not trustworthy"
     note = (
-        f"Recording `{path}`: {r.ticks} ticks at dt = {rec.dt_s * 1e3:g} ms, arm {rec.arm.name}. New gains: "
+        f"Recording `{path}`: {r.ticks} ticks at dt = {rec.dt_s * 1e3:g} ms, arm {rec.arm.name}, "
+        f"{rec.lost_ticks} ticks lost by the recorder (stepped with the force interpolated). New gains: "
         + (", ".join(f"`{k}` = {list(v)}" for k, v in changes.items()) if changes else "none (the recorded ones)")
         + f".\n\nSelf-check (recorded gains and refusals through the controller's law): set-point RMS error "
         f"{r.self_check_rms_m * 1e3:.4f} mm, max {r.self_check_max_m * 1e3:.4f} mm (bound "

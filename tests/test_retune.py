@@ -151,3 +151,21 @@ def test_bad_input_exits_2_and_writes_nothing(
     err = capsys.readouterr().err
     assert message in err and err.startswith("wpconsole retune: error:"), err
     assert not out.exists()
+
+
+def test_ticks_the_recorder_lost_are_stepped_through(recorded: Recorded) -> None:
+    """A recording with 20 ticks missing in the push's transient (as after a ``gap`` event): the law steps
+    through them with the force interpolated, so the set-point right after the gap is still where it was
+    recorded (0.05 mm off; not stepping: 0.4 mm, holding the last force: 0.14 mm)."""
+    rec = load_recording(recorded.path)
+    i = int(np.searchsorted(rec.t_s, recorded.push_start_s)) + 10
+    keep = np.r_[0:i, i + 20 : len(rec.t_s)]
+    fields = {k: (v[keep] if isinstance(v, np.ndarray) else v) for k, v in rec.__dict__.items()}
+    fields.update({k: tuple(rec.__dict__[k][j] for j in keep) for k in ("modes", "gains", "notes")})
+    gappy = type(rec)(**fields)
+    assert gappy.lost_ticks == 20
+    err = np.linalg.norm(replay(gappy).setpoint_m - gappy.setpoint_m, axis=1)
+    jump = np.linalg.norm(gappy.setpoint_m[i] - gappy.setpoint_m[i - 1])
+    print(f"20 ticks lost: the set-point moved {jump * 1e3:.3f} mm over the gap, replayed {err[i] * 1e3:.4f} mm off")
+    assert jump > 0.3e-3 and err[i] < 0.1e-3
+    assert rms_m(replay(gappy).setpoint_m, gappy.setpoint_m, gappy.active) < SELF_CHECK_BOUND_M / 10
