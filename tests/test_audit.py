@@ -5,14 +5,16 @@ enable with the loop's reason, refusals at the hub with theirs, never the token)
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
 import pytest
-from serve_process import ServeProcess
+from serve_process import ServeProcess, wait_until
 from server_support import TOKEN, serve
 
 from controller.types import ArmCommand
+from server.cli import main as retune_main
 from server.errors import LockConflict
 from server.recorder import read_messages
 
@@ -114,6 +116,10 @@ def test_the_audit_and_timing_through_the_real_serve_processes(tmp_path: Path) -
         h = served.h(lease)
         rec = served.start_recording(lease, name="audit")  # enables the arm before the recording starts
         assert served.client.put("/api/mode", json={"mode": "follow"}, headers=h).status_code == 200
+        push = {"force_n": [10.0, 0.0, 0.0], "duration_s": 0.3}
+        assert served.client.put("/api/sim/external_force", json=push, headers=h).status_code == 200
+        t0 = served.client.get("/api/state").json()["t_s"]
+        wait_until(lambda: served.client.get("/api/state").json()["t_s"] > t0 + 0.6, 10.0)
         assert served.client.post("/api/stop", headers=served.h()).status_code == 200
         refused = served.client.post("/api/enable", headers=h)
         assert refused.status_code == 409
@@ -125,8 +131,12 @@ def test_the_audit_and_timing_through_the_real_serve_processes(tmp_path: Path) -
     finally:
         served.kill()
     events = [m for _, m in read_messages(path, "/events")]
+    assert not [e for e in events if e["event"] == "gap"]  # the timed push crosses in every sample (test_ipc_world)
+    codes = {f["code"] for _, m in read_messages(path, "/faults") for f in m["faults"]}
+    assert "ipc_error" not in codes, codes
     assert commands(events) == [
         ("ControlRequest", "carol", "accepted"),
+        ("ExternalForce", "carol", "accepted"),
         ("stop", "token holder without the control lease", "accepted"),
         ("enable", "carol", "refused"),
         ("reset", "carol", "accepted"),
@@ -136,3 +146,11 @@ def test_the_audit_and_timing_through_the_real_serve_processes(tmp_path: Path) -
     assert enable["reason"] == refused.json()["detail"] == "enable refused: the arm is stopped; reset first"
     ticks, _ = check_timing(path)
     print(f"across the processes: {len(events)} events, /timing {ticks} entries, one per /state tick")
+    # the follow under the push, recorded by the supervisor, replays through the law within the bound
+    assert retune_main(["retune", str(path), "--out", str(tmp_path / "retune")]) == 0
+    md = (tmp_path / "retune" / "retune.md").read_text()
+    rms_mm = float(re.search(r"set-point RMS error (\S+) mm", md).group(1))  # type: ignore[union-attr]
+    states = [m for _, m in read_messages(path, "/state")]
+    travel_mm = (max(s["setpoint_m"][0] for s in states) - min(s["setpoint_m"][0] for s in states)) * 1e3
+    print(f"retune of the served recording: self-check {rms_mm} mm RMS over {travel_mm:.1f} mm of follow")
+    assert rms_mm < 0.5 and travel_mm > 5.0
