@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from mcap.writer import Writer
 
+from controller.config import ControllerConfig
 from controller.modes import PRESETS
 from controller.types import ControlRequest, ControlStatus, GainsChange
 from hardware.world import ExternalForce
@@ -22,7 +23,7 @@ from server.cli import main
 from server.experiments.rig import Rig
 from server.recorder import Recordings
 from server.retune import load_recording, replay, rms_m
-from server.retune_report import CSV_HEADER, SELF_CHECK_BOUND_M
+from server.retune_report import CSV_HEADER, SELF_CHECK_BOUND_M, motion
 
 PUSH_N = 30.0
 
@@ -169,3 +170,22 @@ def test_ticks_the_recorder_lost_are_stepped_through(recorded: Recorded) -> None
     print(f"20 ticks lost: the set-point moved {jump * 1e3:.3f} mm over the gap, replayed {err[i] * 1e3:.4f} mm off")
     assert jump > 0.3e-3 and err[i] < 0.1e-3
     assert rms_m(replay(gappy).setpoint_m, gappy.setpoint_m, gappy.active) < SELF_CHECK_BOUND_M / 10
+
+
+def test_the_limits_loose_gains_would_hit_are_named(recorded: Recorded, tmp_path: Path) -> None:
+    """D = 1 N s/m: follow's push drives the set-point at the speed limit until the workspace guard refuses it."""
+    out = tmp_path / "loose"
+    assert main(["retune", str(recorded.path), "--damping", "1,1,1", "--out", str(out)]) == 0
+    rec = load_recording(recorded.path)
+    loose = replay(rec, {"damping_ns_per_m": (1.0, 1.0, 1.0)})
+    cfg = ControllerConfig()
+    reach = rec.arm.max_reach_m - cfg.workspace_margin_m
+    radius = float(np.linalg.norm(loose.setpoint_m, axis=1).max())
+    speed = motion(rec, loose).peak_speed_m_s
+    print(f"D = 1: speed limited in {loose.speed_limited} ticks (peak {speed:.4f} m/s), workspace refused "
+          f"{loose.workspace_refused}, farthest set-point {radius:.4f} m (bound {reach:.3f} m)")  # fmt: skip
+    assert loose.speed_limited > 100 and speed == pytest.approx(cfg.max_speed_m_s, rel=1e-6)
+    assert loose.workspace_refused >= 1 and reach - 0.01 < radius <= reach
+    md = (out / "retune.md").read_text()
+    assert f"saturated in {loose.speed_limited} ticks" in md
+    assert f"TRIPPED: {loose.workspace_refused} set-points refused" in md
