@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 from serve_process import ServeProcess, wait_until
-from server_support import TOKEN, serve
+from server_support import TOKEN, serve, wait_for
 
 from controller.types import ArmCommand
 from server.cli import main as retune_main
@@ -154,3 +154,19 @@ def test_the_audit_and_timing_through_the_real_serve_processes(tmp_path: Path) -
     travel_mm = (max(s["setpoint_m"][0] for s in states) - min(s["setpoint_m"][0] for s in states)) * 1e3
     print(f"retune of the served recording: self-check {rms_mm} mm RMS over {travel_mm:.1f} mm of follow")
     assert rms_mm < 0.5 and travel_mm > 5.0
+
+
+def test_an_expired_lease_is_audited_with_its_owner(tmp_path: Path) -> None:
+    """The lease runs out (0.4 s without a request): ``lock_expired`` names its owner, and the disable the hub
+    sends then is audited as that owner's command."""
+    with serve(backend="sim", recordings_dir=tmp_path, lease_timeout_s=0.4) as s:
+        dana = s.acquire("dana", force=False)
+        rec = s.client.post("/api/recordings", json={"name": "expiry"}, headers=s.auth(dana)).json()["id"]
+        assert s.client.post("/api/enable", headers=s.auth(dana)).json()["enabled"]
+        assert wait_for(lambda: not s.state()["control"]["held"], 5.0)  # the lease watcher took the lock back
+        erin = s.acquire("erin", force=False)
+        assert s.client.post(f"/api/recordings/{rec}/stop", headers=s.auth(erin)).status_code == 200
+        events = [m for _, m in read_messages(tmp_path / f"{rec}.mcap", "/events")]
+    locks = [(e["event"], e["owner"]) for e in events if e["event"].startswith("lock_")]
+    assert locks == [("lock_expired", "dana"), ("lock_acquired", "erin")]
+    assert commands(events) == [("enable", "dana", "accepted"), ("disable", "dana", "accepted")]

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import csv
 import json
+import subprocess
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -189,3 +191,11 @@ def test_the_limits_loose_gains_would_hit_are_named(recorded: Recorded, tmp_path
     md = (out / "retune.md").read_text()
     assert f"saturated in {loose.speed_limited} ticks" in md
     assert f"TRIPPED: {loose.workspace_refused} set-points refused" in md
+
+
+def test_the_command_line_exits_2_on_bad_input(tmp_path: Path) -> None:
+    """The real ``wpconsole`` process: a message on stderr, exit code 2, no output folder."""
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "server.cli", "retune", str(tmp_path / "missing.mcap"), "--out", str(out)]
+    p = subprocess.run(cmd, cwd=Path(__file__).resolve().parents[1], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "no such file" in p.stderr and not out.exists(), p.stderr
