@@ -5,6 +5,7 @@ enable with the loop's reason, refusals at the hub with theirs, never the token)
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 from typing import Any
@@ -12,6 +13,7 @@ from typing import Any
 import pytest
 from serve_process import ServeProcess, wait_until
 from server_support import TOKEN, serve, wait_for
+from websockets.sync.client import connect
 
 from controller.types import ArmCommand
 from server.cli import main as retune_main
@@ -27,6 +29,15 @@ def commands(events: list[dict[str, Any]]) -> list[tuple[str, str, str]]:
             c = e["command"] or {}
             out.append((c.get("action", e["kind"]), e["owner"], e["outcome"]))
     return out
+
+
+def ws_command(ws: Any, **msg: object) -> dict[str, Any]:
+    """Send one WebSocket command and return its reply (samples in between skipped)."""
+    ws.send(json.dumps(msg))
+    while True:
+        m = json.loads(ws.recv(timeout=5.0))
+        if m.get("type") == "reply" and m.get("id") == msg.get("id"):
+            return m  # type: ignore[no-any-return]
 
 
 def check_timing(path: Path) -> tuple[int, list[dict[str, Any]]]:
@@ -62,6 +73,9 @@ def test_a_scripted_session_is_audited_with_owner_and_outcome(tmp_path: Path) ->
         bob = s.acquire("bob", force=True)
         assert s.client.post("/api/control/release", headers=s.auth(bob)).status_code == 200
         alice = s.acquire("alice", force=False)
+        with connect(f"ws://127.0.0.1:{s.port}/api/ws?rate_hz=1") as ws:  # the WebSocket's commands too
+            assert ws_command(ws, id=1, cmd="enable", token=TOKEN)["status"] == 409  # no lease
+            assert ws_command(ws, id=2, cmd="disable", token=TOKEN, lease=alice)["status"] == 200
         assert s.client.post(f"/api/recordings/{rec}/stop", headers=s.auth(alice)).status_code == 200
         path = tmp_path / f"{rec}.mcap"
         events = [m for _, m in read_messages(path, "/events")]
@@ -82,6 +96,8 @@ def test_a_scripted_session_is_audited_with_owner_and_outcome(tmp_path: Path) ->
         ("POST /api/disable", "api", "refused"),  # wrong token, at the hub
         ("enable", "page", "refused"),  # the page without the lease
         ("disable", "bob", "accepted"),  # the arm holds when bob releases the lock
+        ("ws enable", "api", "refused"),
+        ("disable", "alice", "accepted"),
     ]
     by_outcome = [e for e in events if e["event"] == "command" and e["outcome"] == "refused"]
     assert by_outcome[0]["reason"] == refused.json()["detail"] == "enable refused: the arm is stopped; reset first"

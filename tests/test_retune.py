@@ -10,7 +10,7 @@ import csv
 import json
 import subprocess
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -95,7 +95,7 @@ def test_the_recorded_gains_reproduce_the_recorded_setpoint(recorded: Recorded, 
 def test_the_joint_speed_refusals_are_what_makes_the_self_check_exact(recorded: Recorded) -> None:
     """Without replaying the recorded joint-speed scaling, follow's set-point runs ahead of the recorded one."""
     rec = load_recording(recorded.path)
-    unscaled = type(rec)(**{**rec.__dict__, "notes": tuple(() for _ in rec.notes)})
+    unscaled = replace(rec, notes=tuple(() for _ in rec.notes))
     exact = rms_m(replay(rec).setpoint_m, rec.setpoint_m, rec.active)
     naive = rms_m(replay(unscaled).setpoint_m, rec.setpoint_m, rec.active)
     print(f"self-check RMS {exact * 1e3:.5f} mm; without the recorded refusals {naive * 1e3:.5f} mm")
@@ -163,9 +163,13 @@ def test_ticks_the_recorder_lost_are_stepped_through(recorded: Recorded) -> None
     rec = load_recording(recorded.path)
     i = int(np.searchsorted(rec.t_s, recorded.push_start_s)) + 10
     keep = np.r_[0:i, i + 20 : len(rec.t_s)]
-    fields = {k: (v[keep] if isinstance(v, np.ndarray) else v) for k, v in rec.__dict__.items()}
-    fields.update({k: tuple(rec.__dict__[k][j] for j in keep) for k in ("modes", "gains", "notes")})
-    gappy = type(rec)(**fields)
+    assert rec.anchor_m is not None
+    gappy = replace(
+        rec, tick=rec.tick[keep], t_s=rec.t_s[keep], force_n=rec.force_n[keep], setpoint_m=rec.setpoint_m[keep],
+        anchor_m=rec.anchor_m[keep], ee_position_m=rec.ee_position_m[keep], active=rec.active[keep],
+        modes=tuple(rec.modes[j] for j in keep), gains=tuple(rec.gains[j] for j in keep),
+        notes=tuple(rec.notes[j] for j in keep),
+    )  # fmt: skip
     assert gappy.lost_ticks == 20
     err = np.linalg.norm(replay(gappy).setpoint_m - gappy.setpoint_m, axis=1)
     jump = np.linalg.norm(gappy.setpoint_m[i] - gappy.setpoint_m[i - 1])
