@@ -1,4 +1,4 @@
-"""``wpconsole retune REC.mcap [--stiffness K,K,K] [--damping D,D,D] [--mass M,M,M] [--arm A] --out DIR``.
+"""``wpconsole retune REC.mcap [--stiffness K,K,K] [--damping D,D,D] [--mass M,M,M] [--arm A] [--config F] --out DIR``.
 
 Bad input (a missing or unreadable file, no /state, gains of the wrong count, not finite, negative or outside
 ``GAIN_BOUNDS``): a message on stderr, exit 2, nothing written. A self-check that does not reproduce the
@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from controller.config import ControllerConfig
 from controller.types import GAIN_BOUNDS, GainsChange
 from hardware.backends import ARMS
 
@@ -40,13 +41,28 @@ def parse_gains(args: argparse.Namespace) -> dict[str, tuple[float, float, float
     return changes
 
 
+def controller_config(path: str | None) -> ControllerConfig | None:
+    """The controller's configuration from the TOML settings ``wpconsole serve --config`` took (None: defaults);
+    ValueError for a missing or bad file."""
+    if path is None:
+        return None
+    from server.control.build import controller_config as from_settings
+    from server.settings import load_settings
+
+    try:
+        return from_settings(load_settings(path))
+    except ValueError as exc:
+        raise ValueError(f"--config: {exc}") from None
+
+
 def run_retune_cli(args: argparse.Namespace) -> int:
     from server.retune import RetuneError
     from server.retune_report import SELF_CHECK_BOUND_M, run_retune
 
     try:
         changes = parse_gains(args)
-        result = run_retune(Path(args.recording), Path(args.out), changes, arm=args.arm)
+        config = controller_config(args.config)
+        result = run_retune(Path(args.recording), Path(args.out), changes, arm=args.arm, config=config)
     except (RetuneError, ValueError) as exc:
         print(f"wpconsole retune: error: {exc}", file=sys.stderr)
         return 2
@@ -66,5 +82,6 @@ def add_retune_parser(sub: Any) -> None:
     for option, field in GAIN_OPTIONS.items():
         p.add_argument(f"--{option}", metavar="X,Y,Z", help=f"new {field} per axis (default: the recorded)")
     p.add_argument("--arm", choices=ARMS, default=None, help="the arm (default: told from the joint count)")
+    p.add_argument("--config", default=None, help="the TOML settings the recording was served with (deadband, limits)")
     p.add_argument("--out", required=True, help="output folder (created)")
     p.set_defaults(func=run_retune_cli)

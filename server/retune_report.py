@@ -68,13 +68,19 @@ def motion(rec: Recording, rp: Replay) -> Motion:
 
 
 def run_retune(
-    path: Path, out: Path, changes: dict[str, tuple[float, float, float]], arm: str | None = None
+    path: Path,
+    out: Path,
+    changes: dict[str, tuple[float, float, float]],
+    arm: str | None = None,
+    config: ControllerConfig | None = None,
 ) -> RetuneResult:
     """Self-check with the recorded gains, then predict with ``changes`` (none: the recorded gains); writes
-    ``out/retune.csv``, ``retune.png``, ``retune.md``. RetuneError (nothing written) for a bad recording."""
+    ``out/retune.csv``, ``retune.png``, ``retune.md``. RetuneError (nothing written) for a bad recording.
+    ``config``: the controller's configuration the recording was made with (default: ``ControllerConfig()``)."""
+    cfg = config or ControllerConfig()
     rec = load_recording(path, arm)
-    check = replay(rec)
-    pred = replay(rec, changes) if changes else check
+    check = replay(rec, config=cfg)
+    pred = replay(rec, changes, cfg) if changes else check
     err = np.linalg.norm(check.setpoint_m - rec.setpoint_m, axis=1)[rec.active]
     result = RetuneResult(
         rms_m(check.setpoint_m, rec.setpoint_m, rec.active), float(err.max(initial=0.0)),
@@ -85,7 +91,7 @@ def run_retune(
     rows = [(float(t), *map(float, r), *map(float, p)) for t, r, p in series]
     write_csv(out / "retune.csv", CSV_HEADER, rows)
     _plot(out / "retune.png", rec, pred, changes)
-    write_markdown(out / "retune.md", _markdown(path, rec, result, changes))
+    write_markdown(out / "retune.md", _markdown(path, rec, result, changes, cfg))
     return result
 
 
@@ -107,8 +113,9 @@ def _plot(path: Path, rec: Recording, pred: Replay, changes: dict[str, tuple[flo
     save_figure(fig, path)
 
 
-def _markdown(path: Path, rec: Recording, r: RetuneResult, changes: dict[str, tuple[float, float, float]]) -> str:
-    cfg = ControllerConfig()
+def _markdown(
+    path: Path, rec: Recording, r: RetuneResult, changes: dict[str, tuple[float, float, float]], cfg: ControllerConfig
+) -> str:
     rp, q, m = r.prediction, r.recorded, r.predicted
     force = np.linalg.norm(rec.force_n[rec.active], axis=1).max(initial=0.0)
     verdict = "passed" if r.self_check_passed else "FAILED: the prediction below is not trustworthy"
@@ -118,7 +125,8 @@ def _markdown(path: Path, rec: Recording, r: RetuneResult, changes: dict[str, tu
         + (", ".join(f"`{k}` = {list(v)}" for k, v in changes.items()) if changes else "none (the recorded ones)")
         + f".\n\nSelf-check (recorded gains and refusals through the controller's law): set-point RMS error "
         f"{r.self_check_rms_m * 1e3:.4f} mm, max {r.self_check_max_m * 1e3:.4f} mm (bound "
-        f"{SELF_CHECK_BOUND_M * 1e3:g} mm RMS): {verdict}.\n\nLimits from `ControllerConfig` (controller/config.py). "
+        f"{SELF_CHECK_BOUND_M * 1e3:g} mm RMS): {verdict}.\n\nLimits from `ControllerConfig` "
+        f"(controller/config.py; force deadband `deadband_n` = {cfg.deadband_n:g} N). "
         "Not predicted: IK and joint-speed refusals (they depend on the joint path the new gains would take). "
         "The controller has no set-point acceleration bound: the peak is reported only."
     )

@@ -203,3 +203,19 @@ def test_the_command_line_exits_2_on_bad_input(tmp_path: Path) -> None:
     cmd = [sys.executable, "-m", "server.cli", "retune", str(tmp_path / "missing.mcap"), "--out", str(out)]
     p = subprocess.run(cmd, cwd=Path(__file__).resolve().parents[1], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "no such file" in p.stderr and not out.exists(), p.stderr
+
+
+def test_the_served_configuration_is_the_one_replayed(recorded: Recorded, tmp_path: Path) -> None:
+    """``--config`` takes the controller's deadband and limits from ``serve``'s TOML. This recording was made
+    with the defaults: replayed with a 20 N deadband the self-check fails (exit 1, the markdown says so), and a
+    20 N force limit is named as tripped by the recorded 30 N push."""
+    toml = tmp_path / "served.toml"
+    toml.write_text("deadband_n = 20.0\nforce_limit_n = 20.0\n")
+    out = tmp_path / "other"
+    assert main(["retune", str(recorded.path), "--config", str(toml), "--out", str(out)]) == 1
+    md = (out / "retune.md").read_text()
+    rms_mm = float(md.split("set-point RMS error ")[1].split(" mm")[0])
+    print(f"self-check with a 20 N deadband instead of 0.5 N: {rms_mm} mm RMS")
+    assert rms_mm > 0.5 and "FAILED" in md and "`deadband_n` = 20 N" in md
+    assert "force_limit_n = 20" in md and "TRIPPED (force_limit fault)" in md
+    assert main(["retune", str(recorded.path), "--config", str(tmp_path / "none.toml"), "--out", str(out)]) == 2
