@@ -17,6 +17,7 @@ import csv
 import json
 import os
 import re
+import struct
 import threading
 import time
 from collections import deque
@@ -320,8 +321,8 @@ def read_messages(path: Path, topic: str | None = None) -> Iterator[tuple[str, d
             for _schema, channel, message in reader.iter_messages(log_time_order=False):
                 if topic is None or channel.topic == topic:
                     yield channel.topic, json.loads(message.data)
-        except (EndOfFile, RecordLengthLimitExceeded):  # a file cut short: everything up to its last chunk
-            return
+        except (EndOfFile, RecordLengthLimitExceeded, struct.error):  # a file cut short (in a record, or in a
+            return  # chunk's message index): everything up to its last complete chunk
 
 
 def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:

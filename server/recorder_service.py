@@ -37,6 +37,8 @@ DRAIN_PERIOD_S = 0.01
 LOCK_TAKEN = ("lock_acquired", "lock_forced")
 LOCK_FREE = ("lock_released", "lock_expired", "console_started")
 REQUEST_TIMEOUT_S = 5.0
+#: /command and /events messages the console sends the recorder in one request at most.
+LOG_BATCH = 32
 
 
 class _Feed(Subscriptions):
@@ -133,6 +135,11 @@ class RecorderService:
             self._follow_lock(message)
             recs.log(args["topic"], message)
             return None
+        if op == "logs":
+            for topic, message in args["messages"]:
+                self._follow_lock(message)
+                recs.log(topic, message)
+            return None
         raise ValueError(f"unknown recorder request {op!r}")
 
     def _follow_lock(self, message: dict[str, Any]) -> None:
@@ -222,14 +229,23 @@ class RecorderClient:
             self._log_ready.wait()
             self._log_ready.clear()
             while self._logs:
-                topic, message = self._logs.popleft()
+                batch = [self._logs.popleft() for _ in range(min(LOG_BATCH, len(self._logs)))]
                 try:
-                    self._call(op="log", topic=topic, message=message)
-                except (Refused, ValueError) as exc:
-                    log.warning("a %s message did not reach the recorder: %s", topic, exc)
+                    self._call(op="logs", messages=batch)  # one round trip for what queued meanwhile
+                except ValueError:  # too long together: one by one
+                    for topic, message in batch:
+                        self._send_one(topic, message)
+                except Refused as exc:
+                    log.warning("%d messages did not reach the recorder: %s", len(batch), exc)
                 with self._logs_done:
-                    self._logs_sent += 1
+                    self._logs_sent += len(batch)
                     self._logs_done.notify_all()
+
+    def _send_one(self, topic: str, message: dict[str, Any]) -> None:
+        try:
+            self._call(op="log", topic=topic, message=message)
+        except (Refused, ValueError) as exc:
+            log.warning("a %s message did not reach the recorder: %s", topic, exc)
 
     def stop_all(self) -> None:
         """The console never finalises the supervisor's recordings (they outlive it); nothing to do."""
