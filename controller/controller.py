@@ -29,7 +29,17 @@ from controller.ik import dls_settings, solve_prepared
 from controller.kinematics import ArmModel
 from controller.modes import DEFAULT_MODE, law_input, preset_gains
 from controller.payload import measured_payload_kg
-from controller.types import ControlRequest, Gains, ModeCommand, Step, axis_index
+from controller.replay import Replay, replay_gains
+from controller.types import (
+    ControlRequest,
+    Gains,
+    ModeCommand,
+    ReplayChunk,
+    ReplayCommand,
+    ReplayStart,
+    Step,
+    axis_index,
+)
 from hardware.base import ArmState, Fault, frozen_array
 
 #: ``ControllerConfig`` and its bounds live in ``controller.config``; importable from here as before.
@@ -78,6 +88,8 @@ class Controller:
         self._J = np.zeros((6, arm.nq))
         self._q_meas = np.full(arm.nq, np.nan)
         self._enabled_at_s = math.nan
+        self._replay = Replay()  # its path buffer is allocated here, once
+        self._active = False
 
     # --- public state ------------------------------------------------------------------------------
     @property
@@ -102,6 +114,7 @@ class Controller:
         self._faults.clear()
         self._fault_tuple = ()
         self._need_anchor = True
+        self._replay.cancel()
 
     def tare(self) -> None:
         """Restart the force sensor's bias average (the hand must be free)."""
@@ -178,12 +191,16 @@ class Controller:
         if lim is not None:
             self._latch("joint_limit", lim, state.t_s)
         active = state.enabled and not state.stopped and not state.faults and not self._faults
+        self._active = active
         if not active:
+            self._replay.cancel()  # faults, STOP and disable end a replay
             self._track(q, p)
         else:
             if self._need_anchor:
                 self._track(q, p)
                 self._need_anchor = False
+            if self._replay.active and not self._replay.advance(dt, self._anchor):
+                self._end_replay(reanchor=False)  # the anchor stays on the last point
             self._advance(force, dt, notes)
         return self._make_step(force, detectable, notes)
 
@@ -194,6 +211,8 @@ class Controller:
         if request.gains is not None and not isinstance(request.gains, Gains):
             raise ValueError("request.gains must be Gains")
         gains = request.gains
+        if request.mode is not None:
+            self._replay.cancel()  # a mode change ends a replay
         if request.mode is not None and request.mode != self._mode:
             self._mode = request.mode
             self._push_axis = axis_index(request.mode.axis)
@@ -205,6 +224,38 @@ class Controller:
         if gains is not None:
             self._gains = gains
             self._adm.set_gains(gains)
+
+    def replay_command(self, command: ReplayCommand) -> str | None:
+        """Apply a replay command (``controller.replay``); the reason when refused. A start re-anchors at the
+        present set-point (no jump), loads the replay's gains and reads mode hold underneath."""
+        if isinstance(command, ReplayChunk):
+            self._replay.path.load(command)
+            return None
+        if not isinstance(command, ReplayStart):
+            if self._replay.active:
+                self._end_replay(reanchor=True)
+            return None
+        if not self._active or self._need_anchor:
+            return "replay refused: the arm is not enabled (or faulted, or stopped)"
+        why = self._replay.start(command, self._setpoint)
+        if why is not None:
+            return why
+        self._anchor[:] = self._setpoint
+        self._adm.reset()
+        self._mode = ModeCommand("hold")
+        self._gains = replay_gains(command.stiffness_n_per_m)
+        self._adm.set_gains(self._gains)
+        return None
+
+    def _end_replay(self, *, reanchor: bool) -> None:
+        """Hold (preset gains) at the last point, or with ``reanchor`` where the set-point is (offset 0)."""
+        self._replay.cancel()
+        if reanchor:
+            self._anchor[:] = self._setpoint
+            self._adm.reset()
+        self._mode = ModeCommand("hold")
+        self._gains = preset_gains(self._mode)
+        self._adm.set_gains(self._gains)
 
     def _drives_settled(self, state: ArmState) -> bool:
         """True once the drives have held for ``current_settle_s`` since they were last enabled."""
@@ -311,4 +362,5 @@ class Controller:
             force_drift=self._cross is not None and self._cross.drifting,
             force_current_n=None if self._cross is None else frozen_array(self._current.force_n),
             payload_kg=self._sensor.payload_kg,
+            replay=self._replay.status(),
         )

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
-from typing import Literal, get_args
+from typing import TYPE_CHECKING, Literal, get_args
 
 import numpy as np
 
 from hardware.base import ArmState, Fault
 from hardware.values import Vec3, check_vec3
-from hardware.world import MAX_PAYLOAD_KG, WorldCommand
+from hardware.world import MAX_PAYLOAD_KG, MAX_POSITION_M, WorldCommand
 
 Mode = Literal["follow", "hold", "adapt", "push"]
 Axis = Literal["x", "y", "z"]
@@ -187,8 +187,99 @@ class SensorRebias:
             raise ValueError(f"reanchor must be a bool, got {self.reanchor!r}")
 
 
+# --- teach and replay (controller.replay) --------------------------------------------------------------
+#: A taught path crosses to the loop resampled at this rate [Hz]; the anchor interpolates between points.
+REPLAY_RATE_HZ = 50.0
+#: Longest path the loop's preallocated buffer holds: 60 s at REPLAY_RATE_HZ [points].
+MAX_REPLAY_POINTS = 3001
+#: Points (x, y, z) per ReplayChunk: 3 header numbers + 45 fill one 48-number command sample.
+CHUNK_POINTS = 15
+MAX_REPLAY_CHUNKS = -(-MAX_REPLAY_POINTS // CHUNK_POINTS)
+#: The replay speed factor (1 = as taught), inclusive.
+REPLAY_SPEED_BOUNDS = (0.1, 2.0)
+#: Path keys are 32-bit numbers; the path's id is the key as 8 lowercase hex digits (``replay_id``).
+MAX_REPLAY_KEY = 2**32 - 1
+ReplayPhase = Literal["approach", "path"]
+if TYPE_CHECKING:
+    ChunkXYZ = tuple[float, ...]
+else:  # the codec needs the fixed length: 45 floats
+    ChunkXYZ = tuple[(float,) * (3 * CHUNK_POINTS)]
+
+
+def replay_id(key: int) -> str:
+    """The id of the taught path with ``key`` (8 hex digits, safe as a file name)."""
+    return f"{key:08x}"
+
+
+def _check_int(name: str, value: object, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | float) or value != int(value) or not lo <= value <= hi:
+        raise ValueError(f"{name} must be an integer within [{lo}, {hi}], got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class ReplayChunk:
+    """Points ``index * CHUNK_POINTS`` ... of the path ``key``: ``count`` points (x, y, z) [m] in ``xyz_m``
+    (3 * CHUNK_POINTS numbers, the unused ones 0). A chunk of another key empties the loop's buffer first."""
+
+    key: int
+    index: int
+    count: int
+    xyz_m: ChunkXYZ
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "key", _check_int("key", self.key, 0, MAX_REPLAY_KEY))
+        object.__setattr__(self, "index", _check_int("index", self.index, 0, MAX_REPLAY_CHUNKS - 1))
+        object.__setattr__(self, "count", _check_int("count", self.count, 1, CHUNK_POINTS))
+        xyz = tuple(float(v) for v in self.xyz_m)
+        if len(xyz) != 3 * CHUNK_POINTS or not all(math.isfinite(v) and abs(v) <= MAX_POSITION_M for v in xyz):
+            raise ValueError(f"xyz_m must be {3 * CHUNK_POINTS} finite numbers within +-{MAX_POSITION_M:g} m")
+        if self.index * CHUNK_POINTS + self.count > MAX_REPLAY_POINTS:
+            raise ValueError(f"index: the path would exceed {MAX_REPLAY_POINTS} points")
+        object.__setattr__(self, "xyz_m", xyz)
+
+
+@dataclass(frozen=True)
+class ReplayStart:
+    """Replay the path ``key`` of ``points`` points (all its chunks must have arrived, else refused) at
+    ``speed`` times its taught timing, the anchor held by ``stiffness_n_per_m`` [N/m] (None: the default)."""
+
+    key: int
+    points: int
+    speed: float = 1.0
+    stiffness_n_per_m: Vec3 | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "key", _check_int("key", self.key, 0, MAX_REPLAY_KEY))
+        object.__setattr__(self, "points", _check_int("points", self.points, 2, MAX_REPLAY_POINTS))
+        lo, hi = REPLAY_SPEED_BOUNDS
+        s = float(self.speed)
+        if not (math.isfinite(s) and lo <= s <= hi):
+            raise ValueError(f"speed must be within [{lo:g}, {hi:g}], got {self.speed!r}")
+        object.__setattr__(self, "speed", s)
+        if self.stiffness_n_per_m is not None:
+            k = check_vec3("stiffness_n_per_m", self.stiffness_n_per_m, *GAIN_BOUNDS["stiffness_n_per_m"])
+            object.__setattr__(self, "stiffness_n_per_m", k)
+
+
+@dataclass(frozen=True)
+class ReplayStop:
+    """End the running replay: the arm holds where its set-point is (mode hold)."""
+
+
+@dataclass(frozen=True)
+class ReplayStatus:
+    """A running replay: its path's key, the phase, and the progress through that phase (0-1)."""
+
+    key: int
+    phase: ReplayPhase
+    progress: float
+
+
+ReplayCommand = ReplayChunk | ReplayStart | ReplayStop
+
 #: Everything a front end may send the control loop (world commands: simulated backends only).
-Command = ControlRequest | ArmCommand | PayloadConfig | SensorRebias | WorldCommand
+Command = ControlRequest | ArmCommand | PayloadConfig | SensorRebias | ReplayCommand | WorldCommand
 
 
 class CommandRefused(Exception):
@@ -218,7 +309,8 @@ class Step:
     motor currents computed alongside [N] (None without); force_drift: the two have disagreed by more than
     ``cross_check_n`` for ``cross_check_s`` (``controller.crosscheck``); force_current_n (3,): that
     current-based estimate itself [N] (None without cross_check); payload_kg: the configured payload
-    (``PayloadConfig``) whose weight both estimates take out [kg].
+    (``PayloadConfig``) whose weight both estimates take out [kg]; replay: the running replay (the state's
+    mode then reads "replay"), None otherwise.
     """
 
     q_cmd_rad: np.ndarray
@@ -235,6 +327,7 @@ class Step:
     force_drift: bool = False
     force_current_n: np.ndarray | None = None
     payload_kg: float = 0.0
+    replay: ReplayStatus | None = None
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from server.hub import Hub
 from server.ipc.link import IpcLink
 from server.recorder_service import RecorderClient
 from server.settings import Settings
+from server.teach_service import teach_service
 
 log = logging.getLogger("wpconsole.console")
 
@@ -78,6 +79,7 @@ def build_console(instance: str, settings: Settings, token: str, model: ArmModel
         lease_timeout_s=settings.lease_timeout_s,
         read_requires_token=settings.read_requires_token,
     )
+    hub.teach = teach_service(hub, settings)
     recordings.log("/events", {"event": "console_started", "pid": os.getpid()})
     return ConsoleRuntime(settings, hub, link, recordings)
 

@@ -44,3 +44,15 @@ class Refused(PortError):
     """The loop refused the request in its current state (409), e.g. enable while faulted."""
 
     status = 409
+
+
+class Unprocessable(PortError):
+    """Well-formed but cannot be carried out (422), e.g. a taught path the arm cannot reach."""
+
+    status = 422
+
+
+class TooLarge(PortError):
+    """Beyond a size the loop can hold (413), e.g. a taught path longer than the replay buffer."""
+
+    status = 413

@@ -20,7 +20,7 @@ from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from controller.kinematics import ArmModel
 from controller.types import (
@@ -31,6 +31,7 @@ from controller.types import (
     ControlStatus,
     ForceSource,
     PayloadConfig,
+    ReplayCommand,
     SensorRebias,
     Snapshot,
 )
@@ -39,6 +40,9 @@ from server.auth import ControlLock, TokenCheck
 from server.errors import LockConflict, NotAvailable, PortError, Refused
 from server.link import ControlLink, RecordingStore
 from server.schemas import state_dict
+
+if TYPE_CHECKING:
+    from server.teach_service import TeachService
 
 STOP = ArmCommand("stop")
 
@@ -70,6 +74,8 @@ class Hub:
         self.lock = ControlLock(lease_timeout_s)
         self.recordings = recordings
         self.read_requires_token = read_requires_token
+        #: Teach and replay (``server.teach_service``), set by whoever builds the hub; None: not served.
+        self.teach: TeachService | None = None
         self._json_cache: tuple[int, ControlStatus, str] | None = None
         self._watch_stop = threading.Event()
         self._watcher: threading.Thread | None = None
@@ -185,7 +191,7 @@ class Hub:
     def dispatch(self, command: Command, owner: str) -> Future[None]:
         """Route an already checked ``command`` of ``owner`` to the loop (audited); the loop's future.
         NotAvailable for simulated-world values without a simulated world."""
-        if isinstance(command, ControlRequest | ArmCommand | PayloadConfig | SensorRebias):
+        if isinstance(command, ControlRequest | ArmCommand | PayloadConfig | SensorRebias | ReplayCommand):
             fut = self.link.submit(command)
         else:
             fut = self._world_command(command)

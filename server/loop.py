@@ -33,6 +33,10 @@ from controller.types import (
     LoopStats,
     ModeCommand,
     PayloadConfig,
+    ReplayChunk,
+    ReplayCommand,
+    ReplayStart,
+    ReplayStop,
     SensorRebias,
     Snapshot,
     Step,
@@ -70,6 +74,8 @@ class ControllerLike(Protocol):
     def rebias(self, reanchor: bool = True) -> None: ...
 
     def payload_problem(self) -> str | None: ...
+
+    def replay_command(self, command: ReplayCommand) -> str | None: ...
 
 
 class TickIO(Protocol):
@@ -360,6 +366,9 @@ class ControlLoop:
             elif isinstance(cmd, SensorRebias):
                 self.controller.rebias(cmd.reanchor)
                 applied.append((fut, None))
+            elif isinstance(cmd, ReplayChunk | ReplayStart | ReplayStop):
+                why = self.controller.replay_command(cmd)
+                applied.append((fut, None if why is None else CommandRefused(why)))
             elif self.world is None:
                 applied.append((fut, CommandRefused(f"no simulated world on the {self.backend!r} backend")))
             else:

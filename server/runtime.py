@@ -23,6 +23,7 @@ from server.hub import Hub
 from server.loop import ControlLoop
 from server.recorder import Recordings
 from server.settings import Settings
+from server.teach_service import teach_service
 
 log = logging.getLogger("wpconsole.server")
 
@@ -98,6 +99,7 @@ def build_runtime(settings: Settings, token: str | None = None) -> Runtime:
         )
         recordings = Recordings(settings.recordings_dir, loop, hub.control_status)
         hub.recordings = recordings
+        hub.teach = teach_service(hub, settings)
     except Exception:
         arm.close()
         raise

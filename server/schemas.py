@@ -10,7 +10,17 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from controller.types import GAIN_BOUNDS, MAX_TARGET_FORCE_N, ControlStatus, Gains, GainsChange, ModeCommand, Snapshot
+from controller.types import (
+    GAIN_BOUNDS,
+    MAX_TARGET_FORCE_N,
+    ControlStatus,
+    Gains,
+    GainsChange,
+    ModeCommand,
+    ReplayStatus,
+    Snapshot,
+    replay_id,
+)
 from hardware.world import (
     MAX_DURATION_S,
     MAX_EXTERNAL_FORCE_N,
@@ -191,11 +201,20 @@ class ControlOut(BaseModel):
     owner: str | None
 
 
+class ReplayOut(BaseModel):
+    """A running replay: the taught path's id, the phase and the progress through it (0-1)."""
+
+    id: str
+    phase: Literal["approach", "path"]
+    progress: float
+
+
 class StateOut(BaseModel):
     tick: int
     t_s: float | None
     backend: str
-    mode: Literal["follow", "hold", "adapt", "push"]
+    #: "replay" while a taught path is replayed (``replay``), else the mode in force.
+    mode: Literal["follow", "hold", "adapt", "push", "replay"]
     axis: Literal["x", "y", "z"]
     target_force_n: float
     enabled: bool
@@ -219,6 +238,8 @@ class StateOut(BaseModel):
     force_drift: bool
     #: The configured payload at the hand whose weight both estimates take out [kg].
     payload_kg: float
+    #: The running replay (``POST /api/teach/{id}/replay``), null otherwise.
+    replay: ReplayOut | None = None
 
 
 class JointOut(BaseModel):
@@ -279,7 +300,7 @@ def state_dict(snap: Snapshot, control: ControlStatus) -> dict[str, Any]:
         "tick": snap.tick,
         "t_s": snap.t_s if math.isfinite(snap.t_s) else None,
         "backend": snap.backend,
-        "mode": step.mode.mode,
+        "mode": "replay" if step.replay is not None else step.mode.mode,
         "axis": step.mode.axis,
         "target_force_n": step.mode.target_force_n,
         "enabled": snap.enabled,
@@ -307,4 +328,9 @@ def state_dict(snap: Snapshot, control: ControlStatus) -> dict[str, Any]:
         "force_difference_n": None if step.force_difference_n is None else _floats(step.force_difference_n),
         "force_drift": step.force_drift,
         "payload_kg": step.payload_kg,
+        "replay": _replay_dict(step.replay),
     }
+
+
+def _replay_dict(r: ReplayStatus | None) -> dict[str, Any] | None:
+    return None if r is None else {"id": replay_id(r.key), "phase": r.phase, "progress": r.progress}

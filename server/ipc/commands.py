@@ -4,7 +4,16 @@ from __future__ import annotations
 
 from typing import Any
 
-from controller.types import ArmCommand, Command, ControlRequest, PayloadConfig, SensorRebias
+from controller.types import (
+    ArmCommand,
+    Command,
+    ControlRequest,
+    PayloadConfig,
+    ReplayChunk,
+    ReplayStart,
+    ReplayStop,
+    SensorRebias,
+)
 from hardware.world import ExternalForce, HandSpring, Payload, Wall
 from server.ipc import codec
 from server.ipc.bus import COMMAND_NUMBERS, CommandSample
@@ -19,6 +28,9 @@ COMMAND_TYPES: tuple[type, ...] = (
     Wall,
     PayloadConfig,
     SensorRebias,
+    ReplayChunk,
+    ReplayStart,
+    ReplayStop,
 )
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.types import AXES, MODES, Gains, LoopStats, ModeCommand, Snapshot, Step
+from controller.types import AXES, MODES, Gains, LoopStats, ModeCommand, ReplayPhase, ReplayStatus, Snapshot, Step
 from hardware.base import ArmState, Fault
 from hardware.world import SimWorld
 from server.ipc import codec
@@ -50,6 +50,7 @@ FLOATS: tuple[tuple[str, int], ...] = (
     ("force_current_n", 3),
     ("force_difference_n", 3),
     ("payload_kg", 1),
+    ("replay", 3),  # key, phase (index in REPLAY_PHASES), progress
 )
 SLICES: dict[str, slice] = {}
 _at = 0
@@ -66,6 +67,8 @@ MESSAGE_CHARS = 300
 ARM_ENABLED, ARM_STOPPED, HAS_WRENCH, FORCE_DETECTABLE, ENABLED, STOPPED, HAS_WORLD, HAS_CROSS, FORCE_DRIFT = (
     1 << i for i in range(9)
 )
+HAS_REPLAY = 1 << 9
+REPLAY_PHASES: tuple[ReplayPhase, ...] = ("approach", "path")
 _SEP_FIELD, _SEP_ITEM = "\x1e", "\x1f"
 
 
@@ -156,6 +159,9 @@ class StatePacker:
             f[SLICES["force_current_n"]] = step.force_current_n
             f[SLICES["force_difference_n"]] = step.force_difference_n
         f[SLICES["payload_kg"].start] = step.payload_kg
+        if step.replay is not None:
+            r = step.replay
+            f[SLICES["replay"]] = (r.key, REPLAY_PHASES.index(r.phase), r.progress)
         g = step.gains
         f[SLICES["mass_kg"]] = g.mass_kg
         f[SLICES["damping_ns_per_m"]] = g.damping_ns_per_m
@@ -186,6 +192,7 @@ class StatePacker:
             (HAS_WORLD, world is not None),
             (HAS_CROSS, cross),
             (FORCE_DRIFT, step.force_drift),
+            (HAS_REPLAY, step.replay is not None),
         ):
             if on:
                 flags |= bit
@@ -270,6 +277,7 @@ class StateDecoder:
             force_drift=bool(flags & FORCE_DRIFT),
             force_current_n=f[SLICES["force_current_n"]] if flags & HAS_CROSS else None,
             payload_kg=float(f[SLICES["payload_kg"].start]),
+            replay=_replay(f) if flags & HAS_REPLAY else None,
         )
         at = SLICES["rate_hz"].start
         rate, achieved, mean, p99, jitter, tick99 = (float(x) for x in f[at : at + 6])
@@ -296,3 +304,8 @@ class StateDecoder:
             self._world = codec.decode(SimWorld, list(s.world))
         assert self._world is not None
         return self._world
+
+
+def _replay(f: np.ndarray) -> ReplayStatus:
+    key, phase, progress = f[SLICES["replay"]]
+    return ReplayStatus(int(key), REPLAY_PHASES[int(phase)], float(progress))
