@@ -9,7 +9,6 @@ loop's own subscription (the numbers the state stream carries).
 from __future__ import annotations
 
 from collections.abc import Iterator
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -141,8 +140,8 @@ def test_a_push_moves_it_off_by_f_over_k_and_it_comes_back(srv: Served, taught: 
     ret = _dist_to_polyline(np.asarray(back[0].step.ee_position_m), pos)
     f_over_k = (10.0 - 0.5) / 1000.0  # the force less the controller's 0.5 N deadband, over K
     print(
-        f"speed 0.25, K 1000: off the path by {-off[:, 2].mean() * 1e3:.2f} mm under 10 N (F/K {f_over_k * 1e3:.1f} mm),"
-        f" {ret * 1e3:.2f} mm from it 1 s after release"
+        f"speed 0.25, K 1000: off the path by {-off[:, 2].mean() * 1e3:.2f} mm under 10 N"
+        f" (F/K {f_over_k * 1e3:.1f} mm), {ret * 1e3:.3f} mm from it 1 s after release"
     )
     assert off[:, 2].mean() == pytest.approx(-f_over_k, rel=0.2)
     assert ret < 0.002
@@ -150,8 +149,8 @@ def test_a_push_moves_it_off_by_f_over_k_and_it_comes_back(srv: Served, taught: 
     assert r.status_code == 200 and r.json()["replay"] is None and r.json()["mode"] == "hold", r.text
 
 
-def test_refusals(srv: Served, taught: tuple[str, str, np.ndarray], tmp_path: Path) -> None:
-    lease, path_id, pos = taught
+def test_refusals(srv: Served, taught: tuple[str, str, np.ndarray]) -> None:
+    lease, path_id, _ = taught
     h = srv.auth(lease)
     r = srv.client.post("/api/teach/0badc0de/replay", json={"speed": 1.0}, headers=h)
     assert r.status_code == 404, r.text
