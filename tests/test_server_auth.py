@@ -8,7 +8,9 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import pytest
-from server_support import TOKEN, Served, serve
+from server_support import TOKEN, Served, serve, wait_for
+
+MATRIX_PATH = "0000abcd"  # a taught path saved before the calls that need one
 
 # (method, path, body) of every state-changing call that needs token + lease
 ENDPOINTS: list[tuple[str, str, dict | None]] = [  # type: ignore[type-arg]
@@ -24,6 +26,11 @@ ENDPOINTS: list[tuple[str, str, dict | None]] = [  # type: ignore[type-arg]
     ("POST", "/api/ft/rebias", None),
     ("POST", "/api/payload/identify", None),  # the owner's call enables the arm first (it needs it enabled)
     ("PUT", "/api/payload", {"mass_kg": 0.0}),
+    ("POST", "/api/teach/start", {"name": "matrix"}),
+    ("POST", "/api/teach/stop", None),  # a path is being taught first (started by the owner below if not)
+    ("DELETE", f"/api/teach/{MATRIX_PATH}", None),
+    ("POST", f"/api/teach/{MATRIX_PATH}/replay", {"speed": 1.0}),  # the arm is enabled first
+    ("POST", "/api/replay/stop", None),
     ("POST", "/api/control/renew", None),
     ("POST", "/api/control/release", None),
 ]
@@ -42,8 +49,15 @@ def call(srv: Served, method: str, path: str, body: dict | None, headers: dict[s
 @pytest.mark.parametrize(("method", "path", "body"), ENDPOINTS, ids=[p for _, p, _ in ENDPOINTS])
 def test_matrix(srv: Served, method: str, path: str, body: dict | None) -> None:  # type: ignore[type-arg]
     owner = srv.acquire("owner", force=True)
-    if path == "/api/payload/identify":
+    if path == "/api/payload/identify" or path.endswith("/replay"):
         assert srv.client.post("/api/enable", headers=srv.auth(owner)).status_code == 200
+    if MATRIX_PATH in path:
+        _save_path_at_the_hand(srv)
+    if path == "/api/teach/stop" and srv.runtime.hub.teach.teaching is None:  # type: ignore[union-attr]
+        assert srv.client.post("/api/teach/start", json={"name": "m"}, headers=srv.auth(owner)).status_code == 200
+    if path == "/api/teach/stop":
+        t0 = srv.state()["t_s"]
+        assert wait_for(lambda: srv.state()["t_s"] > t0 + 0.1, 10.0)  # samples to save
     state_before = srv.state()
     r = call(srv, method, path, body, {"X-Control-Lease": owner})
     assert r.status_code == 401, r.text
@@ -67,9 +81,19 @@ def test_matrix(srv: Served, method: str, path: str, body: dict | None) -> None:
     assert r.status_code == 200, r.text
     if path == "/api/recordings":
         srv.client.post(f"/api/recordings/{r.json()['id']}/stop", headers=srv.auth(owner))
+    if path.endswith("/replay"):
+        assert r.json()["mode"] == "replay"
+        assert srv.client.post("/api/replay/stop", headers=srv.auth(owner)).json()["replay"] is None
+        assert srv.client.post("/api/disable", headers=srv.auth(owner)).status_code == 200
     if path == "/api/payload/identify":
         assert srv.state()["payload_kg"] == r.json()["mass_kg"]  # stored
         assert srv.client.post("/api/disable", headers=srv.auth(owner)).status_code == 200
+
+
+def _save_path_at_the_hand(srv: Served) -> None:
+    p = srv.state()["ee_position_m"]
+    end = [p[0], p[1], p[2] + 0.01]
+    srv.runtime.hub.teach.store.save(MATRIX_PATH, "matrix", [0.0, 1.0], [p, end])  # type: ignore[union-attr]
 
 
 def test_stop_needs_the_token_but_not_the_lease(srv: Served) -> None:

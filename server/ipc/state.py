@@ -17,7 +17,7 @@ import numpy as np
 
 from controller.types import AXES, MODES, Gains, LoopStats, ModeCommand, ReplayPhase, ReplayStatus, Snapshot, Step
 from hardware.base import ArmState, Fault
-from hardware.world import SimWorld
+from hardware.world import ExternalForce, HandSpring, SimWorld
 from server.ipc import codec
 
 #: Most joints a sample carries.
@@ -58,8 +58,9 @@ for _name, _n in FLOATS:
     SLICES[_name] = slice(_at, _at + _n)
     _at += _n
 N_FLOATS = _at
-#: Numbers of the simulated world (``SimWorld`` through the codec).
-N_WORLD = len(codec.encode(SimWorld()))
+#: Numbers of the simulated world (``SimWorld`` through the codec) at its longest: every optional part present
+#: (a push with a duration, a hand spring with a target); a shorter world leaves the rest zero.
+N_WORLD = len(codec.encode(SimWorld(force=ExternalForce(duration_s=0.0), spring=HandSpring(target_m=(0.0, 0.0, 0.0)))))
 TEXT_BYTES = 2048
 #: A fault message or note is cut to this many characters in the sample (codes and sources never are).
 MESSAGE_CHARS = 300
@@ -199,7 +200,9 @@ class StatePacker:
         s.flags = flags
         if world is not None and world is not self._world:
             self._world = world
-            self._w[:] = codec.encode(world)
+            numbers = codec.encode(world)
+            self._w[: len(numbers)] = numbers
+            self._w[len(numbers) :] = 0.0
         self._pack_texts(arm.faults, step.faults, snap.faults, step.notes)
         return s
 

@@ -10,11 +10,12 @@ when the loop refuses (not enabled, a chunk missing).
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Annotated, TypeVar
+from typing import Annotated, Any, TypeVar
 
 from fastapi import APIRouter, Depends, Path
 from fastapi.responses import Response
 from pydantic import BaseModel, Field
+from starlette.convertors import Convertor, register_url_convertor
 
 from controller.types import GAIN_BOUNDS, REPLAY_SPEED_BOUNDS
 from server.errors import NotAvailable
@@ -23,6 +24,20 @@ from server.schemas import Body, Ok, _vec3
 from server.teach import NAME_PATTERN
 from server.teach_service import TeachService
 
+
+class HexId(Convertor[str]):
+    """A path id in the URL (8 hex digits): ``/api/teach/start`` is then never an id (GET on it is a 405)."""
+
+    regex = "[0-9a-f]{8}"
+
+    def convert(self, value: str) -> str:
+        return value
+
+    def to_string(self, value: str) -> str:
+        return value
+
+
+register_url_convertor("teach_id", HexId())
 router = APIRouter(prefix="/api")
 PathId = Annotated[str, Path(pattern=r"^[0-9a-f]{8}$", description="a taught path's id (8 hex digits)")]
 
@@ -43,6 +58,15 @@ def checked(make: Callable[[], T]) -> T:
         return make()
     except ValueError as exc:
         raise field_error(exc) from None
+
+
+class Unprocessable(BaseModel):
+    """422: a body that fails validation (FastAPI's list), or a path the arm cannot replay (the reason)."""
+
+    detail: str | list[dict[str, Any]]
+
+
+REPLAY = {**STATE, **WRITE, **errors(404, 413), 422: {"model": Unprocessable}}
 
 
 class TeachStartBody(Body):
@@ -93,7 +117,9 @@ def teach_list(teach: TeachDep) -> list[PathOut]:
     return [PathOut(id=i.id, name=i.name, duration_s=i.duration_s, samples=i.samples) for i in teach.paths()]
 
 
-@router.get("/teach/{path_id}", response_model=PathDetailOut, responses={**READ, **errors(404)}, dependencies=[Reader])
+@router.get(
+    "/teach/{path_id:teach_id}", response_model=PathDetailOut, responses={**READ, **errors(404)}, dependencies=[Reader]
+)
 def teach_get(path_id: PathId, teach: TeachDep) -> PathDetailOut:
     p = teach.path(path_id)
     i = p.info
@@ -107,14 +133,14 @@ def teach_get(path_id: PathId, teach: TeachDep) -> PathDetailOut:
     )
 
 
-@router.delete("/teach/{path_id}", response_model=Ok, responses={**WRITE, **errors(404)})
+@router.delete("/teach/{path_id:teach_id}", response_model=Ok, responses={**WRITE, **errors(404)})
 def teach_delete(path_id: PathId, teach: TeachDep, _owner: Holder) -> Ok:
     if not teach.store.delete(path_id):
         raise NotAvailable(f"no taught path {path_id!r}")
     return Ok()
 
 
-@router.post("/teach/{path_id}/replay", responses={**STATE, **WRITE, **errors(404, 413, 422)})
+@router.post("/teach/{path_id:teach_id}/replay", responses=REPLAY)
 def teach_replay(path_id: PathId, body: ReplayBody, hub: HubDep, teach: TeachDep, owner: Holder) -> Response:
     """Approach the path's start, then move the admittance anchor along it (state ``mode: "replay"``)."""
     k = tuple(body.stiffness_n_per_m) if body.stiffness_n_per_m is not None else None
