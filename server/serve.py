@@ -95,7 +95,8 @@ def start_page(port: Any, settings: Settings) -> Any:
     from web.console import ConsolePage
 
     api_url = f"http://{settings.host}:{settings.port}" if settings.port else None
-    page = ConsolePage(port, host=settings.host, port_num=settings.viser_port, api_url=api_url)
+    teach = getattr(port, "teach", None)  # the hub's TeachService (web/teach_port.py)
+    page = ConsolePage(port, host=settings.host, port_num=settings.viser_port, api_url=api_url, teach=teach)
     page.start()
     return page
 

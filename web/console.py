@@ -42,6 +42,8 @@ from web.panel import PLOT_WINDOW_S, ClientPanel, PanelInfo
 from web.port import ConsolePort, LeaseRefused, RequestRefused
 from web.scene import ArmScene
 from web.status import arm_state_word, fault_markdown, scene_key, status_markdown
+from web.teach_panel import TeachPanel
+from web.teach_port import TeachPort
 
 __all__ = ["ConsolePage", "PageStats", "arm_state_word", "fault_markdown", "scene_key", "status_markdown"]
 
@@ -109,6 +111,7 @@ class ConsolePage:
         scene_hz: float = 40.0,
         plot_every: int = 2,
         api_url: str | None = None,
+        teach: TeachPort | None = None,
     ) -> None:
         if not 1.0 <= scene_hz <= 120.0:
             raise ValueError(f"scene_hz must be within 1..120 Hz, got {scene_hz!r}")
@@ -142,6 +145,7 @@ class ConsolePage:
         self._last_scene_key: bytes = b""
         #: Commands sent and not yet answered by the loop: (client id, what, future, sent at [s, monotonic]).
         self._pending: deque[tuple[int, str, Future[None], float]] = deque()
+        self.teach = None if teach is None else TeachPanel(teach, self.lease_of)  # web/teach_panel.py
 
     # --- lifecycle --------------------------------------------------------------------------------
     @property
@@ -170,6 +174,8 @@ class ConsolePage:
         # From the front-left, the arm left of centre (the control panel covers the right of the view).
         server.initial_camera.position = (0.9 * reach, -1.7 * reach, 0.9 * reach)
         server.initial_camera.look_at = (0.8 * reach, 0.0, 0.05 * reach)
+        if self.teach is not None:
+            self.teach.start(server)
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
         self._thread = threading.Thread(target=self._run, name="console-page", daemon=True)
@@ -202,10 +208,14 @@ class ConsolePage:
         with self._lock:
             self._sessions[client.client_id] = _Session(client, panel, owner=f"browser-{client.client_id}")
         panel.owner.content = self._owner_text or "Control: free"
+        if self.teach is not None:
+            self.teach.connect(client)
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
             s = self._sessions.pop(client.client_id, None)
+        if self.teach is not None:
+            self.teach.disconnect(client.client_id)
         if s is not None:
             self._release(s)
 
@@ -228,6 +238,11 @@ class ConsolePage:
         """The client id holding the control lock through this page, if any."""
         with self._lock:
             return next((cid for cid, s in self._sessions.items() if s.lease is not None), None)
+
+    def lease_of(self, client_id: int) -> tuple[str | None, str] | None:
+        """(token, lease) of a client holding the control lock through this page, else None."""
+        s = self._get(client_id)
+        return None if s is None or s.lease is None else (s.token, s.lease)
 
     def session_gizmo(self, client_id: int) -> Any:
         """The hand gizmo of a client (only the control holder on a simulated backend has one), or None."""
@@ -540,6 +555,8 @@ class ConsolePage:
         if now >= self._next_status_t:
             self._next_status_t = now + STATUS_PERIOD_S
             self._push_status(sessions, snap)
+            if self.teach is not None:
+                self.teach.update(snap)
 
     def _push_plots(self, sessions: list[_Session], t_now_s: float) -> None:
         hist = list(self._history)

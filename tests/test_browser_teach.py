@@ -1,0 +1,98 @@
+"""The page's teach panel (web/teach_panel.py) in Debian's Chromium against the real server: teach start and
+stop, the path in the list and drawn in 3D, replay with its progress, stop replay, all clicked in the page."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+from test_web_console import CHROMIUM_ARGS, choose, chromium_path, gui_input, shot, wait_for
+
+from hardware.world import ExternalForce
+
+TOKEN = "teach-test-token"
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    import uvicorn
+
+    from server.app import create_app
+    from server.runtime import build_runtime
+    from server.settings import load_settings
+    from web.console import ConsolePage
+
+    settings = load_settings(
+        None, recordings_dir=str(tmp_path_factory.mktemp("rec")), watchdog_s=5.0, lease_timeout_s=30.0
+    )
+    runtime = build_runtime(settings, token=TOKEN)
+    runtime.start()
+    page = ConsolePage(runtime.hub, port_num=0, scene_hz=20.0, teach=runtime.hub.teach)
+    page.start()
+    server = uvicorn.Server(uvicorn.Config(create_app(runtime), host="127.0.0.1", port=0, log_level="warning"))
+    thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)
+    thread.start()
+    try:
+        wait_for(lambda: server.started, 10.0, "uvicorn to start")
+        yield runtime, page
+    finally:
+        server.should_exit = True
+        thread.join(5.0)
+        page.stop()
+        runtime.shutdown()
+
+
+def _sim_after(runtime: Any, dt_s: float) -> None:
+    t0 = runtime.loop.latest().t_s
+    wait_for(lambda: runtime.loop.latest().t_s >= t0 + dt_s, 30.0, f"{dt_s} s of sim time")
+
+
+def test_teach_and_replay_from_the_page(served: Any) -> None:
+    from playwright.sync_api import sync_playwright
+
+    runtime, page = served
+    teach = runtime.hub.teach
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium_path(), headless=True, args=CHROMIUM_ARGS)
+        pg = browser.new_page(viewport={"width": 1100, "height": 900})
+        pg.goto(f"http://127.0.0.1:{page.viser_port}/")
+        pg.wait_for_function("() => document.body.innerText.includes('Teach and replay')", timeout=60_000)
+        client_id = wait_for(lambda: page.session_ids(), what="the client to register")[0]
+        gui_input(pg, "Operator token").fill(TOKEN)
+        wait_for(lambda: page.panel(client_id).token.value == TOKEN, what="the token to reach the server")
+        pg.get_by_role("button", name="Take control").click()
+        wait_for(lambda: not gui_input(pg, "Mode").is_disabled(), what="the inputs to enable")
+        pg.get_by_role("button", name="Enable").click()
+        wait_for(lambda: runtime.loop.latest().enabled, what="the arm enabled")
+        choose(pg, "Mode", "follow")
+        wait_for(lambda: runtime.loop.latest().step.mode.mode == "follow", what="follow")
+
+        gui_input(pg, "Path name").fill("from the page")
+        wait_for(lambda: teach is not None and page.teach._panels[client_id].name.value == "from the page")
+        pg.get_by_role("button", name="Teach start").click()
+        wait_for(lambda: teach.teaching is not None, what="teaching to start")
+        runtime.loop.submit(ExternalForce((0.0, 8.0, 0.0), runtime.loop.latest().t_s, 0.6))  # a person's push
+        _sim_after(runtime, 0.8)
+        pg.get_by_role("button", name="Teach stop").click()
+        paths = wait_for(lambda: teach.paths(), what="the taught path saved")
+        assert teach.teaching is None and len(paths) == 1 and paths[0].name == "from the page"
+        pg.wait_for_function(f"() => document.body.innerText.includes('{paths[0].id}')", timeout=20_000)
+        wait_for(lambda: page.teach._line is not None, what="the path drawn in 3D")  # the selected path
+
+        pg.get_by_role("button", name="Replay", exact=True).click()
+        wait_for(lambda: runtime.loop.latest().step.replay is not None, 20.0, "the replay to start")
+        panel = page.teach._panels[client_id]
+        wait_for(lambda: panel.progress.value > 0.0, 20.0, "progress in the page")
+        pg.wait_for_function("() => document.body.innerText.includes('Replay ')", timeout=20_000)
+        shot(pg, "20_teach_replay")
+        wait_for(lambda: runtime.loop.latest().step.replay is None, 30.0, "the replay to end")
+        assert runtime.loop.latest().step.mode.mode == "hold" and not runtime.loop.latest().faults
+
+        pg.get_by_role("button", name="Replay", exact=True).click()
+        wait_for(lambda: runtime.loop.latest().step.replay is not None, 20.0, "the second replay")
+        pg.get_by_role("button", name="Stop replay").click()
+        wait_for(lambda: runtime.loop.latest().step.replay is None, 20.0, "Stop replay to end it")
+        assert page.stats.refused == []
+        browser.close()
