@@ -137,3 +137,16 @@ def test_replay_state_and_a_world_with_every_optional_part_cross_the_state_sampl
     got = StateDecoder(snap.backend).decode(StatePacker(pid=1).pack(snap, world.world))  # type: ignore[attr-defined]
     assert got.snapshot.step.replay == snap.step.replay
     assert got.world == world.world  # type: ignore[attr-defined]
+
+
+def test_a_start_on_a_disabled_or_stopped_arm_is_refused_by_the_loop() -> None:
+    loop = _loop()
+    xyz = _path(loop)
+    for part in chunks(KEY, xyz):
+        _send(loop, part)
+    for action in ("disable", "stop"):
+        loop.submit(ArmCommand(action))  # type: ignore[arg-type]
+        loop.run_ticks(5)
+        with pytest.raises(CommandRefused, match="not enabled"):
+            _send(loop, ReplayStart(KEY, len(xyz), 1.0))
+        assert loop.latest().step.replay is None  # type: ignore[union-attr]
