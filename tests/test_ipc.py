@@ -13,7 +13,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from controller.types import ArmCommand, ControlRequest, Gains, ModeCommand, PayloadConfig, SensorRebias
+from controller.types import (
+    ArmCommand,
+    ControlRequest,
+    Gains,
+    ModeCommand,
+    PayloadConfig,
+    ReplayChunk,
+    ReplayStart,
+    ReplayStop,
+    SensorRebias,
+)
 from hardware.backends import open_backend, sim_world
 from hardware.world import ExternalForce, HandSpring, Payload, SimWorld, Wall
 from server.control.io import ControlIO
@@ -36,6 +46,10 @@ COMMANDS = [
     Wall(True, (0.6, 0.0, 0.0), (0.0, 0.0, -1.0), 50000.0, 100.0),
     PayloadConfig(1.5),
     SensorRebias(reanchor=False),
+    ReplayChunk(0xFFFFFFFF, 199, 15, tuple(float(i) * 0.01 for i in range(45))),
+    ReplayStart(7, 3001, 0.25, (1000.0, 0.0, 2e4)),
+    ReplayStart(7, 2),
+    ReplayStop(),
 ]
 
 
@@ -59,6 +73,10 @@ def test_command_types_cover_every_kind() -> None:
         (99, [], "unknown command kind"),
         (2, [], "too few numbers"),
         (6, [math.inf], "mass_kg"),  # PayloadConfig: no infinite payload
+        (8, [1.0, 0.0, 1.0, *([math.nan] * 45)], "xyz_m"),  # ReplayChunk: NaN never reaches the loop
+        (8, [1.0, 0.0, 16.0, *([0.0] * 45)], "count"),  # more points than a chunk holds
+        (9, [1.0, 10.0, 0.0, 0.0], "speed"),  # ReplayStart at speed 0
+        (9, [1.0, 4000.0, 1.0, 0.0], "points"),  # longer than the loop's buffer
     ],
 )
 def test_bad_command_bytes_are_refused_with_the_field(kind: int, numbers: list[float], match: str) -> None:

@@ -6,7 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.replay import APPROACH_SPEED_M_S, MIN_APPROACH_S
+from controller.config import ControllerConfig
+from controller.kinematics import workpartner_arm
+from controller.replay import APPROACH_SPEED_M_S, MIN_APPROACH_S, path_problem
 from controller.types import (
     CHUNK_POINTS,
     ArmCommand,
@@ -150,3 +152,17 @@ def test_a_start_on_a_disabled_or_stopped_arm_is_refused_by_the_loop() -> None:
         with pytest.raises(CommandRefused, match="not enabled"):
             _send(loop, ReplayStart(KEY, len(xyz), 1.0))
         assert loop.latest().step.replay is None  # type: ignore[union-attr]
+
+
+def test_a_path_beyond_the_joint_limits_is_refused_before_it_is_sent() -> None:
+    """Straight down from home: inside the reach shell, but the elbow reaches its limit on the way (the
+    controller's own IK, limits and margin: ``ControllerConfig``)."""
+    arm = workpartner_arm()
+    p0 = arm.position(arm.home_q_rad)
+    down = np.linspace(p0, [0.0, 0.0, -0.45], 400)
+    why = path_problem(arm, ControllerConfig(), down, arm.home_q_rad, 0.5)
+    assert why is not None and "within the joint limits" in why, why
+    i = int(why.split()[1])
+    assert path_problem(arm, ControllerConfig(), down[:i], arm.home_q_rad, 0.5) is None  # the part before it
+    wide = ControllerConfig(joint_limit_margin_rad=0.0)
+    assert int(path_problem(arm, wide, down, arm.home_q_rad, 0.5).split()[1]) >= i  # type: ignore[union-attr]

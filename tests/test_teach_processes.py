@@ -12,7 +12,7 @@ from server.recorder import read_messages
 
 
 def test_teach_and_replay_across_the_processes(tmp_path: Path) -> None:
-    served = ServeProcess(tmp_path, "--watchdog-s", "5")
+    served = ServeProcess(tmp_path, "--watchdog-s", "5", "--teach-dir", str(tmp_path / "paths"))
     try:
         lease = served.acquire()
         h = served.h(lease)
@@ -55,9 +55,10 @@ def test_teach_and_replay_across_the_processes(tmp_path: Path) -> None:
     finally:
         served.kill()
     # the path survived the console: a new serve over the same directory lists it
-    again = ServeProcess(tmp_path, "--watchdog-s", "5")
+    again = ServeProcess(tmp_path, "--watchdog-s", "5", "--teach-dir", str(tmp_path / "paths"))
     try:
         assert path_id in [p["id"] for p in again.client.get("/api/teach").json()]
+        assert (tmp_path / "paths" / f"{path_id}.json").is_file()  # --teach-dir
         assert len(again.client.get(f"/api/teach/{path_id}").json()["t_s"]) == taught["samples"]
     finally:
         again.kill()
