@@ -107,7 +107,11 @@ def test_replay_at_speed_1_stays_on_the_taught_path(srv: Served, taught: tuple[s
     assert len(path) > 1000 and len(approach) > 100, (len(path), len(approach))
     dev = np.array([_dist_to_polyline(np.asarray(s.step.ee_position_m), pos) for s in path[::5]])
     progress = [s.step.replay.progress for s in path]  # type: ignore[union-attr]
-    print(f"speed 1: path phase {len(path)} ticks, max deviation {dev.max() * 1e3:.2f} mm, mean {dev.mean() * 1e3:.2f}")
+    lag = max(float(np.linalg.norm(np.asarray(s.step.ee_position_m) - s.step.anchor_m)) for s in path)
+    print(
+        f"speed 1: path phase {len(path)} ticks, max deviation from the taught path {dev.max() * 1e3:.2f} mm"
+        f" (mean {dev.mean() * 1e3:.3f}), hand to the moving anchor at most {lag * 1e3:.2f} mm"
+    )
     assert dev.max() < 0.005
     assert progress == sorted(progress) and progress[-1] > 0.99
     assert all(not s.faults for s in snaps)
