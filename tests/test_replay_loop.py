@@ -166,3 +166,15 @@ def test_a_path_beyond_the_joint_limits_is_refused_before_it_is_sent() -> None:
     assert path_problem(arm, ControllerConfig(), down[:i], arm.home_q_rad, 0.5) is None  # the part before it
     wide = ControllerConfig(joint_limit_margin_rad=0.0)
     assert int(path_problem(arm, wide, down, arm.home_q_rad, 0.5).split()[1]) >= i  # type: ignore[union-attr]
+
+
+def test_the_page_status_strip_reads_replay_and_its_phase() -> None:
+    from web.status import status_markdown
+
+    loop = _loop()
+    xyz = _path(loop)
+    for part in chunks(KEY, xyz):
+        _send(loop, part)
+    assert "mode **hold**" in status_markdown(loop.latest(), "sim", None)  # type: ignore[arg-type]
+    _send(loop, ReplayStart(KEY, len(xyz), 1.0))
+    assert "mode **replay (approach)**" in status_markdown(loop.latest(), "sim", None)  # type: ignore[arg-type]

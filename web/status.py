@@ -62,6 +62,8 @@ def status_markdown(snap: Snapshot, backend: str, owner: str | None) -> str:
     m = snap.step.mode
     f = float(np.linalg.norm(snap.step.force_n))
     mode = m.mode + (f" ({m.axis})" if m.mode in ("adapt", "push") else "")
+    if snap.step.replay is not None:  # the state's mode "replay" (controller.replay)
+        mode = f"replay ({snap.step.replay.phase})"
     force = f"{f:.1f} N" if snap.step.force_detectable else f"< detectable ({f:.1f} N)"
     fc = snap.step.force_current_n
     if fc is not None:
