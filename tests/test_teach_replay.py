@@ -170,6 +170,10 @@ def test_refusals(srv: Served, taught: tuple[str, str, np.ndarray]) -> None:
     fast = store.save("00fa57ed", "fast", [0.0, 0.1], [[0.45, 0.0, 0.05], [0.45, 0.1, 0.05]])  # 1 m/s
     r = srv.client.post(f"/api/teach/{fast.id}/replay", json={"speed": 1.0}, headers=h)
     assert r.status_code == 422 and "speed limit" in r.json()["detail"], r.text
+    long = store.save("0001005e", "70 s", [0.0, 70.0], [[0.45, 0.0, 0.05], [0.45, 0.01, 0.05]])
+    r = srv.client.post(f"/api/teach/{long.id}/replay", json={"speed": 1.0}, headers=h)
+    assert r.status_code == 413 and "at most 3001" in r.json()["detail"], r.text  # 60 s at 50 Hz
+    assert srv.client.delete(f"/api/teach/{long.id}", headers=h).status_code == 200
     assert srv.client.delete(f"/api/teach/{fast.id}", headers=h).status_code == 200
     assert srv.client.get(f"/api/teach/{fast.id}").status_code == 404
     assert srv.client.delete(f"/api/teach/{fast.id}", headers=h).status_code == 404
