@@ -33,10 +33,7 @@ from controller.types import (
     LoopStats,
     ModeCommand,
     PayloadConfig,
-    ReplayChunk,
     ReplayCommand,
-    ReplayStart,
-    ReplayStop,
     SensorRebias,
     Snapshot,
     Step,
@@ -366,7 +363,7 @@ class ControlLoop:
             elif isinstance(cmd, SensorRebias):
                 self.controller.rebias(cmd.reanchor)
                 applied.append((fut, None))
-            elif isinstance(cmd, ReplayChunk | ReplayStart | ReplayStop):
+            elif isinstance(cmd, ReplayCommand):
                 why = self.controller.replay_command(cmd)
                 applied.append((fut, None if why is None else CommandRefused(why)))
             elif self.world is None:
