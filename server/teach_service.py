@@ -50,7 +50,7 @@ class TeachService:
         self.store = TeachStore(directory)
         self.teacher = Teacher(self.store, hub)
         self.config = config
-        self._model = ArmModel.from_description(hub.arm.description)  # its own data: checks run in any thread
+        self._model: ArmModel | None = None  # its own data (checks run in any thread), built at the first replay
         self._send = threading.Lock()
 
     # --- already checked (REST) ---------------------------------------------------------------------
@@ -74,6 +74,8 @@ class TeachService:
         if snap is None or not snap.enabled:
             raise Refused("replay refused: the arm is not enabled")
         with self._send:
+            if self._model is None:
+                self._model = ArmModel.from_description(self.hub.arm.description)
             why = path_problem(self._model, self.config, xyz, snap.arm.q_rad, start.speed)
             if why is not None:
                 raise Unprocessable(f"replay refused: {why}")
