@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Iterator
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
-from test_web_console import CHROMIUM_ARGS, choose, chromium_path, gui_input, shot, wait_for
+from test_web_console import CHROMIUM_ARGS, choose, chromium_path, gui_input, open_page, shot, wait_for
 
 from hardware.world import ExternalForce
 
@@ -49,50 +50,64 @@ def _sim_after(runtime: Any, dt_s: float) -> None:
     wait_for(lambda: runtime.loop.latest().t_s >= t0 + dt_s, 30.0, f"{dt_s} s of sim time")
 
 
-def test_teach_and_replay_from_the_page(served: Any) -> None:
+@pytest.fixture(scope="module")
+def operator(served: Any) -> Iterator[tuple[Any, int]]:
+    """(browser page, its client id): connected, in control, the arm enabled in follow (clicked in the page)."""
     from playwright.sync_api import sync_playwright
 
     runtime, page = served
-    teach = runtime.hub.teach
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium_path(), headless=True, args=CHROMIUM_ARGS)
-        pg = browser.new_page(viewport={"width": 1100, "height": 900})
-        pg.goto(f"http://127.0.0.1:{page.viser_port}/")
+        pg, client_id = open_page(browser, SimpleNamespace(page=page))  # test_web_console's: connected, ready
+        pg.set_default_timeout(60_000)  # a loaded 2-core machine (other suites, Chromium's software GL)
         pg.wait_for_function("() => document.body.innerText.includes('Teach and replay')", timeout=60_000)
-        client_id = wait_for(lambda: page.session_ids(), what="the client to register")[0]
         gui_input(pg, "Operator token").fill(TOKEN)
         wait_for(lambda: page.panel(client_id).token.value == TOKEN, what="the token to reach the server")
         pg.get_by_role("button", name="Take control").click()
-        wait_for(lambda: not gui_input(pg, "Mode").is_disabled(), what="the inputs to enable")
+        wait_for(lambda: not gui_input(pg, "Mode").is_disabled(), 60.0, "the inputs to enable")
         pg.get_by_role("button", name="Enable").click()
-        wait_for(lambda: runtime.loop.latest().enabled, what="the arm enabled")
+        wait_for(lambda: runtime.loop.latest().enabled, 30.0, "the arm enabled")
         choose(pg, "Mode", "follow")
-        wait_for(lambda: runtime.loop.latest().step.mode.mode == "follow", what="follow")
-
-        gui_input(pg, "Path name").fill("from the page")
-        wait_for(lambda: teach is not None and page.teach._panels[client_id].name.value == "from the page")
-        pg.get_by_role("button", name="Teach start").click()
-        wait_for(lambda: teach.teaching is not None, what="teaching to start")
-        runtime.loop.submit(ExternalForce((0.0, 8.0, 0.0), runtime.loop.latest().t_s, 0.6))  # a person's push
-        _sim_after(runtime, 0.8)
-        pg.get_by_role("button", name="Teach stop").click()
-        paths = wait_for(lambda: teach.paths(), what="the taught path saved")
-        assert teach.teaching is None and len(paths) == 1 and paths[0].name == "from the page"
-        pg.wait_for_function(f"() => document.body.innerText.includes('{paths[0].id}')", timeout=20_000)
-        wait_for(lambda: page.teach._line is not None, what="the path drawn in 3D")  # the selected path
-
-        pg.get_by_role("button", name="Replay", exact=True).click()
-        wait_for(lambda: runtime.loop.latest().step.replay is not None, 20.0, "the replay to start")
-        panel = page.teach._panels[client_id]
-        wait_for(lambda: panel.progress.value > 0.0, 20.0, "progress in the page")
-        pg.wait_for_function("() => document.body.innerText.includes('Replay ')", timeout=20_000)
-        shot(pg, "20_teach_replay")
-        wait_for(lambda: runtime.loop.latest().step.replay is None, 30.0, "the replay to end")
-        assert runtime.loop.latest().step.mode.mode == "hold" and not runtime.loop.latest().faults
-
-        pg.get_by_role("button", name="Replay", exact=True).click()
-        wait_for(lambda: runtime.loop.latest().step.replay is not None, 20.0, "the second replay")
-        pg.get_by_role("button", name="Stop replay").click()
-        wait_for(lambda: runtime.loop.latest().step.replay is None, 20.0, "Stop replay to end it")
-        assert page.stats.refused == []
+        wait_for(lambda: runtime.loop.latest().step.mode.mode == "follow", 30.0, "follow")
+        yield pg, client_id
         browser.close()
+
+
+def test_teach_start_and_stop_in_the_page(served: Any, operator: tuple[Any, int]) -> None:
+    runtime, page = served
+    pg, client_id = operator
+    teach = runtime.hub.teach
+    gui_input(pg, "Path name").fill("from the page")
+    wait_for(lambda: page.teach._panels[client_id].name.value == "from the page", 30.0, "the name to reach the server")
+    pg.get_by_role("button", name="Teach start").click()
+    wait_for(lambda: teach.teaching is not None, 30.0, "teaching to start")
+    runtime.loop.submit(ExternalForce((0.0, 8.0, 0.0), runtime.loop.latest().t_s, 0.6))  # a person's push
+    _sim_after(runtime, 0.8)
+    pg.get_by_role("button", name="Teach stop").click()
+    paths = wait_for(lambda: teach.paths(), 30.0, "the taught path saved")
+    assert teach.teaching is None and len(paths) == 1 and paths[0].name == "from the page"
+    pg.wait_for_function(f"() => document.body.innerText.includes('{paths[0].id}')", timeout=60_000)
+    wait_for(lambda: page.teach._line is not None, 30.0, "the path drawn in 3D")  # the selected path
+
+
+def test_replay_in_the_page_shows_its_progress_and_ends_in_hold(served: Any, operator: tuple[Any, int]) -> None:
+    runtime, page = served
+    pg, client_id = operator
+    pg.get_by_role("button", name="Replay", exact=True).click()
+    wait_for(lambda: runtime.loop.latest().step.replay is not None, 30.0, "the replay to start")
+    panel = page.teach._panels[client_id]
+    wait_for(lambda: panel.progress.value > 0.0, 30.0, "progress in the page")
+    pg.wait_for_function("() => document.body.innerText.includes('Replay ')", timeout=60_000)
+    shot(pg, "20_teach_replay")
+    wait_for(lambda: runtime.loop.latest().step.replay is None, 60.0, "the replay to end")
+    assert runtime.loop.latest().step.mode.mode == "hold" and not runtime.loop.latest().faults
+
+
+def test_stop_replay_in_the_page_ends_it(served: Any, operator: tuple[Any, int]) -> None:
+    runtime, page = served
+    pg, _ = operator
+    pg.get_by_role("button", name="Replay", exact=True).click()
+    wait_for(lambda: runtime.loop.latest().step.replay is not None, 30.0, "the second replay")
+    pg.get_by_role("button", name="Stop replay").click()
+    wait_for(lambda: runtime.loop.latest().step.replay is None, 30.0, "Stop replay to end it")
+    assert page.stats.refused == []
