@@ -33,6 +33,7 @@ from controller.types import (
     LoopStats,
     ModeCommand,
     PayloadConfig,
+    ReplayCommand,
     SensorRebias,
     Snapshot,
     Step,
@@ -66,6 +67,8 @@ class ControllerLike(Protocol):
     def rebias(self, reanchor: bool = True) -> None: ...
 
     def payload_problem(self) -> str | None: ...
+
+    def replay_command(self, command: ReplayCommand) -> str | None: ...
 
 
 class TickIO(Protocol):
@@ -341,6 +344,9 @@ class ControlLoop:
             elif isinstance(cmd, SensorRebias):
                 self.controller.rebias(cmd.reanchor)
                 applied.append((fut, None))
+            elif isinstance(cmd, ReplayCommand):
+                why = self.controller.replay_command(cmd)
+                applied.append((fut, None if why is None else CommandRefused(why)))
             elif self.world is None:
                 applied.append((fut, CommandRefused(f"no simulated world on the {self.backend!r} backend")))
             else:
