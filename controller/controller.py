@@ -24,12 +24,14 @@ from controller import safety
 from controller.admittance import DT_MAX_S, DT_MIN_S, Admittance
 from controller.config import CONFIG_BOUNDS, ControllerConfig
 from controller.crosscheck import ForceCrossCheck
+from controller.fixtures import Fixtures
 from controller.force import CurrentForce, SensorForce
 from controller.ik import dls_settings, solve_prepared
 from controller.kinematics import ArmModel
 from controller.modes import DEFAULT_MODE, law_input, preset_gains
 from controller.payload import measured_payload_kg
-from controller.types import ControlRequest, Gains, ModeCommand, Step, axis_index
+from controller.stability import StabilityGuard
+from controller.types import ControlRequest, FixturesConfig, Gains, ModeCommand, Step, axis_index
 from hardware.base import ArmState, Fault, frozen_array
 
 #: ``ControllerConfig`` and its bounds live in ``controller.config``; importable from here as before.
@@ -78,6 +80,10 @@ class Controller:
         self._J = np.zeros((6, arm.nq))
         self._q_meas = np.full(arm.nq, np.nan)
         self._enabled_at_s = math.nan
+        self._fixtures = Fixtures()  # in the law, every mode (controller.fixtures)
+        self._guard = StabilityGuard(self._gains)  # controller.stability
+        self._min_mass = min(self._gains.mass_kg)
+        self._x_abs = np.zeros(3)
 
     # --- public state ------------------------------------------------------------------------------
     @property
@@ -125,6 +131,25 @@ class Controller:
         if reanchor:
             self._anchor[:] = self._setpoint
             self._adm.reset()
+
+    @property
+    def fixtures(self) -> FixturesConfig:
+        return self._fixtures.config
+
+    def set_fixtures(self, config: FixturesConfig, check: bool = True) -> str | None:
+        """Replace the virtual fixtures; refused (the reason returned, nothing changed) when the allowed region
+        does not contain the present set-point: a person may be touching the arm, it must not jump.
+        ``check`` False: before the first tick (no set-point yet)."""
+        trial = Fixtures(config)
+        if check and not trial.contains(self._setpoint):
+            mm = -1e3 * (trial.distance_m(self._setpoint) or 0.0)
+            return f"fixtures refused: the present set-point would lie {mm:.1f} mm inside a forbidden region"
+        self._fixtures = trial
+        return None
+
+    def set_stability(self, enabled: bool) -> None:
+        """Turn the stability guard on or off (``StabilitySetting``)."""
+        self._guard.set_enabled(enabled)
 
     def payload_problem(self) -> str | None:
         """Why enable must be refused: a payload is configured and the wrist sensor measures a mass more
@@ -180,10 +205,12 @@ class Controller:
         active = state.enabled and not state.stopped and not state.faults and not self._faults
         if not active:
             self._track(q, p)
+            self._guard.reset()
         else:
             if self._need_anchor:
                 self._track(q, p)
                 self._need_anchor = False
+            self._guard.observe(force, dt)
             self._advance(force, dt, notes)
         return self._make_step(force, detectable, notes)
 
@@ -205,6 +232,8 @@ class Controller:
         if gains is not None:
             self._gains = gains
             self._adm.set_gains(gains)
+            self._guard.set_gains(gains)
+            self._min_mass = min(gains.mass_kg)
 
     def _drives_settled(self, state: ArmState) -> bool:
         """True once the drives have held for ``current_settle_s`` since they were last enabled."""
@@ -252,10 +281,15 @@ class Controller:
             i = self._push_axis
             f[i] = force[i]
         u = law_input(self._mode, f, self._u)
+        adm, x_abs = self._adm, self._x_abs
+        np.add(self._anchor, adm.offset_m, out=x_abs)
+        self._fixtures.add_force(x_abs, adm.velocity_m_s, self._min_mass, dt, u)
+        self._guard.add_force(adm.offset_m, adm.velocity_m_s, dt, u)
         u[self._hold_axes] = 0.0
-        x = self._adm.step(u, dt)
-        self._adm.hold_axes(self._hold_axes)
+        x = adm.step(u, dt)
+        adm.hold_axes(self._hold_axes)
         candidate = self._anchor + x
+        self._fixtures.block(candidate, adm.velocity_m_s)
         if self._settled and np.array_equal(candidate, self._setpoint):
             return
         why = safety.workspace_problem(candidate, self._shoulder, self._reach, cfg.workspace_margin_m, cfg.min_radius_m)
@@ -311,4 +345,6 @@ class Controller:
             force_drift=self._cross is not None and self._cross.drifting,
             force_current_n=None if self._cross is None else frozen_array(self._current.force_n),
             payload_kg=self._sensor.payload_kg,
+            fixture_distance_m=self._fixtures.distance_m(self._p),
+            stability=self._guard.state,
         )

@@ -187,8 +187,95 @@ class SensorRebias:
             raise ValueError(f"reanchor must be a bool, got {self.reanchor!r}")
 
 
+#: Most keep-out planes a ``FixturesConfig`` holds (one constant: the IPC sample, the API and the page use it).
+MAX_FIXTURE_PLANES = 6
+#: Fixture points and box corners stay within +-this per axis [m] (the arms reach about 1 m from the base).
+FIXTURE_BOUND_M = 2.0
+
+
+def _unit_normal(name: str, value: object) -> Vec3:
+    n = check_vec3(name, value, -1.0e3, 1.0e3)
+    scale = max(abs(c) for c in n)  # scaled first: a denormal normal would square to zero
+    if scale == 0.0:
+        raise ValueError(f"{name} must be a non-zero vector")
+    scaled = [c / scale for c in n]
+    norm = math.sqrt(sum(c * c for c in scaled))
+    return (scaled[0] / norm, scaled[1] / norm, scaled[2] / norm)
+
+
+@dataclass(frozen=True)
+class FixturePlane:
+    """A keep-out plane through point_m [m] (base axes); ``normal`` points into the allowed side (normalised)."""
+
+    point_m: Vec3
+    normal: Vec3
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "point_m", check_vec3("point_m", self.point_m, -FIXTURE_BOUND_M, FIXTURE_BOUND_M))
+        object.__setattr__(self, "normal", _unit_normal("normal", self.normal))
+
+
+@dataclass(frozen=True)
+class FixtureBox:
+    """A keep-in box, axis-aligned in base axes: min_m < max_m on every axis [m]."""
+
+    min_m: Vec3
+    max_m: Vec3
+
+    def __post_init__(self) -> None:
+        lo = check_vec3("min_m", self.min_m, -FIXTURE_BOUND_M, FIXTURE_BOUND_M)
+        hi = check_vec3("max_m", self.max_m, -FIXTURE_BOUND_M, FIXTURE_BOUND_M)
+        for i, axis in enumerate(AXES):
+            if not lo[i] < hi[i]:
+                raise ValueError(f"max_m must exceed min_m on every axis: {axis} has {lo[i]:g} >= {hi[i]:g}")
+        object.__setattr__(self, "min_m", lo)
+        object.__setattr__(self, "max_m", hi)
+
+
+@dataclass(frozen=True)
+class FixturesConfig:
+    """The virtual fixtures (``controller.fixtures``): up to ``MAX_FIXTURE_PLANES`` keep-out planes and an
+    optional keep-in box, enforced in the admittance law in every mode. Empty = none. The loop refuses
+    (``CommandRefused``) a configuration whose allowed region does not contain the present set-point."""
+
+    planes: tuple[FixturePlane, ...] = ()
+    box: FixtureBox | None = None
+
+    def __post_init__(self) -> None:
+        planes = tuple(self.planes)
+        if len(planes) > MAX_FIXTURE_PLANES:
+            raise ValueError(f"planes must be at most {MAX_FIXTURE_PLANES}, got {len(planes)}")
+        if not all(isinstance(p, FixturePlane) for p in planes):
+            raise ValueError("planes must be FixturePlane values")
+        if self.box is not None and not isinstance(self.box, FixtureBox):
+            raise ValueError("box must be a FixtureBox or None")
+        object.__setattr__(self, "planes", planes)
+
+
+@dataclass(frozen=True)
+class StabilitySetting:
+    """Turn the stability guard (``controller.stability``) on or off (on by default)."""
+
+    enabled: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ValueError(f"enabled must be a bool, got {self.enabled!r}")
+
+
+@dataclass(frozen=True)
+class StabilityState:
+    """The stability guard after a step: enabled, active (it has raised the damping: damping_scale > 1),
+    damping_scale (1..``controller.stability.MAX_DAMPING_SCALE``) and stiffness_scale (its bound..1)."""
+
+    enabled: bool = True
+    active: bool = False
+    damping_scale: float = 1.0
+    stiffness_scale: float = 1.0
+
+
 #: Everything a front end may send the control loop (world commands: simulated backends only).
-Command = ControlRequest | ArmCommand | PayloadConfig | SensorRebias | WorldCommand
+Command = ControlRequest | ArmCommand | PayloadConfig | SensorRebias | WorldCommand | FixturesConfig | StabilitySetting
 
 
 class CommandRefused(Exception):
@@ -218,7 +305,9 @@ class Step:
     motor currents computed alongside [N] (None without); force_drift: the two have disagreed by more than
     ``cross_check_n`` for ``cross_check_s`` (``controller.crosscheck``); force_current_n (3,): that
     current-based estimate itself [N] (None without cross_check); payload_kg: the configured payload
-    (``PayloadConfig``) whose weight both estimates take out [kg].
+    (``PayloadConfig``) whose weight both estimates take out [kg]; fixture_distance_m: the measured hand's
+    signed distance to the nearest virtual fixture [m], negative inside a forbidden region (None without
+    fixtures); stability: the stability guard's state.
     """
 
     q_cmd_rad: np.ndarray
@@ -235,6 +324,8 @@ class Step:
     force_drift: bool = False
     force_current_n: np.ndarray | None = None
     payload_kg: float = 0.0
+    fixture_distance_m: float | None = None
+    stability: StabilityState = StabilityState()
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
 from server.errors import PortError
-from server.routes import arm, control, payload, recordings, sim, state
+from server.routes import arm, control, fixtures, payload, recordings, sim, state
 from server.routes.deps import Served, json_safe
 from server.runtime import build_runtime
 from server.settings import Settings
@@ -55,7 +55,7 @@ def create_app(runtime: Served | None = None, settings: Settings | None = None) 
     if runtime is not None:
         app.state.runtime = runtime
     _add_error_handlers(app)
-    for module in (state, control, arm, payload, sim, recordings):
+    for module in (state, control, arm, payload, sim, recordings, fixtures):
         app.include_router(module.router)
     app.include_router(ws_router)
     return app

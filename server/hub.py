@@ -29,10 +29,12 @@ from controller.types import (
     CommandRefused,
     ControlRequest,
     ControlStatus,
+    FixturesConfig,
     ForceSource,
     PayloadConfig,
     SensorRebias,
     Snapshot,
+    StabilitySetting,
 )
 from hardware.world import SimWorld, WorldCommand
 from server.auth import ControlLock, TokenCheck
@@ -41,6 +43,8 @@ from server.link import ControlLink, RecordingStore
 from server.schemas import state_dict
 
 STOP = ArmCommand("stop")
+#: Commands for the loop itself (the rest are simulated-world values).
+LOOP_COMMANDS = (ControlRequest, ArmCommand, PayloadConfig, SensorRebias, FixturesConfig, StabilitySetting)
 
 log = logging.getLogger("wpconsole.server")
 
@@ -185,10 +189,7 @@ class Hub:
     def dispatch(self, command: Command, owner: str) -> Future[None]:
         """Route an already checked ``command`` of ``owner`` to the loop (audited); the loop's future.
         NotAvailable for simulated-world values without a simulated world."""
-        if isinstance(command, ControlRequest | ArmCommand | PayloadConfig | SensorRebias):
-            fut = self.link.submit(command)
-        else:
-            fut = self._world_command(command)
+        fut = self.link.submit(command) if isinstance(command, LOOP_COMMANDS) else self._world_command(command)
         self._command(command, owner)
         return fut
 

@@ -29,12 +29,14 @@ from controller.types import (
     Command,
     CommandRefused,
     ControlRequest,
+    FixturesConfig,
     Gains,
     LoopStats,
     ModeCommand,
     PayloadConfig,
     SensorRebias,
     Snapshot,
+    StabilitySetting,
     Step,
 )
 from hardware.backends import RATE_BOUNDS_HZ, WorldTarget
@@ -70,6 +72,10 @@ class ControllerLike(Protocol):
     def rebias(self, reanchor: bool = True) -> None: ...
 
     def payload_problem(self) -> str | None: ...
+
+    def set_fixtures(self, config: FixturesConfig) -> str | None: ...
+
+    def set_stability(self, enabled: bool) -> None: ...
 
 
 class TickIO(Protocol):
@@ -359,6 +365,12 @@ class ControlLoop:
                 applied.append((fut, None))
             elif isinstance(cmd, SensorRebias):
                 self.controller.rebias(cmd.reanchor)
+                applied.append((fut, None))
+            elif isinstance(cmd, FixturesConfig):
+                why = self.controller.set_fixtures(cmd)
+                applied.append((fut, None if why is None else CommandRefused(why)))
+            elif isinstance(cmd, StabilitySetting):
+                self.controller.set_stability(cmd.enabled)
                 applied.append((fut, None))
             elif self.world is None:
                 applied.append((fut, CommandRefused(f"no simulated world on the {self.backend!r} backend")))

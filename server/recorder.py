@@ -2,7 +2,8 @@
 
 Channels: ``/state`` (the fields of ``GET /api/state``, one message per tick), ``/command`` (accepted
 operator commands), ``/faults`` (the active fault set, whenever it changes), ``/events`` (lock changes,
-start/stop, shutdown, and ``samples_dropped`` with the count whenever a writer slower than the loop let the
+start/stop, shutdown, ``stability_active`` / ``stability_relaxed`` with the damping scale when the stability
+guard starts or stops acting, and ``samples_dropped`` with the count whenever a writer slower than the loop let the
 queue overflow). A ``Recording`` drains a loop ``Subscription`` (bounded, never blocks the
 loop) from its own thread. The file is opened unbuffered, so every finished chunk is in the kernel: a
 killed process loses at most the chunk being filled (read such a file with ``NonSeekingReader``).
@@ -115,6 +116,7 @@ class Recording:
         self._t0_ns = time.time_ns()
         self._t0_arm: float | None = None
         self._last_fault_codes: tuple[str, ...] | None = None  # the first sample always writes /faults
+        self._stability_active = False
         self._seq = 0
         self._drops_logged = 0
         self._stop = threading.Event()
@@ -201,6 +203,12 @@ class Recording:
             self._last_fault_codes = codes
             faults = [{"code": f.code, "message": f.message, "t_s": f.t_s, "source": f.source} for f in snap.faults]
             self._add("/faults", {"t_s": snap.t_s, "tick": snap.tick, "faults": faults}, t_ns)
+        stab = snap.step.stability
+        if stab.active != self._stability_active:  # the guard's events travel in the state, like the faults
+            self._stability_active = stab.active
+            event = "stability_active" if stab.active else "stability_relaxed"
+            msg = {"event": event, "t_s": snap.t_s, "tick": snap.tick, "damping_scale": stab.damping_scale}
+            self._add("/events", msg, t_ns)
 
     def _add(self, topic: str, msg: dict[str, Any], t_ns: int) -> None:
         self._seq += 1

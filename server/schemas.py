@@ -10,7 +10,20 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from controller.types import GAIN_BOUNDS, MAX_TARGET_FORCE_N, ControlStatus, Gains, GainsChange, ModeCommand, Snapshot
+from controller.types import (
+    FIXTURE_BOUND_M,
+    GAIN_BOUNDS,
+    MAX_FIXTURE_PLANES,
+    MAX_TARGET_FORCE_N,
+    ControlStatus,
+    FixtureBox,
+    FixturePlane,
+    FixturesConfig,
+    Gains,
+    GainsChange,
+    ModeCommand,
+    Snapshot,
+)
 from hardware.world import (
     MAX_DURATION_S,
     MAX_EXTERNAL_FORCE_N,
@@ -128,6 +141,58 @@ class WallBody(Body):
         )
 
 
+class FixturePlaneBody(Body):
+    """A keep-out plane: through point_m [m], ``normal`` into the allowed side (any non-zero vector)."""
+
+    name: Annotated[str, Field(min_length=1, max_length=32)]
+    point_m: _vec3(-FIXTURE_BOUND_M, FIXTURE_BOUND_M)  # type: ignore[valid-type]
+    normal: Annotated[
+        _vec3(-1.0, 1.0),  # type: ignore[valid-type]
+        Field(json_schema_extra={"not": {"items": {"const": 0.0}}}),
+    ]
+
+
+class FixtureBoxBody(Body):
+    """A keep-in box, axis-aligned in base axes: min_m < max_m on every axis [m]."""
+
+    min_m: _vec3(-FIXTURE_BOUND_M, FIXTURE_BOUND_M)  # type: ignore[valid-type]
+    max_m: _vec3(-FIXTURE_BOUND_M, FIXTURE_BOUND_M)  # type: ignore[valid-type]
+
+
+class FixturesBody(Body):
+    """The virtual fixtures: keep-out planes and an optional keep-in box (null: none)."""
+
+    planes: Annotated[list[FixturePlaneBody], Field(max_length=MAX_FIXTURE_PLANES)] = []
+    box: FixtureBoxBody | None = None
+
+    def to_command(self) -> FixturesConfig:
+        """The loop's value; ValueError naming the field (``planes[i].normal``, ``box.max_m``)."""
+        planes = []
+        for i, p in enumerate(self.planes):
+            try:
+                planes.append(FixturePlane(tuple(p.point_m), tuple(p.normal)))  # type: ignore[arg-type]
+            except ValueError as exc:
+                raise ValueError(f"planes[{i}].{exc}") from None
+        box = None
+        if self.box is not None:
+            try:
+                box = FixtureBox(tuple(self.box.min_m), tuple(self.box.max_m))  # type: ignore[arg-type]
+            except ValueError as exc:
+                raise ValueError(f"box.{exc}") from None
+        return FixturesConfig(tuple(planes), box)
+
+
+class FixturesOut(BaseModel):
+    """``GET /api/fixtures``: the fixtures in force (normals normalised)."""
+
+    planes: list[FixturePlaneBody]
+    box: FixtureBoxBody | None
+
+
+class StabilityBody(Body):
+    enabled: bool
+
+
 class RecordingBody(Body):
     #: What recorder.ID_PATTERN accepts (no dot: it would shadow the ".mcap" / ".csv" suffix of the download).
     name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")] | None = None
@@ -191,6 +256,15 @@ class ControlOut(BaseModel):
     owner: str | None
 
 
+class StabilityOut(BaseModel):
+    """The stability guard: on, acting (damping raised), its damping and stiffness scales."""
+
+    enabled: bool
+    active: bool
+    damping_scale: float
+    stiffness_scale: float
+
+
 class StateOut(BaseModel):
     tick: int
     t_s: float | None
@@ -219,6 +293,9 @@ class StateOut(BaseModel):
     force_drift: bool
     #: The configured payload at the hand whose weight both estimates take out [kg].
     payload_kg: float
+    #: The hand's signed distance to the nearest virtual fixture [m], negative inside a forbidden region; null: none.
+    fixture_distance_m: float | None
+    stability: StabilityOut
 
 
 class JointOut(BaseModel):
@@ -307,4 +384,11 @@ def state_dict(snap: Snapshot, control: ControlStatus) -> dict[str, Any]:
         "force_difference_n": None if step.force_difference_n is None else _floats(step.force_difference_n),
         "force_drift": step.force_drift,
         "payload_kg": step.payload_kg,
+        "fixture_distance_m": step.fixture_distance_m,
+        "stability": {
+            "enabled": step.stability.enabled,
+            "active": step.stability.active,
+            "damping_scale": step.stability.damping_scale,
+            "stiffness_scale": step.stability.stiffness_scale,
+        },
     }

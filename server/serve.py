@@ -45,6 +45,7 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate-hz", type=float, default=None, help="control rate (default: sim 1000, CAN 250)")
     p.add_argument("--force-source", choices=FORCE_SOURCES, default=None)
     p.add_argument("--recordings-dir", default=None, help="where recordings go (default ./recordings)")
+    p.add_argument("--settings-dir", default=None, help="where the virtual fixtures persist (default: not kept)")
     p.add_argument("--lease-timeout-s", type=float, default=None)
     p.add_argument("--watchdog-s", type=float, default=None, help="loop stall fault (default max(0.25 s, 50 periods))")
     p.add_argument("--config", default=None, help="TOML settings file")
@@ -69,6 +70,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         "rate_hz": args.rate_hz,
         "force_source": args.force_source,
         "recordings_dir": args.recordings_dir,
+        "settings_dir": args.settings_dir,
         "lease_timeout_s": args.lease_timeout_s,
         "watchdog_s": args.watchdog_s,
         "can_interface": args.can_interface,

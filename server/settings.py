@@ -67,6 +67,8 @@ class Settings(BaseSettings):
     read_requires_token: bool = False
     lease_timeout_s: Annotated[float, Field(gt=0.0, le=3600.0)] = 5.0
     recordings_dir: Path = Path("recordings")
+    #: Where the operator's settings persist (the virtual fixtures: ``server.fixtures_store``); None: not kept.
+    settings_dir: Path | None = None
     can_interface: str | None = None
     can_channel: str | None = None
     can_bitrate: Annotated[int, Field(gt=0)] = 1_000_000

@@ -11,6 +11,7 @@ from controller.kinematics import ArmModel
 from hardware.backends import DEFAULT_RATE_HZ, open_backend, sim_world
 from hardware.base import Arm
 from hardware.description import ArmDescription
+from server import fixtures_store
 from server.calibrate.schema import calibrated_description
 from server.loop import ControlLoop
 from server.settings import Settings
@@ -62,6 +63,9 @@ def build_loop(settings: Settings, arm: Arm) -> ControlLoop:
     from controller import Controller
 
     controller = Controller(controller_model(settings, arm.description), controller_config(settings))
+    saved = fixtures_store.load(settings.settings_dir)
+    if saved is not None:  # before the first tick: no set-point yet to check against (docs/stability.md)
+        controller.set_fixtures(saved.config, check=False)
     return ControlLoop(
         arm,
         controller,

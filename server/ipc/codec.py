@@ -6,7 +6,8 @@ itself, so every value that arrives is validated by the same ``__post_init__`` a
 (bad bytes from any process become a ``ValueError``, never a half-built value).
 
 Field kinds: ``float`` / ``int`` / ``bool`` (1 number), ``tuple[float, float, float]`` (3), a
-``Literal[...]`` (the index of the value), ``X | None`` (a presence flag, then X), and nested frozen
+``Literal[...]`` (the index of the value), ``X | None`` (a presence flag, then X), ``tuple[X, ...]`` (the count,
+then each X), and nested frozen
 dataclasses (their fields, in order).
 """
 
@@ -21,6 +22,8 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 Encoder = Callable[[Any, list[float]], None]
+#: Most items a ``tuple[X, ...]`` field may carry (a sample holds 48 numbers anyway).
+MAX_ITEMS = 48
 Decoder = Callable[[Iterator[float]], Any]
 
 
@@ -36,6 +39,8 @@ def _plan(tp: Any) -> tuple[Encoder, Decoder]:
     if origin is typing.Literal:
         choices = args
         return (lambda v, out: out.append(float(choices.index(v)))), (lambda it: _choice(choices, next(it)))
+    if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+        return _variable(*_plan(args[0]))
     if origin is tuple and args and all(a is float for a in args):
         n = len(args)
         return (lambda v, out: out.extend(float(x) for x in v)), (lambda it: tuple(next(it) for _ in range(n)))
@@ -55,6 +60,23 @@ def _choice(choices: tuple[Any, ...], x: float) -> Any:
     if not 0 <= i < len(choices) or i != x:
         raise ValueError(f"index {x!r} is not one of {choices}")
     return choices[i]
+
+
+def _variable(enc: Encoder, dec: Decoder) -> tuple[Encoder, Decoder]:
+    """``tuple[X, ...]``: the count, then each X (the value's own ``__post_init__`` bounds the count)."""
+
+    def encode(v: Any, out: list[float]) -> None:
+        out.append(float(len(v)))
+        for item in v:
+            enc(item, out)
+
+    def decode(it: Iterator[float]) -> Any:
+        n = next(it)
+        if not (math.isfinite(n) and n == int(n) and 0 <= n <= MAX_ITEMS):
+            raise ValueError(f"bad item count {n!r}")
+        return tuple(dec(it) for _ in range(int(n)))
+
+    return encode, decode
 
 
 def _optional(enc: Encoder, dec: Decoder) -> tuple[Encoder, Decoder]:

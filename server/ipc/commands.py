@@ -4,7 +4,15 @@ from __future__ import annotations
 
 from typing import Any
 
-from controller.types import ArmCommand, Command, ControlRequest, PayloadConfig, SensorRebias
+from controller.types import (
+    ArmCommand,
+    Command,
+    ControlRequest,
+    FixturesConfig,
+    PayloadConfig,
+    SensorRebias,
+    StabilitySetting,
+)
 from hardware.world import ExternalForce, HandSpring, Payload, Wall
 from server.ipc import codec
 from server.ipc.bus import COMMAND_NUMBERS, CommandSample
@@ -19,6 +27,8 @@ COMMAND_TYPES: tuple[type, ...] = (
     Wall,
     PayloadConfig,
     SensorRebias,
+    FixturesConfig,
+    StabilitySetting,
 )
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.types import AXES, MODES, Gains, LoopStats, ModeCommand, Snapshot, Step
+from controller.types import AXES, MODES, Gains, LoopStats, ModeCommand, Snapshot, StabilityState, Step
 from hardware.base import ArmState, Fault
 from hardware.world import SimWorld
 from server.ipc import codec
@@ -50,6 +50,9 @@ FLOATS: tuple[tuple[str, int], ...] = (
     ("force_current_n", 3),
     ("force_difference_n", 3),
     ("payload_kg", 1),
+    ("fixture_distance_m", 1),
+    ("damping_scale", 1),
+    ("stiffness_scale", 1),
 )
 SLICES: dict[str, slice] = {}
 _at = 0
@@ -66,6 +69,7 @@ MESSAGE_CHARS = 300
 ARM_ENABLED, ARM_STOPPED, HAS_WRENCH, FORCE_DETECTABLE, ENABLED, STOPPED, HAS_WORLD, HAS_CROSS, FORCE_DRIFT = (
     1 << i for i in range(9)
 )
+HAS_FIXTURES, STABILITY_ENABLED, STABILITY_ACTIVE = (1 << i for i in range(9, 12))
 _SEP_FIELD, _SEP_ITEM = "\x1e", "\x1f"
 
 
@@ -156,6 +160,10 @@ class StatePacker:
             f[SLICES["force_current_n"]] = step.force_current_n
             f[SLICES["force_difference_n"]] = step.force_difference_n
         f[SLICES["payload_kg"].start] = step.payload_kg
+        stab = step.stability
+        f[SLICES["fixture_distance_m"].start] = 0.0 if step.fixture_distance_m is None else step.fixture_distance_m
+        f[SLICES["damping_scale"].start] = stab.damping_scale
+        f[SLICES["stiffness_scale"].start] = stab.stiffness_scale
         g = step.gains
         f[SLICES["mass_kg"]] = g.mass_kg
         f[SLICES["damping_ns_per_m"]] = g.damping_ns_per_m
@@ -186,6 +194,9 @@ class StatePacker:
             (HAS_WORLD, world is not None),
             (HAS_CROSS, cross),
             (FORCE_DRIFT, step.force_drift),
+            (HAS_FIXTURES, step.fixture_distance_m is not None),
+            (STABILITY_ENABLED, stab.enabled),
+            (STABILITY_ACTIVE, stab.active),
         ):
             if on:
                 flags |= bit
@@ -270,6 +281,13 @@ class StateDecoder:
             force_drift=bool(flags & FORCE_DRIFT),
             force_current_n=f[SLICES["force_current_n"]] if flags & HAS_CROSS else None,
             payload_kg=float(f[SLICES["payload_kg"].start]),
+            fixture_distance_m=float(f[SLICES["fixture_distance_m"].start]) if flags & HAS_FIXTURES else None,
+            stability=StabilityState(
+                enabled=bool(flags & STABILITY_ENABLED),
+                active=bool(flags & STABILITY_ACTIVE),
+                damping_scale=float(f[SLICES["damping_scale"].start]),
+                stiffness_scale=float(f[SLICES["stiffness_scale"].start]),
+            ),
         )
         at = SLICES["rate_hz"].start
         rate, achieved, mean, p99, jitter, tick99 = (float(x) for x in f[at : at + 6])
