@@ -114,7 +114,9 @@ def test_bad_fixtures_are_422_naming_the_field_and_change_nothing(srv: Served) -
         ({"planes": [{**plane, "normal": [float("nan"), 0.0, 1.0]}]}, "normal"),
     ]
     for body, field in cases:
-        r = srv.client.request("PUT", "/api/fixtures", content=json.dumps(body), headers={**h, "Content-Type": "application/json"})
+        r = srv.client.request(
+            "PUT", "/api/fixtures", content=json.dumps(body), headers={**h, "Content-Type": "application/json"}
+        )
         assert r.status_code == 422, (body, r.text)
         assert field in json.dumps(r.json()["detail"]), (field, r.text)
     assert srv.client.get("/api/fixtures").json() == before

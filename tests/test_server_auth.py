@@ -24,6 +24,8 @@ ENDPOINTS: list[tuple[str, str, dict | None]] = [  # type: ignore[type-arg]
     ("POST", "/api/ft/rebias", None),
     ("POST", "/api/payload/identify", None),  # the owner's call enables the arm first (it needs it enabled)
     ("PUT", "/api/payload", {"mass_kg": 0.0}),
+    ("PUT", "/api/fixtures", {"planes": [], "box": None}),
+    ("PUT", "/api/stability", {"enabled": True}),
     ("POST", "/api/control/renew", None),
     ("POST", "/api/control/release", None),
 ]
