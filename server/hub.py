@@ -37,8 +37,10 @@ from controller.types import (
     StabilitySetting,
 )
 from hardware.world import SimWorld, WorldCommand
+from server import fixtures_store
 from server.auth import ControlLock, TokenCheck
 from server.errors import LockConflict, NotAvailable, PortError, Refused
+from server.fixtures_store import NamedFixtures
 from server.link import ControlLink, RecordingStore
 from server.schemas import state_dict
 
@@ -65,6 +67,7 @@ class Hub:
         lease_timeout_s: float = 5.0,
         read_requires_token: bool = False,
         force_source: ForceSource = "sensor",
+        settings_dir: Path | None = None,
     ) -> None:
         self.link = link
         #: Where the loop's ``force_n`` comes from (``ControllerConfig.force_source``).
@@ -77,6 +80,10 @@ class Hub:
         self._json_cache: tuple[int, ControlStatus, str] | None = None
         self._watch_stop = threading.Event()
         self._watcher: threading.Thread | None = None
+        #: The virtual fixtures as named by the operator (``server.fixtures_store``; the loop has the geometry).
+        self.settings_dir = settings_dir
+        self.named_fixtures = fixtures_store.load(settings_dir) or NamedFixtures()
+        self.fixtures_lock = threading.Lock()
 
     # --- ConsolePort ------------------------------------------------------------------------------
     @property
@@ -110,6 +117,9 @@ class Hub:
 
     def control_status(self) -> ControlStatus:
         return self.lock.status()
+
+    def fixtures(self) -> FixturesConfig:
+        return self.named_fixtures.config
 
     def acquire(self, token: str | None, owner: str, force: bool = False) -> str:
         self._token.check(token)

@@ -459,3 +459,30 @@ def test_closing_the_operator_page_releases_the_lock(served: Served, pages: dict
     pages["op"].close()
     wait_for(lambda: not served.port.control_status().held, timeout_s=10.0, what="the lock to be released")
     assert pages["op_id"] not in served.page.session_ids()
+
+
+def test_the_fixtures_are_drawn_and_the_guard_shows_in_the_status(served: Served, pages: dict[str, Any]) -> None:
+    """A keep-out plane and the keep-in box set through REST appear in every client's 3D view; the status strip
+    shows the stability guard and the distance to the nearest fixture."""
+    viewer, rest = pages["viewer"], served.rest
+    auth = {"Authorization": f"Bearer {served.token}"}
+    lease = rest.post("/api/control/acquire", json={"owner": "fixtures", "force": True}, headers=auth).json()["lease"]
+    h = {**auth, "X-Control-Lease": lease}
+    p = served.state()["ee_position_m"]
+    body = {
+        "planes": [{"name": "table", "point_m": [p[0], p[1], p[2] - 0.05], "normal": [0.0, 0.0, 1.0]}],
+        "box": {"min_m": [p[0] - 0.3, p[1] - 0.3, p[2] - 0.3], "max_m": [p[0] + 0.3, p[1] + 0.3, p[2] + 0.3]},
+    }
+    try:
+        assert rest.put("/api/fixtures", json=body, headers=h).status_code == 200
+        visible = "(n) => { const o = window.__viserMutable.nodeRefFromName[n]; return !!o && o.visible; }"
+        viewer.wait_for_function(visible, arg="/fixtures/plane_0", timeout=10_000)
+        viewer.wait_for_function(visible, arg="/fixtures/box", timeout=10_000)
+        assert not viewer.evaluate(visible, "/fixtures/plane_1")
+        viewer.wait_for_function("() => document.body.innerText.includes('nearest fixture 50.0 mm')", timeout=10_000)
+        assert "stability guard on" in viewer.inner_text("body")
+        shot(viewer, "09_fixtures")
+        assert rest.put("/api/fixtures", json={"planes": [], "box": None}, headers=h).status_code == 200
+        viewer.wait_for_function(f"(n) => !({visible})(n)", arg="/fixtures/box", timeout=10_000)
+    finally:
+        rest.post("/api/control/release", headers=h)

@@ -38,6 +38,7 @@ import viser
 from controller.types import AXES, ArmCommand, Command, ControlRequest, Gains, ModeCommand, Snapshot
 from hardware.base import Fault
 from hardware.world import HandSpring, Payload, Wall
+from web.fixtures_panel import FixturesView
 from web.panel import PLOT_WINDOW_S, ClientPanel, PanelInfo
 from web.port import ConsolePort, LeaseRefused, RequestRefused
 from web.scene import ArmScene
@@ -166,6 +167,7 @@ class ConsolePage:
         self._server = server
         server.gui.configure_theme(control_width="large", show_share_button=False)
         self._scene = ArmScene(server, self.port.arm, self.force_limit_n)
+        self._fixtures = FixturesView(server.scene)
         reach = self.port.arm.description.max_reach_m or 1.0
         # From the front-left, the arm left of centre (the control panel covers the right of the view).
         server.initial_camera.position = (0.9 * reach, -1.7 * reach, 0.9 * reach)
@@ -563,6 +565,8 @@ class ConsolePage:
         world = self.port.world()
         if world is not None and (world.wall, world.payload) != (self._wall, self._payload):
             self._wall, self._payload, self._world_dirty = world.wall, world.payload, True
+        with self.server.atomic():
+            self._fixtures.show(self.port.fixtures())
         md = status_markdown(snap, self.port.backend, status.owner if status.held else None)
         faults = fault_markdown(list(self._fault_log))
         for s in sessions:

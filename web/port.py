@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Protocol
 
 from controller.kinematics import ArmModel
-from controller.types import Command, ControlStatus, Snapshot
+from controller.types import Command, ControlStatus, FixturesConfig, Snapshot
 from hardware.world import SimWorld
 
 
@@ -56,6 +56,10 @@ class ConsolePort(Protocol):
         ...
 
     def control_status(self) -> ControlStatus: ...
+
+    def fixtures(self) -> FixturesConfig:
+        """The virtual fixtures in force (drawn in the 3D view)."""
+        ...
 
     def acquire(self, token: str | None, owner: str, force: bool = False) -> str:
         """Take the control lock for ``owner``; returns a lease. RequestRefused / LeaseRefused."""

@@ -6,6 +6,7 @@ import numpy as np
 
 from controller.types import Snapshot
 from hardware.base import Fault
+from web.fixtures_panel import stability_line
 
 
 def scene_key(snap: Snapshot, drag_m: np.ndarray | None) -> bytes:
@@ -71,7 +72,8 @@ def status_markdown(snap: Snapshot, backend: str, owner: str | None) -> str:
         f"**{arm_state_word(snap)}** · mode **{mode}** · backend `{backend}`  \n"
         f"loop {loop.achieved_rate_hz:.0f}/{loop.rate_hz:.0f} Hz · p99 period {loop.period_p99_ms:.2f} ms · "
         f"overruns {loop.overruns}  \n"
-        f"|F| {force} · control: {owner or 'free'}" + (f"  \n_{'; '.join(snap.step.notes)}_" if snap.step.notes else "")
+        f"|F| {force} · control: {owner or 'free'}  \n{stability_line(snap)}"
+        + (f"  \n_{'; '.join(snap.step.notes)}_" if snap.step.notes else "")
     )
 
 

@@ -8,9 +8,7 @@ allowed region: the arm never jumps to meet a fixture), and only then persisted
 
 from __future__ import annotations
 
-import threading
-
-from fastapi import APIRouter, Request
+from fastapi import APIRouter
 from fastapi.responses import Response
 
 from controller.types import StabilitySetting
@@ -20,24 +18,6 @@ from server.routes.deps import READ, STATE, WRITE, Holder, HubDep, Reader, comma
 from server.schemas import FixturesBody, FixturesOut, StabilityBody
 
 router = APIRouter(prefix="/api")
-_LOCK = threading.Lock()
-
-
-class FixtureState:
-    """The fixtures in force as the console knows them (names included) and where they persist."""
-
-    def __init__(self, request: Request) -> None:
-        settings = getattr(request.app.state.runtime, "settings", None)
-        self.directory = None if settings is None else settings.settings_dir
-        self.fixtures = fixtures_store.load(self.directory) or NamedFixtures()
-
-
-def _state(request: Request) -> FixtureState:
-    with _LOCK:
-        held = getattr(request.app.state, "fixtures", None)
-        if held is None:
-            held = request.app.state.fixtures = FixtureState(request)
-        return held  # type: ignore[no-any-return]
 
 
 def _out(named: NamedFixtures) -> FixturesOut:
@@ -45,9 +25,9 @@ def _out(named: NamedFixtures) -> FixturesOut:
 
 
 @router.get("/fixtures", response_model=FixturesOut, responses=READ, dependencies=[Reader])
-def get_fixtures(request: Request) -> FixturesOut:
+def get_fixtures(hub: HubDep) -> FixturesOut:
     """The virtual fixtures in force: keep-out planes (normal into the allowed side) and the keep-in box."""
-    return _out(_state(request).fixtures)
+    return _out(hub.named_fixtures)
 
 
 @router.put(
@@ -57,14 +37,13 @@ def get_fixtures(request: Request) -> FixturesOut:
     description="Replace the virtual fixtures (at most 6 keep-out planes, an optional keep-in box), enforced in the"
     " admittance law in every mode. 409 when the present set-point lies outside the allowed region.",
 )
-def put_fixtures(body: FixturesBody, request: Request, hub: HubDep, owner: Holder) -> FixturesOut:
+def put_fixtures(body: FixturesBody, hub: HubDep, owner: Holder) -> FixturesOut:
     command = make_command(body.to_command)
     named = NamedFixtures(command, tuple(p.name for p in body.planes))  # type: ignore[arg-type]
-    held = _state(request)
-    with _LOCK:
+    with hub.fixtures_lock:  # the loop, the file and the hub's copy in the same order
         run_command(hub, owner, command)
-        fixtures_store.save(held.directory, named)
-        held.fixtures = named
+        fixtures_store.save(hub.settings_dir, named)
+        hub.named_fixtures = named
     return _out(named)
 
 
