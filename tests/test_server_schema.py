@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
+from schemathesis.checks import positive_data_acceptance
 from server_support import TOKEN
 
 from server.app import create_app
@@ -57,7 +58,10 @@ def test_openapi_conformance(case: schemathesis.Case, runtime: Runtime) -> None:
         headers = {"Authorization": f"Bearer {TOKEN}", "X-Control-Lease": _lease(runtime)}
     elif CASES["n"] % 2:
         headers = {"Authorization": "Bearer not-the-token"}
-    response = case.call_and_validate(headers=headers)
+    # PUT /api/fixtures only: a box's min_m < max_m on every axis is beyond JSON Schema, so a schema-valid box can
+    # be a 422 naming box.max_m (tests/test_fixtures_rest.py); every other check still applies to it.
+    excluded = [positive_data_acceptance] if case.path == "/api/fixtures" else None
+    response = case.call_and_validate(headers=headers, excluded_checks=excluded)
     assert response.status_code < 500
     CASES["statuses"].add(response.status_code)
 
