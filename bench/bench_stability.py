@@ -15,8 +15,8 @@ from server.experiments.rig import Rig, RigError
 TARGET_N = 20.0
 
 
-def push(wall_n_per_m: float, guard: bool, seconds: float = 4.0) -> str:
-    with Rig(progress=False) as rig:
+def push(wall_n_per_m: float, guard: bool, seconds: float = 4.0, force_source: str = "sensor") -> str:
+    with Rig(progress=False, force_source=force_source) as rig:
         rig.loop.submit(StabilitySetting(guard))
         rig.enable()
         rig.mode("hold")
@@ -43,6 +43,8 @@ def push(wall_n_per_m: float, guard: bool, seconds: float = 4.0) -> str:
 
 if __name__ == "__main__":
     walls = [float(x) for x in sys.argv[1:]] or [50_000.0, 200_000.0]
-    for k in walls:
-        for guard in (False, True):
-            print(f"wall {k:8.0f} N/m, guard {'on ' if guard else 'off'}: {push(k, guard)}")
+    for source in ("sensor", "current"):
+        for k in walls:
+            for guard in (False, True):
+                result = push(k, guard, force_source=source)
+                print(f"{source}, wall {k:6.0f} N/m, guard {'on ' if guard else 'off'}: {result}")

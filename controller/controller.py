@@ -30,7 +30,7 @@ from controller.ik import dls_settings, solve_prepared
 from controller.kinematics import ArmModel
 from controller.modes import DEFAULT_MODE, law_input, preset_gains
 from controller.payload import measured_payload_kg
-from controller.stability import StabilityGuard
+from controller.stability import SWING_CURRENT_N, SWING_N, StabilityGuard
 from controller.types import ControlRequest, FixturesConfig, Gains, ModeCommand, Step, axis_index
 from hardware.base import ArmState, Fault, frozen_array
 
@@ -81,7 +81,8 @@ class Controller:
         self._q_meas = np.full(arm.nq, np.nan)
         self._enabled_at_s = math.nan
         self._fixtures = Fixtures()  # in the law, every mode (controller.fixtures)
-        self._guard = StabilityGuard(self._gains)  # controller.stability
+        swing = SWING_N if cfg.force_source == "sensor" else SWING_CURRENT_N
+        self._guard = StabilityGuard(self._gains, swing_n=swing)  # controller.stability
         self._min_mass = min(self._gains.mass_kg)
         self._x_abs = np.zeros(3)
 

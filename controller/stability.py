@@ -1,7 +1,8 @@
 """The stability guard: detects a sustained oscillation of the interaction force and adds damping until it stops.
 
 Method (docs/stability.md says why): a swing detector on each axis of the force estimate (a Schmitt peak
-detector: a swing is the force turning back by more than ``SWING_N``). ``SWINGS`` swings in a row, each
+detector: a swing is the force turning back by more than ``SWING_N``; ``SWING_CURRENT_N`` with the noisier
+force from motor currents). ``SWINGS`` swings in a row, each
 within ``HALF_PERIOD_MAX_S`` of the previous one, are an oscillation (>= 5 Hz: faster than a person pushes,
 the band where admittance control against a stiff contact goes unstable). A push, a release or a single
 bump is at most two swings and is left alone.
@@ -26,10 +27,15 @@ from controller.types import Gains, StabilityState
 #: Bounds of the scales (one source: the API, the docs and the tests read them here).
 MAX_DAMPING_SCALE = 10.0
 MIN_STIFFNESS_SCALE = 0.2
-#: A swing: the force turns back by more than this [N].
+#: A swing: the force turns back by more than this [N] (force from the wrist sensor).
 SWING_N = 1.0
+#: The same with the force from motor currents, whose estimate wanders by +-5 N at rest and rings after a push
+#: (12 and 16 N raised the damping in a plain follow push on seeds 0-2; 20 N did not).
+SWING_CURRENT_N = 20.0
 #: Swings closer than this in time belong to one oscillation [s] (a half period: >= 5 Hz).
 HALF_PERIOD_MAX_S = 0.1
+#: The detector sees the force through a one-pole low-pass at this corner [Hz] (tick-to-tick noise is no swing).
+DETECT_CUTOFF_HZ = 40.0
 #: Consecutive swings that make an oscillation.
 SWINGS = 4
 #: A swing smaller than this fraction of the previous one: the oscillation is dying out, the scale stops growing.
@@ -51,8 +57,9 @@ RELAXED_EPS = 1e-3
 class StabilityGuard:
     """The guard of one controller (module doc). ``observe`` each active tick, ``add_force`` into the law."""
 
-    def __init__(self, gains: Gains, enabled: bool = True) -> None:
+    def __init__(self, gains: Gains, enabled: bool = True, swing_n: float = SWING_N) -> None:
         self.enabled = enabled
+        self.swing_n = swing_n
         self.set_gains(gains)
         self.reset()
 
@@ -77,6 +84,7 @@ class StabilityGuard:
         self._swing_t = [-math.inf] * 3
         self._count = [0, 0, 0]
         self._amp = [0.0, 0.0, 0.0]
+        self._lp = [0.0, 0.0, 0.0]
         self._quiet_t = -math.inf
         self._state = StabilityState(self.enabled, False, 1.0, 1.0)
 
@@ -100,8 +108,11 @@ class StabilityGuard:
         self._t += dt_s
         t = self._t
         f = force_n.tolist()
+        a = dt_s / (dt_s + 1.0 / (2.0 * math.pi * DETECT_CUTOFF_HZ))
+        lp = self._lp
         for i in range(3):
-            self._swing(i, f[i], t)
+            lp[i] += a * (f[i] - lp[i])
+            self._swing(i, lp[i], t)
         if t - self._osc_t < HALF_PERIOD_MAX_S:
             self.damping_scale = min(MAX_DAMPING_SCALE, self.damping_scale * math.exp(RAMP_PER_S * dt_s))
             self._needed = self.damping_scale
@@ -122,7 +133,7 @@ class StabilityGuard:
         if (y - ext) * d > 0.0:
             self._ext[i] = y
             return
-        if (ext - y) * d <= SWING_N:
+        if (ext - y) * d <= self.swing_n:
             return
         amp, prev = abs(ext - y), self._amp[i]
         self._dir[i], self._ext[i], self._amp[i] = -d, y, amp

@@ -13,7 +13,19 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from controller.types import ArmCommand, ControlRequest, Gains, ModeCommand, PayloadConfig, SensorRebias
+from controller.types import (
+    ArmCommand,
+    ControlRequest,
+    FixtureBox,
+    FixturePlane,
+    FixturesConfig,
+    Gains,
+    ModeCommand,
+    PayloadConfig,
+    SensorRebias,
+    StabilitySetting,
+    StabilityState,
+)
 from hardware.backends import open_backend, sim_world
 from hardware.world import ExternalForce, HandSpring, Payload, SimWorld, Wall
 from server.control.io import ControlIO
@@ -36,6 +48,12 @@ COMMANDS = [
     Wall(True, (0.6, 0.0, 0.0), (0.0, 0.0, -1.0), 50000.0, 100.0),
     PayloadConfig(1.5),
     SensorRebias(reanchor=False),
+    FixturesConfig(
+        tuple(FixturePlane((0.1 * i, -0.2, 0.3), (0.0, 1.0, -1.0)) for i in range(6)),
+        FixtureBox((-0.5, -0.5, 0.0), (1.0, 0.5, 1.2)),
+    ),
+    FixturesConfig(),
+    StabilitySetting(False),
 ]
 
 
@@ -59,6 +77,10 @@ def test_command_types_cover_every_kind() -> None:
         (99, [], "unknown command kind"),
         (2, [], "too few numbers"),
         (6, [math.inf], "mass_kg"),  # PayloadConfig: no infinite payload
+        (8, [7.0, *([0.5, 0.0, 0.0, 1.0, 0.0, 0.0] * 7)], "too few numbers|planes must be at most"),
+        (8, [math.nan, 0.0], "bad item count"),
+        (8, [1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "normal"),  # a zero normal
+        (8, [0.0, 1.0, 0.0, 0.0, 0.0, 1.0, -1.0, 1.0], "max_m must exceed min_m"),
     ],
 )
 def test_bad_command_bytes_are_refused_with_the_field(kind: int, numbers: list[float], match: str) -> None:
@@ -266,4 +288,26 @@ def test_a_new_console_is_a_lost_console_even_when_it_came_up_in_time() -> None:
     snap = loop.tick()
     assert [f.code for f in snap.faults] == ["console_lost"]
     assert "the console (pid 1111) was replaced by pid 2222" in snap.faults[0].message
+    arm.close()
+
+
+def test_the_fixture_distance_and_the_guard_cross_in_the_state_sample() -> None:
+    arm = open_backend("sim", "workpartner", 1000.0)
+    from server.control.build import build_loop
+    from server.settings import Settings
+
+    loop = build_loop(Settings(rt_priority=None), arm)
+    loop.paced = False
+    snap = loop.run_ticks(2)
+    assert snap is not None and snap.step.fixture_distance_m is None and snap.step.stability == StabilityState()
+    packer, decoder = StatePacker(pid=1), StateDecoder(snap.backend)
+    got = decoder.decode(packer.pack(snap)).snapshot.step  # type: ignore[attr-defined]
+    assert got.fixture_distance_m is None and got.stability == StabilityState()
+    acting = StabilityState(enabled=True, active=True, damping_scale=6.25, stiffness_scale=0.16)
+    inside = replace(snap, step=replace(snap.step, fixture_distance_m=-0.0012, stability=acting))
+    got = decoder.decode(packer.pack(inside)).snapshot.step  # type: ignore[attr-defined]
+    assert got.fixture_distance_m == -0.0012 and got.stability == acting
+    off = replace(snap, step=replace(snap.step, fixture_distance_m=0.0, stability=StabilityState(enabled=False)))
+    got = decoder.decode(packer.pack(off)).snapshot.step  # type: ignore[attr-defined]
+    assert got.fixture_distance_m == 0.0 and got.stability.enabled is False
     arm.close()
