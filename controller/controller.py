@@ -142,11 +142,10 @@ class Controller:
         does not contain the present set-point: a person may be touching the arm, it must not jump.
         ``check`` False: before the first tick (no set-point yet)."""
         trial = Fixtures(config)
-        if check and not trial.contains(self._setpoint):
-            mm = -1e3 * (trial.distance_m(self._setpoint) or 0.0)
-            return f"fixtures refused: the present set-point would lie {mm:.1f} mm inside a forbidden region"
-        self._fixtures = trial
-        return None
+        why = trial.refusal(self._setpoint) if check else None
+        if why is None:
+            self._fixtures = trial
+        return why
 
     def set_stability(self, enabled: bool) -> None:
         """Turn the stability guard on or off (``StabilitySetting``)."""

@@ -86,6 +86,13 @@ class Fixtures:
         """True when ``x`` lies in the allowed region (within ``tol_m``)."""
         return self.empty or float(self.depths(x).min()) >= -tol_m
 
+    def refusal(self, x: np.ndarray) -> str | None:
+        """Why these fixtures cannot be taken with the set-point at ``x``: it lies in a forbidden region."""
+        if self.contains(x):
+            return None
+        mm = -1e3 * float(self.depths(x).min())
+        return f"fixtures refused: the present set-point would lie {mm:.1f} mm inside a forbidden region"
+
     def add_force(self, x: np.ndarray, v: np.ndarray, min_mass_kg: float, dt_s: float, u: np.ndarray) -> None:
         """Add the fixtures' spring-damper force [N] on the set-point ``x`` moving at ``v`` to ``u`` (3,)."""
         if self.empty:

@@ -106,3 +106,32 @@ def test_fixture_geometry_signs_and_the_one_sided_spring() -> None:
     fx.block(np.array([0.501, 0.0, 0.0]), v)
     assert v.tolist() == [-0.2, 0.1, 0.0]  # leaving it is free
     assert Fixtures().distance_m(np.zeros(3)) is None
+
+
+def test_the_page_notifies_once_when_the_guard_acts_and_once_when_it_relaxes() -> None:
+    from dataclasses import replace
+
+    from controller.types import StabilityState
+    from hardware.backends import open_backend
+    from server.control.build import build_loop
+    from server.settings import Settings
+    from web.fixtures_panel import FixturesView, stability_line
+
+    arm = open_backend("ideal", "simpartner", 1000.0)
+    try:
+        snap = build_loop(Settings(rt_priority=None), arm).run_ticks(1)
+        assert snap is not None
+        view = FixturesView.__new__(FixturesView)  # the event logic only: no viser scene needed
+        view._active = False
+        acting = replace(snap, step=replace(snap.step, stability=StabilityState(True, True, 3.5, 0.29)))
+        events = [view.stability_event(s) for s in (snap, acting, acting, snap, snap)]
+        assert events == [
+            None,
+            ("Stability guard acting", "Oscillation detected: damping x3.50"),
+            None,
+            ("Stability guard relaxed", "Damping back to the gains set"),
+            None,
+        ]
+        assert "**ACTIVE**: damping x3.50, stiffness x0.29 · no fixtures" in stability_line(acting)
+    finally:
+        arm.close()

@@ -567,6 +567,10 @@ class ConsolePage:
             self._wall, self._payload, self._world_dirty = world.wall, world.payload, True
         with self.server.atomic():
             self._fixtures.show(self.port.fixtures())
+        event = self._fixtures.stability_event(snap)
+        if event is not None:
+            for s in sessions:
+                self._notify(s, *event, color="orange")
         md = status_markdown(snap, self.port.backend, status.owner if status.held else None)
         faults = fault_markdown(list(self._fault_log))
         for s in sessions:

@@ -49,6 +49,7 @@ class FixturesView:
             "/fixtures/box", color=BOX_RGB, dimensions=(1.0, 1.0, 1.0), wireframe=True, visible=False
         )
         self.config: FixturesConfig | None = None
+        self._active = False
 
     def show(self, config: FixturesConfig) -> None:
         """Place the nodes for ``config`` (no-op when unchanged)."""
@@ -68,6 +69,16 @@ class FixturesView:
             size = hi - lo
             self.box.dimensions = (float(size[0]), float(size[1]), float(size[2]))
         self.box.visible = config.box is not None
+
+    def stability_event(self, snap: Snapshot) -> tuple[str, str] | None:
+        """(title, text) of a notification when the stability guard starts or stops acting, else None."""
+        st = snap.step.stability
+        if st.active == self._active:
+            return None
+        self._active = st.active
+        if st.active:
+            return "Stability guard acting", f"Oscillation detected: damping x{st.damping_scale:.2f}"
+        return "Stability guard relaxed", "Damping back to the gains set"
 
 
 def stability_line(snap: Snapshot) -> str:
