@@ -21,6 +21,7 @@ from pydantic_settings import (
 from controller.controller import CONFIG_BOUNDS
 from controller.types import ForceSource
 from hardware.backends import RATE_BOUNDS_HZ, ArmName, Backend, check_rate
+from server import fixtures_store
 from server.calibrate.schema import Calibration
 
 _CONFIG_PATH: contextvars.ContextVar[Path | None] = contextvars.ContextVar("wpconsole_config", default=None)
@@ -89,6 +90,11 @@ class Settings(BaseSettings):
     def _rate_fits_the_backend(self) -> Settings:
         if self.rate_hz is not None:
             check_rate(self.backend, self.rate_hz)
+        return self
+
+    @model_validator(mode="after")
+    def _fixtures_file_loads(self) -> Settings:
+        fixtures_store.load(self.settings_dir)  # a bad file: ValueError naming it (serve exits 2)
         return self
 
     @classmethod

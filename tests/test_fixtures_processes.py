@@ -49,3 +49,16 @@ def test_fixtures_and_the_guard_across_the_processes(tmp_path: Path) -> None:
         assert state["fixture_distance_m"] == pytest.approx(p[0] + 0.04 - state["ee_position_m"][0], abs=1e-6)
     finally:
         again.kill()
+
+
+def test_serve_refuses_a_bad_fixtures_file_with_exit_2(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from serve_process import REPO
+
+    (tmp_path / "fixtures.json").write_text('{"planes": [{"name": "x", "point_m": [0, 0, 0], "normal": [0, 0, 0]}]}')
+    cmd = [sys.executable, "-m", "server.cli", "serve", "--no-viser", "--settings-dir", str(tmp_path)]
+    r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "fixtures.json" in r.stderr and "normal must be a non-zero vector" in r.stderr, r.stderr

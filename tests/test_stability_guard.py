@@ -135,3 +135,25 @@ def test_the_page_notifies_once_when_the_guard_acts_and_once_when_it_relaxes() -
         assert "**ACTIVE**: damping x3.50, stiffness x0.29 · no fixtures" in stability_line(acting)
     finally:
         arm.close()
+
+
+@pytest.mark.parametrize(("mode", "push_n"), [("adapt", 30.0), ("push", 0.0)])
+def test_the_fixtures_hold_in_other_modes_too(mode: str, push_n: float) -> None:
+    """adapt (x free) pushed by 30 N, and push (20 N target along x, nothing pushing): both meet a plane 3 cm
+    ahead, whatever the mode feeds the law."""
+    from hardware.world import ExternalForce
+    from server.experiments.rig import Rig
+
+    with Rig(progress=False) as rig:
+        rig.enable()
+        rig.mode("hold")
+        rig.run(0.3)
+        p = rig.last.step.ee_position_m.copy()
+        rig.loop.submit(FixturesConfig((FixturePlane((p[0] + 0.03, p[1], p[2]), (-1.0, 0.0, 0.0)),)))
+        rig.mode(mode, axis="x", target_force_n=20.0 if mode == "push" else 0.0)
+        rig.set_world(ExternalForce((push_n, 0.0, 0.0), start_s=rig.sim_time_s))
+        trace = rig.run(1.5)
+    passed_mm = 1e3 * (float(trace.ee_position_m[:, 0].max()) - (p[0] + 0.03))
+    print(f"{mode}: the hand passed the plane by {passed_mm:.2f} mm")
+    assert -0.1 < passed_mm <= 2.0  # it got there, and stopped
+    assert np.ptp(trace.ee_position_m[-500:, 0]) < 5e-5
