@@ -290,6 +290,8 @@ class Controller:
         adm.hold_axes(self._hold_axes)
         candidate = self._anchor + x
         self._fixtures.block(candidate, adm.velocity_m_s)
+        if self._fixtures.gentle_exit(x_abs, candidate, adm.velocity_m_s, dt):
+            adm.offset_m[:] = candidate - self._anchor
         if self._settled and np.array_equal(candidate, self._setpoint):
             return
         why = safety.workspace_problem(candidate, self._shoulder, self._reach, cfg.workspace_margin_m, cfg.min_radius_m)

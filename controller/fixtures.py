@@ -9,6 +9,7 @@ box: six, its faces' inward normals). Inside the law, for the set-point x and it
   stable at any gains). The person pushing feels a wall: at 30 N the set-point rests F/K = 0.75 mm past it.
 - ``block``: after the integration, the velocity component into each violated half-space is removed, so the
   set-point does not coast through the wall and does not bounce back off the spring (no chattering).
+- ``gentle_exit``: from deeper than ``GENTLE_DEPTH_M`` the set-point steps out at most at ``EXIT_SPEED_M_S``.
 
 Nothing clips the set-point after the fact: the constraint acts on the admittance state, so whatever a mode
 feeds the law (follow, hold, adapt, push, a replayed anchor) meets the same wall. ``distance_m`` is the
@@ -30,6 +31,10 @@ DAMPING_NS_PER_M = 400.0
 #: mass M tolerates: K dt^2 / M <= STEP_STIFFNESS, D dt / M <= STEP_DAMPING.
 STEP_STIFFNESS = 0.25
 STEP_DAMPING = 0.5
+#: A set-point deeper than this inside a forbidden region [m] (fixtures loaded with the hand inside, or a push far
+#: over 30 N released) leaves it no faster than ``EXIT_SPEED_M_S`` along the normal: pushed out gently.
+GENTLE_DEPTH_M = 0.001
+EXIT_SPEED_M_S = 0.02
 
 
 def half_spaces(config: FixturesConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -127,3 +132,26 @@ class Fixtures:
                     v[0] -= vn * n0
                     v[1] -= vn * n1
                     v[2] -= vn * n2
+
+    def gentle_exit(self, prev: np.ndarray, x: np.ndarray, v: np.ndarray, dt_s: float) -> bool:
+        """From ``prev`` deeper than ``GENTLE_DEPTH_M`` in a half-space, the new set-point ``x`` and its velocity
+        ``v`` (both in place) leave it at most at ``EXIT_SPEED_M_S`` along its normal; True when ``x`` changed."""
+        if self.empty:
+            return False
+        d = self.depths(prev)
+        if float(d.min()) >= -GENTLE_DEPTH_M:
+            return False
+        changed = False
+        max_step = EXIT_SPEED_M_S * dt_s
+        for i, depth in enumerate(d.tolist()):
+            if depth < -GENTLE_DEPTH_M:
+                n = self._rows[i]
+                step = sum(n[k] * (float(x[k]) - float(prev[k])) for k in range(3))
+                vn = n[0] * float(v[0]) + n[1] * float(v[1]) + n[2] * float(v[2])
+                for k in range(3):
+                    if step > max_step:
+                        x[k] -= (step - max_step) * n[k]
+                    if vn > EXIT_SPEED_M_S:
+                        v[k] -= (vn - EXIT_SPEED_M_S) * n[k]
+                changed = changed or step > max_step
+        return changed

@@ -157,3 +157,24 @@ def test_the_fixtures_hold_in_other_modes_too(mode: str, push_n: float) -> None:
     print(f"{mode}: the hand passed the plane by {passed_mm:.2f} mm")
     assert -0.1 < passed_mm <= 2.0  # it got there, and stopped
     assert np.ptp(trace.ee_position_m[-500:, 0]) < 5e-5
+
+
+def test_a_hand_found_inside_a_forbidden_region_is_pushed_out_gently() -> None:
+    """Fixtures loaded at start (no set-point to check them against) with the hand 10 mm inside: at enable the
+    set-point steps out at EXIT_SPEED_M_S, not at the spring's pace."""
+    from controller.fixtures import EXIT_SPEED_M_S, GENTLE_DEPTH_M
+    from server.experiments.rig import Rig
+
+    with Rig(progress=False) as rig:
+        p = rig.last.step.ee_position_m.copy()
+        plane_x = p[0] - 0.01  # allowed: x < plane_x
+        rig.controller.set_fixtures(FixturesConfig((FixturePlane((plane_x, p[1], p[2]), (-1.0, 0.0, 0.0)),)), False)
+        rig.enable()
+        rig.mode("follow")
+        trace = rig.run(1.0)
+    sp = trace.setpoint_m[:, 0]
+    deep = sp - plane_x > GENTLE_DEPTH_M
+    speed = np.abs(np.diff(sp)) * rig.rate_hz
+    print(f"out in {np.argmax(sp <= plane_x) / rig.rate_hz:.3f} s, set-point at up to {speed[deep[1:]].max():.4f} m/s")
+    assert speed[deep[1:]].max() <= EXIT_SPEED_M_S * 1.001
+    assert sp[-1] <= plane_x + 1e-5  # out, within 1 s
