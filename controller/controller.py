@@ -24,14 +24,17 @@ from controller import safety
 from controller.admittance import DT_MAX_S, DT_MIN_S, Admittance
 from controller.config import CONFIG_BOUNDS, ControllerConfig
 from controller.crosscheck import ForceCrossCheck
+from controller.fixtures import Fixtures
 from controller.force import CurrentForce, SensorForce
 from controller.ik import dls_settings, solve_prepared
 from controller.kinematics import ArmModel
 from controller.modes import DEFAULT_MODE, law_input, preset_gains
 from controller.payload import measured_payload_kg
 from controller.replay import Replay, replay_gains
+from controller.stability import SWING_CURRENT_N, SWING_N, StabilityGuard
 from controller.types import (
     ControlRequest,
+    FixturesConfig,
     Gains,
     ModeCommand,
     ReplayChunk,
@@ -90,6 +93,11 @@ class Controller:
         self._enabled_at_s = math.nan
         self._replay = Replay()  # its path buffer is allocated here, once
         self._active = False
+        self._fixtures = Fixtures()  # in the law, every mode (controller.fixtures)
+        swing = SWING_N if cfg.force_source == "sensor" else SWING_CURRENT_N
+        self._guard = StabilityGuard(self._gains, swing_n=swing)  # controller.stability
+        self._min_mass = min(self._gains.mass_kg)
+        self._x_abs = np.zeros(3)
 
     # --- public state ------------------------------------------------------------------------------
     @property
@@ -138,6 +146,24 @@ class Controller:
         if reanchor:
             self._anchor[:] = self._setpoint
             self._adm.reset()
+
+    @property
+    def fixtures(self) -> FixturesConfig:
+        return self._fixtures.config
+
+    def set_fixtures(self, config: FixturesConfig, check: bool = True) -> str | None:
+        """Replace the virtual fixtures; refused (the reason returned, nothing changed) when the allowed region
+        does not contain the present set-point: a person may be touching the arm, it must not jump.
+        ``check`` False: before the first tick (no set-point yet)."""
+        trial = Fixtures(config)
+        why = trial.refusal(self._setpoint) if check else None
+        if why is None:
+            self._fixtures = trial
+        return why
+
+    def set_stability(self, enabled: bool) -> None:
+        """Turn the stability guard on or off (``StabilitySetting``)."""
+        self._guard.set_enabled(enabled)
 
     def payload_problem(self) -> str | None:
         """Why enable must be refused: a payload is configured and the wrist sensor measures a mass more
@@ -195,12 +221,14 @@ class Controller:
         if not active:
             self._replay.cancel()  # faults, STOP and disable end a replay
             self._track(q, p)
+            self._guard.reset()
         else:
             if self._need_anchor:
                 self._track(q, p)
                 self._need_anchor = False
             if self._replay.active and not self._replay.advance(dt, self._anchor):
                 self._end_replay(reanchor=False)  # the anchor stays on the last point
+            self._guard.observe(force, dt)
             self._advance(force, dt, notes)
         return self._make_step(force, detectable, notes)
 
@@ -222,8 +250,14 @@ class Controller:
         if request.gains_change is not None:
             gains = request.gains_change.apply_to(gains if gains is not None else self._gains)
         if gains is not None:
-            self._gains = gains
-            self._adm.set_gains(gains)
+            self._set_gains(gains)
+
+    def _set_gains(self, gains: Gains) -> None:
+        """The gains in force: the admittance law's, the stability guard's and the fixtures' mass bound."""
+        self._gains = gains
+        self._adm.set_gains(gains)
+        self._guard.set_gains(gains)
+        self._min_mass = min(gains.mass_kg)
 
     def replay_command(self, command: ReplayCommand) -> str | None:
         """Apply a replay command (``controller.replay``); the reason when refused. A start re-anchors at the
@@ -243,8 +277,7 @@ class Controller:
         self._anchor[:] = self._setpoint
         self._adm.reset()
         self._mode = ModeCommand("hold")
-        self._gains = replay_gains(command.stiffness_n_per_m)
-        self._adm.set_gains(self._gains)
+        self._set_gains(replay_gains(command.stiffness_n_per_m))
         return None
 
     def _end_replay(self, *, reanchor: bool) -> None:
@@ -254,8 +287,7 @@ class Controller:
             self._anchor[:] = self._setpoint
             self._adm.reset()
         self._mode = ModeCommand("hold")
-        self._gains = preset_gains(self._mode)
-        self._adm.set_gains(self._gains)
+        self._set_gains(preset_gains(self._mode))
 
     def _drives_settled(self, state: ArmState) -> bool:
         """True once the drives have held for ``current_settle_s`` since they were last enabled."""
@@ -303,10 +335,17 @@ class Controller:
             i = self._push_axis
             f[i] = force[i]
         u = law_input(self._mode, f, self._u)
+        adm, x_abs = self._adm, self._x_abs
+        np.add(self._anchor, adm.offset_m, out=x_abs)
+        self._fixtures.add_force(x_abs, adm.velocity_m_s, self._min_mass, dt, u)
+        self._guard.add_force(adm.offset_m, adm.velocity_m_s, dt, u)
         u[self._hold_axes] = 0.0
-        x = self._adm.step(u, dt)
-        self._adm.hold_axes(self._hold_axes)
+        x = adm.step(u, dt)
+        adm.hold_axes(self._hold_axes)
         candidate = self._anchor + x
+        self._fixtures.block(candidate, adm.velocity_m_s)
+        if self._fixtures.gentle_exit(x_abs, candidate, adm.velocity_m_s, dt):
+            adm.offset_m[:] = candidate - self._anchor
         if self._settled and np.array_equal(candidate, self._setpoint):
             return
         why = safety.workspace_problem(candidate, self._shoulder, self._reach, cfg.workspace_margin_m, cfg.min_radius_m)
@@ -363,4 +402,6 @@ class Controller:
             force_current_n=None if self._cross is None else frozen_array(self._current.force_n),
             payload_kg=self._sensor.payload_kg,
             replay=self._replay.status(),
+            fixture_distance_m=self._fixtures.distance_m(self._p),
+            stability=self._guard.state,
         )

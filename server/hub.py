@@ -30,16 +30,20 @@ from controller.types import (
     CommandRefused,
     ControlRequest,
     ControlStatus,
+    FixturesConfig,
     ForceSource,
     PayloadConfig,
     ReplayCommand,
     SensorRebias,
     Snapshot,
+    StabilitySetting,
 )
 from hardware.world import SimWorld, WorldCommand
 from server.audit import API, PAGE, Audit, command_fields
+from server import fixtures_store
 from server.auth import ControlLock, TokenCheck
 from server.errors import LockConflict, NotAvailable, PortError, Refused
+from server.fixtures_store import NamedFixtures
 from server.link import ControlLink, RecordingStore
 from server.schemas import state_dict
 
@@ -49,6 +53,9 @@ if TYPE_CHECKING:
 STOP = ArmCommand("stop")
 DISABLE = ArmCommand("disable")
 T = TypeVar("T")
+#: Commands for the loop itself (the rest are simulated-world values).
+LOOP_COMMANDS = (ControlRequest, ArmCommand, PayloadConfig, SensorRebias, FixturesConfig, StabilitySetting,
+    ReplayChunk, ReplayStart, ReplayStop)
 
 log = logging.getLogger("wpconsole.server")
 
@@ -69,6 +76,7 @@ class Hub:
         lease_timeout_s: float = 5.0,
         read_requires_token: bool = False,
         force_source: ForceSource = "sensor",
+        settings_dir: Path | None = None,
     ) -> None:
         self.link = link
         #: Where the loop's ``force_n`` comes from (``ControllerConfig.force_source``).
@@ -84,6 +92,10 @@ class Hub:
         self._json_cache: tuple[int, ControlStatus, str] | None = None
         self._watch_stop = threading.Event()
         self._watcher: threading.Thread | None = None
+        #: The virtual fixtures as named by the operator (``server.fixtures_store``; the loop has the geometry).
+        self.settings_dir = settings_dir
+        self.named_fixtures = fixtures_store.load(settings_dir) or NamedFixtures()
+        self.fixtures_lock = threading.Lock()
 
     # --- ConsolePort ------------------------------------------------------------------------------
     @property
@@ -117,6 +129,9 @@ class Hub:
 
     def control_status(self) -> ControlStatus:
         return self.lock.status()
+
+    def fixtures(self) -> FixturesConfig:
+        return self.named_fixtures.config
 
     def acquire(self, token: str | None, owner: str, force: bool = False) -> str:
         self._checked(self._token.check, token, event="lock_acquire", owner=owner)
@@ -225,10 +240,7 @@ class Hub:
     def dispatch(self, command: Command, owner: str) -> Future[None]:
         """Route an already checked ``command`` of ``owner`` to the loop (audited); the loop's future.
         NotAvailable for simulated-world values without a simulated world."""
-        if isinstance(command, ControlRequest | ArmCommand | PayloadConfig | SensorRebias | ReplayCommand):
-            fut = self.link.submit(command)
-        else:
-            fut = self._world_command(command, owner)
+        fut = self.link.submit(command) if isinstance(command, LOOP_COMMANDS) else self._world_command(command, owner)
         self._command(command, owner)
         self.audit.watch(fut, command, owner)
         return fut

@@ -29,6 +29,7 @@ from controller.types import (
     Command,
     CommandRefused,
     ControlRequest,
+    FixturesConfig,
     Gains,
     LoopStats,
     ModeCommand,
@@ -36,6 +37,7 @@ from controller.types import (
     ReplayCommand,
     SensorRebias,
     Snapshot,
+    StabilitySetting,
     Step,
 )
 from hardware.backends import RATE_BOUNDS_HZ, WorldTarget
@@ -69,6 +71,9 @@ class ControllerLike(Protocol):
     def payload_problem(self) -> str | None: ...
 
     def replay_command(self, command: ReplayCommand) -> str | None: ...
+    def set_fixtures(self, config: FixturesConfig) -> str | None: ...
+
+    def set_stability(self, enabled: bool) -> None: ...
 
 
 class TickIO(Protocol):
@@ -347,6 +352,12 @@ class ControlLoop:
             elif isinstance(cmd, ReplayCommand):
                 why = self.controller.replay_command(cmd)
                 applied.append((fut, None if why is None else CommandRefused(why)))
+            elif isinstance(cmd, FixturesConfig):
+                why = self.controller.set_fixtures(cmd)
+                applied.append((fut, None if why is None else CommandRefused(why)))
+            elif isinstance(cmd, StabilitySetting):
+                self.controller.set_stability(cmd.enabled)
+                applied.append((fut, None))
             elif self.world is None:
                 applied.append((fut, CommandRefused(f"no simulated world on the {self.backend!r} backend")))
             else:

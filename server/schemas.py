@@ -11,9 +11,14 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from controller.types import (
+    FIXTURE_BOUND_M,
     GAIN_BOUNDS,
+    MAX_FIXTURE_PLANES,
     MAX_TARGET_FORCE_N,
     ControlStatus,
+    FixtureBox,
+    FixturePlane,
+    FixturesConfig,
     Gains,
     GainsChange,
     ModeCommand,
@@ -138,6 +143,58 @@ class WallBody(Body):
         )
 
 
+class FixturePlaneBody(Body):
+    """A keep-out plane: through point_m [m], ``normal`` into the allowed side (any non-zero vector)."""
+
+    name: Annotated[str, Field(min_length=1, max_length=32)]
+    point_m: _vec3(-FIXTURE_BOUND_M, FIXTURE_BOUND_M)  # type: ignore[valid-type]
+    normal: Annotated[
+        _vec3(-1.0, 1.0),  # type: ignore[valid-type]
+        Field(json_schema_extra={"not": {"items": {"const": 0.0}}}),
+    ]
+
+
+class FixtureBoxBody(Body):
+    """A keep-in box, axis-aligned in base axes: min_m < max_m on every axis [m]."""
+
+    min_m: _vec3(-FIXTURE_BOUND_M, FIXTURE_BOUND_M)  # type: ignore[valid-type]
+    max_m: _vec3(-FIXTURE_BOUND_M, FIXTURE_BOUND_M)  # type: ignore[valid-type]
+
+
+class FixturesBody(Body):
+    """The virtual fixtures: keep-out planes and an optional keep-in box (null: none)."""
+
+    planes: Annotated[list[FixturePlaneBody], Field(max_length=MAX_FIXTURE_PLANES)] = []
+    box: FixtureBoxBody | None = None
+
+    def to_command(self) -> FixturesConfig:
+        """The loop's value; ValueError naming the field (``planes[i].normal``, ``box.max_m``)."""
+        planes = []
+        for i, p in enumerate(self.planes):
+            try:
+                planes.append(FixturePlane(tuple(p.point_m), tuple(p.normal)))  # type: ignore[arg-type]
+            except ValueError as exc:
+                raise ValueError(f"planes[{i}].{exc}") from None
+        box = None
+        if self.box is not None:
+            try:
+                box = FixtureBox(tuple(self.box.min_m), tuple(self.box.max_m))  # type: ignore[arg-type]
+            except ValueError as exc:
+                raise ValueError(f"box.{exc}") from None
+        return FixturesConfig(tuple(planes), box)
+
+
+class FixturesOut(BaseModel):
+    """``GET /api/fixtures``: the fixtures in force (normals normalised)."""
+
+    planes: list[FixturePlaneBody]
+    box: FixtureBoxBody | None
+
+
+class StabilityBody(Body):
+    enabled: bool
+
+
 class RecordingBody(Body):
     #: What recorder.ID_PATTERN accepts (no dot: it would shadow the ".mcap" / ".csv" suffix of the download).
     name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")] | None = None
@@ -207,6 +264,13 @@ class ReplayOut(BaseModel):
     id: str
     phase: Literal["approach", "path"]
     progress: float
+class StabilityOut(BaseModel):
+    """The stability guard: on, acting (damping raised), its damping and stiffness scales."""
+
+    enabled: bool
+    active: bool
+    damping_scale: float
+    stiffness_scale: float
 
 
 class StateOut(BaseModel):
@@ -242,6 +306,9 @@ class StateOut(BaseModel):
     anchor_m: Vec3OrNull
     #: The running replay (``POST /api/teach/{id}/replay``), null otherwise.
     replay: ReplayOut | None = None
+    #: The hand's signed distance to the nearest virtual fixture [m], negative inside a forbidden region; null: none.
+    fixture_distance_m: float | None
+    stability: StabilityOut
 
 
 class JointOut(BaseModel):
@@ -322,6 +389,13 @@ def state_dict(snap: Snapshot, control: ControlStatus) -> dict[str, Any]:
         "payload_kg": step.payload_kg,
         "anchor_m": _floats(step.anchor_m),
         "replay": _replay_dict(step.replay),
+        "fixture_distance_m": step.fixture_distance_m,
+        "stability": {
+            "enabled": step.stability.enabled,
+            "active": step.stability.active,
+            "damping_scale": step.stability.damping_scale,
+            "stiffness_scale": step.stability.stiffness_scale,
+        },
     }
 
 

@@ -21,6 +21,7 @@ from pydantic_settings import (
 from controller.controller import CONFIG_BOUNDS
 from controller.types import ForceSource
 from hardware.backends import RATE_BOUNDS_HZ, ArmName, Backend, check_rate
+from server import fixtures_store
 from server.calibrate.schema import Calibration
 
 _CONFIG_PATH: contextvars.ContextVar[Path | None] = contextvars.ContextVar("wpconsole_config", default=None)
@@ -69,6 +70,8 @@ class Settings(BaseSettings):
     recordings_dir: Path = Path("recordings")
     #: Taught paths (``server.teach``), one JSON file each; None: ``<recordings_dir>/teach``.
     teach_dir: Path | None = None
+    #: Where the operator's settings persist (the virtual fixtures: ``server.fixtures_store``); None: not kept.
+    settings_dir: Path | None = None
     can_interface: str | None = None
     can_channel: str | None = None
     can_bitrate: Annotated[int, Field(gt=0)] = 1_000_000
@@ -89,6 +92,11 @@ class Settings(BaseSettings):
     def _rate_fits_the_backend(self) -> Settings:
         if self.rate_hz is not None:
             check_rate(self.backend, self.rate_hz)
+        return self
+
+    @model_validator(mode="after")
+    def _fixtures_file_loads(self) -> Settings:
+        fixtures_store.load(self.settings_dir)  # a bad file: ValueError naming it (serve exits 2)
         return self
 
     @classmethod

@@ -16,6 +16,9 @@ import pytest
 from controller.types import (
     ArmCommand,
     ControlRequest,
+    FixtureBox,
+    FixturePlane,
+    FixturesConfig,
     Gains,
     ModeCommand,
     PayloadConfig,
@@ -23,6 +26,8 @@ from controller.types import (
     ReplayStart,
     ReplayStop,
     SensorRebias,
+    StabilitySetting,
+    StabilityState,
 )
 from hardware.backends import open_backend, sim_world
 from hardware.world import ExternalForce, HandSpring, Payload, SimWorld, Wall
@@ -50,6 +55,12 @@ COMMANDS = [
     ReplayStart(7, 3001, 0.25, (1000.0, 0.0, 2e4)),
     ReplayStart(7, 2),
     ReplayStop(),
+    FixturesConfig(
+        tuple(FixturePlane((0.1 * i, -0.2, 0.3), (0.0, 1.0, -1.0)) for i in range(6)),
+        FixtureBox((-0.5, -0.5, 0.0), (1.0, 0.5, 1.2)),
+    ),
+    FixturesConfig(),
+    StabilitySetting(False),
 ]
 
 
@@ -77,6 +88,10 @@ def test_command_types_cover_every_kind() -> None:
         (8, [1.0, 0.0, 16.0, *([0.0] * 45)], "count"),  # more points than a chunk holds
         (9, [1.0, 10.0, 0.0, 0.0], "speed"),  # ReplayStart at speed 0
         (9, [1.0, 4000.0, 1.0, 0.0], "points"),  # longer than the loop's buffer
+        (11, [7.0, *([0.5, 0.0, 0.0, 1.0, 0.0, 0.0] * 7)], "too few numbers|planes must be at most"),
+        (11, [math.nan, 0.0], "bad item count"),
+        (11, [1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "normal"),  # a zero normal
+        (11, [0.0, 1.0, 0.0, 0.0, 0.0, 1.0, -1.0, 1.0], "max_m must exceed min_m"),
     ],
 )
 def test_bad_command_bytes_are_refused_with_the_field(kind: int, numbers: list[float], match: str) -> None:
@@ -284,4 +299,26 @@ def test_a_new_console_is_a_lost_console_even_when_it_came_up_in_time() -> None:
     snap = loop.tick()
     assert [f.code for f in snap.faults] == ["console_lost"]
     assert "the console (pid 1111) was replaced by pid 2222" in snap.faults[0].message
+    arm.close()
+
+
+def test_the_fixture_distance_and_the_guard_cross_in_the_state_sample() -> None:
+    arm = open_backend("sim", "workpartner", 1000.0)
+    from server.control.build import build_loop
+    from server.settings import Settings
+
+    loop = build_loop(Settings(rt_priority=None), arm)
+    loop.paced = False
+    snap = loop.run_ticks(2)
+    assert snap is not None and snap.step.fixture_distance_m is None and snap.step.stability == StabilityState()
+    packer, decoder = StatePacker(pid=1), StateDecoder(snap.backend)
+    got = decoder.decode(packer.pack(snap)).snapshot.step  # type: ignore[attr-defined]
+    assert got.fixture_distance_m is None and got.stability == StabilityState()
+    acting = StabilityState(enabled=True, active=True, damping_scale=6.25, stiffness_scale=0.16)
+    inside = replace(snap, step=replace(snap.step, fixture_distance_m=-0.0012, stability=acting))
+    got = decoder.decode(packer.pack(inside)).snapshot.step  # type: ignore[attr-defined]
+    assert got.fixture_distance_m == -0.0012 and got.stability == acting
+    off = replace(snap, step=replace(snap.step, fixture_distance_m=0.0, stability=StabilityState(enabled=False)))
+    got = decoder.decode(packer.pack(off)).snapshot.step  # type: ignore[attr-defined]
+    assert got.fixture_distance_m == 0.0 and got.stability.enabled is False
     arm.close()

@@ -31,6 +31,8 @@ ENDPOINTS: list[tuple[str, str, dict | None]] = [  # type: ignore[type-arg]
     ("DELETE", f"/api/teach/{MATRIX_PATH}", None),
     ("POST", f"/api/teach/{MATRIX_PATH}/replay", {"speed": 1.0}),  # the arm is enabled first
     ("POST", "/api/replay/stop", None),
+    ("PUT", "/api/fixtures", {"planes": [], "box": None}),
+    ("PUT", "/api/stability", {"enabled": True}),
     ("POST", "/api/control/renew", None),
     ("POST", "/api/control/release", None),
 ]

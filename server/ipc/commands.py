@@ -8,11 +8,13 @@ from controller.types import (
     ArmCommand,
     Command,
     ControlRequest,
+    FixturesConfig,
     PayloadConfig,
     ReplayChunk,
     ReplayStart,
     ReplayStop,
     SensorRebias,
+    StabilitySetting,
 )
 from hardware.world import ExternalForce, HandSpring, Payload, Wall
 from server.ipc import codec
@@ -31,6 +33,8 @@ COMMAND_TYPES: tuple[type, ...] = (
     ReplayChunk,
     ReplayStart,
     ReplayStop,
+    FixturesConfig,
+    StabilitySetting,
 )
 
 

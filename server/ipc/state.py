@@ -15,7 +15,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.types import AXES, MODES, Gains, LoopStats, ModeCommand, ReplayPhase, ReplayStatus, Snapshot, Step
+from controller.types import (
+    AXES,
+    MODES,
+    Gains,
+    LoopStats,
+    ModeCommand,
+    ReplayPhase,
+    ReplayStatus,
+    Snapshot,
+    StabilityState,
+    Step,
+)
 from hardware.base import ArmState, Fault
 from hardware.world import ExternalForce, HandSpring, SimWorld
 from server.ipc import codec
@@ -51,6 +62,9 @@ FLOATS: tuple[tuple[str, int], ...] = (
     ("force_difference_n", 3),
     ("payload_kg", 1),
     ("replay", 3),  # key, phase (index in REPLAY_PHASES), progress
+    ("fixture_distance_m", 1),
+    ("damping_scale", 1),
+    ("stiffness_scale", 1),
 )
 SLICES: dict[str, slice] = {}
 _at = 0
@@ -70,6 +84,7 @@ ARM_ENABLED, ARM_STOPPED, HAS_WRENCH, FORCE_DETECTABLE, ENABLED, STOPPED, HAS_WO
 )
 HAS_REPLAY = 1 << 9
 REPLAY_PHASES: tuple[ReplayPhase, ...] = ("approach", "path")
+HAS_FIXTURES, STABILITY_ENABLED, STABILITY_ACTIVE = (1 << i for i in range(10, 13))
 _SEP_FIELD, _SEP_ITEM = "\x1e", "\x1f"
 
 
@@ -163,6 +178,10 @@ class StatePacker:
         if step.replay is not None:
             r = step.replay
             f[SLICES["replay"]] = (r.key, REPLAY_PHASES.index(r.phase), r.progress)
+        stab = step.stability
+        f[SLICES["fixture_distance_m"].start] = 0.0 if step.fixture_distance_m is None else step.fixture_distance_m
+        f[SLICES["damping_scale"].start] = stab.damping_scale
+        f[SLICES["stiffness_scale"].start] = stab.stiffness_scale
         g = step.gains
         f[SLICES["mass_kg"]] = g.mass_kg
         f[SLICES["damping_ns_per_m"]] = g.damping_ns_per_m
@@ -194,6 +213,9 @@ class StatePacker:
             (HAS_CROSS, cross),
             (FORCE_DRIFT, step.force_drift),
             (HAS_REPLAY, step.replay is not None),
+            (HAS_FIXTURES, step.fixture_distance_m is not None),
+            (STABILITY_ENABLED, stab.enabled),
+            (STABILITY_ACTIVE, stab.active),
         ):
             if on:
                 flags |= bit
@@ -281,6 +303,13 @@ class StateDecoder:
             force_current_n=f[SLICES["force_current_n"]] if flags & HAS_CROSS else None,
             payload_kg=float(f[SLICES["payload_kg"].start]),
             replay=_replay(f) if flags & HAS_REPLAY else None,
+            fixture_distance_m=float(f[SLICES["fixture_distance_m"].start]) if flags & HAS_FIXTURES else None,
+            stability=StabilityState(
+                enabled=bool(flags & STABILITY_ENABLED),
+                active=bool(flags & STABILITY_ACTIVE),
+                damping_scale=float(f[SLICES["damping_scale"].start]),
+                stiffness_scale=float(f[SLICES["stiffness_scale"].start]),
+            ),
         )
         at = SLICES["rate_hz"].start
         rate, achieved, mean, p99, jitter, tick99 = (float(x) for x in f[at : at + 6])
