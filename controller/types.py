@@ -366,10 +366,16 @@ class StabilityState:
     stiffness_scale: float = 1.0
 
 
-
 #: Everything a front end may send the control loop (world commands: simulated backends only).
 Command = (
-    ControlRequest | ArmCommand | PayloadConfig | SensorRebias | ReplayCommand | WorldCommand | FixturesConfig | StabilitySetting
+    ControlRequest
+    | ArmCommand
+    | PayloadConfig
+    | SensorRebias
+    | ReplayCommand
+    | WorldCommand
+    | FixturesConfig
+    | StabilitySetting
 )
 
 

@@ -33,14 +33,16 @@ from controller.types import (
     FixturesConfig,
     ForceSource,
     PayloadConfig,
-    ReplayCommand,
+    ReplayChunk,
+    ReplayStart,
+    ReplayStop,
     SensorRebias,
     Snapshot,
     StabilitySetting,
 )
 from hardware.world import SimWorld, WorldCommand
-from server.audit import API, PAGE, Audit, command_fields
 from server import fixtures_store
+from server.audit import API, PAGE, Audit, command_fields
 from server.auth import ControlLock, TokenCheck
 from server.errors import LockConflict, NotAvailable, PortError, Refused
 from server.fixtures_store import NamedFixtures
@@ -54,8 +56,17 @@ STOP = ArmCommand("stop")
 DISABLE = ArmCommand("disable")
 T = TypeVar("T")
 #: Commands for the loop itself (the rest are simulated-world values).
-LOOP_COMMANDS = (ControlRequest, ArmCommand, PayloadConfig, SensorRebias, FixturesConfig, StabilitySetting,
-    ReplayChunk, ReplayStart, ReplayStop)
+LOOP_COMMANDS = (
+    ControlRequest,
+    ArmCommand,
+    PayloadConfig,
+    SensorRebias,
+    FixturesConfig,
+    StabilitySetting,
+    ReplayChunk,
+    ReplayStart,
+    ReplayStop,
+)
 
 log = logging.getLogger("wpconsole.server")
 

@@ -264,6 +264,8 @@ class ReplayOut(BaseModel):
     id: str
     phase: Literal["approach", "path"]
     progress: float
+
+
 class StabilityOut(BaseModel):
     """The stability guard: on, acting (damping raised), its damping and stiffness scales."""
 
