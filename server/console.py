@@ -25,6 +25,7 @@ from server.control.build import control_rate_hz, controller_config, controller_
 from server.control.process import child_settings, die_with_parent
 from server.hub import Hub
 from server.ipc.link import IpcLink
+from server.live import LiveServers, start_live
 from server.recorder_service import RecorderClient
 from server.settings import Settings
 
@@ -41,6 +42,7 @@ class ConsoleRuntime:
     hub: Hub
     link: IpcLink
     recordings: RecorderClient
+    live: LiveServers | None = None
 
     def process_status(self) -> ControlProcessStatus:
         return self.link.status()
@@ -55,6 +57,8 @@ class ConsoleRuntime:
             await asyncio.sleep(BEAT_PERIOD_S)
 
     def shutdown(self) -> None:
+        if self.live is not None:
+            self.live.stop()
         self.hub.stop()
         self.link.close()
 
@@ -96,12 +100,18 @@ def run(instance: str, standby: bool = False) -> int:
     model = controller_model(settings, description_by_name(settings.arm))
     if settings.viser:
         import web.console  # noqa: F401 - imported ahead, for a fast start when promoted
+    if settings.foxglove:
+        import server.foxglove_live
+    if settings.zenoh:
+        import server.zenoh_live  # noqa: F401 - the same
     if standby and sys.stdin.readline().strip() != "go":
         return 0  # the supervisor is gone or shutting down
     runtime = build_console(instance, settings, os.environ["WPCONSOLE_TOKEN"], model)
     runtime.hub.start()
-    page = start_page(runtime.hub, settings)
+    page = None
     try:
+        runtime.live = start_live(runtime.hub, settings)  # the supervisor checked the ports before
+        page = start_page(runtime.hub, settings)
         app = create_app(runtime)
         config = uvicorn.Config(
             app, host=settings.host, port=settings.port, log_level="warning", lifespan="on", ws=BoundedWebSocketProtocol

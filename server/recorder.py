@@ -30,6 +30,8 @@ from mcap.writer import CompressionType, Writer
 
 from controller.types import ControlStatus, Snapshot
 from server.errors import Refused
+from server.foxglove_schemas import FORCE_TOPIC, FRAMES_TOPIC, ROBOT_DESCRIPTION_TOPIC, ArmFrames, force_message
+from server.foxglove_schemas import SCHEMAS as FOXGLOVE_SCHEMAS
 from server.link import RecordingInfo
 from server.schemas import StateOut, state_dict
 from server.subscriptions import Subscription
@@ -47,6 +49,10 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     "/faults": ("wpconsole.Faults", {**_OBJ, "properties": {"t_s": {"type": "number"}, "faults": {"type": "array"}}}),
     "/events": ("wpconsole.Event", {**_OBJ, "properties": {"event": {"type": "string"}, "t_s": {"type": "number"}}}),
 }
+
+#: With an arm's frames, a recording also writes Foxglove's ``/tf`` and ``/hand_force`` at most this often [s]
+#: (of loop time) and ``/robot_description`` once: the schemas of Foxglove live (``server.foxglove_schemas``).
+FRAMES_PERIOD_S = 0.01
 
 
 class SnapshotSource(Protocol):
@@ -95,8 +101,11 @@ class Recording:
         loop: SnapshotSource,
         control: Callable[[], ControlStatus],
         queue_depth: int = QUEUE_DEPTH,
+        frames: ArmFrames | None = None,
     ) -> None:
         self.id, self.name, self.path = rec_id, name, path
+        self._frames = None if frames is None else frames.for_thread()
+        self._frames_t_s = -float("inf")
         self.control = control
         self.samples = 0
         self.first_tick: int | None = None
@@ -110,6 +119,9 @@ class Recording:
         self._writer.start(profile="", library="wpconsole")
         self._channels: dict[str, int] = {}
         for topic, (schema_name, schema) in SCHEMAS.items():
+            sid = self._writer.register_schema(schema_name, SchemaEncoding.JSONSchema, json.dumps(schema).encode())
+            self._channels[topic] = self._writer.register_channel(topic, MessageEncoding.JSON, sid)
+        for topic, (schema_name, schema) in FOXGLOVE_SCHEMAS.items() if frames is not None else ():
             sid = self._writer.register_schema(schema_name, SchemaEncoding.JSONSchema, json.dumps(schema).encode())
             self._channels[topic] = self._writer.register_channel(topic, MessageEncoding.JSON, sid)
         self._t0_ns = time.time_ns()
@@ -192,8 +204,14 @@ class Recording:
         if self._t0_arm is None:
             self._t0_arm = snap.t_s
             self.first_tick = snap.tick
+            if self._frames is not None:
+                self._add(ROBOT_DESCRIPTION_TOPIC, {"data": self._frames.urdf}, self._t0_ns)
         t_ns = self._t0_ns + int(max(0.0, snap.t_s - self._t0_arm) * 1e9)
         self._add("/state", state_dict(snap, control), t_ns)
+        if self._frames is not None and snap.t_s - self._frames_t_s >= FRAMES_PERIOD_S:
+            self._frames_t_s = snap.t_s
+            self._add(FRAMES_TOPIC, self._frames.message(snap.arm.q_rad, t_ns), t_ns)
+            self._add(FORCE_TOPIC, force_message(snap.step.force_n), t_ns)
         self.samples += 1
         self.last_tick = snap.tick
         codes = tuple(f.code for f in snap.faults)
@@ -228,8 +246,11 @@ class Recordings:
         loop: SnapshotSource,
         control: Callable[[], ControlStatus],
         queue_depth: int = QUEUE_DEPTH,
+        frames: ArmFrames | None = None,
     ) -> None:
         self.queue_depth = queue_depth
+        #: The arm's frames for Foxglove's /tf (None: no /tf, /hand_force, /robot_description channels).
+        self.frames = frames
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
         self._loop = loop
@@ -252,7 +273,7 @@ class Recordings:
                 n += 1
                 rec_id = f"{stamp}-{label}-{n}"
             path = self.directory / f"{rec_id}.mcap"
-            rec = Recording(rec_id, label, path, self._loop, self._control, self.queue_depth)
+            rec = Recording(rec_id, label, path, self._loop, self._control, self.queue_depth, self.frames)
             self._recs[rec_id] = rec
             return rec.info()
 

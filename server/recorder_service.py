@@ -24,6 +24,7 @@ from typing import Any
 
 from controller.types import ControlStatus
 from server.errors import Refused
+from server.foxglove_schemas import ArmFrames
 from server.ipc import bus
 from server.ipc.state import StateDecoder, StateSample
 from server.link import RecordingInfo
@@ -49,12 +50,12 @@ class _Feed(Subscriptions):
 class RecorderService:
     """Recordings of instance ``instance`` in ``directory``, fed from shared memory by one thread."""
 
-    def __init__(self, instance: str, directory: Path, backend: str) -> None:
+    def __init__(self, instance: str, directory: Path, backend: str, frames: ArmFrames | None = None) -> None:
         self.instance = instance
         self.backend = backend
         self._feed = _Feed()
         self._control = ControlStatus(held=False)
-        self.recordings = Recordings(directory, self._feed, lambda: self._control)
+        self.recordings = Recordings(directory, self._feed, lambda: self._control, frames=frames)
         self.last_tick = 0
         self.last_pid: int | None = None
         self.gaps = 0

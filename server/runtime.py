@@ -19,7 +19,9 @@ from hardware.base import Arm
 from server.auth import generate_token
 from server.control import ControlProcessStatus
 from server.control.build import build_loop, controller_model, open_arm
+from server.foxglove_schemas import ArmFrames
 from server.hub import Hub
+from server.live import LiveServers, start_live
 from server.loop import ControlLoop
 from server.recorder import Recordings
 from server.settings import Settings
@@ -37,6 +39,7 @@ class Runtime:
     hub: Hub
     recordings: Recordings
     started: bool = False
+    live: LiveServers | None = None
 
     def start(self) -> None:
         if self.started:
@@ -48,6 +51,7 @@ class Runtime:
         gc.freeze()
         self.loop.start()
         self.hub.start()
+        self.live = start_live(self.hub, self.settings)
         self.started = True
 
     def serving(self) -> None:
@@ -76,6 +80,8 @@ class Runtime:
                 self.recordings.log("/events", {"event": "shutdown", "arm": f"disable failed: {exc}"})
             self.recordings.stop_all()
         finally:
+            if self.live is not None:
+                self.live.stop()
             self.hub.stop()
             self.loop.stop()
             self.arm.close()
@@ -96,7 +102,7 @@ def build_runtime(settings: Settings, token: str | None = None) -> Runtime:
             lease_timeout_s=settings.lease_timeout_s,
             read_requires_token=settings.read_requires_token,
         )
-        recordings = Recordings(settings.recordings_dir, loop, hub.control_status)
+        recordings = Recordings(settings.recordings_dir, loop, hub.control_status, frames=ArmFrames(hub.arm))
         hub.recordings = recordings
     except Exception:
         arm.close()

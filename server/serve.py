@@ -56,6 +56,13 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--sim-perturb", type=int, default=None, metavar="SEED", help="simulate an arm unlike its description"
     )
+    p.add_argument("--foxglove-port", type=int, default=None, help="Foxglove port (default 8765, 0 = ephemeral)")
+    p.add_argument("--no-foxglove", action="store_true", help="do not serve Foxglove live")
+    p.add_argument("--foxglove-rate-hz", type=float, default=None, help="Foxglove feed rate (default 50, 1-200)")
+    p.add_argument("--zenoh", action="store_true", help="publish state and events on Zenoh (read-only)")
+    p.add_argument("--zenoh-listen", default=None, metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--zenoh-connect", default=None, metavar="ENDPOINT", help="e.g. tcp/192.168.1.10:7447")
+    p.add_argument("--zenoh-rate-hz", type=float, default=None, help="Zenoh state rate (default 50, 1-200)")
 
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
@@ -77,9 +84,18 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         "can_log": args.can_log,
         "require_bringup": args.require_bringup,
         "sim_perturb": args.sim_perturb,
+        "foxglove_port": args.foxglove_port,
+        "foxglove_rate_hz": args.foxglove_rate_hz,
+        "zenoh_listen": args.zenoh_listen,
+        "zenoh_connect": args.zenoh_connect,
+        "zenoh_rate_hz": args.zenoh_rate_hz,
     }
     if args.no_viser:
         overrides["viser"] = False
+    if args.no_foxglove:
+        overrides["foxglove"] = False
+    if args.zenoh:
+        overrides["zenoh"] = True
     return load_settings(args.config, **overrides)
 
 
@@ -156,6 +172,9 @@ def _announce(supervisor: Any) -> None:
     ]
     if s.viser:
         lines.append(f"  operator page:    http://{s.host}:{s.viser_port}")
+    from server.live import banner_lines
+
+    lines += banner_lines(s)
     lines.append(f"  processes:        control pid {supervisor.control.pid}, console pid {supervisor.console.pid}")
     lines.append(f"  operator token:   {supervisor.token}")
     print("\n".join(lines), flush=True)

@@ -22,6 +22,7 @@ from controller.controller import CONFIG_BOUNDS
 from controller.types import ForceSource
 from hardware.backends import RATE_BOUNDS_HZ, ArmName, Backend, check_rate
 from server.calibrate.schema import Calibration
+from server.live_feed import ENDPOINT_PATTERN, LIVE_RATE_BOUNDS_HZ
 
 _CONFIG_PATH: contextvars.ContextVar[Path | None] = contextvars.ContextVar("wpconsole_config", default=None)
 
@@ -82,11 +83,27 @@ class Settings(BaseSettings):
     viser: bool = True
     #: The control process stops the arm (fault ``console_lost``) after this long without a console heartbeat [s].
     console_timeout_s: Annotated[float, Field(ge=0.1, le=10.0)] = 0.5
+    #: Foxglove live (``server.foxglove_live``): its WebSocket server on ``host:foxglove_port`` (0 = ephemeral),
+    #: fed at ``foxglove_rate_hz``.
+    foxglove: bool = True
+    foxglove_port: Annotated[int, Field(ge=0, le=65535)] = 8765
+    foxglove_rate_hz: Annotated[float, Field(ge=LIVE_RATE_BOUNDS_HZ[0], le=LIVE_RATE_BOUNDS_HZ[1])] = 50.0
+    #: Zenoh live (``server.zenoh_live``, off by default): endpoints like ``tcp/127.0.0.1:7447``.
+    zenoh: bool = False
+    zenoh_listen: Annotated[str | None, Field(pattern=ENDPOINT_PATTERN)] = None
+    zenoh_connect: Annotated[str | None, Field(pattern=ENDPOINT_PATTERN)] = None
+    zenoh_rate_hz: Annotated[float, Field(ge=LIVE_RATE_BOUNDS_HZ[0], le=LIVE_RATE_BOUNDS_HZ[1])] = 50.0
 
     @model_validator(mode="after")
     def _rate_fits_the_backend(self) -> Settings:
         if self.rate_hz is not None:
             check_rate(self.backend, self.rate_hz)
+        return self
+
+    @model_validator(mode="after")
+    def _zenoh_endpoints_need_zenoh(self) -> Settings:
+        if not self.zenoh and (self.zenoh_listen or self.zenoh_connect):
+            raise ValueError("zenoh_listen / zenoh_connect need zenoh on (--zenoh)")
         return self
 
     @classmethod

@@ -29,8 +29,10 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from server.control.build import control_rate_hz
+from hardware.backends import description_by_name
+from server.control.build import control_rate_hz, controller_model
 from server.control.process import SETTINGS_ENV
+from server.foxglove_schemas import ArmFrames
 from server.ipc import bus
 from server.recorder_service import RecorderService
 from server.settings import Settings
@@ -55,6 +57,25 @@ def free_port(host: str) -> int:
         return int(s.getsockname()[1])
 
 
+def check_live_ports(settings: Settings) -> None:
+    """RuntimeError naming the port when the Foxglove port or the Zenoh TCP listen port is taken (the console
+    process would fail to bind it after the supervisor started everything else)."""
+    taken: list[tuple[str, str, int, str]] = []
+    if settings.foxglove:
+        taken.append(("Foxglove", settings.host, settings.foxglove_port, "--foxglove-port P or --no-foxglove"))
+    listen = settings.zenoh_listen if settings.zenoh else None
+    if listen is not None and listen.startswith("tcp/"):
+        host, _, port_text = listen[4:].rpartition(":")
+        taken.append(("Zenoh", host.strip("[]"), int(port_text), "another --zenoh-listen"))
+    for what, host, port, hint in taken:
+        with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind((host, port))
+            except OSError as exc:
+                raise RuntimeError(f"the {what} port {host}:{port} is not free ({exc.strerror}): {hint}") from None
+
+
 @dataclass
 class Child:
     """One supervised process: what it is, its Popen, when it started and how often in a row it died early."""
@@ -76,14 +97,17 @@ class Supervisor:
     def __init__(self, settings: Settings, token: str) -> None:
         port = settings.port or free_port(settings.host)
         viser_port = settings.viser_port or free_port(settings.host)
-        self.settings = settings.model_copy(update={"port": port, "viser_port": viser_port})
+        foxglove_port = settings.foxglove_port or (free_port(settings.host) if settings.foxglove else 0)
+        update = {"port": port, "viser_port": viser_port, "foxglove_port": foxglove_port}
+        self.settings = settings.model_copy(update=update)
         self.token = token
         self.instance = f"wp{os.getpid()}"
         self.control = Child("control", "server.control")
         self.console = Child("console", "server.console")
         #: A console process that has done its imports and waits to be promoted (a restart costs no imports).
         self.standby = Child("standby console", "server.console")
-        self.recorder = RecorderService(self.instance, self.settings.recordings_dir, self.settings.backend)
+        frames = ArmFrames(controller_model(self.settings, description_by_name(self.settings.arm)))
+        self.recorder = RecorderService(self.instance, self.settings.recordings_dir, self.settings.backend, frames)
         self._stop = threading.Event()
         self._beats: Any = None
         self.last_beat_s: float | None = None
@@ -92,6 +116,7 @@ class Supervisor:
     # --- lifecycle ---------------------------------------------------------------------------------
     def start(self) -> None:
         """Recorder, control process (until it ticks), console process (until it beats and listens)."""
+        check_live_ports(self.settings)
         self._beats = bus.heartbeat_service(bus.open_node(), self.instance).subscriber_builder().buffer_size(4).create()
         self.recorder.start()
         self._spawn(self.control)

@@ -9,6 +9,11 @@ from pathlib import Path
 
 import pytest
 
+# Foxglove live is on by default on 8765: every server a test starts (in-process or `wpconsole serve`, which
+# inherits the environment) takes an ephemeral port instead, so tests never collide with each other or with a
+# console running on this machine. A test that wants a fixed port passes it explicitly.
+os.environ["WPCONSOLE_FOXGLOVE_PORT"] = "0"
+
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     stats = Path("mutmut-stats.json")

@@ -1,0 +1,137 @@
+"""Foxglove live over the in-process runtime: a protocol-level client sees the channels advertised with
+Foxglove's schemas, /state at >= 45 Hz of loop time, frame transforms whose chain is the controller's
+end-effector position, the hand force of /state, the URDF; a recording carries the same schemas."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from foxglove_client import rate_from_t_s, receive
+from mcap.reader import NonSeekingReader
+from server_support import serve
+
+from server.foxglove_schemas import ArmFrames
+from server.recorder import read_messages
+from server.settings import Settings
+
+TOPICS = ("/state", "/tf", "/hand_force", "/robot_description", "/events")
+
+
+def _chain_position(message: dict) -> np.ndarray:  # type: ignore[type-arg]
+    """The ee origin in base, composing the transforms base -> ... -> ee of one FrameTransforms message."""
+    import pinocchio as pin
+
+    M = pin.SE3.Identity()
+    for tf in message["transforms"]:
+        t, r = tf["translation"], tf["rotation"]
+        M = M * pin.XYZQUATToSE3(np.array([t["x"], t["y"], t["z"], r["x"], r["y"], r["z"], r["w"]]))
+    return np.asarray(M.translation)
+
+
+def test_a_foxglove_client_sees_state_frames_force_and_urdf(tmp_path: Path) -> None:
+    with serve(recordings_dir=str(tmp_path)) as srv:
+        live = srv.runtime.live
+        assert live is not None and live.foxglove is not None and live.foxglove.port not in (0, 8765)
+        lease = srv.acquire()
+        assert srv.client.post("/api/enable", headers=srv.auth(lease)).status_code == 200
+        r = srv.client.put("/api/sim/external_force", json={"force_n": [0.0, 0.0, 8.0]}, headers=srv.auth(lease))
+        assert r.status_code == 200, r.text
+        got = receive(live.foxglove.url, TOPICS, duration_s=2.0)
+    ch = got.channels
+    assert ch["/tf"]["schemaName"] == "foxglove.FrameTransforms"
+    assert ch["/hand_force"]["schemaName"] == "foxglove.Vector3"
+    assert ch["/state"]["schemaName"] == "wpconsole.State" and all(c["encoding"] == "json" for c in ch.values())
+    states = got.messages["/state"]
+    rate = rate_from_t_s(states)
+    print(f"/state over Foxglove: {len(states)} samples, {rate:.1f} Hz of loop time")
+    assert rate >= 45.0
+    # one publication = one snapshot on every channel, with the same log time: pair them by it
+    by_time = {t: m for t, m in states}
+    tfs = [(t, m) for t, m in got.messages["/tf"] if t in by_time]
+    assert len(tfs) >= 0.9 * len(states)
+    names = [(tf["parent_frame_id"], tf["child_frame_id"]) for tf in tfs[0][1]["transforms"]]
+    assert names == [("base", "link1"), ("link1", "link2"), ("link2", "link3"), ("link3", "link4"),
+                     ("link4", "link5"), ("link5", "ee")]  # fmt: skip
+    for t, tf in tfs:
+        assert _chain_position(tf) == pytest.approx(by_time[t]["ee_position_m"], abs=1e-9)
+        assert tf["transforms"][0]["timestamp"]["sec"] * 10**9 + tf["transforms"][0]["timestamp"]["nsec"] == t
+    forces = [(t, m) for t, m in got.messages["/hand_force"] if t in by_time]
+    assert len(forces) >= 0.9 * len(states)
+    for t, f in forces:
+        assert [f["x"], f["y"], f["z"]] == pytest.approx(by_time[t]["wrench_n"], abs=1e-12)
+    assert max(abs(f["z"]) for _, f in forces) > 4.0  # the 8 N push is there
+    urdf = got.messages["/robot_description"]
+    assert urdf and '<link name="ee"' in urdf[0][1]["data"] and '<robot name="workpartner">' in urdf[0][1]["data"]
+    events = [m["event"] for _, m in got.messages["/events"]]
+    del events  # lock events happened before the client connected; see test_foxglove_events
+
+
+def test_foxglove_events_carry_the_hub_events_and_fault_changes(tmp_path: Path) -> None:
+    import threading
+
+    with serve(recordings_dir=str(tmp_path)) as srv:
+        live = srv.runtime.live
+        assert live is not None and live.foxglove is not None
+        box: dict = {}  # type: ignore[type-arg]
+        t = threading.Thread(target=lambda: box.update(got=receive(live.foxglove.url, ("/events", "/state"), 2.5)))
+        t.start()
+        # wait until the client subscribed (its /state samples flow), then make events
+        from server_support import wait_for
+
+        assert wait_for(lambda: live.foxglove._events.has_sinks(), 10.0)
+        lease = srv.acquire(owner="fox")
+        assert srv.client.post("/api/stop", headers=srv.auth(lease)).status_code == 200
+        t.join(10.0)
+    events = [m for _, m in box["got"].messages["/events"]]
+    kinds = [e["event"] for e in events]
+    assert "lock_forced" in kinds or "lock_acquired" in kinds, kinds
+    faults = [e for e in events if e["event"] == "faults"]
+    assert [e["stopped"] for e in faults] == [True], events
+
+
+def test_a_recording_has_the_frames_and_force_with_the_live_schemas(tmp_path: Path) -> None:
+    with serve(recordings_dir=str(tmp_path)) as srv:
+        live = srv.runtime.live
+        assert live is not None and live.foxglove is not None
+        got = receive(live.foxglove.url, ("/tf", "/hand_force", "/robot_description"), 0.3)
+        lease = srv.acquire()
+        rec = srv.client.post("/api/recordings", json={"name": "fox"}, headers=srv.auth(lease)).json()["id"]
+        t0 = srv.state()["t_s"]
+        from server_support import wait_for
+
+        assert wait_for(lambda: srv.state()["t_s"] > t0 + 0.5, 10.0)
+        assert srv.client.post(f"/api/recordings/{rec}/stop", headers=srv.auth(lease)).status_code == 200
+    path = tmp_path / f"{rec}.mcap"
+    schemas = {}
+    with open(path, "rb") as f:
+        for schema, channel, _ in NonSeekingReader(f).iter_messages(log_time_order=False):
+            schemas[channel.topic] = (schema.name, schema.encoding, schema.data.decode(), channel.message_encoding)
+    for topic in ("/tf", "/hand_force", "/robot_description"):
+        advertised = got.channels[topic]
+        assert schemas[topic] == (advertised["schemaName"], "jsonschema", advertised["schema"], "json"), topic
+    states = [m for _, m in read_messages(path, "/state")]
+    tfs = [m for _, m in read_messages(path, "/tf")]
+    span_s = states[-1]["t_s"] - states[0]["t_s"]
+    assert span_s > 0.5 and len(tfs) == pytest.approx(span_s / 0.01, rel=0.1)  # at 100 Hz of loop time
+    frames = ArmFrames(srv.runtime.hub.arm)
+    last = states[-1]
+    assert _chain_position(frames.message(last["q_rad"], 0)) == pytest.approx(last["ee_position_m"], abs=1e-9)
+    assert len([m for _, m in read_messages(path, "/robot_description")]) == 1
+
+
+def test_live_settings_are_bounded() -> None:
+    from pydantic import ValidationError
+
+    assert Settings.model_fields["foxglove_port"].default == 8765 and Settings.model_fields["foxglove"].default
+    assert not Settings.model_fields["zenoh"].default
+    bad_values = (
+        {"zenoh_rate_hz": 0.5}, {"zenoh_rate_hz": 201}, {"foxglove_rate_hz": 0}, {"foxglove_port": 70000},
+        {"zenoh": True, "zenoh_listen": "127.0.0.1:7447"}, {"zenoh_connect": "tcp/127.0.0.1:7447"},
+    )  # fmt: skip
+    for bad in bad_values:
+        with pytest.raises(ValidationError):
+            Settings(**bad)  # type: ignore[arg-type]
+    ok = Settings(zenoh=True, zenoh_listen="tcp/127.0.0.1:7447", zenoh_connect="tcp/[::1]:7448", zenoh_rate_hz=200)
+    assert ok.zenoh_listen == "tcp/127.0.0.1:7447"
