@@ -51,7 +51,12 @@ class Runtime:
         gc.freeze()
         self.loop.start()
         self.hub.start()
-        self.live = start_live(self.hub, self.settings)
+        try:
+            self.live = start_live(self.hub, self.settings)
+        except Exception:
+            self.hub.stop()
+            self.loop.stop()
+            raise
         self.started = True
 
     def serving(self) -> None:

@@ -135,3 +135,20 @@ def test_live_settings_are_bounded() -> None:
             Settings(**bad)  # type: ignore[arg-type]
     ok = Settings(zenoh=True, zenoh_listen="tcp/127.0.0.1:7447", zenoh_connect="tcp/[::1]:7448", zenoh_rate_hz=200)
     assert ok.zenoh_listen == "tcp/127.0.0.1:7447"
+
+
+def test_the_in_process_runtime_refuses_a_foxglove_port_in_use(tmp_path: Path) -> None:
+    import socket
+
+    from server.live import LiveUnavailable
+    from server.runtime import build_runtime
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        rt = build_runtime(Settings(recordings_dir=tmp_path, viser=False, foxglove_port=port, watchdog_s=5.0))
+        with pytest.raises(LiveUnavailable, match=f"Foxglove server on 127.0.0.1:{port}: .*Address already in use"):
+            rt.start()
+        assert not rt.loop.running and not rt.started
+        rt.shutdown()
