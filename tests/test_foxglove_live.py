@@ -64,8 +64,30 @@ def test_a_foxglove_client_sees_state_frames_force_and_urdf(tmp_path: Path) -> N
     assert max(abs(f["z"]) for _, f in forces) > 4.0  # the 8 N push is there
     urdf = got.messages["/robot_description"]
     assert urdf and '<link name="ee"' in urdf[0][1]["data"] and '<robot name="workpartner">' in urdf[0][1]["data"]
-    events = [m["event"] for _, m in got.messages["/events"]]
-    del events  # lock events happened before the client connected; see test_foxglove_events
+    _layout_reads_what_is_served(got.channels, by_time[tfs[-1][0]], forces[-1][1], names)
+
+
+def _layout_reads_what_is_served(channels: dict, state: dict, force: dict, links: list) -> None:  # type: ignore[type-arg]
+    """docs/foxglove-layout.json: its 3D panel follows a served frame and loads the URDF from the served
+    topic; every plotted path is a served topic's number."""
+    import json
+    import re
+
+    layout = json.loads((Path(__file__).resolve().parents[1] / "docs" / "foxglove-layout.json").read_text())
+    three_d = layout["configById"]["3D!arm"]
+    assert three_d["followTf"] in {p for p, _ in links} | {c for _, c in links}
+    urdf = three_d["layers"]["arm"]
+    assert (urdf["layerId"], urdf["sourceType"], urdf["topic"]) == ("foxglove.Urdf", "topic", "/robot_description")
+    assert channels["/robot_description"]["schemaName"] == "std_msgs/String"
+    messages = {"/state": state, "/hand_force": force}
+    plotted = [p["value"] for k, v in layout["configById"].items() if k.startswith("Plot!") for p in v["paths"]]
+    assert len(plotted) == 8
+    for value in plotted:
+        m = re.fullmatch(r"(/\w+)\.(\w+)(?:\[(\d)\])?", value)
+        assert m and m.group(1) in channels, value
+        field = messages[m.group(1)][m.group(2)]
+        number = field[int(m.group(3))] if m.group(3) else field
+        assert isinstance(number, float), value
 
 
 def test_foxglove_events_carry_the_hub_events_and_fault_changes(tmp_path: Path) -> None:
