@@ -92,7 +92,7 @@ class TickReader:
 
 
 def start_serve(recordings: str, viser: bool) -> tuple[subprocess.Popen[str], str, str]:
-    env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN}
+    env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN, "WPCONSOLE_FOXGLOVE_PORT": "0"}  # never 8765 in a bench
     cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--recordings-dir", recordings]
     cmd += ["--viser-port", "0", "--watchdog-s", "5"] if viser else ["--no-viser"]
     p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

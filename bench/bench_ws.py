@@ -31,7 +31,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def start_server() -> tuple[subprocess.Popen[str], str]:
-    env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN}
+    env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN, "WPCONSOLE_FOXGLOVE_PORT": "0"}  # never 8765 in a bench
     cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--no-viser", "--recordings-dir", "/tmp/wsb"]
     p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     assert p.stdout is not None

@@ -8,8 +8,8 @@ Nothing is encoded while no client subscribes (``Channel.has_sinks``).
 
 Channels (schemas in ``server.foxglove_schemas`` and ``server.recorder.SCHEMAS``, the recordings' own):
 ``/state`` (the fields of ``GET /api/state``), ``/tf`` (``foxglove.FrameTransforms``), ``/hand_force``
-(``foxglove.Vector3``, N), ``/robot_description`` (the URDF, again every ``DESCRIPTION_PERIOD_S`` so a
-client that connects later gets it), ``/events`` (the hub's events and every change of the fault set).
+(``foxglove.Vector3``, N), ``/robot_description`` (the URDF, at once to each new subscriber and again every
+``DESCRIPTION_PERIOD_S``), ``/events`` (the hub's events and every change of the fault set).
 Read-only: the server advertises no client publishing or services.
 """
 
@@ -89,7 +89,7 @@ class FoxgloveLive:
         """Bind and serve; ``FoxgloveUnavailable`` naming the port when it cannot."""
         try:
             self._server = foxglove.start_server(
-                name="wpconsole", host=self.host, port=self.requested_port, context=self._ctx
+                name="wpconsole", host=self.host, port=self.requested_port, context=self._ctx, server_listener=self
             )
         except RuntimeError as exc:
             raise FoxgloveUnavailable(f"Foxglove server on {self.host}:{self.requested_port}: {exc}") from None
@@ -100,6 +100,14 @@ class FoxgloveLive:
         if self._server is not None:
             self._server.stop()
             self._server = None
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        """A new subscriber of the URDF gets it with the next publication, not up to a second later."""
+        if channel.topic == ROBOT_DESCRIPTION_TOPIC:
+            self._urdf_sent_s = 0.0
+
+    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+        return None
 
     def event(self, message: dict[str, Any]) -> None:
         """An ``/events`` message (any thread), with ``stamp_s`` the wall clock [s since the epoch]."""

@@ -118,6 +118,8 @@ def test_a_recording_has_the_frames_and_force_with_the_live_schemas(tmp_path: Pa
         live = srv.runtime.live
         assert live is not None and live.foxglove is not None
         got = receive(live.foxglove.url, ("/tf", "/hand_force", "/robot_description"), 0.3)
+        later = receive(live.foxglove.url, ("/robot_description",), 0.3)  # a second client gets the URDF at once
+        assert len(got.messages["/robot_description"]) == len(later.messages["/robot_description"]) == 1
         lease = srv.acquire()
         rec = srv.client.post("/api/recordings", json={"name": "fox"}, headers=srv.auth(lease)).json()["id"]
         t0 = srv.state()["t_s"]
