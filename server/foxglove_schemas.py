@@ -29,9 +29,17 @@ FRAMES_TOPIC = "/tf"
 FORCE_TOPIC = "/hand_force"
 ROBOT_DESCRIPTION_TOPIC = "/robot_description"
 
-_XYZ = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
-_XYZW = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
-_TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
+# The fields of Foxglove's own JSON schemas (foxglove-sdk schemas/jsonschema), without their descriptions.
+_XYZ = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}, "required": list("xyz")}
+_XYZW = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}, "required": list("xyzw")}
+_TIME = {
+    "type": "object",
+    "properties": {
+        "sec": {"type": "integer", "minimum": 0},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+    },
+}
+_TRANSFORM_FIELDS = ["timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"]
 
 #: (schema name, JSON schema) of each Foxglove topic, for the live channels and the recordings alike.
 SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -51,12 +59,16 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
                             "translation": _XYZ,
                             "rotation": _XYZW,
                         },
+                        "required": _TRANSFORM_FIELDS,
                     },
                 }
             },
+            "required": ["transforms"],
         },
     ),
     FORCE_TOPIC: ("foxglove.Vector3", _XYZ),
+    # std_msgs/String: what the 3D panel's URDF layer reads from a topic (foxglove.RobotDescription is newer
+    # than foxglove-sdk 0.30).
     ROBOT_DESCRIPTION_TOPIC: ("std_msgs/String", {"type": "object", "properties": {"data": {"type": "string"}}}),
 }
 

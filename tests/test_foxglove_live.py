@@ -145,6 +145,35 @@ def test_a_recording_has_the_frames_and_force_with_the_live_schemas(tmp_path: Pa
     assert len([m for _, m in read_messages(path, "/robot_description")]) == 1
 
 
+def test_the_messages_carry_the_foxglove_sdk_fields() -> None:
+    """Each JSON message builds the SDK's own typed message field for field (a misspelt field would not)."""
+    from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3
+
+    from controller.kinematics import workpartner_arm
+    from server.foxglove_schemas import FORCE_TOPIC, FRAMES_TOPIC, SCHEMAS, force_message
+
+    msg = ArmFrames(workpartner_arm()).message((0.1, -0.4, -1.0, 0.3, 0.2), 1_700_000_000_123_456_789)
+    typed = FrameTransforms(
+        transforms=[
+            FrameTransform(
+                timestamp=Timestamp(**tf["timestamp"]),
+                parent_frame_id=tf["parent_frame_id"],
+                child_frame_id=tf["child_frame_id"],
+                translation=Vector3(**tf["translation"]),
+                rotation=Quaternion(**tf["rotation"]),
+            )
+            for tf in msg["transforms"]
+        ]
+    )
+    assert len(typed.encode()) > 6 * 40
+    assert msg["transforms"][0]["timestamp"] == {"sec": 1_700_000_000, "nsec": 123_456_789}
+    item = SCHEMAS[FRAMES_TOPIC][1]["properties"]["transforms"]["items"]
+    assert all(set(tf) == set(item["required"]) == set(item["properties"]) for tf in msg["transforms"])
+    force = force_message((1.0, float("nan"), -2.5))
+    assert Vector3(**force).encode() and force == {"x": 1.0, "y": 0.0, "z": -2.5}
+    assert set(SCHEMAS[FORCE_TOPIC][1]["properties"]) == set(force)
+
+
 def test_live_settings_are_bounded() -> None:
     from pydantic import ValidationError
 
