@@ -22,6 +22,7 @@ import time
 from typing import Any
 
 import foxglove
+from foxglove.websocket import ChannelView, Client, ServerListener
 
 from controller.types import Snapshot
 from server.foxglove_schemas import (
@@ -42,6 +43,17 @@ log = logging.getLogger("wpconsole.foxglove")
 
 #: The URDF is sent again this often [s] (the protocol has no latched topics).
 DESCRIPTION_PERIOD_S = 1.0
+
+
+class _Listener(ServerListener):
+    """The server's callbacks (the SDK's threads): a new subscriber of ``/robot_description`` gets it at once."""
+
+    def __init__(self, live: FoxgloveLive) -> None:
+        self._live = live
+
+    def on_subscribe(self, client: Client, channel: ChannelView) -> None:
+        if channel.topic == ROBOT_DESCRIPTION_TOPIC:
+            self._live.resend_urdf()
 
 
 class FoxgloveUnavailable(RuntimeError):
@@ -89,7 +101,11 @@ class FoxgloveLive:
         """Bind and serve; ``FoxgloveUnavailable`` naming the port when it cannot."""
         try:
             self._server = foxglove.start_server(
-                name="wpconsole", host=self.host, port=self.requested_port, context=self._ctx, server_listener=self
+                name="wpconsole",
+                host=self.host,
+                port=self.requested_port,
+                context=self._ctx,
+                server_listener=_Listener(self),
             )
         except RuntimeError as exc:
             raise FoxgloveUnavailable(f"Foxglove server on {self.host}:{self.requested_port}: {exc}") from None
@@ -101,13 +117,9 @@ class FoxgloveLive:
             self._server.stop()
             self._server = None
 
-    def on_subscribe(self, client: Any, channel: Any) -> None:
-        """A new subscriber of the URDF gets it with the next publication, not up to a second later."""
-        if channel.topic == ROBOT_DESCRIPTION_TOPIC:
-            self._urdf_sent_s = 0.0
-
-    def on_unsubscribe(self, client: Any, channel: Any) -> None:
-        return None
+    def resend_urdf(self) -> None:
+        """Send the URDF with the next publication (a client subscribed to it), not up to a second later."""
+        self._urdf_sent_s = 0.0
 
     def event(self, message: dict[str, Any]) -> None:
         """An ``/events`` message (any thread), with ``stamp_s`` the wall clock [s since the epoch]."""
