@@ -52,7 +52,7 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
 
 #: With an arm's frames, a recording also writes Foxglove's ``/tf`` and ``/hand_force`` at most this often [s]
 #: (of loop time) and ``/robot_description`` once: the schemas of Foxglove live (``server.foxglove_schemas``).
-FRAMES_PERIOD_S = 0.01
+FRAMES_PERIOD_S = 0.02
 
 
 class SnapshotSource(Protocol):
@@ -208,7 +208,7 @@ class Recording:
                 self._add(ROBOT_DESCRIPTION_TOPIC, {"data": self._frames.urdf}, self._t0_ns)
         t_ns = self._t0_ns + int(max(0.0, snap.t_s - self._t0_arm) * 1e9)
         self._add("/state", state_dict(snap, control), t_ns)
-        if self._frames is not None and snap.t_s - self._frames_t_s >= FRAMES_PERIOD_S:
+        if self._frames is not None and snap.t_s - self._frames_t_s >= FRAMES_PERIOD_S - 1e-6:
             self._frames_t_s = snap.t_s
             self._add(FRAMES_TOPIC, self._frames.message(snap.arm.q_rad, t_ns), t_ns)
             self._add(FORCE_TOPIC, force_message(snap.step.force_n), t_ns)

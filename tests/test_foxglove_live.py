@@ -13,7 +13,7 @@ from mcap.reader import NonSeekingReader
 from server_support import serve
 
 from server.foxglove_schemas import ArmFrames
-from server.recorder import read_messages
+from server.recorder import FRAMES_PERIOD_S, read_messages
 from server.settings import Settings
 
 TOPICS = ("/state", "/tf", "/hand_force", "/robot_description", "/events")
@@ -138,7 +138,7 @@ def test_a_recording_has_the_frames_and_force_with_the_live_schemas(tmp_path: Pa
     states = [m for _, m in read_messages(path, "/state")]
     tfs = [m for _, m in read_messages(path, "/tf")]
     span_s = states[-1]["t_s"] - states[0]["t_s"]
-    assert span_s > 0.5 and len(tfs) == pytest.approx(span_s / 0.01, rel=0.1)  # at 100 Hz of loop time
+    assert span_s > 0.5 and len(tfs) == pytest.approx(span_s / FRAMES_PERIOD_S, rel=0.1)  # 50 Hz of loop time
     frames = ArmFrames(srv.runtime.hub.arm)
     last = states[-1]
     assert _chain_position(frames.message(last["q_rad"], 0)) == pytest.approx(last["ee_position_m"], abs=1e-9)
