@@ -25,7 +25,7 @@ from server.control.build import control_rate_hz, controller_config, controller_
 from server.control.process import child_settings, die_with_parent
 from server.hub import Hub
 from server.ipc.link import IpcLink
-from server.live import LiveServers, start_live
+from server.live import LiveServers, LiveUnavailable, start_live
 from server.recorder_service import RecorderClient
 from server.settings import Settings
 
@@ -110,7 +110,10 @@ def run(instance: str, standby: bool = False) -> int:
     runtime.hub.start()
     page = None
     try:
-        runtime.live = start_live(runtime.hub, settings)  # the supervisor checked the ports before
+        try:
+            runtime.live = start_live(runtime.hub, settings)  # the supervisor checked the ports at its start
+        except LiveUnavailable as exc:  # a promoted console: REST, the page and STOP matter more
+            log.error("%s: serving without the live publishers", exc)
         page = start_page(runtime.hub, settings)
         app = create_app(runtime)
         config = uvicorn.Config(

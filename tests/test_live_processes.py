@@ -1,12 +1,15 @@
 """Foxglove live and Zenoh through the real ``wpconsole serve`` (supervisor, control process, console process):
 a Foxglove protocol client gets /state at >= 45 Hz of loop time, a Zenoh subscriber in another process
 gets the state at the configured rate +-10 % (from the samples' own ``t_s``), the config queryable, the
-liveliness token and the events; bad values exit 2, a port in use exits 1, both with a message."""
+liveliness token and the events, and both again from the standby console promoted after a kill; bad values
+exit 2, a port in use exits 1, both with a message."""
 
 from __future__ import annotations
 
 import json
+import os
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -14,7 +17,7 @@ from pathlib import Path
 
 import pytest
 from foxglove_client import rate_from_t_s, receive
-from serve_process import REPO, ServeProcess
+from serve_process import REPO, ServeProcess, wait_until
 
 SUBSCRIBER = str(REPO / "tests" / "zenoh_subscriber.py")
 ZENOH_RATE_HZ = 25.0
@@ -51,6 +54,16 @@ def test_foxglove_and_zenoh_across_the_processes(tmp_path: Path) -> None:
         assert rate >= 45.0
         assert len(got.messages["/tf"]) >= 0.9 * len(got.messages["/state"])
         result = json.loads(sub.communicate(timeout=30)[0].strip().splitlines()[-1])
+        # the console dies: the promoted standby serves Foxglove and Zenoh on the same port and endpoint
+        pid = served.health()["console_pid"]  # type: ignore[index]
+        os.kill(pid, signal.SIGKILL)
+        _, waited = wait_until(lambda: (h := served.health()) is not None and h["console_pid"] != pid, 30.0)
+        print(f"console promoted after {waited:.2f} s")
+        after = receive(m.group(1), ("/state",), duration_s=1.0)
+        assert rate_from_t_s(after.messages["/state"]) >= 45.0
+        cmd = [sys.executable, SUBSCRIBER, endpoint, "wpconsole/workpartner", "1"]
+        again = subprocess.run(cmd, capture_output=True, text=True, timeout=30)
+        assert len(json.loads(again.stdout.strip().splitlines()[-1])["states"]) >= 0.9 * ZENOH_RATE_HZ
     finally:
         if sub is not None and sub.poll() is None:
             sub.kill()
