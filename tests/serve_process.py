@@ -23,6 +23,7 @@ class ServeProcess:
         env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN}
         cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--recordings-dir", str(tmp), *args]
         cmd += ["--viser-port", "0"] if viser else ["--no-viser"]
+        cmd[4:4] = ["--foxglove-port", "0"]  # never 8765 in a test (an explicit --foxglove-port in args wins)
         self.p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         self.output: list[str] = []
         self._announced = threading.Event()
