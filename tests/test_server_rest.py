@@ -217,7 +217,13 @@ def test_recording_round_trip_counts_every_tick(srv: Served, lease: str) -> None
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None
         topics = {c.topic: c.message_encoding for c in summary.channels.values()}
-        assert topics == {"/state": "json", "/command": "json", "/faults": "json", "/events": "json", "/timing": "json"} | {
+        assert topics == {
+            "/state": "json",
+            "/command": "json",
+            "/faults": "json",
+            "/events": "json",
+            "/timing": "json",
+        } | {
             "/tf": "json",
             "/hand_force": "json",
             "/robot_description": "json",  # Foxglove's (server.foxglove_schemas)
