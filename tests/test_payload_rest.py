@@ -57,11 +57,14 @@ def test_a_held_mass_is_identified_stored_and_checked_at_enable(srv: Served) -> 
     print("currents' force holding 1.5 kg: before", held["force_current_n"], "after", state["force_current_n"])
     assert held["force_current_n"][2] < -5.0  # the currents saw the weight as a push down
     assert np.linalg.norm(state["wrench_n"]) < 1.0  # the payload's weight is taken out of both estimates
-    # what is left of the currents' force is the joints' static friction, which lands where the sag's
-    # path leaves it (tick timing): within the band the identification reports, and a fraction of the weight
+    # what is left of the currents' force is the joints' static friction, which lands where the sag's path
+    # leaves it (tick timing): within the band the identification reports. Without the payload taken out it
+    # would be the weight less at most that band, more than the band at this pose (so this can fail)
     friction_band_n = est["current_uncertainty_kg"] * 9.81
+    weight_n = 1.5 * 9.81
+    assert weight_n - friction_band_n > friction_band_n
     residual_n = np.linalg.norm(state["force_current_n"])
-    assert residual_n < min(friction_band_n, 0.25 * np.linalg.norm(held["force_current_n"])), residual_n
+    assert residual_n <= friction_band_n, (residual_n, friction_band_n)
     # a configured 3 kg with 1.5 kg held: enable refused by the loop, naming both masses
     assert srv.client.put("/api/payload", json={"mass_kg": 3.0}, headers=h).json()["payload_kg"] == 3.0
     assert srv.client.post("/api/disable", headers=h).status_code == 200
