@@ -82,7 +82,7 @@ def build_console(instance: str, settings: Settings, token: str, model: ArmModel
         force_source=settings.force_source,
         lease_timeout_s=settings.lease_timeout_s,
         read_requires_token=settings.read_requires_token,
-        settings_dir=settings.settings_dir,
+        settings_dir=settings.settings_path(),
     )
     hub.teach = teach_service(hub, settings)
     recordings.log("/events", {"event": "console_started", "pid": os.getpid()})

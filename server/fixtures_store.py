@@ -3,8 +3,9 @@
 The one source of the fixtures across restarts: the console writes the file after the loop accepted a
 ``PUT /api/fixtures`` (atomically: a temporary file renamed over it); every control loop built from the
 settings (in-process or the control process, a restarted one too) installs it before its first tick, and the
-console serves it (names included: the loop only gets the geometry, ``FixturesConfig``). Without a
-``settings_dir`` the fixtures live as long as the process.
+console serves it (names included: the loop only gets the geometry, ``FixturesConfig``). ``wpconsole serve``
+keeps them in ``Settings.settings_path()`` (``<recordings_dir>/settings`` unless ``settings_dir`` is set); a hub
+built without a directory keeps them as long as the process.
 """
 
 from __future__ import annotations

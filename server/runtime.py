@@ -107,7 +107,7 @@ def build_runtime(settings: Settings, token: str | None = None) -> Runtime:
             force_source=settings.force_source,
             lease_timeout_s=settings.lease_timeout_s,
             read_requires_token=settings.read_requires_token,
-            settings_dir=settings.settings_dir,
+            settings_dir=settings.settings_path(),
         )
         recordings = Recordings(settings.recordings_dir, loop, hub.control_status, frames=ArmFrames(hub.arm))
         hub.recordings = recordings

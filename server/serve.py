@@ -46,7 +46,7 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force-source", choices=FORCE_SOURCES, default=None)
     p.add_argument("--recordings-dir", default=None, help="where recordings go (default ./recordings)")
     p.add_argument("--teach-dir", default=None, help="where taught paths go (default RECORDINGS_DIR/teach)")
-    p.add_argument("--settings-dir", default=None, help="where the virtual fixtures persist (default: not kept)")
+    p.add_argument("--settings-dir", default=None, help="where fixtures persist (default RECORDINGS_DIR/settings)")
     p.add_argument("--lease-timeout-s", type=float, default=None)
     p.add_argument("--watchdog-s", type=float, default=None, help="loop stall fault (default max(0.25 s, 50 periods))")
     p.add_argument("--config", default=None, help="TOML settings file")

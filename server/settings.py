@@ -71,7 +71,8 @@ class Settings(BaseSettings):
     recordings_dir: Path = Path("recordings")
     #: Taught paths (``server.teach``), one JSON file each; None: ``<recordings_dir>/teach``.
     teach_dir: Path | None = None
-    #: Where the operator's settings persist (the virtual fixtures: ``server.fixtures_store``); None: not kept.
+    #: Where the operator's settings persist (the virtual fixtures: ``server.fixtures_store``); None:
+    #: ``<recordings_dir>/settings`` (``settings_path``).
     settings_dir: Path | None = None
     can_interface: str | None = None
     can_channel: str | None = None
@@ -107,7 +108,7 @@ class Settings(BaseSettings):
 
     @model_validator(mode="after")
     def _fixtures_file_loads(self) -> Settings:
-        fixtures_store.load(self.settings_dir)  # a bad file: ValueError naming it (serve exits 2)
+        fixtures_store.load(self.settings_path())  # a bad file: ValueError naming it (serve exits 2)
         return self
 
     @model_validator(mode="after")
@@ -115,6 +116,14 @@ class Settings(BaseSettings):
         if not self.zenoh and (self.zenoh_listen or self.zenoh_connect):
             raise ValueError("zenoh_listen / zenoh_connect need zenoh on (--zenoh)")
         return self
+
+    def teach_path(self) -> Path:
+        """The directory of the taught paths: ``teach_dir``, default ``<recordings_dir>/teach``."""
+        return self.teach_dir if self.teach_dir is not None else Path(self.recordings_dir) / "teach"
+
+    def settings_path(self) -> Path:
+        """The directory of the operator's settings: ``settings_dir``, default ``<recordings_dir>/settings``."""
+        return self.settings_dir if self.settings_dir is not None else Path(self.recordings_dir) / "settings"
 
     @classmethod
     def settings_customise_sources(

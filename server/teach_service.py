@@ -125,5 +125,5 @@ class TeachService:
 
 def teach_service(hub: Hub, settings: Settings) -> TeachService:
     """The service of ``settings`` (``teach_dir``, default ``<recordings_dir>/teach``) over ``hub``."""
-    directory = settings.teach_dir if settings.teach_dir is not None else Path(settings.recordings_dir) / "teach"
+    directory = settings.teach_path()
     return TeachService(hub, directory, controller_config(settings))

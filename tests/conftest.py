@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -13,6 +14,9 @@ import pytest
 # inherits the environment) takes an ephemeral port instead, so tests never collide with each other or with a
 # console running on this machine. A test that wants a fixed port passes it explicitly.
 os.environ["WPCONSOLE_FOXGLOVE_PORT"] = "0"
+# Recordings, taught paths and persisted fixtures default to ./recordings: a test that builds Settings without
+# a directory gets a scratch one instead, so it neither reads the fixtures of a console run here nor leaves any.
+os.environ["WPCONSOLE_RECORDINGS_DIR"] = tempfile.mkdtemp(prefix="wpconsole-tests-")
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

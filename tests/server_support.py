@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import httpx
 import uvicorn
@@ -50,8 +52,17 @@ class Served:
 def serve(**settings: object) -> Iterator[Served]:
     """A started Runtime behind uvicorn on 127.0.0.1:<ephemeral>; shut down on exit. The loop's watchdog is
     ``WATCHDOG_S`` unless given: a loaded 2-core CI stalls threads for more than the default 0.25 s
-    (tests/test_watchdog_default.py proves that default trips)."""
+    (tests/test_watchdog_default.py proves that default trips). ``recordings_dir`` (and with it the taught paths
+    and the persisted fixtures) is a fresh temporary directory unless given: no test sees another's settings."""
     settings.setdefault("watchdog_s", WATCHDOG_S)
+    with tempfile.TemporaryDirectory(prefix="wpconsole-test-") as scratch:
+        settings.setdefault("recordings_dir", Path(scratch))
+        with _serve(settings) as served:
+            yield served
+
+
+@contextlib.contextmanager
+def _serve(settings: dict[str, object]) -> Iterator[Served]:
     s = Settings(token=TOKEN, viser=False, **settings)  # type: ignore[arg-type]
     runtime = build_runtime(s)
     runtime.start()

@@ -63,7 +63,7 @@ def build_loop(settings: Settings, arm: Arm) -> ControlLoop:
     from controller import Controller
 
     controller = Controller(controller_model(settings, arm.description), controller_config(settings))
-    saved = fixtures_store.load(settings.settings_dir)
+    saved = fixtures_store.load(settings.settings_path())
     if saved is not None:  # before the first tick: no set-point yet to check against (docs/stability.md)
         controller.set_fixtures(saved.config, check=False)
     return ControlLoop(
