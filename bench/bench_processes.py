@@ -91,9 +91,10 @@ class TickReader:
         }
 
 
-def start_serve(recordings: str, viser: bool) -> tuple[subprocess.Popen[str], str, str]:
+def start_serve(recordings: str, *args: str, viser: bool = False) -> tuple[subprocess.Popen[str], str, str]:
+    """``wpconsole serve`` on ephemeral ports with ``args``: the process, the REST URL and the banner it printed."""
     env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN, "WPCONSOLE_FOXGLOVE_PORT": "0"}  # never 8765 in a bench
-    cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--recordings-dir", recordings]
+    cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--recordings-dir", recordings, *args]
     cmd += ["--viser-port", "0", "--watchdog-s", "5"] if viser else ["--no-viser"]
     p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     assert p.stdout is not None
@@ -102,11 +103,17 @@ def start_serve(recordings: str, viser: bool) -> tuple[subprocess.Popen[str], st
         out += line
         if "operator token" in line:
             break
-    m, page = re.search(r"REST \+ WebSocket: (http://[\d.]+:\d+)/api", out), re.search(r"operator page: +(\S+)", out)
+    m = re.search(r"REST \+ WebSocket: (http://[\d.]+:\d+)/api", out)
     if not m:
         raise SystemExit(f"server did not start:\n{out}")
     threading.Thread(target=lambda: [None for _ in p.stdout], daemon=True).start()  # type: ignore[union-attr]
-    return p, m.group(1), page.group(1) if page else ""
+    return p, m.group(1), out
+
+
+def banner_url(banner: str, label: str) -> str:
+    """The URL the serve banner prints after ``label`` (e.g. "operator page", "Foxglove"); "" when absent."""
+    m = re.search(rf"{label}: +(\S+)", banner)
+    return m.group(1) if m else ""
 
 
 async def viewer(url: str, seconds: float) -> int:
@@ -195,7 +202,8 @@ def main() -> int:
     floor_late = float(re.search(r"1.5 x ([\d.]+) %", environment_floor(rate, 10, args.seconds)).group(1))  # type: ignore[union-attr]
     print(f"floor over {args.seconds:g} s: periods > 1.5 x {floor_late:.2f} %")
     with tempfile.TemporaryDirectory() as rec:
-        p, url, page_url = start_serve(rec, viser=not args.no_browser)
+        p, url, banner = start_serve(rec, viser=not args.no_browser)
+        page_url = banner_url(banner, "operator page")
         try:
             reader = TickReader(f"wp{p.pid}")
             client = httpx.Client(base_url=url, timeout=10.0)

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import socket
 import subprocess
 import sys
@@ -31,12 +30,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from bench_processes import TickReader, keep_lease
+from bench_processes import TOKEN, TickReader, banner_url, keep_lease, start_serve
 from foxglove_client import receive
 
 REPO = Path(__file__).resolve().parents[1]
 SUBSCRIBER = str(REPO / "tests" / "zenoh_subscriber.py")
-TOKEN = "bench-zenoh-token"
 PREFIX = "wpconsole/workpartner"
 TICKS_S = os.sysconf("SC_CLK_TCK")
 
@@ -62,23 +60,6 @@ def cpu_s(pid: int) -> float:
     """utime + stime of ``pid`` (all its threads) [s]."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / TICKS_S
-
-
-def start_serve(recordings: str, *args: str) -> tuple[subprocess.Popen[str], str, str]:
-    env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN, "WPCONSOLE_FOXGLOVE_PORT": "0"}
-    cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--no-viser", "--recordings-dir", recordings]
-    p = subprocess.Popen([*cmd, *args], cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    assert p.stdout is not None
-    out = ""
-    for line in p.stdout:
-        out += line
-        if "operator token" in line:
-            break
-    m, fox = re.search(r"REST \+ WebSocket: (http://[\d.]+:\d+)/api", out), re.search(r"Foxglove: +(\S+)", out)
-    if not m or not fox:
-        raise SystemExit(f"server did not start:\n{out}")
-    threading.Thread(target=lambda: [None for _ in p.stdout], daemon=True).start()  # type: ignore[union-attr]
-    return p, m.group(1), fox.group(1)
 
 
 def spawn(args: list[str]) -> subprocess.Popen[str]:
@@ -144,7 +125,8 @@ def zenoh_bench(seconds: float, counts: list[int], router: bool) -> None:
 
 def foxglove_bench(seconds: float) -> None:
     with tempfile.TemporaryDirectory() as rec:
-        p, url, fox = start_serve(rec, "--watchdog-s", "5")
+        p, url, banner = start_serve(rec, "--watchdog-s", "5")
+        fox = banner_url(banner, "Foxglove")
         try:
             h = {"Authorization": f"Bearer {TOKEN}"}
             client = httpx.Client(base_url=url, timeout=10.0)
