@@ -59,9 +59,6 @@ class Subscriptions:
         sub.closed = True
         self._subs = [s for s in self._subs if s is not sub]
 
-    def __bool__(self) -> bool:
-        return bool(self._subs)
-
     def put(self, snap: Snapshot) -> None:
         for sub in self._subs:
             sub.put(snap)
