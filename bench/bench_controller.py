@@ -4,13 +4,33 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 
 import numpy as np
 
 from controller import Controller, ControllerConfig
 from controller.kinematics import workpartner_arm
-from controller.types import ControlRequest, ModeCommand
+from controller.types import ControlRequest, ModeCommand, Step
 from hardware.ideal import IdealArm
+
+
+def timed_steps_us(
+    ideal: IdealArm, ctl: Controller, n: int, warmup: int, before: Callable[[int], None] | None = None
+) -> tuple[np.ndarray, Step]:
+    """``n`` timings [us] of ``ctl.step`` closing the loop over ``ideal`` after ``warmup`` untimed steps, and the
+    last step; ``before(k)`` runs ahead of step k's read (untimed)."""
+    times = np.empty(n)
+    for k in range(n + warmup):
+        if before is not None:
+            before(k)
+        state = ideal.read()
+        t0 = time.perf_counter_ns()
+        step = ctl.step(state, None, 0.001)
+        t1 = time.perf_counter_ns()
+        ideal.command(step.q_cmd_rad)
+        if k >= warmup:
+            times[k - warmup] = (t1 - t0) / 1000.0
+    return times, step
 
 
 def step_times_us(ideal: IdealArm, ctl: Controller, n: int) -> np.ndarray:
@@ -18,18 +38,12 @@ def step_times_us(ideal: IdealArm, ctl: Controller, n: int) -> np.ndarray:
     15 N push keeps the set-point moving (IK work every tick)."""
     ideal.enable()
     ctl.step(ideal.read(), ControlRequest(mode=ModeCommand("follow")), 0.001)
-    times = np.empty(n)
-    for k in range(n + 200):
+
+    def push(k: int) -> None:
         a = 2 * np.pi * k / 4000
         ideal.set_external_force((15 * np.cos(a), 15 * np.sin(a), 5.0 * np.sin(2 * a)))
-        state = ideal.read()
-        t0 = time.perf_counter_ns()
-        step = ctl.step(state, None, 0.001)
-        t1 = time.perf_counter_ns()
-        ideal.command(step.q_cmd_rad)
-        if k >= 200:
-            times[k - 200] = (t1 - t0) / 1000.0
-    return times
+
+    return timed_steps_us(ideal, ctl, n, 200, push)[0]
 
 
 def run(force_source: str, n: int = 5000) -> tuple[float, float, float]:

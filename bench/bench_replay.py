@@ -5,10 +5,9 @@ the same run and reported as ratios (the VM is noisy)."""
 from __future__ import annotations
 
 import os
-import time
 
 import numpy as np
-from bench_controller import step_times_us
+from bench_controller import step_times_us, timed_steps_us
 
 from controller import Controller
 from controller.kinematics import workpartner_arm
@@ -29,15 +28,7 @@ def replay_times_us(n: int) -> np.ndarray:
     for c in chunks(7, xyz):
         assert ctl.replay_command(c) is None
     assert ctl.replay_command(ReplayStart(7, len(xyz), 1.0)) is None
-    times = np.empty(n)
-    for k in range(n + 400):  # past the 0.2 s approach: path phase
-        state = ideal.read()
-        t0 = time.perf_counter_ns()
-        step = ctl.step(state, None, 0.001)
-        t1 = time.perf_counter_ns()
-        ideal.command(step.q_cmd_rad)
-        if k >= 400:
-            times[k - 400] = (t1 - t0) / 1000.0
+    times, step = timed_steps_us(ideal, ctl, n, 400)  # past the 0.2 s approach: path phase
     assert step.replay is not None and step.replay.phase == "path"
     return times
 
