@@ -27,8 +27,10 @@ lint: $(VENV)/.dev-installed
 	$(VENV)/bin/mypy
 	$(VENV)/bin/lint-imports
 
+# Two workers, one test file each at a time (a file's module fixtures and its tests' order stay together).
+TEST_WORKERS ?= 2
 test: $(VENV)/.dev-installed chromium lint
-	$(VENV)/bin/pytest -q $(PYTEST_ARGS)
+	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 bench: $(VENV)/.dev-installed
 	for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

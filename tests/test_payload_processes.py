@@ -23,7 +23,7 @@ def test_payload_and_both_estimates_across_the_processes(tmp_path: Path) -> None
         t0 = served.client.get("/api/state").json()["t_s"]
         wait_until(lambda: served.client.get("/api/state").json()["t_s"] > t0 + 0.3, 10.0)
         r = served.client.post("/api/payload/identify", headers=h)
-        assert r.status_code == 200, r.text
+        assert r.status_code == 200, (r.text, served.client.get("/api/state").json()["faults"], served.output[-20:])
         est = r.json()
         print("identified across the processes:", est)
         assert est["sensor_mass_kg"] == pytest.approx(1.5, rel=0.10) and est["mass_kg"] == est["sensor_mass_kg"]

@@ -12,8 +12,9 @@ from pathlib import Path
 
 import pytest
 import schemathesis
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, given, settings
 from schemathesis.checks import positive_data_acceptance
+from schemathesis.schemas import APIOperation
 from server_support import TOKEN
 
 from server.app import create_app
@@ -49,9 +50,18 @@ def _lease(rt: Runtime) -> str:
     return _LEASE["id"]
 
 
-@schema.parametrize()
+# One test per operation with its label in the id: `schema.parametrize()` gives every operation the same node id,
+# which pytest-xdist's file scheduling (`make test` runs it) collapses into one operation.
+OPERATIONS = [result.ok() for result in schema.get_all_operations()]
+
+
+@pytest.mark.parametrize("operation", OPERATIONS, ids=[op.label for op in OPERATIONS])
+def test_openapi_conformance(operation: APIOperation, runtime: Runtime) -> None:
+    given(case=operation.as_strategy())(_check_case)(runtime=runtime)
+
+
 @settings(max_examples=20, deadline=None, suppress_health_check=list(HealthCheck))
-def test_openapi_conformance(case: schemathesis.Case, runtime: Runtime) -> None:
+def _check_case(case: schemathesis.Case, runtime: Runtime) -> None:
     CASES["n"] += 1
     headers = None  # every 6th case: schemathesis' own headers
     if CASES["n"] % 3:

@@ -160,9 +160,9 @@ def open_page(browser: Any, served: Served) -> tuple[Any, int]:
         timeout=60_000,
     )
     new = wait_for(lambda: set(served.page.session_ids()) - before, what="the client to register")
-    close = pg.locator(".mantine-Notification-closeButton")
-    if close.count():
-        close.first.click()
+    # viser's "Software WebGL" notice can cover the panel; close it in the page itself (a locator click waits for
+    # actionability, up to 30 s, and timed out at load 9-15 when the notice animated or closed on its own).
+    pg.evaluate("() => document.querySelectorAll('.mantine-Notification-closeButton').forEach((b) => b.click())")
     return pg, next(iter(new))
 
 
