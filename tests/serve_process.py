@@ -18,10 +18,16 @@ REPO = Path(__file__).resolve().parents[1]
 
 class ServeProcess:
     """``wpconsole serve`` on free ports; ``output`` collects what it prints (read by a thread). Settings come
-    from ``args`` alone: ``WPCONSOLE_*`` variables of the calling shell are not passed (the token is set)."""
+    from ``args`` alone: ``WPCONSOLE_*`` variables of the calling shell are not passed (the token is set).
 
-    def __init__(self, tmp: Path, *args: str, viser: bool = False) -> None:
+    ``console_timeout_s`` (default 5 s): the control process's ``console_lost`` timeout. The real default,
+    0.5 s, was tripped by a console starved for CPU on a loaded 2-core machine (load 8) in the middle of a test
+    about something else; the tests of a lost console pass None to keep it (and prove it trips)."""
+
+    def __init__(self, tmp: Path, *args: str, viser: bool = False, console_timeout_s: float | None = 5.0) -> None:
         env = {k: v for k, v in os.environ.items() if not k.startswith("WPCONSOLE_")} | {"WPCONSOLE_TOKEN": TOKEN}
+        if console_timeout_s is not None:
+            env["WPCONSOLE_CONSOLE_TIMEOUT_S"] = f"{console_timeout_s:g}"
         cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--recordings-dir", str(tmp), *args]
         cmd += ["--viser-port", "0"] if viser else ["--no-viser"]
         cmd[4:4] = ["--foxglove-port", "0"]  # never 8765 in a test (an explicit --foxglove-port in args wins)

@@ -47,6 +47,13 @@ class Served:
         assert r.status_code == 200, r.text
         return r.json()  # type: ignore[no-any-return]
 
+    def after_sim_s(self, dt_s: float, timeout_s: float = 60.0) -> dict:  # type: ignore[type-arg]
+        """The state once the loop's clock has advanced ``dt_s`` [s] (not wall time: a loaded machine lags)."""
+        t0 = self.state()["t_s"]
+        st = wait_for(lambda: (s := self.state())["t_s"] >= t0 + dt_s and s, timeout_s)
+        assert st, f"the loop's clock did not advance {dt_s} s in {timeout_s} s"
+        return st  # type: ignore[no-any-return]
+
 
 @contextlib.contextmanager
 def serve(**settings: object) -> Iterator[Served]:

@@ -25,6 +25,14 @@ def served(tmp_path: Path) -> Iterator[ServeProcess]:
     p.kill()
 
 
+@pytest.fixture()
+def served_default_console_timeout(tmp_path: Path) -> Iterator[ServeProcess]:
+    """The real 0.5 s ``console_lost`` timeout: the new console answers well within 5 s of a kill."""
+    p = ServeProcess(tmp_path, "--watchdog-s", "5", console_timeout_s=None)
+    yield p
+    p.kill()
+
+
 def _codes(state: dict) -> list[str]:  # type: ignore[type-arg]
     return [f["code"] for f in state["faults"]]
 
@@ -38,7 +46,10 @@ def test_the_loop_runs_in_its_own_process(served: ServeProcess) -> None:
     assert f"control pid {control_pid}, console pid {console_pid}" in "".join(served.output)
 
 
-def test_console_killed_while_following_and_recording(served: ServeProcess, tmp_path: Path) -> None:
+def test_console_killed_while_following_and_recording(
+    served_default_console_timeout: ServeProcess, tmp_path: Path
+) -> None:
+    served = served_default_console_timeout
     lease = served.acquire()
     rec_id = served.start_recording(lease, name="crash")
     assert served.client.put("/api/mode", json={"mode": "follow"}, headers=served.h(lease)).status_code == 200
@@ -80,7 +91,8 @@ def test_console_killed_while_following_and_recording(served: ServeProcess, tmp_
     assert "console_started" in events and "gap" not in events
 
 
-def test_hung_console_stops_the_arm_and_is_replaced(served: ServeProcess) -> None:
+def test_hung_console_stops_the_arm_and_is_replaced(served_default_console_timeout: ServeProcess) -> None:
+    served = served_default_console_timeout
     lease = served.acquire()
     assert served.client.post("/api/enable", headers=served.h(lease)).json()["enabled"]
     old = served.health()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -59,14 +58,12 @@ def test_hold_with_payload_sags_by_f_over_k(srv: Served, lease: str) -> None:
     K = 5000.0
     r = srv.client.put("/api/gains", json={"stiffness_n_per_m": [K, K, K]}, headers=H)
     assert r.status_code == 200 and r.json()["gains"]["stiffness_n_per_m"] == [K, K, K]
-    time.sleep(0.5)
-    z0 = srv.state()["ee_position_m"][2]
+    z0 = srv.after_sim_s(0.5)["ee_position_m"][2]
     assert srv.client.put("/api/sim/payload", json={"mass_kg": 3.11}, headers=H).status_code == 200
 
     def settled() -> float | None:
         a = srv.state()["ee_position_m"][2]
-        time.sleep(0.3)
-        b = srv.state()["ee_position_m"][2]
+        b = srv.after_sim_s(0.3)["ee_position_m"][2]
         return b if abs(b - a) < 2e-5 and z0 - b > 1e-3 else None
 
     z1 = wait_for(settled, 8.0, poll_s=0.0)
@@ -108,8 +105,7 @@ def test_stop_latches_enable_refused_reset_never_enables(srv: Served, lease: str
     assert r.status_code == 409 and "stopped" in r.json()["detail"]
     st = srv.client.post("/api/reset", headers=H).json()
     assert not st["stopped"] and not st["enabled"] and not st["faults"]
-    time.sleep(0.2)
-    assert not srv.state()["enabled"]
+    assert not srv.after_sim_s(0.2)["enabled"]
     assert srv.client.post("/api/enable", headers=H).json()["enabled"]
 
 
@@ -202,7 +198,7 @@ def test_recording_round_trip_counts_every_tick(srv: Served, lease: str) -> None
     rec_id = r.json()["id"]
     srv.client.post("/api/enable", headers=H)
     srv.client.put("/api/mode", json={"mode": "follow"}, headers=H)
-    time.sleep(1.0)
+    srv.after_sim_s(1.0)
     r = srv.client.post(f"/api/recordings/{rec_id}/stop", headers=H)
     info = r.json()
     assert r.status_code == 200 and not info["running"] and info["drops"] == 0

@@ -16,6 +16,7 @@ import httpx
 import pytest
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from serve_process import wait_until
 from server_support import TOKEN
 
 from server.recorder import read_messages
@@ -25,7 +26,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 class Proc:
     def __init__(self, tmp: Path, viser: bool = False) -> None:
-        env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN, "WPCONSOLE_WATCHDOG_S": "5"}  # a loaded CI stalls 0.25 s
+        # a loaded CI stalls the loop 0.25 s and a console 0.5 s (serve_process.ServeProcess says more)
+        env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN, "WPCONSOLE_WATCHDOG_S": "5", "WPCONSOLE_CONSOLE_TIMEOUT_S": "5"}
         cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--recordings-dir", str(tmp)]
         cmd += ["--viser-port", "0"] if viser else ["--no-viser"]
         self.p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -78,7 +80,9 @@ def proc(tmp_path: Path) -> Iterator[Proc]:
 def test_sigterm_finalises_the_recording_and_disables_the_arm(proc: Proc, tmp_path: Path) -> None:
     assert TOKEN in "".join(proc.output)  # printed once at start
     rec_id = proc.start_recording()
-    time.sleep(1.0)
+    tick0 = proc.client.get("/api/state").json()["tick"]
+    ran, _ = wait_until(lambda: proc.client.get("/api/state").json()["tick"] > tick0 + 600, 60.0)
+    assert ran, "the loop did not run 600 ticks while recording"
     proc.p.send_signal(signal.SIGTERM)
     code, out = proc.finish()
     assert code == 0, out
@@ -98,14 +102,20 @@ def test_sigterm_finalises_the_recording_and_disables_the_arm(proc: Proc, tmp_pa
 
 def test_sigkill_leaves_all_but_the_last_chunk_readable(proc: Proc, tmp_path: Path) -> None:
     rec_id = proc.start_recording()
-    time.sleep(2.5)
+    path = tmp_path / f"{rec_id}.mcap"
+
+    def ticks_on_disk() -> int:
+        return sum(1 for _ in read_messages(path, "/state")) if path.is_file() else 0
+
+    # kill once over 1000 ticks are in complete chunks on disk (awaited: a loaded machine writes later)
+    on_disk, _ = wait_until(lambda: (n := ticks_on_disk()) > 1000 and n, 60.0, poll_s=0.1)
+    assert on_disk, "1000 ticks never reached the disk"
     proc.p.send_signal(signal.SIGKILL)
     proc.finish()
-    path = tmp_path / f"{rec_id}.mcap"
     with open(path, "rb") as f, pytest.raises(McapError):  # no summary: the seeking reader refuses it
         make_reader(f).get_summary()
     ticks = [m["tick"] for _, m in read_messages(path, "/state")]
-    assert len(ticks) > 1000  # ~2.5 s at 1 kHz, minus the chunk that was being filled
+    assert len(ticks) >= on_disk  # every complete chunk written before the kill is still readable
     assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))
 
 
