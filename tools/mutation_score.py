@@ -2,13 +2,13 @@
 
     python tools/mutation_score.py [--module controller/safety.py ...] [--no-run]
 
-Runs ``mutmut run --max-children 1`` (configured in pyproject.toml's [tool.mutmut]: the files, the targeted
-tests, the mutants directory) on the functions in SCOPE, then counts every mutant mutmut has a result for:
-killed (a test failed, timed out or crashed) against survived (every covering test passed, or no test ran
-it). Mutants not yet checked (a run cut short, a module not run) are counted apart. Results accumulate in
-build/mutation/results.json (``--resume`` runs only the mutants not killed yet; delete the file for a fresh
-count). Survivors are listed in the JSON; docs/mutation.md says why each one left is equivalent or
-harmless.
+Runs ``mutmut run --max-children 1`` (``--children N`` on an idle machine; configured in pyproject.toml's
+[tool.mutmut]: the files, the targeted tests, the mutants directory) on the functions in SCOPE, then counts
+every mutant mutmut has a result for: killed (a test failed, timed out or crashed) against survived (every
+covering test passed, or no test ran it). Mutants not yet checked (a run cut short, a module not run) are
+counted apart. Results accumulate in build/mutation/results.json (``--resume`` runs only the mutants not
+killed yet; delete the file for a fresh count). Survivors are listed in the JSON; docs/mutation.md says why
+each one left is equivalent or harmless.
 """
 
 from __future__ import annotations
@@ -119,6 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--module", action="append", choices=sorted(SCOPE), help="only these (default: all)")
     p.add_argument("--no-run", action="store_true", help="only rebuild score.json from the last results")
     p.add_argument("--resume", action="store_true", help="run only the mutants not killed in earlier runs")
+    p.add_argument("--children", type=int, default=1, help="mutmut workers (default 1: the machine is shared)")
     args = p.parse_args(argv)
     modules = args.module or sorted(SCOPE)
     if not args.no_run:
@@ -126,7 +127,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.resume:
             patterns = [k for m in modules for k, v in results(m).items() if v not in KILLED]
         mutmut = Path(sys.executable).with_name("mutmut")
-        r = subprocess.run(["nice", "-n", "19", str(mutmut), "run", "--max-children", "1", *patterns], cwd=ROOT)
+        cmd = ["nice", "-n", "19", str(mutmut), "run", "--max-children", str(args.children), *patterns]
+        r = subprocess.run(cmd, cwd=ROOT)
         if r.returncode not in (0, 1):  # 1: some mutants survived
             print(f"mutmut run exited {r.returncode}", file=sys.stderr)
             return r.returncode
