@@ -82,6 +82,7 @@ def results(module: str) -> dict[str, str]:
     res = {k: v for k, v in archive.get(module, {}).items() if in_scope(module, k)}
     if meta.exists():
         codes = json.loads(meta.read_text())["exit_code_by_key"]
+        res = {k: v for k, v in res.items() if k in codes}  # a mutant of code since removed is gone
         for k, v in codes.items():
             status = status_by_exit_code[v]
             if in_scope(module, k) and (status not in NOT_CHECKED or k not in res):
