@@ -123,10 +123,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--children", type=int, default=1, help="mutmut workers (default 1: the machine is shared)")
     args = p.parse_args(argv)
     modules = args.module or sorted(SCOPE)
+    patterns: list[str] = []
     if not args.no_run:
         patterns = [pat for m in modules for pat in SCOPE[m]]
         if args.resume:
             patterns = [k for m in modules for k, v in results(m).items() if v not in KILLED]
+            if not patterns:  # mutmut would take no names as "every mutant"
+                print("every mutant of these modules is killed already: nothing to run")
+    if patterns:
         mutmut = Path(sys.executable).with_name("mutmut")
         cmd = ["nice", "-n", "19", str(mutmut), "run", "--max-children", str(args.children), *patterns]
         r = subprocess.run(cmd, cwd=ROOT)
