@@ -14,6 +14,11 @@ import pytest
 # inherits the environment) takes an ephemeral port instead, so tests never collide with each other or with a
 # console running on this machine. A test that wants a fixed port passes it explicitly.
 os.environ["WPCONSOLE_FOXGLOVE_PORT"] = "0"
+# Under mutmut (which sets MUTANT_UNDER_TEST) no Foxglove server at all: mutmut runs each mutant's tests in a
+# child forked from the process that ran the clean tests, and foxglove-sdk's Rust runtime does not survive a
+# fork (a client's handshake then times out), so every mutant a Foxglove test covered was counted as killed.
+if "MUTANT_UNDER_TEST" in os.environ:
+    os.environ["WPCONSOLE_FOXGLOVE"] = "false"
 # Recordings, taught paths and persisted fixtures default to ./recordings: a test that builds Settings without
 # a directory gets a scratch one instead, so it neither reads the fixtures of a console run here nor leaves any.
 os.environ["WPCONSOLE_RECORDINGS_DIR"] = tempfile.mkdtemp(prefix="wpconsole-tests-")
