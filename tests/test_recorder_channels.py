@@ -1,0 +1,68 @@
+"""What a recording's channels hold, message by message: log times in the loop's clock, one /timing per
+/state, and (with the arm's frames) one /robot_description at the start, /tf and /hand_force at 50 Hz of loop
+time. Written for the mutants of ``Recording._write_snapshot`` that the channel-level tests let through."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from mcap.reader import make_reader
+
+from controller import Controller
+from controller.kinematics import ArmModel
+from controller.types import ArmCommand, ControlStatus
+from hardware.backends import open_backend
+from server.foxglove_schemas import ArmFrames
+from server.loop import ControlLoop
+from server.recorder import FRAMES_PERIOD_S, Recordings
+
+TICKS = 1500  # 1.5 s of loop time: a log time scaled 1e-9 too much is off by a whole nanosecond after 1 s
+
+
+def _messages(path: Path) -> dict[str, list[tuple[int, Any]]]:
+    """topic -> [(log time [ns], decoded JSON)], in file order."""
+    out: dict[str, list[tuple[int, Any]]] = {}
+    with open(path, "rb") as f:
+        for _schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            out.setdefault(channel.topic, []).append((message.log_time, json.loads(message.data)))
+    return out
+
+
+def test_log_times_timing_and_the_foxglove_channels_of_a_recording(tmp_path: Path) -> None:
+    arm = open_backend("ideal", "workpartner", 1000.0)
+    model = ArmModel.from_description(arm.description)
+    loop = ControlLoop(arm, Controller(model), rate_hz=1000.0, backend="ideal", paced=False)
+    frames = ArmFrames(model)
+    recs = Recordings(tmp_path, loop, lambda: ControlStatus(held=True, owner="t"), frames=frames)
+    loop.run_ticks(10)  # the recording starts mid-run: its clock starts at its own first tick
+    rec = recs.start("channels")
+    loop.submit(ArmCommand("enable"))
+    loop.run_ticks(TICKS)
+    recs.stop(rec.id)
+    got = _messages(tmp_path / f"{rec.id}.mcap")
+
+    states = got["/state"]
+    assert len(states) == TICKS
+    t0_ns, first = states[0]
+    for log_ns, s in states:  # the loop's clock, from the recording's first tick, to the nanosecond
+        assert log_ns == t0_ns + int(max(0.0, s["t_s"] - first["t_s"]) * 1e9), (s["tick"], log_ns - t0_ns)
+    assert states[-1][0] - t0_ns == int((states[-1][1]["t_s"] - first["t_s"]) * 1e9) > 1_400_000_000
+
+    timing = got["/timing"]  # one per /state, at its log time, with the loop's own period and compute time
+    assert [(t, m["tick"]) for t, m in timing] == [(t, s["tick"]) for t, s in states]
+    assert all(set(m) == {"tick", "period_s", "compute_s"} for _, m in timing)
+    assert all(m["period_s"] > 0.0 and m["compute_s"] > 0.0 for _, m in timing[1:])
+
+    (desc_ns, desc), *more = got["/robot_description"]  # once, at the start, the arm's URDF
+    assert not more and desc_ns == t0_ns and desc == {"data": frames.urdf}
+
+    tfs, forces = got["/tf"], got["/hand_force"]
+    span_s = states[-1][1]["t_s"] - first["t_s"]
+    assert len(tfs) == len(forces) == int(span_s / FRAMES_PERIOD_S + 1e-6) + 1  # 50 Hz of loop time
+    by_time = {t: s for t, s in states}
+    for (tf_ns, tf), (f_ns, f) in zip(tfs, forces, strict=True):
+        s = by_time[tf_ns]
+        assert f_ns == tf_ns and [f["x"], f["y"], f["z"]] == s["wrench_n"]
+        assert len(tf["transforms"]) == len(frames.links)
