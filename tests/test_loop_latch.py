@@ -196,3 +196,19 @@ def test_enable_after_reset_in_the_same_tick_is_still_refused() -> None:
     err = enable.exception(timeout=0)
     assert isinstance(err, Refused) and str(err) == STOPPED
     assert not arm.enabled and arm.enable_calls == 1
+
+
+def test_enable_is_refused_with_the_controllers_payload_problem() -> None:
+    """A payload the wrist sensor contradicts: the loop refuses enable with the controller's own words, the arm
+    is never enabled, and the refusal goes when the problem does."""
+    loop, arm, ctrl, clock = make()
+    problem = "enable refused: payload configured 3.0 kg but the wrist sensor measures 1.5 kg"
+    ctrl.payload_problem = lambda: problem  # type: ignore[method-assign]
+    err = act(loop, clock, "enable")
+    assert isinstance(err, Refused) and str(err) == problem, err
+    tick(loop, clock, 5)
+    assert not arm.enabled and arm.enable_calls == 0 and not loop.latest().enabled  # type: ignore[union-attr]
+    ctrl.payload_problem = lambda: None  # type: ignore[method-assign]
+    assert act(loop, clock, "enable") is None
+    tick(loop, clock, 2)
+    assert arm.enabled and arm.enable_calls == 1

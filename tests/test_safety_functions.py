@@ -103,3 +103,22 @@ def test_deadband_is_soft_on_the_magnitude_and_writes_into_out() -> None:
     np.testing.assert_allclose(out, f * (1.0 - 1.0 / 5.0))
     safety.deadband(f, 0.0, out)
     np.testing.assert_allclose(out, f)
+
+
+def test_the_guard_allows_its_tolerance_past_a_joint_limit_and_not_more() -> None:
+    """The loop's set-point guard widens each joint's range by LIMIT_TOL_RAD (a set-point on the limit, plus
+    float noise, is not a fault) and refuses beyond it, on either side."""
+    from hardware.description import simpartner_description
+    from server.guard import LIMIT_TOL_RAD, SetpointGuard
+
+    desc = simpartner_description()
+    guard = SetpointGuard(desc, period_s=0.001)
+    lo = np.array([j.q_min_rad for j in desc.joints])
+    hi = np.array([j.q_max_rad for j in desc.joints])
+    idle = _state(q_rad=frozen_array((lo + hi) / 2), enabled=False)  # not enabled: no speed check
+    for edge, sign in ((lo, -1.0), (hi, 1.0)):
+        within = edge + sign * 0.5 * LIMIT_TOL_RAD
+        assert guard.check(idle, within, None) is None, within
+        beyond = edge + sign * 1.5 * LIMIT_TOL_RAD
+        problem = guard.check(idle, beyond, None)
+        assert problem is not None and problem[0] == "guard_joint_limit", beyond

@@ -209,7 +209,7 @@ def assert_reset_clears_and_never_enables(s: Setup, atol_rad: float = 0.0) -> No
     q0 = snap.arm.q_rad.copy()
     for _ in range(HOLD_TICKS):
         snap = s.tick()
-        assert snap.faults == () and not snap.stopped and not snap.enabled, snap.faults
+        assert snap.faults == () and snap.stopped is False and not snap.enabled, snap.faults
     np.testing.assert_allclose(snap.arm.q_rad, q0, rtol=0, atol=atol_rad)
     assert s.action("enable") is None
     assert s.tick(5).enabled
