@@ -1,9 +1,11 @@
 """What a recording's channels hold, message by message: log times in the loop's clock, one /timing per
 /state, and (with the arm's frames) one /robot_description at the start, /tf and /hand_force at 50 Hz of loop
-time. Written for the mutants of ``Recording._write_snapshot`` that the channel-level tests let through."""
+time; /faults and the stability guard's /events once per change. Written for the mutants of
+``Recording._write_snapshot`` that the channel-level tests let through."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -12,11 +14,13 @@ from mcap.reader import make_reader
 
 from controller import Controller
 from controller.kinematics import ArmModel
-from controller.types import ArmCommand, ControlStatus
+from controller.types import ArmCommand, ControlStatus, StabilityState
 from hardware.backends import open_backend
+from hardware.base import Fault
 from server.foxglove_schemas import ArmFrames
 from server.loop import ControlLoop
 from server.recorder import FRAMES_PERIOD_S, Recordings
+from server.subscriptions import Subscriptions
 
 TICKS = 1500  # 1.5 s of loop time: a log time scaled 1e-9 too much is off by a whole nanosecond after 1 s
 
@@ -66,3 +70,42 @@ def test_log_times_timing_and_the_foxglove_channels_of_a_recording(tmp_path: Pat
         s = by_time[tf_ns]
         assert f_ns == tf_ns and [f["x"], f["y"], f["z"]] == s["wrench_n"]
         assert len(tf["transforms"]) == len(frames.links)
+
+
+class _Feed(Subscriptions):
+    """A snapshot source of hand-made snapshots (no real-time priority)."""
+
+    rt_priority = None
+    rt_error = None
+
+
+def test_faults_and_the_stability_guards_events_are_recorded_when_they_change(tmp_path: Path) -> None:
+    arm = open_backend("ideal", "workpartner", 1000.0)
+    loop = ControlLoop(
+        arm, Controller(ArmModel.from_description(arm.description)), rate_hz=1000.0, backend="ideal", paced=False
+    )
+    base = loop.run_ticks(1)
+    assert base is not None
+    feed = _Feed()
+    recs = Recordings(tmp_path, feed, lambda: ControlStatus(held=False))
+    rec = recs.start("changes")
+    fault = Fault("force_limit", "force 180.0 N over the limit 150 N", 0.0301, "controller")
+    for k in range(100):  # a fault from tick 30 to 59; the guard active from tick 40 to 69
+        stab = StabilityState(active=40 <= k < 70, damping_scale=2.5 if 40 <= k < 70 else 1.0)
+        step = dataclasses.replace(base.step, stability=stab)
+        faults = (fault,) if 30 <= k < 60 else ()
+        feed.put(dataclasses.replace(base, tick=1000 + k, t_s=1.0 + k * 0.001, step=step, faults=faults))
+    recs.stop(rec.id)
+    got = _messages(tmp_path / f"{rec.id}.mcap")
+    assert len(got["/state"]) == 100
+    f_one = {"code": "force_limit", "message": fault.message, "t_s": 0.0301, "source": "controller"}
+    assert [m for _, m in got["/faults"]] == [  # the first sample's set, then each change: exactly three
+        {"t_s": 1.0, "tick": 1000, "faults": []},
+        {"t_s": 1.0 + 30 * 0.001, "tick": 1030, "faults": [f_one]},
+        {"t_s": 1.0 + 60 * 0.001, "tick": 1060, "faults": []},
+    ]
+    guard = [m for _, m in got["/events"] if m["event"].startswith("stability")]
+    assert guard == [
+        {"event": "stability_active", "t_s": 1.0 + 40 * 0.001, "tick": 1040, "damping_scale": 2.5},
+        {"event": "stability_relaxed", "t_s": 1.0 + 70 * 0.001, "tick": 1070, "damping_scale": 1.0},
+    ]
