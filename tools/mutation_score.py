@@ -2,7 +2,7 @@
 
     python tools/mutation_score.py [--module controller/safety.py ...] [--no-run]
 
-Runs ``mutmut run --max-children 1`` (``--children N`` on an idle machine; configured in pyproject.toml's
+Runs ``mutmut run --max-children 1`` (two workers made mutmut segfault here; configured in pyproject.toml's
 [tool.mutmut]: the files, the targeted tests, the mutants directory) on the functions in SCOPE, then counts
 every mutant mutmut has a result for: killed (a test failed, timed out or crashed) against survived (every
 covering test passed, or no test ran it). Mutants not yet checked (a run cut short, a module not run) are
@@ -120,7 +120,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--module", action="append", choices=sorted(SCOPE), help="only these (default: all)")
     p.add_argument("--no-run", action="store_true", help="only rebuild score.json from the last results")
     p.add_argument("--resume", action="store_true", help="run only the mutants not killed in earlier runs")
-    p.add_argument("--children", type=int, default=1, help="mutmut workers (default 1: the machine is shared)")
     args = p.parse_args(argv)
     modules = args.module or sorted(SCOPE)
     patterns: list[str] = []
@@ -132,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
                 print("every mutant of these modules is killed already: nothing to run")
     if patterns:
         mutmut = Path(sys.executable).with_name("mutmut")
-        cmd = ["nice", "-n", "19", str(mutmut), "run", "--max-children", str(args.children), *patterns]
+        cmd = ["nice", "-n", "19", str(mutmut), "run", "--max-children", "1", *patterns]
         r = subprocess.run(cmd, cwd=ROOT)
         if r.returncode not in (0, 1):  # 1: some mutants survived
             print(f"mutmut run exited {r.returncode}", file=sys.stderr)
