@@ -3,12 +3,10 @@ leaves everything but the last chunk readable; bad command-line input exits with
 
 from __future__ import annotations
 
-import os
 import re
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -16,7 +14,7 @@ import httpx
 import pytest
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from serve_process import wait_until
+from serve_process import ServeProcess, wait_until
 from server_support import TOKEN
 
 from server.recorder import read_messages
@@ -24,60 +22,14 @@ from server.recorder import read_messages
 REPO = Path(__file__).resolve().parents[1]
 
 
-class Proc:
-    def __init__(self, tmp: Path, viser: bool = False) -> None:
-        # a loaded CI stalls the loop 0.25 s and a console 0.5 s (serve_process.ServeProcess says more)
-        env = {**os.environ, "WPCONSOLE_TOKEN": TOKEN, "WPCONSOLE_WATCHDOG_S": "5", "WPCONSOLE_CONSOLE_TIMEOUT_S": "5"}
-        cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--recordings-dir", str(tmp)]
-        cmd += ["--viser-port", "0"] if viser else ["--no-viser"]
-        self.p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        self.output: list[str] = []
-        deadline = time.monotonic() + 60.0
-        self.url = ""
-        assert self.p.stdout is not None
-        while time.monotonic() < deadline:
-            line = self.p.stdout.readline()
-            if not line:
-                break
-            self.output.append(line)
-            m = re.search(r"REST \+ WebSocket: (http://127\.0\.0\.1:\d+)/api", line)
-            if m:
-                self.url = m.group(1)
-            if "operator token" in line:
-                break
-        assert self.url, "".join(self.output)
-        self.client = httpx.Client(base_url=self.url, timeout=10.0)
-
-    def h(self, lease: str | None = None) -> dict[str, str]:
-        h = {"Authorization": f"Bearer {TOKEN}"}
-        if lease:
-            h["X-Control-Lease"] = lease
-        return h
-
-    def start_recording(self) -> str:
-        lease = self.client.post("/api/control/acquire", json={"owner": "t"}, headers=self.h()).json()["lease"]
-        assert self.client.post("/api/enable", headers=self.h(lease)).json()["enabled"]
-        r = self.client.post("/api/recordings", json={"name": "sig"}, headers=self.h(lease))
-        assert r.status_code == 200, r.text
-        rec_id: str = r.json()["id"]
-        return rec_id
-
-    def finish(self, timeout: float = 30.0) -> tuple[int, str]:
-        self.client.close()
-        out, _ = self.p.communicate(timeout=timeout)
-        return self.p.returncode, "".join(self.output) + (out or "")
-
-
 @pytest.fixture()
-def proc(tmp_path: Path) -> Iterator[Proc]:
-    p = Proc(tmp_path)
+def proc(tmp_path: Path) -> Iterator[ServeProcess]:
+    p = ServeProcess(tmp_path, "--watchdog-s", "5")  # a loaded CI stalls the loop 0.25 s (ServeProcess says more)
     yield p
-    if p.p.poll() is None:
-        p.p.kill()
-        p.p.wait(10)
+    p.kill()
 
 
-def test_sigterm_finalises_the_recording_and_disables_the_arm(proc: Proc, tmp_path: Path) -> None:
+def test_sigterm_finalises_the_recording_and_disables_the_arm(proc: ServeProcess, tmp_path: Path) -> None:
     assert TOKEN in "".join(proc.output)  # printed once at start
     rec_id = proc.start_recording()
     tick0 = proc.client.get("/api/state").json()["tick"]
@@ -100,7 +52,7 @@ def test_sigterm_finalises_the_recording_and_disables_the_arm(proc: Proc, tmp_pa
     assert "shutdown" in events and events[-1] == "recording_stopped"
 
 
-def test_sigkill_leaves_all_but_the_last_chunk_readable(proc: Proc, tmp_path: Path) -> None:
+def test_sigkill_leaves_all_but_the_last_chunk_readable(proc: ServeProcess, tmp_path: Path) -> None:
     rec_id = proc.start_recording()
     path = tmp_path / f"{rec_id}.mcap"
 
@@ -120,7 +72,7 @@ def test_sigkill_leaves_all_but_the_last_chunk_readable(proc: Proc, tmp_path: Pa
 
 
 def test_serve_with_the_viser_page_prints_both_urls_and_stops_cleanly(tmp_path: Path) -> None:
-    proc = Proc(tmp_path, viser=True)
+    proc = ServeProcess(tmp_path, "--watchdog-s", "5", viser=True)
     try:
         out = "".join(proc.output)
         m = re.search(r"operator page: +(http://127\.0\.0\.1:\d+)", out)
