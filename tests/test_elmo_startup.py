@@ -62,11 +62,14 @@ def test_startup_frame_by_frame(bench: object) -> None:
         arm.read()
         frames = _drain(observer)
         ids = [m.arbitration_id for m in frames]
-        # 1. NMT reset communication to each node, first on the bus, each answered by a boot-up (0x700+id [0]).
-        assert [bytes(m.data) for m in frames[:5]] == [bytes([0x82, n]) for n in NODES]
-        for n in NODES:
+        # 1. NMT reset communication to each node, the master's first frames, each answered by a boot-up
+        # (0x700+id [0]) after it. The master sends the five resets at once, then waits for the boot-ups: a
+        # drive's boot-up may come in between (the emulated drives answer on their own thread).
+        master = [(i, m) for i, m in enumerate(frames) if not 0x700 < m.arbitration_id < 0x780]
+        assert [bytes(m.data) for _, m in master[:5]] == [bytes([0x82, n]) for n in NODES]
+        for k, n in enumerate(NODES):
             boot = _first(frames, lambda m, n=n: m.arbitration_id == 0x700 + n and bytes(m.data) == b"\x00")
-            assert boot > 4
+            assert boot > master[k][0]
         # 2. The master's heartbeat 0x77F [05] is on the bus before any drive is told to consume it.
         hb = _first(frames, lambda m: m.arbitration_id == 0x77F)
         assert bytes(frames[hb].data) == b"\x05"
