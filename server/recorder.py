@@ -114,8 +114,6 @@ class Recording:
         self._frames_t_s = -float("inf")
         self.control = control
         self.samples = 0
-        self.first_tick: int | None = None
-        self.last_tick: int | None = None
         self.started_s = time.time()
         self.stopped_s: float | None = None
         self._loop = loop
@@ -210,7 +208,6 @@ class Recording:
     def _write_snapshot(self, snap: Snapshot, control: ControlStatus) -> None:
         if self._t0_arm is None:
             self._t0_arm = snap.t_s
-            self.first_tick = snap.tick
             if self._frames is not None:
                 self._add(ROBOT_DESCRIPTION_TOPIC, {"data": self._frames.urdf}, self._t0_ns)
         t_ns = self._t0_ns + int(max(0.0, snap.t_s - self._t0_arm) * 1e9)
@@ -221,7 +218,6 @@ class Recording:
             self._add(FRAMES_TOPIC, self._frames.message(snap.arm.q_rad, t_ns), t_ns)
             self._add(FORCE_TOPIC, force_message(snap.step.force_n), t_ns)
         self.samples += 1
-        self.last_tick = snap.tick
         codes = tuple(f.code for f in snap.faults)
         if codes != self._last_fault_codes:
             self._last_fault_codes = codes

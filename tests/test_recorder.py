@@ -15,7 +15,7 @@ from controller.types import ArmCommand, ControlStatus
 from hardware.backends import open_backend
 from server.errors import Refused
 from server.loop import ControlLoop
-from server.recorder import CHUNK_SIZE, Recordings, export_csv, read_messages
+from server.recorder import CHUNK_SIZE, SCHEMAS, Recordings, export_csv, read_messages
 
 
 def make(tmp_path: Path) -> tuple[ControlLoop, Recordings]:
@@ -45,6 +45,8 @@ def test_every_tick_is_recorded_while_the_loop_runs_flat_out(tmp_path: Path) -> 
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics is not None
     counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+    # Without the arm's frames: the console's own channels only, none of the Foxglove ones.
+    assert sorted(c.topic for c in summary.channels.values()) == sorted(SCHEMAS)
     assert counts["/state"] == 8_000
     assert summary.statistics.chunk_count > 4  # chunked: a kill loses at most the last one
     faults = [m for _, m in read_messages(path, "/faults")]

@@ -17,6 +17,7 @@ from controller.kinematics import ArmModel
 from controller.types import ArmCommand, ControlStatus, StabilityState
 from hardware.backends import open_backend
 from hardware.base import Fault
+from server.foxglove_schemas import SCHEMAS as FOXGLOVE_SCHEMAS
 from server.foxglove_schemas import ArmFrames
 from server.loop import ControlLoop
 from server.recorder import FRAMES_PERIOD_S, Recordings
@@ -45,7 +46,14 @@ def test_log_times_timing_and_the_foxglove_channels_of_a_recording(tmp_path: Pat
     loop.submit(ArmCommand("enable"))
     loop.run_ticks(TICKS)
     recs.stop(rec.id)
-    got = _messages(tmp_path / f"{rec.id}.mcap")
+    path = tmp_path / f"{rec.id}.mcap"
+    got = _messages(path)
+    with open(path, "rb") as f:  # the Foxglove channels carry the live server's schemas, byte for byte
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    schemas = {summary.channels[c].topic: summary.schemas[summary.channels[c].schema_id] for c in summary.channels}
+    for topic, (schema_name, schema) in FOXGLOVE_SCHEMAS.items():
+        assert (schemas[topic].name, schemas[topic].data) == (schema_name, json.dumps(schema).encode()), topic
 
     states = got["/state"]
     assert len(states) == TICKS
