@@ -64,12 +64,19 @@ SCOPE: dict[str, list[str]] = {
     # The bounded queues a recording drains (moved out of server/loop.py): drops counted, never blocking.
     "server/subscriptions.py": ["server.subscriptions.*"],
 }
+#: The archive's key for the source hash of every function, per module, that its results belong to.
+HASHES = "function_hashes"
 KILLED = {"killed", "timeout", "segfault", "caught by type check"}
 NOT_CHECKED = {"not checked", "check was interrupted by user", "skipped"}
 
 
 def in_scope(module: str, name: str) -> bool:
     return any(fnmatch.fnmatchcase(name, p) for p in SCOPE[module])
+
+
+def _function(mutant: str) -> str:
+    """``server.recorder.xǁRecordingǁlog__mutmut_3`` -> ``xǁRecordingǁlog`` (mutmut's function key)."""
+    return mutant.rpartition("__mutmut_")[0].rpartition(".")[2]
 
 
 def results(module: str) -> dict[str, str]:
@@ -80,13 +87,18 @@ def results(module: str) -> dict[str, str]:
     meta = MUTANTS / f"{module}.meta"
     archive = json.loads(ARCHIVE.read_text()) if ARCHIVE.exists() else {}
     res = {k: v for k, v in archive.get(module, {}).items() if in_scope(module, k)}
+    hashes = archive.setdefault(HASHES, {})
     if meta.exists():
-        codes = json.loads(meta.read_text())["exit_code_by_key"]
-        res = {k: v for k, v in res.items() if k in codes}  # a mutant of code since removed is gone
+        data = json.loads(meta.read_text())
+        codes, now = data["exit_code_by_key"], data["hash_by_function_name"]
+        old = hashes.get(module, now)
+        changed = {f for f, h in now.items() if old.get(f) != h}  # a function edited since its archived results
+        res = {k: v for k, v in res.items() if k in codes and _function(k) not in changed}  # removed or edited
         for k, v in codes.items():
             status = status_by_exit_code[v]
             if in_scope(module, k) and (status not in NOT_CHECKED or k not in res):
                 res[k] = status
+        hashes[module] = now
     archive[module] = res
     ARCHIVE.parent.mkdir(parents=True, exist_ok=True)
     ARCHIVE.write_text(json.dumps(archive, indent=1, ensure_ascii=False) + "\n")
@@ -115,6 +127,16 @@ def score(modules: list[str]) -> dict[str, object]:
     return out
 
 
+def _mutmut(names: list[str]) -> int:
+    """Run mutmut on ``names`` (names or patterns); 0, or its exit code when it failed."""
+    mutmut = Path(sys.executable).with_name("mutmut")
+    r = subprocess.run(["nice", "-n", "19", str(mutmut), "run", "--max-children", "1", *names], cwd=ROOT)
+    if r.returncode not in (0, 1):  # 1: some mutants survived
+        print(f"mutmut run exited {r.returncode}", file=sys.stderr)
+        return r.returncode
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--module", action="append", choices=sorted(SCOPE), help="only these (default: all)")
@@ -122,20 +144,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--resume", action="store_true", help="run only the mutants not killed in earlier runs")
     args = p.parse_args(argv)
     modules = args.module or sorted(SCOPE)
-    patterns: list[str] = []
-    if not args.no_run:
-        patterns = [pat for m in modules for pat in SCOPE[m]]
-        if args.resume:
-            patterns = [k for m in modules for k, v in results(m).items() if v not in KILLED]
-            if not patterns:  # mutmut would take no names as "every mutant"
-                print("every mutant of these modules is killed already: nothing to run")
-    if patterns:
-        mutmut = Path(sys.executable).with_name("mutmut")
-        cmd = ["nice", "-n", "19", str(mutmut), "run", "--max-children", "1", *patterns]
-        r = subprocess.run(cmd, cwd=ROOT)
-        if r.returncode not in (0, 1):  # 1: some mutants survived
-            print(f"mutmut run exited {r.returncode}", file=sys.stderr)
-            return r.returncode
+    if args.resume and not args.no_run:
+        ran: set[str] = set()
+        # Again while mutmut's run reset more results: a function edited since the archive (its names are
+        # only known once mutmut has regenerated the mutants).
+        while todo := [k for m in modules for k, v in results(m).items() if v not in KILLED and k not in ran]:
+            if rc := _mutmut(todo):
+                return rc
+            ran.update(todo)
+        if not ran:  # mutmut would take no names as "every mutant"
+            print("every mutant of these modules is killed already: nothing to run")
+    elif not args.no_run and (rc := _mutmut([pat for m in modules for pat in SCOPE[m]])):
+        return rc
     result = score(sorted(SCOPE))
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(result, indent=2, ensure_ascii=False) + "\n")
