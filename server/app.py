@@ -23,8 +23,9 @@ from starlette.routing import Match
 
 from server.errors import PortError
 from server.routes import arm, control, fixtures, payload, recordings, sim, state, teach
-from server.routes.deps import Served, json_safe
+from server.routes.deps import Served
 from server.runtime import build_runtime
+from server.schemas import json_safe
 from server.settings import Settings
 from server.ws import router as ws_router
 

@@ -135,8 +135,8 @@ class FoxgloveLive:
             self.event(change)
         if self._state.has_sinks():
             self._state.log(self.hub.state_json(snap).encode(), log_time=now_ns)
-        if self._tf.has_sinks():
-            self._tf.log(json.dumps(self._frames.message(snap.arm.q_rad, now_ns)).encode(), log_time=now_ns)
+        if self._tf.has_sinks() and (tf := self._frames.message(snap.arm.q_rad, now_ns)) is not None:
+            self._tf.log(json.dumps(tf).encode(), log_time=now_ns)
         if self._force.has_sinks():
             self._force.log(json.dumps(force_message(snap.step.force_n)).encode(), log_time=now_ns)
         if self._urdf.has_sinks() and time.monotonic() - self._urdf_sent_s >= DESCRIPTION_PERIOD_S:

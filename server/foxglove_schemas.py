@@ -107,8 +107,11 @@ class ArmFrames:
         oMf = self._data.oMf
         return [(p, c, pin.SE3ToXYZQUAT(oMf[pi].actInv(oMf[ci]))) for p, c, pi, ci in self.links]
 
-    def message(self, q_rad: np.ndarray | tuple[float, ...], stamp_ns: int) -> dict[str, Any]:
-        """A ``foxglove.FrameTransforms`` message at ``stamp_ns`` [ns since the epoch]."""
+    def message(self, q_rad: np.ndarray | tuple[float, ...], stamp_ns: int) -> dict[str, Any] | None:
+        """A ``foxglove.FrameTransforms`` message at ``stamp_ns`` [ns since the epoch]; None for a non-finite
+        pose (a faulted reading has none to draw, and JSON has no NaN)."""
+        if not np.isfinite(q_rad).all():
+            return None
         stamp = {"sec": stamp_ns // 1_000_000_000, "nsec": stamp_ns % 1_000_000_000}
         return {
             "transforms": [

@@ -36,7 +36,7 @@ from server.errors import Refused
 from server.foxglove_schemas import FORCE_TOPIC, FRAMES_TOPIC, ROBOT_DESCRIPTION_TOPIC, ArmFrames, force_message
 from server.foxglove_schemas import SCHEMAS as FOXGLOVE_SCHEMAS
 from server.link import RecordingInfo
-from server.schemas import StateOut, state_dict
+from server.schemas import StateOut, json_safe, state_dict
 from server.subscriptions import Subscription
 
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
@@ -215,7 +215,8 @@ class Recording:
         self._add("/timing", {"tick": snap.tick, "period_s": snap.period_s, "compute_s": snap.compute_s}, t_ns)
         if self._frames is not None and snap.t_s - self._frames_t_s >= FRAMES_PERIOD_S - 1e-6:
             self._frames_t_s = snap.t_s
-            self._add(FRAMES_TOPIC, self._frames.message(snap.arm.q_rad, t_ns), t_ns)
+            if (tf := self._frames.message(snap.arm.q_rad, t_ns)) is not None:
+                self._add(FRAMES_TOPIC, tf, t_ns)
             self._add(FORCE_TOPIC, force_message(snap.step.force_n), t_ns)
         self.samples += 1
         codes = tuple(f.code for f in snap.faults)
@@ -232,7 +233,10 @@ class Recording:
 
     def _add(self, topic: str, msg: dict[str, Any], t_ns: int) -> None:
         self._seq += 1
-        data = json.dumps(msg, allow_nan=False).encode()
+        try:
+            data = json.dumps(msg, allow_nan=False).encode()
+        except ValueError:  # a non-finite number: written as null, the recording is never lost for it
+            data = json.dumps(json_safe(msg), allow_nan=False).encode()
         self._writer.add_message(self._channels[topic], log_time=t_ns, data=data, publish_time=t_ns, sequence=self._seq)
 
     def _finish(self) -> None:

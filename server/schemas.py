@@ -341,6 +341,17 @@ class ConfigOut(BaseModel):
     read_requires_token: bool
 
 
+def json_safe(value: Any) -> Any:
+    """``value`` with non-finite floats replaced by their text (NaN, inf are not JSON)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    return value
+
+
 def _floats(a: Any) -> list[float | None]:
     """A JSON-safe list: non-finite values (a faulted arm's NaN) become null."""
     return [x if math.isfinite(x) else None for x in a.tolist()]

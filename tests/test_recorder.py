@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import csv
 import json
+import threading
+import time
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from server_support import wait_for
 
 from controller import Controller
 from controller.kinematics import ArmModel
@@ -57,6 +60,38 @@ def test_every_tick_is_recorded_while_the_loop_runs_flat_out(tmp_path: Path) -> 
     assert events[0] == "recording_started" and "marker" in events and events[-1] == "recording_stopped"
     schema = json.loads(next(s.data for s in summary.schemas.values() if s.name == "wpconsole.State"))
     assert schema["type"] == "object" and "q_rad" in schema["properties"]
+    # Chunks of at most CHUNK_SIZE (a SIGKILL loses at most one), zstd-compressed; the writer named.
+    assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
+    assert max(c.uncompressed_size for c in summary.chunk_indexes) <= CHUNK_SIZE + 16 * 1024
+    with open(path, "rb") as f:
+        header = make_reader(f).get_header()
+    assert (header.profile, header.library) == ("", "wpconsole")
+    # Every message numbered in the order written, across channels: 1, 2, 3, ... (a missing one shows).
+    with open(path, "rb") as f:
+        seqs = [m.sequence for _, _, m in make_reader(f).iter_messages(log_time_order=False)]
+    assert seqs == list(range(1, len(seqs) + 1))
+
+
+def test_a_recording_is_written_while_it_runs_and_logs_commands(tmp_path: Path) -> None:
+    """The writer drains as the loop runs, not at the stop; ``/command`` and ``/events`` messages carry their
+    time since the start; any other topic is refused; its thread is a daemon (a recording left running never
+    keeps the process alive)."""
+    loop, recs = make(tmp_path)
+    rec = recs.start("live")
+    t0 = time.monotonic()
+    (thread,) = (t for t in threading.enumerate() if t.name == f"recorder-{rec.id}")
+    assert thread.daemon and thread.is_alive()
+    loop.run_ticks(500)
+    assert wait_for(lambda: recs.get(rec.id).samples == 500, timeout_s=10.0)  # type: ignore[union-attr]
+    recs.log("/command", {"command": "set_mode", "mode": "hold"})
+    with pytest.raises(ValueError, match="topic must be /command or /events, got '/state'"):
+        recs.log("/state", {"tick": 0})
+    elapsed_s = time.monotonic() - t0
+    recs.stop(rec.id)
+    path = tmp_path / f"{rec.id}.mcap"
+    ((_, command),) = list(read_messages(path, "/command"))
+    assert set(command) == {"t_s", "command", "mode"} and 0.0 <= command["t_s"] <= elapsed_s + 0.1
+    assert [m["tick"] for _, m in read_messages(path, "/state")] == list(range(1, 501))
 
 
 def test_csv_export_of_the_state_channel(tmp_path: Path) -> None:

@@ -10,6 +10,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import pytest
 from mcap.reader import make_reader
 
 from controller import Controller
@@ -117,3 +119,34 @@ def test_faults_and_the_stability_guards_events_are_recorded_when_they_change(tm
         {"event": "stability_active", "t_s": 1.0 + 40 * 0.001, "tick": 1040, "damping_scale": 2.5},
         {"event": "stability_relaxed", "t_s": 1.0 + 70 * 0.001, "tick": 1070, "damping_scale": 1.0},
     ]
+
+
+def test_a_non_finite_reading_never_loses_the_recording(tmp_path: Path) -> None:
+    """A faulted arm's NaN pose is recorded as null, without a /tf frame (there is no pose to draw); a
+    message with a NaN in it is written with the number as text: the recording goes on after both."""
+    arm = open_backend("ideal", "workpartner", 1000.0)
+    model = ArmModel.from_description(arm.description)
+    loop = ControlLoop(arm, Controller(model), rate_hz=1000.0, backend="ideal", paced=False)
+    base = loop.run_ticks(1)
+    assert base is not None
+    feed = _Feed()
+    recs = Recordings(tmp_path, feed, lambda: ControlStatus(held=False), frames=ArmFrames(model))
+    rec = recs.start("nan")
+    nan_q = dataclasses.replace(base.arm, q_rad=np.full(5, np.nan))
+    for k in range(100):  # a frame every 20 ms: ticks 0, 20, 40, 60, 80; the pose is NaN from 20 to 39
+        feed.put(dataclasses.replace(base, tick=k, t_s=k * 0.001, arm=nan_q if 20 <= k < 40 else base.arm))
+    recs.log("/events", {"event": "note", "value": float("nan")})
+    for k in range(100, 200):
+        feed.put(dataclasses.replace(base, tick=k, t_s=k * 0.001))
+    recs.stop(rec.id)
+    got = _messages(tmp_path / f"{rec.id}.mcap")
+    states = [m for _, m in got["/state"]]
+    assert [s["tick"] for s in states] == list(range(200))
+    assert states[20]["q_rad"] == [None] * 5 and states[40]["q_rad"] == pytest.approx(list(base.arm.q_rad))
+    tf_ns = [t for t, _ in got["/tf"]]
+    state_ns = {s["tick"]: t for (t, _), s in zip(got["/state"], states, strict=True)}
+    assert tf_ns == [state_ns[k] for k in range(0, 200, 20) if k != 20]
+    assert len(got["/hand_force"]) == 10  # the force has a value (0 for NaN) at every frame time
+    events = [m for _, m in got["/events"]]
+    assert {"event": "note", "value": "nan"}.items() <= next(e for e in events if e["event"] == "note").items()
+    assert events[-1] == {"event": "recording_stopped", "samples": 200, "drops": 0}

@@ -38,12 +38,14 @@ def test_a_writer_slower_than_the_loop_reports_its_drops_exactly(
     monkeypatch.setattr(recorder._FlushingFile, "write", slow_write)
     loop.run_ticks(5)
     rec = recs.start("slow")
+    t0 = time.monotonic()
     published = 0
     for _ in range(40):  # 4000 ticks, 100 every 10 ms of wall time: 10 kHz, ten times real time
         loop.run_ticks(100)
         published += 100
         time.sleep(0.01)
     info = recs.stop(rec.id)
+    elapsed_s = time.monotonic() - t0
     assert info is not None
     assert info.drops > 0, "the writer kept up: the test did not load it"
     assert info.samples + info.drops == published == 4000
@@ -59,6 +61,7 @@ def test_a_writer_slower_than_the_loop_reports_its_drops_exactly(
     assert (stopped["samples"], stopped["drops"]) == (info.samples, info.drops)
     dropped = [e for e in events if e["event"] == "samples_dropped"]
     assert dropped and sum(e["drops"] for e in dropped) == info.drops == dropped[-1]["total"]
+    assert all(0.0 < e["t_s"] < elapsed_s for e in dropped)  # seconds since the recording started
     totals = [e["total"] for e in dropped]
     assert totals == sorted(totals)
 

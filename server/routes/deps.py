@@ -8,7 +8,6 @@ many parameters depend on it. ``run_command`` waits for the loop and answers wit
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Coroutine
 from typing import Annotated, Any, Protocol
 
@@ -125,17 +124,6 @@ def field_error(exc: ValueError, where: str = "body") -> RequestValidationError:
     msg = str(exc)
     field = msg.split(" ", 1)[0].strip(":")
     return RequestValidationError([{"loc": (where, field), "msg": msg, "type": "value_error", "input": None}])
-
-
-def json_safe(value: Any) -> Any:
-    """``value`` with non-finite floats replaced by their text (NaN, inf are not JSON)."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_safe(v) for v in value]
-    return value
 
 
 def state_response(h: Hub) -> Response:
