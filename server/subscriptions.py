@@ -21,7 +21,6 @@ class Subscription:
         self.maxlen = maxlen
         self.drops = 0
         self._q: deque[Snapshot] = deque()
-        self.closed = False
 
     def put(self, snap: Snapshot) -> None:
         """Called by the loop thread only."""
@@ -49,14 +48,13 @@ class Subscriptions:
     def __init__(self) -> None:
         self._subs: list[Subscription] = []
 
-    def subscribe(self, maxlen: int = 20_000) -> Subscription:
+    def subscribe(self, maxlen: int) -> Subscription:
         """A queue that receives every snapshot from now on (drops counted if it overflows)."""
         sub = Subscription(maxlen)
         self._subs = [*self._subs, sub]
         return sub
 
     def unsubscribe(self, sub: Subscription) -> None:
-        sub.closed = True
         self._subs = [s for s in self._subs if s is not sub]
 
     def put(self, snap: Snapshot) -> None:

@@ -310,6 +310,11 @@ def test_subscriber_gets_every_tick_and_a_full_queue_counts_drops() -> None:
     loop.unsubscribe(sub)
     advance(loop, clock, 5)
     assert len(sub) == 0
+    one = loop.subscribe(maxlen=1)  # the smallest queue holds one snapshot; none is refused
+    advance(loop, clock, 3)
+    assert [s.tick for s in one.drain()] == [116] and one.drops == 2
+    with pytest.raises(ValueError, match=r"^maxlen must be >= 1, got 0$"):
+        loop.subscribe(maxlen=0)
 
 
 def test_thread_runs_paced_and_stops() -> None:
@@ -366,3 +371,43 @@ def test_real_controller_on_the_sim_force_limit_holds_until_reset() -> None:
     loop.submit(ArmCommand("reset"))
     snap = loop.run_ticks(5)
     assert snap is not None and not snap.faults and not snap.stopped and not snap.enabled
+
+
+def test_replay_fixtures_stability_and_world_commands_are_applied_or_refused_with_their_reason() -> None:
+    """The inbox's other commands, each through the real controller: a refusal comes back on the command's
+    future with the controller's own reason, and an accepted one shows in the next snapshot."""
+    from controller import Controller
+    from controller.kinematics import ArmModel
+    from controller.types import FixturePlane, FixturesConfig, ReplayStart, StabilitySetting
+    from hardware.backends import open_backend
+    from hardware.world import ExternalForce
+
+    arm = open_backend("ideal", "workpartner", 1000.0)
+    loop = ControlLoop(
+        arm, Controller(ArmModel.from_description(arm.description)), rate_hz=1000.0, backend="ideal", paced=False
+    )
+    snap = loop.run_ticks(5)
+    assert snap is not None
+    x, dx = np.array(snap.step.setpoint_m), np.array([0.01, 0.0, 0.0])
+
+    def refusal(command: object) -> str:
+        fut = loop.submit(command)  # type: ignore[arg-type]
+        loop.run_ticks(1)
+        exc = fut.exception(timeout=0)
+        assert isinstance(exc, CommandRefused), exc
+        return str(exc.args[0])
+
+    assert refusal(ReplayStart(key=1, points=10)) == "replay refused: the arm is not enabled (or faulted, or stopped)"
+    # A keep-out plane 10 mm beyond the set-point along +x (allowed side -x): the set-point lies inside it.
+    behind = FixturesConfig(planes=(FixturePlane(tuple(x - dx), (-1.0, 0.0, 0.0)),))
+    assert refusal(behind) == "fixtures refused: the present set-point would lie 10.0 mm inside a forbidden region"
+    assert refusal(ExternalForce((5.0, 0.0, 0.0))) == "no simulated world on the 'ideal' backend"
+    ahead = FixturesConfig(planes=(FixturePlane(tuple(x + dx), (-1.0, 0.0, 0.0)),))
+    fut = loop.submit(ahead)
+    snap = loop.run_ticks(1)
+    assert fut.result(timeout=0) is None and snap is not None
+    assert snap.step.fixture_distance_m == pytest.approx(0.01, abs=1e-6)  # the plane is taken
+    assert snap.step.stability.enabled
+    fut = loop.submit(StabilitySetting(enabled=False))
+    snap = loop.run_ticks(1)
+    assert fut.result(timeout=0) is None and snap is not None and not snap.step.stability.enabled

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import threading
 import time
 from pathlib import Path
@@ -16,6 +17,7 @@ from controller import Controller
 from controller.kinematics import ArmModel
 from controller.types import ArmCommand, ControlStatus
 from hardware.backends import open_backend
+from server import recorder
 from server.errors import Refused
 from server.loop import ControlLoop
 from server.recorder import CHUNK_SIZE, SCHEMAS, Recordings, export_csv, read_messages
@@ -139,3 +141,22 @@ def test_names_are_checked_and_running_recordings_are_capped(tmp_path: Path) -> 
     recs.stop_all()
     assert all(not recs.get(r.id).running for r in started)  # type: ignore[union-attr]
     assert recs.mcap_path("../x") is None and recs.mcap_path("unknown") is None
+
+
+def test_ids_are_the_start_time_and_name_and_never_reuse_a_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``<YYYYmmdd-HHMMSS>-<name>`` (name ``rec`` when none), then ``-2``, ``-3`` ... for the same second; a file
+    left by an earlier server is never overwritten."""
+    _, recs = make(tmp_path)
+    assert re.fullmatch(r"\d{8}-\d{6}-rec", (first := recs.start()).id) and first.name == "rec"
+    monkeypatch.setattr(recorder.time, "strftime", lambda fmt: "20261215-120000")
+    (tmp_path / "20261215-120000-b.mcap").write_bytes(b"an earlier server's recording")
+    got = [recs.start("a"), recs.start("a"), recs.start("b")]
+    assert [(r.id, r.name) for r in got] == [
+        ("20261215-120000-a", "a"),
+        ("20261215-120000-a-2", "a"),
+        ("20261215-120000-b-2", "b"),
+    ]
+    recs.stop_all()
+    assert (tmp_path / "20261215-120000-b.mcap").read_bytes() == b"an earlier server's recording"
