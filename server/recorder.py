@@ -236,7 +236,7 @@ class Recording:
         try:
             data = json.dumps(msg, allow_nan=False).encode()
         except ValueError:  # a non-finite number: written as null, the recording is never lost for it
-            data = json.dumps(json_safe(msg), allow_nan=False).encode()
+            data = json.dumps(json_safe(msg)).encode()
         self._writer.add_message(self._channels[topic], log_time=t_ns, data=data, publish_time=t_ns, sequence=self._seq)
 
     def _finish(self) -> None:

@@ -408,6 +408,7 @@ def test_replay_fixtures_stability_and_world_commands_are_applied_or_refused_wit
     assert fut.result(timeout=0) is None and snap is not None
     assert snap.step.fixture_distance_m == pytest.approx(0.01, abs=1e-6)  # the plane is taken
     assert snap.step.stability.enabled
-    fut = loop.submit(StabilitySetting(enabled=False))
-    snap = loop.run_ticks(1)
-    assert fut.result(timeout=0) is None and snap is not None and not snap.step.stability.enabled
+    for enabled in (False, True):
+        fut = loop.submit(StabilitySetting(enabled=enabled))
+        snap = loop.run_ticks(1)
+        assert fut.result(timeout=0) is None and snap is not None and snap.step.stability.enabled is enabled

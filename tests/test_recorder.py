@@ -58,8 +58,10 @@ def test_every_tick_is_recorded_while_the_loop_runs_flat_out(tmp_path: Path) -> 
     assert faults and faults[0]["faults"] == []  # the first sample's (empty) fault set is recorded
     states = [m for _, m in read_messages(path, "/state")]
     assert states[0]["stopped"] and states[0]["control"] == {"held": True, "owner": "rec-test"}
-    events = [m["event"] for _, m in read_messages(path, "/events")]
-    assert events[0] == "recording_started" and "marker" in events and events[-1] == "recording_stopped"
+    events = [m for _, m in read_messages(path, "/events")]
+    assert {k: v for k, v in events[0].items() if k != "t_s"} == {"event": "recording_started", "name": "flat"}
+    assert events[-1] == {"event": "recording_stopped", "samples": 8_000, "drops": 0}
+    assert "marker" in [m["event"] for m in events]
     schema = json.loads(next(s.data for s in summary.schemas.values() if s.name == "wpconsole.State"))
     assert schema["type"] == "object" and "q_rad" in schema["properties"]
     # Chunks of at most CHUNK_SIZE (a SIGKILL loses at most one), zstd-compressed; the writer named.
