@@ -235,7 +235,7 @@ class Recording:
         self._seq += 1
         try:
             data = json.dumps(msg, allow_nan=False).encode()
-        except ValueError:  # a non-finite number: written as null, the recording is never lost for it
+        except ValueError:  # a non-finite number: written as text, the recording is never lost for it
             data = json.dumps(json_safe(msg)).encode()
         self._writer.add_message(self._channels[topic], log_time=t_ns, data=data, publish_time=t_ns, sequence=self._seq)
 

@@ -24,7 +24,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -108,7 +107,8 @@ class Supervisor:
         self.standby = Child("standby console", "server.console")
         frames = ArmFrames(controller_model(self.settings, description_by_name(self.settings.arm)))
         self.recorder = RecorderService(self.instance, self.settings.recordings_dir, self.settings.backend, frames)
-        self._stop = threading.Event()
+        #: Set by ``request_stop`` (a signal handler): a plain flag, never a lock (see ``server.control.process``).
+        self._stop_requested = False
         self._beats: Any = None
         self.last_beat_s: float | None = None
         self.rate_hz = control_rate_hz(self.settings)
@@ -119,19 +119,21 @@ class Supervisor:
         check_live_ports(self.settings)
         self._beats = bus.heartbeat_service(bus.open_node(), self.instance).subscriber_builder().buffer_size(4).create()
         self.recorder.start()
-        self._spawn(self.control)
+        self._spawn(self.control, "--supervisor-pid", str(os.getpid()))
         self._await(lambda: self.recorder.last_tick > 0, self.control, "tick")
         self._spawn_standby()
         self._promote()
         self._await(self._console_ready, self.console, "serve")
 
     def request_stop(self) -> None:
-        self._stop.set()
+        self._stop_requested = True
 
     def watch(self) -> None:
         """Restart what died or hung until ``request_stop()``; RuntimeError when a process keeps dying."""
-        while not self._stop.wait(WATCH_PERIOD_S):
-            self.watch_once()
+        while not self._stop_requested:
+            time.sleep(WATCH_PERIOD_S)
+            if not self._stop_requested:
+                self.watch_once()
 
     def watch_once(self) -> None:
         self._take_beats()
@@ -181,7 +183,7 @@ class Supervisor:
         child.started_s = time.monotonic()
 
     def _restart_control(self, reason: str) -> None:
-        self._spawn(self.control, "--restarted", reason)
+        self._spawn(self.control, "--supervisor-pid", str(os.getpid()), "--restarted", reason)
 
     def _spawn_standby(self) -> None:
         self._spawn(self.standby, "--standby")

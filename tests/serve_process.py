@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import subprocess
 import sys
 import threading
@@ -82,12 +83,43 @@ class ServeProcess:
         self.client.close()
         self.p.wait(timeout)
         self._reader.join(5.0)
+        self.assert_nothing_left()
         return self.p.returncode, "".join(self.output)
 
     def kill(self) -> None:
+        """SIGKILL the supervisor; its control and console processes must end by themselves (the kernel's
+        parent-death signal), and any left behind fail the test."""
         if self.p.poll() is None:
             self.p.kill()
             self.p.wait(10)
+        self.assert_nothing_left()
+
+    def assert_nothing_left(self, timeout_s: float = 10.0) -> None:
+        """No process started for this supervisor outlives it (a control process holding the arm for nobody)."""
+        left, _ = wait_until(lambda: not children_of(self.p.pid), timeout_s)
+        if not left:
+            pids = children_of(self.p.pid)
+            for pid in pids:
+                os.kill(pid, signal.SIGKILL)
+            raise AssertionError(f"processes left behind by wpconsole serve (pid {self.p.pid}): {pids}")
+
+
+def children_of(supervisor_pid: int) -> list[int]:
+    """Live processes started for the supervisor ``supervisor_pid``: their arguments hold ``wp<pid>``
+    (the instance name; a zombie not reaped yet is not live)."""
+    tag = f"wp{supervisor_pid}".encode()
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            argv = (d / "cmdline").read_bytes().split(b"\0")
+            state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if tag in argv and state != "Z":
+            out.append(int(d.name))
+    return out
 
 
 def wait_until(predicate, timeout_s: float, poll_s: float = 0.02):  # type: ignore[no-untyped-def]

@@ -64,7 +64,12 @@ def operator(served: Any) -> Iterator[tuple[Any, int]]:
         gui_input(pg, "Operator token").fill(TOKEN)
         wait_for(lambda: page.panel(client_id).token.value == TOKEN, what="the token to reach the server")
         pg.get_by_role("button", name="Take control").click()
-        wait_for(lambda: not gui_input(pg, "Mode").is_disabled(), 60.0, "the inputs to enable")
+        try:  # failed once in a full run (not alone, not in 7 soak runs): say what the server and page saw
+            wait_for(lambda: not gui_input(pg, "Mode").is_disabled(), 60.0, "the inputs to enable")
+        except AssertionError as exc:
+            seen = f"lock holder {page.holder()}, sessions {page.session_ids()}, this one {client_id}"
+            seen += f", its lease {page.lease_of(client_id)}; the page: {pg.inner_text('body')}"
+            raise AssertionError(f"{exc}; {seen}") from exc
         pg.get_by_role("button", name="Enable").click()
         wait_for(lambda: runtime.loop.latest().enabled, 30.0, "the arm enabled")
         choose(pg, "Mode", "follow")

@@ -1,10 +1,17 @@
 """The control process: the arm, the controller and the loop, and nothing else (no HTTP, viser, JSON or files).
 
-Started by the supervisor (``server.supervisor``) as ``python -m server.control INSTANCE [--restarted REASON]``
-with the settings as JSON in ``WPCONSOLE_CHILD_SETTINGS``. It talks to the other processes only through
-the shared-memory services of ``server.ipc.bus``. The loop thread runs under SCHED_FIFO where allowed;
-the start-up heap is frozen out of the garbage collector. SIGTERM / SIGINT: the arm is disabled (it holds),
-the loop stops, the arm is closed. When the supervisor dies, the kernel sends SIGTERM (PR_SET_PDEATHSIG).
+Started by the supervisor (``server.supervisor``) as ``python -m server.control INSTANCE --supervisor-pid PID
+[--restarted REASON]`` with the settings as JSON in ``WPCONSOLE_CHILD_SETTINGS``. It talks to the other
+processes only through the shared-memory services of ``server.ipc.bus``. The loop thread runs under
+SCHED_FIFO where allowed; the start-up heap is frozen out of the garbage collector.
+
+SIGTERM / SIGINT: the arm is disabled (it holds), the loop stops, the arm is closed. When the supervisor
+dies, the kernel sends SIGTERM (PR_SET_PDEATHSIG), and the process also sees that its parent is no longer
+the supervisor it was started by (one killed before that request took effect). The signal handlers only
+append to a list: a handler runs on the main thread between two bytecodes, so one that takes a lock
+(``threading.Event.set``) deadlocks when the signal lands while that thread holds the same lock, e.g. inside
+``Event.wait`` (the ``signal`` module's documentation warns of it; a storm of signals made it happen here
+about one time in four, and a soak run found an orphaned control process deadlocked that way).
 A process started with ``--restarted`` comes up disabled with the fault ``control_restarted`` latched.
 """
 
@@ -18,7 +25,6 @@ import logging
 import os
 import signal
 import sys
-import threading
 import time
 
 from controller.types import ArmCommand
@@ -28,6 +34,8 @@ log = logging.getLogger("wpconsole.control")
 
 SETTINGS_ENV = "WPCONSOLE_CHILD_SETTINGS"
 _PR_SET_PDEATHSIG = 1
+#: How often the main thread looks for a stop request or a dead supervisor [s].
+POLL_S = 0.1
 
 
 def die_with_parent(sig: int = signal.SIGTERM) -> None:
@@ -41,7 +49,8 @@ def child_settings() -> Settings:
     return Settings.model_validate_json(os.environ[SETTINGS_ENV])
 
 
-def run(instance: str, restarted: str | None) -> int:
+def run(instance: str, restarted: str | None, parent_pid: int) -> int:
+    """Serve until a SIGTERM / SIGINT or until the supervisor ``parent_pid`` is gone; 0 after a clean stop."""
     from server.control.build import build_loop, open_arm
     from server.control.io import ControlIO
     from server.ipc import bus
@@ -65,18 +74,23 @@ def run(instance: str, restarted: str | None) -> int:
         loop.io = io
         if restarted:
             loop.add_fault("control_restarted", f"the control process was restarted ({restarted}): reset to go on")
-        done = threading.Event()
+        requested: list[int] = []  # the signals received; appended by the handlers, no lock taken
         for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, lambda *_: done.set())
+            signal.signal(sig, lambda signum, _frame: requested.append(signum))
         sys.setswitchinterval(settings.switch_interval_s)
         gc.collect()
         gc.freeze()
         loop.start()
-        while not done.wait(0.5):
+        while not requested:
+            time.sleep(POLL_S)
             if not loop.running:
                 log.error("the control loop thread ended")
                 return 1
+            if os.getppid() != parent_pid:
+                log.error("the supervisor (pid %d) is gone: stopping", parent_pid)
+                break
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
             loop.submit(ArmCommand("disable")).exception(timeout=2.0)
             snap = loop.latest()
@@ -92,7 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m server.control")
     parser.add_argument("instance")
     parser.add_argument("--restarted", default=None, help="why this process replaces an earlier one")
+    parser.add_argument("--supervisor-pid", type=int, default=None, help="the parent to stop without (default: ours)")
     args = parser.parse_args(argv)
     die_with_parent()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    return run(args.instance, args.restarted)
+    # Given by the supervisor: a supervisor killed before die_with_parent() took effect is noticed too.
+    return run(args.instance, args.restarted, args.supervisor_pid or os.getppid())
