@@ -68,6 +68,15 @@ def test_a_stream_of_signals_stops_the_control_process_cleanly(tmp_path: Path) -
         served.kill()
 
 
+def test_a_stream_of_signals_stops_wpconsole_serve_cleanly(tmp_path: Path) -> None:
+    """The supervisor's own handler takes no lock either: it shuts down in order (console, control process,
+    recordings) and exits 0."""
+    served = ServeProcess(tmp_path, "--watchdog-s", "5")
+    sent = _storm(served.p.pid)
+    rc, out = served.finish(30.0)  # also: nothing of it is left running
+    assert rc == 0 and "arm disabled, recordings finalised, bye" in out, (sent, out)
+
+
 def test_a_control_process_whose_supervisor_is_gone_stops_by_itself(tmp_path: Path) -> None:
     """Started with the pid of a supervisor that is not its parent (as if it had died before the
     parent-death signal was armed): the process sees it and stops, instead of holding the arm for nobody."""
