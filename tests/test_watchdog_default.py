@@ -15,6 +15,10 @@ from pathlib import Path
 from serve_process import ServeProcess, wait_until
 
 
+def _codes(state: dict) -> list[str]:  # type: ignore[type-arg]
+    return [f["code"] for f in state["faults"]]
+
+
 def test_the_default_watchdog_trips_on_a_stalled_process(tmp_path: Path) -> None:
     served = ServeProcess(tmp_path)  # no --watchdog-s: the default
     control_pid = None
@@ -25,14 +29,18 @@ def test_the_default_watchdog_trips_on_a_stalled_process(tmp_path: Path) -> None
         os.kill(control_pid, signal.SIGSTOP)
         time.sleep(0.6)  # the stall itself, not a wait for an event
         os.kill(control_pid, signal.SIGCONT)
-        s, _ = wait_until(lambda: (s := c.get("/api/state").json())["tick"] >= t0 + 10 and s["faults"] and s, 10.0)
-        assert s, "no fault reported after the stall"
+        # While it is frozen the console reports ``control_lost`` (its view, with the last tick it got); the
+        # control process's own state after the stall carries the watchdog fault.
+        s, _ = wait_until(
+            lambda: (s := c.get("/api/state").json())["tick"] >= t0 + 10 and "watchdog" in _codes(s) and s, 10.0
+        )
+        assert s, f"no watchdog fault after the stall: {c.get('/api/state').json()['faults']}"
         stalls = [
             float(m.group(1))
             for f in s["faults"]
             if (m := re.fullmatch(r"loop stalled: ([\d.]+) ms between ticks", f["message"]))
         ]
-        assert [f["code"] for f in s["faults"]] == ["watchdog"] and stalls and stalls[0] >= 250.0, s["faults"]
+        assert _codes(s) == ["watchdog"] and stalls and stalls[0] >= 250.0, s["faults"]
         assert s["stopped"] and not s["enabled"]
     finally:
         if control_pid is not None:
