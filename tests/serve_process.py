@@ -104,9 +104,22 @@ class ServeProcess:
             raise AssertionError(f"processes left behind by wpconsole serve (pid {self.p.pid}): {pids}")
 
 
+def fault_codes(state: dict) -> list[str]:  # type: ignore[type-arg]
+    """The codes of the faults in a ``GET /api/state`` answer, in order."""
+    return [f["code"] for f in state["faults"]]
+
+
+def alive(pid: int) -> bool:
+    """``pid`` runs (a zombie its parent has not reaped yet has exited: not alive)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"  # the state follows the name in parentheses
+
+
 def children_of(supervisor_pid: int) -> list[int]:
-    """Live processes started for the supervisor ``supervisor_pid``: their arguments hold ``wp<pid>``
-    (the instance name; a zombie not reaped yet is not live)."""
+    """Live processes started for the supervisor ``supervisor_pid``: their arguments hold ``wp<pid>``."""
     tag = f"wp{supervisor_pid}".encode()
     out = []
     for d in Path("/proc").iterdir():
@@ -114,10 +127,9 @@ def children_of(supervisor_pid: int) -> list[int]:
             continue
         try:
             argv = (d / "cmdline").read_bytes().split(b"\0")
-            state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
         except OSError:
             continue
-        if tag in argv and state != "Z":
+        if tag in argv and alive(int(d.name)):
             out.append(int(d.name))
     return out
 

@@ -14,26 +14,17 @@ import sys
 import time
 from pathlib import Path
 
-from serve_process import REPO, ServeProcess, wait_until
+from serve_process import REPO, ServeProcess, alive, wait_until
 from server_support import TOKEN
 
 from server.settings import Settings
-
-
-def _gone(pid: int) -> bool:
-    """Exited (a zombie not yet reaped by its parent counts as exited)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
-    except FileNotFoundError:
-        return True
 
 
 def _storm(pid: int) -> int:
     """SIGINT and SIGTERM back to back at ``pid`` until it has exited (at most 3 s); the number sent."""
     deadline = time.monotonic() + 3.0
     sent = 0
-    while not _gone(pid) and time.monotonic() < deadline:
+    while alive(pid) and time.monotonic() < deadline:
         try:
             os.kill(pid, signal.SIGTERM if sent % 2 else signal.SIGINT)
         except ProcessLookupError:
@@ -52,7 +43,7 @@ def test_a_stream_of_signals_stops_the_control_process_cleanly(tmp_path: Path) -
         pid = health["control"]["pid"]
         for _ in range(2):
             sent = _storm(pid)
-            gone, waited_s = wait_until(lambda pid=pid: _gone(pid), 10.0)
+            gone, waited_s = wait_until(lambda pid=pid: not alive(pid), 10.0)
             assert gone, f"the control process {pid} still runs after {sent} signals: deadlocked in its handler?"
             print(f"{sent} signals, gone {waited_s:.2f} s after the last")
             # Stopped cleanly (code 0: the arm disabled, the loop stopped, the arm closed), and replaced.

@@ -376,16 +376,12 @@ def test_real_controller_on_the_sim_force_limit_holds_until_reset() -> None:
 def test_replay_fixtures_stability_and_world_commands_are_applied_or_refused_with_their_reason() -> None:
     """The inbox's other commands, each through the real controller: a refusal comes back on the command's
     future with the controller's own reason, and an accepted one shows in the next snapshot."""
-    from controller import Controller
-    from controller.kinematics import ArmModel
+    from loop_support import ideal_loop
+
     from controller.types import FixturePlane, FixturesConfig, ReplayStart, StabilitySetting
-    from hardware.backends import open_backend
     from hardware.world import ExternalForce
 
-    arm = open_backend("ideal", "workpartner", 1000.0)
-    loop = ControlLoop(
-        arm, Controller(ArmModel.from_description(arm.description)), rate_hz=1000.0, backend="ideal", paced=False
-    )
+    loop, _ = ideal_loop()
     snap = loop.run_ticks(5)
     assert snap is not None
     x, dx = np.array(snap.step.setpoint_m), np.array([0.01, 0.0, 0.0])

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import pytest
+from loop_support import ideal_loop
 
 from controller import Controller
 from controller.kinematics import ArmModel
 from controller.modes import PRESETS
 from controller.types import ArmCommand, CommandRefused, ControlRequest, Gains, GainsChange, ModeCommand
-from hardware.backends import open_backend
 from hardware.description import simpartner_description
 from hardware.sim import SimArm
 from hardware.world import Payload, Wall
@@ -18,16 +18,10 @@ K = (1234.0, 1234.0, 1234.0)
 D = (55.0, 66.0, 77.0)
 
 
-def ideal_loop() -> tuple[ControlLoop, Controller]:
-    arm = open_backend("ideal", "simpartner", 1000.0)
-    ctrl = Controller(ArmModel.from_description(arm.description))
-    return ControlLoop(arm, ctrl, rate_hz=1000.0, backend="ideal", paced=False), ctrl
-
-
 def test_two_partial_gains_edits_in_one_tick_both_take_effect() -> None:
     """Two clients each change one gain before the loop ticks: neither edit is lost (merged in the loop,
     not onto a stale snapshot on the HTTP thread)."""
-    loop, ctrl = ideal_loop()
+    loop, ctrl = ideal_loop("simpartner")
     loop.submit(ControlRequest(mode=ModeCommand("follow")))
     loop.run_ticks(2)
     before = ctrl.gains
@@ -80,7 +74,7 @@ def test_world_values_are_applied_by_the_loop_at_its_tick() -> None:
 
 
 def test_world_values_are_refused_with_a_reason_without_a_simulated_world() -> None:
-    loop, _ = ideal_loop()
+    loop, _ = ideal_loop("simpartner")
     assert not loop.simulated
     fut = loop.submit(Payload(1.0))
     loop.run_ticks(1)

@@ -13,7 +13,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from serve_process import ServeProcess, wait_until
+from serve_process import ServeProcess, fault_codes, wait_until
 
 from server.recorder import read_messages
 
@@ -31,10 +31,6 @@ def served_default_console_timeout(tmp_path: Path) -> Iterator[ServeProcess]:
     p = ServeProcess(tmp_path, "--watchdog-s", "5", console_timeout_s=None)
     yield p
     p.kill()
-
-
-def _codes(state: dict) -> list[str]:  # type: ignore[type-arg]
-    return [f["code"] for f in state["faults"]]
 
 
 def test_the_loop_runs_in_its_own_process(served: ServeProcess) -> None:
@@ -67,7 +63,7 @@ def test_console_killed_while_following_and_recording(
     assert health["control"]["pid"] == before["control"]["pid"]  # the same loop, still ticking
     assert health["control"]["ticks"] > before["control"]["ticks"]
     state = served.client.get("/api/state").json()
-    assert "console_lost" in _codes(state) and not state["enabled"] and state["stopped"]
+    assert "console_lost" in fault_codes(state) and not state["enabled"] and state["stopped"]
     assert state["control"]["held"] is False  # the lock starts free
     # A new operator: reset clears the fault and never enables; the recording is still running.
     lease = served.acquire("after")
@@ -84,7 +80,7 @@ def test_console_killed_while_following_and_recording(
     states = [m for _, m in read_messages(path, "/state")]
     ticks = [s["tick"] for s in states]
     assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))  # every tick, across the kill
-    lost_at = next(i for i, s in enumerate(states) if "console_lost" in _codes(s))
+    lost_at = next(i for i, s in enumerate(states) if "console_lost" in fault_codes(s))
     assert states[lost_at - 1]["enabled"] and not states[lost_at]["enabled"]  # stopped on the tick it latched
     assert all(not s["enabled"] for s in states[lost_at:])  # nothing re-enabled by itself
     events = [m["event"] for _, m in read_messages(path, "/events")]
@@ -101,7 +97,7 @@ def test_hung_console_stops_the_arm_and_is_replaced(served_default_console_timeo
     health, _ = wait_until(lambda: (h := served.health()) and h["console_pid"] != old["console_pid"] and h, 15.0)
     assert health, "the hung console was not replaced"
     state = served.client.get("/api/state").json()
-    assert "console_lost" in _codes(state) and not state["enabled"]
+    assert "console_lost" in fault_codes(state) and not state["enabled"]
 
 
 def test_control_killed_is_reported_and_restarted_disabled(served: ServeProcess) -> None:
@@ -116,14 +112,14 @@ def test_control_killed_is_reported_and_restarted_disabled(served: ServeProcess)
     assert time.monotonic() - t0 < 1.0
     assert lost["status"] == "control_lost"
     state = served.client.get("/api/state").json()  # a new control process needs seconds to tick
-    assert "control_lost" in _codes(state) and not state["enabled"], state
+    assert "control_lost" in fault_codes(state) and not state["enabled"], state
     restarted, _ = wait_until(
         lambda: (h := served.health()) and h["control"]["alive"] and h["control"]["pid"] != old["control"]["pid"] and h,
         30.0,
     )
     assert restarted, "no new control process"
     state = served.client.get("/api/state").json()
-    assert _codes(state) == ["control_restarted"] and not state["enabled"]
+    assert fault_codes(state) == ["control_restarted"] and not state["enabled"]
     # Enable is refused until an operator resets, and reset does not enable.
     r = served.client.post("/api/enable", headers=served.h(lease))
     assert r.status_code == 409 and "reset first" in r.json()["detail"], r.text

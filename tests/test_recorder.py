@@ -10,13 +10,11 @@ import time
 from pathlib import Path
 
 import pytest
+from loop_support import ideal_loop
 from mcap.reader import make_reader
 from server_support import wait_for
 
-from controller import Controller
-from controller.kinematics import ArmModel
 from controller.types import ArmCommand, ControlStatus
-from hardware.backends import open_backend
 from server import recorder
 from server.errors import Refused
 from server.loop import ControlLoop
@@ -24,10 +22,7 @@ from server.recorder import CHUNK_SIZE, SCHEMAS, Recordings, export_csv, read_me
 
 
 def make(tmp_path: Path) -> tuple[ControlLoop, Recordings]:
-    arm = open_backend("ideal", "workpartner", 1000.0)
-    loop = ControlLoop(
-        arm, Controller(ArmModel.from_description(arm.description)), rate_hz=1000.0, backend="ideal", paced=False
-    )
+    loop, _ = ideal_loop()
     return loop, Recordings(tmp_path, loop, lambda: ControlStatus(held=True, owner="rec-test"))
 
 

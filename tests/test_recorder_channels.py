@@ -12,16 +12,13 @@ from typing import Any
 
 import numpy as np
 import pytest
+from loop_support import ideal_loop
 from mcap.reader import make_reader
 
-from controller import Controller
-from controller.kinematics import ArmModel
 from controller.types import ArmCommand, ControlStatus, StabilityState
-from hardware.backends import open_backend
 from hardware.base import Fault
 from server.foxglove_schemas import SCHEMAS as FOXGLOVE_SCHEMAS
 from server.foxglove_schemas import ArmFrames
-from server.loop import ControlLoop
 from server.recorder import FRAMES_PERIOD_S, Recordings
 from server.subscriptions import Subscriptions
 
@@ -38,10 +35,8 @@ def _messages(path: Path) -> dict[str, list[tuple[int, Any]]]:
 
 
 def test_log_times_timing_and_the_foxglove_channels_of_a_recording(tmp_path: Path) -> None:
-    arm = open_backend("ideal", "workpartner", 1000.0)
-    model = ArmModel.from_description(arm.description)
-    loop = ControlLoop(arm, Controller(model), rate_hz=1000.0, backend="ideal", paced=False)
-    frames = ArmFrames(model)
+    loop, ctrl = ideal_loop()
+    frames = ArmFrames(ctrl.arm)
     recs = Recordings(tmp_path, loop, lambda: ControlStatus(held=True, owner="t"), frames=frames)
     loop.run_ticks(10)  # the recording starts mid-run: its clock starts at its own first tick
     rec = recs.start("channels")
@@ -90,10 +85,7 @@ class _Feed(Subscriptions):
 
 
 def test_faults_and_the_stability_guards_events_are_recorded_when_they_change(tmp_path: Path) -> None:
-    arm = open_backend("ideal", "workpartner", 1000.0)
-    loop = ControlLoop(
-        arm, Controller(ArmModel.from_description(arm.description)), rate_hz=1000.0, backend="ideal", paced=False
-    )
+    loop, _ = ideal_loop()
     base = loop.run_ticks(1)
     assert base is not None
     feed = _Feed()
@@ -124,13 +116,11 @@ def test_faults_and_the_stability_guards_events_are_recorded_when_they_change(tm
 def test_a_non_finite_reading_never_loses_the_recording(tmp_path: Path) -> None:
     """A faulted arm's NaN pose is recorded as null, without a /tf frame (there is no pose to draw); a
     message with a NaN in it is written with the number as text: the recording goes on after both."""
-    arm = open_backend("ideal", "workpartner", 1000.0)
-    model = ArmModel.from_description(arm.description)
-    loop = ControlLoop(arm, Controller(model), rate_hz=1000.0, backend="ideal", paced=False)
+    loop, ctrl = ideal_loop()
     base = loop.run_ticks(1)
     assert base is not None
     feed = _Feed()
-    recs = Recordings(tmp_path, feed, lambda: ControlStatus(held=False), frames=ArmFrames(model))
+    recs = Recordings(tmp_path, feed, lambda: ControlStatus(held=False), frames=ArmFrames(ctrl.arm))
     rec = recs.start("nan")
     nan_q = dataclasses.replace(base.arm, q_rad=np.full(5, np.nan))
     for k in range(100):  # a frame every 20 ms: ticks 0, 20, 40, 60, 80; the pose is NaN from 20 to 39

@@ -8,13 +8,10 @@ import time
 from pathlib import Path
 
 import pytest
+from loop_support import ideal_loop
 
-from controller import Controller
-from controller.kinematics import ArmModel
 from controller.types import ControlStatus
-from hardware.backends import open_backend
 from server import recorder
-from server.loop import ControlLoop
 from server.recorder import Recordings, read_messages
 
 #: A disk that takes this long per write [s]: a 256 KiB chunk holds ~200 ticks (0.2 s at 1 kHz).
@@ -24,10 +21,7 @@ SLOW_WRITE_S = 0.05
 def test_a_writer_slower_than_the_loop_reports_its_drops_exactly(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    arm = open_backend("ideal", "workpartner", 1000.0)
-    loop = ControlLoop(
-        arm, Controller(ArmModel.from_description(arm.description)), rate_hz=1000.0, backend="ideal", paced=False
-    )
+    loop, _ = ideal_loop()
     recs = Recordings(tmp_path, loop, lambda: ControlStatus(held=False, owner=None), queue_depth=300)
     write = recorder._FlushingFile.write
 
@@ -67,10 +61,7 @@ def test_a_writer_slower_than_the_loop_reports_its_drops_exactly(
 
 
 def test_a_writer_that_keeps_up_drops_nothing_and_logs_no_drop(tmp_path: Path) -> None:
-    arm = open_backend("ideal", "workpartner", 1000.0)
-    loop = ControlLoop(
-        arm, Controller(ArmModel.from_description(arm.description)), rate_hz=1000.0, backend="ideal", paced=False
-    )
+    loop, _ = ideal_loop()
     recs = Recordings(tmp_path, loop, lambda: ControlStatus(held=False, owner=None), queue_depth=5000)
     rec = recs.start("fast")
     loop.run_ticks(3000)

@@ -12,11 +12,7 @@ import signal
 import time
 from pathlib import Path
 
-from serve_process import ServeProcess, wait_until
-
-
-def _codes(state: dict) -> list[str]:  # type: ignore[type-arg]
-    return [f["code"] for f in state["faults"]]
+from serve_process import ServeProcess, fault_codes, wait_until
 
 
 def test_the_default_watchdog_trips_on_a_stalled_process(tmp_path: Path) -> None:
@@ -32,7 +28,7 @@ def test_the_default_watchdog_trips_on_a_stalled_process(tmp_path: Path) -> None
         # While it is frozen the console reports ``control_lost`` (its view, with the last tick it got); the
         # control process's own state after the stall carries the watchdog fault.
         s, _ = wait_until(
-            lambda: (s := c.get("/api/state").json())["tick"] >= t0 + 10 and "watchdog" in _codes(s) and s, 10.0
+            lambda: (s := c.get("/api/state").json())["tick"] >= t0 + 10 and "watchdog" in fault_codes(s) and s, 10.0
         )
         assert s, f"no watchdog fault after the stall: {c.get('/api/state').json()['faults']}"
         stalls = [
@@ -40,7 +36,7 @@ def test_the_default_watchdog_trips_on_a_stalled_process(tmp_path: Path) -> None
             for f in s["faults"]
             if (m := re.fullmatch(r"loop stalled: ([\d.]+) ms between ticks", f["message"]))
         ]
-        assert _codes(s) == ["watchdog"] and stalls and stalls[0] >= 250.0, s["faults"]
+        assert fault_codes(s) == ["watchdog"] and stalls and stalls[0] >= 250.0, s["faults"]
         assert s["stopped"] and not s["enabled"]
     finally:
         if control_pid is not None:
