@@ -163,7 +163,7 @@ def fit_joint(reg: Regressors, samples: Samples, j: int) -> JointFit:
             x = float(theta[i]) * k
             grad = np.zeros(len(theta))
             grad[i], grad[4] = k, -float(theta[i]) * k * k
-            return x, float(np.sqrt(max(grad @ cov @ grad, 0.0)))
+            return x, float(np.sqrt(max(float(grad @ cov @ grad), 0.0)))
 
         (fc, fc_se), (b, b_se), (jj, jj_se) = ratio(1), ratio(2), ratio(3)
     else:
