@@ -229,6 +229,12 @@ def test_drive_reboot_is_a_fault_and_reset_reconfigures_it(bench: Bench) -> None
     writes = {n: sum(1 for m in frames if m.arbitration_id == 0x600 + n and m.data[0] & 0xE0 == 0x20) for n in NODES}
     assert writes == {1: 0, 2: 0, 3: 26, 4: 0, 5: 0}  # the start-up configuration, on the rebooted drive only
     assert any(m.arbitration_id == 0 and bytes(m.data) == b"\x01\x03" for m in frames)  # NMT start node 3
+    # The frame is on the bus; the emulated drive takes it on its own notifier thread, which on a loaded machine
+    # may be a few ticks later (a soak run read it too early): tick until it has, bounded.
+    for _ in range(500):
+        if bench.emu.drives[3].operational:
+            break
+        bench.tick()
     assert bench.emu.drives[3].operational and bench.emu.drives[3].mode == 7
     s = bench.tick(50)
     assert not s.enabled and s.faults == ()
