@@ -5,7 +5,7 @@ of a region that excludes the set-point (409, nothing changed) and persistence i
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -28,11 +28,15 @@ def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
         yield s
 
 
-def _ticks(srv: Served, seconds: float) -> list[Snapshot]:
-    """Every tick's snapshot for ``seconds`` of arm time (the in-process loop's own subscription)."""
+def _ticks(srv: Served, seconds: float, start_with: Callable[[], object] | None = None) -> list[Snapshot]:
+    """Every tick's snapshot for ``seconds`` of arm time (the in-process loop's own subscription). With
+    ``start_with``: it is called once subscribed, so the ticks its effect begins in are never missed (an HTTP
+    request's answer may come ticks after the loop applied it); the seconds count from the first tick."""
     loop = srv.runtime.loop
     sub = loop.subscribe()
     try:
+        if start_with is not None:
+            start_with()
         got: list[Snapshot] = []
         start = None
         while start is None or got[-1].t_s - start < seconds:
@@ -61,9 +65,12 @@ def _push_into(srv: Served, lease: str, wall_x: float) -> tuple[float, float, li
     """Push 30 N along +x for 1.5 s: (the hand's furthest pass beyond x = wall_x [mm], its peak-to-peak
     over the last 0.5 s [mm], the ticks)."""
     h = srv.auth(lease)
-    r = srv.client.put("/api/sim/external_force", json={"force_n": [PUSH_N, 0.0, 0.0]}, headers=h)
-    assert r.status_code == 200, r.text
-    ticks = _ticks(srv, 1.5)
+
+    def push() -> None:
+        r = srv.client.put("/api/sim/external_force", json={"force_n": [PUSH_N, 0.0, 0.0]}, headers=h)
+        assert r.status_code == 200, r.text
+
+    ticks = _ticks(srv, 1.5, start_with=push)  # the impact's ticks too, however late the answer comes
     srv.client.put("/api/sim/external_force", json={"force_n": [0.0, 0.0, 0.0]}, headers=h)
     x = np.array([s.step.ee_position_m[0] for s in ticks])
     assert not any(s.faults for s in ticks), [s.faults for s in ticks if s.faults][:1]

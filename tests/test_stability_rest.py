@@ -26,7 +26,7 @@ def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
 
 
 def _push_at_the_wall(srv: Served, lease: str, guard: bool) -> tuple[np.ndarray, np.ndarray, list[float], dict]:  # type: ignore[type-arg]
-    """(t from the push [s], contact force along +x [N], damping scale) over 3 s of pushing, and the state's
+    """(t from the push [s], contact force along +x [N], damping scale) over about 3 s of pushing, and the state's
     ``stability`` at the end (then the arm is disabled and the wall removed)."""
     h = srv.auth(lease)
     assert srv.client.put("/api/stability", json={"enabled": guard}, headers=h).json()["stability"]["enabled"] is guard
@@ -37,9 +37,13 @@ def _push_at_the_wall(srv: Served, lease: str, guard: bool) -> tuple[np.ndarray,
     p = srv.state()["ee_position_m"]
     wall = {"point_m": [p[0] + 0.02, p[1], p[2]], "normal": [1.0, 0.0, 0.0], "stiffness_n_per_m": WALL_N_PER_M}
     assert srv.client.put("/api/sim/wall", json=wall, headers=h).status_code == 200
-    r = srv.client.put("/api/mode", json={"mode": "push", "axis": "x", "target_force_n": TARGET_N}, headers=h)
-    assert r.status_code == 200 and r.json()["gains"]["damping_ns_per_m"][0] == 200.0, r.text
-    ticks = _ticks(srv, 3.0)
+
+    def push() -> None:
+        r = srv.client.put("/api/mode", json={"mode": "push", "axis": "x", "target_force_n": TARGET_N}, headers=h)
+        assert r.status_code == 200 and r.json()["gains"]["damping_ns_per_m"][0] == 200.0, r.text
+
+    ticks = _ticks(srv, 3.5, start_with=push)  # subscribed before the push: the contact is never missed
+    ticks = [s for s in ticks if s.step.mode.mode == "push"]  # t = 0 at the push's first tick
     stability = srv.state()["stability"]
     assert srv.client.post("/api/disable", headers=h).status_code == 200  # a mode switch mid-oscillation could jump
     assert srv.client.put("/api/sim/wall", json={"enabled": False}, headers=h).status_code == 200
