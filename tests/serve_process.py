@@ -23,12 +23,25 @@ class ServeProcess:
 
     ``console_timeout_s`` (default 5 s): the control process's ``console_lost`` timeout. The real default,
     0.5 s, was tripped by a console starved for CPU on a loaded 2-core machine (load 8) in the middle of a test
-    about something else; the tests of a lost console pass None to keep it (and prove it trips)."""
+    about something else; the tests of a lost console pass None to keep it (and prove it trips).
+    ``lease_timeout_s`` (default 60 s): the control lock's lease. The real default, 5 s without a request, ran
+    out in a soak run (load 5) between a test's ``acquire`` and its third request; None keeps it.
 
-    def __init__(self, tmp: Path, *args: str, viser: bool = False, console_timeout_s: float | None = 5.0) -> None:
+    ``kill()`` and ``finish()`` print the last lines it printed (pytest shows them when the test fails)."""
+
+    def __init__(
+        self,
+        tmp: Path,
+        *args: str,
+        viser: bool = False,
+        console_timeout_s: float | None = 5.0,
+        lease_timeout_s: float | None = 60.0,
+    ) -> None:
         env = {k: v for k, v in os.environ.items() if not k.startswith("WPCONSOLE_")} | {"WPCONSOLE_TOKEN": TOKEN}
         if console_timeout_s is not None:
             env["WPCONSOLE_CONSOLE_TIMEOUT_S"] = f"{console_timeout_s:g}"
+        if lease_timeout_s is not None:
+            env["WPCONSOLE_LEASE_TIMEOUT_S"] = f"{lease_timeout_s:g}"
         cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--recordings-dir", str(tmp), *args]
         cmd += ["--viser-port", "0"] if viser else ["--no-viser"]
         cmd[4:4] = ["--foxglove-port", "0"]  # never 8765 in a test (an explicit --foxglove-port in args wins)
@@ -83,6 +96,7 @@ class ServeProcess:
         self.client.close()
         self.p.wait(timeout)
         self._reader.join(5.0)
+        self._print_tail()
         self.assert_nothing_left()
         return self.p.returncode, "".join(self.output)
 
@@ -92,7 +106,12 @@ class ServeProcess:
         if self.p.poll() is None:
             self.p.kill()
             self.p.wait(10)
+        self._print_tail()
         self.assert_nothing_left()
+
+    def _print_tail(self, lines: int = 40) -> None:
+        print(f"--- the last {lines} lines of wpconsole serve (pid {self.p.pid}) ---")
+        print("".join(self.output[-lines:]), end="")
 
     def assert_nothing_left(self, timeout_s: float = 10.0) -> None:
         """No process started for this supervisor outlives it (a control process holding the arm for nobody)."""

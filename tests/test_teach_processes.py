@@ -31,7 +31,6 @@ def test_teach_and_replay_across_the_processes(tmp_path: Path) -> None:
         assert r.json()["mode"] == "replay" and r.json()["replay"]["id"] == path_id
 
         def ended() -> dict | None:  # type: ignore[type-arg]
-            served.client.post("/api/control/renew", headers=h)  # a loaded machine: keep the 5 s lease
             s = served.client.get("/api/state").json()
             return s if s["replay"] is None else None
 
