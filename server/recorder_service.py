@@ -38,6 +38,8 @@ DRAIN_PERIOD_S = 0.01
 LOCK_TAKEN = ("lock_acquired", "lock_forced")
 LOCK_FREE = ("lock_released", "lock_expired", "console_started")
 REQUEST_TIMEOUT_S = 5.0
+#: An answer slower than this is logged with its operation and time [s] (a starved or stuck recorder shows).
+SLOW_ANSWER_S = 1.0
 #: /command and /events messages the console sends the recorder in one request at most.
 LOG_BATCH = 32
 
@@ -186,12 +188,15 @@ class RecorderClient:
         req.text = data
         with self._lock:
             pending = self._client.send_copy(req)
-            deadline = time.monotonic() + REQUEST_TIMEOUT_S
+            sent = time.monotonic()
             while (response := pending.receive()) is None:
-                if time.monotonic() > deadline:
+                if time.monotonic() - sent > REQUEST_TIMEOUT_S:
                     pending.delete()
+                    log.warning("the recorder did not answer %r in %.1f s", args["op"], REQUEST_TIMEOUT_S)
                     raise Refused("the recorder did not answer in time")
                 time.sleep(0.002)
+            if (waited_s := time.monotonic() - sent) > SLOW_ANSWER_S:
+                log.warning("the recorder took %.1f s to answer %r", waited_s, args["op"])
             reply = response.payload().contents
             ok, result = bool(reply.ok), json.loads(bytes(reply.text[: reply.len]))
             response.delete()
