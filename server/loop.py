@@ -86,6 +86,10 @@ class TickIO(Protocol):
     def publish(self, snap: Snapshot) -> None: ...
 
 
+#: Consecutive ticks that overran their period before the loop faults (``overrun``), by default.
+OVERRUN_FAULT_AFTER = 100
+
+
 class ControlLoop:
     """Runs the control tick over ``arm`` with ``controller`` at ``rate_hz``.
 
@@ -109,7 +113,7 @@ class ControlLoop:
         paced: bool = True,
         clock: Callable[[], float] = time.perf_counter,
         sleep: Callable[[float], None] = time.sleep,
-        overrun_fault_after: int = 100,
+        overrun_fault_after: int = OVERRUN_FAULT_AFTER,
         watchdog_s: float | None = None,
         stale_after: int = 50,
         rt_priority: int | None = None,

@@ -24,6 +24,7 @@ from hardware.backends import RATE_BOUNDS_HZ, ArmName, Backend, check_rate
 from server import fixtures_store
 from server.calibrate.schema import Calibration
 from server.live_feed import ENDPOINT_PATTERN, LIVE_RATE_BOUNDS_HZ
+from server.loop import OVERRUN_FAULT_AFTER
 
 _CONFIG_PATH: contextvars.ContextVar[Path | None] = contextvars.ContextVar("wpconsole_config", default=None)
 
@@ -86,6 +87,8 @@ class Settings(BaseSettings):
     rt_priority: Annotated[int | None, Field(ge=1, le=99)] = 10
     #: The loop faults when two ticks are further apart than this [s] (None: max(0.25 s, 50 periods)).
     watchdog_s: Annotated[float | None, Field(ge=0.01, le=10.0)] = None
+    #: The loop faults (``overrun``) after this many consecutive ticks overran their period.
+    overrun_fault_after: Annotated[int, Field(ge=1, le=10_000)] = OVERRUN_FAULT_AFTER
     viser: bool = True
     #: The control process stops the arm (fault ``console_lost``) after this long without a console heartbeat [s].
     console_timeout_s: Annotated[float, Field(ge=0.1, le=10.0)] = 0.5

@@ -21,6 +21,10 @@ from server.ws import BoundedWebSocketProtocol
 TOKEN = "test-operator-token-0123456789"
 #: The served loop's watchdog in server tests [s].
 WATCHDOG_S = 5.0
+#: Consecutive overruns that fault the served loop in server tests: an in-process loop shares its GIL with the
+#: HTTP server and the test, and a soak run on a loaded 2-core machine overran the real default (100 ticks) in a
+#: test about something else. ``test_safety_promises::test_sustained_overruns_fault`` proves the default trips.
+OVERRUN_FAULT_AFTER = 5000
 
 
 @dataclass
@@ -58,10 +62,12 @@ class Served:
 @contextlib.contextmanager
 def serve(**settings: object) -> Iterator[Served]:
     """A started Runtime behind uvicorn on 127.0.0.1:<ephemeral>; shut down on exit. The loop's watchdog is
-    ``WATCHDOG_S`` unless given: a loaded 2-core CI stalls threads for more than the default 0.25 s
+    ``WATCHDOG_S`` and its overrun limit ``OVERRUN_FAULT_AFTER`` unless given: a loaded 2-core CI stalls threads
+    for more than the default 0.25 s
     (tests/test_watchdog_default.py proves that default trips). ``recordings_dir`` (and with it the taught paths
     and the persisted fixtures) is a fresh temporary directory unless given: no test sees another's settings."""
     settings.setdefault("watchdog_s", WATCHDOG_S)
+    settings.setdefault("overrun_fault_after", OVERRUN_FAULT_AFTER)
     with tempfile.TemporaryDirectory(prefix="wpconsole-test-") as scratch:
         settings.setdefault("recordings_dir", Path(scratch))
         with _serve(settings) as served:

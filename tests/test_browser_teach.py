@@ -9,6 +9,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import pytest
+from server_support import OVERRUN_FAULT_AFTER
 from test_web_console import CHROMIUM_ARGS, choose, chromium_path, gui_input, open_page, shot, wait_for
 
 from hardware.world import ExternalForce
@@ -26,7 +27,11 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     from web.console import ConsolePage
 
     settings = load_settings(
-        None, recordings_dir=str(tmp_path_factory.mktemp("rec")), watchdog_s=5.0, lease_timeout_s=30.0
+        None,
+        recordings_dir=str(tmp_path_factory.mktemp("rec")),
+        watchdog_s=5.0,
+        overrun_fault_after=OVERRUN_FAULT_AFTER,
+        lease_timeout_s=30.0,
     )
     runtime = build_runtime(settings, token=TOKEN)
     runtime.start()

@@ -124,22 +124,27 @@ def test_settings_defaults_toml_env_and_cli_layering(tmp_path: Path, monkeypatch
         load_settings(cfg)
 
 
-def test_the_watchdog_setting_reaches_the_loop_and_absurd_values_are_refused(tmp_path: Path) -> None:
+def test_the_watchdog_settings_reach_the_loop_and_absurd_values_are_refused(tmp_path: Path) -> None:
     from server.runtime import build_runtime
 
-    runtime = build_runtime(load_settings(watchdog_s=2.0, recordings_dir=str(tmp_path), arm="simpartner"))
+    settings = load_settings(watchdog_s=2.0, overrun_fault_after=7, recordings_dir=str(tmp_path), arm="simpartner")
+    runtime = build_runtime(settings)
     try:
-        assert runtime.loop.watchdog_s == 2.0
+        assert (runtime.loop.watchdog_s, runtime.loop.overrun_fault_after) == (2.0, 7)
     finally:
         runtime.shutdown()
     default = build_runtime(load_settings(recordings_dir=str(tmp_path), arm="simpartner"))
     try:
         assert default.loop.watchdog_s == 0.25  # max(0.25 s, 50 periods at 1 kHz)
+        assert default.loop.overrun_fault_after == 100
     finally:
         default.shutdown()
     for bad in (0.0, -1.0, float("nan"), float("inf"), 60.0):
         with pytest.raises(ValidationError, match="watchdog_s"):
             load_settings(watchdog_s=bad)
+    for bad_count in (0, -1, 10_001, 2.5):
+        with pytest.raises(ValidationError, match="overrun_fault_after"):
+            load_settings(overrun_fault_after=bad_count)
 
 
 def test_current_force_settings_reach_the_controller(tmp_path: Path) -> None:

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from server_support import OVERRUN_FAULT_AFTER
 
 SHOTS = Path(__file__).resolve().parent.parent / "build" / "screenshots"
 CHROMIUM_ARGS = [
@@ -108,6 +109,7 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
         port=0,
         viser_port=0,
         watchdog_s=5.0,
+        overrun_fault_after=OVERRUN_FAULT_AFTER,
         lease_timeout_s=30.0,
     )
     runtime = build_runtime(settings, token=TOKEN)

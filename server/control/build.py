@@ -73,5 +73,6 @@ def build_loop(settings: Settings, arm: Arm) -> ControlLoop:
         backend=settings.backend,
         rt_priority=settings.rt_priority,
         watchdog_s=settings.watchdog_s,
+        overrun_fault_after=settings.overrun_fault_after,
         world=sim_world(arm),
     )
