@@ -79,8 +79,15 @@ def _serve(settings: dict[str, object]) -> Iterator[Served]:
     s = Settings(token=TOKEN, viser=False, **settings)  # type: ignore[arg-type]
     runtime = build_runtime(s)
     runtime.start()
+    # Keep-alive 60 s, not uvicorn's 5: a test that waits about 5 s between two requests (a loaded machine) could
+    # send its next one on the connection the server was closing ("Server disconnected", a soak run).
     config = uvicorn.Config(
-        create_app(runtime), host="127.0.0.1", port=0, log_level="warning", ws=BoundedWebSocketProtocol
+        create_app(runtime),
+        host="127.0.0.1",
+        port=0,
+        log_level="warning",
+        ws=BoundedWebSocketProtocol,
+        timeout_keep_alive=60,
     )
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, name="uvicorn-test", daemon=True)
