@@ -10,7 +10,16 @@ from typing import Any
 
 import pytest
 from server_support import OVERRUN_FAULT_AFTER
-from test_web_console import CHROMIUM_ARGS, choose, chromium_path, gui_input, open_page, shot, wait_for
+from test_web_console import (
+    CHROMIUM_ARGS,
+    choose,
+    chromium_path,
+    click_take_control,
+    gui_input,
+    open_page,
+    shot,
+    wait_for,
+)
 
 from hardware.world import ExternalForce
 
@@ -66,15 +75,7 @@ def operator(served: Any) -> Iterator[tuple[Any, int]]:
         pg, client_id = open_page(browser, SimpleNamespace(page=page))  # test_web_console's: connected, ready
         pg.set_default_timeout(60_000)  # a loaded 2-core machine (other suites, Chromium's software GL)
         pg.wait_for_function("() => document.body.innerText.includes('Teach and replay')", timeout=60_000)
-        gui_input(pg, "Operator token").fill(TOKEN)
-        wait_for(lambda: page.panel(client_id).token.value == TOKEN, what="the token to reach the server")
-        pg.get_by_role("button", name="Take control").click()
-        try:  # failed once in a full run (not alone, not in 7 soak runs): say what the server and page saw
-            wait_for(lambda: not gui_input(pg, "Mode").is_disabled(), 60.0, "the inputs to enable")
-        except AssertionError as exc:
-            seen = f"lock holder {page.holder()}, sessions {page.session_ids()}, this one {client_id}"
-            seen += f", its lease {page.lease_of(client_id)}; the page: {pg.inner_text('body')}"
-            raise AssertionError(f"{exc}; {seen}") from exc
+        click_take_control(page, TOKEN, pg, client_id, timeout_s=60.0)
         pg.get_by_role("button", name="Enable").click()
         wait_for(lambda: runtime.loop.latest().enabled, 30.0, "the arm enabled")
         choose(pg, "Mode", "follow")

@@ -224,11 +224,22 @@ def test_take_control_then_mode_and_stiffness_in_the_page_change_the_server(
 
 
 def take_control(served: Served, pg: Any, client_id: int) -> None:
-    gui_input(pg, "Operator token").fill(served.token)
-    panel = served.page.panel(client_id)
-    wait_for(lambda: panel.token.value == served.token, what="the typed token to reach the server")
+    click_take_control(served.page, served.token, pg, client_id)
+
+
+def click_take_control(page: Any, token: str, pg: Any, client_id: int, timeout_s: float = 30.0) -> None:
+    """Type the token, click "Take control" and wait for the inputs to enable; when they do not, say what the
+    server and the page saw (the inputs stayed disabled in a soak run at load 5.7, and once in
+    test_browser_teach: whether the click reached the server is the question)."""
+    gui_input(pg, "Operator token").fill(token)
+    wait_for(lambda: page.panel(client_id).token.value == token, what="the typed token to reach the server")
     pg.get_by_role("button", name="Take control").click()
-    wait_for(lambda: not gui_input(pg, "Mode").is_disabled(), what="the operator's inputs to enable")
+    try:
+        wait_for(lambda: not gui_input(pg, "Mode").is_disabled(), timeout_s, "the operator's inputs to enable")
+    except AssertionError as exc:
+        seen = f"lock holder {page.holder()}, sessions {page.session_ids()}, this one {client_id}"
+        seen += f", its lease {page.lease_of(client_id)}, refusals {page.stats.refused[-5:]}"
+        raise AssertionError(f"{exc}; {seen}; the page: {pg.inner_text('body')}") from exc
 
 
 def test_a_rest_mode_change_appears_in_the_page_without_feedback(served: Served, pages: dict[str, Any]) -> None:
