@@ -9,7 +9,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import pytest
-from server_support import OVERRUN_FAULT_AFTER
+from server_support import OVERRUN_FAULT_AFTER, WATCHDOG_S
 from test_web_console import (
     CHROMIUM_ARGS,
     choose,
@@ -38,7 +38,7 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     settings = load_settings(
         None,
         recordings_dir=str(tmp_path_factory.mktemp("rec")),
-        watchdog_s=5.0,
+        watchdog_s=WATCHDOG_S,
         overrun_fault_after=OVERRUN_FAULT_AFTER,
         lease_timeout_s=30.0,
     )

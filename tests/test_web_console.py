@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from server_support import OVERRUN_FAULT_AFTER
+from server_support import OVERRUN_FAULT_AFTER, WATCHDOG_S
 
 SHOTS = Path(__file__).resolve().parent.parent / "build" / "screenshots"
 CHROMIUM_ARGS = [
@@ -108,7 +108,7 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
         recordings_dir=str(tmp_path_factory.mktemp("rec")),
         port=0,
         viser_port=0,
-        watchdog_s=5.0,
+        watchdog_s=WATCHDOG_S,
         overrun_fault_after=OVERRUN_FAULT_AFTER,
         lease_timeout_s=30.0,
     )
