@@ -170,7 +170,7 @@ def ipc_in_tick(ticks: int = 5000) -> tuple[float, float, float]:
     from server.settings import Settings
 
     arm = open_backend("sim")
-    loop = build_loop(Settings(rt_priority=None), arm)
+    loop = build_loop(Settings(realtime=False), arm)
     loop.paced = False
     instance = f"benchio{os.getpid()}"
     node = bus.open_node()

@@ -48,6 +48,8 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--teach-dir", default=None, help="where taught paths go (default RECORDINGS_DIR/teach)")
     p.add_argument("--settings-dir", default=None, help="where fixtures persist (default RECORDINGS_DIR/settings)")
     p.add_argument("--lease-timeout-s", type=float, default=None)
+    p.add_argument("--rt-priority", type=int, default=None, help="SCHED_FIFO priority of the loop (default 10, 1-99)")
+    p.add_argument("--no-rt", action="store_true", help="run the loop under normal scheduling, not SCHED_FIFO")
     p.add_argument("--watchdog-s", type=float, default=None, help="loop stall fault (default max(0.25 s, 50 periods))")
     p.add_argument("--config", default=None, help="TOML settings file")
     p.add_argument("--can-interface", default=None, help="python-can interface (can backend), e.g. socketcan")
@@ -82,6 +84,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         "settings_dir": args.settings_dir,
         "lease_timeout_s": args.lease_timeout_s,
         "watchdog_s": args.watchdog_s,
+        "rt_priority": args.rt_priority,
         "can_interface": args.can_interface,
         "can_channel": args.can_channel,
         "can_bitrate": args.can_bitrate,
@@ -96,6 +99,8 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
     }
     if args.no_viser:
         overrides["viser"] = False
+    if args.no_rt:
+        overrides["realtime"] = False
     if args.no_foxglove:
         overrides["foxglove"] = False
     if args.zenoh:

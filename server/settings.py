@@ -83,8 +83,9 @@ class Settings(BaseSettings):
     #: A ``wpconsole bringup`` report (bringup.json) that must have passed for these drives before serving.
     require_bringup: Path | None = None
     switch_interval_s: Annotated[float, Field(gt=0.0, le=0.1)] = 0.0005
-    #: SCHED_FIFO priority of the control thread (None: normal scheduling); ignored where the OS refuses.
-    rt_priority: Annotated[int | None, Field(ge=1, le=99)] = 10
+    #: The control thread runs under SCHED_FIFO at ``rt_priority`` where the OS allows it (False: normal scheduling).
+    realtime: bool = True
+    rt_priority: Annotated[int, Field(ge=1, le=99)] = 10
     #: The loop faults when two ticks are further apart than this [s] (None: max(0.25 s, 50 periods)).
     watchdog_s: Annotated[float | None, Field(ge=0.01, le=10.0)] = None
     #: The loop faults (``overrun``) after this many consecutive ticks overran their period.

@@ -14,6 +14,11 @@ import pytest
 # inherits the environment) takes an ephemeral port instead, so tests never collide with each other or with a
 # console running on this machine. A test that wants a fixed port passes it explicitly.
 os.environ["WPCONSOLE_FOXGLOVE_PORT"] = "0"
+# The loops of the tests run under normal scheduling, not SCHED_FIFO: on a 2-core machine the two workers'
+# real-time loops (80 % of a core each for the simulated arm at 1 kHz) and the in-process recorders that match
+# their priority starved every other thread of the suite, the supervisors' recorders most (a CI run: 'the
+# recorder did not answer in time' four times). tests/test_realtime.py keeps the default and proves it.
+os.environ["WPCONSOLE_REALTIME"] = "false"
 # Under mutmut (which sets MUTANT_UNDER_TEST) no Foxglove server at all: mutmut runs each mutant's tests in a
 # child forked from the process that ran the clean tests, and foxglove-sdk's Rust runtime does not survive a
 # fork (a client's handshake then times out), so every mutant a Foxglove test covered was counted as killed.

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 import httpx
-from server_support import TOKEN
+from server_support import OVERRUN_FAULT_AFTER, TOKEN
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -27,6 +27,10 @@ class ServeProcess:
     ``lease_timeout_s`` (default 60 s): the control lock's lease. The real default, 5 s without a request, ran
     out in a soak run (load 5) between a test's ``acquire`` and its third request; None keeps it.
 
+    ``realtime`` (default False): the loop under SCHED_FIFO, the real default; the tests pass ``--no-rt``
+    (tests/conftest.py says why) but the one that proves the default. Under normal scheduling a starved loop
+    overruns: its overrun limit is ``OVERRUN_FAULT_AFTER``, as in the in-process test servers.
+
     ``kill()`` and ``finish()`` print the last lines it printed (pytest shows them when the test fails)."""
 
     def __init__(
@@ -36,14 +40,18 @@ class ServeProcess:
         viser: bool = False,
         console_timeout_s: float | None = 5.0,
         lease_timeout_s: float | None = 60.0,
+        realtime: bool = False,
     ) -> None:
         env = {k: v for k, v in os.environ.items() if not k.startswith("WPCONSOLE_")} | {"WPCONSOLE_TOKEN": TOKEN}
         if console_timeout_s is not None:
             env["WPCONSOLE_CONSOLE_TIMEOUT_S"] = f"{console_timeout_s:g}"
         if lease_timeout_s is not None:
             env["WPCONSOLE_LEASE_TIMEOUT_S"] = f"{lease_timeout_s:g}"
+        if not realtime:
+            env["WPCONSOLE_OVERRUN_FAULT_AFTER"] = str(OVERRUN_FAULT_AFTER)
         cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--recordings-dir", str(tmp), *args]
         cmd += ["--viser-port", "0"] if viser else ["--no-viser"]
+        cmd += [] if realtime else ["--no-rt"]
         cmd[4:4] = ["--foxglove-port", "0"]  # never 8765 in a test (an explicit --foxglove-port in args wins)
         self.p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         self.output: list[str] = []

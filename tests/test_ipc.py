@@ -107,7 +107,7 @@ def test_state_sample_decodes_to_the_same_snapshot() -> None:
     from server.control.build import build_loop
     from server.settings import Settings
 
-    loop = build_loop(Settings(rt_priority=None), arm)
+    loop = build_loop(Settings(realtime=False), arm)
     loop.paced = False
     world = sim_world(arm)
     assert world is not None
@@ -162,7 +162,7 @@ def test_fault_texts_survive_the_trip() -> None:
     from server.control.build import build_loop
     from server.settings import Settings
 
-    loop = build_loop(Settings(backend="ideal", arm="simpartner", rt_priority=None), arm)
+    loop = build_loop(Settings(backend="ideal", arm="simpartner", realtime=False), arm)
     loop.paced = False
     loop.run_ticks(2)
     loop.add_fault("console_lost", "no heartbeat from the console (pid 7) for 0.51 s: ünïcode ok")
@@ -192,7 +192,7 @@ def test_control_io_answers_commands_and_latches_console_lost() -> None:
     from server.settings import Settings
 
     arm = open_backend("sim", "workpartner", 1000.0)
-    loop = build_loop(Settings(rt_priority=None), arm)
+    loop = build_loop(Settings(realtime=False), arm)
     loop.paced = False
     clock = _Clock()
     io = ControlIO(
@@ -285,7 +285,7 @@ def test_a_new_console_is_a_lost_console_even_when_it_came_up_in_time() -> None:
     from server.settings import Settings
 
     arm = open_backend("ideal", "simpartner", 1000.0)
-    loop = build_loop(Settings(backend="ideal", arm="simpartner", rt_priority=None), arm)
+    loop = build_loop(Settings(backend="ideal", arm="simpartner", realtime=False), arm)
     loop.paced = False
     node = bus.open_node()
     io = ControlIO(node, instance, os.getpid(), world_state=loop.world_state, clock=_Clock())
@@ -307,7 +307,7 @@ def test_the_fixture_distance_and_the_guard_cross_in_the_state_sample() -> None:
     from server.control.build import build_loop
     from server.settings import Settings
 
-    loop = build_loop(Settings(rt_priority=None), arm)
+    loop = build_loop(Settings(realtime=False), arm)
     loop.paced = False
     snap = loop.run_ticks(2)
     assert snap is not None and snap.step.fixture_distance_m is None and snap.step.stability == StabilityState()

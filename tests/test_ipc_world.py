@@ -28,7 +28,7 @@ def test_every_world_fits_the_sample_and_decodes_to_itself(world: SimWorld) -> N
     from server.settings import Settings
 
     try:
-        loop = build_loop(Settings(rt_priority=None), arm)
+        loop = build_loop(Settings(realtime=False), arm)
         loop.paced = False
         snap = loop.run_ticks(2)
         assert snap is not None and len(codec.encode(world)) <= N_WORLD

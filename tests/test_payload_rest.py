@@ -49,7 +49,9 @@ def test_a_held_mass_is_identified_stored_and_checked_at_enable(srv: Served) -> 
     est = r.json()
     print("identified", est)
     assert est["sensor_mass_kg"] == pytest.approx(1.5, rel=0.10)
-    assert est["mass_kg"] == est["sensor_mass_kg"] and est["samples"] >= 50 and est["duration_s"] >= 0.5
+    # 0.5 s of control time, averaged over the ticks identify saw: it polls the newest, so a starved request thread
+    # sees fewer (33 of 500 in a run of the suite on a loaded 2-core machine), never one
+    assert est["mass_kg"] == est["sensor_mass_kg"] and est["samples"] >= 10 and est["duration_s"] >= 0.5
     # the currents' estimate, within what their friction band can hide
     assert abs(est["current_mass_kg"] - 1.5) <= est["current_uncertainty_kg"] + 0.15 * 1.5
     state = ticks(srv, 100)

@@ -23,6 +23,7 @@ def test_a_stalled_recorder_loses_no_tick_and_the_console_says_how_long_it_waite
         lease = served.acquire()
         rec_id = served.start_recording(lease, name="stall")
         statuses: list[int] = []
+        tick_stopped = served.client.get("/api/state").json()["tick"]  # the console runs on: it sees the loop tick
         served.p.send_signal(signal.SIGSTOP)
         try:
             lister = threading.Thread(target=lambda: statuses.append(served.client.get("/api/recordings").status_code))
@@ -30,6 +31,7 @@ def test_a_stalled_recorder_loses_no_tick_and_the_console_says_how_long_it_waite
             time.sleep(STALL_S)  # the stimulus: how long the recorder does not run
         finally:
             served.p.send_signal(signal.SIGCONT)
+        tick_continued = served.client.get("/api/state").json()["tick"]
         lister.join(15.0)
         assert statuses == [200]
         said = r"the recorder took (\S+) s to answer 'list'"
@@ -39,7 +41,8 @@ def test_a_stalled_recorder_loses_no_tick_and_the_console_says_how_long_it_waite
         assert r.status_code == 200 and r.json()["drops"] == 0, r.text
         ticks = [m["tick"] for _, m in read_messages(tmp_path / f"{rec_id}.mcap", "/state")]
         assert ticks == list(range(ticks[0], ticks[0] + len(ticks))), "a tick is missing"
-        assert len(ticks) > STALL_S * 1000  # the stall's ticks are in it (1 kHz)
+        # the ticks of the stall are in it (how many the loop made in 1.5 s depends on the machine's load)
+        assert ticks[0] <= tick_stopped and ticks[-1] >= tick_continued > tick_stopped + 100, (tick_stopped, ticks[0])
         gaps = [m for _, m in read_messages(tmp_path / f"{rec_id}.mcap", "/events") if m["event"] == "gap"]
         assert gaps == []
     finally:

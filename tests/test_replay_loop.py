@@ -35,7 +35,7 @@ KEY = 0xC0FFEE
 
 def _loop() -> ControlLoop:
     arm = open_backend("sim", "workpartner", 1000.0)
-    loop = build_loop(Settings(rt_priority=None), arm)
+    loop = build_loop(Settings(realtime=False), arm)
     loop.paced = False
     loop.submit(ArmCommand("enable"))
     loop.run_ticks(300)

@@ -119,7 +119,7 @@ def test_the_page_notifies_once_when_the_guard_acts_and_once_when_it_relaxes() -
 
     arm = open_backend("ideal", "simpartner", 1000.0)
     try:
-        snap = build_loop(Settings(rt_priority=None), arm).run_ticks(1)
+        snap = build_loop(Settings(realtime=False), arm).run_ticks(1)
         assert snap is not None
         view = FixturesView.__new__(FixturesView)  # the event logic only: no viser scene needed
         view._active = False

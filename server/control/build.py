@@ -71,7 +71,7 @@ def build_loop(settings: Settings, arm: Arm) -> ControlLoop:
         controller,
         rate_hz=control_rate_hz(settings),
         backend=settings.backend,
-        rt_priority=settings.rt_priority,
+        rt_priority=settings.rt_priority if settings.realtime else None,
         watchdog_s=settings.watchdog_s,
         overrun_fault_after=settings.overrun_fault_after,
         world=sim_world(arm),
