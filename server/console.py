@@ -26,7 +26,7 @@ from server.control.process import child_settings, die_with_parent
 from server.hub import Hub
 from server.ipc.link import IpcLink
 from server.live import LiveServers, LiveUnavailable, start_live
-from server.recorder_service import RecorderClient
+from server.recorder_client import RecorderClient
 from server.settings import Settings
 from server.teach_service import teach_service
 

@@ -43,6 +43,8 @@ ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
 CHUNK_SIZE = 256 * 1024
 #: Snapshots a recording may have queued before the loop drops (and counts) new ones: 2 min at 1 kHz.
 QUEUE_DEPTH = 120_000
+#: A stop waits this long at most for the writer to write its backlog and close the file [s].
+STOP_TIMEOUT_S = 10.0
 #: Recordings that may run at once (each one encodes every tick: more would load the control thread's core).
 MAX_RUNNING = 4
 _OBJ: dict[str, Any] = {"type": "object"}
@@ -157,7 +159,7 @@ class Recording:
             raise ValueError(f"topic must be /command or /events, got {topic!r}")
         self._side.append((topic, {"t_s": time.time() - self.started_s, **message}))
 
-    def stop(self, timeout_s: float = 10.0) -> None:
+    def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> None:
         """Stop after writing every snapshot published so far; writes the summary and closes the file."""
         if self._stop.is_set():
             self._thread.join(timeout_s)

@@ -5,9 +5,9 @@ the state stream with a deep buffer (``bus.RECORDER_BUFFER`` ticks, seconds of s
 sample into the same ``Snapshot`` the loop made and feeds the ordinary ``Recordings`` (MCAP writers,
 each in its own thread). A jump in the tick numbers is a gap: every running recording gets a ``gap``
 event naming the ticks lost; a new control process (another pid) gets a ``control_restarted`` event.
-It answers the console's requests (start, stop, list, log, control status) on the ``recorder`` service.
-
-``RecorderClient`` is the console's side: the same methods the app and hub use of ``Recordings``.
+It answers the console's requests (start, stop, list, log, control status) on the ``recorder`` service,
+between batches of ``DRAIN_BATCH`` samples however far behind it is, and a stop in a thread of its own
+(``server.recorder_client.RecorderClient`` is the console's side).
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import ctypes
 import json
 import logging
 import threading
-import time
-from collections import deque
+from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -27,21 +27,18 @@ from server.errors import Refused
 from server.foxglove_schemas import ArmFrames
 from server.ipc import bus
 from server.ipc.state import StateDecoder, StateSample
-from server.link import RecordingInfo
-from server.recorder import Recordings, csv_file, mcap_file
+from server.recorder import Recordings
 from server.subscriptions import Subscriptions
 
 log = logging.getLogger("wpconsole.recorder")
 
 DRAIN_PERIOD_S = 0.01
+#: Samples drained at most between two looks at the console's requests: a recorder behind by seconds of ticks
+#: (starved, or stopped and continued) answers within one batch, not after the whole backlog.
+DRAIN_BATCH = 100
 #: Hub events after which the lock is held (by the event's owner) or free; a new console starts free.
 LOCK_TAKEN = ("lock_acquired", "lock_forced")
 LOCK_FREE = ("lock_released", "lock_expired", "console_started")
-REQUEST_TIMEOUT_S = 5.0
-#: An answer slower than this is logged with its operation and time [s] (a starved or stuck recorder shows).
-SLOW_ANSWER_S = 1.0
-#: /command and /events messages the console sends the recorder in one request at most.
-LOG_BATCH = 32
 
 
 class _Feed(Subscriptions):
@@ -66,6 +63,8 @@ class RecorderService:
         self._stop = threading.Event()
         self._ready = threading.Event()
         self._thread = threading.Thread(target=self._run, name="recorder-service", daemon=True)
+        #: Feeds the recordings from shared memory (at most N samples, None: all); set by the thread.
+        self._drain: Callable[[int | None], bool] = lambda at_most: False
 
     def start(self, timeout_s: float = 10.0) -> None:
         self._thread.start()
@@ -83,25 +82,46 @@ class RecorderService:
         state = bus.state_service(node, self.instance).subscriber_builder().buffer_size(bus.RECORDER_BUFFER).create()
         server = bus.recorder_service(node, self.instance).server_builder().create()
         decoder = StateDecoder(self.backend)
+        self._drain = lambda at_most: self._feed_from(state, decoder, at_most)
         self._ready.set()
+        stops: list[tuple[Any, Future[bus.RecorderReply]]] = []  # requests answered when their stop is done
         while True:
             stopping = self._stop.is_set()
-            self._drain(state, decoder)
+            behind = self._drain(None if stopping else DRAIN_BATCH)
             while (request := server.receive()) is not None:
-                request.send_copy(self._answer(request.payload().contents))
-                request.delete()
+                args = _args(request.payload().contents)
+                if args is not None and args.get("op") == "stop":
+                    stops.append((request, self._stop_in_a_thread(args)))
+                else:
+                    _send(request, self._answer(args))
+            stops = _answer_done(stops)
             if stopping:
                 return
-            self._stop.wait(DRAIN_PERIOD_S)
+            if not behind:
+                self._stop.wait(DRAIN_PERIOD_S)
 
-    def _drain(self, sub: Any, decoder: StateDecoder) -> None:
+    def _stop_in_a_thread(self, args: dict[str, Any]) -> Future[bus.RecorderReply]:
+        """Stop a recording in a thread of its own: it writes its backlog and closes (seconds when its writer
+        fell behind) while this thread keeps draining and answering the other requests."""
+        self._drain(None)  # the recording ends with the ticks published before the request, backlog or not
+        answer: Future[bus.RecorderReply] = Future()
+        threading.Thread(target=lambda: answer.set_result(self._answer(args)), name="recorder-stop").start()
+        return answer
+
+    def _feed_from(self, sub: Any, decoder: StateDecoder, at_most: int | None) -> bool:
+        """Feed the samples waiting, ``at_most`` of them (None: all); True when it stopped with more waiting."""
         size = ctypes.sizeof(StateSample)
-        while (s := sub.receive()) is not None:
+        n = 0
+        while at_most is None or n < at_most:
+            if (s := sub.receive()) is None:
+                return False
             raw = StateSample.from_buffer_copy(ctypes.string_at(s.payload_ptr, size))
             s.delete()
             self._track(int(raw.tick), int(raw.pid))
             if self._feed:
                 self._feed.put(decoder.decode(raw).snapshot)
+            n += 1
+        return True
 
     def _track(self, tick: int, pid: int) -> None:
         if self.last_pid is not None and pid != self.last_pid:
@@ -115,11 +135,11 @@ class RecorderService:
             )
         self.last_tick, self.last_pid = tick, pid
 
-    def _answer(self, request: Any) -> bus.RecorderReply:
+    def _answer(self, args: dict[str, Any] | None) -> bus.RecorderReply:
         try:
-            args = json.loads(bytes(request.text[: request.len]))
-            result = self._handle(args)
-            return _reply(True, result)
+            if args is None:
+                raise ValueError("a recorder request is a JSON object")
+            return _reply(True, self._handle(args))
         except (Refused, ValueError, KeyError, TypeError) as exc:
             return _reply(False, {"error": type(exc).__name__, "reason": str(exc)})
 
@@ -154,6 +174,31 @@ class RecorderService:
             self._control = ControlStatus(held=False)
 
 
+def _args(request: Any) -> dict[str, Any] | None:
+    """A request's JSON object, None when it is not one."""
+    try:
+        args = json.loads(bytes(request.text[: request.len]))
+    except ValueError:
+        return None
+    return args if isinstance(args, dict) else None
+
+
+def _send(request: Any, reply: bus.RecorderReply) -> None:
+    request.send_copy(reply)
+    request.delete()
+
+
+def _answer_done(stops: list[tuple[Any, Future[bus.RecorderReply]]]) -> list[tuple[Any, Future[bus.RecorderReply]]]:
+    """Answer the stop requests whose stop is done; the ones still running."""
+    running = []
+    for request, answer in stops:
+        if answer.done():
+            _send(request, answer.result())
+        else:
+            running.append((request, answer))
+    return running
+
+
 def _reply(ok: bool, result: Any) -> bus.RecorderReply:
     data = json.dumps(result).encode()
     if len(data) > bus.RECORDER_TEXT_BYTES:
@@ -162,102 +207,3 @@ def _reply(ok: bool, result: Any) -> bus.RecorderReply:
     r.ok, r.len = int(ok), len(data)
     r.text = data
     return r
-
-
-class RecorderClient:
-    """The recordings of the supervisor's recorder: ``server.link.RecordingStore`` over shared memory."""
-
-    def __init__(self, instance: str, directory: Path) -> None:
-        self.directory = Path(directory)
-        self._lock = threading.Lock()
-        node = bus.open_node()
-        self._node = node
-        self._client = bus.recorder_service(node, instance).client_builder().create()
-        self._logs: deque[tuple[str, dict[str, Any]]] = deque()
-        self._log_ready = threading.Event()
-        self._logs_done = threading.Condition()
-        self._logs_queued = self._logs_sent = 0
-        threading.Thread(target=self._send_logs, name="recorder-log", daemon=True).start()
-
-    def _call(self, **args: Any) -> Any:
-        data = json.dumps(args).encode()
-        if len(data) > bus.RECORDER_TEXT_BYTES:
-            raise ValueError("request too long for the recorder")
-        req = bus.RecorderRequest()
-        req.len = len(data)
-        req.text = data
-        with self._lock:
-            pending = self._client.send_copy(req)
-            sent = time.monotonic()
-            while (response := pending.receive()) is None:
-                if time.monotonic() - sent > REQUEST_TIMEOUT_S:
-                    pending.delete()
-                    log.warning("the recorder did not answer %r in %.1f s", args["op"], REQUEST_TIMEOUT_S)
-                    raise Refused("the recorder did not answer in time")
-                time.sleep(0.002)
-            if (waited_s := time.monotonic() - sent) > SLOW_ANSWER_S:
-                log.warning("the recorder took %.1f s to answer %r", waited_s, args["op"])
-            reply = response.payload().contents
-            ok, result = bool(reply.ok), json.loads(bytes(reply.text[: reply.len]))
-            response.delete()
-            pending.delete()
-        if not ok:
-            raise (ValueError if result["error"] == "ValueError" else Refused)(result["reason"])
-        return result
-
-    def start(self, name: str | None = None) -> RecordingInfo:
-        return RecordingInfo(**self._call(op="start", name=name))
-
-    def stop(self, rec_id: str) -> RecordingInfo | None:
-        """Stop ``rec_id`` after the messages logged so far reached the recorder (the audit of the last commands)."""
-        with self._logs_done:
-            queued = self._logs_queued
-            self._logs_done.wait_for(lambda: self._logs_sent >= queued, REQUEST_TIMEOUT_S)
-        result = self._call(op="stop", id=rec_id)
-        return None if result is None else RecordingInfo(**result)
-
-    def get(self, rec_id: str) -> RecordingInfo | None:
-        result = self._call(op="get", id=rec_id)
-        return None if result is None else RecordingInfo(**result)
-
-    def list(self) -> list[RecordingInfo]:
-        return [RecordingInfo(**i) for i in self._call(op="list")]
-
-    def log(self, topic: str, message: dict[str, Any]) -> None:
-        """Queue a /command or /events message for the running recordings (sent in order, never waited for)."""
-        with self._logs_done:
-            self._logs_queued += 1
-            self._logs.append((topic, message))
-        self._log_ready.set()
-
-    def _send_logs(self) -> None:
-        while True:
-            self._log_ready.wait()
-            self._log_ready.clear()
-            while self._logs:
-                batch = [self._logs.popleft() for _ in range(min(LOG_BATCH, len(self._logs)))]
-                try:
-                    self._call(op="logs", messages=batch)  # one round trip for what queued meanwhile
-                except ValueError:  # too long together: one by one
-                    for topic, message in batch:
-                        self._send_one(topic, message)
-                except Refused as exc:
-                    log.warning("%d messages did not reach the recorder: %s", len(batch), exc)
-                with self._logs_done:
-                    self._logs_sent += len(batch)
-                    self._logs_done.notify_all()
-
-    def _send_one(self, topic: str, message: dict[str, Any]) -> None:
-        try:
-            self._call(op="log", topic=topic, message=message)
-        except (Refused, ValueError) as exc:
-            log.warning("a %s message did not reach the recorder: %s", topic, exc)
-
-    def stop_all(self) -> None:
-        """The console never finalises the supervisor's recordings (they outlive it); nothing to do."""
-
-    def mcap_path(self, rec_id: str) -> Path | None:
-        return mcap_file(self.directory, rec_id)
-
-    def csv_path(self, rec_id: str) -> Path | None:
-        return csv_file(self.directory, rec_id, self.get(rec_id))
