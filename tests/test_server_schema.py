@@ -74,6 +74,11 @@ def _check_case(case: schemathesis.Case, runtime: Runtime) -> None:
     response = case.call_and_validate(headers=headers, excluded_checks=excluded)
     assert response.status_code < 500
     CASES["statuses"].add(response.status_code)
+    # A recording a case started is stopped again: left running, each wrote every tick for the rest of the module
+    # (four of them, 15 % of a core each, the whole run of this file).
+    for info in runtime.recordings.list():
+        if info.running:
+            runtime.recordings.stop(info.id)
 
 
 def test_enough_cases_ran_and_statuses_were_exercised(runtime: Runtime) -> None:
