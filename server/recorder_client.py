@@ -31,7 +31,8 @@ class RecorderClient:
 
     def __init__(self, instance: str, directory: Path) -> None:
         self.directory = Path(directory)
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # around each call into the iceoryx2 client, never across a wait
+        self._slots = threading.BoundedSemaphore(bus.RECORDER_ACTIVE_REQUESTS)
         node = bus.open_node()
         self._node = node
         self._client = bus.recorder_service(node, instance).client_builder().create()
@@ -49,24 +50,31 @@ class RecorderClient:
         req.len = len(data)
         req.text = data
         timeout_s = REQUEST_TIMEOUT_S + (STOP_TIMEOUT_S if args["op"] == "stop" else 0.0)
-        with self._lock:
-            pending = self._client.send_copy(req)
+        with self._slots:  # each request waits for its own answer: a slow stop holds up no other request
+            with self._lock:
+                pending = self._client.send_copy(req)
             sent = time.monotonic()
-            while (response := pending.receive()) is None:
+            while (response := self._receive(pending)) is None:
                 if time.monotonic() - sent > timeout_s:
-                    pending.delete()
+                    with self._lock:
+                        pending.delete()
                     log.warning("the recorder did not answer %r in %.1f s", args["op"], timeout_s)
                     raise Refused("the recorder did not answer in time")
                 time.sleep(0.002)
             if (waited_s := time.monotonic() - sent) > SLOW_ANSWER_S:
                 log.warning("the recorder took %.1f s to answer %r", waited_s, args["op"])
-            reply = response.payload().contents
-            ok, result = bool(reply.ok), json.loads(bytes(reply.text[: reply.len]))
-            response.delete()
-            pending.delete()
+            with self._lock:
+                reply = response.payload().contents
+                ok, result = bool(reply.ok), json.loads(bytes(reply.text[: reply.len]))
+                response.delete()
+                pending.delete()
         if not ok:
             raise (ValueError if result["error"] == "ValueError" else Refused)(result["reason"])
         return result
+
+    def _receive(self, pending: Any) -> Any:
+        with self._lock:
+            return pending.receive()
 
     def start(self, name: str | None = None) -> RecordingInfo:
         return RecordingInfo(**self._call(op="start", name=name))

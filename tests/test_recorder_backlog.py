@@ -1,6 +1,7 @@
 """The supervisor's recorder behind by a backlog of ticks (it was starved, or stopped and continued) answers
-the console within one batch of samples, not after the whole backlog; and a recording it stops still ends
-with every tick published before the stop. In-process, over real shared memory: a publisher of our own stands
+the console within one batch of samples, not after the whole backlog; a recording it stops still ends with
+every tick published before the stop; and a stop that waits for its recording's writer holds up no other
+request. In-process, over real shared memory: a publisher of our own stands
 for the control process, a ``RecorderClient`` for the console.
 
 A CI run on a loaded 2-core machine: the console's requests timed out ('the recorder did not answer in time')
@@ -21,6 +22,7 @@ from hardware.backends import open_backend
 from server.control.build import build_loop
 from server.ipc import bus
 from server.ipc.state import StatePacker, StateSample
+from server.link import RecordingInfo
 from server.recorder_client import RecorderClient
 from server.recorder_service import RecorderService
 from server.settings import Settings
@@ -95,4 +97,47 @@ def test_a_recorder_behind_answers_within_a_batch_and_stops_after_the_whole_back
         assert service.last_tick == BACKLOG and service.gaps == 0
         assert (info.samples, info.drops) == (BACKLOG, 0), info  # every tick before the stop, in the file
     finally:
+        service.stop()
+
+
+def test_a_stop_that_waits_for_its_writer_holds_up_no_other_request(tmp_path: Path) -> None:
+    """The recording's writer is held (fallen behind): its stop waits for it, the console's other requests and
+    the recorder's drain do not (a CI run: 'the recorder did not answer' everything behind a slow 'stop')."""
+    instance = f"test{os.getpid()}slowstop"
+    samples = _samples(200)
+    pub = bus.state_service(bus.open_node(), instance).publisher_builder().create()
+    service = RecorderService(instance, tmp_path, "ideal")
+    service.start()
+    client = RecorderClient(instance, tmp_path)
+    entered, opened = threading.Event(), threading.Event()
+    try:
+        info = client.start("slow")
+        rec = service.recordings._recs[info.id]
+        drain = rec._sub.drain
+
+        def held_drain() -> list[Snapshot]:
+            entered.set()
+            assert opened.wait(30.0)
+            return drain()
+
+        rec._sub.drain = held_drain  # type: ignore[method-assign]
+        for s in samples:
+            pub.send_copy(s)
+        assert entered.wait(10.0)  # the writer is held
+        stopped: list[RecordingInfo | None] = []
+        stopper = threading.Thread(target=lambda: stopped.append(client.stop(info.id)))
+        stopper.start()
+        assert wait_until(rec._stop.is_set, 10.0)[0]  # the stop reached the recording and waits for its writer
+        listed: list[list[RecordingInfo]] = []
+        lister = threading.Thread(target=lambda: listed.append(client.list()))
+        lister.start()
+        lister.join(3.0)
+        assert listed and [i.running for i in listed[0]] == [True], "a request waited behind the slow stop"
+        assert stopper.is_alive() and not stopped
+        opened.set()
+        stopper.join(20.0)
+        assert stopped and stopped[0] is not None and not stopped[0].running
+        assert stopped[0].samples == len(samples)
+    finally:
+        opened.set()
         service.stop()

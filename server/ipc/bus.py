@@ -27,6 +27,8 @@ log = logging.getLogger("wpconsole.ipc")
 
 #: The recorder's state buffer [samples]: 10 s at 1 kHz rides out a long stall of the recorder.
 RECORDER_BUFFER = 10_000
+#: Requests one recorder client may have waiting for their answers at once.
+RECORDER_ACTIVE_REQUESTS = 8
 #: Readers of the state stream at most: console, recorder, supervisor, and one for tools and tests.
 MAX_STATE_READERS = 4
 #: Numbers a command carries at most (see server.ipc.codec).
@@ -138,6 +140,6 @@ def recorder_service(node: Any, instance: str) -> Any:
         .request_response(RecorderRequest, RecorderReply)
         .max_servers(1)
         .max_clients(4)
-        .max_active_requests_per_client(8)
+        .max_active_requests_per_client(RECORDER_ACTIVE_REQUESTS)
         .open_or_create()
     )
