@@ -80,7 +80,7 @@ def subscriber_phase(url: str, console_pid: int, endpoint: str, n: int, seconds:
     for p in subs:
         out, _ = p.communicate("", timeout=60)
         states = json.loads(out.strip().splitlines()[-1])["states"]
-        counts.append(sum(1 for t, _ in states if t0 <= t <= t1))
+        counts.append(sum(1 for t, *_ in states if t0 <= t <= t1))
     return c1 - c0, counts[0], min(counts) / max(1, counts[0])
 
 

@@ -100,10 +100,12 @@ def test_sync_never_pauses_during_enable_and_reset_and_no_sdo_after_start() -> N
     try:
         calls: dict[str, list[float]] = {"enable": [], "stop": [], "reset": [], "disable": []}
         steady_idx: list[int] = []
+        rounds: list[tuple[range, range]] = []  # per round: the steady block's intervals, the walk's
         for _ in range(5):
             n0 = len(b.emu.sync_times_s)
             b.tick(25)  # a steady block: the baseline
-            steady_idx += range(n0, len(b.emu.sync_times_s) - 1)
+            n1 = len(b.emu.sync_times_s) - 1
+            steady_idx += range(n0, n1)
             took, frames = b.timed(b.arm.enable)
             calls["enable"].append(took)
             assert frames == [], "enable() itself sent frames"
@@ -124,6 +126,7 @@ def test_sync_never_pauses_during_enable_and_reset_and_no_sdo_after_start() -> N
             b.tick(3)
             took, _frames = b.timed(b.arm.disable)
             calls["disable"].append(took)
+            rounds.append((range(n0, n1), range(n1, len(b.emu.sync_times_s) - 1)))
         b.drain()
         sdo = [m for m in b.log if 0x600 < m.arbitration_id < 0x680]
         assert sdo == [], f"{len(sdo)} SDO requests after start-up"
@@ -142,10 +145,17 @@ def test_sync_never_pauses_during_enable_and_reset_and_no_sdo_after_start() -> N
             f"calls max [ms] { {k: round(1e3 * max(v), 3) for k, v in calls.items()} }"
         )
         # Judged against the steady blocks of this run (this shared VM reaches load 10 on 2 cores): the typical
-        # interval within 1 ms of the steady one, and about as many intervals within 4 +- 1 ms. The guard against
-        # a blocking walk is the frame record above (no SDO, no frame from enable()/reset() themselves).
+        # interval within 1 ms of the steady one, and in the median round about as many intervals within 4 +- 1 ms
+        # during the walk as in the steady block just before it (a burst of load in one round's walk, 52 % against
+        # 81 % over all rounds in a soak run, is not the walk's doing). The guard against a blocking walk is the
+        # frame record above (no SDO, no frame from enable()/reset() themselves).
         assert abs(np.median(walking) - np.median(steady)) <= 1.0
-        assert ok_walking >= ok_steady - 0.25, "state changes put SYNCs off their period more than steady ticks"
+
+        def within(idx: range) -> float:
+            return float(np.mean(np.abs(dt_ms[idx] - 4.0) <= 1.0))
+
+        worse = float(np.median([within(steady_r) - within(walk_r) for steady_r, walk_r in rounds]))
+        assert worse <= 0.25, f"state changes put SYNCs off their period more than steady ticks ({worse:.2f})"
         # (No bound on single intervals: this shared VM stalls whole processes for tens of ms, steady or not, and
         # a thread preempted between pacing and the frame's timestamp makes the next interval look short.)
         for name, took_s in calls.items():

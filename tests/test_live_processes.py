@@ -1,6 +1,6 @@
 """Foxglove live and Zenoh through the real ``wpconsole serve`` (supervisor, control process, console process):
 a Foxglove protocol client gets /state at >= 45 Hz of loop time, a Zenoh subscriber in another process
-gets the state at the configured rate +-10 % (from the samples' own ``t_s``), the config queryable, the
+gets the state at the configured rate +-10 % (as it receives them), the config queryable, the
 liveliness token and the events, and both again from the standby console promoted after a kill; bad values
 exit 2, a port in use exits 1, both with a message."""
 
@@ -68,10 +68,12 @@ def test_foxglove_and_zenoh_across_the_processes(tmp_path: Path) -> None:
         if sub is not None and sub.poll() is None:
             sub.kill()
         served.kill()
-    t_s = [t for t, _ in result["states"]]
-    ticks = [k for _, k in result["states"]]
-    zrate = (len(t_s) - 1) / (t_s[-1] - t_s[0])
-    print(f"Zenoh state in another process: {len(t_s)} samples, {zrate:.1f} Hz of loop time (configured 25)")
+    arrived_s = [a for _, _, a in result["states"]]
+    ticks = [k for _, k, _ in result["states"]]
+    # The feed wakes on the wall clock: its rate is the subscriber's clock's (in loop time it reads higher when a
+    # loop without SCHED_FIFO lags real time on a loaded machine: 28 Hz in a soak run).
+    zrate = (len(arrived_s) - 1) / (arrived_s[-1] - arrived_s[0])
+    print(f"Zenoh state in another process: {len(ticks)} samples, {zrate:.1f} Hz as received (configured 25)")
     assert zrate == pytest.approx(ZENOH_RATE_HZ, rel=0.10)
     assert ticks == sorted(set(ticks))  # each snapshot once, in order
     assert result["config"][0]["arm"] == "workpartner" and result["config"][0]["backend"] == "sim"

@@ -23,7 +23,9 @@ READ_S = 10.0
 
 @pytest.fixture(scope="module")
 def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
-    with serve(recordings_dir=tmp_path_factory.mktemp("rec")) as s:
+    # The loop as served, under SCHED_FIFO (the tests' default is normal scheduling, tests/conftest.py): the claim
+    # is about the loop's own rate, which without it follows the load of the machine's other processes.
+    with serve(recordings_dir=tmp_path_factory.mktemp("rec"), realtime=True) as s:
         yield s
 
 

@@ -2,8 +2,8 @@
 
 Connects to ENDPOINT (e.g. ``tcp/127.0.0.1:7447``), subscribes to PREFIX/state and PREFIX/events, asks the
 queryable PREFIX/config and the liveliness PREFIX/alive, prints ``ready``, collects for S seconds (or, with
-S = 0, until stdin closes) and prints one JSON line: the /state samples' ``t_s`` and ``tick``, the events, the
-config and the liveliness keys.
+S = 0, until stdin closes) and prints one JSON line: the /state samples' ``t_s``, ``tick`` and the time they
+arrived here (monotonic [s]), the events, the config and the liveliness keys.
 """
 
 from __future__ import annotations
@@ -21,14 +21,14 @@ def main(endpoint: str, prefix: str, duration_s: float) -> int:
     cfg.insert_json5("mode", '"client"')
     cfg.insert_json5("connect/endpoints", json.dumps([endpoint]))
     cfg.insert_json5("scouting/multicast/enabled", "false")
-    states: list[tuple[float, int]] = []
+    states: list[tuple[float, int, float]] = []
     events: list[dict] = []  # type: ignore[type-arg]
     lock = threading.Lock()
 
     def on_state(sample: zenoh.Sample) -> None:
         msg = json.loads(sample.payload.to_bytes())
         with lock:
-            states.append((msg["t_s"], msg["tick"]))
+            states.append((msg["t_s"], msg["tick"], time.monotonic()))
 
     def on_event(sample: zenoh.Sample) -> None:
         with lock:
