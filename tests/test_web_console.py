@@ -82,6 +82,9 @@ class Served:
 
 
 TOKEN = "web-test-token"
+#: The pages' size [px]: SwiftShader renders every pixel on the CPU, and at 1100 x 700 this file took 138-173
+#: CPU-s of the machine (alone, 2 cores), at 800 x 500 106 (the panel and the arm still fit).
+VIEWPORT = {"width": 800, "height": 500}
 #: The page's update rate in these tests [Hz]: two software-rendered browsers share 2 cores with the loop.
 SCENE_HZ = 20.0
 
@@ -155,7 +158,7 @@ def browser(served: Served) -> Iterator[Any]:
 def open_page(browser: Any, served: Served) -> tuple[Any, int]:
     """A new browser page on the console, connected; returns (page, its client id on the server)."""
     before = set(served.page.session_ids())
-    pg = browser.new_page(viewport={"width": 1100, "height": 700})
+    pg = browser.new_page(viewport=VIEWPORT)
     pg.goto(f"http://127.0.0.1:{served.page.viser_port}/")
     pg.wait_for_function(
         "() => !document.body.innerText.includes('Connecting...') && document.body.innerText.includes('Control lock')",
