@@ -8,11 +8,10 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import httpx
-from server_support import OVERRUN_FAULT_AFTER, TOKEN
+from server_support import OVERRUN_FAULT_AFTER, TOKEN, wait_until
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -159,13 +158,3 @@ def children_of(supervisor_pid: int) -> list[int]:
         if tag in argv and alive(int(d.name)):
             out.append(int(d.name))
     return out
-
-
-def wait_until(predicate, timeout_s: float, poll_s: float = 0.02):  # type: ignore[no-untyped-def]
-    """Poll ``predicate`` until truthy or the deadline; returns (value, seconds waited)."""
-    t0 = time.monotonic()
-    while True:
-        v = predicate()
-        if v or time.monotonic() - t0 > timeout_s:
-            return v, time.monotonic() - t0
-        time.sleep(poll_s)

@@ -108,11 +108,16 @@ def _serve(settings: dict[str, object]) -> Iterator[Served]:
         runtime.shutdown()
 
 
-def wait_for(predicate, timeout_s: float, poll_s: float = 0.02):  # type: ignore[no-untyped-def]
-    """Poll ``predicate`` until it returns a truthy value or the deadline passes (returns the last value)."""
-    deadline = time.monotonic() + timeout_s
+def wait_until(predicate, timeout_s: float, poll_s: float = 0.02):  # type: ignore[no-untyped-def]
+    """Poll ``predicate`` until truthy or the deadline; returns (its last value, seconds waited)."""
+    t0 = time.monotonic()
     while True:
         v = predicate()
-        if v or time.monotonic() > deadline:
-            return v
+        if v or time.monotonic() - t0 > timeout_s:
+            return v, time.monotonic() - t0
         time.sleep(poll_s)
+
+
+def wait_for(predicate, timeout_s: float, poll_s: float = 0.02):  # type: ignore[no-untyped-def]
+    """Poll ``predicate`` until it returns a truthy value or the deadline passes (returns the last value)."""
+    return wait_until(predicate, timeout_s, poll_s)[0]

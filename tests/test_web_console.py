@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from server_support import OVERRUN_FAULT_AFTER, WATCHDOG_S
+from server_support import OVERRUN_FAULT_AFTER, WATCHDOG_S, wait_until
 
 SHOTS = Path(__file__).resolve().parent.parent / "build" / "screenshots"
 CHROMIUM_ARGS = [
@@ -42,14 +42,10 @@ def chromium_path() -> str:
 
 def wait_for(cond: Callable[[], Any], timeout_s: float = 10.0, what: str = "condition") -> Any:
     """Poll ``cond`` until truthy (returns its value) or fail after ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        v = cond()
-        if v:
-            return v
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.01)
+    v, _ = wait_until(cond, timeout_s, poll_s=0.01)
+    if not v:
+        raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+    return v
 
 
 def gui_input(pg: Any, label: str) -> Any:
