@@ -26,9 +26,13 @@ import os
 import signal
 import sys
 import time
+from typing import TYPE_CHECKING
 
 from controller.types import ArmCommand
 from server.settings import Settings
+
+if TYPE_CHECKING:
+    from server.loop import ControlLoop
 
 log = logging.getLogger("wpconsole.control")
 
@@ -47,6 +51,15 @@ def die_with_parent(sig: int = signal.SIGTERM) -> None:
 def child_settings() -> Settings:
     """The settings the supervisor handed down (the token travels separately, in ``WPCONSOLE_TOKEN``)."""
     return Settings.model_validate_json(os.environ[SETTINGS_ENV])
+
+
+def scheduling(loop: ControlLoop) -> str:
+    """How the loop's thread is scheduled, for the operator: SCHED_FIFO and its priority, or normal and why."""
+    if loop.rt_priority is None:
+        return "normal scheduling (--no-rt)"
+    if loop.rt_error is not None:
+        return f"normal scheduling ({loop.rt_error})"
+    return f"SCHED_FIFO {loop.rt_priority}"
 
 
 def run(instance: str, restarted: str | None, parent_pid: int) -> int:
@@ -81,6 +94,8 @@ def run(instance: str, restarted: str | None, parent_pid: int) -> int:
         gc.collect()
         gc.freeze()
         loop.start()
+        loop.wait_tick(0, 2.0)  # the thread has asked for its scheduling before its first tick
+        (log.warning if loop.rt_error else log.info)("the control loop runs under %s", scheduling(loop))
         while not requested:
             time.sleep(POLL_S)
             if not loop.running:
