@@ -72,9 +72,9 @@ def test_a_recorder_behind_answers_within_a_batch_and_stops_after_the_whole_back
     service = RecorderService(instance, tmp_path, "ideal")
     service.start()
     client = RecorderClient(instance, tmp_path)
+    gate = _Gate()
     try:
         rec = client.start("backlog")
-        gate = _Gate()
         service._feed._subs = [*service._feed._subs, gate]
         pub.send_copy(samples[0])
         assert gate.entered.wait(10.0)  # the recorder's thread holds tick 1
@@ -97,6 +97,7 @@ def test_a_recorder_behind_answers_within_a_batch_and_stops_after_the_whole_back
         assert service.last_tick == BACKLOG and service.gaps == 0
         assert (info.samples, info.drops) == (BACKLOG, 0), info  # every tick before the stop, in the file
     finally:
+        gate.opened.set()
         service.stop()
 
 
