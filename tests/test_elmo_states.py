@@ -145,17 +145,20 @@ def test_sync_never_pauses_during_enable_and_reset_and_no_sdo_after_start() -> N
             f"calls max [ms] { {k: round(1e3 * max(v), 3) for k, v in calls.items()} }"
         )
         # Judged against the steady blocks of this run (this shared VM reaches load 10 on 2 cores): the typical
-        # interval within 1 ms of the steady one, and in the median round about as many intervals within 4 +- 1 ms
-        # during the walk as in the steady block just before it (a burst of load in one round's walk, 52 % against
-        # 81 % over all rounds in a soak run, is not the walk's doing). The guard against a blocking walk is the
-        # frame record above (no SDO, no frame from enable()/reset() themselves).
+        # interval within 1 ms of the steady one, and in the median round about as few pauses (an interval over
+        # two periods: a SYNC slot missed) during the walk as in the steady block just before it. A walk that waited
+        # one period at each state step would pause 3-4 of its 15 intervals in every round (over 0.2); under two
+        # hogs the median round read 0.00 in eight runs (single rounds up to 0.07). Not the fraction within
+        # 4 +- 1 ms: under load the paced median itself moves towards 5 ms (81 % steady against 59 % walking in a
+        # soak run). The frame record above (no SDO, no frame from enable()/reset() themselves) is the guard that
+        # does not depend on the machine.
         assert abs(np.median(walking) - np.median(steady)) <= 1.0
 
-        def within(idx: range) -> float:
-            return float(np.mean(np.abs(dt_ms[idx] - 4.0) <= 1.0))
+        def paused(idx: range) -> float:
+            return float(np.mean(dt_ms[idx] > 2 * 4.0))
 
-        worse = float(np.median([within(steady_r) - within(walk_r) for steady_r, walk_r in rounds]))
-        assert worse <= 0.25, f"state changes put SYNCs off their period more than steady ticks ({worse:.2f})"
+        worse = float(np.median([paused(walk_r) - paused(steady_r) for steady_r, walk_r in rounds]))
+        assert worse <= 0.10, f"state changes paused SYNC more often than steady ticks ({worse:.2f} of the walk)"
         # (No bound on single intervals: this shared VM stalls whole processes for tens of ms, steady or not, and
         # a thread preempted between pacing and the frame's timestamp makes the next interval look short.)
         for name, took_s in calls.items():
