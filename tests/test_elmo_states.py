@@ -5,7 +5,10 @@ drive that reboots is a fault naming it, is re-configured on reset and nothing e
 
 from __future__ import annotations
 
+import contextlib
+import os
 import struct
+import threading
 import time
 from collections.abc import Callable, Iterator
 
@@ -93,9 +96,35 @@ def _has(code: str) -> Callable[[ArmState], bool]:
     return lambda s: any(f.code == code for f in s.faults)
 
 
+def _as_the_loop_runs(body: Callable[[], None]) -> None:
+    """``body`` in a thread of its own under SCHED_FIFO 10 where the OS allows it, as the served control loop
+    ticks the arm (its errors re-raised here). The virtual bus stamps each frame in the sending thread, so the
+    SYNC intervals are the pacing thread's: run at normal priority beside a loaded suite, one soak run saw the
+    steady median at 7.4 ms for the 4 ms period."""
+    error: list[BaseException] = []
+
+    def run() -> None:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        try:
+            body()
+        except BaseException as exc:  # re-raised in the test's thread
+            error.append(exc)
+
+    thread = threading.Thread(target=run, name="paced-ticks")
+    thread.start()
+    thread.join()
+    if error:
+        raise error[0]
+
+
 def test_sync_never_pauses_during_enable_and_reset_and_no_sdo_after_start() -> None:
     """Paced at 250 Hz on the wall clock as on a real bus; SYNC intervals on the emulated drives' clock (the
     reception times of SYNC), during state changes beside steady blocks of the same run (the VM is noisy)."""
+    _as_the_loop_runs(_sync_during_walks)
+
+
+def _sync_during_walks() -> None:
     b = Bench(pace=True)
     try:
         calls: dict[str, list[float]] = {"enable": [], "stop": [], "reset": [], "disable": []}
