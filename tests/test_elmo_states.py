@@ -258,7 +258,7 @@ def test_drive_reboot_is_a_fault_and_reset_reconfigures_it(bench: Bench) -> None
     # reset() only queues the re-configuration (some 30 SDO round trips) for the SDO worker and returns: the
     # drive is still unconfigured when it does. (The <= 1 ms return of reset() is measured best-of-N in the
     # test above and in the Arm contract; one call on this loaded VM may be preempted for a few ms.)
-    took, _frames = bench.timed(bench.arm.reset)
+    took, during = bench.timed(bench.arm.reset)
     assert 2 in bench.arm.supervisor.rebooted, "reset() waited for the re-configuration"
     assert took <= 5e-3, took
     for _ in range(250):  # the re-configuration runs beside the ticks; nothing enables meanwhile
@@ -267,7 +267,9 @@ def test_drive_reboot_is_a_fault_and_reset_reconfigures_it(bench: Bench) -> None
         if not s.stopped:
             break
     assert not s.stopped and s.faults == (), s.faults
-    frames = bench.drain()
+    # with the frames sent while reset() returned: the SDO worker starts at once, and a reset() preempted on a
+    # loaded machine saw the first 5 of the 26 writes go out (a soak run counted 21 after it)
+    frames = during + bench.drain()
     writes = {n: sum(1 for m in frames if m.arbitration_id == 0x600 + n and m.data[0] & 0xE0 == 0x20) for n in NODES}
     assert writes == {1: 0, 2: 0, 3: 26, 4: 0, 5: 0}  # the start-up configuration, on the rebooted drive only
     assert any(m.arbitration_id == 0 and bytes(m.data) == b"\x01\x03" for m in frames)  # NMT start node 3
