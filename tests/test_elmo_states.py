@@ -128,13 +128,11 @@ def _sync_during_walks() -> None:
     b = Bench(pace=True)
     try:
         calls: dict[str, list[float]] = {"enable": [], "stop": [], "reset": [], "disable": []}
-        steady_idx: list[int] = []
         rounds: list[tuple[range, range]] = []  # per round: the steady block's intervals, the walk's
         for _ in range(5):
             n0 = len(b.emu.sync_times_s)
             b.tick(25)  # a steady block: the baseline
             n1 = len(b.emu.sync_times_s) - 1
-            steady_idx += range(n0, n1)
             took, frames = b.timed(b.arm.enable)
             calls["enable"].append(took)
             assert frames == [], "enable() itself sent frames"
@@ -163,6 +161,7 @@ def _sync_during_walks() -> None:
         syncs = sum(1 for m in b.log if m.arbitration_id == 0x080)
         assert syncs == sum(1 for m in b.log if m.arbitration_id == 0x201) - 2 * 5
         dt_ms = np.diff(np.array(b.emu.sync_times_s)) * 1e3
+        steady_idx = [i for steady_r, _ in rounds for i in steady_r]
         steady = dt_ms[steady_idx]
         walking = np.delete(dt_ms, steady_idx)
         ok_steady = float(np.mean(np.abs(steady - 4.0) <= 1.0))
