@@ -491,7 +491,14 @@ def test_the_fixtures_are_drawn_and_the_guard_shows_in_the_status(served: Served
         viewer.wait_for_function(visible, arg="/fixtures/plane_0", timeout=10_000)
         viewer.wait_for_function(visible, arg="/fixtures/box", timeout=10_000)
         assert not viewer.evaluate(visible, "/fixtures/plane_1")
-        viewer.wait_for_function("() => document.body.innerText.includes('nearest fixture 50.0 mm')", timeout=10_000)
+        want = "nearest fixture 50.0 mm"
+        try:  # by interval: requestAnimationFrame polling waits on a software-rendered frame
+            viewer.wait_for_function(f"() => document.body.innerText.includes({want!r})", timeout=10_000, polling=100)
+        except Exception as e:  # say which side lost it: what the server sent, what the loop measured
+            panel = served.page.panel(pages["viewer_id"])
+            sent = "(no session for the viewer)" if panel is None else panel.status.content
+            d = served.state()["fixture_distance_m"]
+            raise AssertionError(f"the page never showed {want!r}: distance {d} m, the status sent: {sent!r}") from e
         assert "stability guard on" in viewer.inner_text("body")
         shot(viewer, "09_fixtures")
         assert rest.put("/api/fixtures", json={"planes": [], "box": None}, headers=h).status_code == 200
