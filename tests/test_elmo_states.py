@@ -26,6 +26,10 @@ from hardware.sim import SimArm
 
 NODES = (1, 2, 3, 4, 5)
 PERIOD_S = 0.004
+#: One call that "returns at once" [s], where waiting would take the 1 s state-change timeout: far above a
+#: preempted call on a loaded machine (5.6 ms seen), far below a waiting one. Their <= 1 ms is best-of-N in
+#: test_sync_never_pauses_during_enable_and_reset_and_no_sdo_after_start.
+RETURNS_AT_ONCE_S = 0.1
 #: Frames only the master sends (what a state change could put on the bus by itself).
 MASTER_IDS = {0x000, 0x080} | {0x200 + n for n in NODES} | {0x600 + n for n in NODES}
 
@@ -198,7 +202,7 @@ def _sync_during_walks() -> None:
 def test_enable_timeout_names_the_drive_and_disables_all(bench: Bench) -> None:
     bench.emu.refuse_enable(3)
     took, frames = bench.timed(bench.arm.enable)
-    assert took <= 1e-3 and frames == []
+    assert took <= RETURNS_AT_ONCE_S and frames == []
     t0 = bench.arm.read().t_s
     _k, s = bench.until(_has("enable_timeout"), 400)
     f = next(f for f in s.faults if f.code == "enable_timeout")
@@ -227,7 +231,7 @@ def test_reset_that_cannot_clear_a_fault_says_so(bench: Bench) -> None:
     bench.until(_has("emcy"), 5)
     bench.tick(5)
     took, frames = bench.timed(bench.arm.reset)
-    assert took <= 1e-3 and frames == []
+    assert took <= RETURNS_AT_ONCE_S and frames == []
     t0 = bench.arm.read().t_s
     _k, s = bench.until(_has("reset_failed"), 400)
     f = next(f for f in s.faults if f.code == "reset_failed")
@@ -255,11 +259,11 @@ def test_drive_reboot_is_a_fault_and_reset_reconfigures_it(bench: Bench) -> None
     assert all(bench.emu.drive_state(n) is not State.OPERATION_ENABLED for n in NODES)
     bench.drain()
     # reset() only queues the re-configuration (some 30 SDO round trips) for the SDO worker and returns: the
-    # drive is still unconfigured when it does. (The <= 1 ms return of reset() is measured best-of-N in the
-    # test above and in the Arm contract; one call on this loaded VM may be preempted for a few ms.)
-    took, during = bench.timed(bench.arm.reset)
+    # drive is still unconfigured when it does. Proven by that state, not by the call's duration: its <= 1 ms
+    # return is measured best-of-N in the test above and in the Arm contract (one call here, preempted on a
+    # loaded machine, took 5.6 ms in a soak run).
+    _took, during = bench.timed(bench.arm.reset)
     assert 2 in bench.arm.supervisor.rebooted, "reset() waited for the re-configuration"
-    assert took <= 5e-3, took
     for _ in range(250):  # the re-configuration runs beside the ticks; nothing enables meanwhile
         s = bench.tick()
         assert not s.enabled and all(bench.emu.drive_state(n) is not State.OPERATION_ENABLED for n in NODES)
