@@ -1,6 +1,6 @@
 """Benchmark: Controller.step from motor currents on a calibrated model, against the sensor path in the same run.
 
-The calibrated model is the description with a calibration applied (``server.calibrate.schema``): here the
+The calibrated model is the description with a calibration applied (``hardware.calibration``): here the
 values of a perturbed arm (``hardware.sim.perturb``, seed 2) with non-zero current offsets, so that every
 calibrated code path runs (``--config calibration.toml`` uses a real one). The three variants are timed in
 alternating rounds (the VM is noisy); figures are medians and p99 [us] over all rounds, and ratios to the
@@ -17,10 +17,10 @@ from bench_controller import step_times_us
 
 from controller import Controller, ControllerConfig
 from controller.kinematics import ArmModel
+from hardware.calibration import Calibration, JointCalibration, apply_calibration, load_calibration
 from hardware.description import workpartner_description
 from hardware.ideal import IdealArm
 from hardware.sim.perturb import perturb_description
-from server.calibrate.schema import Calibration, JointCalibration, apply_calibration, load_calibration
 
 
 def demo_calibration() -> Calibration:

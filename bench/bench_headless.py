@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from hardware.world import ExternalForce
-from server.experiments.rig import Rig
+from server.tools.experiments.rig import Rig
 
 SIM_SECONDS = 5.0
 

@@ -25,8 +25,8 @@ from controller import Controller
 from controller.kinematics import ArmModel
 from controller.types import ArmCommand, ControlRequest, ControlStatus, ModeCommand
 from hardware.backends import open_backend
-from server.loop import ControlLoop
-from server.recorder import Recordings
+from server.control.loop import ControlLoop
+from server.recorder.writer import Recordings
 
 
 def environment_floor(rate_hz: float, rt_priority: int, seconds: float = 5.0) -> str:

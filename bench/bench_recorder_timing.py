@@ -15,9 +15,9 @@ from pathlib import Path
 
 from controller.types import ControlStatus
 from hardware.world import ExternalForce
-from server.experiments.rig import Rig
-from server.recorder import Recording, Recordings
-from server.retune import load_recording, replay
+from server.recorder.writer import Recording, Recordings
+from server.tools.experiments.rig import Rig
+from server.tools.retune.replay import load_recording, replay
 
 N = 2000
 

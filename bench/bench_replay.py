@@ -13,7 +13,7 @@ from controller import Controller
 from controller.kinematics import workpartner_arm
 from controller.types import MAX_REPLAY_POINTS, REPLAY_RATE_HZ, ReplayStart
 from hardware.ideal import IdealArm
-from server.teach_service import chunks
+from server.console.teach_service import chunks
 
 
 def replay_times_us(n: int) -> np.ndarray:

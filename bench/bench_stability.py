@@ -10,7 +10,7 @@ import numpy as np
 
 from controller.types import StabilitySetting
 from hardware.world import Wall
-from server.experiments.rig import Rig, RigError
+from server.tools.experiments.rig import Rig, RigError
 
 TARGET_N = 20.0
 

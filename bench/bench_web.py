@@ -124,7 +124,7 @@ def main() -> int:
     from playwright.sync_api import sync_playwright
 
     from controller.types import ArmCommand, ControlRequest, ModeCommand
-    from server.runtime import build_runtime
+    from server.inprocess import build_runtime
     from server.settings import load_settings
     from web.console import ConsolePage
 

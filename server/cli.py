@@ -71,14 +71,14 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 def _calibration(args: argparse.Namespace) -> Any:
     """The --config calibration (None without); ValueError with the reason for a bad file."""
-    from server.calibrate.schema import load_calibration
+    from hardware.calibration import load_calibration
 
     return None if args.config is None else load_calibration(args.config)
 
 
 def _run_demo(args: argparse.Namespace) -> int:
-    from server.experiments.demos import run_demo
-    from server.experiments.rig import RigError
+    from server.tools.experiments.demos import run_demo
+    from server.tools.experiments.rig import RigError
 
     try:
         cal = _calibration(args)
@@ -104,7 +104,7 @@ def _run_demo(args: argparse.Namespace) -> int:
 
 
 def _run_experiment(args: argparse.Namespace) -> int:
-    from server.experiments.rig import RigError
+    from server.tools.experiments.rig import RigError
 
     out = Path(args.out)
     progress = not args.no_progress
@@ -115,7 +115,7 @@ def _run_experiment(args: argparse.Namespace) -> int:
         return 2
     try:
         if args.experiment == "stiffness-sweep":
-            from server.experiments.sweep import DEFAULT_STIFFNESS_N_PER_M, run_sweep
+            from server.tools.experiments.sweep import DEFAULT_STIFFNESS_N_PER_M, run_sweep
 
             rows = run_sweep(
                 out, stiffness=args.stiffness or DEFAULT_STIFFNESS_N_PER_M, arm=args.arm, backend=args.backend,
@@ -125,7 +125,7 @@ def _run_experiment(args: argparse.Namespace) -> int:
             print((out / "stiffness_sweep.md").read_text())
             del rows
         elif args.experiment == "current-vs-mass":
-            from server.experiments.current import run_current_vs_mass
+            from server.tools.experiments.current import run_current_vs_mass
 
             run_current_vs_mass(
                 out, arm=args.arm, backend=args.backend, seed=args.seed, progress=progress, trials=args.trials,
@@ -133,7 +133,7 @@ def _run_experiment(args: argparse.Namespace) -> int:
             )  # fmt: skip
             print((out / "current_vs_mass.md").read_text())
         else:
-            from server.experiments.push import run_push
+            from server.tools.experiments.push import run_push
 
             result = run_push(
                 out, target_n=args.target_n, wall_n_per_m=args.wall_stiffness, arm=args.arm, backend=args.backend,
@@ -187,13 +187,13 @@ def build_parser() -> argparse.ArgumentParser:
     _common(exp)
     exp.set_defaults(func=_run_experiment)
 
-    from server.bringup.cli import add_bringup_parser
-    from server.calibrate.cli import add_calibrate_parser
+    from server.tools.bringup.cli import add_bringup_parser
+    from server.tools.calibrate.cli import add_calibrate_parser
 
     add_bringup_parser(sub)
     add_calibrate_parser(sub, _seed)
 
-    from server.retune_cli import add_retune_parser
+    from server.tools.retune.cli import add_retune_parser
 
     add_retune_parser(sub)
 

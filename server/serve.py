@@ -129,7 +129,7 @@ def start_page(port: Any, settings: Settings) -> Any:
 def run_serve(args: argparse.Namespace) -> int:
     """Supervise the control and console processes until Ctrl-C / SIGTERM; 0 on a clean shutdown, 2 on bad
     input, 1 when start-up failed."""
-    from server.auth import TokenCheck, generate_token
+    from server.console.auth import TokenCheck, generate_token
     from server.supervisor import Supervisor
 
     try:
@@ -146,7 +146,7 @@ def run_serve(args: argparse.Namespace) -> int:
     except ValueError as exc:
         return _bad_input(f"WPCONSOLE_TOKEN: {exc}")
     try:
-        from server.bringup.report import check_required
+        from server.tools.bringup.report import check_required
 
         check_required(settings)  # a passing bring-up report for these drives, when asked for
     except ValueError as exc:
@@ -182,7 +182,7 @@ def _announce(supervisor: Any) -> None:
     ]
     if s.viser:
         lines.append(f"  operator page:    http://{s.host}:{s.viser_port}")
-    from server.live import banner_lines
+    from server.console.live.start import banner_lines
 
     lines += banner_lines(s)
     lines.append(f"  processes:        control pid {supervisor.control.pid}, console pid {supervisor.console.pid}")

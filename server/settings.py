@@ -21,10 +21,10 @@ from pydantic_settings import (
 from controller.controller import CONFIG_BOUNDS
 from controller.types import ForceSource
 from hardware.backends import RATE_BOUNDS_HZ, ArmName, Backend, check_rate
-from server import fixtures_store
-from server.calibrate.schema import Calibration
-from server.live_feed import ENDPOINT_PATTERN, LIVE_RATE_BOUNDS_HZ
-from server.loop import OVERRUN_FAULT_AFTER
+from hardware.calibration import Calibration
+from server.console.live.feed import ENDPOINT_PATTERN, LIVE_RATE_BOUNDS_HZ
+from server.control.loop import OVERRUN_FAULT_AFTER
+from server.formats import fixtures as fixtures_store
 
 _CONFIG_PATH: contextvars.ContextVar[Path | None] = contextvars.ContextVar("wpconsole_config", default=None)
 
@@ -50,7 +50,7 @@ class Settings(BaseSettings):
     #: Simulate an arm that differs from its description by up to +-30 % (seed; ``hardware.sim.perturb``).
     sim_perturb: Annotated[int | None, Field(ge=0)] = None
     #: Measured values replacing the description's in the controller's model (``calibrate identify`` writes
-    #: a ``[calibration]`` table; ``--config DIR/calibration.toml``); schema in ``server.calibrate.schema``.
+    #: a ``[calibration]`` table; ``--config DIR/calibration.toml``); schema in ``hardware.calibration``.
     calibration: Calibration | None = None
     force_source: ForceSource = "sensor"
     #: Controller overrides (None = the controller's default; bounds ``controller.controller.CONFIG_BOUNDS``):
@@ -70,9 +70,9 @@ class Settings(BaseSettings):
     read_requires_token: bool = False
     lease_timeout_s: Annotated[float, Field(gt=0.0, le=3600.0)] = 5.0
     recordings_dir: Path = Path("recordings")
-    #: Taught paths (``server.teach``), one JSON file each; None: ``<recordings_dir>/teach``.
+    #: Taught paths (``server.console.teach``), one JSON file each; None: ``<recordings_dir>/teach``.
     teach_dir: Path | None = None
-    #: Where the operator's settings persist (the virtual fixtures: ``server.fixtures_store``); None:
+    #: Where the operator's settings persist (the virtual fixtures: ``server.formats.fixtures``); None:
     #: ``<recordings_dir>/settings`` (``settings_path``).
     settings_dir: Path | None = None
     can_interface: str | None = None
@@ -93,12 +93,12 @@ class Settings(BaseSettings):
     viser: bool = True
     #: The control process stops the arm (fault ``console_lost``) after this long without a console heartbeat [s].
     console_timeout_s: Annotated[float, Field(ge=0.1, le=10.0)] = 0.5
-    #: Foxglove live (``server.foxglove_live``): its WebSocket server on ``host:foxglove_port`` (0 = ephemeral),
+    #: Foxglove live (``server.console.live.foxglove``): its WebSocket server on ``host:foxglove_port`` (0 = ephemeral),
     #: fed at ``foxglove_rate_hz``.
     foxglove: bool = True
     foxglove_port: Annotated[int, Field(ge=0, le=65535)] = 8765
     foxglove_rate_hz: Annotated[float, Field(ge=LIVE_RATE_BOUNDS_HZ[0], le=LIVE_RATE_BOUNDS_HZ[1])] = 50.0
-    #: Zenoh live (``server.zenoh_live``, off by default): endpoints like ``tcp/127.0.0.1:7447``.
+    #: Zenoh live (``server.console.live.zenoh``, off by default): endpoints like ``tcp/127.0.0.1:7447``.
     zenoh: bool = False
     zenoh_listen: Annotated[str | None, Field(pattern=ENDPOINT_PATTERN)] = None
     zenoh_connect: Annotated[str | None, Field(pattern=ENDPOINT_PATTERN)] = None

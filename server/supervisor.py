@@ -10,7 +10,7 @@ recorder, and watches them.
   (``console_lost``); the supervisor kills what is left and promotes the standby console (started with
   ``--standby``: imports done, waiting for ``go`` on stdin) on the same ports, with the control lock free,
   and starts a new standby. Nothing re-enables by itself.
-- The recorder (``server.recorder_service``) runs here, so recordings outlive a console crash.
+- The recorder (``server.recorder.service``) runs here, so recordings outlive a console crash.
 SIGTERM / Ctrl-C: the console stops serving, the control process disables the arm, the recordings are
 finalised, in that order. The children run in their own sessions: only the supervisor sees the terminal's
 signals, and the kernel sends them SIGTERM if the supervisor dies.
@@ -31,9 +31,9 @@ from typing import Any
 from hardware.backends import description_by_name
 from server.control.build import control_rate_hz, controller_model
 from server.control.process import SETTINGS_ENV
-from server.foxglove_schemas import ArmFrames
+from server.formats.foxglove import ArmFrames
 from server.ipc import bus
-from server.recorder_service import RecorderService
+from server.recorder.service import RecorderService
 from server.settings import Settings
 
 log = logging.getLogger("wpconsole.supervisor")

@@ -5,7 +5,7 @@ from __future__ import annotations
 from controller import Controller
 from controller.kinematics import ArmModel
 from hardware.backends import open_backend
-from server.loop import ControlLoop
+from server.control.loop import ControlLoop
 
 
 def ideal_loop(arm: str = "workpartner") -> tuple[ControlLoop, Controller]:

@@ -13,10 +13,10 @@ from pathlib import Path
 import httpx
 import uvicorn
 
-from server.app import create_app
-from server.runtime import Runtime, build_runtime
+from server.console.app import create_app
+from server.console.ws import BoundedWebSocketProtocol
+from server.inprocess import Runtime, build_runtime
 from server.settings import Settings
-from server.ws import BoundedWebSocketProtocol
 
 TOKEN = "test-operator-token-0123456789"
 #: The served loop's watchdog in server tests [s].

@@ -1,5 +1,5 @@
-"""The audit trail and the timing channel of a recording (``server.audit``, ``server.recorder``): a scripted
-session through the real REST server lists each command in ``/events`` with its owner and outcome (a refused
+"""The audit trail and the timing channel of a recording (``server.console.audit``, ``server.recorder.writer``): a
+scripted session through the real REST server lists each command in ``/events`` with its owner and outcome (a refused
 enable with the loop's reason, refusals at the hub with theirs, never the token), every lock operation, and
 ``/timing`` has exactly one entry per recorded tick."""
 
@@ -18,7 +18,7 @@ from websockets.sync.client import connect
 from controller.types import ArmCommand
 from server.cli import main as retune_main
 from server.errors import LockConflict
-from server.recorder import read_messages
+from server.recorder.writer import read_messages
 
 
 def commands(events: list[dict[str, Any]]) -> list[tuple[str, str, str]]:

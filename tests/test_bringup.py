@@ -12,8 +12,8 @@ from typing import Any
 
 import pytest
 
-from server.bringup.report import check_required
 from server.cli import main as cli_main
+from server.tools.bringup.report import check_required
 
 NODES = [1, 2, 3, 4, 5]
 

@@ -30,8 +30,8 @@ TOKEN = "teach-test-token"
 def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     import uvicorn
 
-    from server.app import create_app
-    from server.runtime import build_runtime
+    from server.console.app import create_app
+    from server.inprocess import build_runtime
     from server.settings import load_settings
     from web.console import ConsolePage
 

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 
-from server.calibrate.identify import run_identify
-from server.calibrate.schema import Calibration, apply_calibration, load_calibration
+from hardware.calibration import Calibration, apply_calibration, load_calibration
 from server.cli import main
-from server.experiments.sweep import run_sweep
 from server.settings import load_settings
+from server.tools.calibrate.identify import run_identify
+from server.tools.experiments.sweep import run_sweep
 
 #: The module's identifications take ~15 s of CPU each; the first test waits for all three (the fixture).
 pytestmark = pytest.mark.timeout(600)

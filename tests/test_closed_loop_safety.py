@@ -7,7 +7,7 @@ import pytest
 
 from controller.types import ArmCommand
 from hardware.world import ExternalForce
-from server.experiments.rig import Rig, RigError
+from server.tools.experiments.rig import Rig, RigError
 
 
 def test_pushing_to_full_stretch_stops_at_the_workspace_boundary() -> None:

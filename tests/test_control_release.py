@@ -16,9 +16,9 @@ from controller.kinematics import ArmModel
 from controller.types import ArmCommand
 from hardware.description import simpartner_description
 from hardware.sim import SimArm
+from server.console.hub import Hub
+from server.control.loop import ControlLoop
 from server.errors import LockConflict
-from server.hub import Hub
-from server.loop import ControlLoop
 
 HUB_TOKEN = "release-test-token-123"
 

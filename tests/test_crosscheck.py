@@ -12,7 +12,7 @@ from controller.types import ArmCommand, ControlRequest, ModeCommand, Snapshot
 from hardware.description import workpartner_description
 from hardware.sim import SimArm
 from hardware.world import ExternalForce
-from server.loop import ControlLoop
+from server.control.loop import ControlLoop
 
 
 def _loop(config: ControllerConfig) -> tuple[SimArm, ControlLoop]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from server.experiments.demos import run_demo
+from server.tools.experiments.demos import run_demo
 
 
 @pytest.mark.parametrize("force_source", ["sensor", "current"])

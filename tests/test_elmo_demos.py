@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from server.experiments.demos import THESIS_PAYLOAD_KG, run_demo
+from server.tools.experiments.demos import THESIS_PAYLOAD_KG, run_demo
 
 
 def test_hold_with_thesis_payload_through_can_sim() -> None:
@@ -82,7 +82,7 @@ CAN_CURRENT_TOLERANCE = {"follow": 2.0, "hold": 1.0, "adapt": 1.0}
 def test_force_from_currents_through_can_sim(demo: str) -> None:
     """The momentum observer over the CAN path at 250 Hz: hold and adapt within the simulator's own bounds,
     follow within 2x (its drift), push within its friction band (``CURRENT_PUSH_TOLERANCE``, +-4 N)."""
-    from server.experiments.demos import CURRENT_PUSH_TOLERANCE
+    from server.tools.experiments.demos import CURRENT_PUSH_TOLERANCE
 
     tolerance = CURRENT_PUSH_TOLERANCE if demo == "push" else CAN_CURRENT_TOLERANCE[demo]
     r = run_demo(demo, backend="can-sim", force_source="current", tolerance=tolerance, progress=False)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from server.cli import main
-from server.experiments.sweep import run_sweep
+from server.tools.experiments.sweep import run_sweep
 
 
 def test_stiffness_sweep_with_sensor_force_matches_f_over_k(tmp_path: Path) -> None:

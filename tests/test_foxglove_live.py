@@ -12,8 +12,8 @@ from foxglove_client import rate_from_t_s, receive
 from mcap.reader import NonSeekingReader
 from server_support import serve
 
-from server.foxglove_schemas import ArmFrames
-from server.recorder import FRAMES_PERIOD_S, read_messages
+from server.formats.foxglove import ArmFrames
+from server.recorder.writer import FRAMES_PERIOD_S, read_messages
 from server.settings import Settings
 
 TOPICS = ("/state", "/tf", "/hand_force", "/robot_description", "/events")
@@ -150,7 +150,7 @@ def test_the_messages_carry_the_foxglove_sdk_fields() -> None:
     from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3
 
     from controller.kinematics import workpartner_arm
-    from server.foxglove_schemas import FORCE_TOPIC, FRAMES_TOPIC, SCHEMAS, force_message
+    from server.formats.foxglove import FORCE_TOPIC, FRAMES_TOPIC, SCHEMAS, force_message
 
     msg = ArmFrames(workpartner_arm()).message((0.1, -0.4, -1.0, 0.3, 0.2), 1_700_000_000_123_456_789)
     typed = FrameTransforms(
@@ -193,8 +193,8 @@ def test_live_settings_are_bounded() -> None:
 def test_the_in_process_runtime_refuses_a_foxglove_port_in_use(tmp_path: Path) -> None:
     import socket
 
-    from server.live import LiveUnavailable
-    from server.runtime import build_runtime
+    from server.console.live.start import LiveUnavailable
+    from server.inprocess import build_runtime
 
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))

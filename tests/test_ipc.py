@@ -31,10 +31,10 @@ from controller.types import (
 )
 from hardware.backends import open_backend, sim_world
 from hardware.world import ExternalForce, HandSpring, Payload, SimWorld, Wall
+from server.console.control_client import IpcLink
 from server.control.io import ControlIO
 from server.ipc import bus, codec
 from server.ipc.commands import COMMAND_TYPES, decode_command, encode_command
-from server.ipc.link import IpcLink
 from server.ipc.state import StateDecoder, StatePacker
 
 COMMANDS = [

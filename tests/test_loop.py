@@ -10,7 +10,7 @@ import pytest
 from controller.types import ArmCommand, CommandRefused, ControlRequest, Gains, ModeCommand, Step
 from hardware.base import ArmError, ArmState, Fault, frozen_array
 from hardware.description import ArmDescription, simpartner_description
-from server.loop import ControlLoop
+from server.control.loop import ControlLoop
 
 PRESET = Gains(mass_kg=(5.0,) * 3, damping_ns_per_m=(100.0,) * 3, stiffness_n_per_m=(0.0,) * 3)
 

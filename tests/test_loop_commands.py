@@ -12,7 +12,7 @@ from controller.types import ArmCommand, CommandRefused, ControlRequest, Gains, 
 from hardware.description import simpartner_description
 from hardware.sim import SimArm
 from hardware.world import Payload, Wall
-from server.loop import ControlLoop
+from server.control.loop import ControlLoop
 
 K = (1234.0, 1234.0, 1234.0)
 D = (55.0, 66.0, 77.0)

@@ -10,7 +10,7 @@ from controller.types import ArmCommand, Gains, ModeCommand, Step
 from controller.types import CommandRefused as Refused
 from hardware.base import ArmState, Fault, frozen_array
 from hardware.description import ArmDescription, simpartner_description
-from server.loop import ControlLoop
+from server.control.loop import ControlLoop
 
 STOPPED = "enable refused: the arm is stopped; reset first"
 FAULTED = "enable refused: faults are active; reset first"

@@ -8,7 +8,7 @@ from pydantic import ValidationError
 from controller.controller import CONFIG_BOUNDS, ControllerConfig
 from hardware.backends import BACKENDS, CAN_RATE_BOUNDS_HZ, RATE_BOUNDS_HZ, open_backend
 from hardware.world import MAX_PAYLOAD_KG, WALL_STIFFNESS_BOUNDS, Payload, Wall
-from server.schemas import PayloadBody, WallBody
+from server.console.schemas import PayloadBody, WallBody
 from server.serve import add_serve_parser
 from server.settings import Settings, load_settings
 

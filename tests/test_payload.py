@@ -11,13 +11,13 @@ import pytest
 from controller.force import SensorForce
 from controller.kinematics import ArmModel
 from controller.payload import identify_tool, measured_payload_kg
+from hardware.calibration import Calibration, ToolCalibration, apply_calibration, load_calibration
 from hardware.description import workpartner_description
 from hardware.sim import SimArm
 from hardware.sim.arm import FT_BIAS_N
 from hardware.world import Payload
-from server.calibrate.payload import POSES, measure_poses
-from server.calibrate.schema import Calibration, ToolCalibration, apply_calibration, load_calibration
 from server.cli import main
+from server.tools.calibrate.payload import POSES, measure_poses
 
 
 def test_cli_identifies_a_1_5_kg_payload_within_10_percent(tmp_path: Path) -> None:

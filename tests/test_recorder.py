@@ -15,10 +15,10 @@ from mcap.reader import make_reader
 from server_support import wait_for
 
 from controller.types import ArmCommand, ControlStatus
-from server import recorder
+from server.control.loop import ControlLoop
 from server.errors import Refused
-from server.loop import ControlLoop
-from server.recorder import CHUNK_SIZE, SCHEMAS, Recordings, export_csv, read_messages
+from server.recorder import writer as recorder
+from server.recorder.writer import CHUNK_SIZE, SCHEMAS, Recordings, export_csv, read_messages
 
 
 def make(tmp_path: Path) -> tuple[ControlLoop, Recordings]:

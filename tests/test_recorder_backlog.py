@@ -19,14 +19,14 @@ from serve_process import wait_until
 
 from controller.types import Snapshot
 from hardware.backends import open_backend
+from server.console.recorder_client import RecorderClient
+from server.console.seams import RecordingInfo
 from server.control.build import build_loop
 from server.ipc import bus
 from server.ipc.state import StatePacker, StateSample
-from server.link import RecordingInfo
-from server.recorder_client import RecorderClient
-from server.recorder_service import RecorderService
+from server.ipc.subscriptions import Subscription
+from server.recorder.service import RecorderService
 from server.settings import Settings
-from server.subscriptions import Subscription
 
 #: Ticks published while the recorder is held: within the recorder's shared-memory buffer.
 BACKLOG = 9000

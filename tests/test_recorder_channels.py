@@ -17,10 +17,10 @@ from mcap.reader import make_reader
 
 from controller.types import ArmCommand, ControlStatus, StabilityState
 from hardware.base import Fault
-from server.foxglove_schemas import SCHEMAS as FOXGLOVE_SCHEMAS
-from server.foxglove_schemas import ArmFrames
-from server.recorder import FRAMES_PERIOD_S, Recordings
-from server.subscriptions import Subscriptions
+from server.formats.foxglove import SCHEMAS as FOXGLOVE_SCHEMAS
+from server.formats.foxglove import ArmFrames
+from server.ipc.subscriptions import Subscriptions
+from server.recorder.writer import FRAMES_PERIOD_S, Recordings
 
 TICKS = 1500  # 1.5 s of loop time: a log time scaled 1e-9 too much is off by a whole nanosecond after 1 s
 

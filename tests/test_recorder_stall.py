@@ -12,7 +12,7 @@ from pathlib import Path
 
 from serve_process import ServeProcess, wait_until
 
-from server.recorder import read_messages
+from server.recorder.writer import read_messages
 
 STALL_S = 1.5
 

@@ -22,13 +22,13 @@ from controller.types import (
 )
 from hardware.backends import open_backend, sim_world
 from hardware.world import ExternalForce, HandSpring
+from server.console.teach_service import chunks
 from server.control.build import build_loop
+from server.control.loop import ControlLoop
 from server.ipc.bus import COMMAND_NUMBERS
 from server.ipc.commands import decode_command, encode_command
 from server.ipc.state import StateDecoder, StatePacker
-from server.loop import ControlLoop
 from server.settings import Settings
-from server.teach_service import chunks
 
 KEY = 0xC0FFEE
 

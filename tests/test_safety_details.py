@@ -16,9 +16,9 @@ from controller.kinematics import ArmModel
 from controller.types import ArmCommand
 from hardware.description import workpartner_description
 from hardware.sim import SimArm
-from server.auth import ControlLock, TokenCheck, bearer_token, generate_token
+from server.console.auth import ControlLock, TokenCheck, bearer_token, generate_token
+from server.control.loop import ControlLoop
 from server.errors import Forbidden, LockConflict, Unauthorized
-from server.loop import ControlLoop
 
 # --- the operator token ----------------------------------------------------------------------------------
 

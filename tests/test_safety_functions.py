@@ -109,7 +109,7 @@ def test_the_guard_allows_its_tolerance_past_a_joint_limit_and_not_more() -> Non
     """The loop's set-point guard widens each joint's range by LIMIT_TOL_RAD (a set-point on the limit, plus
     float noise, is not a fault) and refuses beyond it, on either side."""
     from hardware.description import simpartner_description
-    from server.guard import LIMIT_TOL_RAD, SetpointGuard
+    from server.control.guard import LIMIT_TOL_RAD, SetpointGuard
 
     desc = simpartner_description()
     guard = SetpointGuard(desc, period_s=0.001)

@@ -28,7 +28,7 @@ from hardware.description import ArmDescription, workpartner_description
 from hardware.elmo import open_can_sim
 from hardware.sim import SimArm
 from hardware.world import ExternalForce
-from server.loop import ControlLoop
+from server.control.loop import ControlLoop
 
 #: Ticks the safe state is watched for (and that reset is watched not to enable).
 HOLD_TICKS = 200

@@ -14,10 +14,10 @@ from controller.kinematics import ArmModel
 from controller.types import ArmCommand, ControlRequest, ModeCommand
 from hardware.sim import SimArm
 from hardware.world import HandSpring, Payload
-from server.auth import ControlLock, bearer_token
+from server.console.auth import ControlLock, bearer_token
+from server.console.hub import Hub
+from server.control.loop import ControlLoop
 from server.errors import Forbidden, LockConflict, Refused, Unauthorized
-from server.hub import Hub
-from server.loop import ControlLoop
 from server.settings import load_settings
 from web.port import ConsolePort
 
@@ -125,7 +125,7 @@ def test_settings_defaults_toml_env_and_cli_layering(tmp_path: Path, monkeypatch
 
 
 def test_the_watchdog_settings_reach_the_loop_and_absurd_values_are_refused(tmp_path: Path) -> None:
-    from server.runtime import build_runtime
+    from server.inprocess import build_runtime
 
     settings = load_settings(watchdog_s=2.0, overrun_fault_after=7, recordings_dir=str(tmp_path), arm="simpartner")
     runtime = build_runtime(settings)
@@ -148,7 +148,7 @@ def test_the_watchdog_settings_reach_the_loop_and_absurd_values_are_refused(tmp_
 
 
 def test_current_force_settings_reach_the_controller(tmp_path: Path) -> None:
-    from server.runtime import build_runtime
+    from server.inprocess import build_runtime
 
     cfg = tmp_path / "console.toml"
     cfg.write_text('force_source = "current"\ncurrent_observer_per_s = 40.0\ncurrent_cutoff_hz = 12.5\n')

@@ -10,7 +10,7 @@ import pytest
 from mcap.reader import make_reader
 from server_support import TOKEN, Served, serve, wait_for
 
-from server.recorder import read_messages
+from server.recorder.writer import read_messages
 
 G = 9.81
 
@@ -222,7 +222,7 @@ def test_recording_round_trip_counts_every_tick(srv: Served, lease: str) -> None
         } | {
             "/tf": "json",
             "/hand_force": "json",
-            "/robot_description": "json",  # Foxglove's (server.foxglove_schemas)
+            "/robot_description": "json",  # Foxglove's (server.formats.foxglove)
         }
         assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
     ticks = [m["tick"] for _, m in read_messages(path, "/state")]

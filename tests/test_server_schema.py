@@ -17,9 +17,9 @@ from schemathesis.checks import positive_data_acceptance
 from schemathesis.schemas import APIOperation
 from server_support import TOKEN
 
-from server.app import create_app
+from server.console.app import create_app
 from server.errors import PortError
-from server.runtime import Runtime, build_runtime
+from server.inprocess import Runtime, build_runtime
 from server.settings import Settings
 
 CASES = {"n": 0, "statuses": set()}  # type: ignore[var-annotated]

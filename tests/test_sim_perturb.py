@@ -71,7 +71,7 @@ def test_cli_bad_perturb_seed_exits_2(argv: list[str]) -> None:
 
 
 def test_serve_settings_build_a_perturbed_sim_behind_the_described_model() -> None:
-    from server.runtime import build_runtime
+    from server.inprocess import build_runtime
     from server.settings import load_settings
 
     runtime = build_runtime(load_settings(None, sim_perturb=4, viser=False))

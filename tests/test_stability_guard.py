@@ -142,7 +142,7 @@ def test_the_fixtures_hold_in_other_modes_too(mode: str, push_n: float) -> None:
     """adapt (x free) pushed by 30 N, and push (20 N target along x, nothing pushing): both meet a plane 3 cm
     ahead, whatever the mode feeds the law."""
     from hardware.world import ExternalForce
-    from server.experiments.rig import Rig
+    from server.tools.experiments.rig import Rig
 
     with Rig(progress=False) as rig:
         rig.enable()
@@ -163,7 +163,7 @@ def test_a_hand_found_inside_a_forbidden_region_is_pushed_out_gently() -> None:
     """Fixtures loaded at start (no set-point to check them against) with the hand 10 mm inside: at enable the
     set-point steps out at EXIT_SPEED_M_S, not at the spring's pace."""
     from controller.fixtures import EXIT_SPEED_M_S, GENTLE_DEPTH_M
-    from server.experiments.rig import Rig
+    from server.tools.experiments.rig import Rig
 
     with Rig(progress=False) as rig:
         p = rig.last.step.ee_position_m.copy()

@@ -15,7 +15,7 @@ import pytest
 from server_support import Served, serve, wait_for
 
 from controller.types import Snapshot
-from server.teach import TeachStore
+from server.console.teach import TeachStore
 
 PUSHES_N = ([-8.0, 0.0, 0.0], [0.0, 8.0, 0.0], [0.0, 0.0, 8.0])
 PUSH_S = 0.5

@@ -93,8 +93,8 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
     import httpx
     import uvicorn
 
-    from server.app import create_app
-    from server.runtime import build_runtime
+    from server.console.app import create_app
+    from server.inprocess import build_runtime
     from server.settings import load_settings
     from web.console import ConsolePage
 

@@ -81,7 +81,7 @@ def test_bad_page_settings_raise_value_error_naming_them() -> None:
 def test_hand_guiding_and_world_commands_are_refused_off_the_simulator(tmp_path: object) -> None:
     """On a backend without a simulated world (here 'ideal'), the gizmo path and the Sim world inputs
     are refused by the page itself, before anything reaches the hub."""
-    from server.runtime import build_runtime
+    from server.inprocess import build_runtime
     from server.settings import load_settings
 
     rt = build_runtime(load_settings(None, backend="ideal", recordings_dir=str(tmp_path)), token="unit-test-token")

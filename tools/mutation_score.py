@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MUTANTS = ROOT / "build" / "mutation" / "mutants"
 OUT = ROOT / "build" / "mutation" / "score.json"
 ARCHIVE = ROOT / "build" / "mutation" / "results.json"
-_LOOP = "server.loop.xǁControlLoopǁ"
+_LOOP = "server.control.loop.xǁControlLoopǁ"
 #: The safety-critical functions of each module, as mutmut mutant-name patterns.
 SCOPE: dict[str, list[str]] = {
     "controller/safety.py": ["controller.safety.*"],
@@ -48,21 +48,21 @@ SCOPE: dict[str, list[str]] = {
         ),
     ],
     # The set-point checks themselves, the non-finite state check and the hold step (split out of the loop).
-    "server/guard.py": ["server.guard.*"],
-    "server/auth.py": ["server.auth.*"],
+    "server/guard.py": ["server.control.guard.*"],
+    "server/auth.py": ["server.console.auth.*"],
     # The data path of a recording (every tick written, drops counted and logged, a cut file readable) and the
     # cap on running recordings; not the CSV export nor the real-time priority (needs CAP_SYS_NICE).
     "server/recorder.py": [
         *(
-            f"server.recorder.xǁRecordingǁ{name}__mutmut_*"
+            f"server.recorder.writer.xǁRecordingǁ{name}__mutmut_*"
             for name in ("__init__", "log", "stop", "_run", "_write_batch", "_write_snapshot", "_add", "_finish")
         ),
-        "server.recorder.xǁ_FlushingFileǁ*",
-        "server.recorder.x_read_messages__mutmut_*",
-        *(f"server.recorder.xǁRecordingsǁ{name}__mutmut_*" for name in ("start", "log", "stop", "stop_all")),
+        "server.recorder.writer.xǁ_FlushingFileǁ*",
+        "server.recorder.writer.x_read_messages__mutmut_*",
+        *(f"server.recorder.writer.xǁRecordingsǁ{name}__mutmut_*" for name in ("start", "log", "stop", "stop_all")),
     ],
     # The bounded queues a recording drains (moved out of server/loop.py): drops counted, never blocking.
-    "server/subscriptions.py": ["server.subscriptions.*"],
+    "server/subscriptions.py": ["server.ipc.subscriptions.*"],
 }
 #: The archive's key for the source hash of every function, per module, that its results belong to.
 HASHES = "function_hashes"
@@ -75,7 +75,7 @@ def in_scope(module: str, name: str) -> bool:
 
 
 def _function(mutant: str) -> str:
-    """``server.recorder.xǁRecordingǁlog__mutmut_3`` -> ``xǁRecordingǁlog`` (mutmut's function key)."""
+    """``server.recorder.writer.xǁRecordingǁlog__mutmut_3`` -> ``xǁRecordingǁlog`` (mutmut's function key)."""
     return mutant.rpartition("__mutmut_")[0].rpartition(".")[2]
 
 

@@ -1,5 +1,5 @@
 """What the page's teach panel needs from the server (``web.teach_panel``); the server's
-``server.teach_service.TeachService`` implements it with the same checks as REST (token, lease, validation).
+``server.console.teach_service.TeachService`` implements it with the same checks as REST (token, lease, validation).
 
 Refusals raise ``web.port.RequestRefused`` (``str(exc)`` is the reason), like the console port's.
 """

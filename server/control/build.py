@@ -10,10 +10,10 @@ from controller.controller import ControllerConfig
 from controller.kinematics import ArmModel
 from hardware.backends import DEFAULT_RATE_HZ, open_backend, sim_world
 from hardware.base import Arm
+from hardware.calibration import calibrated_description
 from hardware.description import ArmDescription
-from server import fixtures_store
-from server.calibrate.schema import calibrated_description
-from server.loop import ControlLoop
+from server.control.loop import ControlLoop
+from server.formats import fixtures as fixtures_store
 from server.settings import Settings
 
 #: Controller settings that ``Settings`` may override (None there = the controller's default).

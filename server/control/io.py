@@ -15,11 +15,11 @@ from concurrent.futures import Future
 from typing import Any
 
 from hardware.world import SimWorld
+from server.control.loop import ControlLoop
 from server.ipc import bus
 from server.ipc.bus import Reply
 from server.ipc.commands import decode_command
 from server.ipc.state import StatePacker
-from server.loop import ControlLoop
 
 #: The console is lost after this long without a heartbeat [s].
 CONSOLE_TIMEOUT_S = 0.5

@@ -32,7 +32,7 @@ from controller.types import ArmCommand
 from server.settings import Settings
 
 if TYPE_CHECKING:
-    from server.loop import ControlLoop
+    from server.control.loop import ControlLoop
 
 log = logging.getLogger("wpconsole.control")
 

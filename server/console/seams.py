@@ -1,0 +1,105 @@
+"""The seams between the console (hub, REST, WebSocket, page) and what runs the arm and the recordings.
+
+``ControlLink``: all the hub and the app use of the control loop. ``server.control.loop.ControlLoop`` implements it
+in-process (tests, demos, ``create_app(settings=...)``); a client of a control process implements it over
+IPC. Every command goes through ``submit`` (controller requests, arm actions and simulated-world values);
+the loop answers each one through the future: a result of None once applied, or ``CommandRefused`` with
+its reason.
+
+``RecordingStore``: all the hub and the app use of the recordings (``server.recorder.writer.Recordings``
+in-process, or a client of a recorder process). Its values are frozen ``RecordingInfo``.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import Future
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from controller.types import Command, Snapshot
+from hardware.world import SimWorld
+
+
+class ControlLink(Protocol):
+    """The control loop as the console sees it."""
+
+    @property
+    def backend(self) -> str:
+        """The backend's name (``hardware.backends.BACKENDS``)."""
+        ...
+
+    @property
+    def rate_hz(self) -> float:
+        """The configured control rate [Hz]."""
+        ...
+
+    @property
+    def simulated(self) -> bool:
+        """Whether the loop applies simulated-world commands (it refuses them otherwise)."""
+        ...
+
+    @property
+    def force_limit_n(self) -> float:
+        """The controller's force limit [N]."""
+        ...
+
+    def latest(self) -> Snapshot | None:
+        """The newest snapshot (immutable), or None before the first tick. Never blocks."""
+        ...
+
+    def world_state(self) -> SimWorld | None:
+        """The simulated world as the loop last applied it (None without one). Never blocks."""
+        ...
+
+    def submit(self, command: Command) -> Future[None]:
+        """Queue ``command`` for the loop (never blocks); the future resolves after the tick that applied
+        it, or raises ``controller.types.CommandRefused`` with the loop's reason."""
+        ...
+
+    def wait_tick(self, after: int, timeout_s: float) -> Snapshot | None:
+        """Block until a snapshot with tick > ``after`` exists (or the timeout); returns the latest."""
+        ...
+
+
+@dataclass(frozen=True)
+class RecordingInfo:
+    """One recording: id, name, running, samples written, drops (snapshots lost), start/stop [s, epoch]."""
+
+    id: str
+    name: str
+    running: bool
+    samples: int
+    drops: int
+    started_s: float
+    stopped_s: float | None
+
+
+class RecordingStore(Protocol):
+    """The recordings as the console sees them. Thread-safe."""
+
+    def start(self, name: str | None = None) -> RecordingInfo:
+        """Start one (ValueError on a bad name, ``server.errors.Refused`` when too many run)."""
+        ...
+
+    def stop(self, rec_id: str) -> RecordingInfo | None:
+        """Stop ``rec_id`` after writing every snapshot published so far; None when unknown."""
+        ...
+
+    def get(self, rec_id: str) -> RecordingInfo | None: ...
+
+    def list(self) -> list[RecordingInfo]: ...
+
+    def log(self, topic: str, message: dict[str, Any]) -> None:
+        """Send a /command or /events message to every running recording."""
+        ...
+
+    def mcap_path(self, rec_id: str) -> Path | None:
+        """The MCAP file of ``rec_id`` (finished or growing), None when unknown."""
+        ...
+
+    def csv_path(self, rec_id: str) -> Path | None:
+        """The /state channel of a finished recording as CSV, None when unknown or still running."""
+        ...
+
+    def stop_all(self) -> None: ...

@@ -1,0 +1,83 @@
+"""The loop's last line of defence on what reaches the drives (``server.control.loop.ControlLoop`` calls it each tick).
+
+``finite_state`` names the first non-finite field of an ``ArmState``; ``SetpointGuard.check`` refuses a joint
+set-point that is non-finite or ill-shaped, outside the joint limits (widened by ``LIMIT_TOL_RAD``) or, while
+the arm is enabled, faster than ``SPEED_MARGIN`` times a joint's speed limit from the last accepted set-point;
+``hold_step`` is the Step published in place of a refused one. The loop latches the refusal as a fault.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from controller.types import Gains, ModeCommand, Step
+from hardware.base import ArmState, frozen_array
+from hardware.description import ArmDescription
+
+#: The guard allows commanded joint speed up to this factor over each joint's limit.
+SPEED_MARGIN = 1.5
+#: Tolerance on joint limits for the guard [rad].
+LIMIT_TOL_RAD = 1e-3
+#: The note of a Step that holds the arm in place of the controller's.
+HOLD_NOTES = ("hold: controller output unusable",)
+
+
+def finite_state(state: ArmState) -> str | None:
+    """Name of the first non-finite ArmState field, or None when all are finite."""
+    for name in ("q_rad", "dq_rad_s", "current_a"):
+        if not np.all(np.isfinite(getattr(state, name))):
+            return name
+    if state.wrench is not None and not np.all(np.isfinite(state.wrench)):
+        return "wrench"
+    if not math.isfinite(state.t_s):
+        return "t_s"
+    return None
+
+
+class SetpointGuard:
+    """Bounds from ``description``: q_min_rad, q_max_rad (nq,) [rad], dq_max_rad_s (nq,) [rad/s]; period_s [s]."""
+
+    def __init__(self, description: ArmDescription, period_s: float) -> None:
+        self.q_min_rad = np.array([j.q_min_rad for j in description.joints]) - LIMIT_TOL_RAD
+        self.q_max_rad = np.array([j.q_max_rad for j in description.joints]) + LIMIT_TOL_RAD
+        self.dq_max_rad_s = np.array([j.max_speed_rad_s for j in description.joints]) * SPEED_MARGIN
+        self.period_s = period_s
+        self._names = [j.name for j in description.joints]
+
+    def check(self, state: ArmState, q: np.ndarray, last_cmd: np.ndarray | None) -> tuple[str, str] | None:
+        """(fault code, message) when ``q`` must not reach the drives, None when it may. last_cmd: the last
+        set-point accepted while enabled (None: the speed is measured from the measured pose)."""
+        if q.shape != self.q_min_rad.shape or not np.all(np.isfinite(q)):
+            return "guard_nonfinite", "controller produced a non-finite or ill-shaped set-point"
+        if np.any(q < self.q_min_rad) or np.any(q > self.q_max_rad):
+            j = int(np.argmax((q < self.q_min_rad) | (q > self.q_max_rad)))
+            return "guard_joint_limit", f"set-point of {self._names[j]} outside its limits: {q[j]:.4f} rad"
+        if state.enabled and not state.stopped:
+            ref = last_cmd if last_cmd is not None else state.q_rad
+            speed = np.abs(q - ref) / self.period_s
+            if np.any(speed > self.dq_max_rad_s + 1e-9):
+                j = int(np.argmax(speed - self.dq_max_rad_s))
+                return "guard_speed", f"set-point of {self._names[j]} moves at {speed[j]:.3f} rad/s"
+        return None
+
+
+def hold_step(base: Step | None, q_rad: np.ndarray, mode: ModeCommand, gains: Gains) -> Step:
+    """A Step that holds the arm at ``q_rad``: ``base`` (the refused step, or the last good one) with that
+    set-point and ``HOLD_NOTES``; before any step, zeros that are not detectable with ``mode`` and ``gains``."""
+    if base is not None:
+        return dataclasses.replace(base, q_cmd_rad=frozen_array(q_rad), notes=HOLD_NOTES)
+    zeros = frozen_array(np.zeros(3))
+    return Step(
+        q_cmd_rad=frozen_array(q_rad),
+        setpoint_m=zeros,
+        anchor_m=zeros,
+        ee_position_m=zeros,
+        force_n=zeros,
+        force_detectable=False,
+        mode=mode,
+        gains=gains,
+        notes=HOLD_NOTES,
+    )

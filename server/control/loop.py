@@ -1,0 +1,446 @@
+"""The fixed-rate control loop: one thread runs ARCHITECTURE.md's tick over any ``hardware.Arm``.
+
+Implements ``server.console.seams.ControlLink`` in-process. One tick: take commands from the inbox (a lock-free
+deque): merge controller requests, apply arm actions and simulated-world values (``world``), ``arm.read()``,
+``controller.step()``, the safety guard (finiteness, joint limits, joint speed, watchdog, overruns),
+``arm.command()``, publish one immutable ``Snapshot`` (latest value wins) and hand it to every
+subscriber (bounded, never blocking). Any fault stops the arm (latched safe hold) until an explicit
+``ArmCommand("reset")``, which never enables.
+
+Served loops are paced to the wall clock with absolute deadlines; headless runs (``run_ticks``) go
+as fast as the machine allows. ``tick()`` runs exactly one tick, for deterministic tests.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from concurrent.futures import Future
+from typing import Any, Protocol
+
+import numpy as np
+
+from controller.types import (
+    ArmCommand,
+    Command,
+    CommandRefused,
+    ControlRequest,
+    FixturesConfig,
+    Gains,
+    LoopStats,
+    ModeCommand,
+    PayloadConfig,
+    ReplayCommand,
+    SensorRebias,
+    Snapshot,
+    StabilitySetting,
+    Step,
+)
+from hardware.backends import RATE_BOUNDS_HZ, WorldTarget
+from hardware.base import Arm, ArmError, ArmState, Fault, frozen_array
+from hardware.world import SimWorld
+from server.control.guard import SetpointGuard, finite_state, hold_step
+from server.control.timing import LoopTiming
+from server.ipc.subscriptions import Subscription, Subscriptions
+
+
+class ControllerLike(Protocol):
+    """What the loop needs of ``controller.Controller``."""
+
+    def step(self, state: ArmState, request: ControlRequest | None, dt_s: float) -> Step: ...
+
+    def reset(self) -> None: ...
+
+    @property
+    def mode(self) -> ModeCommand: ...
+
+    @property
+    def gains(self) -> Gains: ...
+
+    @property
+    def force_limit_n(self) -> float: ...
+
+    def set_payload(self, mass_kg: float) -> None: ...
+
+    def rebias(self, reanchor: bool = True) -> None: ...
+
+    def payload_problem(self) -> str | None: ...
+
+    def replay_command(self, command: ReplayCommand) -> str | None: ...
+    def set_fixtures(self, config: FixturesConfig) -> str | None: ...
+
+    def set_stability(self, enabled: bool) -> None: ...
+
+
+class TickIO(Protocol):
+    """What a loop exchanges with another process once per tick (``server.control.io``): ``poll`` runs at
+    the start of a tick (take commands, watch the console; never blocks), ``publish`` after it (the
+    tick's snapshot out, the commands taken in ``poll`` answered)."""
+
+    def poll(self, loop: ControlLoop) -> None: ...
+
+    def publish(self, snap: Snapshot) -> None: ...
+
+
+#: Consecutive ticks that overran their period before the loop faults (``overrun``), by default.
+OVERRUN_FAULT_AFTER = 100
+
+
+class ControlLoop:
+    """Runs the control tick over ``arm`` with ``controller`` at ``rate_hz``.
+
+    clock: monotonic seconds (injectable for tests); sleep: seconds -> None, used when paced;
+    overrun_fault_after: this many consecutive overruns fault the loop; watchdog_s: a gap between
+    ticks longer than this faults the loop (default max(0.25 s, 50 periods)); stale_after: this many
+    ticks without the arm's time advancing while enabled faults it (stale state); rt_priority: run the
+    thread under SCHED_FIFO at this priority (1-99) when the OS allows it (``rt_error`` says why not);
+    world: the simulated world that world commands go to (None: they are refused).
+    Unpaced (headless) loops are ticked by their caller: overruns are counted there but the wall-clock watchdog and the
+    overrun fault apply to paced loops only.
+    """
+
+    def __init__(
+        self,
+        arm: Arm,
+        controller: ControllerLike,
+        *,
+        rate_hz: float,
+        backend: str,
+        paced: bool = True,
+        clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], None] = time.sleep,
+        overrun_fault_after: int = OVERRUN_FAULT_AFTER,
+        watchdog_s: float | None = None,
+        stale_after: int = 50,
+        rt_priority: int | None = None,
+        world: WorldTarget | None = None,
+    ) -> None:
+        lo, hi = RATE_BOUNDS_HZ
+        if not (math.isfinite(rate_hz) and lo <= rate_hz <= hi):
+            raise ValueError(f"rate_hz must be within [{lo:g}, {hi:g}], got {rate_hz!r}")
+        if overrun_fault_after < 1:
+            raise ValueError(f"overrun_fault_after must be >= 1, got {overrun_fault_after}")
+        self.arm = arm
+        self.controller = controller
+        self.rate_hz = float(rate_hz)
+        self.period_s = 1.0 / self.rate_hz
+        self.backend = backend
+        self.paced = paced
+        self.clock = clock
+        self.sleep = sleep
+        self.overrun_fault_after = overrun_fault_after
+        self.watchdog_s = watchdog_s if watchdog_s is not None else max(0.25, 50 * self.period_s)
+        self.stale_after = stale_after
+        self.rt_priority = rt_priority
+        self.rt_error: str | None = None
+        self.world = world
+        self.guard = SetpointGuard(arm.description, self.period_s)
+        self._inbox: deque[tuple[Command, Future[None]]] = deque()
+        self._subs = Subscriptions()
+        self._latest: Snapshot | None = None
+        self._timing = LoopTiming(self.rate_hz)
+        self._loop_faults: tuple[Fault, ...] = ()
+        self._stopped_by_loop = False
+        self._tick = 0
+        self._last_start: float | None = None
+        self._last_step: Step | None = None
+        self._last_cmd: np.ndarray | None = None
+        self._consecutive_overruns = 0
+        self._last_arm_t: float | None = None
+        self._stale_ticks = 0
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        self.io: TickIO | None = None
+
+    # --- API for other threads (server.console.seams.ControlLink) ----------------------------------------
+    @property
+    def simulated(self) -> bool:
+        return self.world is not None
+
+    @property
+    def force_limit_n(self) -> float:
+        return self.controller.force_limit_n
+
+    def world_state(self) -> SimWorld | None:
+        """The simulated world as applied (``ControlLink.world``)."""
+        return None if self.world is None else self.world.world
+
+    def submit(self, command: Command) -> Future[None]:
+        """Queue a request, arm action or world value; the returned future resolves after the tick that
+        applied it (exception ``CommandRefused`` when the loop refused it, e.g. enable while faulted)."""
+        if not isinstance(command, Command):  # type: ignore[arg-type]
+            kind = type(command).__name__
+            raise TypeError(f"command must be a ControlRequest, ArmCommand or world value, got {kind}")
+        fut: Future[None] = Future()
+        self._inbox.append((command, fut))
+        return fut
+
+    def latest(self) -> Snapshot | None:
+        """The newest snapshot (immutable), or None before the first tick."""
+        return self._latest
+
+    def subscribe(self, maxlen: int = 20_000) -> Subscription:
+        """A queue that receives every tick's snapshot from now on (drops counted if it overflows)."""
+        return self._subs.subscribe(maxlen)
+
+    def unsubscribe(self, sub: Subscription) -> None:
+        self._subs.unsubscribe(sub)
+
+    @property
+    def stats(self) -> LoopStats:
+        return self._timing.compute()
+
+    def wait_tick(self, after: int, timeout_s: float) -> Snapshot | None:
+        """Block until a snapshot with tick > ``after`` exists (or the timeout); returns the latest."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            snap = self._latest
+            if snap is not None and snap.tick > after:
+                return snap
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return snap
+            time.sleep(min(remaining, max(self.period_s / 2, 0.0005)))
+
+    # --- thread ---------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Run the loop in its own thread (paced when ``paced``)."""
+        if self._thread is not None:
+            raise RuntimeError("loop already started")
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        """Stop the thread after its current tick (the arm keeps its state; callers disable/close it)."""
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            self._thread = None
+        self._fail_pending(CommandRefused("control loop stopped"))
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def run_ticks(self, n: int) -> Snapshot | None:
+        """Run ``n`` ticks unpaced in the calling thread; returns the last snapshot."""
+        snap = None
+        for _ in range(n):
+            snap = self.tick()
+        return snap
+
+    def _set_realtime(self) -> None:
+        """SCHED_FIFO for this thread when asked (Linux; needs CAP_SYS_NICE); the reason kept if refused."""
+        if self.rt_priority is None:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+        except (AttributeError, OSError, ValueError) as exc:
+            self.rt_error = f"SCHED_FIFO {self.rt_priority} refused: {exc}"
+
+    def _run(self) -> None:
+        self._set_realtime()
+        next_t = self.clock()
+        while self._running.is_set():
+            if self.paced:
+                now = self.clock()
+                if next_t > now:
+                    self.sleep(next_t - now)
+                elif now - next_t > self.period_s:
+                    next_t = now  # missed whole slots: do not try to catch up in a burst
+            self.tick()
+            next_t += self.period_s
+
+    # --- one tick -------------------------------------------------------------------------------
+    def tick(self) -> Snapshot:
+        """Run one tick and return its snapshot."""
+        t0 = self.clock()
+        period = None if self._last_start is None else t0 - self._last_start
+        self._last_start = t0
+        if self.paced and period is not None and period > self.watchdog_s:
+            self._add_fault("watchdog", f"loop stalled: {period * 1e3:.1f} ms between ticks", 0.0)
+
+        if self.io is not None:
+            self._exchange(self.io.poll, self)
+        request, applied = self._take_inbox()
+        state = self.arm.read()
+        bad = finite_state(state)
+        if bad is not None:
+            self._add_fault("bad_state", f"arm reported non-finite {bad}", 0.0)
+            step = self._hold_step(state)
+        else:
+            self._watch_staleness(state)
+            try:
+                step = self.controller.step(state, request, self.period_s)
+            except ValueError as exc:
+                self._add_fault("controller_error", f"controller refused the state: {exc}", state.t_s)
+                step = self._hold_step(state)
+            step = self._guard(state, step)
+
+        faults = state.faults + step.faults + self._loop_faults
+        if faults and not state.stopped and not self._stopped_by_loop:
+            self.arm.stop()
+            self._stopped_by_loop = True
+        q_out = step.q_cmd_rad if not faults else self._safe_q(state)
+        self.arm.command(q_out)
+        self._last_cmd = None if (faults or not state.enabled) else step.q_cmd_rad
+        self._last_step = step
+
+        compute = self.clock() - t0
+        overrun = compute > self.period_s or (period is not None and period > 2.0 * self.period_s)
+        self._consecutive_overruns = self._consecutive_overruns + 1 if overrun else 0
+        if self.paced and self._consecutive_overruns == self.overrun_fault_after:
+            self._add_fault("overrun", f"{self.overrun_fault_after} consecutive ticks overran the period", state.t_s)
+            faults = state.faults + step.faults + self._loop_faults
+            if not self._stopped_by_loop:
+                self.arm.stop()
+                self._stopped_by_loop = True
+        self._timing.record(period, compute, overrun)
+        self._tick += 1
+        snap = Snapshot(
+            tick=self._tick,
+            t_s=state.t_s,
+            backend=self.backend,
+            arm=state,
+            step=step,
+            enabled=state.enabled and not faults,
+            stopped=state.stopped or self._stopped_by_loop,
+            faults=faults,
+            loop=self._timing.stats,
+            period_s=period or 0.0,
+            compute_s=compute,
+        )
+        self._latest = snap
+        self._subs.put(snap)
+        for fut, err in applied:
+            if err is None:
+                fut.set_result(None)
+            else:
+                fut.set_exception(err)
+        if self.io is not None:
+            self._exchange(self.io.publish, snap)
+        return snap
+
+    def _exchange(self, call: Callable[[Any], None], arg: object) -> None:
+        """One ``TickIO`` call; a failure latches ``ipc_error`` (the arm stops) and never ends the loop."""
+        try:
+            call(arg)
+        except Exception as exc:
+            self._add_fault("ipc_error", f"shared-memory exchange failed: {type(exc).__name__}: {exc}", 0.0)
+
+    def _take_inbox(self) -> tuple[ControlRequest | None, list[tuple[Future[None], Exception | None]]]:
+        """Merge queued requests (``ControlRequest.merged``), apply arm actions and world values in order."""
+        request: ControlRequest | None = None
+        applied: list[tuple[Future[None], Exception | None]] = []
+        inbox = self._inbox
+        while inbox:
+            cmd, fut = inbox.popleft()
+            if not fut.set_running_or_notify_cancel():
+                continue
+            if isinstance(cmd, ControlRequest):
+                request = cmd if request is None else request.merged(cmd)
+                applied.append((fut, None))
+            elif isinstance(cmd, ArmCommand):
+                applied.append((fut, self._apply_action(cmd)))
+            elif isinstance(cmd, PayloadConfig):
+                self.controller.set_payload(cmd.mass_kg)
+                applied.append((fut, None))
+            elif isinstance(cmd, SensorRebias):
+                self.controller.rebias(cmd.reanchor)
+                applied.append((fut, None))
+            elif isinstance(cmd, ReplayCommand):
+                why = self.controller.replay_command(cmd)
+                applied.append((fut, None if why is None else CommandRefused(why)))
+            elif isinstance(cmd, FixturesConfig):
+                why = self.controller.set_fixtures(cmd)
+                applied.append((fut, None if why is None else CommandRefused(why)))
+            elif isinstance(cmd, StabilitySetting):
+                self.controller.set_stability(cmd.enabled)
+                applied.append((fut, None))
+            elif self.world is None:
+                applied.append((fut, CommandRefused(f"no simulated world on the {self.backend!r} backend")))
+            else:
+                self.world.set_world(cmd)
+                applied.append((fut, None))
+        return request, applied
+
+    def _apply_action(self, cmd: ArmCommand) -> Exception | None:
+        try:
+            if cmd.action == "enable":
+                return self._enable()
+            if cmd.action == "disable":
+                self.arm.disable()
+            elif cmd.action == "stop":
+                self.arm.stop()
+                self._stopped_by_loop = True
+            elif cmd.action == "reset":
+                self.arm.reset()
+                self.controller.reset()
+                self._loop_faults = ()
+                self._stopped_by_loop = False
+                self._consecutive_overruns = 0
+                self._stale_ticks = 0
+        except ArmError as exc:
+            return CommandRefused(f"{cmd.action} refused by the arm: {exc}")
+        return None
+
+    def _enable(self) -> Exception | None:
+        snap = self._latest
+        if self._stopped_by_loop or (snap is not None and snap.stopped):
+            return CommandRefused("enable refused: the arm is stopped; reset first")
+        if self._loop_faults or (snap is not None and snap.faults):
+            return CommandRefused("enable refused: faults are active; reset first")
+        payload = self.controller.payload_problem()
+        if payload is not None:
+            return CommandRefused(payload)
+        self.arm.enable()
+        return None
+
+    def add_fault(self, code: str, message: str, t_s: float = 0.0) -> None:
+        """Latch a loop fault (loop thread only, e.g. from ``TickIO.poll``): the tick stops the arm."""
+        self._add_fault(code, message, t_s)
+
+    def _add_fault(self, code: str, message: str, t_s: float) -> None:
+        if any(f.code == code for f in self._loop_faults):
+            return
+        self._loop_faults = (*self._loop_faults, Fault(code, message, t_s, "loop"))
+
+    def _watch_staleness(self, state: ArmState) -> None:
+        if state.enabled and self._last_arm_t is not None and state.t_s <= self._last_arm_t:
+            self._stale_ticks += 1
+            if self._stale_ticks == self.stale_after:
+                self._add_fault("stale_state", f"arm time did not advance for {self.stale_after} ticks", state.t_s)
+        else:
+            self._stale_ticks = 0
+        self._last_arm_t = state.t_s
+
+    def _guard(self, state: ArmState, step: Step) -> Step:
+        """Last line of defence on the joint set-points (``server.control.guard``): a refusal latches and holds."""
+        problem = self.guard.check(state, step.q_cmd_rad, self._last_cmd)
+        if problem is None:
+            return step
+        self._add_fault(*problem, state.t_s)
+        return self._hold_step(state, step)
+
+    def _safe_q(self, state: ArmState) -> np.ndarray:
+        """The set-point sent while faulted: the measured pose when finite, else the last command."""
+        if np.all(np.isfinite(state.q_rad)):
+            return state.q_rad
+        if self._last_step is not None:
+            return self._last_step.q_cmd_rad
+        return frozen_array(self.arm.description.home_q_rad)
+
+    def _hold_step(self, state: ArmState, like: Step | None = None) -> Step:
+        """A Step that holds the arm where it is (used when the controller's output cannot be used)."""
+        return hold_step(like or self._last_step, self._safe_q(state), self.controller.mode, self.controller.gains)
+
+    def _fail_pending(self, exc: Exception) -> None:
+        while self._inbox:
+            _, fut = self._inbox.popleft()
+            if fut.set_running_or_notify_cancel():
+                fut.set_exception(exc)

@@ -1,0 +1,387 @@
+"""Recordings: every tick's snapshot into an MCAP file (JSON-schema channels), off the control thread.
+
+Channels: ``/state`` (the fields of ``GET /api/state``, one message per tick), ``/command`` (accepted
+operator commands), ``/faults`` (the active fault set, whenever it changes), ``/events`` (lock changes,
+start/stop, shutdown, ``stability_active`` / ``stability_relaxed`` with the damping scale when the stability
+guard starts or stops acting, and ``samples_dropped`` with the count whenever a writer slower than the loop let the
+queue overflow; every command with its owner and outcome, ``server.console.audit``), ``/timing`` (each tick's
+``tick``, ``period_s``, ``compute_s``). A ``Recording`` drains a loop ``Subscription`` (bounded, never blocks the
+loop) from its own thread. The file is opened unbuffered, so every finished chunk is in the kernel: a
+killed process loses at most the chunk being filled (read such a file with ``NonSeekingReader``).
+``finish()`` writes the summary; ``csv_path()`` exports the ``/state`` channel to CSV.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import os
+import re
+import struct
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any, Protocol
+
+from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
+from mcap.reader import NonSeekingReader
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+
+from controller.types import ControlStatus, Snapshot
+from server.console.schemas import StateOut, json_safe, state_dict
+from server.console.seams import RecordingInfo
+from server.errors import Refused
+from server.formats.foxglove import FORCE_TOPIC, FRAMES_TOPIC, ROBOT_DESCRIPTION_TOPIC, ArmFrames, force_message
+from server.formats.foxglove import SCHEMAS as FOXGLOVE_SCHEMAS
+from server.ipc.subscriptions import Subscription
+
+ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
+CHUNK_SIZE = 256 * 1024
+#: Snapshots a recording may have queued before the loop drops (and counts) new ones: 2 min at 1 kHz.
+QUEUE_DEPTH = 120_000
+#: A stop waits this long at most for the writer to write its backlog and close the file [s].
+STOP_TIMEOUT_S = 10.0
+#: Recordings that may run at once (each one encodes every tick: more would load the control thread's core).
+MAX_RUNNING = 4
+_OBJ: dict[str, Any] = {"type": "object"}
+#: The fields of each ``/timing`` message (one per tick): its tick, ``Snapshot.period_s`` and ``compute_s`` [s].
+TIMING_FIELDS = ("tick", "period_s", "compute_s")
+SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
+    "/state": ("wpconsole.State", StateOut.model_json_schema()),
+    "/command": ("wpconsole.Command", {**_OBJ, "properties": {"kind": {"type": "string"}, "t_s": {"type": "number"}}}),
+    "/faults": ("wpconsole.Faults", {**_OBJ, "properties": {"t_s": {"type": "number"}, "faults": {"type": "array"}}}),
+    "/events": ("wpconsole.Event", {**_OBJ, "properties": {"event": {"type": "string"}, "t_s": {"type": "number"}}}),
+    "/timing": ("wpconsole.Timing", {**_OBJ, "properties": {k: {"type": "number"} for k in TIMING_FIELDS}}),
+}
+
+#: With an arm's frames, a recording also writes Foxglove's ``/tf`` and ``/hand_force`` at most this often [s]
+#: (of loop time) and ``/robot_description`` once: the schemas of Foxglove live (``server.formats.foxglove``).
+FRAMES_PERIOD_S = 0.02
+
+
+class SnapshotSource(Protocol):
+    """Where recordings take every tick's snapshot from: the in-process loop, or the recorder's feed of the
+    control process's state stream (``server.recorder.service``)."""
+
+    rt_priority: int | None
+    rt_error: str | None
+
+    def subscribe(self, maxlen: int) -> Subscription: ...
+
+    def unsubscribe(self, sub: Subscription) -> None: ...
+
+
+class _FlushingFile:
+    """A binary file that hands every write to the kernel at once: the writer writes whole chunks,
+    so a killed process loses at most the chunk being filled. (An unbuffered ``open(..., buffering=0)``
+    corrupts files: the mcap writer does not retry short raw writes.)"""
+
+    def __init__(self, path: Path) -> None:
+        self._f = open(path, "wb")  # noqa: SIM115 - closed by close()
+
+    def write(self, data: bytes) -> int:
+        n = self._f.write(data)
+        self._f.flush()
+        return n
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def flush(self) -> None:
+        self._f.flush()
+
+    def close(self) -> None:
+        self._f.close()
+
+
+class Recording:
+    """One MCAP file fed by a loop subscription. ``control``: the lock status for each /state sample."""
+
+    def __init__(
+        self,
+        rec_id: str,
+        name: str,
+        path: Path,
+        loop: SnapshotSource,
+        control: Callable[[], ControlStatus],
+        queue_depth: int = QUEUE_DEPTH,
+        frames: ArmFrames | None = None,
+    ) -> None:
+        self.id, self.name, self.path = rec_id, name, path
+        self._frames = None if frames is None else frames.for_thread()
+        self._frames_t_s = -float("inf")
+        self.control = control
+        self.samples = 0
+        self.started_s = time.time()
+        self.stopped_s: float | None = None
+        self._loop = loop
+        self._side: deque[tuple[str, dict[str, Any]]] = deque()
+        self._file = _FlushingFile(path)
+        self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)  # type: ignore[arg-type]
+        self._writer.start(profile="", library="wpconsole")
+        self._channels: dict[str, int] = {}
+        for topic, (schema_name, schema) in SCHEMAS.items():
+            sid = self._writer.register_schema(schema_name, SchemaEncoding.JSONSchema, json.dumps(schema).encode())
+            self._channels[topic] = self._writer.register_channel(topic, MessageEncoding.JSON, sid)
+        for topic, (schema_name, schema) in FOXGLOVE_SCHEMAS.items() if frames is not None else ():
+            sid = self._writer.register_schema(schema_name, SchemaEncoding.JSONSchema, json.dumps(schema).encode())
+            self._channels[topic] = self._writer.register_channel(topic, MessageEncoding.JSON, sid)
+        self._t0_ns = time.time_ns()
+        self._t0_arm: float | None = None
+        self._last_fault_codes: tuple[str, ...] | None = None  # the first sample always writes /faults
+        self._stability_active = False
+        self._seq = 0
+        self._drops_logged = 0
+        self._stop = threading.Event()
+        self._sub: Subscription = loop.subscribe(maxlen=queue_depth)
+        self._thread = threading.Thread(target=self._run, name=f"recorder-{rec_id}", daemon=True)
+        self.log("/events", {"event": "recording_started", "name": name})
+        self._thread.start()
+
+    @property
+    def running(self) -> bool:
+        return self.stopped_s is None
+
+    @property
+    def drops(self) -> int:
+        return self._sub.drops
+
+    def info(self) -> RecordingInfo:
+        return RecordingInfo(self.id, self.name, self.running, self.samples, self.drops, self.started_s, self.stopped_s)
+
+    def log(self, topic: str, message: dict[str, Any]) -> None:
+        """Queue a /command or /events message (any thread); written by the recorder thread."""
+        if topic not in ("/command", "/events"):
+            raise ValueError(f"topic must be /command or /events, got {topic!r}")
+        self._side.append((topic, {"t_s": time.time() - self.started_s, **message}))
+
+    def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> None:
+        """Stop after writing every snapshot published so far; writes the summary and closes the file."""
+        if self._stop.is_set():
+            self._thread.join(timeout_s)
+            return
+        self._stop.set()
+        self._thread.join(timeout_s)
+
+    # --- recorder thread ---------------------------------------------------------------------------
+    def _run(self) -> None:
+        self._match_loop_priority()
+        try:
+            while not self._stop.is_set():
+                self._write_batch()
+                self._stop.wait(0.02)
+            self._loop.unsubscribe(self._sub)
+            self._write_batch()
+        finally:
+            self._finish()
+
+    def _match_loop_priority(self) -> None:
+        """Under a real-time control thread, run just below it: a recorder preempted by other processes
+        while it holds the GIL would stall the control thread for a whole OS time slice."""
+        prio = self._loop.rt_priority
+        if prio is None or self._loop.rt_error is not None:
+            return
+        with contextlib.suppress(AttributeError, OSError, ValueError):
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(1, prio - 1)))
+
+    def _write_batch(self) -> None:
+        side = self._side
+        while side:
+            topic, msg = side.popleft()
+            self._add(topic, msg, time.time_ns())
+        batch = self._sub.drain()
+        drops = self._sub.drops
+        if drops != self._drops_logged:
+            event = {"event": "samples_dropped", "drops": drops - self._drops_logged, "total": drops}
+            self._add("/events", {"t_s": time.time() - self.started_s, **event}, time.time_ns())
+            self._drops_logged = drops
+        if not batch:
+            return
+        control = self.control()
+        for i, snap in enumerate(batch):
+            self._write_snapshot(snap, control)
+            if i % 4 == 3:
+                time.sleep(0)  # hand the GIL over: the control thread never waits for a whole batch
+
+    def _write_snapshot(self, snap: Snapshot, control: ControlStatus) -> None:
+        if self._t0_arm is None:
+            self._t0_arm = snap.t_s
+            if self._frames is not None:
+                self._add(ROBOT_DESCRIPTION_TOPIC, {"data": self._frames.urdf}, self._t0_ns)
+        t_ns = self._t0_ns + int(max(0.0, snap.t_s - self._t0_arm) * 1e9)
+        self._add("/state", state_dict(snap, control), t_ns)
+        self._add("/timing", {"tick": snap.tick, "period_s": snap.period_s, "compute_s": snap.compute_s}, t_ns)
+        if self._frames is not None and snap.t_s - self._frames_t_s >= FRAMES_PERIOD_S - 1e-6:
+            self._frames_t_s = snap.t_s
+            if (tf := self._frames.message(snap.arm.q_rad, t_ns)) is not None:
+                self._add(FRAMES_TOPIC, tf, t_ns)
+            self._add(FORCE_TOPIC, force_message(snap.step.force_n), t_ns)
+        self.samples += 1
+        codes = tuple(f.code for f in snap.faults)
+        if codes != self._last_fault_codes:
+            self._last_fault_codes = codes
+            faults = [{"code": f.code, "message": f.message, "t_s": f.t_s, "source": f.source} for f in snap.faults]
+            self._add("/faults", {"t_s": snap.t_s, "tick": snap.tick, "faults": faults}, t_ns)
+        stab = snap.step.stability
+        if stab.active != self._stability_active:  # the guard's events travel in the state, like the faults
+            self._stability_active = stab.active
+            event = "stability_active" if stab.active else "stability_relaxed"
+            msg = {"event": event, "t_s": snap.t_s, "tick": snap.tick, "damping_scale": stab.damping_scale}
+            self._add("/events", msg, t_ns)
+
+    def _add(self, topic: str, msg: dict[str, Any], t_ns: int) -> None:
+        self._seq += 1
+        try:
+            data = json.dumps(msg, allow_nan=False).encode()
+        except ValueError:  # a non-finite number: written as text, the recording is never lost for it
+            data = json.dumps(json_safe(msg)).encode()
+        self._writer.add_message(self._channels[topic], log_time=t_ns, data=data, publish_time=t_ns, sequence=self._seq)
+
+    def _finish(self) -> None:
+        try:
+            event = {"event": "recording_stopped", "samples": self.samples, "drops": self.drops}
+            self._add("/events", event, time.time_ns())
+        finally:
+            self._writer.finish()
+            self._file.close()
+            self.stopped_s = time.time()
+
+
+class Recordings:
+    """All recordings of this server in ``directory`` (created). Thread-safe for the REST handlers.
+
+    Implements ``server.console.seams.RecordingStore`` (frozen ``RecordingInfo`` values out)."""
+
+    def __init__(
+        self,
+        directory: Path,
+        loop: SnapshotSource,
+        control: Callable[[], ControlStatus],
+        queue_depth: int = QUEUE_DEPTH,
+        frames: ArmFrames | None = None,
+    ) -> None:
+        self.queue_depth = queue_depth
+        #: The arm's frames for Foxglove's /tf (None: no /tf, /hand_force, /robot_description channels).
+        self.frames = frames
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self._loop = loop
+        self._control = control
+        self._recs: dict[str, Recording] = {}
+        self._mutex = threading.Lock()
+
+    def start(self, name: str | None = None) -> RecordingInfo:
+        label = name or "rec"
+        if not ID_PATTERN.match(label):
+            raise ValueError(f"name must match {ID_PATTERN.pattern}, got {name!r}")
+        with self._mutex:
+            running = sum(1 for r in self._recs.values() if r.running)
+            if running >= MAX_RUNNING:
+                raise Refused(f"{running} recordings are running (at most {MAX_RUNNING}): stop one first")
+            stamp = time.strftime("%Y%m%d-%H%M%S")
+            rec_id = f"{stamp}-{label}"
+            n = 1
+            while rec_id in self._recs or (self.directory / f"{rec_id}.mcap").exists():
+                n += 1
+                rec_id = f"{stamp}-{label}-{n}"
+            path = self.directory / f"{rec_id}.mcap"
+            rec = Recording(rec_id, label, path, self._loop, self._control, self.queue_depth, self.frames)
+            self._recs[rec_id] = rec
+            return rec.info()
+
+    def get(self, rec_id: str) -> RecordingInfo | None:
+        rec = self._recs.get(rec_id)
+        return None if rec is None else rec.info()
+
+    def stop(self, rec_id: str) -> RecordingInfo | None:
+        rec = self._recs.get(rec_id)
+        if rec is None:
+            return None
+        rec.stop()
+        return rec.info()
+
+    def list(self) -> list[RecordingInfo]:
+        return [r.info() for r in self._recs.values()]
+
+    def log(self, topic: str, message: dict[str, Any]) -> None:
+        """Send a /command or /events message to every running recording."""
+        for rec in list(self._recs.values()):
+            if rec.running:
+                rec.log(topic, message)
+
+    def stop_all(self) -> None:
+        for rec in list(self._recs.values()):
+            rec.stop()
+
+    def mcap_path(self, rec_id: str) -> Path | None:
+        return mcap_file(self.directory, rec_id)
+
+    def csv_path(self, rec_id: str) -> Path | None:
+        return csv_file(self.directory, rec_id, self.get(rec_id))
+
+
+def mcap_file(directory: Path, rec_id: str) -> Path | None:
+    """The finished (or still growing) MCAP file of ``rec_id`` in ``directory``, None when unknown."""
+    if not ID_PATTERN.match(rec_id):
+        return None
+    path = directory / f"{rec_id}.mcap"
+    return path if path.is_file() else None
+
+
+def csv_file(directory: Path, rec_id: str, info: RecordingInfo | None) -> Path | None:
+    """/state of a finished recording as CSV (exported once, cached beside the MCAP file); None when
+    unknown or still running (``info``: what the recorder knows of it, None for a file of an earlier run)."""
+    path = mcap_file(directory, rec_id)
+    if path is None or (info is not None and info.running):
+        return None
+    out = path.with_suffix(".csv")
+    if not out.exists() or out.stat().st_mtime < path.stat().st_mtime:
+        export_csv(path, out)
+    return out
+
+
+def read_messages(path: Path, topic: str | None = None) -> Iterator[tuple[str, dict[str, Any]]]:
+    """(topic, decoded JSON) of every complete chunk, in file order; works on files cut short too."""
+    with open(path, "rb") as f:
+        reader = NonSeekingReader(f)
+        try:
+            for _schema, channel, message in reader.iter_messages(log_time_order=False):
+                if topic is None or channel.topic == topic:
+                    yield channel.topic, json.loads(message.data)
+        except (EndOfFile, RecordLengthLimitExceeded, struct.error):  # a file cut short (in a record, or in a
+            return  # chunk's message index): everything up to its last complete chunk
+
+
+def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _flatten(f"{prefix}.{k}" if prefix else k, v, out)
+    elif isinstance(value, list) and all(not isinstance(v, dict | list) for v in value):
+        for i, v in enumerate(value):
+            out[f"{prefix}_{i}"] = v
+    else:
+        out[prefix] = json.dumps(value) if isinstance(value, list) else value
+
+
+def export_csv(mcap_path: Path, csv_path: Path) -> int:
+    """Write the /state channel of ``mcap_path`` as CSV (nested fields flattened); returns the row count."""
+    rows = 0
+    tmp = csv_path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as f:
+        w: csv.DictWriter[str] | None = None
+        for _, msg in read_messages(mcap_path, "/state"):
+            flat: dict[str, Any] = {}
+            msg["faults"] = ";".join(x["code"] for x in msg["faults"])
+            msg["notes"] = ";".join(msg["notes"])
+            _flatten("", msg, flat)
+            if w is None:
+                w = csv.DictWriter(f, fieldnames=list(flat), extrasaction="ignore")
+                w.writeheader()
+            w.writerow(flat)
+            rows += 1
+    tmp.replace(csv_path)
+    return rows
