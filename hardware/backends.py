@@ -46,6 +46,11 @@ class WorldTarget(Protocol):
     @property
     def world(self) -> SimWorld: ...
 
+    @property
+    def true_description(self) -> ArmDescription:
+        """The arm as simulated (``--sim-perturb``: unlike the ``description`` the controller believes)."""
+        ...
+
 
 def description_by_name(arm: str) -> ArmDescription:
     if arm == "workpartner":

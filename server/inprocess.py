@@ -19,13 +19,13 @@ from hardware.base import Arm
 from server.console.auth import generate_token
 from server.console.hub import Hub
 from server.console.live.start import LiveServers, start_live
-from server.console.teach_service import teach_service
-from server.control import ControlProcessStatus
-from server.control.build import build_loop, controller_model, open_arm
+from server.console.seams import ControlProcessStatus
+from server.console.teach_service import TeachService, teach_service
+from server.control.build import build_loop, open_arm
 from server.control.loop import ControlLoop
 from server.formats.foxglove import ArmFrames
 from server.recorder.writer import Recordings
-from server.settings import Settings
+from server.settings import Settings, controller_model
 
 log = logging.getLogger("wpconsole.server")
 
@@ -39,6 +39,7 @@ class Runtime:
     loop: ControlLoop
     hub: Hub
     recordings: Recordings
+    teach: TeachService
     started: bool = False
     live: LiveServers | None = None
 
@@ -111,8 +112,8 @@ def build_runtime(settings: Settings, token: str | None = None) -> Runtime:
         )
         recordings = Recordings(settings.recordings_dir, loop, hub.control_status, frames=ArmFrames(hub.arm))
         hub.recordings = recordings
-        hub.teach = teach_service(hub, settings)
+        teach = teach_service(hub, settings)
     except Exception:
         arm.close()
         raise
-    return Runtime(settings, token, arm, model, loop, hub, recordings)
+    return Runtime(settings, token, arm, model, loop, hub, recordings, teach)

@@ -10,24 +10,25 @@ then recordings are finalised. Bad input: a message on stderr and exit code 2.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import logging
 import signal
 import sys
-import threading
-from collections.abc import Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pydantic import ValidationError
 
 from controller.types import FORCE_SOURCES
 from hardware.backends import ARMS, BACKENDS
+from server.formats import fixtures as fixtures_store
 from server.settings import Settings, load_settings
+
+if TYPE_CHECKING:
+    from server.supervisor import Supervisor
 
 log = logging.getLogger("wpconsole.server")
 
 
-def add_serve_parser(subparsers: Any) -> argparse.ArgumentParser:
+def add_serve_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> argparse.ArgumentParser:
     """Add ``serve`` to a ``wpconsole`` subparsers object; dispatches to ``run_serve``."""
     p: argparse.ArgumentParser = subparsers.add_parser("serve", help="serve the console (REST, WebSocket, viser page)")
     add_serve_arguments(p)
@@ -105,25 +106,14 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         overrides["foxglove"] = False
     if args.zenoh:
         overrides["zenoh"] = True
-    return load_settings(args.config, **overrides)
+    settings = load_settings(args.config, **overrides)
+    fixtures_store.load(settings.settings_path())  # a bad fixtures file: ValueError naming it (exit 2)
+    return settings
 
 
 def _bad_input(msg: str) -> int:
     print(f"wpconsole serve: error: {msg}", file=sys.stderr)
     return 2
-
-
-def start_page(port: Any, settings: Settings) -> Any:
-    """The viser page (``web.console.ConsolePage``) over ``port`` when it is asked for, else None."""
-    if not settings.viser:
-        return None
-    from web.console import ConsolePage
-
-    api_url = f"http://{settings.host}:{settings.port}" if settings.port else None
-    teach = getattr(port, "teach", None)  # the hub's TeachService (web/teach_port.py)
-    page = ConsolePage(port, host=settings.host, port_num=settings.viser_port, api_url=api_url, teach=teach)
-    page.start()
-    return page
 
 
 def run_serve(args: argparse.Namespace) -> int:
@@ -174,7 +164,7 @@ def run_serve(args: argparse.Namespace) -> int:
     return 0
 
 
-def _announce(supervisor: Any) -> None:
+def _announce(supervisor: Supervisor) -> None:
     s = supervisor.settings
     lines = [
         f"wpconsole serve: {s.backend} backend, {s.arm} arm, {supervisor.rate_hz:g} Hz",
@@ -188,33 +178,6 @@ def _announce(supervisor: Any) -> None:
     lines.append(f"  processes:        control pid {supervisor.control.pid}, console pid {supervisor.console.pid}")
     lines.append(f"  operator token:   {supervisor.token}")
     print("\n".join(lines), flush=True)
-
-
-def _console_server_class() -> type:
-    import uvicorn
-
-    class ConsoleServer(uvicorn.Server):
-        """uvicorn's server, but a SIGTERM/SIGINT is not re-raised after its graceful stop: the console
-        still has to release its shared memory (uvicorn would kill the process first)."""
-
-        @contextlib.contextmanager
-        def capture_signals(self) -> Iterator[None]:
-            if threading.current_thread() is not threading.main_thread():
-                yield
-                return
-            original = {sig: signal.signal(sig, self.handle_exit) for sig in (signal.SIGINT, signal.SIGTERM)}
-            try:
-                yield
-            finally:
-                for sig, handler in original.items():
-                    signal.signal(sig, handler)
-
-    return ConsoleServer
-
-
-def console_server(config: Any) -> Any:
-    """A uvicorn server for the console process (see ``_console_server_class``)."""
-    return _console_server_class()(config)
 
 
 def main(argv: list[str] | None = None) -> int:

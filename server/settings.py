@@ -1,7 +1,9 @@
 """Server settings: defaults < TOML file (``--config``) < environment (``WPCONSOLE_*``) < command line.
 
 ``load_settings(config_path, **overrides)`` builds them; a bad value raises ``pydantic.ValidationError``
-(``serve`` prints it and exits with code 2).
+(``serve`` prints it and exits with code 2). What the settings make of the arm for every process (the loop's
+rate, the controller's configuration, the model the controller believes) is derived here too, once. The one
+configuration source: this module imports nothing else from ``server``.
 """
 
 from __future__ import annotations
@@ -18,13 +20,19 @@ from pydantic_settings import (
     TomlConfigSettingsSource,
 )
 
-from controller.controller import CONFIG_BOUNDS
+from controller.config import CONFIG_BOUNDS, ControllerConfig
+from controller.kinematics import ArmModel
 from controller.types import ForceSource
-from hardware.backends import RATE_BOUNDS_HZ, ArmName, Backend, check_rate
-from hardware.calibration import Calibration
-from server.console.live.feed import ENDPOINT_PATTERN, LIVE_RATE_BOUNDS_HZ
-from server.control.loop import OVERRUN_FAULT_AFTER
-from server.formats import fixtures as fixtures_store
+from hardware.backends import DEFAULT_RATE_HZ, RATE_BOUNDS_HZ, ArmName, Backend, check_rate
+from hardware.calibration import Calibration, calibrated_description
+from hardware.description import ArmDescription
+
+#: Consecutive ticks that overran their period before the loop faults (``overrun``), by default.
+OVERRUN_FAULT_AFTER = 100
+#: Bounds of a live publisher's rate [Hz] (settings ``foxglove_rate_hz``, ``zenoh_rate_hz``).
+LIVE_RATE_BOUNDS_HZ = (1.0, 200.0)
+#: A Zenoh endpoint as the settings accept it: ``<protocol>/<host>:<port>`` (e.g. ``tcp/127.0.0.1:7447``).
+ENDPOINT_PATTERN = r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):\d{1,5}$"
 
 _CONFIG_PATH: contextvars.ContextVar[Path | None] = contextvars.ContextVar("wpconsole_config", default=None)
 
@@ -111,11 +119,6 @@ class Settings(BaseSettings):
         return self
 
     @model_validator(mode="after")
-    def _fixtures_file_loads(self) -> Settings:
-        fixtures_store.load(self.settings_path())  # a bad file: ValueError naming it (serve exits 2)
-        return self
-
-    @model_validator(mode="after")
     def _zenoh_endpoints_need_zenoh(self) -> Settings:
         if not self.zenoh and (self.zenoh_listen or self.zenoh_connect):
             raise ValueError("zenoh_listen / zenoh_connect need zenoh on (--zenoh)")
@@ -157,3 +160,30 @@ def load_settings(config_path: str | Path | None = None, **overrides: object) ->
         return Settings(**{k: v for k, v in overrides.items() if v is not None})  # type: ignore[arg-type]
     finally:
         _CONFIG_PATH.reset(token)
+
+
+#: Controller settings that ``Settings`` may override (None there = the controller's default).
+CONTROLLER_OVERRIDES = ("deadband_n", "force_limit_n", "current_observer_per_s", "current_cutoff_hz")
+
+
+def control_rate_hz(settings: Settings) -> float:
+    """The loop's rate: the setting, or the backend's default."""
+    return settings.rate_hz or DEFAULT_RATE_HZ[settings.backend]
+
+
+def controller_config(settings: Settings) -> ControllerConfig:
+    """The controller's configuration: its defaults, with what ``settings`` override."""
+    overrides = {k: getattr(settings, k) for k in CONTROLLER_OVERRIDES if getattr(settings, k) is not None}
+    cross = settings.cross_check if settings.cross_check is not None else settings.force_source == "sensor"
+    return ControllerConfig(
+        force_source=settings.force_source,
+        cross_check=cross,
+        payload_tolerance_kg=settings.payload_tolerance_kg,
+        **overrides,
+    )
+
+
+def controller_model(settings: Settings, description: ArmDescription) -> ArmModel:
+    """The model the controller (and the page) believe: the description, with the calibration's measured
+    values where ``settings`` carry one (``calibrate identify``)."""
+    return ArmModel.from_description(calibrated_description(description, settings.calibration))

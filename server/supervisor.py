@@ -29,12 +29,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from hardware.backends import description_by_name
-from server.control.build import control_rate_hz, controller_model
-from server.control.process import SETTINGS_ENV
 from server.formats.foxglove import ArmFrames
 from server.ipc import bus
+from server.lifecycle import SETTINGS_ENV, settings_env
 from server.recorder.service import RecorderService
-from server.settings import Settings
+from server.settings import Settings, control_rate_hz, controller_model
 
 log = logging.getLogger("wpconsole.supervisor")
 
@@ -172,7 +171,7 @@ class Supervisor:
 
     def _env(self) -> dict[str, str]:
         env = dict(os.environ)
-        env[SETTINGS_ENV] = self.settings.model_dump_json(exclude={"token"})
+        env[SETTINGS_ENV] = settings_env(self.settings)
         env[TOKEN_ENV] = self.token
         return env
 

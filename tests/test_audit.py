@@ -18,7 +18,7 @@ from websockets.sync.client import connect
 from controller.types import ArmCommand
 from server.cli import main as retune_main
 from server.errors import LockConflict
-from server.recorder.writer import read_messages
+from server.formats.recording import read_messages
 
 
 def commands(events: list[dict[str, Any]]) -> list[tuple[str, str, str]]:

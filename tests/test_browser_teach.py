@@ -44,7 +44,7 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     )
     runtime = build_runtime(settings, token=TOKEN)
     runtime.start()
-    page = ConsolePage(runtime.hub, port_num=0, scene_hz=20.0, teach=runtime.hub.teach)
+    page = ConsolePage(runtime.hub, port_num=0, scene_hz=20.0, teach=runtime.teach)
     page.start()
     server = uvicorn.Server(uvicorn.Config(create_app(runtime), host="127.0.0.1", port=0, log_level="warning"))
     thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)
@@ -87,7 +87,7 @@ def operator(served: Any) -> Iterator[tuple[Any, int]]:
 def test_teach_start_and_stop_in_the_page(served: Any, operator: tuple[Any, int]) -> None:
     runtime, page = served
     pg, client_id = operator
-    teach = runtime.hub.teach
+    teach = runtime.teach
     gui_input(pg, "Path name").fill("from the page")
     wait_for(lambda: page.teach._panels[client_id].name.value == "from the page", 30.0, "the name to reach the server")
     pg.get_by_role("button", name="Teach start").click()

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from serve_process import ServeProcess
 
-from server.recorder.writer import read_messages
+from server.formats.recording import read_messages
 
 
 def test_fixtures_and_the_guard_across_the_processes(tmp_path: Path) -> None:

@@ -13,7 +13,8 @@ from mcap.reader import NonSeekingReader
 from server_support import serve
 
 from server.formats.foxglove import ArmFrames
-from server.recorder.writer import FRAMES_PERIOD_S, read_messages
+from server.formats.recording import read_messages
+from server.recorder.writer import FRAMES_PERIOD_S
 from server.settings import Settings
 
 TOPICS = ("/state", "/tf", "/hand_force", "/robot_description", "/events")

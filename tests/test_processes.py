@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from serve_process import ServeProcess, fault_codes, wait_until
 
-from server.recorder.writer import read_messages
+from server.formats.recording import read_messages
 
 
 @pytest.fixture()

@@ -17,8 +17,9 @@ from server_support import wait_for
 from controller.types import ArmCommand, ControlStatus
 from server.control.loop import ControlLoop
 from server.errors import Refused
+from server.formats.recording import SCHEMAS, export_csv, read_messages
 from server.recorder import writer as recorder
-from server.recorder.writer import CHUNK_SIZE, SCHEMAS, Recordings, export_csv, read_messages
+from server.recorder.writer import CHUNK_SIZE, Recordings
 
 
 def make(tmp_path: Path) -> tuple[ControlLoop, Recordings]:

@@ -20,8 +20,8 @@ from serve_process import wait_until
 from controller.types import Snapshot
 from hardware.backends import open_backend
 from server.console.recorder_client import RecorderClient
-from server.console.seams import RecordingInfo
 from server.control.build import build_loop
+from server.formats.recording import RecordingInfo
 from server.ipc import bus
 from server.ipc.state import StatePacker, StateSample
 from server.ipc.subscriptions import Subscription

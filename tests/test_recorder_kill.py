@@ -9,7 +9,8 @@ from pathlib import Path
 
 from serve_process import ServeProcess
 
-from server.recorder.writer import CHUNK_SIZE, read_messages
+from server.formats.recording import read_messages
+from server.recorder.writer import CHUNK_SIZE
 
 #: An MCAP message record around its data: opcode 1 + length 8 + channel 2 + sequence 4 + two times 8 [bytes].
 MESSAGE_OVERHEAD_BYTES = 31

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from serve_process import ServeProcess, wait_until
 
-from server.recorder.writer import read_messages
+from server.formats.recording import read_messages
 
 STALL_S = 1.5
 

@@ -55,7 +55,7 @@ def test_matrix(srv: Served, method: str, path: str, body: dict | None) -> None:
         assert srv.client.post("/api/enable", headers=srv.auth(owner)).status_code == 200
     if MATRIX_PATH in path:
         _save_path_at_the_hand(srv)
-    if path == "/api/teach/stop" and srv.runtime.hub.teach.teaching is None:  # type: ignore[union-attr]
+    if path == "/api/teach/stop" and srv.runtime.teach.teaching is None:
         assert srv.client.post("/api/teach/start", json={"name": "m"}, headers=srv.auth(owner)).status_code == 200
     if path == "/api/teach/stop":
         t0 = srv.state()["t_s"]
@@ -95,7 +95,7 @@ def test_matrix(srv: Served, method: str, path: str, body: dict | None) -> None:
 def _save_path_at_the_hand(srv: Served) -> None:
     p = srv.state()["ee_position_m"]
     end = [p[0], p[1], p[2] + 0.01]
-    srv.runtime.hub.teach.store.save(MATRIX_PATH, "matrix", [0.0, 1.0], [p, end])  # type: ignore[union-attr]
+    srv.runtime.teach.store.save(MATRIX_PATH, "matrix", [0.0, 1.0], [p, end])
 
 
 def test_stop_needs_the_token_but_not_the_lease(srv: Served) -> None:

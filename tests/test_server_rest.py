@@ -10,7 +10,7 @@ import pytest
 from mcap.reader import make_reader
 from server_support import TOKEN, Served, serve, wait_for
 
-from server.recorder.writer import read_messages
+from server.formats.recording import read_messages
 
 G = 9.81
 

@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 from serve_process import ServeProcess, wait_until
 from server_support import TOKEN
 
-from server.recorder.writer import read_messages
+from server.formats.recording import read_messages
 
 REPO = Path(__file__).resolve().parents[1]
 

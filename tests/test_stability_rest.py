@@ -13,7 +13,7 @@ from server_support import Served, serve
 from test_fixtures_rest import _ticks
 
 from controller.stability import MAX_DAMPING_SCALE
-from server.recorder.writer import read_messages
+from server.formats.recording import read_messages
 
 TARGET_N = 20.0
 WALL_N_PER_M = 50_000.0

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from serve_process import ServeProcess, wait_until
 
-from server.recorder.writer import read_messages
+from server.formats.recording import read_messages
 
 
 def test_teach_and_replay_across_the_processes(tmp_path: Path) -> None:

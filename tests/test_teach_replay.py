@@ -162,7 +162,7 @@ def test_refusals(srv: Served, taught: tuple[str, str, np.ndarray]) -> None:
     assert r.status_code == 422 and "speed" in r.text, r.text
     r = srv.client.post("/api/teach/start", json={"name": "../etc"}, headers=h)
     assert r.status_code == 422 and "name" in r.text, r.text
-    store = srv.runtime.hub.teach.store  # type: ignore[union-attr]
+    store = srv.runtime.teach.store
     far = store.save("00c0ffee", "too far", [0.0, 4.0, 8.0], [[0.5, 0.0, 0.05], [0.8, 0.0, 0.05], [1.0, 0.0, 0.05]])
     r = srv.client.post(f"/api/teach/{far.id}/replay", json={"speed": 1.0}, headers=h)
     assert r.status_code == 422 and "unreachable" in r.json()["detail"] and "beyond reach" in r.json()["detail"], r.text

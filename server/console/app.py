@@ -1,9 +1,9 @@
 """The FastAPI app: REST under ``/api`` (the routers of ``server.console.routes``) and the telemetry
 WebSocket ``/api/ws``.
 
-``create_app(runtime)`` serves an existing runtime (anything with ``hub`` and ``recordings``:
-``server.console.routes.deps.Served``; ``wpconsole serve`` owns its lifecycle);
-``create_app(settings=...)`` builds, starts and shuts one down in the app's lifespan (tests, schemathesis).
+``create_app(runtime)`` serves an existing runtime (anything with ``hub``, ``recordings`` and ``teach``:
+``server.console.routes.deps.Served``; whoever built it owns its lifecycle: the console process, or
+``server.inprocess`` for tests).
 Every handler goes through the hub: token (401/403), lease (409 naming the holder), validation (422
 naming the field), the loop's refusal (409 with its reason); token and lease are checked once per request
 by the routers' dependencies (``server.console.routes.deps``).
@@ -24,38 +24,26 @@ from starlette.routing import Match
 
 from server.console.routes import arm, control, fixtures, payload, recordings, sim, state, teach
 from server.console.routes.deps import Served
-from server.console.schemas import json_safe
 from server.console.ws import router as ws_router
 from server.errors import PortError
-from server.inprocess import build_runtime
-from server.settings import Settings
+from server.formats.state import json_safe
 
 
-def create_app(runtime: Served | None = None, settings: Settings | None = None) -> FastAPI:
-    """The app over ``runtime`` (not owned), or over a runtime built from ``settings`` in the lifespan."""
+def create_app(runtime: Served) -> FastAPI:
+    """The app over ``runtime`` (not owned: started and shut down by whoever built it)."""
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        if runtime is not None:
-            work = runtime.serving()
-            beat = asyncio.create_task(work) if work is not None else None
-            try:
-                yield
-            finally:
-                if beat is not None:
-                    beat.cancel()
-            return
-        rt = build_runtime(settings or Settings())
-        rt.start()
-        app.state.runtime = rt
+        work = runtime.serving()
+        beat = asyncio.create_task(work) if work is not None else None
         try:
             yield
         finally:
-            rt.shutdown()
+            if beat is not None:
+                beat.cancel()
 
     app = FastAPI(title="WorkPartner compliance console", version="0.1.0", lifespan=lifespan)
-    if runtime is not None:
-        app.state.runtime = runtime
+    app.state.runtime = runtime
     _add_error_handlers(app)
     for module in (state, control, arm, payload, sim, recordings, teach, fixtures):
         app.include_router(module.router)

@@ -26,7 +26,7 @@ from controller.types import Command, CommandRefused, Snapshot
 from hardware.backends import SIMULATED_BACKENDS
 from hardware.base import Fault
 from hardware.world import SimWorld
-from server.control import ControlProcessStatus
+from server.console.seams import ControlProcessStatus
 from server.ipc import bus
 from server.ipc.commands import encode_command
 from server.ipc.state import Decoded, StateDecoder, StateSample

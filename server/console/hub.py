@@ -21,7 +21,7 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import Any, TypeVar
 
 from controller.kinematics import ArmModel
 from controller.types import (
@@ -43,14 +43,11 @@ from controller.types import (
 from hardware.world import SimWorld, WorldCommand
 from server.console.audit import API, PAGE, Audit, command_fields
 from server.console.auth import ControlLock, TokenCheck
-from server.console.schemas import state_dict
 from server.console.seams import ControlLink, RecordingStore
 from server.errors import LockConflict, NotAvailable, PortError, Refused
 from server.formats import fixtures as fixtures_store
 from server.formats.fixtures import NamedFixtures
-
-if TYPE_CHECKING:
-    from server.console.teach_service import TeachService
+from server.formats.state import state_dict
 
 STOP = ArmCommand("stop")
 DISABLE = ArmCommand("disable")
@@ -98,8 +95,6 @@ class Hub:
         self.recordings = recordings
         self.audit = Audit(link, lambda: self.recordings)
         self.read_requires_token = read_requires_token
-        #: Teach and replay (``server.console.teach_service``), set by whoever builds the hub; None: not served.
-        self.teach: TeachService | None = None
         self._json_cache: tuple[int, ControlStatus, str] | None = None
         self._watch_stop = threading.Event()
         self._watcher: threading.Thread | None = None

@@ -24,11 +24,10 @@ from server.console.control_client import IpcLink
 from server.console.hub import Hub
 from server.console.live.start import LiveServers, LiveUnavailable, start_live
 from server.console.recorder_client import RecorderClient
-from server.console.teach_service import teach_service
-from server.control import ControlProcessStatus
-from server.control.build import control_rate_hz, controller_config, controller_model
-from server.control.process import child_settings, die_with_parent
-from server.settings import Settings
+from server.console.seams import ControlProcessStatus
+from server.console.teach_service import TeachService, teach_service
+from server.lifecycle import child_settings, die_with_parent
+from server.settings import Settings, control_rate_hz, controller_config, controller_model
 
 log = logging.getLogger("wpconsole.console")
 
@@ -43,6 +42,7 @@ class ConsoleRuntime:
     hub: Hub
     link: IpcLink
     recordings: RecorderClient
+    teach: TeachService
     live: LiveServers | None = None
 
     def process_status(self) -> ControlProcessStatus:
@@ -84,9 +84,8 @@ def build_console(instance: str, settings: Settings, token: str, model: ArmModel
         read_requires_token=settings.read_requires_token,
         settings_dir=settings.settings_path(),
     )
-    hub.teach = teach_service(hub, settings)
     recordings.log("/events", {"event": "console_started", "pid": os.getpid()})
-    return ConsoleRuntime(settings, hub, link, recordings)
+    return ConsoleRuntime(settings, hub, link, recordings, teach_service(hub, settings))
 
 
 def run(instance: str, standby: bool = False) -> int:
@@ -96,8 +95,8 @@ def run(instance: str, standby: bool = False) -> int:
     import uvicorn
 
     from server.console.app import create_app
+    from server.console.serving import ConsoleServer, start_page
     from server.console.ws import BoundedWebSocketProtocol
-    from server.serve import console_server, start_page
 
     settings = child_settings()
     model = controller_model(settings, description_by_name(settings.arm))
@@ -117,12 +116,12 @@ def run(instance: str, standby: bool = False) -> int:
             runtime.live = start_live(runtime.hub, settings)  # the supervisor checked the ports at its start
         except LiveUnavailable as exc:  # a promoted console: REST, the page and STOP matter more
             log.error("%s: serving without the live publishers", exc)
-        page = start_page(runtime.hub, settings)
+        page = start_page(runtime.hub, runtime.teach, settings)
         app = create_app(runtime)
         config = uvicorn.Config(
             app, host=settings.host, port=settings.port, log_level="warning", lifespan="on", ws=BoundedWebSocketProtocol
         )
-        console_server(config).run()
+        ConsoleServer(config).run()
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if page is not None:

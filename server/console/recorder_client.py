@@ -11,10 +11,10 @@ from collections import deque
 from pathlib import Path
 from typing import Any
 
-from server.console.seams import RecordingInfo
 from server.errors import Refused
+from server.formats.recording import RecordingInfo, csv_file, mcap_file
 from server.ipc import bus
-from server.recorder.writer import STOP_TIMEOUT_S, csv_file, mcap_file
+from server.ipc.bus import STOP_TIMEOUT_S
 
 log = logging.getLogger("wpconsole.recorder")
 

@@ -5,7 +5,6 @@ OpenAPI document states exactly what the loop accepts (``GET /api/config`` serve
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -15,16 +14,11 @@ from controller.types import (
     GAIN_BOUNDS,
     MAX_FIXTURE_PLANES,
     MAX_TARGET_FORCE_N,
-    ControlStatus,
     FixtureBox,
     FixturePlane,
     FixturesConfig,
-    Gains,
     GainsChange,
     ModeCommand,
-    ReplayStatus,
-    Snapshot,
-    replay_id,
 )
 from hardware.world import (
     MAX_DURATION_S,
@@ -37,15 +31,15 @@ from hardware.world import (
     Payload,
     Wall,
 )
+from server.formats.state import Vec3Out
 
 
-def _vec3(lo: float, hi: float) -> Any:
+def vec3_body(lo: float, hi: float) -> Any:
+    """A JSON list of 3 finite floats, each within [lo, hi] (a request body's vector)."""
     item = Annotated[float, Field(ge=lo, le=hi, allow_inf_nan=False)]
     return Annotated[list[item], Field(min_length=3, max_length=3)]  # type: ignore[valid-type]
 
 
-Vec3Out = Annotated[list[float], Field(min_length=3, max_length=3)]
-Vec3OrNull = Annotated[list[float | None], Field(min_length=3, max_length=3)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 
@@ -67,9 +61,9 @@ class ModeBody(Body):
 class GainsBody(Body):
     """Any of the three gains, three values (x, y, z) each; the others keep their current values."""
 
-    stiffness_n_per_m: _vec3(*GAIN_BOUNDS["stiffness_n_per_m"]) | None = None  # type: ignore[valid-type]
-    damping_ns_per_m: _vec3(*GAIN_BOUNDS["damping_ns_per_m"]) | None = None  # type: ignore[valid-type]
-    mass_kg: _vec3(*GAIN_BOUNDS["mass_kg"]) | None = None  # type: ignore[valid-type]
+    stiffness_n_per_m: vec3_body(*GAIN_BOUNDS["stiffness_n_per_m"]) | None = None  # type: ignore[valid-type]
+    damping_ns_per_m: vec3_body(*GAIN_BOUNDS["damping_ns_per_m"]) | None = None  # type: ignore[valid-type]
+    mass_kg: vec3_body(*GAIN_BOUNDS["mass_kg"]) | None = None  # type: ignore[valid-type]
 
     def to_change(self) -> GainsChange:
         """The partial change the loop merges onto the gains in force when it applies it."""
@@ -107,7 +101,7 @@ class PayloadOut(BaseModel):
 
 
 class ExternalForceBody(Body):
-    force_n: _vec3(-MAX_EXTERNAL_FORCE_N, MAX_EXTERNAL_FORCE_N)  # type: ignore[valid-type]
+    force_n: vec3_body(-MAX_EXTERNAL_FORCE_N, MAX_EXTERNAL_FORCE_N)  # type: ignore[valid-type]
     duration_s: Annotated[float, Field(ge=0.0, le=MAX_DURATION_S, allow_inf_nan=False)] | None = None
 
     def to_world(self, now_s: float) -> ExternalForce:
@@ -123,11 +117,11 @@ def _bounded(bounds: tuple[float, float]) -> Any:
 
 class WallBody(Body):
     enabled: bool = True
-    point_m: _vec3(-MAX_POSITION_M, MAX_POSITION_M) = list(_WALL.point_m)  # type: ignore[valid-type]
+    point_m: vec3_body(-MAX_POSITION_M, MAX_POSITION_M) = list(_WALL.point_m)  # type: ignore[valid-type]
     #: Any non-zero vector (normalised by the server); the schema says "not all zeros" so that generated
     #: clients (and schemathesis) know the one value it refuses.
     normal: Annotated[
-        _vec3(-1.0, 1.0),  # type: ignore[valid-type]
+        vec3_body(-1.0, 1.0),  # type: ignore[valid-type]
         Field(json_schema_extra={"not": {"items": {"const": 0.0}}}),
     ] = list(_WALL.normal)
     stiffness_n_per_m: _bounded(WALL_STIFFNESS_BOUNDS) = _WALL.stiffness_n_per_m  # type: ignore[valid-type]
@@ -147,9 +141,9 @@ class FixturePlaneBody(Body):
     """A keep-out plane: through point_m [m], ``normal`` into the allowed side (any non-zero vector)."""
 
     name: Annotated[str, Field(min_length=1, max_length=32)]
-    point_m: _vec3(-FIXTURE_BOUND_M, FIXTURE_BOUND_M)  # type: ignore[valid-type]
+    point_m: vec3_body(-FIXTURE_BOUND_M, FIXTURE_BOUND_M)  # type: ignore[valid-type]
     normal: Annotated[
-        _vec3(-1.0, 1.0),  # type: ignore[valid-type]
+        vec3_body(-1.0, 1.0),  # type: ignore[valid-type]
         Field(json_schema_extra={"not": {"items": {"const": 0.0}}}),
     ]
 
@@ -157,8 +151,8 @@ class FixturePlaneBody(Body):
 class FixtureBoxBody(Body):
     """A keep-in box, axis-aligned in base axes: min_m < max_m on every axis [m]."""
 
-    min_m: _vec3(-FIXTURE_BOUND_M, FIXTURE_BOUND_M)  # type: ignore[valid-type]
-    max_m: _vec3(-FIXTURE_BOUND_M, FIXTURE_BOUND_M)  # type: ignore[valid-type]
+    min_m: vec3_body(-FIXTURE_BOUND_M, FIXTURE_BOUND_M)  # type: ignore[valid-type]
+    max_m: vec3_body(-FIXTURE_BOUND_M, FIXTURE_BOUND_M)  # type: ignore[valid-type]
 
 
 class FixturesBody(Body):
@@ -232,87 +226,6 @@ class LeaseOut(BaseModel):
     owner: str
 
 
-class FaultOut(BaseModel):
-    code: str
-    message: str
-    t_s: float
-
-
-class GainsOut(BaseModel):
-    stiffness_n_per_m: Vec3Out
-    damping_ns_per_m: Vec3Out
-    mass_kg: Vec3Out
-
-
-class LoopOut(BaseModel):
-    rate_hz: float
-    achieved_rate_hz: float
-    period_p99_ms: float
-    tick_p99_ms: float
-    overruns: int
-    ticks: int
-
-
-class ControlOut(BaseModel):
-    held: bool
-    owner: str | None
-
-
-class ReplayOut(BaseModel):
-    """A running replay: the taught path's id, the phase and the progress through it (0-1)."""
-
-    id: str
-    phase: Literal["approach", "path"]
-    progress: float
-
-
-class StabilityOut(BaseModel):
-    """The stability guard: on, acting (damping raised), its damping and stiffness scales."""
-
-    enabled: bool
-    active: bool
-    damping_scale: float
-    stiffness_scale: float
-
-
-class StateOut(BaseModel):
-    tick: int
-    t_s: float | None
-    backend: str
-    #: "replay" while a taught path is replayed (``replay``), else the mode in force.
-    mode: Literal["follow", "hold", "adapt", "push", "replay"]
-    axis: Literal["x", "y", "z"]
-    target_force_n: float
-    enabled: bool
-    stopped: bool
-    faults: list[FaultOut]
-    q_rad: list[float | None]
-    dq_rad_s: list[float | None]
-    current_a: list[float | None]
-    wrench_n: Vec3OrNull
-    force_detectable: bool
-    ee_position_m: Vec3OrNull
-    setpoint_m: Vec3OrNull
-    gains: GainsOut
-    loop: LoopOut
-    control: ControlOut
-    notes: list[str]
-    #: With the cross-check on (``cross_check`` setting): the estimate from motor currents beside the sensor's
-    #: (``wrench_n``), the sensor's minus it [N], and the drift alarm (they disagreed too long); else null.
-    force_current_n: Vec3OrNull | None
-    force_difference_n: Vec3OrNull | None
-    force_drift: bool
-    #: The configured payload at the hand whose weight both estimates take out [kg].
-    payload_kg: float
-    #: The admittance anchor x_0: the pose the set-point springs back to, base axes [m] (``wpconsole retune``).
-    anchor_m: Vec3OrNull
-    #: The running replay (``POST /api/teach/{id}/replay``), null otherwise.
-    replay: ReplayOut | None = None
-    #: The hand's signed distance to the nearest virtual fixture [m], negative inside a forbidden region; null: none.
-    fixture_distance_m: float | None
-    stability: StabilityOut
-
-
 class JointOut(BaseModel):
     name: str
     q_min_rad: float
@@ -339,78 +252,3 @@ class ConfigOut(BaseModel):
     max_external_force_n: float
     lease_timeout_s: float
     read_requires_token: bool
-
-
-def json_safe(value: Any) -> Any:
-    """``value`` with non-finite floats replaced by their text (NaN, inf are not JSON)."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_safe(v) for v in value]
-    return value
-
-
-def _floats(a: Any) -> list[float | None]:
-    """A JSON-safe list: non-finite values (a faulted arm's NaN) become null."""
-    return [x if math.isfinite(x) else None for x in a.tolist()]
-
-
-def gains_dict(g: Gains) -> dict[str, list[float]]:
-    return {
-        "stiffness_n_per_m": list(g.stiffness_n_per_m),
-        "damping_ns_per_m": list(g.damping_ns_per_m),
-        "mass_kg": list(g.mass_kg),
-    }
-
-
-def state_dict(snap: Snapshot, control: ControlStatus) -> dict[str, Any]:
-    """The fields of ``GET /api/state`` (and of each WebSocket sample and MCAP ``/state`` message)."""
-    step, arm, st = snap.step, snap.arm, snap.loop
-    return {
-        "tick": snap.tick,
-        "t_s": snap.t_s if math.isfinite(snap.t_s) else None,
-        "backend": snap.backend,
-        "mode": "replay" if step.replay is not None else step.mode.mode,
-        "axis": step.mode.axis,
-        "target_force_n": step.mode.target_force_n,
-        "enabled": snap.enabled,
-        "stopped": snap.stopped,
-        "faults": [{"code": f.code, "message": f.message, "t_s": f.t_s} for f in snap.faults],
-        "q_rad": _floats(arm.q_rad),
-        "dq_rad_s": _floats(arm.dq_rad_s),
-        "current_a": _floats(arm.current_a),
-        "wrench_n": _floats(step.force_n),
-        "force_detectable": step.force_detectable,
-        "ee_position_m": _floats(step.ee_position_m),
-        "setpoint_m": _floats(step.setpoint_m),
-        "gains": gains_dict(step.gains),
-        "loop": {
-            "rate_hz": st.rate_hz,
-            "achieved_rate_hz": st.achieved_rate_hz,
-            "period_p99_ms": st.period_p99_ms,
-            "tick_p99_ms": st.tick_p99_ms,
-            "overruns": st.overruns,
-            "ticks": st.ticks,
-        },
-        "control": {"held": control.held, "owner": control.owner},
-        "notes": list(step.notes),
-        "force_current_n": None if step.force_current_n is None else _floats(step.force_current_n),
-        "force_difference_n": None if step.force_difference_n is None else _floats(step.force_difference_n),
-        "force_drift": step.force_drift,
-        "payload_kg": step.payload_kg,
-        "anchor_m": _floats(step.anchor_m),
-        "replay": _replay_dict(step.replay),
-        "fixture_distance_m": step.fixture_distance_m,
-        "stability": {
-            "enabled": step.stability.enabled,
-            "active": step.stability.active,
-            "damping_scale": step.stability.damping_scale,
-            "stiffness_scale": step.stability.stiffness_scale,
-        },
-    }
-
-
-def _replay_dict(r: ReplayStatus | None) -> dict[str, Any] | None:
-    return None if r is None else {"id": replay_id(r.key), "phase": r.phase, "progress": r.progress}

@@ -1,7 +1,7 @@
 """The seams between the console (hub, REST, WebSocket, page) and what runs the arm and the recordings.
 
 ``ControlLink``: all the hub and the app use of the control loop. ``server.control.loop.ControlLoop`` implements it
-in-process (tests, demos, ``create_app(settings=...)``); a client of a control process implements it over
+in-process (tests, demos, ``server.inprocess``); a client of a control process implements it over
 IPC. Every command goes through ``submit`` (controller requests, arm actions and simulated-world values);
 the loop answers each one through the future: a result of None once applied, or ``CommandRefused`` with
 its reason.
@@ -19,6 +19,16 @@ from typing import Any, Protocol
 
 from controller.types import Command, Snapshot
 from hardware.world import SimWorld
+from server.formats.recording import RecordingInfo
+
+
+@dataclass(frozen=True)
+class ControlProcessStatus:
+    """What the console knows of the process that runs the loop: its pid, whether it ticks, its last tick."""
+
+    pid: int | None
+    alive: bool
+    ticks: int
 
 
 class ControlLink(Protocol):
@@ -60,19 +70,6 @@ class ControlLink(Protocol):
     def wait_tick(self, after: int, timeout_s: float) -> Snapshot | None:
         """Block until a snapshot with tick > ``after`` exists (or the timeout); returns the latest."""
         ...
-
-
-@dataclass(frozen=True)
-class RecordingInfo:
-    """One recording: id, name, running, samples written, drops (snapshots lost), start/stop [s, epoch]."""
-
-    id: str
-    name: str
-    running: bool
-    samples: int
-    drops: int
-    started_s: float
-    stopped_s: float | None
 
 
 class RecordingStore(Protocol):

@@ -22,9 +22,8 @@ from controller.types import CHUNK_POINTS, MAX_REPLAY_POINTS, ReplayChunk, Repla
 from hardware.values import Vec3
 from server.console.hub import Hub, wait_applied
 from server.console.teach import TaughtPath, Teacher, TeachStore, resample
-from server.control.build import controller_config
 from server.errors import NotAvailable, Refused, TooLarge, Unprocessable
-from server.settings import Settings
+from server.settings import Settings, controller_config
 from web.teach_port import PathInfo
 
 #: Chunks sent before waiting for the loop to apply them.

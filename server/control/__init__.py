@@ -1,14 +1,2 @@
-"""The control process: the arm backend, the controller, the loop and its shared-memory I/O."""
-
-from __future__ import annotations
-
-from dataclasses import dataclass
-
-
-@dataclass(frozen=True)
-class ControlProcessStatus:
-    """What the console knows of the process that runs the loop: its pid, whether it ticks, its last tick."""
-
-    pid: int | None
-    alive: bool
-    ticks: int
+"""The control process: the arm backend, the controller, the loop and its shared-memory I/O (no web stack, MCAP,
+Foxglove or Zenoh: an import-linter contract says so)."""

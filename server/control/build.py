@@ -1,28 +1,16 @@
 """The control side of a console, built from settings: the backend arm, the controller and the loop over them.
 
 One builder for both ways a console runs: in the control process of ``wpconsole serve`` and in-process
-(headless tests, ``create_app(settings=...)``).
+(headless tests, ``server.inprocess``, the offline tools' rigs).
 """
 
 from __future__ import annotations
 
-from controller.controller import ControllerConfig
-from controller.kinematics import ArmModel
-from hardware.backends import DEFAULT_RATE_HZ, open_backend, sim_world
+from hardware.backends import open_backend, sim_world
 from hardware.base import Arm
-from hardware.calibration import calibrated_description
-from hardware.description import ArmDescription
 from server.control.loop import ControlLoop
 from server.formats import fixtures as fixtures_store
-from server.settings import Settings
-
-#: Controller settings that ``Settings`` may override (None there = the controller's default).
-CONTROLLER_OVERRIDES = ("deadband_n", "force_limit_n", "current_observer_per_s", "current_cutoff_hz")
-
-
-def control_rate_hz(settings: Settings) -> float:
-    """The loop's rate: the setting, or the backend's default."""
-    return settings.rate_hz or DEFAULT_RATE_HZ[settings.backend]
+from server.settings import Settings, control_rate_hz, controller_config, controller_model
 
 
 def open_arm(settings: Settings) -> Arm:
@@ -38,24 +26,6 @@ def open_arm(settings: Settings) -> Arm:
         can_log=None if settings.can_log is None else str(settings.can_log),
         sim_perturb=settings.sim_perturb,
     )
-
-
-def controller_config(settings: Settings) -> ControllerConfig:
-    """The controller's configuration: its defaults, with what ``settings`` override."""
-    overrides = {k: getattr(settings, k) for k in CONTROLLER_OVERRIDES if getattr(settings, k) is not None}
-    cross = settings.cross_check if settings.cross_check is not None else settings.force_source == "sensor"
-    return ControllerConfig(
-        force_source=settings.force_source,
-        cross_check=cross,
-        payload_tolerance_kg=settings.payload_tolerance_kg,
-        **overrides,
-    )
-
-
-def controller_model(settings: Settings, description: ArmDescription) -> ArmModel:
-    """The model the controller (and the page) believe: the description, with the calibration's measured
-    values where ``settings`` carry one (``calibrate identify``)."""
-    return ArmModel.from_description(calibrated_description(description, settings.calibration))
 
 
 def build_loop(settings: Settings, arm: Arm) -> ControlLoop:

@@ -46,6 +46,7 @@ from hardware.world import SimWorld
 from server.control.guard import SetpointGuard, finite_state, hold_step
 from server.control.timing import LoopTiming
 from server.ipc.subscriptions import Subscription, Subscriptions
+from server.settings import OVERRUN_FAULT_AFTER
 
 
 class ControllerLike(Protocol):
@@ -84,10 +85,6 @@ class TickIO(Protocol):
     def poll(self, loop: ControlLoop) -> None: ...
 
     def publish(self, snap: Snapshot) -> None: ...
-
-
-#: Consecutive ticks that overran their period before the loop faults (``overrun``), by default.
-OVERRUN_FAULT_AFTER = 100
 
 
 class ControlLoop:

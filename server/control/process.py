@@ -18,8 +18,6 @@ A process started with ``--restarted`` comes up disabled with the fault ``contro
 from __future__ import annotations
 
 import argparse
-import contextlib
-import ctypes
 import gc
 import logging
 import os
@@ -29,28 +27,15 @@ import time
 from typing import TYPE_CHECKING
 
 from controller.types import ArmCommand
-from server.settings import Settings
+from server.lifecycle import child_settings, die_with_parent
 
 if TYPE_CHECKING:
     from server.control.loop import ControlLoop
 
 log = logging.getLogger("wpconsole.control")
 
-SETTINGS_ENV = "WPCONSOLE_CHILD_SETTINGS"
-_PR_SET_PDEATHSIG = 1
 #: How often the main thread looks for a stop request or a dead supervisor [s].
 POLL_S = 0.1
-
-
-def die_with_parent(sig: int = signal.SIGTERM) -> None:
-    """Ask the kernel to send ``sig`` when the parent process dies (Linux; ignored elsewhere)."""
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
-
-
-def child_settings() -> Settings:
-    """The settings the supervisor handed down (the token travels separately, in ``WPCONSOLE_TOKEN``)."""
-    return Settings.model_validate_json(os.environ[SETTINGS_ENV])
 
 
 def scheduling(loop: ControlLoop) -> str:

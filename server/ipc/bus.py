@@ -34,6 +34,9 @@ MAX_STATE_READERS = 4
 #: Numbers a command carries at most (see server.ipc.codec).
 COMMAND_NUMBERS = 48
 REASON_BYTES = 512
+#: A recorder's stop waits this long at most for the writer to write its backlog and close the file [s]
+#: (``server.recorder.writer``); its client waits that much longer for the answer to a ``stop``.
+STOP_TIMEOUT_S = 10.0
 #: JSON text of a recorder request or reply (the console <-> recorder path; never the loop's).
 RECORDER_TEXT_BYTES = 64 * 1024
 

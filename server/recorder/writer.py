@@ -14,49 +14,32 @@ killed process loses at most the chunk being filled (read such a file with ``Non
 from __future__ import annotations
 
 import contextlib
-import csv
 import json
 import os
-import re
-import struct
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
-from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
-from mcap.reader import NonSeekingReader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 from controller.types import ControlStatus, Snapshot
-from server.console.schemas import StateOut, json_safe, state_dict
-from server.console.seams import RecordingInfo
 from server.errors import Refused
 from server.formats.foxglove import FORCE_TOPIC, FRAMES_TOPIC, ROBOT_DESCRIPTION_TOPIC, ArmFrames, force_message
 from server.formats.foxglove import SCHEMAS as FOXGLOVE_SCHEMAS
+from server.formats.recording import ID_PATTERN, SCHEMAS, RecordingInfo, csv_file, mcap_file
+from server.formats.state import json_safe, state_dict
+from server.ipc.bus import STOP_TIMEOUT_S
 from server.ipc.subscriptions import Subscription
 
-ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,100}$")
 CHUNK_SIZE = 256 * 1024
 #: Snapshots a recording may have queued before the loop drops (and counts) new ones: 2 min at 1 kHz.
 QUEUE_DEPTH = 120_000
-#: A stop waits this long at most for the writer to write its backlog and close the file [s].
-STOP_TIMEOUT_S = 10.0
 #: Recordings that may run at once (each one encodes every tick: more would load the control thread's core).
 MAX_RUNNING = 4
-_OBJ: dict[str, Any] = {"type": "object"}
-#: The fields of each ``/timing`` message (one per tick): its tick, ``Snapshot.period_s`` and ``compute_s`` [s].
-TIMING_FIELDS = ("tick", "period_s", "compute_s")
-SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
-    "/state": ("wpconsole.State", StateOut.model_json_schema()),
-    "/command": ("wpconsole.Command", {**_OBJ, "properties": {"kind": {"type": "string"}, "t_s": {"type": "number"}}}),
-    "/faults": ("wpconsole.Faults", {**_OBJ, "properties": {"t_s": {"type": "number"}, "faults": {"type": "array"}}}),
-    "/events": ("wpconsole.Event", {**_OBJ, "properties": {"event": {"type": "string"}, "t_s": {"type": "number"}}}),
-    "/timing": ("wpconsole.Timing", {**_OBJ, "properties": {k: {"type": "number"} for k in TIMING_FIELDS}}),
-}
 
 #: With an arm's frames, a recording also writes Foxglove's ``/tf`` and ``/hand_force`` at most this often [s]
 #: (of loop time) and ``/robot_description`` once: the schemas of Foxglove live (``server.formats.foxglove``).
@@ -322,66 +305,3 @@ class Recordings:
 
     def csv_path(self, rec_id: str) -> Path | None:
         return csv_file(self.directory, rec_id, self.get(rec_id))
-
-
-def mcap_file(directory: Path, rec_id: str) -> Path | None:
-    """The finished (or still growing) MCAP file of ``rec_id`` in ``directory``, None when unknown."""
-    if not ID_PATTERN.match(rec_id):
-        return None
-    path = directory / f"{rec_id}.mcap"
-    return path if path.is_file() else None
-
-
-def csv_file(directory: Path, rec_id: str, info: RecordingInfo | None) -> Path | None:
-    """/state of a finished recording as CSV (exported once, cached beside the MCAP file); None when
-    unknown or still running (``info``: what the recorder knows of it, None for a file of an earlier run)."""
-    path = mcap_file(directory, rec_id)
-    if path is None or (info is not None and info.running):
-        return None
-    out = path.with_suffix(".csv")
-    if not out.exists() or out.stat().st_mtime < path.stat().st_mtime:
-        export_csv(path, out)
-    return out
-
-
-def read_messages(path: Path, topic: str | None = None) -> Iterator[tuple[str, dict[str, Any]]]:
-    """(topic, decoded JSON) of every complete chunk, in file order; works on files cut short too."""
-    with open(path, "rb") as f:
-        reader = NonSeekingReader(f)
-        try:
-            for _schema, channel, message in reader.iter_messages(log_time_order=False):
-                if topic is None or channel.topic == topic:
-                    yield channel.topic, json.loads(message.data)
-        except (EndOfFile, RecordLengthLimitExceeded, struct.error):  # a file cut short (in a record, or in a
-            return  # chunk's message index): everything up to its last complete chunk
-
-
-def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
-    if isinstance(value, dict):
-        for k, v in value.items():
-            _flatten(f"{prefix}.{k}" if prefix else k, v, out)
-    elif isinstance(value, list) and all(not isinstance(v, dict | list) for v in value):
-        for i, v in enumerate(value):
-            out[f"{prefix}_{i}"] = v
-    else:
-        out[prefix] = json.dumps(value) if isinstance(value, list) else value
-
-
-def export_csv(mcap_path: Path, csv_path: Path) -> int:
-    """Write the /state channel of ``mcap_path`` as CSV (nested fields flattened); returns the row count."""
-    rows = 0
-    tmp = csv_path.with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as f:
-        w: csv.DictWriter[str] | None = None
-        for _, msg in read_messages(mcap_path, "/state"):
-            flat: dict[str, Any] = {}
-            msg["faults"] = ";".join(x["code"] for x in msg["faults"])
-            msg["notes"] = ";".join(msg["notes"])
-            _flatten("", msg, flat)
-            if w is None:
-                w = csv.DictWriter(f, fieldnames=list(flat), extrasaction="ignore")
-                w.writeheader()
-            w.writerow(flat)
-            rows += 1
-    tmp.replace(csv_path)
-    return rows

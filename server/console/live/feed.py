@@ -16,14 +16,11 @@ from pathlib import Path
 from typing import Any
 
 from controller.types import Snapshot
-from server.console.seams import RecordingInfo, RecordingStore
+from server.console.seams import RecordingStore
+from server.formats.recording import RecordingInfo
+from server.settings import LIVE_RATE_BOUNDS_HZ
 
 log = logging.getLogger("wpconsole.live")
-
-#: Bounds of a live publisher's rate [Hz] (settings ``foxglove_rate_hz``, ``zenoh_rate_hz``).
-LIVE_RATE_BOUNDS_HZ = (1.0, 200.0)
-#: A Zenoh endpoint as the settings accept it: ``<protocol>/<host>:<port>`` (e.g. ``tcp/127.0.0.1:7447``).
-ENDPOINT_PATTERN = r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):\d{1,5}$"
 
 
 class Feeder:

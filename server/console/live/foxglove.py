@@ -37,7 +37,7 @@ from server.formats.foxglove import (
     robot_description_message,
     schema_bytes,
 )
-from server.recorder.writer import SCHEMAS as RECORDING_SCHEMAS
+from server.formats.recording import SCHEMAS as RECORDING_SCHEMAS
 
 log = logging.getLogger("wpconsole.foxglove")
 

@@ -10,11 +10,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from server.console.config import served_config
 from server.console.hub import Hub
 from server.console.live.feed import EventTee
 from server.settings import Settings
+
+if TYPE_CHECKING:  # imported when asked for (foxglove-sdk and zenoh take time to load)
+    from server.console.live.foxglove import FoxgloveLive
+    from server.console.live.zenoh import ZenohLive
 
 
 class LiveUnavailable(RuntimeError):
@@ -23,8 +28,8 @@ class LiveUnavailable(RuntimeError):
 
 @dataclass
 class LiveServers:
-    foxglove: Any = None  # server.console.live.foxglove.FoxgloveLive
-    zenoh: Any = None  # server.console.live.zenoh.ZenohLive
+    foxglove: FoxgloveLive | None = None
+    zenoh: ZenohLive | None = None
     _sinks: list[Callable[[dict[str, Any]], None]] = field(default_factory=list)
 
     def stop(self) -> None:
@@ -47,13 +52,6 @@ def banner_lines(settings: Settings) -> list[str]:
     return lines
 
 
-def config_json(hub: Hub) -> str:
-    """``GET /api/config`` as JSON (what the Zenoh queryable answers)."""
-    from server.console.routes.state import config
-
-    return config(hub).model_dump_json()
-
-
 def start_live(hub: Hub, settings: Settings) -> LiveServers:
     """Start what ``settings`` ask for; ``LiveUnavailable`` (nothing left running) when one cannot start."""
     live = LiveServers()
@@ -73,7 +71,7 @@ def start_live(hub: Hub, settings: Settings) -> LiveServers:
 
             live.zenoh = ZenohLive(
                 hub, settings.arm, listen=settings.zenoh_listen, connect=settings.zenoh_connect,
-                rate_hz=settings.zenoh_rate_hz, config_json=config_json(hub),
+                rate_hz=settings.zenoh_rate_hz, config_json=served_config(hub).model_dump_json(),
             )  # fmt: skip
             try:
                 live.zenoh.start()

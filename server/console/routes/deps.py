@@ -19,10 +19,11 @@ from controller.types import Command
 from server.console.audit import API
 from server.console.auth import bearer_token
 from server.console.hub import Hub, wait_applied
-from server.console.schemas import Error, StateOut
-from server.console.seams import RecordingStore
-from server.control import ControlProcessStatus
+from server.console.schemas import Error
+from server.console.seams import ControlProcessStatus, RecordingStore
+from server.console.teach_service import TeachService
 from server.errors import PortError, Refused
+from server.formats.state import StateOut
 
 
 class Served(Protocol):
@@ -33,6 +34,11 @@ class Served(Protocol):
 
     @property
     def recordings(self) -> RecordingStore: ...
+
+    @property
+    def teach(self) -> TeachService:
+        """Teach and replay (``server.console.teach_service``)."""
+        ...
 
     def serving(self) -> Coroutine[Any, Any, None] | None:
         """A coroutine the app runs on its event loop while it serves (the console process's heartbeat), or None."""
@@ -58,8 +64,13 @@ def recordings(request: Request) -> RecordingStore:
     return served(request).recordings
 
 
+def teach(request: Request) -> TeachService:
+    return served(request).teach
+
+
 HubDep = Annotated[Hub, Depends(hub)]
 RecordingsDep = Annotated[RecordingStore, Depends(recordings)]
+TeachDep = Annotated[TeachService, Depends(teach)]
 
 
 def token(authorization: Annotated[str | None, Header(description="Bearer <operator token>")] = None) -> str | None:

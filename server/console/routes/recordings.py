@@ -10,8 +10,8 @@ from fastapi.responses import FileResponse
 
 from server.console.routes.deps import READ, WRITE, Holder, Reader, RecordingsDep, errors, field_error
 from server.console.schemas import RecordingBody
-from server.console.seams import RecordingInfo
 from server.errors import LockConflict, NotAvailable
+from server.formats.recording import RecordingInfo
 
 router = APIRouter(prefix="/api/recordings")
 RecId = Annotated[str, Path(pattern=r"^[A-Za-z0-9_-]{1,100}$")]

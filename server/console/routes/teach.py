@@ -12,16 +12,26 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Annotated, Any, TypeVar
 
-from fastapi import APIRouter, Depends, Path
+from fastapi import APIRouter, Path
 from fastapi.responses import Response
 from pydantic import BaseModel, Field
 from starlette.convertors import Convertor, register_url_convertor
 
 from controller.types import GAIN_BOUNDS, REPLAY_SPEED_BOUNDS
-from server.console.routes.deps import READ, STATE, WRITE, Holder, HubDep, Reader, errors, field_error, state_response
-from server.console.schemas import Body, Ok, _vec3
+from server.console.routes.deps import (
+    READ,
+    STATE,
+    WRITE,
+    Holder,
+    HubDep,
+    Reader,
+    TeachDep,
+    errors,
+    field_error,
+    state_response,
+)
+from server.console.schemas import Body, Ok, vec3_body
 from server.console.teach import NAME_PATTERN
-from server.console.teach_service import TeachService
 from server.errors import NotAvailable
 
 
@@ -42,13 +52,6 @@ router = APIRouter(prefix="/api")
 PathId = Annotated[str, Path(pattern=r"^[0-9a-f]{8}$", description="a taught path's id (8 hex digits)")]
 
 
-def teach_service(hub: HubDep) -> TeachService:
-    if hub.teach is None:
-        raise NotAvailable("teach and replay are not served here")
-    return hub.teach
-
-
-TeachDep = Annotated[TeachService, Depends(teach_service)]
 T = TypeVar("T")
 
 
@@ -97,7 +100,7 @@ class ReplayBody(Body):
     """speed: the taught timing's factor; stiffness_n_per_m: the anchor's spring per axis (null: 1000 N/m)."""
 
     speed: Annotated[float, Field(ge=REPLAY_SPEED_BOUNDS[0], le=REPLAY_SPEED_BOUNDS[1], allow_inf_nan=False)] = 1.0
-    stiffness_n_per_m: _vec3(*GAIN_BOUNDS["stiffness_n_per_m"]) | None = None  # type: ignore[valid-type]
+    stiffness_n_per_m: vec3_body(*GAIN_BOUNDS["stiffness_n_per_m"]) | None = None  # type: ignore[valid-type]
 
 
 @router.post("/teach/start", response_model=TeachIdOut, responses=WRITE)

@@ -13,6 +13,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from server.settings import Settings
+
 Status = Literal["pass", "fail", "skip"]
 REPORT_VERSION = 1
 
@@ -106,13 +108,12 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def check_required(settings: Any) -> None:
+def check_required(settings: Settings) -> None:
     """``serve --require-bringup FILE``: ValueError (serve exits 2) unless FILE is a passing bring-up report of
     the same backend, arm and node ids whose jog covered every joint. No-op when not asked for."""
-    path = getattr(settings, "require_bringup", None)
-    if path is None:
+    if settings.require_bringup is None:
         return
-    path = Path(path)
+    path = Path(settings.require_bringup)
     try:
         data = json.loads(path.read_text())
     except (OSError, ValueError) as exc:

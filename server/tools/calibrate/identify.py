@@ -15,7 +15,7 @@ import numpy as np
 
 from controller.identification import JointFit, Regressors, Samples, fit_joint, fit_mass_moments, predict_current
 from controller.kinematics import ArmModel
-from hardware.backends import DEFAULT_RATE_HZ, description_by_name, open_backend
+from hardware.backends import DEFAULT_RATE_HZ, description_by_name, open_backend, sim_world
 from hardware.calibration import Calibration, JointCalibration, LinkCalibration, dump_calibration
 from hardware.description import ArmDescription
 from server.tools.calibrate.excite import DEFAULT_PAYLOAD_KG, read_samples, run_excitation, set_sim_payload
@@ -94,8 +94,8 @@ def run_identify(
     kwargs = {"can_interface": can_interface, "can_channel": can_channel} if backend == "can" else {}
     hw = open_backend(backend, arm, rate, seed, sim_perturb=sim_perturb, **kwargs)  # type: ignore[arg-type]
     try:
-        true = getattr(hw, "true_description", None) or getattr(getattr(getattr(hw, "emulator", None), "sim", None),
-                                                                 "true_description", None)  # fmt: skip
+        world = sim_world(hw)
+        true = None if world is None else world.true_description
         path = run_excitation(hw, desc, out / "excitation.mcap", period_s=1.0 / rate, payload_kg=payload_kg,
                               set_payload=set_sim_payload(hw), progress=progress)  # fmt: skip
         hw.disable()

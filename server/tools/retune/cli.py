@@ -46,7 +46,7 @@ def controller_config(path: str | None) -> ControllerConfig | None:
     ValueError for a missing or bad file."""
     if path is None:
         return None
-    from server.control.build import controller_config as from_settings
+    from server.settings import controller_config as from_settings
     from server.settings import load_settings
 
     try:

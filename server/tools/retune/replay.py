@@ -39,7 +39,7 @@ from controller.safety import deadband, workspace_problem
 from controller.types import Gains, ModeCommand, axis_index
 from hardware.backends import ARMS, description_by_name
 from hardware.description import ArmDescription
-from server.recorder.writer import read_messages
+from server.formats.recording import read_messages
 
 _REFUSED = "kept the previous set-point"
 _SCALED = re.compile(r"joint speed limited \(step scaled by ([0-9.eE+-]+)\)")
