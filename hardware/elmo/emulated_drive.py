@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import canopen
 
@@ -29,8 +29,19 @@ from hardware.elmo.cia402 import (
 )
 from hardware.elmo.units import JointUnits
 
-if TYPE_CHECKING:
-    from hardware.elmo.emulator import DriveEmulator
+
+class EmulatorSide(Protocol):
+    """What a drive uses of its emulator (``hardware.elmo.emulator.DriveEmulator``): the bus, its RPDO handler,
+    whether the drives are silent (bus-off) and whether a simulated arm drives them."""
+
+    network: canopen.Network
+    silent: bool
+
+    @property
+    def sim_driven(self) -> bool: ...
+
+    def on_rpdo(self, can_id: int, data: bytearray, ts: float) -> None: ...
+
 
 #: 0x6502 of a SimplIQ Whistle: PP, PV, TQ, HM, IP (bits mode-1); PP-only variant: PP, PV, TQ, HM.
 MODES_SIMPLIQ = 0x6D
@@ -51,7 +62,7 @@ class _Mapped:
 class EmulatedDrive:
     """The 402 side of one emulated drive. All methods run under the emulator's lock."""
 
-    def __init__(self, emu: DriveEmulator, node: canopen.LocalNode, units: JointUnits, modes: int) -> None:
+    def __init__(self, emu: EmulatorSide, node: canopen.LocalNode, units: JointUnits, modes: int) -> None:
         self.emu = emu
         self.node = node
         self.units = units
