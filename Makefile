@@ -10,9 +10,11 @@ $(VENV)/.run-installed: pyproject.toml
 	$(PY) -m pip install -q --disable-pip-version-check -e .
 	touch $@
 
-$(VENV)/.dev-installed: pyproject.toml
+# The tests also install the script client (client/, its own package; wpconsole does not depend on it).
+$(VENV)/.dev-installed: pyproject.toml client/pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check -e '.[dev]'
+	$(PY) -m pip install -q --disable-pip-version-check -e './client[data]'
 	touch $(VENV)/.run-installed $@
 
 run: $(VENV)/.run-installed
