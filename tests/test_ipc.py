@@ -35,7 +35,8 @@ from server.console.control_client import IpcLink
 from server.control.io import ControlIO
 from server.ipc import bus, codec
 from server.ipc.commands import COMMAND_TYPES, decode_command, encode_command
-from server.ipc.state import StateDecoder, StatePacker
+from server.ipc.state import StatePacker
+from server.ipc.state_decode import StateDecoder
 
 COMMANDS = [
     ControlRequest(mode=ModeCommand("push", "y", -12.5)),
@@ -266,7 +267,8 @@ def test_codec_refuses_types_without_a_layout() -> None:
 
 def test_texts_that_do_not_fit_are_dropped_whole() -> None:
     from hardware.base import Fault
-    from server.ipc.state import TEXT_BYTES, _decode_texts, _encode_texts
+    from server.ipc.state import TEXT_BYTES, _encode_texts
+    from server.ipc.state_decode import _decode_texts
 
     faults = tuple(Fault(f"code{i}", "x" * 1000, float(i), "loop") for i in range(20))
     data = _encode_texts((), faults[:2], faults, ("a note",))

@@ -10,7 +10,8 @@ import pytest
 from hardware.backends import open_backend
 from hardware.world import ExternalForce, HandSpring, SimWorld
 from server.ipc import codec
-from server.ipc.state import N_WORLD, StateDecoder, StatePacker
+from server.ipc.state import N_WORLD, StatePacker
+from server.ipc.state_decode import StateDecoder
 
 
 @pytest.mark.parametrize(

@@ -27,7 +27,8 @@ from server.control.build import build_loop
 from server.control.loop import ControlLoop
 from server.ipc.bus import COMMAND_NUMBERS
 from server.ipc.commands import decode_command, encode_command
-from server.ipc.state import StateDecoder, StatePacker
+from server.ipc.state import StatePacker
+from server.ipc.state_decode import StateDecoder
 from server.settings import Settings
 
 KEY = 0xC0FFEE

@@ -29,7 +29,8 @@ from hardware.world import SimWorld
 from server.console.seams import ControlProcessStatus
 from server.ipc import bus
 from server.ipc.commands import encode_command
-from server.ipc.state import Decoded, StateDecoder, StateSample
+from server.ipc.state import StateSample
+from server.ipc.state_decode import Decoded, StateDecoder
 
 PUMP_PERIOD_S = 0.002
 #: No new tick for this long: the control process is lost [s].

@@ -17,7 +17,6 @@ import math
 import os
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any, Protocol
@@ -33,17 +32,15 @@ from controller.types import (
     Gains,
     LoopStats,
     ModeCommand,
-    PayloadConfig,
     ReplayCommand,
-    SensorRebias,
     Snapshot,
-    StabilitySetting,
     Step,
 )
 from hardware.backends import RATE_BOUNDS_HZ, WorldTarget
 from hardware.base import Arm, ArmError, ArmState, Fault, frozen_array
 from hardware.world import SimWorld
 from server.control.guard import SetpointGuard, finite_state, hold_step
+from server.control.inbox import Inbox
 from server.control.timing import LoopTiming
 from server.ipc.subscriptions import Subscription, Subscriptions
 from server.settings import OVERRUN_FAULT_AFTER
@@ -136,7 +133,7 @@ class ControlLoop:
         self.rt_error: str | None = None
         self.world = world
         self.guard = SetpointGuard(arm.description, self.period_s)
-        self._inbox: deque[tuple[Command, Future[None]]] = deque()
+        self._inbox = Inbox(controller, world, backend, self._apply_action)
         self._subs = Subscriptions()
         self._latest: Snapshot | None = None
         self._timing = LoopTiming(self.rate_hz)
@@ -172,9 +169,7 @@ class ControlLoop:
         if not isinstance(command, Command):  # type: ignore[arg-type]
             kind = type(command).__name__
             raise TypeError(f"command must be a ControlRequest, ArmCommand or world value, got {kind}")
-        fut: Future[None] = Future()
-        self._inbox.append((command, fut))
-        return fut
+        return self._inbox.put(command)
 
     def latest(self) -> Snapshot | None:
         """The newest snapshot (immutable), or None before the first tick."""
@@ -218,7 +213,7 @@ class ControlLoop:
         if self._thread is not None:
             self._thread.join(timeout_s)
             self._thread = None
-        self._fail_pending(CommandRefused("control loop stopped"))
+        self._inbox.fail_pending(CommandRefused("control loop stopped"))
 
     @property
     def running(self) -> bool:
@@ -264,7 +259,7 @@ class ControlLoop:
 
         if self.io is not None:
             self._exchange(self.io.poll, self)
-        request, applied = self._take_inbox()
+        request, applied = self._inbox.take()
         state = self.arm.read()
         bad = finite_state(state)
         if bad is not None:
@@ -329,42 +324,6 @@ class ControlLoop:
             call(arg)
         except Exception as exc:
             self._add_fault("ipc_error", f"shared-memory exchange failed: {type(exc).__name__}: {exc}", 0.0)
-
-    def _take_inbox(self) -> tuple[ControlRequest | None, list[tuple[Future[None], Exception | None]]]:
-        """Merge queued requests (``ControlRequest.merged``), apply arm actions and world values in order."""
-        request: ControlRequest | None = None
-        applied: list[tuple[Future[None], Exception | None]] = []
-        inbox = self._inbox
-        while inbox:
-            cmd, fut = inbox.popleft()
-            if not fut.set_running_or_notify_cancel():
-                continue
-            if isinstance(cmd, ControlRequest):
-                request = cmd if request is None else request.merged(cmd)
-                applied.append((fut, None))
-            elif isinstance(cmd, ArmCommand):
-                applied.append((fut, self._apply_action(cmd)))
-            elif isinstance(cmd, PayloadConfig):
-                self.controller.set_payload(cmd.mass_kg)
-                applied.append((fut, None))
-            elif isinstance(cmd, SensorRebias):
-                self.controller.rebias(cmd.reanchor)
-                applied.append((fut, None))
-            elif isinstance(cmd, ReplayCommand):
-                why = self.controller.replay_command(cmd)
-                applied.append((fut, None if why is None else CommandRefused(why)))
-            elif isinstance(cmd, FixturesConfig):
-                why = self.controller.set_fixtures(cmd)
-                applied.append((fut, None if why is None else CommandRefused(why)))
-            elif isinstance(cmd, StabilitySetting):
-                self.controller.set_stability(cmd.enabled)
-                applied.append((fut, None))
-            elif self.world is None:
-                applied.append((fut, CommandRefused(f"no simulated world on the {self.backend!r} backend")))
-            else:
-                self.world.set_world(cmd)
-                applied.append((fut, None))
-        return request, applied
 
     def _apply_action(self, cmd: ArmCommand) -> Exception | None:
         try:
@@ -435,9 +394,3 @@ class ControlLoop:
     def _hold_step(self, state: ArmState, like: Step | None = None) -> Step:
         """A Step that holds the arm where it is (used when the controller's output cannot be used)."""
         return hold_step(like or self._last_step, self._safe_q(state), self.controller.mode, self.controller.gains)
-
-    def _fail_pending(self, exc: Exception) -> None:
-        while self._inbox:
-            _, fut = self._inbox.popleft()
-            if fut.set_running_or_notify_cancel():
-                fut.set_exception(exc)

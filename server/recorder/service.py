@@ -26,7 +26,8 @@ from controller.types import ControlStatus
 from server.errors import Refused
 from server.formats.foxglove import ArmFrames
 from server.ipc import bus
-from server.ipc.state import StateDecoder, StateSample
+from server.ipc.state import StateSample
+from server.ipc.state_decode import StateDecoder
 from server.ipc.subscriptions import Subscriptions
 from server.recorder.writer import Recordings
 
