@@ -26,6 +26,8 @@ LOG_K_MIN, LOG_K_ZERO_BELOW, LOG_K_MAX = 0.8, 1.0, 5.0
 #: After a user edits an input, snapshots do not overwrite it for this long [s].
 EDIT_HOLD_S = 0.4
 PLOT_WINDOW_S = 10.0
+#: What the Sim world tab sends: a payload's mass [kg], or the wall's (enabled, x [m]).
+WorldValue = float | tuple[bool, float]
 
 
 def k_from_slider(x: float) -> float:
@@ -51,7 +53,7 @@ class Actions(Protocol):
     def apply_preset(self, client_id: int, mode: str) -> None: ...
     def arm_action(self, client_id: int, action: str) -> None: ...
     def recording(self, client_id: int, start: bool) -> None: ...
-    def world(self, client_id: int, what: str, value: Any) -> None: ...
+    def world(self, client_id: int, what: str, value: WorldValue) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,8 @@ class ClientPanel:
         self.nq = info.nq
         self._written: dict[int, float] = {}
         self.inputs: list[Any] = []
+        #: Whether the panel has the Sim world tab (its hand spring input ``spring_k`` among them).
+        self.has_world = info.simulated
         gui = client.gui
         self.stop = gui.add_button("STOP", color="red", icon=viser.Icon.HAND_STOP, order=0)
         self.stop.on_click(self._on(lambda e: actions.arm_action(self.cid, "stop")))
@@ -225,6 +229,10 @@ class ClientPanel:
         self.take.visible = not owned
         self.token.visible = not owned
         self.release.visible = owned
+
+    def clear_token(self) -> None:
+        """Empty the token field: the token is kept server-side for the session only, not left in the page."""
+        self.token.value = ""  # type: ignore[misc]  # viser's typed value setter reads as read-only to mypy
 
     def _assign(self, handle: Any, value: Any, now: float) -> None:
         """Mirror ``value`` into ``handle`` unless the browser changed it within EDIT_HOLD_S.

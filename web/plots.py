@@ -1,0 +1,77 @@
+"""The live plots' data: the last PLOT_WINDOW_S of the loop, sampled at PLOT_SAMPLE_HZ of loop time.
+
+``PlotHistory.add`` keeps a sample of a new snapshot (force estimate, set-point offset, motor currents, the
+force from currents); ``data`` returns the window as arrays relative to now, as ``ClientPanel.show_plots``
+takes them. Every plot update resends the whole window to every client: the sampling rate is its cost.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.types import Snapshot
+from web.panel import PLOT_WINDOW_S
+
+#: Plot samples per second of loop time (each plot update resends the whole 10 s window to every client).
+PLOT_SAMPLE_HZ = 25.0
+#: The current-based force where there is none (no cross-check): NaN, a gap in the plot.
+NO_FORCE_N = np.full(3, np.nan)
+
+
+@dataclass(frozen=True)
+class PlotSample:
+    t_s: float
+    force_n: np.ndarray
+    offset_mm: np.ndarray
+    current_a: np.ndarray
+    force_current_n: np.ndarray
+
+
+@dataclass(frozen=True)
+class PlotData:
+    """The window: t_s (n,) relative to now [s]; force_n (6, n): the estimate, then the one from currents
+    (NaN without the cross-check); offset_mm (3, n) set-point minus anchor; current_a (nq, n)."""
+
+    t_s: np.ndarray
+    force_n: np.ndarray
+    offset_mm: np.ndarray
+    current_a: np.ndarray
+
+
+class PlotHistory:
+    """The samples of the plot window (one writer: the page's update thread)."""
+
+    def __init__(self) -> None:
+        self._samples: deque[PlotSample] = deque(maxlen=int(PLOT_WINDOW_S * PLOT_SAMPLE_HZ * 1.2) + 2)
+
+    def __len__(self) -> int:
+        return len(self._samples)
+
+    def add(self, snap: Snapshot) -> None:
+        """Keep a sample of ``snap`` unless the last one is younger than a sampling period (10 % slack)."""
+        if self._samples and not snap.t_s - self._samples[-1].t_s >= 0.9 / PLOT_SAMPLE_HZ:
+            return
+        step = snap.step
+        self._samples.append(
+            PlotSample(
+                snap.t_s,
+                np.asarray(step.force_n, dtype=float),
+                (np.asarray(step.setpoint_m) - np.asarray(step.anchor_m)) * 1000.0,
+                np.asarray(snap.arm.current_a, dtype=float),
+                NO_FORCE_N if step.force_current_n is None else np.asarray(step.force_current_n, dtype=float),
+            )
+        )
+
+    def data(self, t_now_s: float) -> PlotData:
+        hist = list(self._samples)
+        force = np.array([h.force_n for h in hist]).T
+        force_current = np.array([h.force_current_n for h in hist]).T
+        return PlotData(
+            t_s=np.array([h.t_s for h in hist]) - t_now_s,
+            force_n=np.vstack([force, force_current]),
+            offset_mm=np.array([h.offset_mm for h in hist]).T,
+            current_a=np.array([h.current_a for h in hist]).T,
+        )
