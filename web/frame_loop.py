@@ -141,7 +141,7 @@ class FrameLoop:
     def _push_plots(self, sessions: list[Session], t_now_s: float) -> None:
         data = self.history.data(t_now_s)
         for s in sessions:
-            s.panel.show_plots(data.t_s, data.force_n, data.offset_mm, data.current_a)
+            s.panel.plots.show(data)
         self.stats.plot_frames += 1
 
     def _show_error(self, e: Exception) -> None:

@@ -14,18 +14,16 @@ import time
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-import numpy as np
 import viser
-import viser.uplot as uplot
 
 from controller.types import AXES, GAIN_BOUNDS, MAX_TARGET_FORCE_N, MODES, Gains, Snapshot
 from hardware.world import SPRING_STIFFNESS_BOUNDS
+from web.plots import PlotsView
 
 #: Slider positions below this log10 value mean K = 0 (the slider spans 10^0.8 .. 10^5 N/m).
 LOG_K_MIN, LOG_K_ZERO_BELOW, LOG_K_MAX = 0.8, 1.0, 5.0
 #: After a user edits an input, snapshots do not overwrite it for this long [s].
 EDIT_HOLD_S = 0.4
-PLOT_WINDOW_S = 10.0
 #: What the Sim world tab sends: a payload's mass [kg], or the wall's (enabled, x [m]).
 WorldValue = float | tuple[bool, float]
 
@@ -72,7 +70,6 @@ class ClientPanel:
         self.client = client
         self.cid = client.client_id
         self.actions = actions
-        self.nq = info.nq
         self._written: dict[int, float] = {}
         self.inputs: list[Any] = []
         #: Whether the panel has the Sim world tab (its hand spring input ``spring_k`` among them).
@@ -92,7 +89,7 @@ class ClientPanel:
         with tabs.add_tab("Controls", viser.Icon.ADJUSTMENTS):
             self._build_controls(info)
         with tabs.add_tab("Plots", viser.Icon.CHART_LINE):
-            self._build_plots()
+            self.plots = PlotsView(gui, info.nq)
         with tabs.add_tab("Faults", viser.Icon.ALERT_TRIANGLE):
             self.faults = gui.add_markdown("No faults.")
         if info.simulated:
@@ -127,6 +124,11 @@ class ClientPanel:
 
         for h in (self.mode, self.axis, self.target):
             h.on_update(self._on(send_mode))
+        self._build_gains(info.preset_names)
+        self._build_arm(info.recording_hint)
+
+    def _build_gains(self, preset_names: tuple[str, ...]) -> None:
+        gui, a, cid = self.client.gui, self.actions, self.cid
         k_lo, k_hi = GAIN_BOUNDS["stiffness_n_per_m"]
         self.k_slider: list[Any] = []
         self.k_number: list[Any] = []
@@ -149,10 +151,14 @@ class ClientPanel:
         self.mass = self._input(gui.add_vector3("Virtual mass M [kg]", (1.0,) * 3, min=(m_lo,) * 3, max=(m_hi,) * 3))
         self.damping.on_update(self._on(lambda e: a.set_gains(cid, "damping_ns_per_m", tuple(e.target.value))))
         self.mass.on_update(self._on(lambda e: a.set_gains(cid, "mass_kg", tuple(e.target.value))))
-        names = info.preset_names or ("(none)",)
+        names = preset_names or ("(none)",)
         self.preset = self._input(gui.add_dropdown("Preset", names, initial_value=names[0]))
         self.apply = self._input(gui.add_button("Apply preset gains"))
         self.apply.on_click(self._on(lambda e: a.apply_preset(cid, self.preset.value)))
+
+    def _build_arm(self, recording_hint: str) -> None:
+        """Enable, disable, reset; recording start and stop."""
+        gui, a, cid = self.client.gui, self.actions, self.cid
         with gui.add_folder("Arm"):
             self.enable = self._input(gui.add_button("Enable", color="green", icon=viser.Icon.PLAYER_PLAY))
             self.disable = self._input(gui.add_button("Disable", icon=viser.Icon.PLAYER_PAUSE))
@@ -162,44 +168,12 @@ class ClientPanel:
         with gui.add_folder("Recording"):
             self.rec_start = self._input(gui.add_button("Start recording", icon=viser.Icon.PLAYER_RECORD))
             self.rec_stop = self._input(gui.add_button("Stop recording", icon=viser.Icon.PLAYER_STOP))
-            self.rec_info = gui.add_markdown(info.recording_hint)
+            self.rec_info = gui.add_markdown(recording_hint)
         self.rec_start.on_click(self._on(lambda e: a.recording(cid, True)))
         self.rec_stop.on_click(self._on(lambda e: a.recording(cid, False)))
 
     def _send_k(self, i: int, k: float) -> None:
         self.actions.set_stiffness(self.cid, i, k)
-
-    def _build_plots(self) -> None:
-        gui = self.client.gui
-        self.pause = gui.add_checkbox("Pause plots", False)
-        # Relative time, a fixed 10 s window: with auto=True the x scale kept the range of the first data here.
-        x = {"x": uplot.Scale(time=False, auto=False, range=(-PLOT_WINDOW_S, 0.0))}
-        empty = np.array([-PLOT_WINDOW_S, 0.0])
-        xyz = (
-            uplot.Series(label="t [s]"),
-            uplot.Series(label="x", stroke="#d62728", width=1.5),
-            uplot.Series(label="y", stroke="#2ca02c", width=1.5),
-            uplot.Series(label="z", stroke="#1f77b4", width=1.5),
-        )
-        # the sensor's estimate solid, the one from motor currents (cross-check) dashed beside it
-        both = (
-            *xyz,
-            *(
-                uplot.Series(label=f"{a} (currents)", stroke=c["stroke"], width=1.0, dash=(6.0, 4.0))
-                for a, c in zip("xyz", xyz[1:], strict=True)
-            ),
-        )
-        self.plot_force = gui.add_uplot(
-            (empty,) * 7, both, title="Force on the hand [N]: sensor, currents (dashed)", scales=x, aspect=2.0
-        )
-        self.plot_offset = gui.add_uplot((empty,) * 4, xyz, title="Set-point offset [mm]", scales=x, aspect=2.0)
-        colors = ("#d62728", "#2ca02c", "#1f77b4", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2")
-        nq = self.nq
-        cur = (
-            uplot.Series(label="t [s]"),
-            *(uplot.Series(label=f"j{j + 1}", stroke=colors[j % len(colors)], width=1.5) for j in range(nq)),
-        )
-        self.plot_current = gui.add_uplot((empty,) * (nq + 1), cur, title="Motor current [A]", scales=x, aspect=2.0)
 
     def _build_world(self) -> None:
         gui, a, cid = self.client.gui, self.actions, self.cid
@@ -262,12 +236,3 @@ class ClientPanel:
             self._assign(self.k_slider[i], slider_from_k(k), now)
         self._assign(self.damping, tuple(round(float(v), 3) for v in g.damping_ns_per_m), now)
         self._assign(self.mass, tuple(round(float(v), 3) for v in g.mass_kg), now)
-
-    def show_plots(self, t: np.ndarray, force: np.ndarray, offset_mm: np.ndarray, current: np.ndarray) -> None:
-        """Plot data: t (n,) relative [s]; force (6, n) [N]: the force estimate, then the one from currents (NaN
-        without the cross-check); offset_mm (3, n); current (nq, n) [A]."""
-        if self.pause.value:
-            return
-        self.plot_force.data = (t, *force)
-        self.plot_offset.data = (t, *offset_mm)
-        self.plot_current.data = (t, *current)

@@ -1,8 +1,9 @@
-"""The live plots' data: the last PLOT_WINDOW_S of the loop, sampled at PLOT_SAMPLE_HZ of loop time.
+"""The live plots: the last PLOT_WINDOW_S of the loop, sampled at PLOT_SAMPLE_HZ of loop time, and their widgets.
 
 ``PlotHistory.add`` keeps a sample of a new snapshot (force estimate, set-point offset, motor currents, the
-force from currents); ``data`` returns the window as arrays relative to now, as ``ClientPanel.show_plots``
-takes them. Every plot update resends the whole window to every client: the sampling rate is its cost.
+force from currents); ``data`` returns the window as arrays relative to now. ``PlotsView`` is one browser's
+Plots tab (a pause box and three uPlot charts); ``show`` puts the window in. Every plot update resends the
+whole window to every client: the sampling rate is its cost.
 """
 
 from __future__ import annotations
@@ -11,10 +12,13 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+import viser
+import viser.uplot as uplot
 
 from controller.types import Snapshot
-from web.panel import PLOT_WINDOW_S
 
+#: The window the plots show, ending now [s].
+PLOT_WINDOW_S = 10.0
 #: Plot samples per second of loop time (each plot update resends the whole 10 s window to every client).
 PLOT_SAMPLE_HZ = 25.0
 #: The current-based force where there is none (no cross-check): NaN, a gap in the plot.
@@ -75,3 +79,49 @@ class PlotHistory:
             offset_mm=np.array([h.offset_mm for h in hist]).T,
             current_a=np.array([h.current_a for h in hist]).T,
         )
+
+
+#: Line colours: x, y, z, then the joints.
+COLORS = ("#d62728", "#2ca02c", "#1f77b4", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2")
+
+
+class PlotsView:
+    """One browser's plots (built in its Plots tab): force (sensor solid, currents dashed), set-point offset,
+    motor current per joint, over a fixed window of relative time; ``pause`` stops the updates."""
+
+    def __init__(self, gui: viser.GuiApi, nq: int) -> None:
+        self.pause = gui.add_checkbox("Pause plots", False)
+        # Relative time, a fixed 10 s window: with auto=True the x scale kept the range of the first data here.
+        x = {"x": uplot.Scale(time=False, auto=False, range=(-PLOT_WINDOW_S, 0.0))}
+        empty = np.array([-PLOT_WINDOW_S, 0.0])
+        xyz = (
+            uplot.Series(label="t [s]"),
+            uplot.Series(label="x", stroke=COLORS[0], width=1.5),
+            uplot.Series(label="y", stroke=COLORS[1], width=1.5),
+            uplot.Series(label="z", stroke=COLORS[2], width=1.5),
+        )
+        # the sensor's estimate solid, the one from motor currents (cross-check) dashed beside it
+        both = (
+            *xyz,
+            *(
+                uplot.Series(label=f"{a} (currents)", stroke=c["stroke"], width=1.0, dash=(6.0, 4.0))
+                for a, c in zip("xyz", xyz[1:], strict=True)
+            ),
+        )
+        self.force = gui.add_uplot(
+            (empty,) * 7, both, title="Force on the hand [N]: sensor, currents (dashed)", scales=x, aspect=2.0
+        )
+        self.offset = gui.add_uplot((empty,) * 4, xyz, title="Set-point offset [mm]", scales=x, aspect=2.0)
+        cur = (
+            uplot.Series(label="t [s]"),
+            *(uplot.Series(label=f"j{j + 1}", stroke=COLORS[j % len(COLORS)], width=1.5) for j in range(nq)),
+        )
+        self.current = gui.add_uplot((empty,) * (nq + 1), cur, title="Motor current [A]", scales=x, aspect=2.0)
+
+    def show(self, data: PlotData) -> None:
+        """The window into the charts, unless paused."""
+        if self.pause.value:
+            return
+        self.force.data = (data.t_s, *data.force_n)
+        self.offset.data = (data.t_s, *data.offset_mm)
+        self.current.data = (data.t_s, *data.current_a)
