@@ -26,7 +26,7 @@ from controller.kinematics import ArmModel
 from controller.types import ArmCommand, ControlRequest, ControlStatus, ModeCommand
 from hardware.backends import open_backend
 from server.control.loop import ControlLoop
-from server.recorder.writer import Recordings
+from server.recorder.recordings import Recordings
 
 
 def environment_floor(rate_hz: float, rt_priority: int, seconds: float = 5.0) -> str:

@@ -15,7 +15,8 @@ from pathlib import Path
 
 from controller.types import ControlStatus
 from hardware.world import ExternalForce
-from server.recorder.writer import Recording, Recordings
+from server.recorder.recordings import Recordings
+from server.recorder.writer import Recording
 from server.tools.experiments.rig import Rig
 from server.tools.retune.replay import load_recording, replay
 

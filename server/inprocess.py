@@ -24,7 +24,7 @@ from server.console.teach_service import TeachService, teach_service
 from server.control.build import build_loop, open_arm
 from server.control.loop import ControlLoop
 from server.formats.foxglove import ArmFrames
-from server.recorder.writer import Recordings
+from server.recorder.recordings import Recordings
 from server.settings import Settings, controller_model
 
 log = logging.getLogger("wpconsole.server")

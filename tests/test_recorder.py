@@ -19,7 +19,8 @@ from server.control.loop import ControlLoop
 from server.errors import Refused
 from server.formats.recording import SCHEMAS, export_csv, read_messages
 from server.recorder import writer as recorder
-from server.recorder.writer import CHUNK_SIZE, Recordings
+from server.recorder.recordings import Recordings
+from server.recorder.writer import CHUNK_SIZE
 
 
 def make(tmp_path: Path) -> tuple[ControlLoop, Recordings]:

@@ -20,7 +20,8 @@ from hardware.base import Fault
 from server.formats.foxglove import SCHEMAS as FOXGLOVE_SCHEMAS
 from server.formats.foxglove import ArmFrames
 from server.ipc.subscriptions import Subscriptions
-from server.recorder.writer import FRAMES_PERIOD_S, Recordings
+from server.recorder.recordings import Recordings
+from server.recorder.writer import FRAMES_PERIOD_S
 
 TICKS = 1500  # 1.5 s of loop time: a log time scaled 1e-9 too much is off by a whole nanosecond after 1 s
 

@@ -13,7 +13,7 @@ from loop_support import ideal_loop
 from controller.types import ControlStatus
 from server.formats.recording import read_messages
 from server.recorder import writer as recorder
-from server.recorder.writer import Recordings
+from server.recorder.recordings import Recordings
 
 #: A disk that takes this long per write [s]: a 256 KiB chunk holds ~200 ticks (0.2 s at 1 kHz).
 SLOW_WRITE_S = 0.05

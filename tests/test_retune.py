@@ -22,7 +22,7 @@ from controller.modes import PRESETS
 from controller.types import ControlRequest, ControlStatus, GainsChange
 from hardware.world import ExternalForce
 from server.cli import main
-from server.recorder.writer import Recordings
+from server.recorder.recordings import Recordings
 from server.tools.experiments.rig import Rig
 from server.tools.retune.replay import load_recording, replay, rms_m
 from server.tools.retune.report import CSV_HEADER, SELF_CHECK_BOUND_M, motion

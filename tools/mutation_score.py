@@ -28,14 +28,13 @@ _LOOP = "server.control.loop.xǁControlLoopǁ"
 #: The safety-critical functions of each module, as mutmut mutant-name patterns.
 SCOPE: dict[str, list[str]] = {
     "controller/safety.py": ["controller.safety.*"],
-    # The guard's use, the fault and latch handling, the inbox that applies enable/stop/reset.
-    "server/loop.py": [
+    # The guard's use, the fault and latch handling, enable/stop/reset.
+    "server/control/loop.py": [
         *(
             f"{_LOOP}{name}__mutmut_*"
             for name in (
                 "submit",
                 "tick",
-                "_take_inbox",
                 "_apply_action",
                 "_enable",
                 "_add_fault",
@@ -43,26 +42,29 @@ SCOPE: dict[str, list[str]] = {
                 "_guard",
                 "_safe_q",
                 "_hold_step",
-                "_fail_pending",
             )
         ),
     ],
+    # The inbox that merges requests and applies settings and world values in order (split out of the loop).
+    "server/control/inbox.py": ["server.control.inbox.xǁInboxǁ*"],
     # The set-point checks themselves, the non-finite state check and the hold step (split out of the loop).
-    "server/guard.py": ["server.control.guard.*"],
-    "server/auth.py": ["server.console.auth.*"],
+    "server/control/guard.py": ["server.control.guard.*"],
+    "server/console/auth.py": ["server.console.auth.*"],
     # The data path of a recording (every tick written, drops counted and logged, a cut file readable) and the
     # cap on running recordings; not the CSV export nor the real-time priority (needs CAP_SYS_NICE).
-    "server/recorder.py": [
+    "server/recorder/writer.py": [
         *(
             f"server.recorder.writer.xǁRecordingǁ{name}__mutmut_*"
             for name in ("__init__", "log", "stop", "_run", "_write_batch", "_write_snapshot", "_add", "_finish")
         ),
         "server.recorder.writer.xǁ_FlushingFileǁ*",
-        "server.recorder.writer.x_read_messages__mutmut_*",
-        *(f"server.recorder.writer.xǁRecordingsǁ{name}__mutmut_*" for name in ("start", "log", "stop", "stop_all")),
     ],
-    # The bounded queues a recording drains (moved out of server/loop.py): drops counted, never blocking.
-    "server/subscriptions.py": ["server.ipc.subscriptions.*"],
+    "server/recorder/recordings.py": [
+        *(f"server.recorder.recordings.xǁRecordingsǁ{name}__mutmut_*" for name in ("start", "log", "stop", "stop_all")),
+    ],
+    "server/formats/recording.py": ["server.formats.recording.x_read_messages__mutmut_*"],
+    # The bounded queues a recording drains (moved out of the loop): drops counted, never blocking.
+    "server/ipc/subscriptions.py": ["server.ipc.subscriptions.*"],
 }
 #: The archive's key for the source hash of every function, per module, that its results belong to.
 HASHES = "function_hashes"

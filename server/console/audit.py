@@ -67,6 +67,12 @@ class Audit:
         if recs is not None:
             recs.log("/events", message)
 
+    def command(self, command: Command, owner: str) -> None:
+        """``/command``: an accepted operator command with its owner and fields."""
+        recs = self._recordings()
+        if recs is not None:
+            recs.log("/command", {"kind": type(command).__name__, "owner": owner, **command_fields(command)})
+
     def watch(self, fut: Future[None], command: Command, owner: str) -> None:
         """Log ``command`` of ``owner`` with its outcome once the loop answers ``fut`` (never waits)."""
         if self._recordings() is None:

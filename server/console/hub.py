@@ -19,7 +19,6 @@ import logging
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future
-from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -27,7 +26,6 @@ from controller.kinematics import ArmModel
 from controller.types import (
     ArmCommand,
     Command,
-    CommandRefused,
     ControlRequest,
     ControlStatus,
     FixturesConfig,
@@ -41,10 +39,10 @@ from controller.types import (
     StabilitySetting,
 )
 from hardware.world import SimWorld, WorldCommand
-from server.console.audit import API, PAGE, Audit, command_fields
-from server.console.auth import ControlLock, TokenCheck
-from server.console.seams import ControlLink, RecordingStore
-from server.errors import LockConflict, NotAvailable, PortError, Refused
+from server.console.audit import API, PAGE, Audit
+from server.console.auth import ControlLock, LeaseWatcher, TokenCheck
+from server.console.seams import APPLY_TIMEOUT_S, ControlLink, RecordingStore, wait_applied
+from server.errors import LockConflict, NotAvailable, PortError
 from server.formats import fixtures as fixtures_store
 from server.formats.fixtures import NamedFixtures
 from server.formats.state import state_dict
@@ -66,9 +64,6 @@ LOOP_COMMANDS = (
 )
 
 log = logging.getLogger("wpconsole.server")
-
-#: How long a REST call waits for the loop to apply a command [s].
-APPLY_TIMEOUT_S = 2.0
 
 
 class Hub:
@@ -96,8 +91,7 @@ class Hub:
         self.audit = Audit(link, lambda: self.recordings)
         self.read_requires_token = read_requires_token
         self._json_cache: tuple[int, ControlStatus, str] | None = None
-        self._watch_stop = threading.Event()
-        self._watcher: threading.Thread | None = None
+        self._watcher = LeaseWatcher(self.lock, self._expired)
         #: The virtual fixtures as named by the operator (``server.formats.fixtures``; the loop has the geometry).
         self.settings_dir = settings_dir
         self.named_fixtures = fixtures_store.load(settings_dir) or NamedFixtures()
@@ -247,7 +241,7 @@ class Hub:
         """Route an already checked ``command`` of ``owner`` to the loop (audited); the loop's future.
         NotAvailable for simulated-world values without a simulated world."""
         fut = self.link.submit(command) if isinstance(command, LOOP_COMMANDS) else self._world_command(command, owner)
-        self._command(command, owner)
+        self.audit.command(command, owner)
         self.audit.watch(fut, command, owner)
         return fut
 
@@ -282,43 +276,13 @@ class Hub:
     # --- lease watcher ----------------------------------------------------------------------------
     def start(self) -> None:
         """Start the lease-timeout watcher."""
-        self._watch_stop.clear()
-        self._watcher = threading.Thread(target=self._watch, name="lease-watcher", daemon=True)
         self._watcher.start()
 
     def stop(self) -> None:
-        self._watch_stop.set()
-        if self._watcher is not None:
-            self._watcher.join(2.0)
-            self._watcher = None
+        self._watcher.stop()
 
-    def _watch(self) -> None:
-        period = min(0.1, self.lock.timeout_s / 10)
-        while not self._watch_stop.wait(period):
-            expired = self.lock.expire()
-            if expired is not None:
-                self._hold(expired.owner)
-                log.warning(
-                    "control lease of %r expired after %.1f s without activity", expired.owner, self.lock.timeout_s
-                )
-                self.audit.lock("lock_expired", expired.owner)
-
-    # --- audit ------------------------------------------------------------------------------------
-    def _command(self, command: Command, owner: str) -> None:
-        if self.recordings is None:
-            return
-        self.recordings.log("/command", {"kind": type(command).__name__, "owner": owner, **command_fields(command)})
-
-
-def wait_applied(fut: Future[None], timeout_s: float = APPLY_TIMEOUT_S) -> None:
-    """Wait for the loop to apply a command; ``Refused`` (409) with the loop's reason when it did not."""
-    try:
-        fut.result(timeout=timeout_s)
-    except FutureTimeout:
-        raise Refused("the control loop did not apply the command in time") from None
-    except PortError:
-        raise
-    except CommandRefused as exc:
-        raise Refused(str(exc.args[0]) if exc.args else "refused by the control loop") from None
-    except Exception as exc:  # an arm refusal the loop did not wrap
-        raise Refused(str(exc)) from exc
+    def _expired(self, owner: str) -> None:
+        """The holder's lease ran out: the arm holds (disabled), and the trail says so."""
+        self._hold(owner)
+        log.warning("control lease of %r expired after %.1f s without activity", owner, self.lock.timeout_s)
+        self.audit.lock("lock_expired", owner)

@@ -13,12 +13,14 @@ in-process, or a client of a recorder process). Its values are frozen ``Recordin
 from __future__ import annotations
 
 from concurrent.futures import Future
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from controller.types import Command, Snapshot
+from controller.types import Command, CommandRefused, Snapshot
 from hardware.world import SimWorld
+from server.errors import PortError, Refused
 from server.formats.recording import RecordingInfo
 
 
@@ -100,3 +102,21 @@ class RecordingStore(Protocol):
         ...
 
     def stop_all(self) -> None: ...
+
+
+#: How long a REST call waits for the loop to apply a command [s].
+APPLY_TIMEOUT_S = 2.0
+
+
+def wait_applied(fut: Future[None], timeout_s: float = APPLY_TIMEOUT_S) -> None:
+    """Wait for the loop to apply a command; ``Refused`` (409) with the loop's reason when it did not."""
+    try:
+        fut.result(timeout=timeout_s)
+    except FutureTimeout:
+        raise Refused("the control loop did not apply the command in time") from None
+    except PortError:
+        raise
+    except CommandRefused as exc:
+        raise Refused(str(exc.args[0]) if exc.args else "refused by the control loop") from None
+    except Exception as exc:  # an arm refusal the loop did not wrap
+        raise Refused(str(exc)) from exc

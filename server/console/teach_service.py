@@ -20,7 +20,8 @@ from controller.kinematics import ArmModel
 from controller.replay import path_problem
 from controller.types import CHUNK_POINTS, MAX_REPLAY_POINTS, ReplayChunk, ReplayStart, ReplayStop
 from hardware.values import Vec3
-from server.console.hub import Hub, wait_applied
+from server.console.hub import Hub
+from server.console.seams import wait_applied
 from server.console.teach import TaughtPath, Teacher, TeachStore, resample
 from server.errors import NotAvailable, Refused, TooLarge, Unprocessable
 from server.settings import Settings, controller_config

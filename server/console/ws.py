@@ -41,8 +41,8 @@ from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIO
 
 from controller.types import ArmCommand, Command, ControlRequest
 from server.console.auth import bearer_token
-from server.console.hub import wait_applied
 from server.console.schemas import AcquireBody, ExternalForceBody, GainsBody, ModeBody, PayloadBody, WallBody
+from server.console.seams import wait_applied
 from server.errors import NotAvailable, PortError
 
 if TYPE_CHECKING:

@@ -29,7 +29,7 @@ from server.ipc import bus
 from server.ipc.state import StateSample
 from server.ipc.state_decode import StateDecoder
 from server.ipc.subscriptions import Subscriptions
-from server.recorder.writer import Recordings
+from server.recorder.recordings import Recordings
 
 log = logging.getLogger("wpconsole.recorder")
 

@@ -1,14 +1,12 @@
-"""Recordings: every tick's snapshot into an MCAP file (JSON-schema channels), off the control thread.
+"""Recordings: every tick's snapshot into an MCAP file (the channels of ``server.formats.recording``), off the
+control thread.
 
-Channels: ``/state`` (the fields of ``GET /api/state``, one message per tick), ``/command`` (accepted
-operator commands), ``/faults`` (the active fault set, whenever it changes), ``/events`` (lock changes,
-start/stop, shutdown, ``stability_active`` / ``stability_relaxed`` with the damping scale when the stability
-guard starts or stops acting, and ``samples_dropped`` with the count whenever a writer slower than the loop let the
-queue overflow; every command with its owner and outcome, ``server.console.audit``), ``/timing`` (each tick's
-``tick``, ``period_s``, ``compute_s``). A ``Recording`` drains a loop ``Subscription`` (bounded, never blocks the
-loop) from its own thread. The file is opened unbuffered, so every finished chunk is in the kernel: a
-killed process loses at most the chunk being filled (read such a file with ``NonSeekingReader``).
-``finish()`` writes the summary; ``csv_path()`` exports the ``/state`` channel to CSV.
+A ``Recording`` drains a loop ``Subscription`` (bounded, never blocks the loop) from its own thread: ``/state`` and
+``/timing`` every tick, ``/faults`` when the fault set changes, ``/events`` (lock changes, start/stop, shutdown,
+``stability_active`` / ``stability_relaxed``, ``samples_dropped`` whenever a writer slower than the loop let the
+queue overflow; every command with its owner and outcome, ``server.console.audit``). The file is opened
+unbuffered, so every finished chunk is in the kernel: a killed process loses at most the chunk being filled
+(read such a file with ``read_messages``). ``finish()`` writes the summary.
 """
 
 from __future__ import annotations
@@ -27,10 +25,9 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 from controller.types import ControlStatus, Snapshot
-from server.errors import Refused
 from server.formats.foxglove import FORCE_TOPIC, FRAMES_TOPIC, ROBOT_DESCRIPTION_TOPIC, ArmFrames, force_message
 from server.formats.foxglove import SCHEMAS as FOXGLOVE_SCHEMAS
-from server.formats.recording import ID_PATTERN, SCHEMAS, RecordingInfo, csv_file, mcap_file
+from server.formats.recording import SCHEMAS, RecordingInfo
 from server.formats.state import json_safe, state_dict
 from server.ipc.bus import STOP_TIMEOUT_S
 from server.ipc.subscriptions import Subscription
@@ -232,76 +229,3 @@ class Recording:
             self._writer.finish()
             self._file.close()
             self.stopped_s = time.time()
-
-
-class Recordings:
-    """All recordings of this server in ``directory`` (created). Thread-safe for the REST handlers.
-
-    Implements ``server.console.seams.RecordingStore`` (frozen ``RecordingInfo`` values out)."""
-
-    def __init__(
-        self,
-        directory: Path,
-        loop: SnapshotSource,
-        control: Callable[[], ControlStatus],
-        queue_depth: int = QUEUE_DEPTH,
-        frames: ArmFrames | None = None,
-    ) -> None:
-        self.queue_depth = queue_depth
-        #: The arm's frames for Foxglove's /tf (None: no /tf, /hand_force, /robot_description channels).
-        self.frames = frames
-        self.directory = Path(directory)
-        self.directory.mkdir(parents=True, exist_ok=True)
-        self._loop = loop
-        self._control = control
-        self._recs: dict[str, Recording] = {}
-        self._mutex = threading.Lock()
-
-    def start(self, name: str | None = None) -> RecordingInfo:
-        label = name or "rec"
-        if not ID_PATTERN.match(label):
-            raise ValueError(f"name must match {ID_PATTERN.pattern}, got {name!r}")
-        with self._mutex:
-            running = sum(1 for r in self._recs.values() if r.running)
-            if running >= MAX_RUNNING:
-                raise Refused(f"{running} recordings are running (at most {MAX_RUNNING}): stop one first")
-            stamp = time.strftime("%Y%m%d-%H%M%S")
-            rec_id = f"{stamp}-{label}"
-            n = 1
-            while rec_id in self._recs or (self.directory / f"{rec_id}.mcap").exists():
-                n += 1
-                rec_id = f"{stamp}-{label}-{n}"
-            path = self.directory / f"{rec_id}.mcap"
-            rec = Recording(rec_id, label, path, self._loop, self._control, self.queue_depth, self.frames)
-            self._recs[rec_id] = rec
-            return rec.info()
-
-    def get(self, rec_id: str) -> RecordingInfo | None:
-        rec = self._recs.get(rec_id)
-        return None if rec is None else rec.info()
-
-    def stop(self, rec_id: str) -> RecordingInfo | None:
-        rec = self._recs.get(rec_id)
-        if rec is None:
-            return None
-        rec.stop()
-        return rec.info()
-
-    def list(self) -> list[RecordingInfo]:
-        return [r.info() for r in self._recs.values()]
-
-    def log(self, topic: str, message: dict[str, Any]) -> None:
-        """Send a /command or /events message to every running recording."""
-        for rec in list(self._recs.values()):
-            if rec.running:
-                rec.log(topic, message)
-
-    def stop_all(self) -> None:
-        for rec in list(self._recs.values()):
-            rec.stop()
-
-    def mcap_path(self, rec_id: str) -> Path | None:
-        return mcap_file(self.directory, rec_id)
-
-    def csv_path(self, rec_id: str) -> Path | None:
-        return csv_file(self.directory, rec_id, self.get(rec_id))

@@ -18,9 +18,9 @@ from fastapi.responses import Response
 from controller.types import Command
 from server.console.audit import API
 from server.console.auth import bearer_token
-from server.console.hub import Hub, wait_applied
+from server.console.hub import Hub
 from server.console.schemas import Error
-from server.console.seams import ControlProcessStatus, RecordingStore
+from server.console.seams import ControlProcessStatus, RecordingStore, wait_applied
 from server.console.teach_service import TeachService
 from server.errors import PortError, Refused
 from server.formats.state import StateOut
