@@ -435,7 +435,8 @@ class Step:
 class LoopStats:
     """Timing of the control loop. rate_hz: configured; achieved_rate_hz: measured over the last
     window; period_*_ms: tick-to-tick period; tick_p99_ms: compute time of one tick; overruns: ticks
-    that took longer than one period (since start)."""
+    that took longer than one period (since start); compute_p99_ms: p99 of one tick's compute time over the
+    last second; budget_used: that p99 as a fraction of the period (1.0: the loop has no time left)."""
 
     rate_hz: float
     achieved_rate_hz: float = 0.0
@@ -445,6 +446,8 @@ class LoopStats:
     tick_p99_ms: float = 0.0
     overruns: int = 0
     ticks: int = 0
+    compute_p99_ms: float = 0.0
+    budget_used: float = 0.0
 
 
 @dataclass(frozen=True)
