@@ -16,10 +16,13 @@ PUSH_S = 0.5
 COAST_S = 0.15
 
 
-def served_console(tmp: Path, *, lease_timeout_s: float | None = None) -> Iterator[ServeProcess]:
+def served_console(
+    tmp: Path, *, lease_timeout_s: float | None = None, console_timeout_s: float | None = 5.0
+) -> Iterator[ServeProcess]:
     """``wpconsole serve`` (sim) for a test module; ``lease_timeout_s`` None keeps the real 5 s lease, which
-    the client's keep-alive must hold. Every process it started must end with it (``kill()`` checks)."""
-    p = ServeProcess(tmp, "--watchdog-s", "5", lease_timeout_s=lease_timeout_s)
+    the client's keep-alive must hold (``console_timeout_s`` None: the real 0.5 s, ``ServeProcess`` says why
+    5 s otherwise). Every process it started must end with it (``kill()`` checks)."""
+    p = ServeProcess(tmp, "--watchdog-s", "5", lease_timeout_s=lease_timeout_s, console_timeout_s=console_timeout_s)
     try:
         yield p
     finally:

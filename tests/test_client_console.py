@@ -3,24 +3,31 @@
 One served console for the module, with the real 5 s lease: a script that only reads keeps the lock through
 30 s of a replay (the keep-alive thread), loses it with ``LeaseLost`` when another client forces it, meets
 each error class from its real cause, records and reads the recording back as tables; the asyncio console
-has the same methods and runs the same calls.
+has the same methods and runs the same calls; the typed answers match the served ``/openapi.json`` field for
+field (``tests/client_schema.py``), and a field added on either side fails that check.
 """
 
 from __future__ import annotations
 
 import asyncio
+import copy
+import dataclasses
 import inspect
 import json
 import socket
+import typing
 from collections.abc import Iterator
 from pathlib import Path
 
+import httpx
 import pandas as pd
 import pytest
+from client_schema import mismatches
 from client_support import after_loop_s, console, served_console, teach_three_pushes
 from mcap.reader import make_reader
 from serve_process import ServeProcess
 from server_support import TOKEN
+from websockets.sync.client import connect
 from wpconsole_client import (
     AsyncConsole,
     Console,
@@ -34,7 +41,7 @@ from wpconsole_client import (
     read_recording,
 )
 from wpconsole_client.columns import state_columns
-from wpconsole_client.types import ControlStatus, State
+from wpconsole_client.types import ANSWERS, ControlStatus, State
 
 REPLAY_SPEED = 0.1  # the slowest replay: a path taught over 3.2 s lasts 32 s
 TAUGHT_S = 3.2
@@ -229,3 +236,46 @@ def test_the_async_console_has_the_same_methods_and_runs_them(served: ServeProce
 
     st, held, seq = asyncio.run(script())
     assert st.mode == "hold" and held == ControlStatus(held=True, owner="async") and seq == 5
+
+
+def _answer_classes(cls: type, seen: dict[str, type]) -> dict[str, type]:
+    """``cls`` and every dataclass its fields hold, by their ``SCHEMA`` name."""
+    seen[cls.SCHEMA] = cls  # type: ignore[attr-defined]
+    for hint in typing.get_type_hints(cls).values():
+        for t in (hint, *typing.get_args(hint), *(a for x in typing.get_args(hint) for a in typing.get_args(x))):
+            if dataclasses.is_dataclass(t) and t.SCHEMA not in seen:  # type: ignore[union-attr]
+                _answer_classes(t, seen)  # type: ignore[arg-type]
+    return seen
+
+
+def test_the_typed_answers_match_the_consoles_schema(served: ServeProcess) -> None:
+    schemas = httpx.get(f"{served.url}/openapi.json", timeout=10.0).json()["components"]["schemas"]
+    problems = [p for cls in ANSWERS for p in mismatches(cls, schemas)]
+    assert problems == [], "\n".join(problems)
+    covered: dict[str, type] = {}
+    for cls in ANSWERS:
+        _answer_classes(cls, covered)
+    assert set(covered) == {c.SCHEMA for c in ANSWERS}  # type: ignore[attr-defined]  # every nested one checked
+    # The stream's samples are the state's fields plus their number and stamp.
+    with connect(f"{served.url.replace('http', 'ws')}/api/ws?rate_hz=50") as ws:
+        sample = json.loads(ws.recv(timeout=10.0))
+    assert set(sample) == {f.name for f in dataclasses.fields(State)} | {"seq", "stamp_s"}
+
+
+def test_a_field_added_on_either_side_fails_the_schema_check(served: ServeProcess) -> None:
+    schemas = httpx.get(f"{served.url}/openapi.json", timeout=10.0).json()["components"]["schemas"]
+    served_side = copy.deepcopy(schemas)
+    served_side["StateOut"]["properties"]["grip_force_n"] = {"type": "number"}
+    assert mismatches(State, served_side) == ["State.grip_force_n: in the console's StateOut only"]
+    hints = typing.get_type_hints(State)
+    fields = [(f.name, hints[f.name], dataclasses.field(default=f.default)) for f in dataclasses.fields(State)]
+    client_side = dataclasses.make_dataclass(
+        "State", [*fields, ("grip_force_n", float, dataclasses.field(default=0.0))]
+    )
+    client_side.SCHEMA = "StateOut"  # type: ignore[attr-defined]
+    assert mismatches(client_side, schemas) == ["State.grip_force_n: in the client only (not in StateOut)"]
+    changed = copy.deepcopy(schemas)
+    changed["StateOut"]["properties"]["tick"] = {"type": "number"}
+    assert mismatches(State, changed) == ["State.tick: the client reads ('integer',), the console says ('number',)"]
+    changed["StateOut"]["properties"]["mode"]["enum"].append("wave")
+    assert any(p.startswith("State.mode:") for p in mismatches(State, changed))
