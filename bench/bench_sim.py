@@ -3,8 +3,9 @@
 Runs the 5-joint WorkPartner (and the 2-link SimPartner) at 1 kHz control with the default 2 sub-steps,
 enabled and following a slow sinusoid, with a 3.11 kg payload; once without world contact and once with
 the hand spring attached (the Jacobian path), and the 4 ms CAN period (8 sub-steps). Prints one line per
-case, with the real-time factor by wall clock and by this process's CPU time (the latter is the
-figure to trust on a shared, loaded machine). Usage: ``.venv/bin/python bench/bench_sim.py [--seconds S]``.
+case, with the real-time factor by wall clock and by this process's CPU time, and each call's median by wall
+clock and by this thread's CPU time (``time.thread_time``: the CPU figures are the ones to trust on a shared,
+loaded machine). Usage: ``.venv/bin/python bench/bench_sim.py [--seconds S]``.
 """
 
 from __future__ import annotations
@@ -31,20 +32,25 @@ def run(name: str, make: Callable[[], ArmDescription], period_s: float, spring: 
     ticks = round(seconds / period_s)
     targets = [q0 + 0.05 * np.sin(2.0 * np.pi * 0.5 * k * period_s) for k in range(ticks)]
     per_call = np.empty(ticks)
-    t_start = time.perf_counter()
+    cpu_call = np.empty(ticks)
+    clock, thread_clock = time.perf_counter, time.thread_time
+    t_start = clock()
     cpu_start = time.process_time()
     for k in range(ticks):
-        t0 = time.perf_counter()
+        c0 = thread_clock()
+        t0 = clock()
         arm.command(targets[k])
         arm.read()
-        per_call[k] = time.perf_counter() - t0
-    wall = time.perf_counter() - t_start
+        per_call[k] = clock() - t0
+        cpu_call[k] = thread_clock() - c0
+    wall = clock() - t_start
     cpu = time.process_time() - cpu_start
     label = f"{name} {1.0 / period_s:.0f} Hz{' +spring' if spring else ''}"
     print(
         f"{label:<24} real-time factor {seconds / wall:5.1f}x wall, {seconds / cpu:5.1f}x CPU   "
         f"command()+read(): mean {per_call.mean() * 1e6:6.1f} us, median {np.median(per_call) * 1e6:6.1f} us, "
-        f"p99 {np.percentile(per_call, 99) * 1e6:6.1f} us ({arm._nsub} sub-steps)"
+        f"p99 {np.percentile(per_call, 99) * 1e6:6.1f} us; CPU median {np.median(cpu_call) * 1e6:6.1f} us "
+        f"({arm._nsub} sub-steps)"
     )
 
 

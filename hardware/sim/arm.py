@@ -39,15 +39,23 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Sequence
 
 import numpy as np
 
 from hardware.base import ArmError, ArmState, Fault, frozen_array
 from hardware.description import ArmDescription
-from hardware.sim.drive import CURRENT_NOISE_A, DriveBank
+from hardware.sim.drive import DriveBank
+from hardware.sim.drive_period import DrivePeriod
 from hardware.sim.dynamics import RigidArm
+from hardware.sim.dynamics_period import DynamicsPeriod
 from hardware.sim.forces import WorldForces
 from hardware.sim.perturb import perturb_description
+from hardware.sim.readout import FT_BIAS_N as FT_BIAS_N
+from hardware.sim.readout import FT_NOISE_N as FT_NOISE_N
+from hardware.sim.readout import FT_NOISE_NM as FT_NOISE_NM
+from hardware.sim.readout import Readout
+from hardware.sim.scalar import max_abs
 from hardware.world import SimWorld, WorldCommand, with_command
 
 #: Largest physics sub-step [s].
@@ -58,10 +66,6 @@ STOP_MARGIN_RAD = 0.01
 QUICK_STOP_S = 0.1
 #: Following-error window of the drives [rad] (Elmo 0x6065): beyond it the drive faults.
 FOLLOWING_ERROR_RAD = 0.1
-#: F/T sensor: noise (standard deviation) [N], [N m]; largest constant bias per force axis [N].
-FT_NOISE_N = 0.1
-FT_NOISE_NM = 0.005
-FT_BIAS_N = 0.15
 
 
 class SimArm:
@@ -95,18 +99,19 @@ class SimArm:
             raise ValueError("q0_rad must be within the joint limits")
         self._dyn.set_state(q0)
         self._drives = DriveBank(self._true, self._dyn.inertia_diag)
-        self._mean_current_a = np.zeros(desc.nq)  # the active current averaged over the last period [A]
-        self._velocity_rad_s = np.zeros(desc.nq)  # the drive's velocity estimate [rad/s]
+        self._nq = desc.nq
+        self._mean_current_a = [0.0] * desc.nq  # the active current averaged over the last period [A]
+        self._velocity_rad_s = [0.0] * desc.nq  # the drive's velocity estimate [rad/s]
         self._period = float(control_period_s)
         self._nsub = max(substeps, math.ceil(self._period / MAX_PHYSICS_DT_S - 1e-9))
         self._dt = self._period / self._nsub
         self._decel = self._drives.max_speed / QUICK_STOP_S
         self._gravity = np.array(desc.gravity_m_s2, dtype=float)
-        self._rng = np.random.default_rng(seed)
-        self._ft = ft_sensor
-        self._ft_bias = np.concatenate([self._rng.uniform(-FT_BIAS_N, FT_BIAS_N, 3), np.zeros(3)])
-        self._ft_noise = np.array([FT_NOISE_N] * 3 + [FT_NOISE_NM] * 3)
-        self._current_lsb_a = self._drives.rated_a * 1e-3
+        self._readout = Readout(self._drives, np.random.default_rng(seed), ft_sensor)
+        # the hand (q it was computed at, position, linear Jacobian) of the last _update_outputs
+        self._hand_at: tuple[list[float], list[float], np.ndarray] = ([], [], np.zeros((3, desc.nq)))
+        self._enc_at: tuple[list[float], list[float]] = ([], [])  # (q, its encoder reading) of the last period
+        self._f_buf = np.zeros(3)  # a force handed to numpy's J^T f and R^T f
         self._zero3 = frozen_array(np.zeros(3))
         self._world_lock = threading.Lock()
         self._world = SimWorld()
@@ -117,9 +122,9 @@ class SimArm:
         self._stopped = False  # stop latch
         self._faults: tuple[Fault, ...] = ()
         self._closed = False
-        self._hand = np.zeros(3)
-        self._applied = np.zeros(3)
-        self._contact = np.zeros(3)
+        # the last tick's (hand position, applied force, contact force): lists, or the world's frozen arrays
+        self._truth: tuple[list[float], Sequence[float] | np.ndarray, Sequence[float] | np.ndarray] = ([], [], [])
+        self._truth_arrays: tuple[object, tuple[np.ndarray, np.ndarray, np.ndarray]] = (None, (self._zero3,) * 3)
         self._update_outputs()
 
     # --- hardware.Arm ---------------------------------------------------------------------------------
@@ -140,27 +145,33 @@ class SimArm:
     def command(self, q_rad: np.ndarray) -> None:
         """Take set-points (ignored unless enabled) and advance the physics by one control period."""
         q = np.asarray(q_rad, dtype=float)
-        if q.shape != (self._desc.nq,) or not math.isfinite(float(q.sum())):
-            raise ValueError(f"q_rad must be {self._desc.nq} finite joint positions [rad], got {q_rad!r}")
+        if q.shape != (self._nq,) or not _finite(q_list := q.tolist()):
+            raise ValueError(f"q_rad must be {self._nq} finite joint positions [rad], got {q_rad!r}")
         if self._closed:
             return
         world = self._world
         if world is not self._forces.world:
             self._forces = WorldForces(world, self._gravity)
             self._dyn.set_payload(world.payload.mass_kg)
-        driven = self._enabled or self._stopping
+        drives = None
         if self._enabled:
-            self._drives.new_setpoint(q, self._period)
-        elif self._stopping and self._drives.quick_stop(self._decel, self._period):
-            self._stopping = False
-            driven = False
-        if driven:
-            self._integrate()
-            self._check_faults()
+            drives = self._drives.begin()
+            drives.new_setpoint(q_list, self._period)
+        elif self._stopping:
+            if self._drives.quick_stop(self._decel, self._period):
+                self._stopping = False
+            else:
+                drives = self._drives.begin()
+        q_now = None
+        if drives is not None:
+            phys = self._integrate(drives)
+            drives.store()
+            if self._check_faults(drives, phys):
+                q_now = phys.q
         else:
             self._brake()
         self._t += self._period
-        self._update_outputs()
+        self._update_outputs(q_now)
 
     @property
     def current_limit_a(self) -> np.ndarray:
@@ -219,7 +230,7 @@ class SimArm:
 
     def drift_ft_bias(self, force_n: tuple[float, float, float]) -> None:
         """Add ``force_n`` [N] (sensor axes) to the F/T sensor's bias: a strain gauge drifting (for tests)."""
-        self._ft_bias[:3] += np.asarray(force_n, dtype=float)
+        self._readout.drift_bias(force_n)
 
     @property
     def world(self) -> SimWorld:
@@ -238,51 +249,92 @@ class SimArm:
 
     def hand_position_m(self) -> np.ndarray:
         """True hand (end-effector origin) position [m] (3,), base axes."""
-        return self._hand
+        return self._ground_truth()[0]
 
     def applied_force_n(self) -> np.ndarray:
         """True total external force on the hand [N] (3,), base axes: person + spring + wall + payload weight."""
-        return self._applied
+        return self._ground_truth()[1]
 
     def contact_force_n(self) -> np.ndarray:
         """True wall contact force on the hand [N] (3,), base axes (zero without contact)."""
-        return self._contact
+        return self._ground_truth()[2]
+
+    def _ground_truth(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(hand position, applied force, contact force) of the last tick as read-only arrays, made on first
+        use (no tick pays for them unless asked; cached by the tick's truth value, so any thread may ask)."""
+        truth = self._truth
+        made = self._truth_arrays
+        if made[0] is not truth:
+            p, applied, wall = truth
+            if isinstance(applied, np.ndarray) and isinstance(wall, np.ndarray):
+                arrays = (frozen_array(p), applied, wall)
+            else:
+                buf = frozen_array([*p, *applied, *wall])
+                arrays = (buf[:3], buf[3:6], buf[6:])
+            made = self._truth_arrays = (truth, arrays)
+        return made[1]
 
     # --- internals ------------------------------------------------------------------------------------
 
-    def _integrate(self) -> None:
-        dyn, drives, forces = self._dyn, self._drives, self._forces
-        n, dt = self._nsub, self._dt
-        t = self._t
+    def _integrate(self, drives: DrivePeriod) -> DynamicsPeriod:
+        """One control period of drives and physics in sub-steps; the joint state it ends in."""
+        n, nq, dt = self._nsub, self._nq, self._dt
+        phys = self._dyn.begin()
+        q, v = phys.q, phys.v  # updated in place by phys.step
         # Hard stops are only evaluated when a joint could reach a limit within this period.
-        stops = dyn.near_limits(2.0 * self._period * float(np.abs(dyn.v).max()) + STOP_MARGIN_RAD)
-        contact = forces.any_contact
-        mean = self._mean_current_a
-        mean[:] = 0.0
+        stops = phys.near_limits(2.0 * self._period * max_abs(v) + STOP_MARGIN_RAD)
+        contact = self._forces.any_contact
+        mean = [0.0] * nq
+        before = drives.encoder_rad
         for k in range(n):
-            tau = drives.update(dyn.q, dyn.v, (k + 1) / n, dt)
-            mean += drives.current_a
+            tau = drives.update(q, v, (k + 1) / n, dt)
+            current = drives.current_a
+            for i in range(nq):
+                mean[i] += current[i]
             if contact:
-                p, J = dyn.hand()
-                f, _ = forces.contact(t + k * dt, p, J @ dyn.v)
-                tau = tau + J.T @ f
-            if k == n - 1:
-                before = drives.encoder(dyn.q)
-            dyn.step(tau, dt, stops)
-        mean /= n
-        self._velocity_rad_s = (drives.encoder(dyn.q) - before) / dt
+                self._add_contact(tau, self._t + k * dt, q)
+            before = drives.encoder_rad
+            phys.step(tau, dt, stops)
+        phys.store()
+        now = self._drives.encoder_floats(q)
+        velocity = [0.0] * nq
+        for i in range(nq):
+            mean[i] /= n
+            velocity[i] = (now[i] - before[i]) / dt
+        self._mean_current_a, self._velocity_rad_s = mean, velocity
+        self._enc_at = (q[:], now)
+        return phys
 
-    def _check_faults(self) -> None:
+    def _add_contact(self, tau: list[float], t_s: float, q: list[float]) -> None:
+        """Add (in place) J^T f of the world's contact forces on the hand at the present joint state to tau."""
         dyn = self._dyn
-        if not math.isfinite(float(dyn.q.sum() + dyn.v.sum())):
+        hand = self._hand_at
+        if hand[0] == q:  # the first sub-step: the hand the last outputs computed
+            p, J = hand[1], hand[2]
+        else:
+            p_arr, J = dyn.hand()
+            p = p_arr.tolist()
+        f, _ = self._forces.contact(t_s, p, (J @ dyn.v).tolist())
+        buf = self._f_buf
+        buf[:] = f
+        jtf = (J.T @ buf).tolist()
+        for i in range(self._nq):
+            tau[i] += jtf[i]
+
+    def _check_faults(self, drives: DrivePeriod, phys: DynamicsPeriod) -> bool:
+        """Latch a fault if the period ended in one; True when the joints are still where ``phys`` says."""
+        dyn = self._dyn
+        if not (_finite(phys.q) and _finite(phys.v)):
             dyn.set_state(np.clip(self._drives.ref, dyn.q_min, dyn.q_max))
             self._fault("sim_diverged", "physics state became non-finite; arm placed at its reference")
-            return
-        err = self._drives.error
-        if np.abs(err).max() > FOLLOWING_ERROR_RAD:
-            worst = int(np.argmax(np.abs(err)))
+            return False
+        err = drives.error
+        if max_abs(err) > FOLLOWING_ERROR_RAD:
+            size = [abs(e) for e in err]
+            worst = size.index(max(size))
             name = self._desc.joints[worst].name
             self._fault("following_error", f"{name}: following error {err[worst]:+.3f} rad over the window")
+        return True
 
     def _fault(self, code: str, message: str) -> None:
         self._faults = (*self._faults, Fault(code=code, message=message, t_s=self._t, source="arm"))
@@ -294,40 +346,42 @@ class SimArm:
         """Brakes on, power stage off: the joints locked, no current, no velocity."""
         self._dyn.lock()
         self._drives.current_a[:] = 0.0
-        self._mean_current_a[:] = 0.0
-        self._velocity_rad_s = np.zeros(self._desc.nq)
+        self._mean_current_a = [0.0] * self._nq
+        self._velocity_rad_s = [0.0] * self._nq
 
-    def _update_outputs(self) -> None:
-        """Ground truth and the cached ArmState at the current sim time."""
+    def _update_outputs(self, q: list[float] | None = None) -> None:
+        """Ground truth and the cached ArmState at the current sim time (q: the joint positions, if known)."""
         dyn, forces = self._dyn, self._forces
-        n = self._desc.nq
-        p, J = dyn.hand()
+        if q is None:
+            q = dyn.q.tolist()
+        p_arr, J = dyn.hand()
+        p = p_arr.tolist()
+        self._hand_at = (q, p, J)
+        applied: np.ndarray = forces.weight_n
         if forces.any_contact:
-            contact, wall = forces.contact(self._t, p, J @ dyn.v)
-            applied = contact + forces.weight_n
-            self._applied = frozen_array(applied)
-            self._contact = frozen_array(wall)
+            contact, wall = forces.contact(self._t, p, (J @ dyn.v).tolist())
+            w = forces.weight_vec_n
+            total = [contact[0] + w[0], contact[1] + w[1], contact[2] + w[2]]
+            self._truth = (p, total, wall)
+            applied = self._f_buf
+            applied[:] = total
         else:
-            applied = forces.weight_n
-            self._applied = forces.weight_frozen_n
-            self._contact = self._zero3
-        self._hand = frozen_array(p)
-        noise = self._rng.standard_normal(n + 6)
-        lsb = self._current_lsb_a
-        current = np.rint((self._mean_current_a + CURRENT_NOISE_A * noise[:n]) / lsb) * lsb
-        wrench = None
-        if self._ft:
-            w = noise[n:] * self._ft_noise
-            w += self._ft_bias
-            w[:3] += dyn.ee_rotation().T @ applied
-            wrench = frozen_array(w)
-        self._state = ArmState(
-            t_s=self._t,
-            q_rad=frozen_array(self._drives.encoder(dyn.q)),
-            dq_rad_s=frozen_array(self._velocity_rad_s),
-            current_a=frozen_array(current),
-            wrench=wrench,
-            enabled=self._enabled,
-            stopped=self._stopped,
-            faults=self._faults,
+            self._truth = (p, forces.weight_frozen_n, self._zero3)
+        force_ee = (dyn.ee_rotation().T @ applied).tolist() if self._readout.ft_sensor else None
+        enc_q, enc = self._enc_at
+        self._state = self._readout.sample(
+            self._t,
+            enc if enc_q == q else self._drives.encoder_floats(q),
+            self._velocity_rad_s,
+            self._mean_current_a,
+            force_ee,
+            (self._enabled, self._stopped, self._faults),
         )
+
+
+def _finite(values: list[float]) -> bool:
+    """True when every value is finite (x - x is 0.0 exactly then, NaN for inf and NaN)."""
+    for x in values:  # noqa: SIM110 (all() over a generator: a call per value, for the tick-work guard)
+        if x - x != 0.0:
+            return False
+    return True

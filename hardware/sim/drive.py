@@ -29,9 +29,13 @@ Per joint (joint-side units; the motor-side loop of an Elmo drive is the same lo
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from hardware.description import ArmDescription
+from hardware.sim.drive_period import STATE_ROWS, DrivePeriod
+from hardware.sim.scalar import RINT_MAX, RINT_SHIFT, rint
 
 #: Closed-loop bandwidth of the position loops [rad/s].
 BANDWIDTH_RAD_S = 100.0
@@ -53,7 +57,25 @@ CURRENT_NOISE_A = 0.03
 
 
 class DriveBank:
-    """The drives of all joints. ``inertia_diag``: joint inertia at home [kg m^2] (nq,), for the gains."""
+    """The drives of all joints. ``inertia_diag``: joint inertia at home [kg m^2] (nq,), for the gains.
+
+    The state is in the numpy arrays below (views of ``state``; read them, or write them in place, between
+    calls) and ``folded``; ``begin()`` takes it as Python floats for one control period (``DrivePeriod``) and
+    ``DrivePeriod.store()`` puts it back: the simulator's tick does its arithmetic on floats. The gains and
+    limits are fixed at construction.
+    """
+
+    ref: np.ndarray  # reference at the end of the current period [rad]
+    ref_start: np.ndarray  # reference at the start of the current period [rad]
+    dref: np.ndarray  # reference change over the current period [rad]
+    v_ff: np.ndarray  # reference velocity over the current period [rad/s]
+    tau_ff: np.ndarray  # acceleration feed-forward torque over the current period [N m]
+    ff_a: np.ndarray  # per-period feed-forward part of the current [A]
+    integ: np.ndarray  # integral of the position error [rad s]
+    i2t: np.ndarray  # thermal integral of I^2 - I_rated^2, >= 0 [A^2 s]
+    limit_a: np.ndarray  # present current limit: peak_a, or rated_a while folded [A]
+    current_a: np.ndarray  # active current of the last loop update [A]
+    error: np.ndarray  # position error of the last loop update (following error) [rad]
 
     def __init__(self, desc: ArmDescription, inertia_diag: np.ndarray) -> None:
         J = np.asarray(inertia_diag, dtype=float)
@@ -66,9 +88,7 @@ class DriveBank:
         self.peak_a = np.array([j.peak_current_a for j in desc.joints])
         self.rated_a = np.array([j.rated_current_a for j in desc.joints])
         self.i2t_budget = (self.peak_a**2 - self.rated_a**2) * I2T_PEAK_S  # [A^2 s]
-        self.i2t = np.zeros(desc.nq)  # thermal integral of I^2 - I_rated^2, >= 0 [A^2 s]
         self.folded = np.zeros(desc.nq, dtype=bool)  # current limited to rated_a (I^2t spent)
-        self.limit_a = self.peak_a.copy()
         self._rated2 = self.rated_a**2
         self.counts_per_rad = np.array([j.counts_per_rad for j in desc.joints])
         self.amp_per_nm = 1.0 / self.torque_per_a
@@ -83,20 +103,46 @@ class DriveBank:
         self._inv_cap_band = 1.0 / (SPEED_CAP_BAND * self.limit_speed)
         self.q_min = np.array([j.q_min_rad for j in desc.joints])
         self.q_max = np.array([j.q_max_rad for j in desc.joints])
-        n = desc.nq
-        self.ref = np.zeros(n)  # reference at the end of the current period [rad]
-        self.ref_start = np.zeros(n)  # reference at the start of the current period [rad]
-        self.dref = np.zeros(n)  # reference change over the current period [rad]
-        self.v_ff = np.zeros(n)  # reference velocity over the current period [rad/s]
-        self.tau_ff = np.zeros(n)  # acceleration feed-forward torque over the current period [N m]
-        self.integ = np.zeros(n)  # integral of the position error [rad s]
-        self.current_a = np.zeros(n)  # active current of the last loop update [A]
-        self.error = np.zeros(n)  # position error of the last loop update (following error) [rad]
-        self.ff_a = np.zeros(n)  # per-period feed-forward part of the current [A]
+        n = self.nq = desc.nq
+        #: The state, one array (rows of nq in ``STATE_ROWS`` order; ``DrivePeriod`` copies it in and out at once).
+        self.state = np.zeros(len(STATE_ROWS) * n)
+        for k, name in enumerate(STATE_ROWS):
+            setattr(self, name, self.state[k * n : (k + 1) * n])
+        self.limit_a[:] = self.peak_a
+        self._cpr = self.counts_per_rad.tolist()
+        self._rpc = self.rad_per_count.tolist()
+        self.loop_constants = self._per_joint_loop_constants()
+        self.setpoint_constants = list(
+            zip(self.q_min.tolist(), self.q_max.tolist(), self.max_speed.tolist(), self.max_accel.tolist(),
+                self.inertia.tolist(), self.kd.tolist(), self.amp_per_nm.tolist(), strict=True)
+        )  # fmt: skip
+
+    def _per_joint_loop_constants(self) -> list[tuple[float, ...]]:
+        """Per joint, what ``DrivePeriod.update`` needs (floats). ``free_speed``: below it the velocity cap is
+        exactly 1 (its formula gives >= 2 there), so the loop may skip it."""
+        free = self.limit_speed * (1.0 - 2.0 * SPEED_CAP_BAND) if SPEED_CAP_BAND < 0.5 else -self.limit_speed
+        columns = (
+            self.counts_per_rad, self.rad_per_count, self.deadband_rad, self.kp_a, self.ki_a, self.kd_a,
+            self.limit_speed, self._inv_cap_band, self.torque_per_a, self._rated2, self.i2t_budget,
+            0.5 * self.i2t_budget, self.rated_a, self.peak_a, free,
+        )  # fmt: skip
+        return list(zip(*(c.tolist() for c in columns), strict=True))
 
     def encoder(self, q_rad: np.ndarray) -> np.ndarray:
         """Joint position as the encoder reports it (quantised to one count) [rad]."""
         return np.rint(q_rad * self.counts_per_rad) * self.rad_per_count
+
+    def encoder_floats(self, q_rad: list[float]) -> list[float]:
+        """``encoder`` on floats: the same numbers, as a list."""
+        out = [0.0] * self.nq
+        for i, c in enumerate(self._cpr):
+            x = q_rad[i] * c
+            if -RINT_MAX < x < RINT_MAX:  # rint(x), hardware.sim.scalar
+                r = (x + RINT_SHIFT) - RINT_SHIFT
+                out[i] = (r if r != 0.0 else math.copysign(0.0, x)) * self._rpc[i]
+            else:
+                out[i] = rint(x) * self._rpc[i]
+        return out
 
     def hold(self, q_rad: np.ndarray, keep_integrator: bool = False) -> None:
         """Start holding the pose q: reference = q, feed-forward (and integrator unless kept) cleared."""
@@ -104,36 +150,24 @@ class DriveBank:
         self.ref_start[:] = self.ref
         self.dref[:] = 0.0
         self.v_ff[:] = 0.0
-        self.tau_ff = np.zeros_like(self.ref)
+        self.tau_ff[:] = 0.0
         self.error[:] = 0.0
         self._feed_forward()
         if not keep_integrator:
             self.integ[:] = 0.0
 
     def new_setpoint(self, q_cmd: np.ndarray, period_s: float) -> None:
-        """Take a set-point for the coming period: clamped to the limits, speed-limited, and (only while the
-        speed limit is active, i.e. for a far set-point) ramped up within the acceleration limit."""
-        self.ref_start[:] = self.ref
-        v = (np.minimum(np.maximum(q_cmd, self.q_min), self.q_max) - self.ref) / period_s
-        limited = np.abs(v) >= self.max_speed
-        if limited.any():
-            v = np.minimum(np.maximum(v, -self.max_speed), self.max_speed)
-            dv = self.max_accel * period_s
-            ramped = np.minimum(np.maximum(v, self.v_ff - dv), self.v_ff + dv)
-            v = np.where(limited, ramped, v)
-        step = v * period_s
-        self.ref += step
-        self.dref[:] = step
-        self.tau_ff = self.inertia * ((v - self.v_ff) / period_s)
-        self.v_ff[:] = v
-        self._feed_forward()
+        """Take a set-point for the coming period (``DrivePeriod.new_setpoint``)."""
+        period = self.begin()
+        period.new_setpoint(np.asarray(q_cmd, dtype=float).tolist(), period_s)
+        period.store()
 
     def quick_stop(self, decel_rad_s2: np.ndarray, period_s: float) -> bool:
         """Decelerate the reference to rest at ``decel`` [rad/s^2]; True once the reference is at rest."""
         self.ref_start[:] = self.ref
         dv = decel_rad_s2 * period_s
         v = np.sign(self.v_ff) * np.maximum(np.abs(self.v_ff) - dv, 0.0)
-        self.tau_ff = self.inertia * ((v - self.v_ff) / period_s)
+        self.tau_ff[:] = self.inertia * ((v - self.v_ff) / period_s)
         self.v_ff[:] = v
         self.ref += self.v_ff * period_s
         np.clip(self.ref, self.q_min, self.q_max, out=self.ref)
@@ -142,44 +176,17 @@ class DriveBank:
         return not bool(np.any(self.v_ff))
 
     def update(self, q_rad: np.ndarray, v_rad_s: np.ndarray, frac: float, dt_s: float) -> np.ndarray:
-        """One loop update at fraction ``frac`` (0..1] of the period; returns the motor joint torque [N m].
+        """One loop update (``DrivePeriod.update``); returns the motor joint torque [N m] (nq,)."""
+        period = self.begin()
+        tau = period.update(np.asarray(q_rad, dtype=float).tolist(), np.asarray(v_rad_s, dtype=float).tolist(),
+                            frac, dt_s)  # fmt: skip
+        period.store()
+        return np.array(tau)
 
-        Computed in amperes: I = (Kp e + Ki int(e) + Kd (v_ff - v) + tau_ff) / (N eta k_t), gains pre-scaled.
-        """
-        e = self.ref_start + self.dref * frac
-        e -= np.rint(q_rad * self.counts_per_rad) * self.rad_per_count
-        integ = self.integ + (e - np.minimum(np.maximum(e, -self.deadband_rad), self.deadband_rad)) * dt_s
-        current = self.kp_a * e
-        current += self.ki_a * integ
-        current -= self.kd_a * v_rad_s
-        current += self.ff_a
-        # Velocity limit: current that would speed a joint up fades out near max_speed_rad_s.
-        cap = np.minimum(np.maximum((self.limit_speed - np.abs(v_rad_s)) * self._inv_cap_band, 0.0), 1.0)
-        limit = self.limit_a
-        hi = np.where(v_rad_s > 0.0, limit * cap, limit)
-        lo = np.where(v_rad_s < 0.0, -limit * cap, -limit)
-        clipped = np.minimum(np.maximum(current, lo), hi)
-        self._thermal(clipped, dt_s)
-        sat = clipped != current
-        if sat.any():
-            # Anti-windup: the integrator only moves on joints whose current is not saturated.
-            integ = np.where(sat, self.integ, integ)
-        self.integ = integ
-        self.error = e
-        self.current_a = clipped
-        return self.torque_per_a * clipped
-
-    def _thermal(self, current_a: np.ndarray, dt_s: float) -> None:
-        """I^2t: integrate I^2 - I_rated^2 (never below 0); fold back at the budget, restore under half."""
-        i2t = self.i2t
-        i2t += (current_a * current_a - self._rated2) * dt_s
-        np.maximum(i2t, 0.0, out=i2t)
-        if self.folded.any() or (i2t >= self.i2t_budget).any():
-            folded = np.where(self.folded, i2t > 0.5 * self.i2t_budget, i2t >= self.i2t_budget)
-            if not np.array_equal(folded, self.folded):
-                self.folded = folded
-                self.limit_a = np.where(folded, self.rated_a, self.peak_a)
+    def begin(self) -> DrivePeriod:
+        """The drives' state as floats, for one control period; ``store()`` it when done."""
+        return DrivePeriod(self)
 
     def _feed_forward(self) -> None:
         """Per-period part of the loop output [A]: Kd v_ff + acceleration feed-forward."""
-        self.ff_a = (self.kd * self.v_ff + self.tau_ff) * self.amp_per_nm
+        self.ff_a[:] = (self.kd * self.v_ff + self.tau_ff) * self.amp_per_nm

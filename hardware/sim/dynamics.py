@@ -33,6 +33,7 @@ import pinocchio as pin
 
 from hardware.description import ArmDescription
 from hardware.model import build_pinocchio_arm
+from hardware.sim.dynamics_period import STATE_ROWS, DynamicsPeriod
 
 #: Bristle deflection at full Coulomb friction [rad] (pre-sliding displacement, under one encoder count).
 PRESLIDE_RAD = 1e-6
@@ -45,7 +46,14 @@ class RigidArm:
     """Joint state (q, v) of the arm and one physics step. Not thread-safe: one owner thread.
 
     friction: False = frictionless (for energy tests and bare-dynamics runs); stops: False = no hard stops.
+    The state arrays are views of ``state`` (write them in place); the constants are fixed at construction.
     """
+
+    q: np.ndarray  # joint positions [rad]
+    v: np.ndarray  # joint velocities [rad/s]
+    z: np.ndarray  # friction bristle deflections [rad]
+    friction_nm: np.ndarray  # friction torque of the last step [N m]
+    stop_nm: np.ndarray  # hard-stop torque of the last step that checked the stops [N m]
 
     def __init__(self, desc: ArmDescription, *, friction: bool = True, stops: bool = True) -> None:
         pa = build_pinocchio_arm(desc)
@@ -58,6 +66,7 @@ class RigidArm:
         self._ee_in_joint = self.model.frames[self.ee_frame_id].placement.translation.copy()
         self._base_inertia = pin.Inertia(self.model.inertias[self._last_joint])
         self.data = self.model.createData()
+        self._ee_pose = self.data.oMf[self.ee_frame_id]  # a live reference into data (kept while data is)
         self.payload_kg = 0.0
         self.friction_enabled = friction
         self.stops_enabled = stops
@@ -77,11 +86,23 @@ class RigidArm:
         self._q_half = (self.q_max - self.q_min) / 2.0
         self.k_stop = self.inertia_diag * STOP_OMEGA_RAD_S**2
         self.c_stop = 2.0 * STOP_ZETA * self.inertia_diag * STOP_OMEGA_RAD_S
-        self.q = np.array(desc.home_q_rad, dtype=float)
-        self.v = np.zeros(self.nq)
-        self.z = np.zeros(self.nq)
-        self.friction_nm = np.zeros(self.nq)
-        self.stop_nm = np.zeros(self.nq)
+        #: Per joint, the floats ``DynamicsPeriod`` uses (fixed at construction): 1/v_s, sigma0, F_c, F_s - F_c,
+        #: sigma1 + b, sigma1, q_min, q_max, stop stiffness, stop damping, limits' mid-point, half range.
+        self.constants: list[tuple[float, ...]] = list(
+            zip(*(a.tolist() for a in (
+                self._inv_vs, self.sigma0, self.coulomb_nm, self._stribeck_nm, self._s1_plus_b, self.sigma1,
+                self.q_min, self.q_max, self.k_stop, self.c_stop, self._q_mid, self._q_half)), strict=True)
+        )  # fmt: skip
+        n = self.nq
+        #: The state, one array (rows of nq in ``STATE_ROWS`` order; ``DynamicsPeriod`` copies it in and out).
+        self.state = np.zeros(len(STATE_ROWS) * n)
+        for k, name in enumerate(STATE_ROWS):
+            setattr(self, name, self.state[k * n : (k + 1) * n])
+        self.qv = self.state[: 2 * n]  # q and v, as ABA reads them
+        self.q[:] = desc.home_q_rad
+        self.tau_buffer = np.zeros(n)  # the torques handed to ABA
+        #: (v, the bristles' relaxation rate at v) of the last step with friction (``DynamicsPeriod``).
+        self.relax_at: tuple[list[float], list[float] | None] = ([], None)
 
     # --- configuration -------------------------------------------------------------------------------
 
@@ -98,6 +119,7 @@ class RigidArm:
         point = pin.Inertia(mass_kg, self._ee_in_joint, np.zeros((3, 3)))
         self.model.inertias[self._last_joint] = self._base_inertia + point
         self.data = self.model.createData()
+        self._ee_pose = self.data.oMf[self.ee_frame_id]
         self.payload_kg = mass_kg
 
     # --- dynamics quantities --------------------------------------------------------------------------
@@ -120,62 +142,34 @@ class RigidArm:
     def hand(self) -> tuple[np.ndarray, np.ndarray]:
         """Hand position [m] (3,) and linear Jacobian (3, nq) in base axes at the current q."""
         J6 = pin.computeFrameJacobian(self.model, self.data, self.q, self.ee_frame_id, pin.LOCAL_WORLD_ALIGNED)
-        return self.data.oMf[self.ee_frame_id].translation, J6[:3]
+        return self._ee_pose.translation, J6[:3]
 
     def ee_rotation(self) -> np.ndarray:
         """Rotation of the end-effector frame in base axes (3, 3), from the last ``hand()``/FK call."""
-        return self.data.oMf[self.ee_frame_id].rotation
+        return self._ee_pose.rotation
 
     # --- one step -------------------------------------------------------------------------------------
 
     def near_limits(self, margin_rad: float) -> bool:
         """True when some joint is within ``margin_rad`` of (or beyond) one of its limits."""
-        return bool((np.abs(self.q - self._q_mid) > self._q_half - margin_rad).any())
+        return self.begin().near_limits(margin_rad)
 
     def step(self, tau_nm: np.ndarray, dt_s: float, stops: bool = True) -> None:
         """Advance by dt under applied joint torques tau (motor + external, without friction and stops).
 
-        stops: False skips the hard-stop check for this step (the caller knows no joint is near a limit).
+        LuGre friction: F = s0 z + s1 dz + b v with dz = v - |v| z / z_max(v), i.e.
+        F = s0 z + (s1 + b) v - (s0 s1 / s(v)) |v| z (opposes motion); then the hard stops (a stiff
+        spring-damper for joints beyond a limit, pushing only), ABA, v += a dt, q += v dt, and the bristle
+        state's implicit update. stops: False skips the hard-stop check for this step (the caller knows no
+        joint is near a limit). The arithmetic is ``DynamicsPeriod.step``'s.
         """
-        q, v = self.q, self.v
-        tau = tau_nm
-        if self.friction_enabled:
-            # LuGre: F = s0 z + s1 dz + b v with dz = v - |v| z / z_max(v), i.e.
-            # F = s0 z + (s1 + b) v - (s0 s1 / s(v)) |v| z  (opposes motion).
-            z = self.z
-            w = v * self._inv_vs
-            # |v| s0 / s(v): the bristles' relaxation rate per unit deflection [1/s]
-            relax = np.abs(v) * self.sigma0 / (self.coulomb_nm + self._stribeck_nm * np.exp(-w * w))
-            fr = self.sigma0 * z
-            fr += self._s1_plus_b * v
-            fr -= self.sigma1 * relax * z
-            self.friction_nm = fr
-            tau = tau - fr
-        if stops and self.stops_enabled:
-            over = np.minimum(q - self.q_min, 0.0)
-            over += np.maximum(q - self.q_max, 0.0)
-            if over.any():
-                tau = tau + self._stop_torque(over)
-            elif self.stop_nm.any():
-                self.stop_nm = np.zeros(self.nq)
-        a = pin.aba(self.model, self.data, q, v, tau)
-        a *= dt_s
-        v += a
-        q += v * dt_s
-        if self.friction_enabled:
-            # Implicit update of the bristle state: z' = (z + v dt) / (1 + dt |v| / z_max(v)).
-            w = v * self._inv_vs
-            relax = np.abs(v) * self.sigma0 / (self.coulomb_nm + self._stribeck_nm * np.exp(-w * w))
-            z = self.z + v * dt_s
-            z /= 1.0 + dt_s * relax
-            self.z = z
+        period = self.begin()
+        period.step(np.asarray(tau_nm, dtype=float).tolist(), dt_s, stops)
+        period.store()
 
-    def _stop_torque(self, over: np.ndarray) -> np.ndarray:
-        """Hard-stop torque [N m] for joints ``over`` [rad] beyond their limits (signed: < 0 below q_min)."""
-        push = -self.k_stop * over - self.c_stop * self.v * (over != 0.0)
-        # A stop only pushes out of the limit, never pulls the joint in.
-        self.stop_nm = np.where(over < 0.0, np.maximum(push, 0.0), np.minimum(push, 0.0))
-        return self.stop_nm
+    def begin(self) -> DynamicsPeriod:
+        """The joint state as floats, for the steps of one control period; ``store()`` it when done."""
+        return DynamicsPeriod(self)
 
     def lock(self) -> None:
         """Brakes: the joints stop instantly and stay where they are (velocity zero, bristles kept)."""

@@ -1,0 +1,148 @@
+"""One control period of the simulated drives on Python floats: ``DrivePeriod`` (the law: ``hardware.sim.drive``).
+
+``DriveBank.begin()`` takes the drives' state out of its one numpy array as lists of floats, the period's
+set-point and loop updates run on those (a 5-joint loop update is ~50 float operations; as numpy calls on
+5-element arrays it cost ~40 calls of ~0.4 us each), and ``store()`` writes the state back in one
+assignment. Each step computes, bit for bit, what the numpy expression in its comment computes (same
+operations, same order; ``np.minimum``/``np.maximum`` and ``abs`` are written so that a NaN operand still
+gives NaN and a zero keeps numpy's sign). The loops call no functions: the per-tick work guard
+(tests/test_tick_work.py) counts calls.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from hardware.sim.scalar import RINT_MAX, RINT_SHIFT, rint
+
+if TYPE_CHECKING:
+    from hardware.sim.drive import DriveBank
+
+#: The drives' state, one row of nq floats each, in this order in ``DriveBank.state``.
+STATE_ROWS = ("ref", "ref_start", "dref", "v_ff", "tau_ff", "ff_a", "integ", "i2t", "limit_a", "current_a", "error")
+
+
+class DrivePeriod:
+    """The drives' state (lists of nq floats, named as ``DriveBank``'s arrays) for one control period.
+
+    ``encoder_rad``: the encoder positions the last ``update`` read [rad].
+    """
+
+    __slots__ = (*STATE_ROWS, "_bank", "folded", "encoder_rad", "_folds")
+
+    def __init__(self, bank: DriveBank) -> None:
+        self._bank = bank
+        s, n = bank.state.tolist(), bank.nq
+        (
+            self.ref, self.ref_start, self.dref, self.v_ff, self.tau_ff, self.ff_a, self.integ, self.i2t,
+            self.limit_a, self.current_a, self.error,
+        ) = [s[k : k + n] for k in range(0, len(s), n)]  # fmt: skip
+        self.folded: list[bool] = bank.folded.tolist()
+        self.encoder_rad: list[float] = []
+        self._folds = False
+
+    def new_setpoint(self, q_cmd: list[float], period_s: float) -> None:
+        """Take a set-point for the coming period: clamped to the limits, speed-limited, and (only while the
+        speed limit is active, i.e. for a far set-point) ramped up within the acceleration limit."""
+        ref0, vff0 = self.ref, self.v_ff
+        n = len(ref0)
+        v = [0.0] * n
+        limited = False
+        for i, c in enumerate(self._bank.setpoint_constants):
+            x = q_cmd[i]
+            x = c[0] if x < c[0] else x  # np.minimum(np.maximum(q_cmd, q_min), q_max)
+            x = c[1] if x > c[1] else x
+            vi = v[i] = (x - ref0[i]) / period_s
+            if (vi if vi > 0.0 else 0.0 - vi) >= c[2]:  # |v| >= max_speed
+                limited = True
+        if limited:
+            self._limit_speed(v, period_s)
+        ref, dref, tau_ff, ff_a = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+        for i, c in enumerate(self._bank.setpoint_constants):
+            vi = v[i]
+            step = vi * period_s
+            ref[i] = ref0[i] + step
+            dref[i] = step
+            tf = tau_ff[i] = c[4] * ((vi - vff0[i]) / period_s)  # inertia * ((v - v_ff) / period)
+            ff_a[i] = (c[5] * vi + tf) * c[6]  # (kd * v_ff + tau_ff) * amp_per_nm
+        self.ref_start, self.ref, self.dref, self.v_ff, self.tau_ff, self.ff_a = ref0, ref, dref, v, tau_ff, ff_a
+
+    def _limit_speed(self, v: list[float], period_s: float) -> None:
+        """v (in place) within +-max_speed, and where it was at the limit, within the acceleration limit of the
+        last period's v_ff: np.where(limited, np.minimum(np.maximum(v, v_ff - dv), v_ff + dv), v)."""
+        for i, c in enumerate(self._bank.setpoint_constants):
+            ms, dv, vi = c[2], c[3] * period_s, v[i]
+            limited = (vi if vi > 0.0 else 0.0 - vi) >= ms
+            vi = -ms if vi < -ms else vi  # np.minimum(np.maximum(v, -max_speed), max_speed)
+            vi = ms if vi > ms else vi
+            if limited:
+                lo, hi = self.v_ff[i] - dv, self.v_ff[i] + dv
+                vi = lo if vi < lo else vi
+                vi = hi if vi > hi else vi
+            v[i] = vi
+
+    def update(self, q_rad: list[float], v_rad_s: list[float], frac: float, dt_s: float) -> list[float]:
+        """One loop update at fraction ``frac`` (0..1] of the period; returns the motor joint torque [N m].
+
+        Computed in amperes: I = (Kp e + Ki int(e) + Kd (v_ff - v) + tau_ff) / (N eta k_t), gains pre-scaled;
+        clipped to the current limit (faded out near the speed limit), I^2t, integrator anti-windup.
+        """
+        integ, i2t, folded, limit = self.integ, self.i2t, self.folded, self.limit_a
+        rs, dr, ff = self.ref_start, self.dref, self.ff_a
+        n = len(rs)
+        tau, current, error, enc = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+        for i, c in enumerate(self._bank.loop_constants):
+            cpr, rpc, db, kp, ki, kd, ls, icb, tpa, r2, budget, half, rated, peak, free = c
+            vi = v_rad_s[i]
+            x = q_rad[i] * cpr  # the encoder: np.rint(q * counts_per_rad) * rad_per_count
+            if -RINT_MAX < x < RINT_MAX:
+                r = (x + RINT_SHIFT) - RINT_SHIFT
+                q_enc = enc[i] = (r if r != 0.0 else math.copysign(0.0, x)) * rpc
+            else:
+                q_enc = enc[i] = rint(x) * rpc
+            e = rs[i] + dr[i] * frac
+            e -= q_enc
+            m = -db if e < -db else e  # e - np.minimum(np.maximum(e, -deadband), deadband)
+            m = db if m > db else m
+            ig = integ[i] + (e - m) * dt_s
+            cur = kp * e
+            cur += ki * ig
+            cur -= kd * vi
+            cur += ff[i]
+            lim = limit[i]
+            speed = vi if vi > 0.0 else 0.0 - vi
+            if speed < free:  # the velocity cap is exactly 1
+                hi, lo = lim, -lim
+            else:  # the current that would speed the joint up fades out near max_speed_rad_s
+                cap = (ls - speed) * icb  # np.minimum(np.maximum(., 0.0), 1.0)
+                cap = 0.0 if cap < 0.0 else cap
+                cap = 1.0 if cap > 1.0 else cap
+                hi = lim * cap if vi > 0.0 else lim  # np.where(v > 0, limit * cap, limit)
+                lo = -lim * cap if vi < 0.0 else -lim  # np.where(v < 0, -limit * cap, -limit)
+            cl = lo if cur < lo else cur  # np.minimum(np.maximum(current, lo), hi)
+            cl = hi if cl > hi else cl
+            heat = i2t[i] + (cl * cl - r2) * dt_s  # I^2t, never below 0
+            heat = i2t[i] = 0.0 if heat < 0.0 else heat
+            fold = heat > half if folded[i] else heat >= budget  # fold back at the budget, restore under half
+            if fold is not folded[i]:
+                folded[i] = fold
+                limit[i] = rated if fold else peak
+                self._folds = True
+            if cl == cur:  # anti-windup: the integrator only moves on joints whose current is not saturated
+                integ[i] = ig
+            tau[i] = tpa * cl
+            current[i] = cl
+            error[i] = e
+        self.current_a, self.error, self.encoder_rad = current, error, enc
+        return tau
+
+    def store(self) -> None:
+        """Write the period's state back into the bank's arrays."""
+        b = self._bank
+        b.state[:] = (
+            self.ref + self.ref_start + self.dref + self.v_ff + self.tau_ff + self.ff_a + self.integ + self.i2t
+            + self.limit_a + self.current_a + self.error
+        )  # fmt: skip
+        if self._folds:
+            b.folded[:] = self.folded

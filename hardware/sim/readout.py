@@ -1,0 +1,77 @@
+"""What the simulated arm's sensors report, one ``ArmState`` per tick: ``Readout``.
+
+- ``q_rad``: the encoder position (quantised to one count, ``DriveBank.encoder``);
+- ``dq_rad_s``: the drive's velocity estimate (given: ``SimArm`` takes the encoder difference);
+- ``current_a``: the active current averaged over the period plus noise ``CURRENT_NOISE_A``, quantised to
+  per-mille of the rated current (Elmo 0x6078);
+- ``wrench`` (``ft_sensor``): the force on the hand in end-effector axes plus a constant bias (drawn once,
+  up to ``FT_BIAS_N`` per force axis) and noise ``FT_NOISE_N``; torques are zero plus noise ``FT_NOISE_NM``.
+
+One draw of ``n + 6`` standard normals per sample (currents, then the sensor's six axes; drawn also without
+a sensor), from the arm's generator. The sample's arrays are read-only views of one fresh array per tick
+(one copy, never written again by the simulator).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from hardware.base import ArmState, Fault
+from hardware.sim.drive import CURRENT_NOISE_A, DriveBank
+from hardware.sim.scalar import RINT_MAX, RINT_SHIFT, rint
+
+#: F/T sensor: noise (standard deviation) [N], [N m]; largest constant bias per force axis [N].
+FT_NOISE_N = 0.1
+FT_NOISE_NM = 0.005
+FT_BIAS_N = 0.15
+
+
+class Readout:
+    """The sensors of one simulated arm. Draws the F/T bias from ``rng`` at construction (before any sample)."""
+
+    def __init__(self, drives: DriveBank, rng: np.random.Generator, ft_sensor: bool) -> None:
+        self._nq = drives.nq
+        self._rng = rng
+        self.ft_sensor = ft_sensor
+        self._ft_bias: list[float] = rng.uniform(-FT_BIAS_N, FT_BIAS_N, 3).tolist() + [0.0] * 3
+        self._ft_noise = [FT_NOISE_N] * 3 + [FT_NOISE_NM] * 3
+        self._lsb: list[float] = (drives.rated_a * 1e-3).tolist()
+
+    def drift_bias(self, force_n: object) -> None:
+        """Add ``force_n`` [N] (sensor axes, 3) to the F/T sensor's bias."""
+        self._ft_bias[:3] = (np.asarray(self._ft_bias[:3]) + np.asarray(force_n, dtype=float)).tolist()
+
+    def sample(
+        self,
+        t_s: float,
+        q_enc_rad: list[float],
+        dq_rad_s: list[float],
+        mean_current_a: list[float],
+        force_ee_n: list[float] | None,
+        flags: tuple[bool, bool, tuple[Fault, ...]],
+    ) -> ArmState:
+        """The state at t: encoder positions, velocity estimate, mean active currents (true, as floats), the
+        force on the hand in end-effector axes (3, needed with a sensor), (enabled, stopped, faults)."""
+        n = self._nq
+        noise = self._rng.standard_normal(n + 6).tolist()
+        values = q_enc_rad + dq_rad_s + mean_current_a + (self._ft_bias[:] if self.ft_sensor else [])
+        for i, lsb in enumerate(self._lsb):  # np.rint((mean + CURRENT_NOISE_A * noise[:n]) / lsb) * lsb
+            x = (mean_current_a[i] + CURRENT_NOISE_A * noise[i]) / lsb
+            if -RINT_MAX < x < RINT_MAX:
+                r = (x + RINT_SHIFT) - RINT_SHIFT
+                values[2 * n + i] = (r if r != 0.0 else math.copysign(0.0, x)) * lsb
+            else:
+                values[2 * n + i] = rint(x) * lsb
+        if force_ee_n is not None:  # noise[n:] * ft_noise + bias, then the force on the first three
+            for j, s in enumerate(self._ft_noise):
+                values[3 * n + j] = noise[n + j] * s + values[3 * n + j]
+            for j in range(3):
+                values[3 * n + j] += force_ee_n[j]
+        buf = np.array(values)
+        buf.setflags(write=False)
+        enabled, stopped, faults = flags
+        # positional (t_s, q_rad, dq_rad_s, current_a, wrench, enabled, stopped, faults): cheaper than keywords
+        wrench = buf[3 * n :] if self.ft_sensor else None
+        return ArmState(t_s, buf[:n], buf[n : 2 * n], buf[2 * n : 3 * n], wrench, enabled, stopped, faults)
