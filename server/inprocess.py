@@ -24,6 +24,7 @@ from server.console.teach_service import TeachService, teach_service
 from server.control.build import build_loop, open_arm
 from server.control.loop import ControlLoop
 from server.formats.foxglove import ArmFrames
+from server.formats.provenance import provenance
 from server.recorder.recordings import Recordings
 from server.settings import Settings, controller_model
 
@@ -110,7 +111,8 @@ def build_runtime(settings: Settings, token: str | None = None) -> Runtime:
             read_requires_token=settings.read_requires_token,
             settings_dir=settings.settings_path(),
         )
-        recordings = Recordings(settings.recordings_dir, loop, hub.control_status, frames=ArmFrames(hub.arm))
+        frames, metadata = ArmFrames(hub.arm), provenance(settings)
+        recordings = Recordings(settings.recordings_dir, loop, hub.control_status, frames=frames, metadata=metadata)
         hub.recordings = recordings
         teach = teach_service(hub, settings)
     except Exception:

@@ -30,6 +30,7 @@ from typing import Any
 
 from hardware.backends import description_by_name
 from server.formats.foxglove import ArmFrames
+from server.formats.provenance import provenance
 from server.ipc import bus
 from server.lifecycle import SETTINGS_ENV, settings_env
 from server.recorder.service import RecorderService
@@ -105,7 +106,9 @@ class Supervisor:
         #: A console process that has done its imports and waits to be promoted (a restart costs no imports).
         self.standby = Child("standby console", "server.console")
         frames = ArmFrames(controller_model(self.settings, description_by_name(self.settings.arm)))
-        self.recorder = RecorderService(self.instance, self.settings.recordings_dir, self.settings.backend, frames)
+        self.recorder = RecorderService(
+            self.instance, self.settings.recordings_dir, self.settings.backend, frames, provenance(self.settings)
+        )
         #: Set by ``request_stop`` (a signal handler): a plain flag, never a lock (see ``server.control.process``).
         self._stop_requested = False
         self._beats: Any = None

@@ -57,8 +57,8 @@ def banner_markdown(snap: Snapshot) -> str:
 
 
 def status_markdown(snap: Snapshot, backend: str, owner: str | None) -> str:
-    """The status strip (under a banner for process faults): backend, loop rate and p99 period, arm state,
-    mode, control owner, force."""
+    """The status strip (under a banner for process faults): backend, loop rate and p99 period, the share of the
+    period the loop uses (``budget_used``), arm state, mode, control owner, force."""
     loop = snap.loop
     m = snap.step.mode
     f = float(np.linalg.norm(snap.step.force_n))
@@ -73,7 +73,7 @@ def status_markdown(snap: Snapshot, backend: str, owner: str | None) -> str:
     return banner_markdown(snap) + (
         f"**{arm_state_word(snap)}** · mode **{mode}** · backend `{backend}`  \n"
         f"loop {loop.achieved_rate_hz:.0f}/{loop.rate_hz:.0f} Hz · p99 period {loop.period_p99_ms:.2f} ms · "
-        f"overruns {loop.overruns}  \n"
+        f"overruns {loop.overruns} · budget {loop.budget_used:.0%} (compute p99 {loop.compute_p99_ms:.2f} ms)  \n"
         f"|F| {force} · control: {owner or 'free'}  \n{stability_line(snap)}"
         + (f"  \n_{'; '.join(snap.step.notes)}_" if snap.step.notes else "")
     )

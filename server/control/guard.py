@@ -25,12 +25,21 @@ LIMIT_TOL_RAD = 1e-3
 HOLD_NOTES = ("hold: controller output unusable",)
 
 
+def all_finite(values: np.ndarray) -> bool:
+    """Whether every element of ``values`` is finite: its dot product with zeros is 0.0 for finite values (however
+    large: x * 0 == 0) and NaN as soon as one is NaN or infinite. One call instead of ``isfinite`` + ``all``."""
+    return values.dot(np.zeros(values.shape[0])) == 0.0
+
+
 def finite_state(state: ArmState) -> str | None:
     """Name of the first non-finite ArmState field, or None when all are finite."""
-    for name in ("q_rad", "dq_rad_s", "current_a"):
-        if not np.all(np.isfinite(getattr(state, name))):
-            return name
-    if state.wrench is not None and not np.all(np.isfinite(state.wrench)):
+    if not all_finite(state.q_rad):
+        return "q_rad"
+    if not all_finite(state.dq_rad_s):
+        return "dq_rad_s"
+    if not all_finite(state.current_a):
+        return "current_a"
+    if state.wrench is not None and not all_finite(state.wrench):
         return "wrench"
     if not math.isfinite(state.t_s):
         return "t_s"
@@ -38,7 +47,11 @@ def finite_state(state: ArmState) -> str | None:
 
 
 class SetpointGuard:
-    """Bounds from ``description``: q_min_rad, q_max_rad (nq,) [rad], dq_max_rad_s (nq,) [rad/s]; period_s [s]."""
+    """Bounds from ``description``: q_min_rad, q_max_rad (nq,) [rad], dq_max_rad_s (nq,) [rad/s]; period_s [s].
+
+    ``check`` compares plain floats joint by joint (five joints: cheaper than numpy's temporaries), in the order
+    and with the arithmetic of the vector form: non-finite or ill-shaped first, then the first joint outside its
+    limits, then the joint whose speed exceeds its limit the most."""
 
     def __init__(self, description: ArmDescription, period_s: float) -> None:
         self.q_min_rad = np.array([j.q_min_rad for j in description.joints]) - LIMIT_TOL_RAD
@@ -46,21 +59,28 @@ class SetpointGuard:
         self.dq_max_rad_s = np.array([j.max_speed_rad_s for j in description.joints]) * SPEED_MARGIN
         self.period_s = period_s
         self._names = [j.name for j in description.joints]
+        self._limits = list(zip(self.q_min_rad.tolist(), self.q_max_rad.tolist(), strict=True))
+        self._dq_max = self.dq_max_rad_s.tolist()
 
     def check(self, state: ArmState, q: np.ndarray, last_cmd: np.ndarray | None) -> tuple[str, str] | None:
         """(fault code, message) when ``q`` must not reach the drives, None when it may. last_cmd: the last
         set-point accepted while enabled (None: the speed is measured from the measured pose)."""
-        if q.shape != self.q_min_rad.shape or not np.all(np.isfinite(q)):
+        if q.shape != self.q_min_rad.shape or not all_finite(q):
             return "guard_nonfinite", "controller produced a non-finite or ill-shaped set-point"
-        if np.any(q < self.q_min_rad) or np.any(q > self.q_max_rad):
-            j = int(np.argmax((q < self.q_min_rad) | (q > self.q_max_rad)))
-            return "guard_joint_limit", f"set-point of {self._names[j]} outside its limits: {q[j]:.4f} rad"
+        qs = q.tolist()
+        for j, (x, (lo, hi)) in enumerate(zip(qs, self._limits, strict=True)):
+            if x < lo or x > hi:
+                return "guard_joint_limit", f"set-point of {self._names[j]} outside its limits: {x:.4f} rad"
         if state.enabled and not state.stopped:
-            ref = last_cmd if last_cmd is not None else state.q_rad
-            speed = np.abs(q - ref) / self.period_s
-            if np.any(speed > self.dq_max_rad_s + 1e-9):
-                j = int(np.argmax(speed - self.dq_max_rad_s))
-                return "guard_speed", f"set-point of {self._names[j]} moves at {speed[j]:.3f} rad/s"
+            ref = (last_cmd if last_cmd is not None else state.q_rad).tolist()
+            worst_j, worst = -1, -math.inf
+            for j, (x, r, dq_max) in enumerate(zip(qs, ref, self._dq_max, strict=True)):
+                speed = abs(x - r) / self.period_s
+                if speed > dq_max + 1e-9 and speed - dq_max > worst:
+                    worst_j, worst = j, speed - dq_max
+            if worst_j >= 0:  # the joint np.argmax(speed - dq_max) names: the largest excess, the first on a tie
+                speed = abs(qs[worst_j] - ref[worst_j]) / self.period_s
+                return "guard_speed", f"set-point of {self._names[worst_j]} moves at {speed:.3f} rad/s"
         return None
 
 

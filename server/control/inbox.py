@@ -28,7 +28,7 @@ from controller.types import (
 from hardware.backends import WorldTarget
 
 if TYPE_CHECKING:
-    from server.control.loop import ControllerLike
+    from server.control.ports import ControllerLike
 
 #: A taken command's future and the loop's answer (None: applied).
 Applied = list[tuple[Future[None], Exception | None]]

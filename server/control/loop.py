@@ -1,154 +1,26 @@
-"""The fixed-rate control loop: one thread runs ARCHITECTURE.md's tick over any ``hardware.Arm``.
+"""The fixed-rate control loop: one thread runs the tick (``server.control.tick``) over any ``hardware.Arm``.
 
-Implements ``server.console.seams.ControlLink`` in-process. One tick: take commands from the inbox (a lock-free
-deque): merge controller requests, apply arm actions and simulated-world values (``world``), ``arm.read()``,
-``controller.step()``, the safety guard (finiteness, joint limits, joint speed, watchdog, overruns),
-``arm.command()``, publish one immutable ``Snapshot`` (latest value wins) and hand it to every
-subscriber (bounded, never blocking). Any fault stops the arm (latched safe hold) until an explicit
-``ArmCommand("reset")``, which never enables.
-
-Served loops are paced to the wall clock with absolute deadlines; headless runs (``run_ticks``) go
-as fast as the machine allows. ``tick()`` runs exactly one tick, for deterministic tests.
+Implements ``server.console.seams.ControlLink`` in-process: commands go in through ``submit`` (answered by the
+tick that applied them), snapshots come out through ``latest``, ``subscribe`` and ``wait_tick``. Served loops are
+paced to the wall clock with absolute deadlines (``server.control.pacing``); headless runs (``run_ticks``) go as
+fast as the machine allows.
 """
 
 from __future__ import annotations
 
-import math
-import os
 import threading
 import time
-from collections.abc import Callable
 from concurrent.futures import Future
-from typing import Any, Protocol
 
-import numpy as np
-
-from controller.types import (
-    ArmCommand,
-    Command,
-    CommandRefused,
-    ControlRequest,
-    FixturesConfig,
-    Gains,
-    LoopStats,
-    ModeCommand,
-    ReplayCommand,
-    Snapshot,
-    Step,
-)
-from hardware.backends import RATE_BOUNDS_HZ, WorldTarget
-from hardware.base import Arm, ArmError, ArmState, Fault, frozen_array
+from controller.types import Command, CommandRefused, LoopStats, Snapshot
 from hardware.world import SimWorld
-from server.control.guard import SetpointGuard, finite_state, hold_step
-from server.control.inbox import Inbox
-from server.control.timing import LoopTiming
-from server.ipc.subscriptions import Subscription, Subscriptions
-from server.settings import OVERRUN_FAULT_AFTER
+from server.control.pacing import run_paced, set_realtime
+from server.control.tick import LoopTick
+from server.ipc.subscriptions import Subscription
 
 
-class ControllerLike(Protocol):
-    """What the loop needs of ``controller.Controller``."""
-
-    def step(self, state: ArmState, request: ControlRequest | None, dt_s: float) -> Step: ...
-
-    def reset(self) -> None: ...
-
-    @property
-    def mode(self) -> ModeCommand: ...
-
-    @property
-    def gains(self) -> Gains: ...
-
-    @property
-    def force_limit_n(self) -> float: ...
-
-    def set_payload(self, mass_kg: float) -> None: ...
-
-    def rebias(self, reanchor: bool = True) -> None: ...
-
-    def payload_problem(self) -> str | None: ...
-
-    def replay_command(self, command: ReplayCommand) -> str | None: ...
-    def set_fixtures(self, config: FixturesConfig) -> str | None: ...
-
-    def set_stability(self, enabled: bool) -> None: ...
-
-
-class TickIO(Protocol):
-    """What a loop exchanges with another process once per tick (``server.control.io``): ``poll`` runs at
-    the start of a tick (take commands, watch the console; never blocks), ``publish`` after it (the
-    tick's snapshot out, the commands taken in ``poll`` answered)."""
-
-    def poll(self, loop: ControlLoop) -> None: ...
-
-    def publish(self, snap: Snapshot) -> None: ...
-
-
-class ControlLoop:
-    """Runs the control tick over ``arm`` with ``controller`` at ``rate_hz``.
-
-    clock: monotonic seconds (injectable for tests); sleep: seconds -> None, used when paced;
-    overrun_fault_after: this many consecutive overruns fault the loop; watchdog_s: a gap between
-    ticks longer than this faults the loop (default max(0.25 s, 50 periods)); stale_after: this many
-    ticks without the arm's time advancing while enabled faults it (stale state); rt_priority: run the
-    thread under SCHED_FIFO at this priority (1-99) when the OS allows it (``rt_error`` says why not);
-    world: the simulated world that world commands go to (None: they are refused).
-    Unpaced (headless) loops are ticked by their caller: overruns are counted there but the wall-clock watchdog and the
-    overrun fault apply to paced loops only.
-    """
-
-    def __init__(
-        self,
-        arm: Arm,
-        controller: ControllerLike,
-        *,
-        rate_hz: float,
-        backend: str,
-        paced: bool = True,
-        clock: Callable[[], float] = time.perf_counter,
-        sleep: Callable[[float], None] = time.sleep,
-        overrun_fault_after: int = OVERRUN_FAULT_AFTER,
-        watchdog_s: float | None = None,
-        stale_after: int = 50,
-        rt_priority: int | None = None,
-        world: WorldTarget | None = None,
-    ) -> None:
-        lo, hi = RATE_BOUNDS_HZ
-        if not (math.isfinite(rate_hz) and lo <= rate_hz <= hi):
-            raise ValueError(f"rate_hz must be within [{lo:g}, {hi:g}], got {rate_hz!r}")
-        if overrun_fault_after < 1:
-            raise ValueError(f"overrun_fault_after must be >= 1, got {overrun_fault_after}")
-        self.arm = arm
-        self.controller = controller
-        self.rate_hz = float(rate_hz)
-        self.period_s = 1.0 / self.rate_hz
-        self.backend = backend
-        self.paced = paced
-        self.clock = clock
-        self.sleep = sleep
-        self.overrun_fault_after = overrun_fault_after
-        self.watchdog_s = watchdog_s if watchdog_s is not None else max(0.25, 50 * self.period_s)
-        self.stale_after = stale_after
-        self.rt_priority = rt_priority
-        self.rt_error: str | None = None
-        self.world = world
-        self.guard = SetpointGuard(arm.description, self.period_s)
-        self._inbox = Inbox(controller, world, backend, self._apply_action)
-        self._subs = Subscriptions()
-        self._latest: Snapshot | None = None
-        self._timing = LoopTiming(self.rate_hz)
-        self._loop_faults: tuple[Fault, ...] = ()
-        self._stopped_by_loop = False
-        self._tick = 0
-        self._last_start: float | None = None
-        self._last_step: Step | None = None
-        self._last_cmd: np.ndarray | None = None
-        self._consecutive_overruns = 0
-        self._last_arm_t: float | None = None
-        self._stale_ticks = 0
-        self._thread: threading.Thread | None = None
-        self._running = threading.Event()
-        self.io: TickIO | None = None
+class ControlLoop(LoopTick):
+    """Runs the control tick over ``arm`` with ``controller`` at ``rate_hz`` (the arguments of ``LoopTick``)."""
 
     # --- API for other threads (server.console.seams.ControlLink) ----------------------------------------
     @property
@@ -201,23 +73,16 @@ class ControlLoop:
     # --- thread ---------------------------------------------------------------------------------
     def start(self) -> None:
         """Run the loop in its own thread (paced when ``paced``)."""
-        if self._thread is not None:
-            raise RuntimeError("loop already started")
-        self._running.set()
-        self._thread = threading.Thread(target=self._run, name="control-loop", daemon=True)
-        self._thread.start()
+        self._thread.start(self._run)
 
     def stop(self, timeout_s: float = 2.0) -> None:
         """Stop the thread after its current tick (the arm keeps its state; callers disable/close it)."""
-        self._running.clear()
-        if self._thread is not None:
-            self._thread.join(timeout_s)
-            self._thread = None
+        self._thread.stop(timeout_s)
         self._inbox.fail_pending(CommandRefused("control loop stopped"))
 
     @property
     def running(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        return self._thread.running
 
     def run_ticks(self, n: int) -> Snapshot | None:
         """Run ``n`` ticks unpaced in the calling thread; returns the last snapshot."""
@@ -227,170 +92,9 @@ class ControlLoop:
         return snap
 
     def _set_realtime(self) -> None:
-        """SCHED_FIFO for this thread when asked (Linux; needs CAP_SYS_NICE); the reason kept if refused."""
-        if self.rt_priority is None:
-            return
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
-        except (AttributeError, OSError, ValueError) as exc:
-            self.rt_error = f"SCHED_FIFO {self.rt_priority} refused: {exc}"
+        """SCHED_FIFO for this thread when asked (``pacing.set_realtime``); the reason kept if refused."""
+        self.rt_error = set_realtime(self.rt_priority) or self.rt_error
 
-    def _run(self) -> None:
+    def _run(self, running: threading.Event) -> None:
         self._set_realtime()
-        next_t = self.clock()
-        while self._running.is_set():
-            if self.paced:
-                now = self.clock()
-                if next_t > now:
-                    self.sleep(next_t - now)
-                elif now - next_t > self.period_s:
-                    next_t = now  # missed whole slots: do not try to catch up in a burst
-            self.tick()
-            next_t += self.period_s
-
-    # --- one tick -------------------------------------------------------------------------------
-    def tick(self) -> Snapshot:
-        """Run one tick and return its snapshot."""
-        t0 = self.clock()
-        period = None if self._last_start is None else t0 - self._last_start
-        self._last_start = t0
-        if self.paced and period is not None and period > self.watchdog_s:
-            self._add_fault("watchdog", f"loop stalled: {period * 1e3:.1f} ms between ticks", 0.0)
-
-        if self.io is not None:
-            self._exchange(self.io.poll, self)
-        request, applied = self._inbox.take()
-        state = self.arm.read()
-        bad = finite_state(state)
-        if bad is not None:
-            self._add_fault("bad_state", f"arm reported non-finite {bad}", 0.0)
-            step = self._hold_step(state)
-        else:
-            self._watch_staleness(state)
-            try:
-                step = self.controller.step(state, request, self.period_s)
-            except ValueError as exc:
-                self._add_fault("controller_error", f"controller refused the state: {exc}", state.t_s)
-                step = self._hold_step(state)
-            step = self._guard(state, step)
-
-        faults = state.faults + step.faults + self._loop_faults
-        if faults and not state.stopped and not self._stopped_by_loop:
-            self.arm.stop()
-            self._stopped_by_loop = True
-        q_out = step.q_cmd_rad if not faults else self._safe_q(state)
-        self.arm.command(q_out)
-        self._last_cmd = None if (faults or not state.enabled) else step.q_cmd_rad
-        self._last_step = step
-
-        compute = self.clock() - t0
-        overrun = compute > self.period_s or (period is not None and period > 2.0 * self.period_s)
-        self._consecutive_overruns = self._consecutive_overruns + 1 if overrun else 0
-        if self.paced and self._consecutive_overruns == self.overrun_fault_after:
-            self._add_fault("overrun", f"{self.overrun_fault_after} consecutive ticks overran the period", state.t_s)
-            faults = state.faults + step.faults + self._loop_faults
-            if not self._stopped_by_loop:
-                self.arm.stop()
-                self._stopped_by_loop = True
-        self._timing.record(period, compute, overrun)
-        self._tick += 1
-        snap = Snapshot(
-            tick=self._tick,
-            t_s=state.t_s,
-            backend=self.backend,
-            arm=state,
-            step=step,
-            enabled=state.enabled and not faults,
-            stopped=state.stopped or self._stopped_by_loop,
-            faults=faults,
-            loop=self._timing.stats,
-            period_s=period or 0.0,
-            compute_s=compute,
-        )
-        self._latest = snap
-        self._subs.put(snap)
-        for fut, err in applied:
-            if err is None:
-                fut.set_result(None)
-            else:
-                fut.set_exception(err)
-        if self.io is not None:
-            self._exchange(self.io.publish, snap)
-        return snap
-
-    def _exchange(self, call: Callable[[Any], None], arg: object) -> None:
-        """One ``TickIO`` call; a failure latches ``ipc_error`` (the arm stops) and never ends the loop."""
-        try:
-            call(arg)
-        except Exception as exc:
-            self._add_fault("ipc_error", f"shared-memory exchange failed: {type(exc).__name__}: {exc}", 0.0)
-
-    def _apply_action(self, cmd: ArmCommand) -> Exception | None:
-        try:
-            if cmd.action == "enable":
-                return self._enable()
-            if cmd.action == "disable":
-                self.arm.disable()
-            elif cmd.action == "stop":
-                self.arm.stop()
-                self._stopped_by_loop = True
-            elif cmd.action == "reset":
-                self.arm.reset()
-                self.controller.reset()
-                self._loop_faults = ()
-                self._stopped_by_loop = False
-                self._consecutive_overruns = 0
-                self._stale_ticks = 0
-        except ArmError as exc:
-            return CommandRefused(f"{cmd.action} refused by the arm: {exc}")
-        return None
-
-    def _enable(self) -> Exception | None:
-        snap = self._latest
-        if self._stopped_by_loop or (snap is not None and snap.stopped):
-            return CommandRefused("enable refused: the arm is stopped; reset first")
-        if self._loop_faults or (snap is not None and snap.faults):
-            return CommandRefused("enable refused: faults are active; reset first")
-        payload = self.controller.payload_problem()
-        if payload is not None:
-            return CommandRefused(payload)
-        self.arm.enable()
-        return None
-
-    def add_fault(self, code: str, message: str, t_s: float = 0.0) -> None:
-        """Latch a loop fault (loop thread only, e.g. from ``TickIO.poll``): the tick stops the arm."""
-        self._add_fault(code, message, t_s)
-
-    def _add_fault(self, code: str, message: str, t_s: float) -> None:
-        if any(f.code == code for f in self._loop_faults):
-            return
-        self._loop_faults = (*self._loop_faults, Fault(code, message, t_s, "loop"))
-
-    def _watch_staleness(self, state: ArmState) -> None:
-        if state.enabled and self._last_arm_t is not None and state.t_s <= self._last_arm_t:
-            self._stale_ticks += 1
-            if self._stale_ticks == self.stale_after:
-                self._add_fault("stale_state", f"arm time did not advance for {self.stale_after} ticks", state.t_s)
-        else:
-            self._stale_ticks = 0
-        self._last_arm_t = state.t_s
-
-    def _guard(self, state: ArmState, step: Step) -> Step:
-        """Last line of defence on the joint set-points (``server.control.guard``): a refusal latches and holds."""
-        problem = self.guard.check(state, step.q_cmd_rad, self._last_cmd)
-        if problem is None:
-            return step
-        self._add_fault(*problem, state.t_s)
-        return self._hold_step(state, step)
-
-    def _safe_q(self, state: ArmState) -> np.ndarray:
-        """The set-point sent while faulted: the measured pose when finite, else the last command."""
-        if np.all(np.isfinite(state.q_rad)):
-            return state.q_rad
-        if self._last_step is not None:
-            return self._last_step.q_cmd_rad
-        return frozen_array(self.arm.description.home_q_rad)
-
-    def _hold_step(self, state: ArmState, like: Step | None = None) -> Step:
-        """A Step that holds the arm where it is (used when the controller's output cannot be used)."""
-        return hold_step(like or self._last_step, self._safe_q(state), self.controller.mode, self.controller.gains)
+        run_paced(self.tick, self.clock, self.sleep, self.period_s if self.paced else None, running)

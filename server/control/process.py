@@ -89,6 +89,9 @@ def run(instance: str, restarted: str | None, parent_pid: int) -> int:
             if os.getppid() != parent_pid:
                 log.error("the supervisor (pid %d) is gone: stopping", parent_pid)
                 break
+            if (short := loop.budget.warning) is not None:  # logged here, never on the loop's thread
+                loop.budget.warning = None
+                log.warning("%s", short)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:

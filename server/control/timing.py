@@ -1,6 +1,13 @@
-"""The loop's timing statistics: ring buffers of tick periods and compute times, percentiles now and then."""
+"""The loop's timing statistics: ring buffers of tick periods and compute times, percentiles now and then.
+
+``record`` runs every tick and only stores two floats; ``compute`` (every ``STATS_EVERY`` ticks) takes the
+percentiles with ``np.partition`` (linear time) instead of a sort, so the tick that recomputes them is not the
+one that overruns.
+"""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -12,11 +19,25 @@ STATS_WINDOW = 2000
 STATS_EVERY = 100
 
 
+def _p99(values: np.ndarray) -> float:
+    """The 99th percentile of ``values`` (linear interpolation between the two nearest ranks, as ``np.percentile``)."""
+    n = values.shape[0]
+    rank = 0.99 * (n - 1)
+    lo = math.floor(rank)
+    hi = min(lo + 1, n - 1)
+    part = np.partition(values, (lo, hi))
+    a, b = float(part[lo]), float(part[hi])
+    return a + (b - a) * (rank - lo)
+
+
 class LoopTiming:
     """Ring buffers of tick periods and compute times [s]; stats computed every STATS_EVERY ticks."""
 
     def __init__(self, rate_hz: float) -> None:
         self.rate_hz = rate_hz
+        self.period_s = 1.0 / rate_hz
+        #: Ticks in the last second (at least STATS_EVERY): the window of ``compute_p99_ms`` and ``budget_used``.
+        self.second_ticks = min(STATS_WINDOW, max(STATS_EVERY, round(rate_hz)))
         self.periods = np.zeros(STATS_WINDOW)
         self.computes = np.zeros(STATS_WINDOW)
         self.n_periods = 0
@@ -24,7 +45,8 @@ class LoopTiming:
         self.overruns = 0
         self.stats = LoopStats(rate_hz=rate_hz)
 
-    def record(self, period_s: float | None, compute_s: float, overrun: bool) -> None:
+    def record(self, period_s: float | None, compute_s: float, overrun: bool) -> bool:
+        """Store one tick's period and compute time; True when the stats were recomputed this tick."""
         if period_s is not None:
             self.periods[self.n_periods % STATS_WINDOW] = period_s
             self.n_periods += 1
@@ -34,6 +56,16 @@ class LoopTiming:
             self.overruns += 1
         if self.n_ticks % STATS_EVERY == 0 or self.n_ticks < 3:
             self.stats = self.compute()
+            return True
+        return False
+
+    def last_second(self) -> np.ndarray:
+        """The compute times [s] of the last second's ticks (fewer before the loop has run that long)."""
+        n = min(self.n_ticks, self.second_ticks)
+        end = self.n_ticks % STATS_WINDOW
+        if n <= end:
+            return self.computes[end - n : end]
+        return np.concatenate((self.computes[STATS_WINDOW - (n - end) :], self.computes[:end]))
 
     def compute(self) -> LoopStats:
         n_p = min(self.n_periods, STATS_WINDOW)
@@ -41,12 +73,13 @@ class LoopTiming:
         if n_p:
             p = self.periods[:n_p]
             mean = float(p.mean())
-            p99 = float(np.percentile(p, 99))
+            p99 = _p99(p)
             jitter = float(p.std())
             achieved = 1.0 / mean if mean > 0 else 0.0
         else:
             mean = p99 = jitter = achieved = 0.0
-        tick99 = float(np.percentile(self.computes[:n_c], 99)) if n_c else 0.0
+        tick99 = _p99(self.computes[:n_c]) if n_c else 0.0
+        second99 = _p99(self.last_second()) if n_c else 0.0
         return LoopStats(
             rate_hz=self.rate_hz,
             achieved_rate_hz=achieved,
@@ -56,4 +89,6 @@ class LoopTiming:
             tick_p99_ms=tick99 * 1e3,
             overruns=self.overruns,
             ticks=self.n_ticks,
+            compute_p99_ms=second99 * 1e3,
+            budget_used=second99 / self.period_s,
         )

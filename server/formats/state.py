@@ -37,6 +37,9 @@ class LoopOut(BaseModel):
     tick_p99_ms: float
     overruns: int
     ticks: int
+    #: p99 of one tick's compute time over the last second [ms], and that as a fraction of the period.
+    compute_p99_ms: float
+    budget_used: float
 
 
 class ControlOut(BaseModel):
@@ -151,6 +154,8 @@ def state_dict(snap: Snapshot, control: ControlStatus) -> dict[str, Any]:
             "tick_p99_ms": st.tick_p99_ms,
             "overruns": st.overruns,
             "ticks": st.ticks,
+            "compute_p99_ms": st.compute_p99_ms,
+            "budget_used": st.budget_used,
         },
         "control": {"held": control.held, "owner": control.owner},
         "notes": list(step.notes),

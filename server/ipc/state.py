@@ -11,6 +11,7 @@ slice copies and one ``memmove`` — no JSON, no pickle, no allocation per field
 from __future__ import annotations
 
 import ctypes
+import struct
 
 import numpy as np
 
@@ -58,6 +59,8 @@ FLOATS: tuple[tuple[str, int], ...] = (
     ("fixture_distance_m", 1),
     ("damping_scale", 1),
     ("stiffness_scale", 1),
+    ("compute_p99_ms", 1),
+    ("budget_used", 1),
 )
 SLICES: dict[str, slice] = {}
 _at = 0
@@ -79,6 +82,10 @@ HAS_REPLAY = 1 << 9
 REPLAY_PHASES: tuple[ReplayPhase, ...] = ("approach", "path")
 HAS_FIXTURES, STABILITY_ENABLED, STABILITY_ACTIVE = (1 << i for i in range(10, 13))
 SEP_FIELD, SEP_ITEM = "\x1e", "\x1f"
+
+
+_ZERO3 = (0.0, 0.0, 0.0)
+_ZERO6 = (0.0,) * 6
 
 
 class StateSample(ctypes.Structure):
@@ -124,80 +131,66 @@ def _encode_texts(
 
 
 class StatePacker:
-    """Packs snapshots into one reusable ``StateSample`` (owned by the control thread)."""
+    """Packs snapshots into one reusable ``StateSample`` (owned by the control thread).
+
+    The float run is written in one ``struct.pack_into`` from a list built of plain floats (``tolist``), every
+    slot every tick (an absent optional field as zeros, its flag clear): a few microseconds, where a numpy slice
+    assignment per field cost about one each."""
 
     def __init__(self, pid: int) -> None:
         self.sample = StateSample()
         self.sample.pid = pid
-        self._f = np.ctypeslib.as_array(self.sample.floats)
+        self._floats = struct.Struct(f"{N_FLOATS}d")
+        #: The float run as bytes: ``pack_into`` writes into a plain buffer faster than into a ctypes array.
+        self._float_bytes = (ctypes.c_char * ctypes.sizeof(self.sample.floats)).from_buffer(self.sample.floats)
         self._w = np.ctypeslib.as_array(self.sample.world)
         self._texts: tuple[object, ...] = ((), (), (), ())
         self._world: SimWorld | None = None
+        self._pad: list[float] = []
 
     def pack(self, snap: Snapshot, world: SimWorld | None = None) -> StateSample:
         """Fill the sample from ``snap`` (and the simulated world, when there is one); returns it."""
-        s, f, arm, step = self.sample, self._f, snap.arm, snap.step
+        s, arm, step, g, st, stab = self.sample, snap.arm, snap.step, snap.step.gains, snap.loop, snap.step.stability
         nq = arm.q_rad.shape[0]
-        s.tick, s.nq = snap.tick, nq
-        f[0] = snap.t_s
-        f[1] = arm.t_s
-        for name, values in (("q_rad", arm.q_rad), ("dq_rad_s", arm.dq_rad_s), ("current_a", arm.current_a)):
-            f[SLICES[name].start : SLICES[name].start + nq] = values
-        f[SLICES["q_cmd_rad"].start : SLICES["q_cmd_rad"].start + nq] = step.q_cmd_rad
-        if arm.wrench is not None:
-            f[SLICES["wrench"]] = arm.wrench
-        for name in ("setpoint_m", "anchor_m", "ee_position_m", "force_n"):
-            f[SLICES[name]] = getattr(step, name)
+        pad = self._pad if len(self._pad) == MAX_JOINTS - nq else [0.0] * (MAX_JOINTS - nq)
+        self._pad = pad
         cross = step.force_difference_n is not None and step.force_current_n is not None
-        if cross:
-            f[SLICES["force_current_n"]] = step.force_current_n
-            f[SLICES["force_difference_n"]] = step.force_difference_n
-        f[SLICES["payload_kg"].start] = step.payload_kg
-        if step.replay is not None:
-            r = step.replay
-            f[SLICES["replay"]] = (r.key, REPLAY_PHASES.index(r.phase), r.progress)
-        stab = step.stability
-        f[SLICES["fixture_distance_m"].start] = 0.0 if step.fixture_distance_m is None else step.fixture_distance_m
-        f[SLICES["damping_scale"].start] = stab.damping_scale
-        f[SLICES["stiffness_scale"].start] = stab.stiffness_scale
-        g = step.gains
-        f[SLICES["mass_kg"]] = g.mass_kg
-        f[SLICES["damping_ns_per_m"]] = g.damping_ns_per_m
-        f[SLICES["stiffness_n_per_m"]] = g.stiffness_n_per_m
-        f[SLICES["target_force_n"].start] = step.mode.target_force_n
-        st = snap.loop
-        at = SLICES["rate_hz"].start
-        f[at : at + 6] = (
-            st.rate_hz,
-            st.achieved_rate_hz,
-            st.period_mean_ms,
-            st.period_p99_ms,
-            st.jitter_ms,
-            st.tick_p99_ms,
-        )
+        r = step.replay
+        values = [
+            snap.t_s, arm.t_s,
+            *arm.q_rad.tolist(), *pad, *arm.dq_rad_s.tolist(), *pad, *arm.current_a.tolist(), *pad,
+            *(_ZERO6 if arm.wrench is None else arm.wrench.tolist()),
+            *step.q_cmd_rad.tolist(), *pad,
+            *step.setpoint_m.tolist(), *step.anchor_m.tolist(), *step.ee_position_m.tolist(), *step.force_n.tolist(),
+            step.mode.target_force_n, *g.mass_kg, *g.damping_ns_per_m, *g.stiffness_n_per_m,
+            st.rate_hz, st.achieved_rate_hz, st.period_mean_ms, st.period_p99_ms, st.jitter_ms, st.tick_p99_ms,
+            snap.period_s, snap.compute_s,
+            *(step.force_current_n.tolist() if cross else _ZERO3),  # type: ignore[union-attr]
+            *(step.force_difference_n.tolist() if cross else _ZERO3),  # type: ignore[union-attr]
+            step.payload_kg,
+            *(_ZERO3 if r is None else (r.key, REPLAY_PHASES.index(r.phase), r.progress)),
+            0.0 if step.fixture_distance_m is None else step.fixture_distance_m,
+            stab.damping_scale, stab.stiffness_scale, st.compute_p99_ms, st.budget_used,
+        ]  # fmt: skip
+        self._floats.pack_into(self._float_bytes, 0, *values)
+        s.tick, s.nq = snap.tick, nq
         s.overruns, s.ticks = st.overruns, st.ticks
-        f[SLICES["period_s"].start] = snap.period_s
-        f[SLICES["compute_s"].start] = snap.compute_s
         s.mode, s.axis = MODES.index(step.mode.mode), AXES.index(step.mode.axis)
-        flags = 0
-        for bit, on in (
-            (ARM_ENABLED, arm.enabled),
-            (ARM_STOPPED, arm.stopped),
-            (HAS_WRENCH, arm.wrench is not None),
-            (FORCE_DETECTABLE, step.force_detectable),
-            (ENABLED, snap.enabled),
-            (STOPPED, snap.stopped),
-            (HAS_WORLD, world is not None),
-            (HAS_CROSS, cross),
-            (FORCE_DRIFT, step.force_drift),
-            (HAS_REPLAY, step.replay is not None),
-            (HAS_FIXTURES, step.fixture_distance_m is not None),
-            (STABILITY_ENABLED, stab.enabled),
-            (STABILITY_ACTIVE, stab.active),
-        ):
-            if on:
-                flags |= bit
-        s.flags = flags
+        s.flags = (
+            (ARM_ENABLED if arm.enabled else 0)
+            | (ARM_STOPPED if arm.stopped else 0)
+            | (HAS_WRENCH if arm.wrench is not None else 0)
+            | (FORCE_DETECTABLE if step.force_detectable else 0)
+            | (ENABLED if snap.enabled else 0)
+            | (STOPPED if snap.stopped else 0)
+            | (HAS_WORLD if world is not None else 0)
+            | (HAS_CROSS if cross else 0)
+            | (FORCE_DRIFT if step.force_drift else 0)
+            | (HAS_REPLAY if r is not None else 0)
+            | (HAS_FIXTURES if step.fixture_distance_m is not None else 0)
+            | (STABILITY_ENABLED if stab.enabled else 0)
+            | (STABILITY_ACTIVE if stab.active else 0)
+        )
         if world is not None and world is not self._world:
             self._world = world
             numbers = codec.encode(world)

@@ -132,7 +132,10 @@ class StateDecoder:
         )
         at = SLICES["rate_hz"].start
         rate, achieved, mean, p99, jitter, tick99 = (float(x) for x in f[at : at + 6])
-        stats = LoopStats(rate, achieved, mean, p99, jitter, tick99, overruns=int(s.overruns), ticks=int(s.ticks))
+        stats = LoopStats(
+            rate, achieved, mean, p99, jitter, tick99, overruns=int(s.overruns), ticks=int(s.ticks),
+            compute_p99_ms=float(f[SLICES["compute_p99_ms"].start]), budget_used=float(f[SLICES["budget_used"].start]),
+        )  # fmt: skip
         snap = Snapshot(
             tick=int(s.tick),
             t_s=float(f[0]),

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -28,8 +28,11 @@ class Recordings:
         control: Callable[[], ControlStatus],
         queue_depth: int = QUEUE_DEPTH,
         frames: ArmFrames | None = None,
+        metadata: Mapping[str, Mapping[str, str]] | None = None,
     ) -> None:
         self.queue_depth = queue_depth
+        #: The MCAP metadata records every recording starts with (``server.formats.provenance``; None: none).
+        self.metadata = metadata
         #: The arm's frames for Foxglove's /tf (None: no /tf, /hand_force, /robot_description channels).
         self.frames = frames
         self.directory = Path(directory)
@@ -54,7 +57,9 @@ class Recordings:
                 n += 1
                 rec_id = f"{stamp}-{label}-{n}"
             path = self.directory / f"{rec_id}.mcap"
-            rec = Recording(rec_id, label, path, self._loop, self._control, self.queue_depth, self.frames)
+            rec = Recording(
+                rec_id, label, path, self._loop, self._control, self.queue_depth, self.frames, self.metadata
+            )
             self._recs[rec_id] = rec
             return rec.info()
 

@@ -16,7 +16,7 @@ import ctypes
 import json
 import logging
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import Future
 from dataclasses import asdict
 from pathlib import Path
@@ -50,14 +50,22 @@ class _Feed(Subscriptions):
 
 
 class RecorderService:
-    """Recordings of instance ``instance`` in ``directory``, fed from shared memory by one thread."""
+    """Recordings of instance ``instance`` in ``directory``, fed from shared memory by one thread; ``metadata``:
+    the MCAP metadata records each starts with (``server.formats.provenance``)."""
 
-    def __init__(self, instance: str, directory: Path, backend: str, frames: ArmFrames | None = None) -> None:
+    def __init__(
+        self,
+        instance: str,
+        directory: Path,
+        backend: str,
+        frames: ArmFrames | None = None,
+        metadata: Mapping[str, Mapping[str, str]] | None = None,
+    ) -> None:
         self.instance = instance
         self.backend = backend
         self._feed = _Feed()
         self._control = ControlStatus(held=False)
-        self.recordings = Recordings(directory, self._feed, lambda: self._control, frames=frames)
+        self.recordings = Recordings(directory, self._feed, lambda: self._control, frames=frames, metadata=metadata)
         self.last_tick = 0
         self.last_pid: int | None = None
         self.gaps = 0

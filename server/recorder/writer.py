@@ -17,7 +17,7 @@ import os
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -79,7 +79,8 @@ class _FlushingFile:
 
 
 class Recording:
-    """One MCAP file fed by a loop subscription. ``control``: the lock status for each /state sample."""
+    """One MCAP file fed by a loop subscription. ``control``: the lock status for each /state sample;
+    ``metadata``: MCAP metadata records written first (``server.formats.provenance``: what made it)."""
 
     def __init__(
         self,
@@ -90,6 +91,7 @@ class Recording:
         control: Callable[[], ControlStatus],
         queue_depth: int = QUEUE_DEPTH,
         frames: ArmFrames | None = None,
+        metadata: Mapping[str, Mapping[str, str]] | None = None,
     ) -> None:
         self.id, self.name, self.path = rec_id, name, path
         self._frames = None if frames is None else frames.for_thread()
@@ -103,6 +105,8 @@ class Recording:
         self._file = _FlushingFile(path)
         self._writer = Writer(self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)  # type: ignore[arg-type]
         self._writer.start(profile="", library="wpconsole")
+        for record, data in (metadata or {}).items():  # what made it (server.formats.provenance), before any chunk
+            self._writer.add_metadata(record, dict(data))
         self._channels: dict[str, int] = {}
         for topic, (schema_name, schema) in SCHEMAS.items():
             sid = self._writer.register_schema(schema_name, SchemaEncoding.JSONSchema, json.dumps(schema).encode())

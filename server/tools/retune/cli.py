@@ -1,5 +1,8 @@
 """``wpconsole retune REC.mcap [--stiffness K,K,K] [--damping D,D,D] [--mass M,M,M] [--arm A] [--config F] --out DIR``.
 
+The controller's settings (deadband, limits) and the arm are the recording's own (the metadata it was written
+with, ``server.formats.provenance``) unless ``--config`` / ``--arm`` override them.
+
 Bad input (a missing or unreadable file, no /state, gains of the wrong count, not finite, negative or outside
 ``GAIN_BOUNDS``): a message on stderr, exit 2, nothing written. A self-check that does not reproduce the
 recorded set-point within ``SELF_CHECK_BOUND_M`` exits 1 (the files say so); else 0.
@@ -11,11 +14,14 @@ import argparse
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from controller.config import ControllerConfig
 from controller.types import GAIN_BOUNDS, GainsChange
 from hardware.backends import ARMS
+
+if TYPE_CHECKING:
+    from server.settings import Settings
 
 #: option -> Gains field.
 GAIN_OPTIONS = {"stiffness": "stiffness_n_per_m", "damping": "damping_ns_per_m", "mass": "mass_kg"}
@@ -41,18 +47,29 @@ def parse_gains(args: argparse.Namespace) -> dict[str, tuple[float, float, float
     return changes
 
 
-def controller_config(path: str | None) -> ControllerConfig | None:
-    """The controller's configuration from the TOML settings ``wpconsole serve --config`` took (None: defaults);
-    ValueError for a missing or bad file."""
-    if path is None:
-        return None
-    from server.settings import controller_config as from_settings
+def served_settings(config: str | None, recording: Path) -> tuple[Settings | None, str]:
+    """The settings the recording was served with, and where they came from: ``--config``'s TOML file when given
+    (an override), else the recording's own (its ``wpconsole.settings`` metadata, ``server.formats.provenance``),
+    else None (the controller's defaults, a recording made before it carried them). ValueError for a bad file."""
+    from server.formats.provenance import recorded_settings
     from server.settings import load_settings
 
-    try:
-        return from_settings(load_settings(path))
-    except ValueError as exc:
-        raise ValueError(f"--config: {exc}") from None
+    if config is not None:
+        try:
+            return load_settings(config), f"--config {config}"
+        except ValueError as exc:
+            raise ValueError(f"--config: {exc}") from None
+    recorded = recorded_settings(recording) if recording.is_file() else None  # no file: the replay says so
+    if recorded is None:
+        return None, "the controller's defaults (the recording carries no settings)"
+    return recorded[0], f"the recording's own (sha256 {recorded[1][:12]})"
+
+
+def controller_config(settings: Settings | None) -> ControllerConfig | None:
+    """The controller's configuration from the served settings (None: the controller's defaults)."""
+    from server.settings import controller_config as from_settings
+
+    return None if settings is None else from_settings(settings)
 
 
 def run_retune_cli(args: argparse.Namespace) -> int:
@@ -61,12 +78,14 @@ def run_retune_cli(args: argparse.Namespace) -> int:
 
     try:
         changes = parse_gains(args)
-        config = controller_config(args.config)
-        result = run_retune(Path(args.recording), Path(args.out), changes, arm=args.arm, config=config)
+        settings, source = served_settings(args.config, Path(args.recording))
+        arm = args.arm or (settings.arm if settings is not None else None)
+        result = run_retune(Path(args.recording), Path(args.out), changes, arm=arm, config=controller_config(settings))
     except (RetuneError, ValueError) as exc:
         print(f"wpconsole retune: error: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out)
+    print(f"settings: {source}")
     print((out / "retune.md").read_text())
     print(f"wrote retune.csv, retune.png and retune.md to {out}/")
     if not result.self_check_passed:
@@ -81,7 +100,9 @@ def add_retune_parser(sub: Any) -> None:
     p.add_argument("recording", help="an MCAP recording (POST /api/recordings)")
     for option, field in GAIN_OPTIONS.items():
         p.add_argument(f"--{option}", metavar="X,Y,Z", help=f"new {field} per axis (default: the recorded)")
-    p.add_argument("--arm", choices=ARMS, default=None, help="the arm (default: told from the joint count)")
-    p.add_argument("--config", default=None, help="the TOML settings the recording was served with (deadband, limits)")
+    p.add_argument("--arm", choices=ARMS, default=None, help="the arm (default: the recording's, or its joint count)")
+    p.add_argument(
+        "--config", default=None, help="TOML settings overriding those the recording carries (deadband, limits)"
+    )
     p.add_argument("--out", required=True, help="output folder (created)")
     p.set_defaults(func=run_retune_cli)

@@ -1,0 +1,50 @@
+"""What the control loop needs of the objects it drives: the controller (``controller.Controller``) and the
+per-tick exchange with another process (``server.control.io.ControlIO``)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Protocol
+
+from controller.types import ControlRequest, FixturesConfig, Gains, ModeCommand, ReplayCommand, Snapshot, Step
+from hardware.base import ArmState
+
+if TYPE_CHECKING:
+    from server.control.loop import ControlLoop
+
+
+class ControllerLike(Protocol):
+    """What the loop needs of ``controller.Controller``."""
+
+    def step(self, state: ArmState, request: ControlRequest | None, dt_s: float) -> Step: ...
+
+    def reset(self) -> None: ...
+
+    @property
+    def mode(self) -> ModeCommand: ...
+
+    @property
+    def gains(self) -> Gains: ...
+
+    @property
+    def force_limit_n(self) -> float: ...
+
+    def set_payload(self, mass_kg: float) -> None: ...
+
+    def rebias(self, reanchor: bool = True) -> None: ...
+
+    def payload_problem(self) -> str | None: ...
+
+    def replay_command(self, command: ReplayCommand) -> str | None: ...
+    def set_fixtures(self, config: FixturesConfig) -> str | None: ...
+
+    def set_stability(self, enabled: bool) -> None: ...
+
+
+class TickIO(Protocol):
+    """What a loop exchanges with another process once per tick (``server.control.io``): ``poll`` runs at
+    the start of a tick (take commands, watch the console; never blocks), ``publish`` after it (the
+    tick's snapshot out, the commands taken in ``poll`` answered)."""
+
+    def poll(self, loop: ControlLoop) -> None: ...
+
+    def publish(self, snap: Snapshot) -> None: ...
