@@ -10,7 +10,11 @@ the loop is unpaced), so today's code matches bitwise. A refactor that reorders 
 change last bits; those stay around 1e-15 relative and, the closed loop being stable, do not grow to 1e-9.
 So every quantity is held to the issue's bar, ``TOLERANCE`` absolute, in its own unit: rad (q_cmd_rad,
 q_rad), m (setpoint_m), N (force_n, force_current_n; about 1e-15 N of rounding on forces of 1-60 N).
-A real change in the law, the filters, the physics or the order of the noise draws moves them by far more.
+A real change in the law, the filters, the physics or the order of the noise draws moves them by far more
+(a follow damping 1e-6 higher: 1e-9 N off at tick 404, one encoder count, 2.07e-6 rad, at tick 666). The
+simulated encoder quantises q (counts of about 2e-6 rad) and the drives' currents (per mille): a change
+that moves a value across a count boundary shows as a whole count; last-bit rounding does that with odds of
+about 1e-10 per sample (1e-16 against a 2e-6 count), so a pure refactor does not trip it in practice.
 NaN (force_current_n with the force from currents: no cross-check) must stay NaN at the same places.
 """
 
