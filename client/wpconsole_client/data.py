@@ -11,15 +11,19 @@ tick: ``tick``, ``period_s``, ``compute_s``), ``events`` (the audit trail and th
 ``faults`` (each change of the fault set: ``tick``, ``codes`` joined with ``;``, ``count``, ``messages``)
 and ``command`` (each accepted command). Every table is indexed by the loop's time ``t_s``; for events the
 recorder logged by wall clock it is the loop's time at that moment (the first ``/state`` message ties the
-two clocks). ``metadata`` holds the file's metadata records by name (what the recording was made with,
-when the console wrote them). Files cut short (a killed console) are read up to their last whole chunk.
+two clocks). ``metadata`` holds the file's metadata records by name; ``settings`` (the effective TOML the console
+was served with, parsed), ``arm`` (its description) and ``calibration`` (the ``[calibration]`` table in force,
+None without one) are read from them, each checked against its sha256 (``PROVENANCE``; None for a recording
+made before consoles wrote them). Files cut short (a killed console) are read up to their last whole chunk.
 Needs the ``data`` extra: ``pip install './client[data]'``.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import struct
+import tomllib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +36,8 @@ from mcap.stream_reader import StreamReader
 
 from wpconsole_client.columns import INDEX, JOINT_VECTORS, flatten_state, state_columns
 
+#: The metadata records a console writes into each recording (``server.formats.provenance``): name -> format.
+PROVENANCE = {"settings": "wpconsole.settings", "arm": "wpconsole.arm", "calibration": "wpconsole.calibration"}
 #: The tables of a recording and the MCAP channel each comes from.
 CHANNELS = {"state": "/state", "timing": "/timing", "events": "/events", "faults": "/faults", "command": "/command"}
 
@@ -47,6 +53,32 @@ class RecordingTables:
     faults: pd.DataFrame
     command: pd.DataFrame
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    @property
+    def settings(self) -> dict[str, Any] | None:
+        """The settings the console was served with (its TOML, parsed), None when the file does not say."""
+        text = self._text("settings")
+        return None if text is None else tomllib.loads(text)
+
+    @property
+    def arm(self) -> dict[str, Any] | None:
+        """The arm's description (name, joints with their limits and drives, links' inertias ...)."""
+        text = self._text("arm")
+        return None if text is None else json.loads(text)  # type: ignore[no-any-return]
+
+    @property
+    def calibration(self) -> dict[str, Any] | None:
+        """The ``[calibration]`` table in force (``calibrate identify``), None without one."""
+        text = self._text("calibration")
+        return tomllib.loads(text)["calibration"] if text else None
+
+    def _text(self, what: str) -> str | None:
+        record = self.metadata.get(PROVENANCE[what])
+        if record is None or "text" not in record:
+            return None
+        if hashlib.sha256(record["text"].encode()).hexdigest() != record.get("sha256"):
+            raise ValueError(f"{self.path}: its {PROVENANCE[what]} does not match its sha256 (the file was changed)")
+        return record["text"]
 
     def tables(self) -> dict[str, pd.DataFrame]:
         return {name: getattr(self, name) for name in CHANNELS}
@@ -78,7 +110,8 @@ def read_recording(path: str | Path) -> RecordingTables:
         if name is not None:
             rows[name].append(flatten_state(msg) if name == "state" else _flat(msg))
             times[name].append(log_time)
-    state = _state_table(rows["state"])
+    arm = metadata.get(PROVENANCE["arm"], {}).get("text")
+    state = _state_table(rows["state"], len(json.loads(arm)["joints"]) if arm else None)
     clock = _Clock(times["state"], rows["state"])
     t_of_tick = dict(zip(state["tick"], state.index, strict=True)) if "tick" in state else {}
     timing = zip(rows["timing"], clock.loop_times(times["timing"]), strict=True)
@@ -125,9 +158,11 @@ class _Clock:
         return [self._t0_s + (t - self._t0_ns) * 1e-9 for t in log_times]
 
 
-def _state_table(rows: list[dict[str, Any]]) -> pd.DataFrame:
-    prefix = JOINT_VECTORS["q_rad"][0] + "_"
-    n_joints = sum(1 for k in rows[0] if k.startswith(prefix)) if rows else 0
+def _state_table(rows: list[dict[str, Any]], n_joints: int | None) -> pd.DataFrame:
+    """The state table; ``n_joints`` from the recorded arm's description (None: counted in the first row)."""
+    if n_joints is None:
+        prefix = JOINT_VECTORS["q_rad"][0] + "_"
+        n_joints = sum(1 for k in rows[0] if k.startswith(prefix)) if rows else 0
     order = state_columns(n_joints)
     frame = pd.DataFrame.from_records(rows)
     if frame.empty:

@@ -39,6 +39,9 @@ class Gains:
 
 @dataclass(frozen=True)
 class LoopStats:
+    """The loop's timing: rates [Hz], p99 of the period and of the tick [ms], overruns; ``compute_p99_ms`` the p99
+    of a tick's compute time over the last second and ``budget_used`` that over the period."""
+
     SCHEMA: ClassVar[str] = "LoopOut"
     rate_hz: float
     achieved_rate_hz: float
@@ -46,6 +49,8 @@ class LoopStats:
     tick_p99_ms: float
     overruns: int
     ticks: int
+    compute_p99_ms: float
+    budget_used: float
 
 
 @dataclass(frozen=True)
