@@ -3,6 +3,7 @@
 Pure computation (numpy + pinocchio): no threads, sockets, clocks or CAN.
 """
 
-from controller.controller import Controller, ControllerConfig
+from controller.config import ControllerConfig
+from controller.controller import Controller
 
 __all__ = ["Controller", "ControllerConfig"]

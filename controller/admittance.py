@@ -23,11 +23,13 @@ Gain changes are bumpless: (x, v) are kept, only the transition matrices change.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
 
-from controller.types import Gains
+from controller.types import Floats, Gains
+from hardware.base import frozen_array
 from hardware.values import check_float
 
 Law = Literal["admittance", "stiffness"]
@@ -87,10 +89,12 @@ def energy_j(gains: Gains, offset_m: np.ndarray, velocity_m_s: np.ndarray) -> np
 
 
 class Admittance:
-    """State (offset x [m], velocity v [m/s], both (3,)) of the per-axis admittance law.
+    """State (offset x [m], velocity v [m/s], per axis) of the per-axis admittance law.
 
-    max_offset_m: saturation of |x_i|; max_speed_m_s: saturation of the set-point speed (norm).
-    ``step`` returns the new offset (a read-only view, valid until the next step).
+    max_offset_m: saturation of |x_i|; max_speed_m_s: saturation of the set-point speed (norm). The state is
+    kept as plain floats (``x_m``, ``v_m_s``: lists of three, changed in place by the law's constraints);
+    ``offset_m`` and ``velocity_m_s`` read it as arrays. ``advance`` is the tick's step on plain floats,
+    ``step`` the same on arrays.
     """
 
     def __init__(self, gains: Gains, *, max_offset_m: float, max_speed_m_s: float, law: Law = "admittance") -> None:
@@ -100,37 +104,51 @@ class Admittance:
             raise ValueError(f"law must be one of {LAWS}, got {law!r}")
         self.law: Law = law
         self._gains = gains
-        self._K = np.asarray(gains.stiffness_n_per_m, dtype=float)
         self._dt = -1.0
         self._coef: tuple[list[float], ...] = ([0.0] * 3,) * 6
-        self.offset_m = np.zeros(3)
-        self.velocity_m_s = np.zeros(3)
+        self.x_m = [0.0, 0.0, 0.0]
+        self.v_m_s = [0.0, 0.0, 0.0]
 
     @property
     def gains(self) -> Gains:
         return self._gains
 
+    @property
+    def offset_m(self) -> np.ndarray:
+        """The offset x (3,) [m] (a read-only copy)."""
+        return frozen_array(self.x_m)
+
+    @property
+    def velocity_m_s(self) -> np.ndarray:
+        """Its velocity v (3,) [m/s] (a read-only copy)."""
+        return frozen_array(self.v_m_s)
+
     def set_gains(self, gains: Gains) -> None:
         """Bumpless gain change: the offset and its velocity are kept."""
         if gains != self._gains:
             self._gains = gains
-            self._K = np.asarray(gains.stiffness_n_per_m, dtype=float)
             self._dt = -1.0
 
-    def reset(self, offset_m: np.ndarray | None = None) -> None:
-        """Zero the state (or set the offset, velocity 0)."""
-        self.offset_m[:] = 0.0 if offset_m is None else offset_m
-        self.velocity_m_s[:] = 0.0
+    def reset(self, offset_m: Floats | None = None) -> None:
+        """Zero the state (or set the offset (3,), velocity 0)."""
+        self.x_m[:] = (0.0, 0.0, 0.0) if offset_m is None else _floats3(offset_m)
+        self.v_m_s[:] = (0.0, 0.0, 0.0)
 
-    def set_state(self, offset_m: np.ndarray, velocity_scale: float) -> None:
+    def set_state(self, offset_m: Floats, velocity_scale: float) -> None:
         """Put the offset (3,) where the arm could follow and scale the velocity (speed limits)."""
-        self.offset_m[:] = offset_m
-        self.velocity_m_s *= velocity_scale
+        self.x_m[:] = _floats3(offset_m)
+        v = self.v_m_s
+        v[0], v[1], v[2] = v[0] * velocity_scale, v[1] * velocity_scale, v[2] * velocity_scale
 
-    def hold_axes(self, mask: np.ndarray) -> None:
+    def hold_axes(self, mask: Sequence[bool] | np.ndarray) -> None:
         """Zero offset and velocity on the axes where mask (3,) is True."""
-        self.offset_m[mask] = 0.0
-        self.velocity_m_s[mask] = 0.0
+        x, v = self.x_m, self.v_m_s
+        if mask[0]:
+            x[0] = v[0] = 0.0
+        if mask[1]:
+            x[1] = v[1] = 0.0
+        if mask[2]:
+            x[2] = v[2] = 0.0
 
     def _update_matrices(self, dt_s: float) -> None:
         if dt_s != self._dt:
@@ -141,28 +159,35 @@ class Admittance:
             self._coef = tuple(c.tolist() for c in cols)
             self._dt = dt_s
 
-    def step(self, force_n: np.ndarray, dt_s: float) -> np.ndarray:
-        """Advance one period with the force (3,) [N] held; returns the saturated offset (3,) [m].
+    def step(self, force_n: Floats, dt_s: float) -> np.ndarray:
+        """Advance one period with the force (3,) [N] held; returns the saturated offset (3,) [m] (read-only)."""
+        return frozen_array(self.advance(_floats3(force_n), dt_s))
+
+    def advance(self, f: list[float], dt_s: float) -> list[float]:
+        """``step`` on plain floats: the new offset ``x_m`` itself (changed in place by the next step).
 
         Scalar arithmetic per axis (three axes): cheaper than numpy calls on 3-element arrays."""
-        x0 = self.offset_m.tolist()
-        v0 = self.velocity_m_s.tolist()
-        f = force_n.tolist()
+        x0 = self.x_m[:]
+        v0 = self.v_m_s
         if self.law == "admittance":
-            self._update_matrices(dt_s)
+            if dt_s != self._dt:
+                self._update_matrices(dt_s)
             a00, a01, a10, a11, b0, b1 = self._coef
-            x = [a00[i] * x0[i] + a01[i] * v0[i] + b0[i] * f[i] for i in range(3)]
-            v = [a10[i] * x0[i] + a11[i] * v0[i] + b1[i] * f[i] for i in range(3)]
+            x = [0.0, 0.0, 0.0]
+            v = [0.0, 0.0, 0.0]
+            for i in range(3):
+                x[i] = a00[i] * x0[i] + a01[i] * v0[i] + b0[i] * f[i]
+                v[i] = a10[i] * x0[i] + a11[i] * v0[i] + b1[i] * f[i]
         else:
             if not (DT_MIN_S <= dt_s <= DT_MAX_S):
                 raise ValueError(f"dt_s must be within [{DT_MIN_S:g}, {DT_MAX_S:g}] s, got {dt_s!r}")
             K = self._gains.stiffness_n_per_m
             x = [f[i] / K[i] if K[i] > 0.0 else 0.0 for i in range(3)]
-            v = v0
+            v = v0[:]
         self._saturate(x0, x, v, dt_s)
-        self.offset_m[:] = x
-        self.velocity_m_s[:] = v
-        return self.offset_m
+        self.x_m[:] = x
+        self.v_m_s[:] = v
+        return self.x_m
 
     def _saturate(self, x0: list[float], x: list[float], v: list[float], dt_s: float) -> None:
         lim = self.max_offset_m
@@ -176,7 +201,7 @@ class Admittance:
         if speed > vmax:
             for i in range(3):
                 v[i] *= vmax / speed
-        dx = [x[i] - x0[i] for i in range(3)]
+        dx = [x[0] - x0[0], x[1] - x0[1], x[2] - x0[2]]
         step_m = math.sqrt(dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2])
         max_step = vmax * dt_s
         if step_m > max_step:
@@ -185,3 +210,8 @@ class Admittance:
         if self.law == "stiffness":
             for i in range(3):
                 v[i] = (x[i] - x0[i]) / dt_s
+
+
+def _floats3(v: Floats) -> list[float]:
+    """Three plain floats from an array or a sequence."""
+    return v.tolist() if isinstance(v, np.ndarray) else [float(v[0]), float(v[1]), float(v[2])]

@@ -22,10 +22,9 @@ import numpy as np
 
 from controller import safety
 from controller.admittance import DT_MAX_S, DT_MIN_S, Admittance
-from controller.config import CONFIG_BOUNDS, ControllerConfig
-from controller.crosscheck import ForceCrossCheck
+from controller.config import ControllerConfig
 from controller.fixtures import Fixtures
-from controller.force import CurrentForce, SensorForce
+from controller.force_pipeline import ForcePipeline
 from controller.ik import dls_settings, solve_prepared
 from controller.kinematics import ArmModel
 from controller.modes import DEFAULT_MODE, law_input, preset_gains
@@ -45,12 +44,14 @@ from controller.types import (
 )
 from hardware.base import ArmState, Fault, frozen_array
 
-#: ``ControllerConfig`` and its bounds live in ``controller.config``; importable from here as before.
-__all__ = ["CONFIG_BOUNDS", "Controller", "ControllerConfig"]
+_ZERO3 = frozen_array((0.0, 0.0, 0.0))
 
 
 class Controller:
-    """The admittance controller of one arm (module doc). One instance per control loop (not thread-safe)."""
+    """The admittance controller of one arm (module doc). One instance per control loop (not thread-safe).
+
+    The tick's vectors are read-only arrays that are replaced, never changed in place, so a ``Step`` holds
+    them as they are (no copies); the law's arithmetic on three axes runs on plain floats."""
 
     def __init__(self, arm: ArmModel, config: ControllerConfig | None = None) -> None:
         if not isinstance(arm, ArmModel):
@@ -60,44 +61,37 @@ class Controller:
         if not isinstance(self.config, ControllerConfig):
             raise ValueError(f"config must be a ControllerConfig, got {type(config).__name__}")
         cfg = self.config
-        self._sensor = SensorForce(arm, cutoff_hz=cfg.force_cutoff_hz, tare_samples=cfg.tare_samples)
-        self._current = CurrentForce(
-            arm, observer_gain_per_s=cfg.current_observer_per_s, cutoff_hz=cfg.current_cutoff_hz
-        )
-        both = cfg.cross_check and cfg.force_source == "sensor"
-        self._cross = ForceCrossCheck(cfg.cross_check_n, cfg.cross_check_s) if both else None
+        self._force = ForcePipeline(arm, cfg)  # controller.force_pipeline
         self._mode = DEFAULT_MODE
         self._push_axis = axis_index(DEFAULT_MODE.axis)
         self._gains = preset_gains(DEFAULT_MODE)
         self._adm = Admittance(self._gains, max_offset_m=cfg.max_offset_m, max_speed_m_s=cfg.max_speed_m_s, law=cfg.law)
         self._ik = dls_settings(tol_m=cfg.ik_tol_m, max_iterations=cfg.ik_max_iterations)
-        self._max_joint_speed = arm.max_speed_rad_s * cfg.joint_speed_fraction
-        self._task = arm.task_axes.copy()
-        self._hold_axes = ~self._task
-        self._shoulder = np.zeros(3)
+        self._max_joint_speed = (arm.max_speed_rad_s * cfg.joint_speed_fraction).tolist()
+        self._max_step_dt = -1.0
+        self._max_step: list[float] = []
+        self._q_min, self._q_max = arm.q_min_rad.tolist(), arm.q_max_rad.tolist()
+        self._hold_axes = [not t for t in arm.task_axes.tolist()]
+        self._held = tuple(i for i, hold in enumerate(self._hold_axes) if hold)
+        self._shoulder = (0.0, 0.0, 0.0)
         self._reach = float(arm.description.max_reach_m)
         self._faults: list[Fault] = []
         self._fault_tuple: tuple[Fault, ...] = ()
         self._need_anchor = True
         self._settled = True
-        self._q_cmd = arm.home_q_rad.copy()
-        self._last_good_q = arm.home_q_rad.copy()
-        self._anchor = np.zeros(3)
-        self._setpoint = np.zeros(3)
-        self._p = np.zeros(3)
-        self._u = np.zeros(3)
-        self._f_db = np.zeros(3)
-        self._zero3 = np.zeros(3)
+        self._q_cmd = frozen_array(arm.home_q_rad)
+        self._last_good_q = self._q_cmd
+        self._anchor = self._setpoint = self._p = _ZERO3
+        self._u = [0.0, 0.0, 0.0]
+        self._f_db = [0.0, 0.0, 0.0]
         self._J = np.zeros((6, arm.nq))
-        self._q_meas = np.full(arm.nq, np.nan)
-        self._enabled_at_s = math.nan
+        self._q_meas: list[float] = []
         self._replay = Replay()  # its path buffer is allocated here, once
         self._active = False
         self._fixtures = Fixtures()  # in the law, every mode (controller.fixtures)
         swing = SWING_N if cfg.force_source == "sensor" else SWING_CURRENT_N
         self._guard = StabilityGuard(self._gains, swing_n=swing)  # controller.stability
         self._min_mass = min(self._gains.mass_kg)
-        self._x_abs = np.zeros(3)
 
     # --- public state ------------------------------------------------------------------------------
     @property
@@ -126,25 +120,23 @@ class Controller:
 
     def tare(self) -> None:
         """Restart the force sensor's bias average (the hand must be free)."""
-        self._sensor.tare()
-        self._current.tare()
+        self._force.tare()
 
     @property
     def payload_kg(self) -> float:
-        return self._sensor.payload_kg
+        return self._force.payload_kg
 
     def set_payload(self, mass_kg: float) -> None:
         """The mass the hand holds [kg] (``PayloadConfig``): both force estimates take its weight out."""
-        self._sensor.set_payload(mass_kg)
-        self._current.set_payload(mass_kg)
+        self._force.set_payload(mass_kg)
 
     def rebias(self, reanchor: bool = True) -> None:
         """Re-tare the wrist sensor at the present pose (``SensorRebias``). The tare zeroes the force the
         set-point answers to, so with ``reanchor`` the admittance restarts at rest at the present set-point
         (anchor = set-point): it does not spring back by F/K."""
-        self._sensor.tare()
+        self._force.sensor.tare()
         if reanchor:
-            self._anchor[:] = self._setpoint
+            self._anchor = self._setpoint
             self._adm.reset()
 
     @property
@@ -168,10 +160,11 @@ class Controller:
     def payload_problem(self) -> str | None:
         """Why enable must be refused: a payload is configured and the wrist sensor measures a mass more
         than ``payload_tolerance_kg`` from it; None when it matches, none is configured or nothing measures."""
-        configured = self._sensor.payload_kg
-        if configured <= 0.0 or self.config.force_source != "sensor" or self._sensor.taring:
+        sensor = self._force.sensor
+        configured = sensor.payload_kg
+        if configured <= 0.0 or self.config.force_source != "sensor" or sensor.taring:
             return None
-        measured = measured_payload_kg(configured, self._sensor.force_n, self.arm.description.gravity_m_s2)
+        measured = measured_payload_kg(configured, sensor.force_n, self.arm.description.gravity_m_s2)
         tol = self.config.payload_tolerance_kg
         if abs(measured - configured) <= tol:
             return None
@@ -195,25 +188,17 @@ class Controller:
         if problem is not None:
             self._latch("bad_state", problem, state.t_s)
             return self._bad_state_step()
-        q = state.q_rad
-        self._last_good_q[:] = q
+        q = state.q_rad if not state.q_rad.flags.writeable else frozen_array(state.q_rad)
+        self._last_good_q = q
         p, J = self.arm.position_and_jacobian(q)
-        self._p[:] = p
-        self._J = J
-        self._q_meas = q
-        if self.config.force_source == "current" and not self._drives_settled(state):
-            # Brakes or a drive still winding up carry no information on the external force: the
-            # current then mostly balances gravity, which would read as a large push.
-            self._current.tare()
-            force, detectable = self._zero3, False
-        else:
-            force, detectable = self._estimate_force(state, J, dt)
-        if self._cross is not None:
-            self._cross_check(state, force, J, dt, notes)
-        f_mag = math.sqrt(float(force @ force))
+        p.setflags(write=False)
+        self._p, self._J, self._q_meas = p, J, q.tolist()
+        force, detectable = self._force.estimate(state, J, dt, notes)
+        f = force.tolist()
+        f_mag = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
         if f_mag > self.config.force_limit_n:
             self._latch("force_limit", f"force {f_mag:.1f} N over the limit {self.config.force_limit_n:g} N", state.t_s)
-        lim = safety.joint_limit_problem(q, self.arm.q_min_rad, self.arm.q_max_rad, 0.01)
+        lim = safety.joint_limit_problem(self._q_meas, self._q_min, self._q_max, 0.01)
         if lim is not None:
             self._latch("joint_limit", lim, state.t_s)
         active = state.enabled and not state.stopped and not state.faults and not self._faults
@@ -226,10 +211,14 @@ class Controller:
             if self._need_anchor:
                 self._track(q, p)
                 self._need_anchor = False
-            if self._replay.active and not self._replay.advance(dt, self._anchor):
-                self._end_replay(reanchor=False)  # the anchor stays on the last point
-            self._guard.observe(force, dt)
-            self._advance(force, dt, notes)
+            if self._replay.active:
+                anchor = self._anchor.tolist()
+                going = self._replay.advance(dt, anchor)
+                self._anchor = frozen_array(anchor)
+                if not going:
+                    self._end_replay(reanchor=False)  # the anchor stays on the last point
+            self._guard.observe(f, dt)
+            self._advance(f, dt, notes)
         return self._make_step(force, detectable, notes)
 
     def _apply_request(self, request: ControlRequest) -> None:
@@ -274,7 +263,7 @@ class Controller:
         why = self._replay.start(command, self._setpoint)
         if why is not None:
             return why
-        self._anchor[:] = self._setpoint
+        self._anchor = self._setpoint
         self._adm.reset()
         self._mode = ModeCommand("hold")
         self._set_gains(replay_gains(command.stiffness_n_per_m))
@@ -284,92 +273,70 @@ class Controller:
         """Hold (preset gains) at the last point, or with ``reanchor`` where the set-point is (offset 0)."""
         self._replay.cancel()
         if reanchor:
-            self._anchor[:] = self._setpoint
+            self._anchor = self._setpoint
             self._adm.reset()
         self._mode = ModeCommand("hold")
         self._set_gains(preset_gains(self._mode))
 
-    def _drives_settled(self, state: ArmState) -> bool:
-        """True once the drives have held for ``current_settle_s`` since they were last enabled."""
-        if not state.enabled or state.stopped:
-            self._enabled_at_s = math.nan
-            return False
-        if math.isnan(self._enabled_at_s):
-            self._enabled_at_s = state.t_s
-        return state.t_s - self._enabled_at_s >= self.config.current_settle_s
-
-    def _estimate_force(self, state: ArmState, J: np.ndarray, dt: float) -> tuple[np.ndarray, bool]:
-        if self.config.force_source == "sensor":
-            R = self.arm.data.oMf[self.arm.ee_frame_id].rotation
-            assert state.wrench is not None  # checked by state_problem
-            f = self._sensor.update(R, state.wrench, dt)
-            return f, not self._sensor.taring
-        f = self._current.update(state.q_rad, state.dq_rad_s, state.current_a, J, dt)
-        return f, self._current.detectable
-
-    def _cross_check(self, state: ArmState, sensor_n: np.ndarray, J: np.ndarray, dt: float, notes: list[str]) -> None:
-        """The force from currents alongside the sensor's, and the drift alarm (``controller.crosscheck``)."""
-        cross, cur = self._cross, self._current
-        assert cross is not None
-        if not self._drives_settled(state):
-            cur.tare()
-            cross.reset()
-            return
-        f = cur.update(state.q_rad, state.dq_rad_s, state.current_a, J, dt)
-        blind = cur.blind_force_n(J)  # what the friction band can hide at rest
-        if cross.update(sensor_n, f, blind, dt):
-            d = cross.difference_n
-            notes.append(f"force estimates disagree: |sensor - current| = {math.sqrt(float(d @ d)):.1f} N")
-
     def _track(self, q: np.ndarray, p: np.ndarray) -> None:
-        self._q_cmd[:] = q
-        self._anchor[:] = p
-        self._setpoint[:] = p
+        self._q_cmd = q
+        self._anchor = self._setpoint = p
         self._adm.reset()
         self._settled = True
 
-    def _advance(self, force: np.ndarray, dt: float, notes: list[str]) -> None:
-        cfg = self.config
+    def _advance(self, force: list[float], dt: float, notes: list[str]) -> None:
+        """The admittance law on the task axes (the others hold), the fixtures and the stability guard in it, then
+        the workspace guard, the IK and the joint speed limit (module doc)."""
+        cfg, adm = self.config, self._adm
         f = safety.deadband(force, cfg.deadband_n, self._f_db)
         if self._mode.mode == "push":  # no deadband on the force axis: it would bias the contact force
             i = self._push_axis
             f[i] = force[i]
         u = law_input(self._mode, f, self._u)
-        adm, x_abs = self._adm, self._x_abs
-        np.add(self._anchor, adm.offset_m, out=x_abs)
-        self._fixtures.add_force(x_abs, adm.velocity_m_s, self._min_mass, dt, u)
-        self._guard.add_force(adm.offset_m, adm.velocity_m_s, dt, u)
-        u[self._hold_axes] = 0.0
-        x = adm.step(u, dt)
+        a0, a1, a2 = self._anchor.tolist()
+        x = adm.x_m
+        x_abs = [a0 + x[0], a1 + x[1], a2 + x[2]]
+        self._fixtures.add_force(x_abs, adm.v_m_s, self._min_mass, dt, u)
+        self._guard.add_force(x, adm.v_m_s, dt, u)
+        for i in self._held:
+            u[i] = 0.0
+        x = adm.advance(u, dt)
         adm.hold_axes(self._hold_axes)
-        candidate = self._anchor + x
-        self._fixtures.block(candidate, adm.velocity_m_s)
-        if self._fixtures.gentle_exit(x_abs, candidate, adm.velocity_m_s, dt):
-            adm.offset_m[:] = candidate - self._anchor
-        if self._settled and np.array_equal(candidate, self._setpoint):
+        candidate = [a0 + x[0], a1 + x[1], a2 + x[2]]
+        self._fixtures.block(candidate, adm.v_m_s)
+        if self._fixtures.gentle_exit(x_abs, candidate, adm.v_m_s, dt):
+            x[:] = [candidate[0] - a0, candidate[1] - a1, candidate[2] - a2]
+        setpoint = self._setpoint.tolist()
+        if self._settled and candidate == setpoint:
             return
         why = safety.workspace_problem(candidate, self._shoulder, self._reach, cfg.workspace_margin_m, cfg.min_radius_m)
         if why is None:
-            lo, hi = safety.ik_limits(self._q_cmd, self.arm.q_min_rad, self.arm.q_max_rad, cfg.joint_limit_margin_rad)
-            start = (self._p, self._J) if np.array_equal(self._q_cmd, self._q_meas) else None
+            q_cmd = self._q_cmd.tolist()
+            lo, hi = safety.ik_limits(q_cmd, self._q_min, self._q_max, cfg.joint_limit_margin_rad)
+            start = (self._p, self._J) if q_cmd == self._q_meas else None
             r = solve_prepared(self.arm, candidate, self._q_cmd, self._ik, lo, hi, start)
             if r.converged:
-                q_new, scale = safety.limit_joint_step(self._q_cmd, r.q, self._max_joint_speed * dt)
-                self._q_cmd[:] = q_new
+                if dt != self._max_step_dt:
+                    self._max_step = [v * dt for v in self._max_joint_speed]
+                    self._max_step_dt = dt
+                q_new, scale = safety.limit_joint_step(q_cmd, r.q.tolist(), self._max_step)
                 self._settled = scale == 1.0
                 if self._settled:
-                    self._setpoint[:] = candidate
+                    self._q_cmd = r.q
+                    sp = self._setpoint = np.array(candidate)
+                    sp.setflags(write=False)
                 else:
                     # The joints cannot follow this fast: the set-point goes where they can.
                     notes.append(f"joint speed limited (step scaled by {scale:.3f})")
-                    self._setpoint[:] = self.arm.position(q_new)
-                    self._adm.set_state(self._setpoint - self._anchor, scale)
+                    self._q_cmd = frozen_array(q_new)
+                    self._setpoint = frozen_array(self.arm.position(self._q_cmd))
+                    self._adm.set_state((self._setpoint - self._anchor).tolist(), scale)
                 return
             why = f"IK failed ({r.reason}): kept the previous set-point"
         else:
             why = why + ": kept the previous set-point"
         notes.append(why)
-        self._adm.reset(self._setpoint - self._anchor)
+        self._adm.reset([setpoint[0] - a0, setpoint[1] - a1, setpoint[2] - a2])
 
     def _latch(self, code: str, message: str, t_s: float) -> None:
         if any(f.code == code for f in self._faults):
@@ -380,27 +347,28 @@ class Controller:
         self._need_anchor = True
 
     def _bad_state_step(self) -> Step:
-        self._q_cmd[:] = self._last_good_q
+        self._q_cmd = self._last_good_q
         self._adm.reset()
         self._need_anchor = True
-        return self._make_step(self._zero3, False, ["state rejected: holding the last finite pose"])
+        return self._make_step(_ZERO3, False, ["state rejected: holding the last finite pose"])
 
     def _make_step(self, force: np.ndarray, detectable: bool, notes: list[str]) -> Step:
+        cross = self._force.cross
         return Step(
-            q_cmd_rad=frozen_array(self._q_cmd),
-            setpoint_m=frozen_array(self._setpoint),
-            anchor_m=frozen_array(self._anchor),
-            ee_position_m=frozen_array(self._p),
-            force_n=frozen_array(force),
-            force_detectable=bool(detectable),
+            q_cmd_rad=self._q_cmd,
+            setpoint_m=self._setpoint,
+            anchor_m=self._anchor,
+            ee_position_m=self._p,
+            force_n=force,
+            force_detectable=detectable,
             mode=self._mode,
             gains=self._gains,
             faults=self._fault_tuple,
             notes=tuple(notes),
-            force_difference_n=None if self._cross is None else frozen_array(self._cross.difference_n),
-            force_drift=self._cross is not None and self._cross.drifting,
-            force_current_n=None if self._cross is None else frozen_array(self._current.force_n),
-            payload_kg=self._sensor.payload_kg,
+            force_difference_n=None if cross is None else cross.difference_n,
+            force_drift=cross is not None and cross.drifting,
+            force_current_n=None if cross is None else self._force.current.force_n,
+            payload_kg=self._force.payload_kg,
             replay=self._replay.status(),
             fixture_distance_m=self._fixtures.distance_m(self._p),
             stability=self._guard.state,

@@ -11,31 +11,42 @@ cannot see is no disagreement.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from hardware.base import frozen_array
 from hardware.values import check_float
+
+_ZERO3 = frozen_array((0.0, 0.0, 0.0))
 
 
 class ForceCrossCheck:
-    """Difference of the two estimates and the drift alarm (module doc). threshold_n [N], hold_s [s]."""
+    """Difference of the two estimates and the drift alarm (module doc). threshold_n [N], hold_s [s].
+    ``difference_n`` (3,) is read-only, a new array at each update."""
 
     def __init__(self, threshold_n: float = 10.0, hold_s: float = 1.0) -> None:
         self.threshold_n = check_float("threshold_n", threshold_n, 0.0, 1000.0)
         self.hold_s = check_float("hold_s", hold_s, 0.0, 3600.0)
-        self.difference_n = np.zeros(3)
+        self.difference_n = _ZERO3
         self.drifting = False
         self._above_s = 0.0
 
     def reset(self) -> None:
-        self.difference_n[:] = 0.0
+        self.difference_n = _ZERO3
         self.drifting = False
         self._above_s = 0.0
 
     def update(self, sensor_n: np.ndarray, current_n: np.ndarray, current_blind_n: float, dt_s: float) -> bool:
         """One tick: ``current_blind_n`` [N] is how large a force the current estimate cannot see now.
         Returns ``drifting``."""
-        np.subtract(sensor_n, current_n, out=self.difference_n)
-        mag = float(np.sqrt(self.difference_n @ self.difference_n))
+        s0, s1, s2 = sensor_n.tolist()
+        c0, c1, c2 = current_n.tolist()
+        d0, d1, d2 = s0 - c0, s1 - c1, s2 - c2
+        diff = np.array([d0, d1, d2])
+        diff.setflags(write=False)
+        self.difference_n = diff
+        mag = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         if mag - current_blind_n > self.threshold_n:
             self._above_s += dt_s
         else:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller.types import FixturesConfig
+from controller.types import FixturesConfig, Floats, MutableFloats
 
 #: The fixture spring along its normal [N/m]: 30 N rests 0.75 mm past the wall.
 STIFFNESS_N_PER_M = 40_000.0
@@ -72,7 +72,7 @@ class Fixtures:
     def empty(self) -> bool:
         return len(self._c) == 0
 
-    def depths(self, x: np.ndarray) -> np.ndarray:
+    def depths(self, x: Floats) -> np.ndarray:
         """Signed distance of ``x`` (3,) to each half-space's boundary [m], positive on the allowed side
         (a view of a preallocated array)."""
         d = self._d
@@ -80,27 +80,27 @@ class Fixtures:
         d -= self._c
         return d
 
-    def distance_m(self, x: np.ndarray) -> float | None:
+    def distance_m(self, x: Floats) -> float | None:
         """The signed distance of ``x`` to the nearest fixture [m] (negative inside a forbidden region); None
         without fixtures. Planes count by their own distance, the box by its nearest (or deepest) face."""
-        if self.empty:
+        if not self._rows:
             return None
         return float(self.depths(x).min())
 
-    def contains(self, x: np.ndarray, tol_m: float = 0.0) -> bool:
+    def contains(self, x: Floats, tol_m: float = 0.0) -> bool:
         """True when ``x`` lies in the allowed region (within ``tol_m``)."""
         return self.empty or float(self.depths(x).min()) >= -tol_m
 
-    def refusal(self, x: np.ndarray) -> str | None:
+    def refusal(self, x: Floats) -> str | None:
         """Why these fixtures cannot be taken with the set-point at ``x``: it lies in a forbidden region."""
         if self.contains(x):
             return None
         mm = -1e3 * float(self.depths(x).min())
         return f"fixtures refused: the present set-point would lie {mm:.1f} mm inside a forbidden region"
 
-    def add_force(self, x: np.ndarray, v: np.ndarray, min_mass_kg: float, dt_s: float, u: np.ndarray) -> None:
+    def add_force(self, x: Floats, v: Floats, min_mass_kg: float, dt_s: float, u: MutableFloats) -> None:
         """Add the fixtures' spring-damper force [N] on the set-point ``x`` moving at ``v`` to ``u`` (3,)."""
-        if self.empty:
+        if not self._rows:
             return
         d = self.depths(x)
         if float(d.min()) >= 0.0:
@@ -117,9 +117,9 @@ class Fixtures:
                     u[1] += f * n1
                     u[2] += f * n2
 
-    def block(self, x: np.ndarray, v: np.ndarray) -> None:
+    def block(self, x: Floats, v: MutableFloats) -> None:
         """Remove from ``v`` (3,) [m/s], in place, its component into each half-space ``x`` violates."""
-        if self.empty:
+        if not self._rows:
             return
         d = self.depths(x)
         if float(d.min()) >= 0.0:
@@ -133,10 +133,10 @@ class Fixtures:
                     v[1] -= vn * n1
                     v[2] -= vn * n2
 
-    def gentle_exit(self, prev: np.ndarray, x: np.ndarray, v: np.ndarray, dt_s: float) -> bool:
+    def gentle_exit(self, prev: Floats, x: MutableFloats, v: MutableFloats, dt_s: float) -> bool:
         """From ``prev`` deeper than ``GENTLE_DEPTH_M`` in a half-space, the new set-point ``x`` and its velocity
         ``v`` (both in place) leave it at most at ``EXIT_SPEED_M_S`` along its normal; True when ``x`` changed."""
-        if self.empty:
+        if not self._rows:
             return False
         d = self.depths(prev)
         if float(d.min()) >= -GENTLE_DEPTH_M:

@@ -16,6 +16,8 @@ import pinocchio as pin
 from hardware.description import ArmDescription, Tool, simpartner_description, workpartner_description
 from hardware.model import PinocchioArm, build_pinocchio_arm
 
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
 
 class ArmModel:
     """Kinematics of one arm. q: joint positions [rad], shape (nq,)."""
@@ -33,7 +35,13 @@ class ArmModel:
         self.task_axes = np.array(self.description.task_axes, dtype=bool)
         #: Rotor inertia seen at each joint, N^2 J_rotor [kg m^2] (nq,): part of the mass matrix.
         self.reflected_inertia_kg_m2 = np.array([j.reflected_inertia_kg_m2 for j in self.description.joints])
-        self._zero_nq = np.zeros(self.nq)
+        #: The rows of the task axes in a Jacobian's translational part (x, y, z; the planar arm: x, y).
+        self.task_rows: tuple[int, ...] = tuple(int(i) for i in np.flatnonzero(self.task_axes))
+        #: Zeros (nq,), read-only (RNEA's velocity for M dq).
+        self.zero_nq = np.zeros(self.nq)
+        self.zero_nq.setflags(write=False)
+        #: The end-effector's placement in ``data`` (a live reference: it reads what the last pass computed).
+        self.ee_placement = self.data.oMf[self.ee_frame_id]
 
     @classmethod
     def from_description(cls, desc: ArmDescription) -> ArmModel:
@@ -83,10 +91,11 @@ class ArmModel:
         )
 
     def position_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(position [m] (3,), J (6, nq)) in one kinematics pass: the hot-path call."""
-        J = pin.computeFrameJacobian(self.model, self.data, q, self.ee_frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        """(position [m] (3,), J (6, nq)) in one kinematics pass: the hot-path call. The pass also leaves the
+        end-effector's orientation in ``ee_placement.rotation``."""
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.ee_frame_id, _LWA)
         pin.updateFramePlacement(self.model, self.data, self.ee_frame_id)
-        return self.data.oMf[self.ee_frame_id].translation.copy(), J
+        return self.ee_placement.translation.copy(), J
 
     def rotation(self, q: np.ndarray) -> np.ndarray:
         """Orientation of the end-effector in base axes, R_base_ee, shape (3, 3)."""
@@ -107,7 +116,7 @@ class ArmModel:
     def momentum(self, q: np.ndarray, dq: np.ndarray, gravity_nm: np.ndarray) -> np.ndarray:
         """Generalised momentum p = M(q) dq [N m s] (nq,), rotor inertias included; ``gravity_nm`` is
         g(q) (the hot path has it already): RNEA with zero velocity and dq as acceleration is M dq + g."""
-        out: np.ndarray = pin.rnea(self.model, self.data, q, self._zero_nq, dq) - gravity_nm
+        out: np.ndarray = pin.rnea(self.model, self.data, q, self.zero_nq, dq) - gravity_nm
         out += self.reflected_inertia_kg_m2 * dq
         return out
 

@@ -18,9 +18,11 @@ hold: the controller zeroes their input and offset.
 
 from __future__ import annotations
 
-import numpy as np
+from typing import TypeVar
 
-from controller.types import Gains, Mode, ModeCommand, axis_index
+from controller.types import Floats, Gains, Mode, ModeCommand, MutableFloats, axis_index
+
+_Out = TypeVar("_Out", bound=MutableFloats)
 
 _M = 5.0
 _FOLLOW_M = 1.0
@@ -60,7 +62,7 @@ def preset_gains(mode: ModeCommand) -> Gains:
     return PRESETS[mode.mode]
 
 
-def law_input(mode: ModeCommand, force_n: np.ndarray, out: np.ndarray) -> np.ndarray:
+def law_input(mode: ModeCommand, force_n: Floats, out: _Out) -> _Out:
     """The admittance input (3,) [N] for ``mode`` from the external force (3,), written into ``out``.
 
     push adds the target force on its axis (force-error integration); the other modes pass F through.

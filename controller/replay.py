@@ -34,6 +34,7 @@ from controller.types import (
     MAX_REPLAY_POINTS,
     REPLAY_RATE_HZ,
     Gains,
+    MutableFloats,
     ReplayChunk,
     ReplayPhase,
     ReplayStart,
@@ -137,14 +138,15 @@ class Replay:
     def last_point_m(self) -> np.ndarray:
         return self.path.xyz_m[self._n - 1]
 
-    def advance(self, dt_s: float, anchor_m: np.ndarray) -> bool:
-        """Move the anchor (3,) [m] one tick on; False once the path's end is reached (then inactive)."""
+    def advance(self, dt_s: float, anchor_m: MutableFloats) -> bool:
+        """Move the anchor (3,) [m] one tick on (in place); False once the path's end is reached (then inactive)."""
         if self.phase == "approach":
             self._t += dt_s
             u = min(1.0, self._t / self._approach_s)
             s = u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+            start, delta = self._from.tolist(), self._delta.tolist()
             for i in range(3):
-                anchor_m[i] = self._from[i] + s * self._delta[i]
+                anchor_m[i] = start[i] + s * delta[i]
             if u >= 1.0:
                 self.phase, self._t = "path", 0.0
             return True
@@ -153,10 +155,10 @@ class Replay:
         i = int(x)
         pts = self.path.xyz_m
         if i >= self._n - 1:
-            anchor_m[:] = pts[self._n - 1]
+            anchor_m[:] = pts[self._n - 1].tolist()
             self.active = False
             return False
-        a, b, frac = pts[i], pts[i + 1], x - i
+        a, b, frac = pts[i].tolist(), pts[i + 1].tolist(), x - i
         for k in range(3):
             anchor_m[k] = a[k] + frac * (b[k] - a[k])
         return True

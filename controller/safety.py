@@ -7,26 +7,30 @@ or latches it as a ``Fault``). Pure functions on arrays; nothing here allocates 
 from __future__ import annotations
 
 import math
+from typing import TypeVar
 
 import numpy as np
 
+from controller.types import Floats, MutableFloats
 from hardware.base import ArmState
+
+_Out = TypeVar("_Out", bound=MutableFloats)
 
 
 def state_problem(state: ArmState, nq: int, need_wrench: bool) -> str | None:
     """Why ``state`` cannot be used (wrong shape, NaN/inf in q, dq, current or wrench), or None."""
-    for name in ("q_rad", "dq_rad_s", "current_a"):
-        a = getattr(state, name)
-        if a is None or np.shape(a) != (nq,):
-            return f"{name} has shape {np.shape(a)}, expected ({nq},)"
-        if not math.isfinite(float(a @ a)):  # NaN/inf propagate through the dot product
-            return f"non-finite {name}: {np.asarray(a)}"
+    why = (
+        _array_problem("q_rad", state.q_rad, nq)
+        or _array_problem("dq_rad_s", state.dq_rad_s, nq)
+        or _array_problem("current_a", state.current_a, nq)
+    )
+    if why is not None:
+        return why
     w = state.wrench
     if w is not None:
-        if np.shape(w) != (6,):
-            return f"wrench has shape {np.shape(w)}, expected (6,)"
-        if not math.isfinite(float(w @ w)):
-            return f"non-finite wrench: {np.asarray(w)}"
+        why = _array_problem("wrench", w, 6)
+        if why is not None:
+            return why
     elif need_wrench:
         return "force_source is 'sensor' but the arm reports no wrench"
     if not math.isfinite(state.t_s):
@@ -34,12 +38,21 @@ def state_problem(state: ArmState, nq: int, need_wrench: bool) -> str | None:
     return None
 
 
+def _array_problem(name: str, a: np.ndarray | None, n: int) -> str | None:
+    shape = a.shape if isinstance(a, np.ndarray) else ()  # None: no shape
+    if a is None or shape != (n,):
+        return f"{name} has shape {shape}, expected ({n},)"
+    if not math.isfinite(a @ a):  # NaN/inf propagate through the dot product
+        return f"non-finite {name}: {np.asarray(a)}"
+    return None
+
+
 def workspace_problem(
-    p_m: np.ndarray, shoulder_m: np.ndarray, reach_m: float, margin_m: float, min_radius_m: float
+    p_m: Floats, shoulder_m: Floats, reach_m: float, margin_m: float, min_radius_m: float
 ) -> str | None:
     """Why the set-point p_m (3,) is outside the reachable shell around the shoulder, or None."""
-    d = p_m - shoulder_m
-    r = math.sqrt(float(d @ d))
+    d0, d1, d2 = p_m[0] - shoulder_m[0], p_m[1] - shoulder_m[1], p_m[2] - shoulder_m[2]
+    r = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
     if r > reach_m - margin_m:
         return f"set-point {r:.4f} m from the shoulder, beyond reach {reach_m:.3f} m - margin {margin_m:.3f} m"
     if r < min_radius_m:
@@ -47,40 +60,53 @@ def workspace_problem(
     return None
 
 
-def ik_limits(
-    q_ref: np.ndarray, q_min: np.ndarray, q_max: np.ndarray, margin_rad: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Joint bounds for IK: the limits shrunk by the margin, widened to include q_ref (nq,) so that an
-    arm already inside the margin may stay there (but not go further in)."""
-    lo = np.minimum(q_min + margin_rad, q_ref)
-    hi = np.maximum(q_max - margin_rad, q_ref)
+def ik_limits(q_ref: Floats, q_min: Floats, q_max: Floats, margin_rad: float) -> tuple[list[float], list[float]]:
+    """Joint bounds for IK (lo, hi) (nq,): the limits shrunk by the margin, widened to include q_ref (nq,) so
+    that an arm already inside the margin may stay there (but not go further in)."""
+    n = len(q_ref)
+    lo, hi = [0.0] * n, [0.0] * n
+    for i in range(n):
+        r, a, b = q_ref[i], q_min[i] + margin_rad, q_max[i] - margin_rad
+        lo[i] = r if r < a else a
+        hi[i] = r if r > b else b
     return lo, hi
 
 
-def limit_joint_step(q_prev: np.ndarray, q_new: np.ndarray, max_step_rad: np.ndarray) -> tuple[np.ndarray, float]:
+def limit_joint_step(q_prev: Floats, q_new: Floats, max_step_rad: Floats) -> tuple[list[float], float]:
     """q_new with the step from q_prev scaled (direction kept) so that every joint's change is within
-    max_step_rad (nq,); returns (q, scale in (0, 1], 1 when not limited)."""
-    dq = q_new - q_prev
-    ratio = float(np.max(np.abs(dq) / max_step_rad))
+    max_step_rad (nq,); returns (q (nq,), scale in (0, 1], 1 when not limited)."""
+    n = len(q_prev)
+    dq = [0.0] * n
+    ratio = -math.inf
+    for i in range(n):
+        d = dq[i] = q_new[i] - q_prev[i]
+        r = (d if d >= 0.0 else -d) / max_step_rad[i]
+        if r > ratio:
+            ratio = r
     if ratio <= 1.0:
-        return q_new, 1.0
-    return q_prev + dq / ratio, 1.0 / ratio
+        return list(q_new), 1.0
+    q = [0.0] * n
+    for i in range(n):
+        q[i] = q_prev[i] + dq[i] / ratio
+    return q, 1.0 / ratio
 
 
-def joint_limit_problem(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray, tol_rad: float) -> str | None:
+def joint_limit_problem(q: Floats, q_min: Floats, q_max: Floats, tol_rad: float) -> str | None:
     """Which joint is beyond its hard limit by more than tol_rad, or None."""
-    bad = np.flatnonzero((q < q_min - tol_rad) | (q > q_max + tol_rad))
-    if bad.size == 0:
-        return None
-    i = int(bad[0])
-    return f"joint {i} at {q[i]:.4f} rad outside its limits [{q_min[i]:.4f}, {q_max[i]:.4f}] rad"
+    for i in range(len(q)):
+        v = q[i]
+        if v < q_min[i] - tol_rad or v > q_max[i] + tol_rad:
+            return f"joint {i} at {v:.4f} rad outside its limits [{q_min[i]:.4f}, {q_max[i]:.4f}] rad"
+    return None
 
 
-def deadband(force_n: np.ndarray, deadband_n: float, out: np.ndarray) -> np.ndarray:
-    """Soft deadband on the force magnitude (direction kept, continuous): F (1 - db/|F|)+ into ``out``."""
-    mag = math.sqrt(float(force_n @ force_n))
+def deadband(force_n: Floats, deadband_n: float, out: _Out) -> _Out:
+    """Soft deadband on the force magnitude (direction kept, continuous): F (1 - db/|F|)+ into ``out`` (3,)."""
+    f0, f1, f2 = force_n[0], force_n[1], force_n[2]
+    mag = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
     if mag <= deadband_n:
-        out[:] = 0.0
+        out[0] = out[1] = out[2] = 0.0
     else:
-        np.multiply(force_n, 1.0 - deadband_n / mag, out=out)
+        k = 1.0 - deadband_n / mag
+        out[0], out[1], out[2] = f0 * k, f1 * k, f2 * k
     return out

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from controller.types import Gains, StabilityState
+from controller.types import Floats, Gains, MutableFloats, StabilityState
 
 #: Bounds of the scales (one source: the API, the docs and the tests read them here).
 MAX_DAMPING_SCALE = 10.0
@@ -101,13 +101,13 @@ class StabilityGuard:
             self._state = StabilityState(self.enabled, active, self.damping_scale, self.stiffness_scale)
         return self._state
 
-    def observe(self, force_n: np.ndarray, dt_s: float) -> None:
+    def observe(self, force_n: Floats, dt_s: float) -> None:
         """One tick of the detector on the force (3,) [N] and the scale's adaptation."""
         if not self.enabled:
             return
         self._t += dt_s
         t = self._t
-        f = force_n.tolist()
+        f = force_n.tolist() if isinstance(force_n, np.ndarray) else force_n
         a = dt_s / (dt_s + 1.0 / (2.0 * math.pi * DETECT_CUTOFF_HZ))
         lp = self._lp
         for i in range(3):
@@ -144,7 +144,7 @@ class StabilityGuard:
             if amp >= DECAY_RATIO * prev:  # not dying out: more damping
                 self._osc_t = t
 
-    def add_force(self, x_m: np.ndarray, v_m_s: np.ndarray, dt_s: float, u: np.ndarray) -> None:
+    def add_force(self, x_m: Floats, v_m_s: Floats, dt_s: float, u: MutableFloats) -> None:
         """Add the scales' effect to the law input ``u`` (3,) [N]: -(s - 1) D v + (1 - k) K x, per axis;
         x_m, v_m_s: the admittance offset [m] and its velocity [m/s]."""
         s = self.damping_scale

@@ -10,6 +10,7 @@ axis (x, y, z) in base axes. The loop answers a command it cannot carry out in i
 from __future__ import annotations
 
 import math
+from collections.abc import MutableSequence, Sequence
 from dataclasses import dataclass, fields, replace
 from typing import TYPE_CHECKING, Literal, get_args
 
@@ -19,6 +20,10 @@ from hardware.base import ArmState, Fault
 from hardware.values import Vec3, check_vec3
 from hardware.world import MAX_PAYLOAD_KG, MAX_POSITION_M, WorldCommand
 
+#: Numbers per axis or per joint as the tick passes them: an array, or plain floats (the hot path's lists).
+Floats = Sequence[float] | np.ndarray
+#: The same, changed in place.
+MutableFloats = MutableSequence[float] | np.ndarray
 Mode = Literal["follow", "hold", "adapt", "push"]
 Axis = Literal["x", "y", "z"]
 ForceSource = Literal["sensor", "current"]

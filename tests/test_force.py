@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.force import CurrentForce, SensorForce, calibrate_current
+from controller.current_calibration import calibrate_current
+from controller.current_force import CurrentForce
+from controller.force import SensorForce
 from controller.kinematics import workpartner_arm
 from hardware.base import ArmState
 from hardware.description import Tool

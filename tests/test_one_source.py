@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from pydantic import ValidationError
 
-from controller.controller import CONFIG_BOUNDS, ControllerConfig
+from controller.config import CONFIG_BOUNDS, ControllerConfig
 from hardware.backends import BACKENDS, CAN_RATE_BOUNDS_HZ, RATE_BOUNDS_HZ, open_backend
 from hardware.world import MAX_PAYLOAD_KG, WALL_STIFFNESS_BOUNDS, Payload, Wall
 from server.console.schemas import PayloadBody, WallBody

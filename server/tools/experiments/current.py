@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.force import CurrentCalibration, calibrate_current
+from controller.current_calibration import CurrentCalibration, calibrate_current
 from controller.kinematics import ArmModel, arm_by_name
 from hardware.backends import DEFAULT_RATE_HZ, open_backend, sim_world
 from hardware.base import Arm

@@ -1,0 +1,308 @@
+"""External force on the hand, base axes [N], from the joint motor currents (thesis section 4.4).
+
+Sign: ``force_n`` is the force the environment (a person, a contact) applies to the hand.
+
+Joint torque tau_m = k I with k = N eta k_t per joint (``JointSpec.torque_per_amp_nm``, or fitted by
+``controller.current_calibration``; optionally a different k for negative currents). The joints are position
+controlled, so most of the current that moves them is the drives' own tracking effort (the reflected rotor
+inertia, N^2 J_rotor ~ 17 kg m^2 on the shoulder, dominates): taken as external force it feeds the
+set-point's motion back into the admittance as a stiff spring, which a low-pass only destabilises. The
+external joint torque is therefore estimated with a generalised-momentum observer (De Luca and Mattone 2003;
+Haddadin et al. 2017): with p = M(q) dq (M with the rotor inertias),
+    r = K_O (p - p(0) - int(tau_m - tau_f - g(q) + C^T(q, dq) dq + r) dt),
+so that dr/dt = K_O (tau_ext - r): a first-order lag of the true external torque, free of acceleration
+(no differentiated encoder) and of the tracking torque. Friction tau_f, as a harmonic-drive joint shows it
+(stiction, rest hysteresis; ``hardware.sim.dynamics``): moving (|dq| above a threshold) the Coulomb +
+viscous model c sign(dq) + b dq; at rest the joint keeps the friction it had when it stopped, so the
+estimate takes c times the direction of its last motion (a play operator on q of ``play_counts`` encoder
+counts remembers it, also for motions too slow for the velocity readout). What it cannot see: at rest the
+true static friction can be anywhere in [-c_s, c_s] (breakaway c_s), a change of the external torque
+inside the band moves nothing and changes no current. So r is passed through a dead zone (soft: r - w
+sign(r) outside, 0 inside) of width w = c_s before the joint has moved (nothing known) and w =
+``memory_band_nm`` (default c_s - c: how far the rest friction can sit from its sliding value) after;
+``blind_band_nm`` is that width per joint and ``detectable`` is False when every joint's residual is
+inside it: a small force there is unobservable, not zero (the thesis saw loads under about 1 kg vanish in
+the current). F = (J J^T + lambda^2 I)^-1 J r on the task rows, then low-pass.
+
+Per tick the joint-wise arithmetic runs on plain floats (five joints: cheaper than numpy's calls); the
+matrix products stay numpy's, whose BLAS sums in its own order (the estimate must not change by a bit).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from controller.force import lowpass_alpha
+from controller.kinematics import ArmModel
+from hardware.base import frozen_array
+from hardware.values import check_float
+
+#: Corner of the low-pass on the velocity readout that tells sliding from rest [Hz].
+VELOCITY_CUTOFF_HZ = 20.0
+#: The momentum observer's gain per control period is capped at this (K_O dt <= 0.25): at 250 Hz over CAN
+#: the full 150 /s let the sampled data's errors through (follow drifted 4.5 mm after release, 1.5 mm capped).
+OBSERVER_GAIN_PER_PERIOD = 0.25
+_ZERO3 = frozen_array((0.0, 0.0, 0.0))
+
+
+class CurrentForce:
+    """Force from motor currents (module doc). observer_gain_per_s: K_O [1/s], the momentum observer's bandwidth
+    (at most ``OBSERVER_GAIN_PER_PERIOD / dt``); cutoff_hz: the low-pass after it; torque_per_amp_nm (nq,)
+    [N m/A]: default from the description; torque_per_amp_neg_nm: for negative currents (default the same);
+    friction_band_nm (nq,): the breakaway band c_s (default the description's ``static_friction_nm``);
+    memory_band_nm (nq,): the dead zone once a joint has moved (default c_s - c); damping_m: lambda of
+    the damped pseudo-inverse [m]; moving_rad_s: |dq| above which a joint counts as moving; play_counts:
+    width of the play operator that remembers the direction of the last motion [encoder counts]."""
+
+    def __init__(
+        self,
+        arm: ArmModel,
+        *,
+        observer_gain_per_s: float = 150.0,
+        cutoff_hz: float = 10.0,
+        torque_per_amp_nm: Sequence[float] | np.ndarray | None = None,
+        torque_per_amp_neg_nm: Sequence[float] | np.ndarray | None = None,
+        friction_band_nm: Sequence[float] | np.ndarray | None = None,
+        memory_band_nm: Sequence[float] | np.ndarray | None = None,
+        damping_m: float = 0.02,
+        moving_rad_s: float = 0.01,
+        play_counts: float = 15.0,
+    ) -> None:
+        joints = arm.description.joints
+        self.arm = arm
+        self.observer_gain_per_s = check_float("observer_gain_per_s", observer_gain_per_s, 0.1, 1000.0)
+        self.cutoff_hz = check_float("cutoff_hz", cutoff_hz, 0.1, 1000.0)
+        self.k_pos = self._per_joint("torque_per_amp_nm", torque_per_amp_nm, [j.torque_per_amp_nm for j in joints])
+        self.k_neg = self._per_joint("torque_per_amp_neg_nm", torque_per_amp_neg_nm, self.k_pos)
+        if np.any(self.k_pos <= 0.0) or np.any(self.k_neg <= 0.0):
+            raise ValueError("torque_per_amp_nm must be > 0 for every joint")
+        self.coulomb_nm = np.array([j.coulomb_friction_nm for j in joints])
+        self.band_nm = self._per_joint("friction_band_nm", friction_band_nm, [j.static_friction_nm for j in joints])
+        if np.any(self.band_nm < 0.0):
+            raise ValueError("friction_band_nm must be >= 0 for every joint")
+        default_memory = np.maximum(self.band_nm - self.coulomb_nm, 0.0)
+        self.memory_band_nm = self._per_joint("memory_band_nm", memory_band_nm, default_memory)
+        if np.any(self.memory_band_nm < 0.0):
+            raise ValueError("memory_band_nm must be >= 0 for every joint")
+        self._same_k = bool(np.array_equal(self.k_pos, self.k_neg))
+        #: Offset of each drive's current readout [A] (``JointSpec.current_offset_a``), taken out first.
+        self.current_offset_a = np.array([j.current_offset_a for j in joints])
+        self._offset = bool(np.any(self.current_offset_a))
+        self.viscous = np.array([j.viscous_friction_nm_s_per_rad for j in joints])
+        self.lam2 = check_float("damping_m", damping_m, 0.0, 1.0) ** 2
+        self.moving_rad_s = check_float("moving_rad_s", moving_rad_s, 0.0, 10.0)
+        counts = check_float("play_counts", play_counts, 0.0, 1e6)
+        self.play_rad = np.array([counts / max(j.counts_per_rad, 1e-9) for j in joints])
+        self.rows = np.flatnonzero(arm.task_axes)
+        self.force_n = _ZERO3
+        self.detectable = False
+        # the per-tick state and parameters as plain floats (nq,)
+        n = arm.nq
+        self._k_pos, self._k_neg = self.k_pos.tolist(), self.k_neg.tolist()
+        self._coulomb, self._viscous = self.coulomb_nm.tolist(), self.viscous.tolist()
+        self._band, self._memory = self.band_nm.tolist(), self.memory_band_nm.tolist()
+        self._play, self._offset_a = self.play_rad.tolist(), self.current_offset_a.tolist()
+        self._refl = arm.reflected_inertia_kg_m2.tolist()
+        self._tau = [0.0] * n  # the observer's estimate of the external joint torque, before the dead zone [N m]
+        self._residual = [0.0] * n
+        self._blind = list(self._band)  # what the estimate cannot see at rest: the dead zone's width now [N m]
+        self._dir = [0.0] * n  # direction of each joint's last motion (+1, -1; 0 before it moved)
+        self._anchor_q: list[float] | None = None
+        self._v_f = [0.0] * n
+        self._v_alpha = 1.0
+        self._inv_moving = 1.0 / max(self.moving_rad_s, 1e-9)
+        self._p0 = [0.0] * n
+        self._integral = [0.0] * n
+        self._started = False
+        self._gain = self.observer_gain_per_s
+        self._alpha_dt = -1.0
+        self._alpha = 1.0
+        self._lam2_eye = self.lam2 * np.eye(len(self.rows))
+        self._raw = np.zeros(3)
+        self._solved: tuple[np.ndarray, np.ndarray, np.ndarray, float] | None = None  # (J, Jt, cofactors, det)
+        self._gravity = np.asarray(arm.description.gravity_m_s2, dtype=float)
+        #: Weight of the configured payload at the end-effector [N] (base axes), taken out with g(q).
+        self.payload_weight_n = np.zeros(3)
+        self._payload = False
+
+    @property
+    def tau_ext_nm(self) -> np.ndarray:
+        """The observer's estimate of the external joint torque, before the dead zone [N m] (nq,)."""
+        return frozen_array(self._tau)
+
+    @property
+    def residual_nm(self) -> np.ndarray:
+        """That estimate after the dead zone [N m] (nq,): what the force is made of."""
+        return frozen_array(self._residual)
+
+    @property
+    def blind_band_nm(self) -> np.ndarray:
+        """What the estimate cannot see at rest: the dead zone's width per joint now [N m] (nq,)."""
+        return frozen_array(self._blind)
+
+    @property
+    def last_direction(self) -> np.ndarray:
+        """Direction of each joint's last motion (+1, -1; 0 before it moved) (nq,)."""
+        return frozen_array(self._dir)
+
+    def set_payload(self, mass_kg: float) -> None:
+        """A point mass held at the end-effector [kg]: its gravity torque -J_v^T m g joins g(q)."""
+        self.payload_weight_n[:] = float(mass_kg) * self._gravity
+        self._payload = mass_kg > 0.0
+
+    def _per_joint(self, name: str, value: object, default: object) -> np.ndarray:
+        a = np.array(default if value is None else value, dtype=float)
+        if a.shape != (self.arm.nq,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"{name} must be {self.arm.nq} finite numbers, got {value!r}")
+        return a
+
+    def tare(self) -> None:
+        """Zero the estimate and restart the observer at the next update (the current model needs no bias)."""
+        self.force_n = _ZERO3
+        self._tau[:] = [0.0] * self.arm.nq
+        self._started = False
+
+    def blind_force_n(self, J: np.ndarray) -> float:
+        """How large a force at the hand [N] the dead zone hides now: the blind band mapped like the residual.
+        J (6, nq): the Jacobian at the present q (the last ``update``'s, unchanged, reuses its factorisation)."""
+        x = self._solve(J, np.array(self._blind), reuse=True).tolist()
+        return math.sqrt(sum(v * v for v in x))
+
+    def joint_torque_nm(self, current_a: np.ndarray) -> np.ndarray:
+        """Motor torque at the joints (nq,) [N m] from the signed currents (nq,) [A]."""
+        return np.where(current_a >= 0.0, self.k_pos, self.k_neg) * current_a
+
+    def _remember_motion(self, q: list[float], dq: list[float]) -> None:
+        """The direction of each joint's last motion: the velocity's sign while |dq| is above ``moving_rad_s``,
+        else a play operator on q (width ``play_rad``), which also sees motions too slow for the readout."""
+        if not self._started or self._anchor_q is None:
+            self._anchor_q = q[:]
+        anchor, play, d, moving = self._anchor_q, self._play, self._dir, self.moving_rad_s
+        changed = False
+        for i in range(len(q)):
+            over, v, w = q[i] - anchor[i], dq[i], play[i]
+            if over < -w or v < -moving:
+                d[i] = -1.0
+                changed = True
+            elif over > w or v > moving:
+                d[i] = 1.0
+                changed = True
+        if changed:
+            blind = self._blind
+            for i in range(len(q)):
+                qi, w, a = q[i], play[i], anchor[i]
+                a = qi - w if qi - w > a else a
+                anchor[i] = qi + w if qi + w < a else a
+                blind[i] = self._band[i] if d[i] == 0.0 else self._memory[i]
+
+    def update(self, q: np.ndarray, dq: np.ndarray, current_a: np.ndarray, J: np.ndarray, dt_s: float) -> np.ndarray:
+        """New filtered estimate (3,) [N] (read-only) from q, dq, currents (nq,) and J (6, nq) at q."""
+        model, data, n = self.arm.model, self.arm.data, self.arm.nq
+        dql, cur = dq.tolist(), current_a.tolist()
+        if self._offset:
+            cur = [cur[i] - self._offset_a[i] for i in range(n)]
+        k = self._k_pos
+        if not self._same_k:
+            k = [k[i] if cur[i] >= 0.0 else self._k_neg[i] for i in range(n)]
+        g = pin.computeGeneralizedGravity(model, data, q).tolist()
+        # p = M dq, rotor inertias included: RNEA with zero velocity and dq as acceleration is M dq + g
+        p = pin.rnea(model, data, q, self.arm.zero_nq, dq).tolist()
+        refl = self._refl
+        for i in range(n):
+            p[i] = (p[i] - g[i]) + refl[i] * dql[i]
+        if self._payload:  # the payload's gravity torque joins the arm's (not its momentum: a point mass)
+            w0, w1, w2 = self.payload_weight_n.tolist()
+            Jx, Jy, Jz = J[:3].tolist()
+            for i in range(n):
+                g[i] -= Jx[i] * w0 + Jy[i] * w1 + Jz[i] * w2
+        if dt_s != self._alpha_dt:
+            self._alpha, self._alpha_dt = lowpass_alpha(self.cutoff_hz, dt_s), dt_s
+            self._v_alpha = lowpass_alpha(VELOCITY_CUTOFF_HZ, dt_s)
+            self._gain = min(self.observer_gain_per_s, OBSERVER_GAIN_PER_PERIOD / dt_s)
+            self._started = False
+        # how much each joint is at rest (1) or sliding (0), from the low-passed velocity readout: a
+        # continuous blend, since a switch on the noisy readout flips the dead zone on and off (a relay)
+        va, inv, v_f = self._v_alpha, self._inv_moving, self._v_f
+        rest = [0.0] * n
+        for i in range(n):
+            v = v_f[i] = v_f[i] + va * (dql[i] - v_f[i])
+            v = 1.0 - (v if v >= 0.0 else -v) * inv
+            rest[i] = v if v > 0.0 else 0.0
+        self._remember_motion(q.tolist(), dql)
+        # dp/dt without the external torque: tau_m - tau_f - g + C^T dq; tau_f: sliding model, or at rest the
+        # sliding friction of the last motion; a joint turning (slow, against its last direction) already
+        # slides the other way
+        dp = (pin.computeCoriolisMatrix(model, data, q, dq).T @ dq).tolist()
+        d, cou, vis = self._dir, self._coulomb, self._viscous
+        for i in range(n):
+            v = dql[i]
+            s = (1.0 if v > 0.0 else -1.0) if v * d[i] < 0.0 else d[i]
+            dp[i] = ((k[i] * cur[i] - g[i] + dp[i]) - cou[i] * s) - vis[i] * v
+        tau, gain = self._tau, self._gain
+        if not self._started:  # start where the statics put it: r = g - tau_m (+ friction), no transient
+            self._started = True
+            self._p0 = p
+            for i in range(n):
+                tau[i] = -dp[i]
+                self._integral[i] = -tau[i] / gain
+        else:
+            integral, p0 = self._integral, self._p0
+            for i in range(n):
+                integral[i] += (dp[i] + tau[i]) * dt_s
+                tau[i] = gain * (p[i] - p0[i] - integral[i])
+        # static joints: dead zone of the blind band (soft); moving joints: as is
+        r, blind = self._residual, self._blind
+        detectable = False
+        for i in range(n):
+            t, band, at_rest = tau[i], blind[i], rest[i]
+            mag = t if t >= 0.0 else -t
+            detectable = detectable or at_rest == 0.0 or mag > band
+            shrink = (mag if mag < band else band) * at_rest
+            r[i] = t - shrink if t > 0.0 else t + shrink if t < 0.0 else t - 0.0 * shrink
+        self.detectable = detectable
+        raw = self._raw
+        raw[self.rows] = self._solve(J, np.array(r), reuse=False)
+        a = self._alpha
+        f0, f1, f2 = self.force_n.tolist()
+        r0, r1, r2 = raw.tolist()
+        force = np.array([f0 + a * (r0 - f0), f1 + a * (r1 - f1), f2 + a * (r2 - f2)])
+        force.setflags(write=False)
+        self.force_n = force
+        return force
+
+    def _solve(self, J: np.ndarray, torque_nm: np.ndarray, reuse: bool) -> np.ndarray:
+        """(J J^T + lambda^2 I)^-1 J tau on the task rows; with ``reuse`` the last factorisation when it was of J."""
+        solved = self._solved
+        if not reuse or solved is None or solved[0] is not J:
+            Jt = J[self.rows]
+            A = Jt @ Jt.T + self._lam2_eye
+            co, det = cofactors(A)
+            solved = self._solved = (J, Jt, co, det)
+        _, Jt, co, det = solved
+        b = Jt @ torque_nm
+        if co.size == 0:
+            return np.linalg.solve(Jt @ Jt.T + self._lam2_eye, b)
+        out: np.ndarray = co @ b / det
+        return out
+
+
+def cofactors(A: np.ndarray) -> tuple[np.ndarray, float]:
+    """(cofactor matrix, det) of a 3x3 ``A`` for A^-1 = co / det; an empty matrix when A is not 3x3 or singular
+    (numpy's solve costs ~10 us on tiny systems, the cofactors a few float operations)."""
+    if A.shape == (3, 3):
+        (a, b_, c), (d, e, f), (g, h, i) = A.tolist()
+        co = np.array(
+            [
+                [e * i - f * h, c * h - b_ * i, b_ * f - c * e],
+                [f * g - d * i, a * i - c * g, c * d - a * f],
+                [d * h - e * g, b_ * g - a * h, a * e - b_ * d],
+            ]
+        )
+        det = a * co[0, 0] + b_ * co[1, 0] + c * co[2, 0]
+        if abs(det) > 1e-300:
+            return co, float(det)
+    return np.zeros((0, 0)), 0.0
