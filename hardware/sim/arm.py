@@ -21,51 +21,44 @@ applies on the hand (person + hand spring + wall + static payload weight m g), i
 constant bias (seeded, up to ``FT_BIAS_N``) and noise ``FT_NOISE_N``; torques about the end-effector origin
 are zero plus noise (all forces act at that point).
 
-Readout: ``q_rad`` is the encoder position (quantised to one count), ``dq_rad_s`` the drive's velocity
-estimate: the encoder difference over its last physics sub-step (0.5 ms at 1 kHz; one count per sub-step
-is 2.8 mrad/s on the shoulder), ``current_a`` the drive's active current averaged over the
-control period (the drive filters its current readout; a single loop sample would alias the loop's
-sub-period activity into the force estimate), with noise and per-mille quantisation
-(``hardware.sim.drive``), ``wrench`` the F/T sensor or None.
+Readout (``hardware.sim.readout``): ``q_rad`` is the encoder position (quantised to one count),
+``dq_rad_s`` the drive's velocity estimate: the encoder difference over its last physics sub-step (0.5 ms at
+1 kHz; one count per sub-step is 2.8 mrad/s on the shoulder), ``current_a`` the drive's active current
+averaged over the control period (the drive filters its current readout; a single loop sample would alias
+the loop's sub-period activity into the force estimate), with noise and per-mille quantisation, ``wrench``
+the F/T sensor or None. A period's physics: ``hardware.sim.physics``.
 
 Bare dynamics (no drives, friction and stops switchable): ``hardware.sim.dynamics.RigidArm``; ``SimArm(...,
 friction=False)`` runs the drives on a frictionless arm.
 
 Ground truth for tests and the browser (base axes, state at the end of the last ``command()``):
-``hand_position_m()``, ``applied_force_n()``, ``contact_force_n()``, ``t_s`` / ``sim_time_s``.
+``hand_position_m()``, ``applied_force_n()``, ``contact_force_n()`` (read-only arrays, made when first
+asked after a tick), ``t_s`` / ``sim_time_s``.
 """
 
 from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Sequence
 
 import numpy as np
 
 from hardware.base import ArmError, ArmState, Fault, frozen_array
 from hardware.description import ArmDescription
-from hardware.sim.drive import DriveBank
-from hardware.sim.drive_period import DrivePeriod
-from hardware.sim.dynamics import RigidArm
-from hardware.sim.dynamics_period import DynamicsPeriod
-from hardware.sim.forces import WorldForces
 from hardware.sim.perturb import perturb_description
+from hardware.sim.physics import FOLLOWING_ERROR_RAD as FOLLOWING_ERROR_RAD
+from hardware.sim.physics import STOP_MARGIN_RAD as STOP_MARGIN_RAD
+from hardware.sim.physics import ArmPhysics, Truth
 from hardware.sim.readout import FT_BIAS_N as FT_BIAS_N
 from hardware.sim.readout import FT_NOISE_N as FT_NOISE_N
 from hardware.sim.readout import FT_NOISE_NM as FT_NOISE_NM
 from hardware.sim.readout import Readout
-from hardware.sim.scalar import max_abs
 from hardware.world import SimWorld, WorldCommand, with_command
 
 #: Largest physics sub-step [s].
 MAX_PHYSICS_DT_S = 0.0005
-#: Joints closer than this to a limit [rad] (plus twice a period's travel) get the hard-stop check.
-STOP_MARGIN_RAD = 0.01
 #: Quick stop: time to bring a reference moving at full speed to rest [s].
 QUICK_STOP_S = 0.1
-#: Following-error window of the drives [rad] (Elmo 0x6065): beyond it the drive faults.
-FOLLOWING_ERROR_RAD = 0.1
 
 
 class SimArm:
@@ -90,41 +83,26 @@ class SimArm:
         self._desc = desc
         # the arm simulated: the description, or one that differs from it (``hardware.sim.perturb``)
         self._true = desc if sim_perturb is None else perturb_description(desc, sim_perturb)
-        self._dyn = RigidArm(self._true, friction=friction)
-        n = desc.nq
-        q0 = np.array(desc.home_q_rad if q0_rad is None else q0_rad, dtype=float)
-        if q0.shape != (n,) or not np.all(np.isfinite(q0)):
-            raise ValueError(f"q0_rad must be {n} finite joint positions [rad], got {q0_rad!r}")
-        if np.any(q0 < self._dyn.q_min) or np.any(q0 > self._dyn.q_max):
-            raise ValueError("q0_rad must be within the joint limits")
-        self._dyn.set_state(q0)
-        self._drives = DriveBank(self._true, self._dyn.inertia_diag)
         self._nq = desc.nq
-        self._mean_current_a = [0.0] * desc.nq  # the active current averaged over the last period [A]
-        self._velocity_rad_s = [0.0] * desc.nq  # the drive's velocity estimate [rad/s]
         self._period = float(control_period_s)
         self._nsub = max(substeps, math.ceil(self._period / MAX_PHYSICS_DT_S - 1e-9))
         self._dt = self._period / self._nsub
-        self._decel = self._drives.max_speed / QUICK_STOP_S
-        self._gravity = np.array(desc.gravity_m_s2, dtype=float)
-        self._readout = Readout(self._drives, np.random.default_rng(seed), ft_sensor)
-        # the hand (q it was computed at, position, linear Jacobian) of the last _update_outputs
-        self._hand_at: tuple[list[float], list[float], np.ndarray] = ([], [], np.zeros((3, desc.nq)))
-        self._enc_at: tuple[list[float], list[float]] = ([], [])  # (q, its encoder reading) of the last period
-        self._f_buf = np.zeros(3)  # a force handed to numpy's J^T f and R^T f
-        self._zero3 = frozen_array(np.zeros(3))
+        q0 = np.array(desc.home_q_rad if q0_rad is None else q0_rad, dtype=float)
+        self._physics = ArmPhysics(self._true, q0, friction=friction, period_s=self._period, substeps=self._nsub)
+        self._decel = self._physics.drives.max_speed / QUICK_STOP_S
+        self._readout = Readout(self._physics.drives, np.random.default_rng(seed), ft_sensor)
         self._world_lock = threading.Lock()
         self._world = SimWorld()
-        self._forces = WorldForces(self._world, self._gravity)
         self._t = 0.0
         self._enabled = False
         self._stopping = False  # quick-stop deceleration in progress
         self._stopped = False  # stop latch
         self._faults: tuple[Fault, ...] = ()
         self._closed = False
-        # the last tick's (hand position, applied force, contact force): lists, or the world's frozen arrays
-        self._truth: tuple[list[float], Sequence[float] | np.ndarray, Sequence[float] | np.ndarray] = ([], [], [])
-        self._truth_arrays: tuple[object, tuple[np.ndarray, np.ndarray, np.ndarray]] = (None, (self._zero3,) * 3)
+        # the last tick's ground truth (physics.outputs) and its arrays, made when asked (_ground_truth)
+        self._truth: Truth = ([], [], (0.0, 0.0, 0.0))
+        none = frozen_array(np.zeros(3))
+        self._truth_arrays: tuple[object, tuple[np.ndarray, np.ndarray, np.ndarray]] = (None, (none, none, none))
         self._update_outputs()
 
     # --- hardware.Arm ---------------------------------------------------------------------------------
@@ -145,38 +123,28 @@ class SimArm:
     def command(self, q_rad: np.ndarray) -> None:
         """Take set-points (ignored unless enabled) and advance the physics by one control period."""
         q = np.asarray(q_rad, dtype=float)
-        if q.shape != (self._nq,) or not _finite(q_list := q.tolist()):
+        if q.shape != (self._nq,) or not math.isfinite(sum(q_list := q.tolist())):
             raise ValueError(f"q_rad must be {self._nq} finite joint positions [rad], got {q_rad!r}")
         if self._closed:
             return
-        world = self._world
-        if world is not self._forces.world:
-            self._forces = WorldForces(world, self._gravity)
-            self._dyn.set_payload(world.payload.mass_kg)
-        drives = None
-        if self._enabled:
-            drives = self._drives.begin()
-            drives.new_setpoint(q_list, self._period)
-        elif self._stopping:
-            if self._drives.quick_stop(self._decel, self._period):
+        physics = self._physics
+        physics.set_world(self._world)
+        driven = False
+        if self._enabled or self._stopping:
+            driven, code, message = physics.period(q_list if self._enabled else None, self._t, self._decel)
+            if not driven:  # the quick stop is done
                 self._stopping = False
-            else:
-                drives = self._drives.begin()
-        q_now = None
-        if drives is not None:
-            phys = self._integrate(drives)
-            drives.store()
-            if self._check_faults(drives, phys):
-                q_now = phys.q
-        else:
-            self._brake()
+            elif code:
+                self._fault(code, message)
+        if not driven:
+            physics.brake()
         self._t += self._period
-        self._update_outputs(q_now)
+        self._update_outputs()
 
     @property
     def current_limit_a(self) -> np.ndarray:
         """Each drive's present current limit [A] (nq,): the peak, or the rated current once I^2t is spent."""
-        return self._drives.limit_a.copy()
+        return self._physics.drives.limit_a.copy()
 
     def enable(self) -> None:
         """Release the brakes and hold the current pose; ArmError when stopped, faulted or closed."""
@@ -189,7 +157,7 @@ class SimArm:
         if self._enabled:
             return
         # Hold where the joints are; a drive still decelerating from a stop keeps its integrator.
-        self._drives.hold(self._dyn.q, keep_integrator=self._stopping)
+        self._physics.hold(keep_integrator=self._stopping)
         self._stopping = False
         self._enabled = True
         self._update_outputs()
@@ -198,7 +166,7 @@ class SimArm:
         """Brakes on, power stage off: the pose is held, set-points are ignored."""
         self._enabled = False
         self._stopping = False
-        self._brake()
+        self._physics.brake()
         self._update_outputs()
 
     def stop(self) -> None:
@@ -276,112 +244,21 @@ class SimArm:
 
     # --- internals ------------------------------------------------------------------------------------
 
-    def _integrate(self, drives: DrivePeriod) -> DynamicsPeriod:
-        """One control period of drives and physics in sub-steps; the joint state it ends in."""
-        n, nq, dt = self._nsub, self._nq, self._dt
-        phys = self._dyn.begin()
-        q, v = phys.q, phys.v  # updated in place by phys.step
-        # Hard stops are only evaluated when a joint could reach a limit within this period.
-        stops = phys.near_limits(2.0 * self._period * max_abs(v) + STOP_MARGIN_RAD)
-        contact = self._forces.any_contact
-        mean = [0.0] * nq
-        before = drives.encoder_rad
-        for k in range(n):
-            tau = drives.update(q, v, (k + 1) / n, dt)
-            current = drives.current_a
-            for i in range(nq):
-                mean[i] += current[i]
-            if contact:
-                self._add_contact(tau, self._t + k * dt, q)
-            before = drives.encoder_rad
-            phys.step(tau, dt, stops)
-        phys.store()
-        now = self._drives.encoder_floats(q)
-        velocity = [0.0] * nq
-        for i in range(nq):
-            mean[i] /= n
-            velocity[i] = (now[i] - before[i]) / dt
-        self._mean_current_a, self._velocity_rad_s = mean, velocity
-        self._enc_at = (q[:], now)
-        return phys
-
-    def _add_contact(self, tau: list[float], t_s: float, q: list[float]) -> None:
-        """Add (in place) J^T f of the world's contact forces on the hand at the present joint state to tau."""
-        dyn = self._dyn
-        hand = self._hand_at
-        if hand[0] == q:  # the first sub-step: the hand the last outputs computed
-            p, J = hand[1], hand[2]
-        else:
-            p_arr, J = dyn.hand()
-            p = p_arr.tolist()
-        f, _ = self._forces.contact(t_s, p, (J @ dyn.v).tolist())
-        buf = self._f_buf
-        buf[:] = f
-        jtf = (J.T @ buf).tolist()
-        for i in range(self._nq):
-            tau[i] += jtf[i]
-
-    def _check_faults(self, drives: DrivePeriod, phys: DynamicsPeriod) -> bool:
-        """Latch a fault if the period ended in one; True when the joints are still where ``phys`` says."""
-        dyn = self._dyn
-        if not (_finite(phys.q) and _finite(phys.v)):
-            dyn.set_state(np.clip(self._drives.ref, dyn.q_min, dyn.q_max))
-            self._fault("sim_diverged", "physics state became non-finite; arm placed at its reference")
-            return False
-        err = drives.error
-        if max_abs(err) > FOLLOWING_ERROR_RAD:
-            size = [abs(e) for e in err]
-            worst = size.index(max(size))
-            name = self._desc.joints[worst].name
-            self._fault("following_error", f"{name}: following error {err[worst]:+.3f} rad over the window")
-        return True
-
     def _fault(self, code: str, message: str) -> None:
         self._faults = (*self._faults, Fault(code=code, message=message, t_s=self._t, source="arm"))
         self._enabled = False
         self._stopping = False
-        self._brake()
+        self._physics.brake()
 
-    def _brake(self) -> None:
-        """Brakes on, power stage off: the joints locked, no current, no velocity."""
-        self._dyn.lock()
-        self._drives.current_a[:] = 0.0
-        self._mean_current_a = [0.0] * self._nq
-        self._velocity_rad_s = [0.0] * self._nq
-
-    def _update_outputs(self, q: list[float] | None = None) -> None:
-        """Ground truth and the cached ArmState at the current sim time (q: the joint positions, if known)."""
-        dyn, forces = self._dyn, self._forces
-        if q is None:
-            q = dyn.q.tolist()
-        p_arr, J = dyn.hand()
-        p = p_arr.tolist()
-        self._hand_at = (q, p, J)
-        applied: np.ndarray = forces.weight_n
-        if forces.any_contact:
-            contact, wall = forces.contact(self._t, p, (J @ dyn.v).tolist())
-            w = forces.weight_vec_n
-            total = [contact[0] + w[0], contact[1] + w[1], contact[2] + w[2]]
-            self._truth = (p, total, wall)
-            applied = self._f_buf
-            applied[:] = total
-        else:
-            self._truth = (p, forces.weight_frozen_n, self._zero3)
-        force_ee = (dyn.ee_rotation().T @ applied).tolist() if self._readout.ft_sensor else None
-        enc_q, enc = self._enc_at
+    def _update_outputs(self) -> None:
+        """Ground truth and the cached ArmState at the current sim time."""
+        physics = self._physics
+        q_enc, force_ee, self._truth = physics.outputs(self._t, self._readout.ft_sensor)
         self._state = self._readout.sample(
             self._t,
-            enc if enc_q == q else self._drives.encoder_floats(q),
-            self._velocity_rad_s,
-            self._mean_current_a,
+            q_enc,
+            physics.velocity_rad_s,
+            physics.mean_current_a,
             force_ee,
             (self._enabled, self._stopped, self._faults),
         )
-
-
-def _finite(values: list[float]) -> bool:
-    """True when every value is finite (x - x is 0.0 exactly then, NaN for inf and NaN)."""
-    for x in values:  # noqa: SIM110 (all() over a generator: a call per value, for the tick-work guard)
-        if x - x != 0.0:
-            return False
-    return True

@@ -29,7 +29,7 @@ Per joint (joint-side units; the motor-side loop of an Elmo drive is the same lo
 
 from __future__ import annotations
 
-import math
+import struct
 
 import numpy as np
 
@@ -109,6 +109,9 @@ class DriveBank:
         for k, name in enumerate(STATE_ROWS):
             setattr(self, name, self.state[k * n : (k + 1) * n])
         self.limit_a[:] = self.peak_a
+        # floats into ``state`` through its buffer (struct packs a list 2x as fast as a numpy slice copies it)
+        self.packer = struct.Struct(f"@{len(STATE_ROWS) * n}d")
+        self.state_buffer = self.state.data
         self._cpr = self.counts_per_rad.tolist()
         self._rpc = self.rad_per_count.tolist()
         self.loop_constants = self._per_joint_loop_constants()
@@ -134,12 +137,12 @@ class DriveBank:
 
     def encoder_floats(self, q_rad: list[float]) -> list[float]:
         """``encoder`` on floats: the same numbers, as a list."""
-        out = [0.0] * self.nq
+        out, big, shift = [0.0] * self.nq, RINT_MAX, RINT_SHIFT
         for i, c in enumerate(self._cpr):
             x = q_rad[i] * c
-            if -RINT_MAX < x < RINT_MAX:  # rint(x), hardware.sim.scalar
-                r = (x + RINT_SHIFT) - RINT_SHIFT
-                out[i] = (r if r != 0.0 else math.copysign(0.0, x)) * self._rpc[i]
+            if -big < x < big:  # rint(x), hardware.sim.scalar
+                r = (x + shift) - shift
+                out[i] = (r if r != 0.0 else 0.0 * x) * self._rpc[i]
             else:
                 out[i] = rint(x) * self._rpc[i]
         return out

@@ -11,7 +11,6 @@ gives NaN and a zero keeps numpy's sign). The loops call no functions: the per-t
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 from hardware.sim.scalar import RINT_MAX, RINT_SHIFT, rint
@@ -24,7 +23,8 @@ STATE_ROWS = ("ref", "ref_start", "dref", "v_ff", "tau_ff", "ff_a", "integ", "i2
 
 
 class DrivePeriod:
-    """The drives' state (lists of nq floats, named as ``DriveBank``'s arrays) for one control period.
+    """The drives' state (lists of nq floats, named as ``DriveBank``'s arrays) for one control period (or the next
+    ones after ``store()``, as long as nothing else writes the bank's arrays).
 
     ``encoder_rad``: the encoder positions the last ``update`` read [rad].
     """
@@ -92,13 +92,14 @@ class DrivePeriod:
         rs, dr, ff = self.ref_start, self.dref, self.ff_a
         n = len(rs)
         tau, current, error, enc = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+        big, shift = RINT_MAX, RINT_SHIFT  # locals: read once, not per joint
         for i, c in enumerate(self._bank.loop_constants):
             cpr, rpc, db, kp, ki, kd, ls, icb, tpa, r2, budget, half, rated, peak, free = c
             vi = v_rad_s[i]
             x = q_rad[i] * cpr  # the encoder: np.rint(q * counts_per_rad) * rad_per_count
-            if -RINT_MAX < x < RINT_MAX:
-                r = (x + RINT_SHIFT) - RINT_SHIFT
-                q_enc = enc[i] = (r if r != 0.0 else math.copysign(0.0, x)) * rpc
+            if -big < x < big:
+                r = (x + shift) - shift
+                q_enc = enc[i] = (r if r != 0.0 else 0.0 * x) * rpc
             else:
                 q_enc = enc[i] = rint(x) * rpc
             e = rs[i] + dr[i] * frac
@@ -140,9 +141,10 @@ class DrivePeriod:
     def store(self) -> None:
         """Write the period's state back into the bank's arrays."""
         b = self._bank
-        b.state[:] = (
-            self.ref + self.ref_start + self.dref + self.v_ff + self.tau_ff + self.ff_a + self.integ + self.i2t
-            + self.limit_a + self.current_a + self.error
+        b.packer.pack_into(
+            b.state_buffer, 0, *self.ref, *self.ref_start, *self.dref, *self.v_ff, *self.tau_ff, *self.ff_a,
+            *self.integ, *self.i2t, *self.limit_a, *self.current_a, *self.error,
         )  # fmt: skip
         if self._folds:
             b.folded[:] = self.folded
+            self._folds = False

@@ -28,6 +28,8 @@ All arrays are shape (nq,) joint-side quantities [rad, rad/s, N m] unless stated
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 import pinocchio as pin
 
@@ -98,9 +100,13 @@ class RigidArm:
         self.state = np.zeros(len(STATE_ROWS) * n)
         for k, name in enumerate(STATE_ROWS):
             setattr(self, name, self.state[k * n : (k + 1) * n])
-        self.qv = self.state[: 2 * n]  # q and v, as ABA reads them
         self.q[:] = desc.home_q_rad
         self.tau_buffer = np.zeros(n)  # the torques handed to ABA
+        # floats into the arrays (struct packs a list twice as fast as numpy's slice assignment converts it)
+        self.qv_packer = struct.Struct(f"@{2 * n}d")  # q and v, the first rows of state
+        self.rest_packer = struct.Struct(f"@{(len(STATE_ROWS) - 2) * n}d")  # the rows after them
+        self.tau_packer = struct.Struct(f"@{n}d")
+        self.state_buffer, self.tau_view = self.state.data, self.tau_buffer.data
         #: (v, the bristles' relaxation rate at v) of the last step with friction (``DynamicsPeriod``).
         self.relax_at: tuple[list[float], list[float] | None] = ([], None)
 
@@ -139,13 +145,19 @@ class RigidArm:
         V = float(pin.computePotentialEnergy(self.model, self.data, self.q))
         return T + V
 
+    def hand_position(self) -> np.ndarray:
+        """Hand position [m] (3,) in base axes at the current q (forward kinematics only; a view that the next
+        kinematics call overwrites), as ``hand()`` gives it."""
+        pin.framesForwardKinematics(self.model, self.data, self.q)
+        return self._ee_pose.translation
+
     def hand(self) -> tuple[np.ndarray, np.ndarray]:
         """Hand position [m] (3,) and linear Jacobian (3, nq) in base axes at the current q."""
         J6 = pin.computeFrameJacobian(self.model, self.data, self.q, self.ee_frame_id, pin.LOCAL_WORLD_ALIGNED)
         return self._ee_pose.translation, J6[:3]
 
     def ee_rotation(self) -> np.ndarray:
-        """Rotation of the end-effector frame in base axes (3, 3), from the last ``hand()``/FK call."""
+        """Rotation of the end-effector frame in base axes (3, 3), from the last ``hand()``/``hand_position()``."""
         return self._ee_pose.rotation
 
     # --- one step -------------------------------------------------------------------------------------

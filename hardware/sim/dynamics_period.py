@@ -73,13 +73,12 @@ class DynamicsPeriod:
             self.friction_nm = fr
         if stops and arm.stops_enabled:
             tau = self._stops(tau)
-        buf = arm.tau_buffer
-        buf[:] = tau
-        a = pin.aba(arm.model, arm.data, arm.q, arm.v, buf).tolist()
+        arm.tau_packer.pack_into(arm.tau_view, 0, *tau)
+        a = pin.aba(arm.model, arm.data, arm.q, arm.v, arm.tau_buffer).tolist()
         for i in range(n):  # v += a dt, then q += v dt
             vi = v[i] = v[i] + a[i] * dt_s
             q[i] += vi * dt_s
-        arm.qv[:] = q + v
+        arm.qv_packer.pack_into(arm.state_buffer, 0, *q, *v)
         if arm.friction_enabled:
             # Implicit update of the bristle state: z' = (z + v dt) / (1 + dt |v| / z_max(v)).
             relax = self._relax = self._relaxation(v)
@@ -121,6 +120,6 @@ class DynamicsPeriod:
     def store(self) -> None:
         """Write the state back into the arm's array (q and v are already there)."""
         arm = self._arm
-        arm.state[arm.nq * 2 :] = self.z + self.friction_nm + self.stop_nm
+        arm.rest_packer.pack_into(arm.state_buffer, arm.qv_packer.size, *self.z, *self.friction_nm, *self.stop_nm)
         if self._relax is not None:
             arm.relax_at = (self.v[:], self._relax)

@@ -49,6 +49,8 @@ class WorldForces:
         self.weight_vec_n = _vec3(self.weight_n)
         #: True when something other than the payload may push the hand (the Jacobian is needed).
         self.any_contact = self.has_push or self.has_spring or self.has_wall
+        #: True when a force depends on the hand's position and velocity (a spring or a wall).
+        self.needs_motion = self.has_spring or self.has_wall
 
     def push(self, t_s: float) -> Vec3 | None:
         """The person's push at sim time t [N] (3,), or None when not acting."""

@@ -9,12 +9,12 @@
 
 One draw of ``n + 6`` standard normals per sample (currents, then the sensor's six axes; drawn also without
 a sensor), from the arm's generator. The sample's arrays are read-only views of one fresh array per tick
-(one copy, never written again by the simulator).
+(one immutable buffer per tick: they cannot be made writeable).
 """
 
 from __future__ import annotations
 
-import math
+import struct
 
 import numpy as np
 
@@ -38,6 +38,8 @@ class Readout:
         self._ft_bias: list[float] = rng.uniform(-FT_BIAS_N, FT_BIAS_N, 3).tolist() + [0.0] * 3
         self._ft_noise = [FT_NOISE_N] * 3 + [FT_NOISE_NM] * 3
         self._lsb: list[float] = (drives.rated_a * 1e-3).tolist()
+        self._noise = np.empty(self._nq + 6)
+        self._packers = {k: struct.Struct(f"@{3 * self._nq + k}d") for k in (0, 6)}  # without, with the wrench
 
     def drift_bias(self, force_n: object) -> None:
         """Add ``force_n`` [N] (sensor axes, 3) to the F/T sensor's bias."""
@@ -53,25 +55,28 @@ class Readout:
         flags: tuple[bool, bool, tuple[Fault, ...]],
     ) -> ArmState:
         """The state at t: encoder positions, velocity estimate, mean active currents (true, as floats), the
-        force on the hand in end-effector axes (3, needed with a sensor), (enabled, stopped, faults)."""
+        force on the hand in end-effector axes (3; None: no sensor), (enabled, stopped, faults)."""
         n = self._nq
-        noise = self._rng.standard_normal(n + 6).tolist()
-        values = q_enc_rad + dq_rad_s + mean_current_a + (self._ft_bias[:] if self.ft_sensor else [])
+        noise = self._rng.standard_normal(out=self._noise).tolist()  # n + 6 normals, into a buffer
+        current, big, shift = [0.0] * n, RINT_MAX, RINT_SHIFT
         for i, lsb in enumerate(self._lsb):  # np.rint((mean + CURRENT_NOISE_A * noise[:n]) / lsb) * lsb
             x = (mean_current_a[i] + CURRENT_NOISE_A * noise[i]) / lsb
-            if -RINT_MAX < x < RINT_MAX:
-                r = (x + RINT_SHIFT) - RINT_SHIFT
-                values[2 * n + i] = (r if r != 0.0 else math.copysign(0.0, x)) * lsb
+            if -big < x < big:
+                r = (x + shift) - shift
+                current[i] = (r if r != 0.0 else 0.0 * x) * lsb  # 0.0 * x: numpy's signed zero
             else:
-                values[2 * n + i] = rint(x) * lsb
-        if force_ee_n is not None:  # noise[n:] * ft_noise + bias, then the force on the first three
+                current[i] = rint(x) * lsb
+        wrench: list[float] = []
+        if force_ee_n is not None:  # noise[n:] * ft_noise + bias, plus the force on the first three
+            wrench = [0.0] * 6
             for j, s in enumerate(self._ft_noise):
-                values[3 * n + j] = noise[n + j] * s + values[3 * n + j]
+                wrench[j] = noise[n + j] * s + self._ft_bias[j]
             for j in range(3):
-                values[3 * n + j] += force_ee_n[j]
-        buf = np.array(values)
-        buf.setflags(write=False)
+                wrench[j] += force_ee_n[j]
+        # One immutable buffer: its arrays are read-only and cannot be made writeable.
+        buf = np.frombuffer(self._packers[len(wrench)].pack(*q_enc_rad, *dq_rad_s, *current, *wrench))
         enabled, stopped, faults = flags
         # positional (t_s, q_rad, dq_rad_s, current_a, wrench, enabled, stopped, faults): cheaper than keywords
-        wrench = buf[3 * n :] if self.ft_sensor else None
-        return ArmState(t_s, buf[:n], buf[n : 2 * n], buf[2 * n : 3 * n], wrench, enabled, stopped, faults)
+        return ArmState(
+            t_s, buf[:n], buf[n : 2 * n], buf[2 * n : 3 * n], buf[3 * n :] if wrench else None, enabled, stopped, faults
+        )

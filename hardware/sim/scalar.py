@@ -21,7 +21,7 @@ def rint(x: float) -> float:
     """``np.rint`` of one float, bit for bit: ties to even, the sign of a zero result kept, inf and NaN passed."""
     if -RINT_MAX < x < RINT_MAX:
         r = (x + RINT_SHIFT) - RINT_SHIFT
-        return r if r != 0.0 else math.copysign(0.0, x)
+        return r if r != 0.0 else 0.0 * x  # 0.0 * x: the sign of x
     return float(np.rint(x))
 
 
