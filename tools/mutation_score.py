@@ -24,7 +24,6 @@ ROOT = Path(__file__).resolve().parents[1]
 MUTANTS = ROOT / "build" / "mutation" / "mutants"
 OUT = ROOT / "build" / "mutation" / "score.json"
 ARCHIVE = ROOT / "build" / "mutation" / "results.json"
-_LOOP = "server.control.loop.xǁControlLoopǁ"
 _TICK = "server.control.tick.xǁLoopTickǁ"
 #: The safety-critical functions of each module, as mutmut mutant-name patterns.
 SCOPE: dict[str, list[str]] = {
@@ -34,6 +33,7 @@ SCOPE: dict[str, list[str]] = {
         *(
             f"{_TICK}{name}__mutmut_*"
             for name in (
+                "submit",
                 "tick",
                 "_step",
                 "_publish",
@@ -47,7 +47,6 @@ SCOPE: dict[str, list[str]] = {
             )
         ),
     ],
-    "server/control/loop.py": [f"{_LOOP}submit__mutmut_*"],
     # The inbox that merges requests and applies settings and world values in order (split out of the loop).
     "server/control/inbox.py": ["server.control.inbox.xǁInboxǁ*"],
     # The set-point checks themselves, the non-finite state check and the hold step (split out of the loop).

@@ -91,7 +91,10 @@ class Inbox:
         elif self._world is None:
             why = f"no simulated world on the {self._backend!r} backend"
         else:
-            self._world.set_world(cmd)  # type: ignore[arg-type]
+            try:
+                self._world.set_world(cmd)  # type: ignore[arg-type]
+            except ValueError as exc:  # a value this world cannot take (a drive fault without emulated drives)
+                why = str(exc)
         return None if why is None else CommandRefused(why)
 
     def fail_pending(self, exc: Exception) -> None:

@@ -1,4 +1,4 @@
-"""The control process's side of the shared memory, run inside the tick (``ControlLoop.io``).
+"""The control process's side of the shared memory, run inside the tick (``LoopTick.io``).
 
 ``poll`` (tick start): the console's heartbeat (none for ``console_timeout_s`` after one was seen:
 latch ``console_lost``, which stops the arm), then every waiting command: decoded and validated, and
@@ -15,7 +15,7 @@ from concurrent.futures import Future
 from typing import Any
 
 from hardware.world import SimWorld
-from server.control.loop import ControlLoop
+from server.control.ports import LoopInbox
 from server.ipc import bus
 from server.ipc.bus import Reply
 from server.ipc.commands import decode_command
@@ -59,12 +59,12 @@ class ControlIO:
         self._answers: list[tuple[Any, Future[None] | None, Reply | None]] = []
 
     # --- tick start -------------------------------------------------------------------------------
-    def poll(self, loop: ControlLoop) -> None:
+    def poll(self, loop: LoopInbox) -> None:
         self._watch_console(loop)
         while (request := self._server.receive()) is not None:
             self._answers.append(self._take(loop, request))
 
-    def _watch_console(self, loop: ControlLoop) -> None:
+    def _watch_console(self, loop: LoopInbox) -> None:
         """A console that went silent, or another console than the one that beat before (the first one died
         and a new one came up faster than the timeout): either way the operator who held it is gone."""
         now = self._clock()
@@ -90,7 +90,7 @@ class ControlIO:
                 "reset when the console is back",
             )
 
-    def _take(self, loop: ControlLoop, request: Any) -> tuple[Any, Future[None] | None, Reply | None]:
+    def _take(self, loop: LoopInbox, request: Any) -> tuple[Any, Future[None] | None, Reply | None]:
         try:
             command = decode_command(request.payload().contents)
         except ValueError as exc:

@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import threading
 import time
-from concurrent.futures import Future
 
-from controller.types import Command, CommandRefused, LoopStats, Snapshot
+from controller.types import CommandRefused, LoopStats, Snapshot
 from hardware.world import SimWorld
 from server.control.pacing import run_paced, set_realtime
 from server.control.tick import LoopTick
@@ -34,14 +33,6 @@ class ControlLoop(LoopTick):
     def world_state(self) -> SimWorld | None:
         """The simulated world as applied (``ControlLink.world``)."""
         return None if self.world is None else self.world.world
-
-    def submit(self, command: Command) -> Future[None]:
-        """Queue a request, arm action or world value; the returned future resolves after the tick that
-        applied it (exception ``CommandRefused`` when the loop refused it, e.g. enable while faulted)."""
-        if not isinstance(command, Command):  # type: ignore[arg-type]
-            kind = type(command).__name__
-            raise TypeError(f"command must be a ControlRequest, ArmCommand or world value, got {kind}")
-        return self._inbox.put(command)
 
     def latest(self) -> Snapshot | None:
         """The newest snapshot (immutable), or None before the first tick."""

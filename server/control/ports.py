@@ -3,13 +3,20 @@ per-tick exchange with another process (``server.control.io.ControlIO``)."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Protocol
+from concurrent.futures import Future
+from typing import Protocol
 
-from controller.types import ControlRequest, FixturesConfig, Gains, ModeCommand, ReplayCommand, Snapshot, Step
+from controller.types import (
+    Command,
+    ControlRequest,
+    FixturesConfig,
+    Gains,
+    ModeCommand,
+    ReplayCommand,
+    Snapshot,
+    Step,
+)
 from hardware.base import ArmState
-
-if TYPE_CHECKING:
-    from server.control.loop import ControlLoop
 
 
 class ControllerLike(Protocol):
@@ -40,11 +47,19 @@ class ControllerLike(Protocol):
     def set_stability(self, enabled: bool) -> None: ...
 
 
+class LoopInbox(Protocol):
+    """What a tick's I/O may do to its loop (``server.control.tick.LoopTick``): queue a command, latch a fault."""
+
+    def submit(self, command: Command) -> Future[None]: ...
+
+    def add_fault(self, code: str, message: str, t_s: float = 0.0) -> None: ...
+
+
 class TickIO(Protocol):
     """What a loop exchanges with another process once per tick (``server.control.io``): ``poll`` runs at
     the start of a tick (take commands, watch the console; never blocks), ``publish`` after it (the
     tick's snapshot out, the commands taken in ``poll`` answered)."""
 
-    def poll(self, loop: ControlLoop) -> None: ...
+    def poll(self, loop: LoopInbox) -> None: ...
 
     def publish(self, snap: Snapshot) -> None: ...

@@ -12,11 +12,12 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from concurrent.futures import Future
 from typing import Any
 
 import numpy as np
 
-from controller.types import ArmCommand, CommandRefused, ControlRequest, Snapshot, Step
+from controller.types import ArmCommand, Command, CommandRefused, ControlRequest, Snapshot, Step
 from hardware.backends import RATE_BOUNDS_HZ, WorldTarget
 from hardware.base import Arm, ArmError, ArmState, Fault, frozen_array
 from server.control.budget import BudgetWatch
@@ -97,6 +98,14 @@ class LoopTick:
         self.io: TickIO | None = None
 
     # --- one tick -------------------------------------------------------------------------------
+    def submit(self, command: Command) -> Future[None]:
+        """Queue a request, arm action or world value; the returned future resolves after the tick that
+        applied it (exception ``CommandRefused`` when the loop refused it, e.g. enable while faulted)."""
+        if not isinstance(command, Command):  # type: ignore[arg-type]
+            kind = type(command).__name__
+            raise TypeError(f"command must be a ControlRequest, ArmCommand or world value, got {kind}")
+        return self._inbox.put(command)
+
     def tick(self) -> Snapshot:
         """Run one tick and return its snapshot."""
         clock, stage = self.clock, self.budget.stage_s
