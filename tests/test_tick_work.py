@@ -51,9 +51,9 @@ STEP_SENSOR_CALLS = 273  # fc9b444: 260.0
 #: Controller.step, force from currents: momentum observer and friction band instead of the sensor.
 STEP_CURRENT_CALLS = 249  # fc9b444: 236.9
 #: SimArm.command + read: drives, physics sub-steps (dynamics, world forces), sensor and current readout.
-SIM_SENSOR_CALLS = 119  # fc9b444: 113.0
+SIM_SENSOR_CALLS = 65  # 62.0 with the sim's tick on floats (hardware/sim/physics.py); fc9b444: 113.0
 #: The same arm under the force from currents (it differs only by the motion the controller drives it through).
-SIM_CURRENT_CALLS = 119  # fc9b444: 113.7
+SIM_CURRENT_CALLS = 65  # 62.0 with the sim's tick on floats; fc9b444: 113.7
 #: ControlLoop.tick, wrist sensor: inbox, read, Controller.step, guard, command, timing, snapshot.
 TICK_SENSOR_CALLS = 460  # fc9b444: 438.0
 #: ControlLoop.tick, force from currents.

@@ -127,8 +127,9 @@ class SimArm:
             raise ValueError(f"q_rad must be {self._nq} finite joint positions [rad], got {q_rad!r}")
         if self._closed:
             return
-        physics = self._physics
-        physics.set_world(self._world)
+        physics, world = self._physics, self._world
+        if world is not physics.forces.world:
+            physics.set_world(world)
         driven = False
         if self._enabled or self._stopping:
             driven, code, message = physics.period(q_list if self._enabled else None, self._t, self._decel)

@@ -46,7 +46,7 @@ class DrivePeriod:
         """Take a set-point for the coming period: clamped to the limits, speed-limited, and (only while the
         speed limit is active, i.e. for a far set-point) ramped up within the acceleration limit."""
         ref0, vff0 = self.ref, self.v_ff
-        n = len(ref0)
+        n = self._bank.nq
         v = [0.0] * n
         limited = False
         for i, c in enumerate(self._bank.setpoint_constants):
@@ -90,7 +90,7 @@ class DrivePeriod:
         """
         integ, i2t, folded, limit = self.integ, self.i2t, self.folded, self.limit_a
         rs, dr, ff = self.ref_start, self.dref, self.ff_a
-        n = len(rs)
+        n = self._bank.nq
         tau, current, error, enc = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
         big, shift = RINT_MAX, RINT_SHIFT  # locals: read once, not per joint
         for i, c in enumerate(self._bank.loop_constants):

@@ -46,7 +46,7 @@ class DynamicsPeriod:
 
     def _relaxation(self, v: list[float]) -> list[float]:
         """np.abs(v) * sigma0 / (coulomb + stribeck * np.exp(-w * w)), w = v * inv_vs."""
-        out = [0.0] * len(v)
+        out = [0.0] * self._arm.nq
         for i, c in enumerate(self._arm.constants):
             vi = v[i]
             w = vi * c[0]
@@ -59,7 +59,7 @@ class DynamicsPeriod:
         """Advance by dt under applied joint torques tau (``RigidArm.step``)."""
         arm = self._arm
         q, v = self.q, self.v
-        n = len(q)
+        n = arm.nq
         tau = tau_nm
         if arm.friction_enabled:
             relax = self._relax if self._relax is not None else self._relaxation(v)
@@ -91,7 +91,7 @@ class DynamicsPeriod:
     def _stops(self, tau: list[float]) -> list[float]:
         """tau plus the hard-stop torques of joints beyond their limits (``RigidArm.step``)."""
         consts = self._arm.constants
-        n = len(tau)
+        n = self._arm.nq
         over, beyond = [0.0] * n, False
         for i, c in enumerate(consts):  # np.minimum(q - q_min, 0.0) + np.maximum(q - q_max, 0.0)
             lo, hi = self.q[i] - c[6], self.q[i] - c[7]

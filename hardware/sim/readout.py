@@ -39,7 +39,7 @@ class Readout:
         self._ft_noise = [FT_NOISE_N] * 3 + [FT_NOISE_NM] * 3
         self._lsb: list[float] = (drives.rated_a * 1e-3).tolist()
         self._noise = np.empty(self._nq + 6)
-        self._packers = {k: struct.Struct(f"@{3 * self._nq + k}d") for k in (0, 6)}  # without, with the wrench
+        self._packers = (struct.Struct(f"@{3 * self._nq}d"), struct.Struct(f"@{3 * self._nq + 6}d"))  # +wrench
 
     def drift_bias(self, force_n: object) -> None:
         """Add ``force_n`` [N] (sensor axes, 3) to the F/T sensor's bias."""
@@ -74,7 +74,7 @@ class Readout:
             for j in range(3):
                 wrench[j] += force_ee_n[j]
         # One immutable buffer: its arrays are read-only and cannot be made writeable.
-        buf = np.frombuffer(self._packers[len(wrench)].pack(*q_enc_rad, *dq_rad_s, *current, *wrench))
+        buf = np.frombuffer(self._packers[bool(wrench)].pack(*q_enc_rad, *dq_rad_s, *current, *wrench))
         enabled, stopped, faults = flags
         # positional (t_s, q_rad, dq_rad_s, current_a, wrench, enabled, stopped, faults): cheaper than keywords
         return ArmState(
