@@ -11,15 +11,27 @@ gives NaN and a zero keeps numpy's sign). The loops call no functions: the per-t
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import struct
+from typing import Protocol
+
+import numpy as np
 
 from hardware.sim.scalar import RINT_MAX, RINT_SHIFT, rint
 
-if TYPE_CHECKING:
-    from hardware.sim.drive import DriveBank
-
 #: The drives' state, one row of nq floats each, in this order in ``DriveBank.state``.
 STATE_ROWS = ("ref", "ref_start", "dref", "v_ff", "tau_ff", "ff_a", "integ", "i2t", "limit_a", "current_a", "error")
+
+
+class DriveArrays(Protocol):
+    """What a period needs of its ``DriveBank`` (declared here: the bank imports this module)."""
+
+    nq: int
+    state: np.ndarray
+    folded: np.ndarray
+    packer: struct.Struct
+    state_buffer: memoryview
+    loop_constants: list[tuple[float, ...]]
+    setpoint_constants: list[tuple[float, ...]]
 
 
 class DrivePeriod:
@@ -31,7 +43,7 @@ class DrivePeriod:
 
     __slots__ = (*STATE_ROWS, "_bank", "folded", "encoder_rad", "_folds")
 
-    def __init__(self, bank: DriveBank) -> None:
+    def __init__(self, bank: DriveArrays) -> None:
         self._bank = bank
         s, n = bank.state.tolist(), bank.nq
         (

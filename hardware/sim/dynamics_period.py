@@ -11,12 +11,11 @@ call: the per-tick work guard, tests/test_tick_work.py, counts calls).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+import struct
+from typing import Protocol
 
+import numpy as np
 import pinocchio as pin
-
-if TYPE_CHECKING:
-    from hardware.sim.dynamics import RigidArm
 
 #: The joint state, one row of nq floats each, in this order in ``RigidArm.state``.
 STATE_ROWS = ("q", "v", "z", "friction_nm", "stop_nm")
@@ -24,12 +23,33 @@ STATE_ROWS = ("q", "v", "z", "friction_nm", "stop_nm")
 EXP_ZERO_ABOVE = 746.0
 
 
+class JointArrays(Protocol):
+    """What a period needs of its ``RigidArm`` (declared here: the arm imports this module)."""
+
+    nq: int
+    model: pin.Model
+    data: pin.Data
+    q: np.ndarray
+    v: np.ndarray
+    state: np.ndarray
+    state_buffer: memoryview
+    tau_buffer: np.ndarray
+    tau_view: memoryview
+    qv_packer: struct.Struct
+    rest_packer: struct.Struct
+    tau_packer: struct.Struct
+    constants: list[tuple[float, ...]]
+    friction_enabled: bool
+    stops_enabled: bool
+    relax_at: tuple[list[float], list[float] | None]
+
+
 class DynamicsPeriod:
     """The joint state (q, v, bristles z; friction and stop torques of the last step) as lists of floats."""
 
     __slots__ = (*STATE_ROWS, "_arm", "_relax")
 
-    def __init__(self, arm: RigidArm) -> None:
+    def __init__(self, arm: JointArrays) -> None:
         self._arm = arm
         s, n = arm.state.tolist(), arm.nq
         self.q, self.v, self.z, self.friction_nm, self.stop_nm = [s[k : k + n] for k in range(0, len(s), n)]
