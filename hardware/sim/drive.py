@@ -25,6 +25,9 @@ Per joint (joint-side units; the motor-side loop of an Elmo drive is the same lo
 - encoder: position quantised to 1 / counts_per_rad;
 - current readout: the active current plus Gaussian noise ``CURRENT_NOISE_A``, quantised to per-mille
   of the rated current (Elmo object 0x6078).
+
+The loop's arithmetic runs on Python floats in ``hardware.sim.drive_period`` (``DriveBank.begin()``), bit for bit
+the numpy it replaced.
 """
 
 from __future__ import annotations

@@ -23,7 +23,8 @@ Integration: semi-implicit (symplectic) Euler, v += a dt then q += v dt, with th
 implicitly (unconditionally stable). ``step`` with zero friction and no stops conserves energy to
 O(dt) (tested: < 1 % over 10 s at 0.5 ms).
 
-All arrays are shape (nq,) joint-side quantities [rad, rad/s, N m] unless stated.
+All arrays are shape (nq,) joint-side quantities [rad, rad/s, N m] unless stated. The step's arithmetic runs
+on Python floats in ``hardware.sim.dynamics_period`` (``begin()``), bit for bit the numpy it replaced.
 """
 
 from __future__ import annotations
