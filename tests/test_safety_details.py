@@ -14,9 +14,11 @@ import pytest
 from controller import Controller
 from controller.kinematics import ArmModel
 from controller.types import ArmCommand
+from hardware.base import ArmState, frozen_array
 from hardware.description import workpartner_description
 from hardware.sim import SimArm
 from server.console.auth import ControlLock, TokenCheck, bearer_token, generate_token
+from server.control.guard import SetpointGuard
 from server.control.loop import ControlLoop
 from server.errors import Forbidden, LockConflict, Unauthorized
 
@@ -425,3 +427,47 @@ def test_a_cancelled_command_does_not_hold_up_the_ones_behind_it() -> None:
     stop = loop.submit(ArmCommand("stop"))
     snap = loop.tick()
     assert stop.done() and stop.exception(timeout=0) is None and snap.stopped
+
+
+# --- the loop's set-point guard, called directly (its arithmetic on plain floats) ----------------------------
+
+
+def _guard_and_state(enabled: bool = True) -> tuple[SetpointGuard, ArmState, np.ndarray]:
+    desc = workpartner_description()
+    q = np.array(desc.home_q_rad)
+    zeros = frozen_array(np.zeros(desc.nq))
+    state = ArmState(t_s=1.0, q_rad=frozen_array(q), dq_rad_s=zeros, current_a=zeros, wrench=None,
+                     enabled=enabled, stopped=False, faults=())  # fmt: skip
+    return SetpointGuard(desc, 0.001), state, q
+
+
+def test_the_speed_guard_allows_exactly_its_limit() -> None:
+    guard, state, q = _guard_and_state()
+    target = q.copy()
+    target[1] += guard.dq_max_rad_s[1] * guard.period_s  # shoulder_pitch at its guard limit, to the last bit
+    assert guard.check(state, target, None) is None
+    target[1] += 1e-6 * guard.period_s  # 1e-6 rad/s past it: refused
+    assert guard.check(state, target, None) == ("guard_speed", "set-point of shoulder_pitch moves at 0.553 rad/s")
+
+
+def test_the_speed_guard_names_the_joint_over_its_limit_the_most_and_its_own_speed() -> None:
+    guard, state, q = _guard_and_state()
+    target, period, limit = q.copy(), guard.period_s, guard.dq_max_rad_s
+    target[1] += (limit[1] + 0.5) * period  # slow joint, 0.5 rad/s over its limit
+    target[3] -= (limit[3] + 0.3) * period  # faster joint, faster in rad/s but only 0.3 over its own limit
+    code, message = guard.check(state, target, None)  # type: ignore[misc]
+    speed = abs(target[1] - q[1]) / period
+    assert (code, message) == ("guard_speed", f"set-point of shoulder_pitch moves at {speed:.3f} rad/s")
+    last = q.copy()
+    last[3] += 0.5 * limit[3] * period  # measured from the last command: now the wrist is ~0.96 over, ahead
+    assert guard.check(state, target, last)[1].startswith("set-point of wrist_pitch moves at")  # type: ignore[index]
+
+
+def test_the_speed_guard_names_the_first_of_two_joints_equally_over() -> None:
+    guard, state, q = _guard_and_state()
+    last, target = q.copy(), q.copy()
+    last[3] = last[4] = 0.0  # wrist_pitch and wrist_roll share a speed limit: the same excess, to the bit
+    target[3] = target[4] = (guard.dq_max_rad_s[3] + 0.25) * guard.period_s
+    assert guard.dq_max_rad_s[3] == guard.dq_max_rad_s[4]
+    assert guard.check(state, target, last)[1].startswith("set-point of wrist_pitch ")  # type: ignore[index]
+    assert guard.check(dataclasses.replace(state, enabled=False), target, last) is None  # disabled: not checked

@@ -59,7 +59,8 @@ class SetpointGuard:
         self.dq_max_rad_s = np.array([j.max_speed_rad_s for j in description.joints]) * SPEED_MARGIN
         self.period_s = period_s
         self._names = [j.name for j in description.joints]
-        self._limits = list(zip(self.q_min_rad.tolist(), self.q_max_rad.tolist(), strict=True))
+        self._q_min = self.q_min_rad.tolist()
+        self._q_max = self.q_max_rad.tolist()
         self._dq_max = self.dq_max_rad_s.tolist()
 
     def check(self, state: ArmState, q: np.ndarray, last_cmd: np.ndarray | None) -> tuple[str, str] | None:
@@ -68,19 +69,20 @@ class SetpointGuard:
         if q.shape != self.q_min_rad.shape or not all_finite(q):
             return "guard_nonfinite", "controller produced a non-finite or ill-shaped set-point"
         qs = q.tolist()
-        for j, (x, (lo, hi)) in enumerate(zip(qs, self._limits, strict=True)):
-            if x < lo or x > hi:
-                return "guard_joint_limit", f"set-point of {self._names[j]} outside its limits: {x:.4f} rad"
+        for j in range(len(qs)):
+            if qs[j] < self._q_min[j] or qs[j] > self._q_max[j]:
+                return "guard_joint_limit", f"set-point of {self._names[j]} outside its limits: {qs[j]:.4f} rad"
         if state.enabled and not state.stopped:
             ref = (last_cmd if last_cmd is not None else state.q_rad).tolist()
-            worst_j, worst = -1, -math.inf
-            for j, (x, r, dq_max) in enumerate(zip(qs, ref, self._dq_max, strict=True)):
-                speed = abs(x - r) / self.period_s
-                if speed > dq_max + 1e-9 and speed - dq_max > worst:
-                    worst_j, worst = j, speed - dq_max
-            if worst_j >= 0:  # the joint np.argmax(speed - dq_max) names: the largest excess, the first on a tie
-                speed = abs(qs[worst_j] - ref[worst_j]) / self.period_s
-                return "guard_speed", f"set-point of {self._names[worst_j]} moves at {speed:.3f} rad/s"
+            worst: int | None = None  # the joint np.argmax(speed - dq_max) names: the largest excess, first on a tie
+            worst_excess = -math.inf
+            for j in range(len(qs)):
+                speed = abs(qs[j] - ref[j]) / self.period_s
+                if speed > self._dq_max[j] + 1e-9 and speed - self._dq_max[j] > worst_excess:
+                    worst, worst_excess = j, speed - self._dq_max[j]
+            if worst is not None:
+                speed = abs(qs[worst] - ref[worst]) / self.period_s
+                return "guard_speed", f"set-point of {self._names[worst]} moves at {speed:.3f} rad/s"
         return None
 
 
