@@ -40,7 +40,8 @@ from controller.types import (
 )
 from hardware.world import SimWorld, WorldCommand
 from server.console.audit import API, PAGE, Audit
-from server.console.auth import ControlLock, LeaseWatcher, TokenCheck
+from server.console.auth import ControlLock, TokenCheck
+from server.console.lease_watch import LeaseWatcher
 from server.console.seams import APPLY_TIMEOUT_S, ControlLink, RecordingStore, wait_applied
 from server.errors import LockConflict, NotAvailable, PortError
 from server.formats import fixtures as fixtures_store
