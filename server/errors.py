@@ -56,3 +56,16 @@ class TooLarge(PortError):
     """Beyond a size the loop can hold (413), e.g. a taught path longer than the replay buffer."""
 
     status = 413
+
+
+class InsufficientStorage(PortError):
+    """What the request changes could not be persisted (507): the disk is full or refused the write; nothing
+    was applied. The message names the directory and the error."""
+
+    status = 507
+
+
+def storage_error(what: str, exc: OSError) -> InsufficientStorage:
+    """``InsufficientStorage`` naming ``what`` could not be saved, the directory (``exc.filename``) and the error."""
+    where = f" in {exc.filename}" if exc.filename else ""
+    return InsufficientStorage(f"{what} could not be saved{where}: {exc.strerror or exc}; nothing was changed")

@@ -2,8 +2,10 @@
 
 ``TeachStore`` keeps one file per path in its directory (setting ``teach_dir``, default
 ``<recordings_dir>/teach``): ``<id>.json`` = ``{"id", "name", "created_s", "t_s": [...], "position_m":
-[[x, y, z], ...]}``, written atomically (a temporary file in the same directory, then ``os.replace``), so
-a crash leaves the old file or the new one, never half of one. Ids are 8 lowercase hex digits (a random
+[[x, y, z], ...]}``, written atomically and durably (a fsynced temporary file in the same directory, then a
+rename: ``server.formats.durable``), so a crash leaves the old file or the new one, never half of one; a disk that
+cannot take it is a 507 naming the directory (no temporary left), and the path stays with the teacher until a
+later stop saves it. Ids are 8 lowercase hex digits (a random
 32-bit key: the number the replay carries to the control process, ``controller.types.replay_id``).
 
 ``Teacher`` records one path at a time: a console thread reads the newest snapshot every
@@ -16,7 +18,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 import secrets
 import threading
@@ -28,7 +29,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from controller.types import MAX_REPLAY_POINTS, REPLAY_RATE_HZ, Snapshot, replay_id
-from server.errors import Refused
+from server.errors import Refused, storage_error
+from server.formats.durable import write_atomic
 from web.teach_port import PathInfo
 
 ID_PATTERN = re.compile(r"^[0-9a-f]{8}$")
@@ -84,10 +86,11 @@ class TeachStore:
         if f is None:
             raise ValueError(f"id must match {ID_PATTERN.pattern}, got {path_id!r}")
         doc = {"id": path_id, "name": name, "created_s": time.time(), "t_s": t_s, "position_m": position_m}
-        tmp = f.with_suffix(f".json.tmp{os.getpid()}")
-        with self._mutex:
-            tmp.write_text(json.dumps(doc, allow_nan=False))
-            os.replace(tmp, f)
+        try:
+            with self._mutex:
+                write_atomic(f, json.dumps(doc, allow_nan=False).encode())
+        except OSError as exc:
+            raise storage_error(f"the taught path {path_id!r}", exc) from None
         return _info(doc)
 
     def get(self, path_id: str) -> TaughtPath | None:
@@ -144,6 +147,8 @@ class Teacher:
         self._name = ""
         self._t: list[float] = []
         self._p: list[list[float]] = []
+        #: A path stopped whose file the disk refused: kept until a later ``stop()`` saves it.
+        self._unsaved = False
 
     @property
     def teaching(self) -> str | None:
@@ -151,12 +156,15 @@ class Teacher:
         return self._id if self._thread is not None else None
 
     def start(self, name: str) -> str:
-        """Start teaching ``name`` (ValueError on a bad name, ``Refused`` while one is being taught)."""
+        """Start teaching ``name`` (ValueError on a bad name, ``Refused`` while one is being taught or one taught
+        is not saved yet)."""
         if not isinstance(name, str) or not re.match(NAME_PATTERN, name):
             raise ValueError(f"name must match {NAME_PATTERN}, got {name!r}")
         with self._mutex:
             if self._thread is not None:
                 raise Refused(f"path {self._id!r} is being taught: stop it first")
+            if self._unsaved:
+                raise Refused(f"path {self._id!r} is not saved yet (the disk refused it): stop again to save it")
             self._id, self._name, self._t, self._p = self.store.new_id(), name, [], []
             self._stop.clear()
             self._thread = threading.Thread(target=self._run, name="teach", daemon=True)
@@ -164,18 +172,23 @@ class Teacher:
             return self._id
 
     def stop(self) -> PathInfo:
-        """Stop teaching and save the path (``Refused`` when none is taught or it has under 2 samples)."""
+        """Stop teaching and save the path (``Refused`` when none is taught or it has under 2 samples). When the
+        disk refuses it (``InsufficientStorage``, 507) the path is kept here: the next ``stop()`` saves it."""
         with self._mutex:
             thread = self._thread
-            if thread is None:
+            if thread is None and not self._unsaved:
                 raise Refused("no path is being taught")
-            self._stop.set()
-            thread.join(2.0)
-            self._thread = None
+            if thread is not None:
+                self._stop.set()
+                thread.join(2.0)
+                self._thread = None
             if len(self._t) < 2:
                 raise Refused("the path has fewer than 2 samples: nothing was saved")
             t0 = self._t[0]
-            return self.store.save(self._id, self._name, [t - t0 for t in self._t], self._p)
+            self._unsaved = True
+            info = self.store.save(self._id, self._name, [t - t0 for t in self._t], self._p)
+            self._unsaved = False
+            return info
 
     def _run(self) -> None:
         last_t = -math.inf

@@ -1,7 +1,9 @@
 """The virtual fixtures as the operator named them, persisted in ``<settings_dir>/fixtures.json``.
 
-The one source of the fixtures across restarts: the console writes the file after the loop accepted a
-``PUT /api/fixtures`` (atomically: a temporary file renamed over it); every control loop built from the
+The one source of the fixtures across restarts. A ``PUT /api/fixtures`` persists first: the new file is
+``stage``d (a temporary file beside it, fsynced: the step a full disk fails, before the loop is told), then the
+loop applies the fixtures, then the rename commits the file (``server.formats.durable``); so the API, the loop
+and the file agree whether the disk is full or the loop refuses. Every control loop built from the
 settings (in-process or the control process, a restarted one too) installs it before its first tick, and the
 console serves it (names included: the loop only gets the geometry, ``FixturesConfig``). ``wpconsole serve``
 keeps them in ``Settings.settings_path()`` (``<recordings_dir>/settings`` unless ``settings_dir`` is set); a hub
@@ -11,12 +13,12 @@ built without a directory keeps them as long as the process.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from controller.types import FixtureBox, FixturePlane, FixturesConfig
+from server.formats.durable import Staged, stage, write_atomic
 
 FILE_NAME = "fixtures.json"
 
@@ -78,12 +80,17 @@ def load(directory: Path | None) -> NamedFixtures | None:
         raise ValueError(f"fixtures file {path}: {exc}") from None
 
 
+def _data(fixtures: NamedFixtures) -> bytes:
+    return json.dumps(fixtures.to_json(), indent=2).encode()
+
+
+def staged(directory: Path | None, fixtures: NamedFixtures) -> Staged | None:
+    """``fixtures`` written to a fsynced temporary file, to be committed (``Staged.commit``) once applied; None
+    without a settings directory. OSError naming the directory, nothing left, when it cannot be written."""
+    return None if directory is None else stage(Path(directory) / FILE_NAME, _data(fixtures))
+
+
 def save(directory: Path | None, fixtures: NamedFixtures) -> None:
-    """Persist ``fixtures`` (nothing without a settings directory)."""
-    if directory is None:
-        return
-    path = Path(directory) / FILE_NAME
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(fixtures.to_json(), indent=2))
-    os.replace(tmp, path)
+    """Persist ``fixtures`` at once (nothing without a settings directory); OSError when the disk refuses."""
+    if directory is not None:
+        write_atomic(Path(directory) / FILE_NAME, _data(fixtures))

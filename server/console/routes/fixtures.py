@@ -2,8 +2,10 @@
 
 A ``PUT /api/fixtures`` is validated (422 naming the field: ``planes[1].normal``, ``box.max_m``), sent to the
 loop as one ``FixturesConfig`` (409 with the loop's reason when the present set-point lies outside the
-allowed region: the arm never jumps to meet a fixture), and only then persisted
-(``server.formats.fixtures``, the ``settings_dir`` setting) and served by ``GET``.
+allowed region: the arm never jumps to meet a fixture), persisted first (``server.formats.fixtures``, the
+``settings_dir`` setting): the new file is written and fsynced before the loop is told, and renamed into place once
+the loop applied it; then served by ``GET``. A disk that cannot take it: 507 naming the directory and the error,
+nothing applied, no temporary file left; the API, the loop and the file always agree.
 """
 
 from __future__ import annotations
@@ -11,7 +13,8 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import Response
 
-from controller.types import StabilitySetting
+from controller.types import FixturesConfig, StabilitySetting
+from server.console.hub import Hub
 from server.console.routes.deps import (
     READ,
     STATE,
@@ -20,10 +23,12 @@ from server.console.routes.deps import (
     HubDep,
     Reader,
     command_then_state,
+    errors,
     make_command,
     run_command,
 )
 from server.console.schemas import FixturesBody, FixturesOut, StabilityBody
+from server.errors import storage_error
 from server.formats import fixtures as fixtures_store
 from server.formats.fixtures import NamedFixtures
 
@@ -43,18 +48,41 @@ def get_fixtures(hub: HubDep) -> FixturesOut:
 @router.put(
     "/fixtures",
     response_model=FixturesOut,
-    responses=WRITE,
+    responses={**WRITE, **errors(507)},
     description="Replace the virtual fixtures (at most 6 keep-out planes, an optional keep-in box), enforced in the"
-    " admittance law in every mode. 409 when the present set-point lies outside the allowed region.",
+    " admittance law in every mode. 409 when the present set-point lies outside the allowed region; 507 when the"
+    " settings directory cannot persist them (nothing applied).",
 )
 def put_fixtures(body: FixturesBody, hub: HubDep, owner: Holder) -> FixturesOut:
     command = make_command(body.to_command)
     named = NamedFixtures(command, tuple(p.name for p in body.planes))  # type: ignore[arg-type]
-    with hub.fixtures_lock:  # the loop, the file and the hub's copy in the same order
-        run_command(hub, owner, command)
-        fixtures_store.save(hub.settings_dir, named)
+    with hub.fixtures_lock:  # the file, the loop and the hub's copy in the same order
+        _persist_then_apply(hub, owner, named)
         hub.named_fixtures = named
     return _out(named)
+
+
+def _persist_then_apply(hub: Hub, owner: str, named: NamedFixtures) -> None:
+    """Stage the file (507 when the disk refuses: nothing applied), apply in the loop (its 409: the staged file
+    removed), commit the file (507 when the rename fails: the loop gets the previous fixtures back)."""
+    try:
+        staged = fixtures_store.staged(hub.settings_dir, named)
+    except OSError as exc:
+        raise storage_error("the fixtures", exc) from None
+    try:
+        run_command(hub, owner, named.config)
+    except BaseException:
+        if staged is not None:
+            staged.discard()
+        raise
+    if staged is None:
+        return
+    try:
+        staged.commit()
+    except OSError as exc:
+        previous: FixturesConfig = hub.named_fixtures.config
+        run_command(hub, owner, previous)
+        raise storage_error("the fixtures", exc) from None
 
 
 @router.put(

@@ -109,8 +109,9 @@ def teach_start(body: TeachStartBody, teach: TeachDep, _owner: Holder) -> TeachI
     return TeachIdOut(id=checked(lambda: teach.teacher.start(body.name)))
 
 
-@router.post("/teach/stop", response_model=PathOut, responses=WRITE)
+@router.post("/teach/stop", response_model=PathOut, responses={**WRITE, **errors(507)})
 def teach_stop(teach: TeachDep, _owner: Holder) -> PathOut:
+    """Stop teaching and save the path; 507 when the disk cannot take it (the path is kept: stop again to save)."""
     info = teach.teacher.stop()
     return PathOut(id=info.id, name=info.name, duration_s=info.duration_s, samples=info.samples)
 
