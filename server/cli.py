@@ -1,4 +1,5 @@
-"""``wpconsole``: serve the console, run the thesis' demos and experiments headless, decode CAN logs.
+"""``wpconsole``: serve the console, run the thesis' demos and experiments headless, decode CAN logs, repair
+recordings.
 
 Bad input prints a message and exits with code 2 (argparse's convention); a run that faulted or whose
 checks failed exits with 1.
@@ -156,6 +157,24 @@ def _run_can_replay(args: argparse.Namespace) -> int:
     return replay_main([args.log, *args.replay_args])
 
 
+def _run_repair(args: argparse.Namespace) -> int:
+    """``wpconsole recordings repair FILE...``: mend recordings a killed recorder left; 2 on bad input."""
+    from server.recorder.repair import Busy, repair
+
+    for name in args.files:
+        try:
+            done = repair(Path(name))
+        except (ValueError, Busy, OSError) as exc:
+            print(f"wpconsole recordings repair: error: {exc}", file=sys.stderr)
+            return 2
+        if done is None:
+            print(f"{name}: finished, nothing to repair")
+        else:
+            print(f"{name}: repaired: {done.messages} messages ({done.states} /state samples) kept, "
+                  f"{done.lost_bytes} bytes after the cut dropped")  # fmt: skip
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="wpconsole", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -201,6 +220,12 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("log")
     replay.add_argument("replay_args", nargs=argparse.REMAINDER)
     replay.set_defaults(func=_run_can_replay)
+
+    recs = sub.add_parser("recordings", help="recordings on disk")
+    recs_sub = recs.add_subparsers(dest="recordings_command", required=True)
+    fix = recs_sub.add_parser("repair", help="mend a recording a killed recorder left without its summary")
+    fix.add_argument("files", nargs="+", metavar="FILE", help="an .mcap recording")
+    fix.set_defaults(func=_run_repair)
     return parser
 
 

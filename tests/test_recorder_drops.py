@@ -12,8 +12,8 @@ from loop_support import ideal_loop
 
 from controller.types import ControlStatus
 from server.formats.recording import read_messages
-from server.recorder import writer as recorder
 from server.recorder.recordings import Recordings
+from server.recorder.reserved_file import ReservedFile
 
 #: A disk that takes this long per write [s]: a 256 KiB chunk holds ~200 ticks (0.2 s at 1 kHz).
 SLOW_WRITE_S = 0.05
@@ -24,13 +24,13 @@ def test_a_writer_slower_than_the_loop_reports_its_drops_exactly(
 ) -> None:
     loop, _ = ideal_loop()
     recs = Recordings(tmp_path, loop, lambda: ControlStatus(held=False, owner=None), queue_depth=300)
-    write = recorder._FlushingFile.write
+    write = ReservedFile.write
 
-    def slow_write(self: recorder._FlushingFile, data: bytes) -> int:
+    def slow_write(self: ReservedFile, data: bytes) -> int:
         time.sleep(SLOW_WRITE_S)
         return write(self, data)
 
-    monkeypatch.setattr(recorder._FlushingFile, "write", slow_write)
+    monkeypatch.setattr(ReservedFile, "write", slow_write)
     loop.run_ticks(5)
     rec = recs.start("slow")
     t0 = time.monotonic()

@@ -185,7 +185,8 @@ class Lease:
 
 @dataclass(frozen=True)
 class RecordingInfo:
-    """A recording on the console: samples written, snapshots lost, start/stop [s since the epoch]."""
+    """A recording on the console: samples written, snapshots lost, start/stop [s since the epoch]; ``state``
+    running, stopped or failed (a write failed, e.g. a full disk; the file ends there, readable) with its ``reason``."""
 
     SCHEMA: ClassVar[str] = "RecordingInfo"
     id: str
@@ -195,6 +196,13 @@ class RecordingInfo:
     drops: int
     started_s: float
     stopped_s: float | None
+    #: A console from before ``state`` existed does not send it: read from ``running`` then (``__post_init__``).
+    state: Literal["running", "stopped", "failed"] = "running"
+    reason: str | None = None
+
+    def __post_init__(self) -> None:
+        if not self.running and self.state == "running":
+            object.__setattr__(self, "state", "stopped")
 
 
 @dataclass(frozen=True)

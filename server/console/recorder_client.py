@@ -11,7 +11,7 @@ from collections import deque
 from pathlib import Path
 from typing import Any
 
-from server.errors import Refused
+from server.errors import InsufficientStorage, PortError, Refused
 from server.formats.recording import RecordingInfo, csv_file, mcap_file
 from server.ipc import bus
 from server.ipc.bus import STOP_TIMEOUT_S
@@ -24,6 +24,14 @@ REQUEST_TIMEOUT_S = 5.0
 SLOW_ANSWER_S = 1.0
 #: /command and /events messages the console sends the recorder in one request at most.
 LOG_BATCH = 32
+
+
+def _refusal(kind: str, reason: str) -> Exception:
+    """The recorder's refusal as the console raises it: ValueError (422), a full disk 507, the rest 409."""
+    if kind == "ValueError":
+        return ValueError(reason)
+    error: type[PortError] = InsufficientStorage if kind == InsufficientStorage.__name__ else Refused
+    return error(reason)
 
 
 class RecorderClient:
@@ -69,7 +77,7 @@ class RecorderClient:
                 response.delete()
                 pending.delete()
         if not ok:
-            raise (ValueError if result["error"] == "ValueError" else Refused)(result["reason"])
+            raise _refusal(result["error"], result["reason"])
         return result
 
     def _receive(self, pending: Any) -> Any:

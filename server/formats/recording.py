@@ -15,7 +15,7 @@ import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
 from mcap.reader import NonSeekingReader
@@ -25,7 +25,9 @@ from server.formats.state import StateOut
 
 @dataclass(frozen=True)
 class RecordingInfo:
-    """One recording: id, name, running, samples written, drops (snapshots lost), start/stop [s, epoch]."""
+    """One recording: id, name, running, samples written, drops (snapshots lost), start/stop [s, epoch]; state:
+    ``running``, ``stopped`` or ``failed`` (a write failed, e.g. a full disk: the file ends there, readable), and
+    reason: why it failed (None otherwise)."""
 
     id: str
     name: str
@@ -34,6 +36,8 @@ class RecordingInfo:
     drops: int
     started_s: float
     stopped_s: float | None
+    state: Literal["running", "stopped", "failed"]
+    reason: str | None
 
 
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,100}$")

@@ -1,5 +1,9 @@
 """The recordings of one console: at most ``MAX_RUNNING`` at once, each a ``server.recorder.writer.Recording``
-of the same snapshot source, started, stopped and listed by id (``server.console.seams.RecordingStore``)."""
+of the same snapshot source, started, stopped and listed by id (``server.console.seams.RecordingStore``).
+
+A start the disk cannot hold (the file, its reserve) is ``InsufficientStorage`` (507) naming the directory, at
+once, and leaves nothing; a recording that fails later (a full disk) is ``failed`` with its reason, and every
+other running recording gets a ``recording_failed`` event naming it."""
 
 from __future__ import annotations
 
@@ -10,10 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from controller.types import ControlStatus
-from server.errors import Refused
+from server.errors import InsufficientStorage, Refused
 from server.formats.foxglove import ArmFrames
 from server.formats.recording import ID_PATTERN, RecordingInfo, csv_file, mcap_file
-from server.recorder.writer import MAX_RUNNING, QUEUE_DEPTH, Recording, SnapshotSource
+from server.recorder.writer import MAX_RUNNING, QUEUE_DEPTH, RESERVE_BYTES, Recording, SnapshotSource
 
 
 class Recordings:
@@ -57,11 +61,25 @@ class Recordings:
                 n += 1
                 rec_id = f"{stamp}-{label}-{n}"
             path = self.directory / f"{rec_id}.mcap"
-            rec = Recording(
-                rec_id, label, path, self._loop, self._control, self.queue_depth, self.frames, self.metadata
-            )
+            try:
+                rec = Recording(
+                    rec_id, label, path, self._loop, self._control, self.queue_depth, self.frames, self.metadata,
+                    on_failed=self._failed,
+                )  # fmt: skip
+            except OSError as exc:
+                where = exc.filename or self.directory
+                raise InsufficientStorage(
+                    f"the recording cannot start in {where}: {exc.strerror or exc} (it keeps {RESERVE_BYTES} bytes"
+                    " free for its end); nothing was written"
+                ) from None
             self._recs[rec_id] = rec
             return rec.info()
+
+    def _failed(self, rec: Recording, reason: str) -> None:
+        """``rec`` failed: the other running recordings get the event, naming it and why."""
+        for other in list(self._recs.values()):
+            if other is not rec and other.running:
+                other.log("/events", {"event": "recording_failed", "id": rec.id, "reason": reason})
 
     def get(self, rec_id: str) -> RecordingInfo | None:
         rec = self._recs.get(rec_id)

@@ -7,7 +7,10 @@ each in its own thread). A jump in the tick numbers is a gap: every running reco
 event naming the ticks lost; a new control process (another pid) gets a ``control_restarted`` event.
 It answers the console's requests (start, stop, list, log, control status) on the ``recorder`` service,
 between batches of ``DRAIN_BATCH`` samples however far behind it is, and a stop in a thread of its own
-(``server.console.recorder_client.RecorderClient`` is the console's side).
+(``server.console.recorder_client.RecorderClient`` is the console's side). No request ends it: a refusal is
+answered with its kind (``InsufficientStorage`` for a start the disk cannot hold, 507 on the console), anything
+unexpected too, and it goes on serving. At its start it repairs, in a thread of its own, the recordings a killed
+recorder left unfinished in its directory (``server.recorder.repair``).
 """
 
 from __future__ import annotations
@@ -23,13 +26,14 @@ from pathlib import Path
 from typing import Any
 
 from controller.types import ControlStatus
-from server.errors import Refused
+from server.errors import PortError
 from server.formats.foxglove import ArmFrames
 from server.ipc import bus
 from server.ipc.state import StateSample
 from server.ipc.state_decode import StateDecoder
 from server.ipc.subscriptions import Subscriptions
 from server.recorder.recordings import Recordings
+from server.recorder.repair import repair_unfinished
 
 log = logging.getLogger("wpconsole.recorder")
 
@@ -69,6 +73,8 @@ class RecorderService:
         self.last_tick = 0
         self.last_pid: int | None = None
         self.gaps = 0
+        #: The unfinished recordings repaired at start (``server.recorder.repair.Repaired``).
+        self.repaired: list[Any] = []
         self._stop = threading.Event()
         self._ready = threading.Event()
         self._thread = threading.Thread(target=self._run, name="recorder-service", daemon=True)
@@ -76,9 +82,17 @@ class RecorderService:
         self._drain: Callable[[int | None], bool] = lambda at_most: False
 
     def start(self, timeout_s: float = 10.0) -> None:
+        threading.Thread(target=self._repair, name="recorder-repair", daemon=True).start()
         self._thread.start()
         if not self._ready.wait(timeout_s):
             raise RuntimeError("the recorder service did not open its shared memory in time")
+
+    def _repair(self) -> None:
+        """Mend what a killed recorder left in the directory (files a live recorder holds are skipped)."""
+        try:
+            self.repaired = repair_unfinished(self.recordings.directory)
+        except Exception:
+            log.exception("the repair of unfinished recordings failed")
 
     def stop(self) -> None:
         """Drain what is still in shared memory, finalise every recording, end the thread."""
@@ -145,12 +159,16 @@ class RecorderService:
         self.last_tick, self.last_pid = tick, pid
 
     def _answer(self, args: dict[str, Any] | None) -> bus.RecorderReply:
+        """The answer to one request; never raises (the recorder goes on serving whatever a request met)."""
         try:
             if args is None:
                 raise ValueError("a recorder request is a JSON object")
             return _reply(True, self._handle(args))
-        except (Refused, ValueError, KeyError, TypeError) as exc:
-            return _reply(False, {"error": type(exc).__name__, "reason": str(exc)})
+        except (PortError, ValueError, KeyError, TypeError) as exc:
+            return _reply(False, {"error": type(exc).__name__, "reason": str(exc.args[0]) if exc.args else ""})
+        except Exception as exc:
+            log.exception("the recorder failed a %r request", (args or {}).get("op"))
+            return _reply(False, {"error": "Refused", "reason": f"the recorder failed: {type(exc).__name__}: {exc}"})
 
     def _handle(self, args: dict[str, Any]) -> Any:
         op = args["op"]

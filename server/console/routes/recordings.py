@@ -1,5 +1,6 @@
-"""Recordings: ``POST /api/recordings`` (start), ``POST /api/recordings/{id}/stop``, ``GET /api/recordings``,
-``GET /api/recordings/{id}.mcap`` and ``.csv`` (a finished one)."""
+"""Recordings: ``POST /api/recordings`` (start; 507 at once, naming the directory, when the disk cannot hold one),
+``POST /api/recordings/{id}/stop``, ``GET /api/recordings`` (each one's ``state``: running, stopped or failed with
+its ``reason``), ``GET /api/recordings/{id}.mcap`` and ``.csv`` (a finished one)."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ def _out(info: RecordingInfo | None, rec_id: str) -> RecordingInfo:
     return info
 
 
-@router.post("", response_model=RecordingInfo, responses=WRITE)
+@router.post("", response_model=RecordingInfo, responses={**WRITE, **errors(507)})
 def start_recording(recs: RecordingsDep, _owner: Holder, body: RecordingBody | None = None) -> RecordingInfo:
     try:
         info = recs.start(body.name if body else None)
