@@ -80,8 +80,9 @@ def run_checked(case: g.Case) -> dict[str, np.ndarray]:
         raise SystemExit(f"{case.name}: the pushes moved the set-point only {travel.max():.3f} m")
     if case.mode == "follow" and out["setpoint_m"][:, 2].min() > g.FLOOR.point_m[2] + 0.001:
         raise SystemExit(f"{case.name}: the long push did not reach the keep-out plane")
-    if case.mode == "push" and touching < 0.8 * g.TICKS:
-        raise SystemExit(f"{case.name}: push pressed on the wall for only {touching} ticks")
+    wall_ticks = min(g.TICKS, round(g.WALL_REMOVED_S * g.RATE_HZ))  # while the wall stands
+    if case.mode == "push" and touching < 0.8 * wall_ticks:
+        raise SystemExit(f"{case.name}: push pressed on the wall for only {touching} of {wall_ticks} ticks")
     return out
 
 

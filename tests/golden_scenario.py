@@ -21,7 +21,7 @@ distance. The script runs 10 s (the lead's length); the data holds its first ``S
   2.400 push up (0, 0, 20) N for 0.2 s;
   2.650 a 2 kg payload in the hand (its weight unknown to the controller: follow sinks back to the floor);
   2.850 ``PayloadConfig(2 kg)``: both force estimates take its weight out;
-  2.900 push +x 25 N for 0.3 s (into the wall); ---- ``SECONDS`` = 3 s ends here ----
+  2.900 push +x 25 N for 0.3 s (into the wall); 
   3.300 a 40 N jab (0, 0, -40) N for 0.05 s; 3.500 push (-15, -5, 0) N for 0.4 s;
   4.500 the wall is removed (push then moves on at 7.5 cm/s to the edge of the workspace: refused set-points);
   5.000 push (3, 8, 8) N for 0.4 s; 5.500 push (0, 15, 0) N for 0.8 s;
@@ -64,10 +64,9 @@ from server.settings import Settings, load_settings
 
 RATE_HZ = 1000.0
 PERIOD_S = 1.0 / RATE_HZ
-#: Recorded (and replayed) seconds per case: 3 of the script's 10, for the test's time on today's tick (0.4-0.9
-#: ms per tick on this 2-core machine, 8 cases of 3 s: 12-25 s). Once the tick is lean (issue 20: real-time
-#: factor >= 8), set 10 and regenerate from the base commit (tests/golden_generate.py): the first 3 s stay the same.
-SECONDS = 3.0
+#: Recorded (and replayed) seconds per case: the script's whole 10 s (first recorded 3 s while the tick still
+#: cost 0.4-0.9 ms; regenerated at 10 s from the same base commit once it was lean: the first 3 s are the same).
+SECONDS = 10.0
 TICKS = round(SECONDS * RATE_HZ)
 #: The simulated arm's seed (F/T bias and noise, current noise).
 SEED = 0
@@ -114,6 +113,10 @@ def mode_command(mode: str) -> ModeCommand:
     return ModeCommand(mode, "x")  # type: ignore[arg-type]
 
 
+#: When the wall is taken away [s] (push presses on it until then).
+WALL_REMOVED_S = 4.5
+
+
 def events(mode: str) -> dict[int, tuple[Command, ...]]:
     """tick -> the commands submitted before it (in order)."""
     wall = Wall(True, (HOME_X_M + WALL_AHEAD_M[mode], 0.0, 0.0), (1.0, 0.0, 0.0))
@@ -124,7 +127,7 @@ def events(mode: str) -> dict[int, tuple[Command, ...]]:
         (0.05, wall),
         (2.65, Payload(PAYLOAD_KG)),
         (2.85, PayloadConfig(PAYLOAD_KG)),
-        (4.5, Wall(False)),
+        (WALL_REMOVED_S, Wall(False)),
         (6.5, Payload(0.0)),
         (7.0, PayloadConfig(0.0)),
     ]
