@@ -29,6 +29,10 @@ from hardware.description import ArmDescription
 
 #: Consecutive ticks that overran their period before the loop faults (``overrun``), by default.
 OVERRUN_FAULT_AFTER = 100
+#: The console's caps (``server.console.limits``): a request body [bytes] (a full taught path is ~200 kB) and the
+#: telemetry WebSockets served at once.
+MAX_BODY_BYTES = 1024 * 1024
+MAX_VIEWERS = 50
 #: Bounds of a live publisher's rate [Hz] (settings ``foxglove_rate_hz``, ``zenoh_rate_hz``).
 LIVE_RATE_BOUNDS_HZ = (1.0, 200.0)
 #: A Zenoh endpoint as the settings accept it: ``<protocol>/<host>:<port>`` (e.g. ``tcp/127.0.0.1:7447``).
@@ -99,6 +103,10 @@ class Settings(BaseSettings):
     #: The loop faults (``overrun``) after this many consecutive ticks overran their period.
     overrun_fault_after: Annotated[int, Field(ge=1, le=10_000)] = OVERRUN_FAULT_AFTER
     viser: bool = True
+    #: A request body over this is refused with 413 before it is read [bytes]; WebSocket viewers beyond
+    #: ``max_viewers`` get 503 (``server.console.limits``).
+    max_body_bytes: Annotated[int, Field(ge=1024, le=1024**3)] = MAX_BODY_BYTES
+    max_viewers: Annotated[int, Field(ge=1, le=10_000)] = MAX_VIEWERS
     #: The control process stops the arm (fault ``console_lost``) after this long without a console heartbeat [s].
     console_timeout_s: Annotated[float, Field(ge=0.1, le=10.0)] = 0.5
     #: Foxglove live (``server.console.live.foxglove``): its WebSocket server on ``host:foxglove_port`` (0 = ephemeral),

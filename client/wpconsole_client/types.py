@@ -166,7 +166,8 @@ class ControlHealth:
 
 @dataclass(frozen=True)
 class Health:
-    """``GET /api/health``: ``ok``, ``starting`` or ``control_lost``, and the processes."""
+    """``GET /api/health``: ``ok``, ``starting`` or ``control_lost``, the processes, and how late the console's event
+    loop ran at worst over the last 10 s [ms]."""
 
     SCHEMA: ClassVar[str] = "Health"
     status: Literal["ok", "starting", "control_lost"]
@@ -174,6 +175,7 @@ class Health:
     ticks: int
     control: ControlHealth
     console_pid: int
+    loop_lag_ms: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -6,14 +6,18 @@ WebSocket ``/api/ws``.
 ``server.inprocess`` for tests).
 Every handler goes through the hub: token (401/403), lease (409 naming the holder), validation (422
 naming the field), the loop's refusal (409 with its reason); token and lease are checked once per request
-by the routers' dependencies (``server.console.routes.deps``).
+by the routers' dependencies (``server.console.routes.deps``). Before any of that, a body over the settings'
+``max_body_bytes`` is a 413 (``server.console.limits.BodyLimit``); the telemetry WebSockets are capped at
+``max_viewers``; the event loop's lag is measured while it serves (``server.console.lag``, ``/api/health``).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 from collections.abc import AsyncIterator
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
@@ -22,8 +26,11 @@ from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
+from server.console.lag import LoopLag
+from server.console.limits import BodyLimit, ViewerLimit
 from server.console.routes import arm, control, fixtures, payload, recordings, sim, state, teach
 from server.console.routes.deps import Served
+from server.console.shared_state import SharedState
 from server.console.ws import router as ws_router
 from server.errors import PortError
 from server.formats.state import json_safe
@@ -32,23 +39,47 @@ from server.formats.state import json_safe
 def create_app(runtime: Served) -> FastAPI:
     """The app over ``runtime`` (not owned: started and shut down by whoever built it)."""
 
+    lag = LoopLag()
+
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         work = runtime.serving()
-        beat = asyncio.create_task(work) if work is not None else None
+        tasks = [asyncio.create_task(lag.run())]
+        tasks += [asyncio.create_task(work)] if work is not None else []
+        await asyncio.to_thread(warm_routes, app)  # before the port opens; the heartbeat beats meanwhile
+        # Everything built so far lives as long as the app: out of the collector's sight, so that a full collection
+        # (0.3 s with the console's imports, the page and the routes, more under load) never holds the event loop.
+        gc.freeze()
         try:
             yield
         finally:
-            if beat is not None:
-                beat.cancel()
+            for task in tasks:
+                task.cancel()
 
     app = FastAPI(title="WorkPartner compliance console", version="0.1.0", lifespan=lifespan)
     app.state.runtime = runtime
+    app.state.lag = lag
+    app.state.shared_state = SharedState(runtime.hub)
+    app.add_middleware(BodyLimit, max_bytes=runtime.settings.max_body_bytes)
+    app.add_middleware(ViewerLimit, max_viewers=runtime.settings.max_viewers)
     _add_error_handlers(app)
     for module in (state, control, arm, payload, sim, recordings, teach, fixtures):
         app.include_router(module.router)
     app.include_router(ws_router)
     return app
+
+
+def warm_routes(app: FastAPI) -> None:
+    """Make FastAPI build what it builds at a route's first match (each route's dependencies and models: 0.3 s
+    here, seconds under load): done on the event loop by the first request, it held the loop long enough for the
+    control process to miss the console's heartbeat and stop the arm. Starlette's middleware stack too."""
+    if app.middleware_stack is None:
+        app.middleware_stack = app.build_middleware_stack()
+    for kind in ("http", "websocket"):
+        scope: dict[str, Any] = {"type": kind, "path": "/", "method": "GET", "headers": [], "query_string": b""}
+        scope["root_path"] = ""
+        for route in app.router.routes:
+            route.matches(dict(scope))
 
 
 def _add_error_handlers(app: FastAPI) -> None:

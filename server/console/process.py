@@ -119,7 +119,13 @@ def run(instance: str, standby: bool = False) -> int:
         page = start_page(runtime.hub, runtime.teach, settings)
         app = create_app(runtime)
         config = uvicorn.Config(
-            app, host=settings.host, port=settings.port, log_level="warning", lifespan="on", ws=BoundedWebSocketProtocol
+            app,
+            host=settings.host,
+            port=settings.port,
+            log_level="warning",
+            lifespan="on",
+            ws=BoundedWebSocketProtocol,
+            ws_per_message_deflate=False,  # per-message zlib: a fifth of the event loop's time with 50 viewers
         )
         ConsoleServer(config).run()
     finally:

@@ -212,13 +212,15 @@ class ControlHealth(BaseModel):
 
 
 class Health(BaseModel):
-    """status: ``ok`` when the loop ticks, ``starting`` before its first tick, ``control_lost`` when it stopped."""
+    """status: ``ok`` when the loop ticks, ``starting`` before its first tick, ``control_lost`` when it stopped;
+    loop_lag_ms: the console's event loop at its latest over the last 10 s (``server.console.lag``)."""
 
     status: Literal["ok", "starting", "control_lost"]
     backend: str
     ticks: int
     control: ControlHealth
     console_pid: int
+    loop_lag_ms: float = 0.0
 
 
 class LeaseOut(BaseModel):

@@ -22,7 +22,10 @@ Commands (same bodies as REST): ``{"id": any, "cmd": "mode"|"gains"|"enable"|"di
 -> ``{"type": "reply", "id": ..., "status": 200|401|403|404|409|422, "detail": str, ...}``. The loop's
 refusals are 409 with its reason, and ``stop`` needs the token but not the lease, as in REST.
 Read access with ``read_requires_token``: ``?token=`` or ``Authorization: Bearer``. A missing/wrong token or
-a bad ``rate_hz``/``window`` closes the socket with code 1008 and the reason.
+a bad ``rate_hz``/``window`` closes the socket with code 1008 and the reason. A malformed frame (binary, not
+JSON, not an object, a field of the wrong type) gets a 422 reply naming what is wrong, and the socket stays
+open (``server.console.ws_frames``). At most ``max_viewers`` sockets at once: one more is refused with HTTP 503
+(``server.console.limits.ViewerLimit``).
 """
 
 from __future__ import annotations
@@ -37,12 +40,13 @@ from typing import TYPE_CHECKING, Annotated, Any
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect, status
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
-from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
 from controller.types import ArmCommand, Command, ControlRequest
 from server.console.auth import bearer_token
+from server.console.limits import AdmittedHandshakes
 from server.console.schemas import AcquireBody, ExternalForceBody, GainsBody, ModeBody, PayloadBody, WallBody
 from server.console.seams import wait_applied
+from server.console.ws_frames import command_problem, error_reply, receive_message
 from server.errors import NotAvailable, PortError
 
 if TYPE_CHECKING:
@@ -74,6 +78,8 @@ def _command(hub: Hub, cmd: str, body: dict[str, Any]) -> Command:
 def handle_command(hub: Hub, msg: dict[str, Any]) -> dict[str, Any]:
     """Run one WS command (blocking: call from a worker thread); the reply to send."""
     reply: dict[str, Any] = {"type": "reply", "id": msg.get("id"), "status": 200}
+    if (problem := command_problem(msg)) is not None:
+        return error_reply(problem, msg.get("id"))
     cmd, token, lease = msg.get("cmd"), msg.get("token"), msg.get("lease")
     body = msg.get("body") or {}
     try:
@@ -96,6 +102,8 @@ def handle_command(hub: Hub, msg: dict[str, Any]) -> dict[str, Any]:
         reply.update(status=422, detail=f"{'.'.join(str(p) for p in first['loc'])}: {first['msg']}")
     except ValueError as exc:
         reply.update(status=422, detail=str(exc))
+    except Exception as exc:  # never a dropped socket: the client is told what failed
+        reply.update(status=500, detail=f"the command failed: {type(exc).__name__}: {exc}")
     return reply
 
 
@@ -104,7 +112,7 @@ def handle_command(hub: Hub, msg: dict[str, Any]) -> dict[str, Any]:
 SEND_BUFFER_BYTES = 32 * 1024
 
 
-class BoundedWebSocketProtocol(WebSocketsSansIOProtocol):
+class BoundedWebSocketProtocol(AdmittedHandshakes):
     """uvicorn's WebSocket protocol with bounded send buffers, so a stalled reader holds little stale data."""
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
@@ -154,22 +162,18 @@ class _Client:
             if self.window is not None and self.seq - self.acked >= self.window:
                 self.skipped += 1
                 continue
-            snap = self.hub.latest()
-            if snap is None:
+            state = self.ws.app.state.shared_state.text()  # one per 5 ms for all viewers (shared_state)
+            if state is None:
                 continue
             self.seq += 1
-            text = f'{{"seq":{self.seq},"stamp_s":{time.time():.6f},{self.hub.state_json(snap)[1:]}'
+            text = f'{{"seq":{self.seq},"stamp_s":{time.time():.6f},{state[1:]}'
             await self.send(text)
 
     async def receiver(self) -> None:
         while True:
-            raw = await self.ws.receive_text()
-            try:
-                msg = json.loads(raw)
-            except ValueError:
-                await self.send(json.dumps({"type": "reply", "status": 422, "detail": "not JSON"}))
-                continue
-            if not isinstance(msg, dict):
+            msg, error = await receive_message(self.ws)  # a malformed frame: a reply naming it, the socket stays
+            if msg is None:
+                await self.send(json.dumps(error))
                 continue
             ack = msg.get("ack")
             if isinstance(ack, int) and not isinstance(ack, bool):

@@ -24,6 +24,7 @@ from server.console.seams import ControlProcessStatus, RecordingStore, wait_appl
 from server.console.teach_service import TeachService
 from server.errors import PortError, Refused
 from server.formats.state import StateOut
+from server.settings import Settings
 
 
 class Served(Protocol):
@@ -34,6 +35,11 @@ class Served(Protocol):
 
     @property
     def recordings(self) -> RecordingStore: ...
+
+    @property
+    def settings(self) -> Settings:
+        """What it was served with (the app reads its limits: ``max_body_bytes``, ``max_viewers``)."""
+        ...
 
     @property
     def teach(self) -> TeachService:

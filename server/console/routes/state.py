@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
 from server.console.config import served_config
@@ -16,7 +16,8 @@ router = APIRouter(prefix="/api")
 
 
 @router.get("/health", response_model=Health)
-def health(hub: HubDep, served: ServedDep) -> Health:
+def health(request: Request, hub: HubDep, served: ServedDep) -> Health:
+    """The processes, and ``loop_lag_ms``: how late the console's event loop ran at worst over the last 10 s."""
     proc = served.process_status()
     return Health(
         status="control_lost" if proc.ticks and not proc.alive else "ok" if proc.ticks else "starting",
@@ -24,6 +25,7 @@ def health(hub: HubDep, served: ServedDep) -> Health:
         ticks=proc.ticks,
         control=ControlHealth(pid=proc.pid, alive=proc.alive, ticks=proc.ticks),
         console_pid=os.getpid(),
+        loop_lag_ms=request.app.state.lag.max_ms(),
     )
 
 
