@@ -9,7 +9,9 @@ recorder, and watches them.
   dies or hangs (no heartbeat for ``HANG_AFTER_S``), the control process has already stopped the arm
   (``console_lost``); the supervisor kills what is left and promotes the standby console (started with
   ``--standby``: imports done, waiting for ``go`` on stdin) on the same ports, with the control lock free,
-  and starts a new standby. Nothing re-enables by itself.
+  and starts a new standby. Nothing re-enables by itself. A promoted console is judged only once it serves
+  (it beat and its port answers; ``ConsoleWatch``): its start-up (the page, the live servers, on a loaded
+  machine seconds) never counts as a hang, and its first ``HANG_AFTER_S`` run from then.
 - The recorder (``server.recorder.service``) runs here, so recordings outlive a console crash.
 SIGTERM / Ctrl-C: the console stops serving, the control process disables the arm, the recordings are
 finalised, in that order. The children run in their own sessions: only the supervisor sees the terminal's
@@ -76,6 +78,22 @@ def check_live_ports(settings: Settings) -> None:
 
 
 @dataclass
+class ConsoleWatch:
+    """When the console process counts as hung [monotonic s]: before it serves, only after ``START_TIMEOUT_S``
+    from its promotion; once it serves, after ``HANG_AFTER_S`` without a heartbeat, counted from its last beat or
+    from when it began to serve, whichever is later (its first heartbeat's grace)."""
+
+    promoted_s: float
+    serving_s: float | None = None
+    last_beat_s: float | None = None
+
+    def hung(self, now_s: float) -> bool:
+        if self.serving_s is None:
+            return now_s - self.promoted_s > START_TIMEOUT_S
+        return now_s - max(self.serving_s, self.last_beat_s or 0.0) > HANG_AFTER_S
+
+
+@dataclass
 class Child:
     """One supervised process: what it is, its Popen, when it started and how often in a row it died early."""
 
@@ -112,7 +130,7 @@ class Supervisor:
         #: Set by ``request_stop`` (a signal handler): a plain flag, never a lock (see ``server.control.process``).
         self._stop_requested = False
         self._beats: Any = None
-        self.last_beat_s: float | None = None
+        self.watch_console = ConsoleWatch(time.monotonic())
         self.rate_hz = control_rate_hz(self.settings)
 
     # --- lifecycle ---------------------------------------------------------------------------------
@@ -126,6 +144,7 @@ class Supervisor:
         self._spawn_standby()
         self._promote()
         self._await(self._console_ready, self.console, "serve")
+        self.watch_console.serving_s = time.monotonic()
 
     def request_stop(self) -> None:
         self._stop_requested = True
@@ -147,7 +166,9 @@ class Supervisor:
         if rc is not None:
             self._count_death(self.console, rc)
             self._promote()
-        elif self._console_hung():
+        elif self.watch_console.serving_s is None and self._console_ready():
+            self.watch_console.serving_s = time.monotonic()  # judged from now on
+        elif self.watch_console.hung(time.monotonic()):
             log.error("the console process (pid %s) stopped its heartbeat: killing it", self.console.pid)
             self._kill(self.console)
         rc = self._exited(self.standby)
@@ -199,7 +220,8 @@ class Supervisor:
         assert proc is not None and proc.stdin is not None
         proc.stdin.write(b"go\n")
         proc.stdin.flush()
-        self.console.proc, self.console.started_s, self.last_beat_s = proc, time.monotonic(), None
+        self.console.proc, self.console.started_s = proc, time.monotonic()
+        self.watch_console = ConsoleWatch(self.console.started_s)
         self._spawn_standby()
 
     def _await(self, ready: Any, child: Child, what: str) -> None:
@@ -215,7 +237,7 @@ class Supervisor:
 
     def _console_ready(self) -> bool:
         self._take_beats()
-        if self.last_beat_s is None:
+        if self.watch_console.last_beat_s is None:
             return False
         try:
             with socket.create_connection((self.settings.host, self.settings.port), timeout=0.5):
@@ -228,13 +250,7 @@ class Supervisor:
             pid = int(beat.payload().contents.pid)
             beat.delete()
             if pid == self.console.pid:
-                self.last_beat_s = time.monotonic()
-
-    def _console_hung(self) -> bool:
-        now = time.monotonic()
-        if self.last_beat_s is None:
-            return now - self.console.started_s > START_TIMEOUT_S
-        return now - self.last_beat_s > HANG_AFTER_S
+                self.watch_console.last_beat_s = time.monotonic()
 
     @staticmethod
     def _exited(child: Child) -> int | None:
