@@ -108,6 +108,9 @@ def sim_world(arm: Arm) -> WorldTarget | None:
     """The simulated world behind ``arm`` (sim: the arm; can-sim: its emulator's sim), None on real hardware."""
     if hasattr(arm, "set_world"):
         return arm  # type: ignore[return-value]
+    target = getattr(arm, "world_target", None)  # can-sim: the sim's world and the emulated drives' faults
+    if target is not None:
+        return target  # type: ignore[no-any-return]
     emulator = getattr(arm, "emulator", None)
     sim = getattr(emulator, "sim", None)
     if sim is not None and hasattr(sim, "set_world"):

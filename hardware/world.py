@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Literal, get_args
 
 from hardware.values import Vec3, check_float, check_vec3
 
@@ -103,7 +104,29 @@ class Wall:
         object.__setattr__(self, "damping_ns_per_m", d)
 
 
-WorldCommand = Payload | ExternalForce | HandSpring | Wall
+DriveFaultKind = Literal["emcy", "reboot", "heartbeat_loss"]
+DRIVE_FAULT_KINDS: tuple[DriveFaultKind, ...] = get_args(DriveFaultKind)
+#: How long an injected ``heartbeat_loss`` silences the drive's heartbeat [s] (3 of its 100 ms periods are lost).
+HEARTBEAT_LOSS_S = 0.6
+
+
+@dataclass(frozen=True)
+class DriveFault:
+    """A fault of one emulated drive (``can-sim`` only; ``hardware.elmo.emulator``), CANopen ``node`` 1-127: ``emcy``
+    (an emergency, 0x7300 sensor, cleared by a fault reset), ``reboot`` (a power cycle: boot-up, defaults) or
+    ``heartbeat_loss`` (its heartbeat stops for ``HEARTBEAT_LOSS_S``, then comes back)."""
+
+    node: int
+    kind: DriveFaultKind
+
+    def __post_init__(self) -> None:
+        if isinstance(self.node, bool) or not isinstance(self.node, int) or not 1 <= self.node <= 127:
+            raise ValueError(f"node must be a CANopen node id 1-127, got {self.node!r}")
+        if self.kind not in DRIVE_FAULT_KINDS:
+            raise ValueError(f"kind must be one of {DRIVE_FAULT_KINDS}, got {self.kind!r}")
+
+
+WorldCommand = Payload | ExternalForce | HandSpring | Wall | DriveFault
 
 
 @dataclass(frozen=True)
@@ -126,4 +149,6 @@ def with_command(world: SimWorld, cmd: WorldCommand) -> SimWorld:
         return replace(world, spring=cmd)
     if isinstance(cmd, Wall):
         return replace(world, wall=cmd)
+    if isinstance(cmd, DriveFault):
+        raise ValueError(f"a drive fault needs emulated drives (the can-sim backend), got {cmd!r}")
     raise ValueError(f"cmd must be a Payload, ExternalForce, HandSpring or Wall, got {cmd!r}")

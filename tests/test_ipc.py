@@ -30,7 +30,7 @@ from controller.types import (
     StabilityState,
 )
 from hardware.backends import open_backend, sim_world
-from hardware.world import ExternalForce, HandSpring, Payload, SimWorld, Wall
+from hardware.world import DriveFault, ExternalForce, HandSpring, Payload, SimWorld, Wall
 from server.console.control_client import IpcLink
 from server.control.io import ControlIO
 from server.ipc import bus, codec
@@ -62,6 +62,7 @@ COMMANDS = [
     ),
     FixturesConfig(),
     StabilitySetting(False),
+    DriveFault(3, "heartbeat_loss"),
 ]
 
 

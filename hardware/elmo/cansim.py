@@ -6,14 +6,39 @@ from __future__ import annotations
 import itertools
 import os
 from collections.abc import Callable
+from typing import Any
 
 from hardware.base import Arm
 from hardware.description import ArmDescription
 from hardware.elmo.connect import open_elmo_arm
 from hardware.elmo.driver import ElmoArm
 from hardware.elmo.emulator import DriveEmulator
+from hardware.world import DriveFault, SimWorld, WorldCommand
 
 _channels = itertools.count()
+
+
+class CanSimWorld:
+    """The world of a can-sim arm (``hardware.backends.WorldTarget``): world values go to the simulated arm behind
+    the drives, a ``DriveFault`` to the emulated drive it names (``DriveEmulator.inject``)."""
+
+    def __init__(self, emulator: DriveEmulator, sim: Any) -> None:
+        self.emulator = emulator
+        self.sim = sim
+
+    def set_world(self, cmd: WorldCommand) -> None:
+        if isinstance(cmd, DriveFault):
+            self.emulator.inject(cmd)
+        else:
+            self.sim.set_world(cmd)
+
+    @property
+    def world(self) -> SimWorld:
+        return self.sim.world  # type: ignore[no-any-return]
+
+    @property
+    def true_description(self) -> ArmDescription:
+        return self.sim.true_description  # type: ignore[no-any-return]
 
 
 def new_channel_name() -> str:
@@ -67,4 +92,6 @@ def open_can_sim(
         emulator.close()
         raise
     arm.emulator = emulator  # type: ignore[attr-defined]
+    if hasattr(sim, "set_world"):  # the world commands' target (hardware.backends.sim_world)
+        arm.world_target = CanSimWorld(emulator, sim)  # type: ignore[attr-defined]
     return arm

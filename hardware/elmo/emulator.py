@@ -19,7 +19,8 @@ following-error monitor) puts every drive in FAULT with EMCY 0x8611 / 0x1000.
 
 Fault injection (for tests and ``bringup --sim-fault``): ``inject_emcy`` (optionally persisting through fault
 resets until ``clear_cause``), ``stop_heartbeat``, ``abort_sdo``, ``timeout_sdo``, ``drop_tpdo``, ``bus_off`` /
-``recover_bus``, ``refuse_enable``, ``reboot`` (power cycle: defaults, boot-up), ``reverse_direction``.
+``recover_bus``, ``refuse_enable``, ``reboot`` (power cycle: defaults, boot-up), ``reverse_direction``; ``inject``
+takes a ``hardware.world.DriveFault`` (what a served console sends: ``PUT /api/sim/drive_fault``).
 ``sync_times_s`` keeps the reception time of each SYNC (the emulated drives' clock). The virtual bus has no
 error states, so bus-off is simulated as a real controller would show it: one error frame carrying the
 SocketCAN bus-off class (``CAN_ERR_BUSOFF`` = 0x40 in the id) goes out, then the emulated drives fall silent
@@ -46,6 +47,7 @@ from hardware.elmo import objects as ob
 from hardware.elmo.cia402 import MODE_INTERPOLATED_POSITION, MODE_PROFILE_POSITION, State
 from hardware.elmo.emulated_drive import CAN_ERR_BUSOFF, MODES_NO_IP, MODES_SIMPLIQ, EmulatedDrive
 from hardware.elmo.units import JointUnits
+from hardware.world import HEARTBEAT_LOSS_S, DriveFault
 
 #: How many SYNC reception times ``sync_times_s`` keeps.
 SYNC_TIMES_KEPT = 20_000
@@ -346,6 +348,25 @@ class DriveEmulator:
             zero = round(u.zero_offset_counts + 2 * u.direction * q * u.counts_per_rad)
             d.units = dataclasses.replace(u, direction=-u.direction, zero_offset_counts=zero)
             d.pos_counts = d.brake_counts = d.units.rad_to_counts(q)
+
+    def inject(self, fault: DriveFault) -> None:
+        """A ``hardware.world.DriveFault`` from a served console (``PUT /api/sim/drive_fault``): ``emcy`` as
+        ``inject_emcy`` (0x7300, cleared by a fault reset), ``reboot``, or ``heartbeat_loss``: the heartbeat stops
+        for ``HEARTBEAT_LOSS_S`` and then comes back (a glitch the master sees; reset recovers after it).
+        ValueError for a node the bus does not have."""
+        if fault.node not in self.drives:
+            raise ValueError(f"node must be one of the drives {sorted(self.drives)}, got {fault.node}")
+        if fault.kind == "emcy":
+            self.inject_emcy(fault.node)
+        elif fault.kind == "reboot":
+            self.reboot(fault.node)
+        else:
+            node = self.drives[fault.node].node
+            self.stop_heartbeat(fault.node)
+            ms = int.from_bytes(node.get_data(ob.PRODUCER_HEARTBEAT, 0), "little")
+            back = threading.Timer(HEARTBEAT_LOSS_S, lambda: None if self.silent else node.nmt.start_heartbeat(ms))
+            back.daemon = True
+            back.start()
 
     def drive_state(self, node_id: int) -> State:
         return self.drives[node_id].state

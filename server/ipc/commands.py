@@ -16,7 +16,7 @@ from controller.types import (
     SensorRebias,
     StabilitySetting,
 )
-from hardware.world import ExternalForce, HandSpring, Payload, Wall
+from hardware.world import DriveFault, ExternalForce, HandSpring, Payload, Wall
 from server.ipc import codec
 from server.ipc.bus import COMMAND_NUMBERS, CommandSample
 
@@ -35,6 +35,7 @@ COMMAND_TYPES: tuple[type, ...] = (
     ReplayStop,
     FixturesConfig,
     StabilitySetting,
+    DriveFault,
 )
 
 
