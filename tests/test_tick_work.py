@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import gc
+import itertools
 import sys
 import tempfile
 from collections import Counter
@@ -163,6 +164,11 @@ def count_stages(source: str) -> dict[str, CallCounter]:
         try:
             loop = build_loop(g.settings(source, tmp), arm)
             loop.paced = False
+            # The loop's clock times its stages and decides whether it is over budget (server/control/budget.py):
+            # on the wall clock a profiled, loaded tick could take the over-budget branch in one run and not in
+            # another. A clock that advances 10 us per reading makes every run take the same path.
+            readings = itertools.count()
+            loop.clock = lambda: next(readings) * 1e-5
             setup = (
                 ArmCommand("enable"),
                 FixturesConfig(planes=(g.FLOOR,)),
