@@ -131,9 +131,12 @@ def main() -> None:
     p.add_argument("--record-s", type=float, default=20.0)
     p.add_argument("--pages", type=int, default=0)
     args = p.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
-    with tempfile.TemporaryDirectory(prefix="bench-served-") as tmp:
-        with served(extra, Path(tmp)) as (base, page_url), pages(page_url, args.pages):
-            r = scenario(base, args.seconds, min(args.record_s, args.seconds / 2), Path(tmp) / "timing.mcap")
+    tmp = Path(tempfile.mkdtemp(prefix="bench-served-"))
+    try:
+        with served(extra, tmp) as (base, page_url), pages(page_url, args.pages):
+            r = scenario(base, args.seconds, min(args.record_s, args.seconds / 2), tmp / "timing.mcap")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     cu = r["compute_us"]
     timing = "no recording" if cu is None else (f"/timing compute_s median {np.median(cu):.0f} us, p99 "
                                                 f"{np.percentile(cu, 99):.0f} us over {len(cu)} ticks")  # fmt: skip
