@@ -21,7 +21,7 @@ distance. The script runs 10 s (the lead's length); the data holds its first ``S
   2.400 push up (0, 0, 20) N for 0.2 s;
   2.650 a 2 kg payload in the hand (its weight unknown to the controller: follow sinks back to the floor);
   2.850 ``PayloadConfig(2 kg)``: both force estimates take its weight out;
-  2.900 push +x 25 N for 0.3 s (into the wall); 
+  2.900 push +x 25 N for 0.3 s (into the wall);
   3.300 a 40 N jab (0, 0, -40) N for 0.05 s; 3.500 push (-15, -5, 0) N for 0.4 s;
   4.500 the wall is removed (push then moves on at 7.5 cm/s to the edge of the workspace: refused set-points);
   5.000 push (3, 8, 8) N for 0.4 s; 5.500 push (0, 15, 0) N for 0.8 s;
