@@ -1,4 +1,6 @@
-"""Benchmark: one Controller.step on the 5-joint WorkPartner arm (follow mode, pushed), median and p99 [us]."""
+"""Benchmark: one Controller.step on the 5-joint WorkPartner arm (follow mode, pushed), median and p99 [us], for the
+wrist sensor with its cross-check (the served default: the current-based estimate computed alongside) and for the
+force from currents."""
 
 from __future__ import annotations
 
@@ -48,7 +50,8 @@ def step_times_us(ideal: IdealArm, ctl: Controller, n: int) -> np.ndarray:
 
 def run(force_source: str, n: int = 5000) -> tuple[float, float, float]:
     arm = workpartner_arm()
-    ctl = Controller(arm, ControllerConfig(force_source=force_source))  # type: ignore[arg-type]
+    cfg = ControllerConfig(force_source=force_source, cross_check=force_source == "sensor")  # type: ignore[arg-type]
+    ctl = Controller(arm, cfg)
     times = step_times_us(IdealArm(arm.description), ctl, n)
     return float(np.percentile(times, 10)), float(np.median(times)), float(np.percentile(times, 99))
 
@@ -58,6 +61,6 @@ if __name__ == "__main__":
     for src in ("sensor", "current"):
         p10, med, p99 = run(src)
         print(
-            f"Controller.step workpartner force_source={src}: median {med:.1f} us, p99 {p99:.1f} us "
-            f"(goal 100 / 250; p10 {p10:.1f} us)"
+            f"Controller.step workpartner force_source={src}{' + cross-check' if src == 'sensor' else ''}: "
+            f"median {med:.1f} us, p99 {p99:.1f} us (goal 50 / 120; p10 {p10:.1f} us)"
         )

@@ -25,10 +25,9 @@ from controller.admittance import DT_MAX_S, DT_MIN_S, Admittance
 from controller.config import ControllerConfig
 from controller.fixtures import Fixtures
 from controller.force_pipeline import ForcePipeline
-from controller.ik import dls_settings, solve_prepared
 from controller.kinematics import ArmModel
 from controller.modes import DEFAULT_MODE, law_input, preset_gains
-from controller.payload import measured_payload_kg
+from controller.reach import Reach
 from controller.replay import Replay, replay_gains
 from controller.stability import SWING_CURRENT_N, SWING_N, StabilityGuard
 from controller.types import (
@@ -66,15 +65,10 @@ class Controller:
         self._push_axis = axis_index(DEFAULT_MODE.axis)
         self._gains = preset_gains(DEFAULT_MODE)
         self._adm = Admittance(self._gains, max_offset_m=cfg.max_offset_m, max_speed_m_s=cfg.max_speed_m_s, law=cfg.law)
-        self._ik = dls_settings(tol_m=cfg.ik_tol_m, max_iterations=cfg.ik_max_iterations)
-        self._max_joint_speed = (arm.max_speed_rad_s * cfg.joint_speed_fraction).tolist()
-        self._max_step_dt = -1.0
-        self._max_step: list[float] = []
+        self._reach = Reach(arm, cfg)  # controller.reach: workspace guard, IK, joint speed limit
         self._q_min, self._q_max = arm.q_min_rad.tolist(), arm.q_max_rad.tolist()
         self._hold_axes = [not t for t in arm.task_axes.tolist()]
         self._held = tuple(i for i, hold in enumerate(self._hold_axes) if hold)
-        self._shoulder = (0.0, 0.0, 0.0)
-        self._reach = float(arm.description.max_reach_m)
         self._faults: list[Fault] = []
         self._fault_tuple: tuple[Fault, ...] = ()
         self._need_anchor = True
@@ -158,20 +152,8 @@ class Controller:
         self._guard.set_enabled(enabled)
 
     def payload_problem(self) -> str | None:
-        """Why enable must be refused: a payload is configured and the wrist sensor measures a mass more
-        than ``payload_tolerance_kg`` from it; None when it matches, none is configured or nothing measures."""
-        sensor = self._force.sensor
-        configured = sensor.payload_kg
-        if configured <= 0.0 or self.config.force_source != "sensor" or sensor.taring:
-            return None
-        measured = measured_payload_kg(configured, sensor.force_n, self.arm.description.gravity_m_s2)
-        tol = self.config.payload_tolerance_kg
-        if abs(measured - configured) <= tol:
-            return None
-        return (
-            f"enable refused: payload configured {configured:.2f} kg but the wrist sensor measures {measured:.2f} kg"
-            f" (more than {tol:g} kg apart); identify or set the payload first"
-        )
+        """Why enable must be refused (``ForcePipeline.payload_problem``), or None."""
+        return self._force.payload_problem(self.config.payload_tolerance_kg)
 
     # --- the tick ----------------------------------------------------------------------------------
     def step(self, state: ArmState, request: ControlRequest | None, dt_s: float) -> Step:
@@ -309,34 +291,21 @@ class Controller:
         setpoint = self._setpoint.tolist()
         if self._settled and candidate == setpoint:
             return
-        why = safety.workspace_problem(candidate, self._shoulder, self._reach, cfg.workspace_margin_m, cfg.min_radius_m)
-        if why is None:
-            q_cmd = self._q_cmd.tolist()
-            lo, hi = safety.ik_limits(q_cmd, self._q_min, self._q_max, cfg.joint_limit_margin_rad)
-            start = (self._p, self._J) if q_cmd == self._q_meas else None
-            r = solve_prepared(self.arm, candidate, self._q_cmd, self._ik, lo, hi, start)
-            if r.converged:
-                if dt != self._max_step_dt:
-                    self._max_step = [v * dt for v in self._max_joint_speed]
-                    self._max_step_dt = dt
-                q_new, scale = safety.limit_joint_step(q_cmd, r.q.tolist(), self._max_step)
-                self._settled = scale == 1.0
-                if self._settled:
-                    self._q_cmd = r.q
-                    sp = self._setpoint = np.array(candidate)
-                    sp.setflags(write=False)
-                else:
-                    # The joints cannot follow this fast: the set-point goes where they can.
-                    notes.append(f"joint speed limited (step scaled by {scale:.3f})")
-                    self._q_cmd = frozen_array(q_new)
-                    self._setpoint = frozen_array(self.arm.position(self._q_cmd))
-                    self._adm.set_state((self._setpoint - self._anchor).tolist(), scale)
-                return
-            why = f"IK failed ({r.reason}): kept the previous set-point"
-        else:
-            why = why + ": kept the previous set-point"
-        notes.append(why)
-        self._adm.reset([setpoint[0] - a0, setpoint[1] - a1, setpoint[2] - a2])
+        start = (self._p, self._J) if self._q_cmd.tolist() == self._q_meas else None
+        q_new, scale, why = self._reach.joints(candidate, self._q_cmd, start, dt)
+        if q_new is None:
+            notes.append(why)
+            adm.reset([setpoint[0] - a0, setpoint[1] - a1, setpoint[2] - a2])
+            return
+        self._q_cmd = q_new
+        self._settled = scale == 1.0
+        if self._settled:
+            sp = self._setpoint = np.array(candidate)
+            sp.setflags(write=False)
+        else:  # the joints cannot follow this fast: the set-point goes where they can
+            notes.append(f"joint speed limited (step scaled by {scale:.3f})")
+            self._setpoint = frozen_array(self.arm.position(q_new))
+            adm.set_state((self._setpoint - self._anchor).tolist(), scale)
 
     def _latch(self, code: str, message: str, t_s: float) -> None:
         if any(f.code == code for f in self._faults):

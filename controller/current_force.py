@@ -111,18 +111,13 @@ class CurrentForce:
         self._residual = [0.0] * n
         self._blind = list(self._band)  # what the estimate cannot see at rest: the dead zone's width now [N m]
         self._dir = [0.0] * n  # direction of each joint's last motion (+1, -1; 0 before it moved)
-        self._anchor_q: list[float] | None = None
-        self._v_f = [0.0] * n
-        self._v_alpha = 1.0
-        self._inv_moving = 1.0 / max(self.moving_rad_s, 1e-9)
-        self._p0 = [0.0] * n
-        self._integral = [0.0] * n
-        self._started = False
-        self._gain = self.observer_gain_per_s
-        self._alpha_dt = -1.0
-        self._alpha = 1.0
+        self._anchor_q = [0.0] * n  # the play operator's anchor (set at the first update)
+        self._v_f, self._p0, self._integral, self._zeros = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+        self._v_alpha, self._inv_moving = 1.0, 1.0 / max(self.moving_rad_s, 1e-9)
+        self._started, self._gain, self._alpha_dt, self._alpha = False, self.observer_gain_per_s, -1.0, 1.0
         self._lam2_eye = self.lam2 * np.eye(len(self.rows))
-        self._raw = np.zeros(3)
+        self._task_rows, self._all_rows = arm.task_rows, arm.task_rows == (0, 1, 2)
+        self._task_sel: slice | np.ndarray = slice(0, 3) if self._all_rows else self.rows
         self._solved: tuple[np.ndarray, np.ndarray, np.ndarray, float] | None = None  # (J, Jt, cofactors, det)
         self._gravity = np.asarray(arm.description.gravity_m_s2, dtype=float)
         #: Weight of the configured payload at the end-effector [N] (base axes), taken out with g(q).
@@ -135,19 +130,9 @@ class CurrentForce:
         return frozen_array(self._tau)
 
     @property
-    def residual_nm(self) -> np.ndarray:
-        """That estimate after the dead zone [N m] (nq,): what the force is made of."""
-        return frozen_array(self._residual)
-
-    @property
     def blind_band_nm(self) -> np.ndarray:
         """What the estimate cannot see at rest: the dead zone's width per joint now [N m] (nq,)."""
         return frozen_array(self._blind)
-
-    @property
-    def last_direction(self) -> np.ndarray:
-        """Direction of each joint's last motion (+1, -1; 0 before it moved) (nq,)."""
-        return frozen_array(self._dir)
 
     def set_payload(self, mass_kg: float) -> None:
         """A point mass held at the end-effector [kg]: its gravity torque -J_v^T m g joins g(q)."""
@@ -169,17 +154,17 @@ class CurrentForce:
     def blind_force_n(self, J: np.ndarray) -> float:
         """How large a force at the hand [N] the dead zone hides now: the blind band mapped like the residual.
         J (6, nq): the Jacobian at the present q (the last ``update``'s, unchanged, reuses its factorisation)."""
-        x = self._solve(J, np.array(self._blind), reuse=True).tolist()
-        return math.sqrt(sum(v * v for v in x))
+        x = self._solve(J, self._blind, reuse=True)
+        total = x[0] * x[0]
+        for i in range(1, len(x)):
+            total += x[i] * x[i]
+        return math.sqrt(total)
 
-    def joint_torque_nm(self, current_a: np.ndarray) -> np.ndarray:
-        """Motor torque at the joints (nq,) [N m] from the signed currents (nq,) [A]."""
-        return np.where(current_a >= 0.0, self.k_pos, self.k_neg) * current_a
-
-    def _remember_motion(self, q: list[float], dq: list[float]) -> None:
+    def _remember_motion(self, q: list[float], dq: list[float]) -> bool:
         """The direction of each joint's last motion: the velocity's sign while |dq| is above ``moving_rad_s``,
-        else a play operator on q (width ``play_rad``), which also sees motions too slow for the readout."""
-        if not self._started or self._anchor_q is None:
+        else a play operator on q (width ``play_rad``), which also sees motions too slow for the readout. True
+        when a joint moved: then ``update`` drags the play operator's anchor along and renews the blind band."""
+        if not self._started:
             self._anchor_q = q[:]
         anchor, play, d, moving = self._anchor_q, self._play, self._dir, self.moving_rad_s
         changed = False
@@ -191,108 +176,112 @@ class CurrentForce:
             elif over > w or v > moving:
                 d[i] = 1.0
                 changed = True
-        if changed:
-            blind = self._blind
-            for i in range(len(q)):
-                qi, w, a = q[i], play[i], anchor[i]
-                a = qi - w if qi - w > a else a
-                anchor[i] = qi + w if qi + w < a else a
-                blind[i] = self._band[i] if d[i] == 0.0 else self._memory[i]
+        return changed
 
     def update(self, q: np.ndarray, dq: np.ndarray, current_a: np.ndarray, J: np.ndarray, dt_s: float) -> np.ndarray:
         """New filtered estimate (3,) [N] (read-only) from q, dq, currents (nq,) and J (6, nq) at q."""
-        model, data, n = self.arm.model, self.arm.data, self.arm.nq
-        dql, cur = dq.tolist(), current_a.tolist()
+        model, data = self.arm.model, self.arm.data
+        ql, dql, cur = q.tolist(), dq.tolist(), current_a.tolist()
         if self._offset:
-            cur = [cur[i] - self._offset_a[i] for i in range(n)]
+            cur = [c - o for c, o in zip(cur, self._offset_a, strict=True)]
         k = self._k_pos
         if not self._same_k:
-            k = [k[i] if cur[i] >= 0.0 else self._k_neg[i] for i in range(n)]
+            k = [a if c >= 0.0 else b for a, b, c in zip(k, self._k_neg, cur, strict=True)]
         g = pin.computeGeneralizedGravity(model, data, q).tolist()
         # p = M dq, rotor inertias included: RNEA with zero velocity and dq as acceleration is M dq + g
         p = pin.rnea(model, data, q, self.arm.zero_nq, dq).tolist()
-        refl = self._refl
-        for i in range(n):
-            p[i] = (p[i] - g[i]) + refl[i] * dql[i]
+        # dp/dt without the external torque: tau_m - tau_f - g + C^T dq (below)
+        ct = (pin.computeCoriolisMatrix(model, data, q, dq).T @ dq).tolist()
+        w0 = w1 = w2 = 0.0
+        Jx = Jy = Jz = self._zeros
         if self._payload:  # the payload's gravity torque joins the arm's (not its momentum: a point mass)
             w0, w1, w2 = self.payload_weight_n.tolist()
             Jx, Jy, Jz = J[:3].tolist()
-            for i in range(n):
-                g[i] -= Jx[i] * w0 + Jy[i] * w1 + Jz[i] * w2
         if dt_s != self._alpha_dt:
             self._alpha, self._alpha_dt = lowpass_alpha(self.cutoff_hz, dt_s), dt_s
             self._v_alpha = lowpass_alpha(VELOCITY_CUTOFF_HZ, dt_s)
             self._gain = min(self.observer_gain_per_s, OBSERVER_GAIN_PER_PERIOD / dt_s)
             self._started = False
-        # how much each joint is at rest (1) or sliding (0), from the low-passed velocity readout: a
-        # continuous blend, since a switch on the noisy readout flips the dead zone on and off (a relay)
-        va, inv, v_f = self._v_alpha, self._inv_moving, self._v_f
-        rest = [0.0] * n
-        for i in range(n):
-            v = v_f[i] = v_f[i] + va * (dql[i] - v_f[i])
-            v = 1.0 - (v if v >= 0.0 else -v) * inv
-            rest[i] = v if v > 0.0 else 0.0
-        self._remember_motion(q.tolist(), dql)
-        # dp/dt without the external torque: tau_m - tau_f - g + C^T dq; tau_f: sliding model, or at rest the
-        # sliding friction of the last motion; a joint turning (slow, against its last direction) already
-        # slides the other way
-        dp = (pin.computeCoriolisMatrix(model, data, q, dq).T @ dq).tolist()
-        d, cou, vis = self._dir, self._coulomb, self._viscous
-        for i in range(n):
-            v = dql[i]
-            s = (1.0 if v > 0.0 else -1.0) if v * d[i] < 0.0 else d[i]
-            dp[i] = ((k[i] * cur[i] - g[i] + dp[i]) - cou[i] * s) - vis[i] * v
-        tau, gain = self._tau, self._gain
-        if not self._started:  # start where the statics put it: r = g - tau_m (+ friction), no transient
-            self._started = True
-            self._p0 = p
-            for i in range(n):
-                tau[i] = -dp[i]
-                self._integral[i] = -tau[i] / gain
-        else:
-            integral, p0 = self._integral, self._p0
-            for i in range(n):
-                integral[i] += (dp[i] + tau[i]) * dt_s
-                tau[i] = gain * (p[i] - p0[i] - integral[i])
-        # static joints: dead zone of the blind band (soft); moving joints: as is
-        r, blind = self._residual, self._blind
+        moved = self._remember_motion(ql, dql)
+        started, self._started = self._started, True
+        va, inv, v_f, gain, payload = self._v_alpha, self._inv_moving, self._v_f, self._gain, self._payload
+        d, anchor, play, blind, tau = self._dir, self._anchor_q, self._play, self._blind, self._tau
+        integral, p0, r = self._integral, self._p0, self._residual
         detectable = False
-        for i in range(n):
-            t, band, at_rest = tau[i], blind[i], rest[i]
+        for i in range(len(ql)):
+            v, gi = dql[i], g[i]
+            pi = (p[i] - gi) + self._refl[i] * v
+            if payload:
+                gi -= Jx[i] * w0 + Jy[i] * w1 + Jz[i] * w2
+            if moved:  # the play operator's anchor follows q; the dead zone: the memory band once moved
+                qi, wi, ai = ql[i], play[i], anchor[i]
+                ai = qi - wi if qi - wi > ai else ai
+                anchor[i] = qi + wi if qi + wi < ai else ai
+                blind[i] = self._band[i] if d[i] == 0.0 else self._memory[i]
+            # how much the joint is at rest (1) or sliding (0), from the low-passed velocity readout: a continuous
+            # blend, since a switch on the noisy readout flips the dead zone on and off (a relay)
+            vf = v_f[i] = v_f[i] + va * (v - v_f[i])
+            at_rest = 1.0 - (vf if vf >= 0.0 else -vf) * inv
+            at_rest = at_rest if at_rest > 0.0 else 0.0
+            # tau_f: sliding model, or at rest the sliding friction of the last motion; a joint turning (slow,
+            # against its last direction) already slides the other way
+            di = d[i]
+            sign = (1.0 if v > 0.0 else -1.0) if v * di < 0.0 else di
+            dp = ((k[i] * cur[i] - gi + ct[i]) - self._coulomb[i] * sign) - self._viscous[i] * v
+            if started:
+                integral[i] += (dp + tau[i]) * dt_s
+                t = tau[i] = gain * (pi - p0[i] - integral[i])
+            else:  # start where the statics put it: r = g - tau_m (+ friction), no transient
+                t = tau[i] = -dp
+                integral[i] = -t / gain
+                p0[i] = pi
+            # static joints: dead zone of the blind band (soft); moving joints: as is
+            band = blind[i]
             mag = t if t >= 0.0 else -t
             detectable = detectable or at_rest == 0.0 or mag > band
             shrink = (mag if mag < band else band) * at_rest
             r[i] = t - shrink if t > 0.0 else t + shrink if t < 0.0 else t - 0.0 * shrink
         self.detectable = detectable
-        raw = self._raw
-        raw[self.rows] = self._solve(J, np.array(r), reuse=False)
+        return self._filtered(self._solve(J, r, reuse=False))
+
+    def _filtered(self, x: list[float]) -> np.ndarray:
+        """The low-passed force (3,) [N] from the task rows' raw force x."""
+        if self._all_rows:
+            r0, r1, r2 = x
+        else:
+            raw = [0.0, 0.0, 0.0]
+            for i, row in enumerate(self._task_rows):
+                raw[row] = x[i]
+            r0, r1, r2 = raw
         a = self._alpha
         f0, f1, f2 = self.force_n.tolist()
-        r0, r1, r2 = raw.tolist()
         force = np.array([f0 + a * (r0 - f0), f1 + a * (r1 - f1), f2 + a * (r2 - f2)])
         force.setflags(write=False)
         self.force_n = force
         return force
 
-    def _solve(self, J: np.ndarray, torque_nm: np.ndarray, reuse: bool) -> np.ndarray:
+    def _solve(self, J: np.ndarray, torque_nm: list[float], reuse: bool) -> list[float]:
         """(J J^T + lambda^2 I)^-1 J tau on the task rows; with ``reuse`` the last factorisation when it was of J."""
         solved = self._solved
         if not reuse or solved is None or solved[0] is not J:
-            Jt = J[self.rows]
+            Jt = J[self._task_sel]
             A = Jt @ Jt.T + self._lam2_eye
             co, det = cofactors(A)
             solved = self._solved = (J, Jt, co, det)
         _, Jt, co, det = solved
-        b = Jt @ torque_nm
-        if co.size == 0:
-            return np.linalg.solve(Jt @ Jt.T + self._lam2_eye, b)
-        out: np.ndarray = co @ b / det
-        return out
+        b = Jt @ np.array(torque_nm)
+        if det == 0.0:
+            x: list[float] = np.linalg.solve(Jt @ Jt.T + self._lam2_eye, b).tolist()
+            return x
+        y = (co @ b).tolist()
+        for i in range(len(y)):
+            y[i] /= det
+        return y
 
 
 def cofactors(A: np.ndarray) -> tuple[np.ndarray, float]:
-    """(cofactor matrix, det) of a 3x3 ``A`` for A^-1 = co / det; an empty matrix when A is not 3x3 or singular
-    (numpy's solve costs ~10 us on tiny systems, the cofactors a few float operations)."""
+    """(cofactor matrix, det) of a 3x3 ``A`` for A^-1 = co / det; det 0 when A is not 3x3 or singular (numpy's
+    solve costs ~10 us on tiny systems, the cofactors a few float operations)."""
     if A.shape == (3, 3):
         (a, b_, c), (d, e, f), (g, h, i) = A.tolist()
         co = np.array(

@@ -18,6 +18,7 @@ from controller.crosscheck import ForceCrossCheck
 from controller.current_force import CurrentForce
 from controller.force import SensorForce
 from controller.kinematics import ArmModel
+from controller.payload import measured_payload_kg
 from hardware.base import ArmState, frozen_array
 
 _ZERO3 = frozen_array((0.0, 0.0, 0.0))
@@ -53,6 +54,21 @@ class ForcePipeline:
         """Restart the sensor's bias average and the current observer."""
         self.sensor.tare()
         self.current.tare()
+
+    def payload_problem(self, tolerance_kg: float) -> str | None:
+        """Why enable must be refused: a payload is configured and the wrist sensor measures a mass more than
+        tolerance_kg [kg] from it; None when it matches, none is configured or nothing measures."""
+        sensor = self.sensor
+        configured = sensor.payload_kg
+        if configured <= 0.0 or not self.from_sensor or sensor.taring:
+            return None
+        measured = measured_payload_kg(configured, sensor.force_n, self.arm.description.gravity_m_s2)
+        if abs(measured - configured) <= tolerance_kg:
+            return None
+        return (
+            f"enable refused: payload configured {configured:.2f} kg but the wrist sensor measures {measured:.2f} kg"
+            f" (more than {tolerance_kg:g} kg apart); identify or set the payload first"
+        )
 
     def estimate(self, state: ArmState, J: np.ndarray, dt_s: float, notes: list[str]) -> tuple[np.ndarray, bool]:
         """(force (3,) [N], read-only; detectable) at the measured state, whose kinematics (J (6, nq), the hand's

@@ -24,7 +24,7 @@ import numpy as np
 
 from controller import safety
 from controller.config import ControllerConfig
-from controller.ik import dls_settings, solve_prepared
+from controller.dls import dls_settings, solve_prepared
 from controller.kinematics import ArmModel
 from controller.modes import PRESETS
 from controller.types import (

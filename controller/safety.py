@@ -63,40 +63,29 @@ def workspace_problem(
 def ik_limits(q_ref: Floats, q_min: Floats, q_max: Floats, margin_rad: float) -> tuple[list[float], list[float]]:
     """Joint bounds for IK (lo, hi) (nq,): the limits shrunk by the margin, widened to include q_ref (nq,) so
     that an arm already inside the margin may stay there (but not go further in)."""
-    n = len(q_ref)
-    lo, hi = [0.0] * n, [0.0] * n
-    for i in range(n):
-        r, a, b = q_ref[i], q_min[i] + margin_rad, q_max[i] - margin_rad
-        lo[i] = r if r < a else a
-        hi[i] = r if r > b else b
+    lo = [r if r < a + margin_rad else a + margin_rad for r, a in zip(q_ref, q_min, strict=True)]
+    hi = [r if r > b - margin_rad else b - margin_rad for r, b in zip(q_ref, q_max, strict=True)]
     return lo, hi
 
 
 def limit_joint_step(q_prev: Floats, q_new: Floats, max_step_rad: Floats) -> tuple[list[float], float]:
     """q_new with the step from q_prev scaled (direction kept) so that every joint's change is within
     max_step_rad (nq,); returns (q (nq,), scale in (0, 1], 1 when not limited)."""
-    n = len(q_prev)
-    dq = [0.0] * n
+    dq = [b - a for a, b in zip(q_prev, q_new, strict=True)]
     ratio = -math.inf
-    for i in range(n):
-        d = dq[i] = q_new[i] - q_prev[i]
-        r = (d if d >= 0.0 else -d) / max_step_rad[i]
-        if r > ratio:
-            ratio = r
+    for d, m in zip(dq, max_step_rad, strict=True):
+        r = (d if d >= 0.0 else -d) / m
+        ratio = r if r > ratio else ratio
     if ratio <= 1.0:
         return list(q_new), 1.0
-    q = [0.0] * n
-    for i in range(n):
-        q[i] = q_prev[i] + dq[i] / ratio
-    return q, 1.0 / ratio
+    return [a + d / ratio for a, d in zip(q_prev, dq, strict=True)], 1.0 / ratio
 
 
 def joint_limit_problem(q: Floats, q_min: Floats, q_max: Floats, tol_rad: float) -> str | None:
     """Which joint is beyond its hard limit by more than tol_rad, or None."""
-    for i in range(len(q)):
-        v = q[i]
-        if v < q_min[i] - tol_rad or v > q_max[i] + tol_rad:
-            return f"joint {i} at {v:.4f} rad outside its limits [{q_min[i]:.4f}, {q_max[i]:.4f}] rad"
+    for i, (v, a, b) in enumerate(zip(q, q_min, q_max, strict=True)):
+        if v < a - tol_rad or v > b + tol_rad:
+            return f"joint {i} at {v:.4f} rad outside its limits [{a:.4f}, {b:.4f}] rad"
     return None
 
 

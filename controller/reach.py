@@ -1,0 +1,51 @@
+"""Reaching a candidate set-point (thesis 4.2.5): the workspace guard, the DLS IK from the previous command within
+the joint limits less their margin, and the joint speed limit. A refusal says why; ``Controller`` then keeps
+the previous set-point (module doc of ``controller.controller``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller import safety
+from controller.config import ControllerConfig
+from controller.dls import dls_settings, solve_prepared
+from controller.kinematics import ArmModel
+from hardware.base import frozen_array
+
+
+class Reach:
+    """The joints for a set-point, for one arm and configuration (not thread-safe: it caches per dt)."""
+
+    def __init__(self, arm: ArmModel, config: ControllerConfig) -> None:
+        cfg = config
+        self.arm = arm
+        self._ik = dls_settings(tol_m=cfg.ik_tol_m, max_iterations=cfg.ik_max_iterations)
+        self._max_joint_speed = (arm.max_speed_rad_s * cfg.joint_speed_fraction).tolist()
+        self._max_step_dt = -1.0
+        self._max_step: list[float] = []
+        self._q_min, self._q_max = arm.q_min_rad.tolist(), arm.q_max_rad.tolist()
+        self._shoulder = (0.0, 0.0, 0.0)
+        self._reach_m = float(arm.description.max_reach_m)
+        self._margin_m, self._min_radius_m = cfg.workspace_margin_m, cfg.min_radius_m
+        self._joint_margin_rad = cfg.joint_limit_margin_rad
+
+    def joints(
+        self, target_m: list[float], q_cmd: np.ndarray, start: tuple[np.ndarray, np.ndarray] | None, dt_s: float
+    ) -> tuple[np.ndarray | None, float, str]:
+        """(q (nq,) read-only, scale, why) for the set-point target_m (3,) [m] from the previous command q_cmd:
+        q None when refused (why: the reason); scale < 1 when the joint speed limit scaled the step down.
+        start: (position, J) already computed at q_cmd."""
+        why = safety.workspace_problem(target_m, self._shoulder, self._reach_m, self._margin_m, self._min_radius_m)
+        if why is not None:
+            return None, 0.0, why + ": kept the previous set-point"
+        q_prev = q_cmd.tolist()
+        lo, hi = safety.ik_limits(q_prev, self._q_min, self._q_max, self._joint_margin_rad)
+        r = solve_prepared(self.arm, target_m, q_cmd, self._ik, lo, hi, start)
+        if not r.converged:
+            return None, 0.0, f"IK failed ({r.reason}): kept the previous set-point"
+        if dt_s != self._max_step_dt:
+            self._max_step = [v * dt_s for v in self._max_joint_speed]
+            self._max_step_dt = dt_s
+        q_new, scale = safety.limit_joint_step(q_prev, r.q.tolist(), self._max_step)
+        return (r.q if scale == 1.0 else frozen_array(q_new)), scale, ""
