@@ -48,9 +48,9 @@ from server.control.build import build_loop
 
 # Budgets: calls per tick (mean over WINDOW_TICKS), set to the counts of fc9b444 plus about 5 %.
 #: Controller.step, wrist sensor: sensor force, cross-check (current observer too), fixtures, stability, law, IK.
-STEP_SENSOR_CALLS = 273  # fc9b444: 260.0
+STEP_SENSOR_CALLS = 175  # 167.0 with the tick on floats, no copies (controller/); fc9b444: 260.0
 #: Controller.step, force from currents: momentum observer and friction band instead of the sensor.
-STEP_CURRENT_CALLS = 249  # fc9b444: 236.9
+STEP_CURRENT_CALLS = 155  # 147.5 with the tick on floats, no copies (controller/); fc9b444: 236.9
 #: SimArm.command + read: drives, physics sub-steps (dynamics, world forces), sensor and current readout.
 SIM_SENSOR_CALLS = 65  # 62.0 with the sim's tick on floats (hardware/sim/physics.py); fc9b444: 113.0
 #: The same arm under the force from currents (it differs only by the motion the controller drives it through).
