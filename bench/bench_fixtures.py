@@ -9,8 +9,8 @@ import numpy as np
 from bench_controller import step_times_us
 
 from controller import Controller, ControllerConfig
+from controller.commands import MAX_FIXTURE_PLANES, FixtureBox, FixturePlane, FixturesConfig
 from controller.kinematics import workpartner_arm
-from controller.types import MAX_FIXTURE_PLANES, FixtureBox, FixturePlane, FixturesConfig
 from hardware.ideal import IdealArm
 
 #: Planes and a box 1 m around the hand: every tick checks all twelve half-spaces, none is violated.

@@ -22,8 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from controller import Controller
+from controller.commands import ArmCommand
 from controller.kinematics import ArmModel
-from controller.types import ArmCommand, ControlRequest, ControlStatus, ModeCommand
+from controller.types import ControlRequest, ControlStatus, ModeCommand
 from hardware.backends import open_backend
 from server.control.loop import ControlLoop
 from server.recorder.recordings import Recordings

@@ -10,8 +10,8 @@ import numpy as np
 from bench_controller import step_times_us, timed_steps_us
 
 from controller import Controller
+from controller.commands import MAX_REPLAY_POINTS, REPLAY_RATE_HZ, ReplayStart
 from controller.kinematics import workpartner_arm
-from controller.types import MAX_REPLAY_POINTS, REPLAY_RATE_HZ, ReplayStart
 from hardware.ideal import IdealArm
 from server.console.teach_service import chunks
 

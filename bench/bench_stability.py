@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 
-from controller.types import StabilitySetting
+from controller.commands import StabilitySetting
 from hardware.world import Wall
 from server.tools.experiments.rig import Rig, RigError
 

@@ -21,7 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from controller.types import ArmCommand, ControlRequest, FixturePlane, FixturesConfig, ModeCommand
+from controller.commands import ArmCommand, FixturePlane, FixturesConfig
+from controller.types import ControlRequest, ModeCommand
 from hardware.description import workpartner_description
 from hardware.sim import SimArm
 from hardware.world import ExternalForce

@@ -123,7 +123,8 @@ def main() -> int:
         return 1
     from playwright.sync_api import sync_playwright
 
-    from controller.types import ArmCommand, ControlRequest, ModeCommand
+    from controller.commands import ArmCommand
+    from controller.types import ControlRequest, ModeCommand
     from server.inprocess import build_runtime
     from server.settings import load_settings
     from web.console import ConsolePage

@@ -22,6 +22,7 @@ import numpy as np
 
 from controller import safety
 from controller.admittance import DT_MAX_S, DT_MIN_S, Admittance
+from controller.commands import FixturesConfig, ReplayChunk, ReplayCommand, ReplayStart
 from controller.config import ControllerConfig
 from controller.fixtures import Fixtures
 from controller.force_pipeline import ForcePipeline
@@ -30,17 +31,7 @@ from controller.modes import DEFAULT_MODE, law_input, preset_gains
 from controller.reach import Reach
 from controller.replay import Replay, replay_gains
 from controller.stability import SWING_CURRENT_N, SWING_N, StabilityGuard
-from controller.types import (
-    ControlRequest,
-    FixturesConfig,
-    Gains,
-    ModeCommand,
-    ReplayChunk,
-    ReplayCommand,
-    ReplayStart,
-    Step,
-    axis_index,
-)
+from controller.types import ControlRequest, Gains, ModeCommand, Step, axis_index
 from hardware.base import ArmState, Fault, frozen_array
 
 _ZERO3 = frozen_array((0.0, 0.0, 0.0))

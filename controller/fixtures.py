@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller.types import FixturesConfig, Floats, MutableFloats
+from controller.commands import FixturesConfig
+from controller.types import Floats, MutableFloats
 
 #: The fixture spring along its normal [N/m]: 30 N rests 0.75 mm past the wall.
 STIFFNESS_N_PER_M = 40_000.0

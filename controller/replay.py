@@ -23,23 +23,19 @@ import math
 import numpy as np
 
 from controller import safety
+from controller.commands import (
+    CHUNK_POINTS,
+    MAX_REPLAY_CHUNKS,
+    MAX_REPLAY_POINTS,
+    REPLAY_RATE_HZ,
+    ReplayChunk,
+    ReplayStart,
+)
 from controller.config import ControllerConfig
 from controller.dls import dls_settings, solve_prepared
 from controller.kinematics import ArmModel
 from controller.modes import PRESETS
-from controller.types import (
-    CHUNK_POINTS,
-    GAIN_BOUNDS,
-    MAX_REPLAY_CHUNKS,
-    MAX_REPLAY_POINTS,
-    REPLAY_RATE_HZ,
-    Gains,
-    MutableFloats,
-    ReplayChunk,
-    ReplayPhase,
-    ReplayStart,
-    ReplayStatus,
-)
+from controller.types import GAIN_BOUNDS, Gains, MutableFloats, ReplayPhase, ReplayStatus
 
 #: Peak anchor speed of the approach phase [m/s].
 APPROACH_SPEED_M_S = 0.1

@@ -13,8 +13,8 @@ import os
 import sys
 from dataclasses import dataclass
 
+from controller.commands import ArmCommand
 from controller.kinematics import ArmModel
-from controller.types import ArmCommand
 from hardware.base import Arm
 from server.console.auth import generate_token
 from server.console.hub import Hub

@@ -46,16 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.types import (
-    ArmCommand,
-    Command,
-    ControlRequest,
-    FixturePlane,
-    FixturesConfig,
-    ModeCommand,
-    PayloadConfig,
-    Snapshot,
-)
+from controller.commands import ArmCommand, Command, FixturePlane, FixturesConfig, PayloadConfig
+from controller.types import ControlRequest, ModeCommand, Snapshot
 from hardware.description import workpartner_description
 from hardware.sim import SimArm
 from hardware.world import ExternalForce, Payload, Wall

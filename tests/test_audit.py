@@ -15,7 +15,7 @@ from serve_process import ServeProcess, wait_until
 from server_support import TOKEN, serve, wait_for
 from websockets.sync.client import connect
 
-from controller.types import ArmCommand
+from controller.commands import ArmCommand
 from server.cli import main as retune_main
 from server.errors import LockConflict
 from server.formats.recording import read_messages

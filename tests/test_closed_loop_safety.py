@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.types import ArmCommand
+from controller.commands import ArmCommand
 from hardware.world import ExternalForce
 from server.tools.experiments.rig import Rig, RigError
 

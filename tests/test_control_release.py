@@ -12,8 +12,8 @@ import pytest
 from server_support import TOKEN, Served, serve
 
 from controller import Controller
+from controller.commands import ArmCommand
 from controller.kinematics import ArmModel
-from controller.types import ArmCommand
 from hardware.description import simpartner_description
 from hardware.sim import SimArm
 from server.console.hub import Hub

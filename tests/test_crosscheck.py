@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from controller import Controller, ControllerConfig
+from controller.commands import ArmCommand
 from controller.kinematics import workpartner_arm
-from controller.types import ArmCommand, ControlRequest, ModeCommand, Snapshot
+from controller.types import ControlRequest, ModeCommand, Snapshot
 from hardware.description import workpartner_description
 from hardware.sim import SimArm
 from hardware.world import ExternalForce

@@ -318,7 +318,7 @@ def test_master_heartbeat_loss_faults_the_drives(bench: Bench) -> None:
 def test_control_loop_sees_enable_later_and_enable_timeout_as_a_fault() -> None:
     """The served loop's tick calls arm.enable() and moves on; the snapshots show enabled a few ticks later.
     A drive that will not enable: the loop's snapshot carries enable_timeout and the arm ends stopped."""
-    from controller.types import ArmCommand
+    from controller.commands import ArmCommand
     from server.tools.experiments.rig import Rig
 
     with Rig(backend="can-sim", progress=False) as rig:

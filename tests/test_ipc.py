@@ -13,22 +13,19 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from controller.types import (
+from controller.commands import (
     ArmCommand,
-    ControlRequest,
     FixtureBox,
     FixturePlane,
     FixturesConfig,
-    Gains,
-    ModeCommand,
     PayloadConfig,
     ReplayChunk,
     ReplayStart,
     ReplayStop,
     SensorRebias,
     StabilitySetting,
-    StabilityState,
 )
+from controller.types import ControlRequest, Gains, ModeCommand, StabilityState
 from hardware.backends import open_backend, sim_world
 from hardware.world import DriveFault, ExternalForce, HandSpring, Payload, SimWorld, Wall
 from server.console.control_client import IpcLink

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from controller.types import ArmCommand, CommandRefused, ControlRequest, Gains, ModeCommand, Step
+from controller.commands import ArmCommand, CommandRefused
+from controller.types import ControlRequest, Gains, ModeCommand, Step
 from hardware.base import ArmError, ArmState, Fault, frozen_array
 from hardware.description import ArmDescription, simpartner_description
 from server.control.loop import ControlLoop
@@ -378,7 +379,7 @@ def test_replay_fixtures_stability_and_world_commands_are_applied_or_refused_wit
     future with the controller's own reason, and an accepted one shows in the next snapshot."""
     from loop_support import ideal_loop
 
-    from controller.types import FixturePlane, FixturesConfig, ReplayStart, StabilitySetting
+    from controller.commands import FixturePlane, FixturesConfig, ReplayStart, StabilitySetting
     from hardware.world import ExternalForce
 
     loop, _ = ideal_loop()

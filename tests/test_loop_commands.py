@@ -6,9 +6,10 @@ import pytest
 from loop_support import ideal_loop
 
 from controller import Controller
+from controller.commands import ArmCommand, CommandRefused
 from controller.kinematics import ArmModel
 from controller.modes import PRESETS
-from controller.types import ArmCommand, CommandRefused, ControlRequest, Gains, GainsChange, ModeCommand
+from controller.types import ControlRequest, Gains, GainsChange, ModeCommand
 from hardware.description import simpartner_description
 from hardware.sim import SimArm
 from hardware.world import Payload, Wall

@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.types import ArmCommand, Gains, ModeCommand, Step
-from controller.types import CommandRefused as Refused
+from controller.commands import ArmCommand
+from controller.commands import CommandRefused as Refused
+from controller.types import Gains, ModeCommand, Step
 from hardware.base import ArmState, Fault, frozen_array
 from hardware.description import ArmDescription, simpartner_description
 from server.control.loop import ControlLoop

@@ -13,7 +13,7 @@ import pytest
 from server_support import Served, serve
 from websockets.sync.client import connect
 
-from controller.types import SensorRebias
+from controller.commands import SensorRebias
 
 
 @pytest.fixture()

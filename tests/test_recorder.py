@@ -14,7 +14,8 @@ from loop_support import ideal_loop
 from mcap.reader import make_reader
 from server_support import wait_for
 
-from controller.types import ArmCommand, ControlStatus
+from controller.commands import ArmCommand
+from controller.types import ControlStatus
 from server.control.loop import ControlLoop
 from server.errors import Refused
 from server.formats.recording import SCHEMAS, export_csv, read_messages

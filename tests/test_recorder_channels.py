@@ -15,7 +15,8 @@ import pytest
 from loop_support import ideal_loop
 from mcap.reader import make_reader
 
-from controller.types import ArmCommand, ControlStatus, StabilityState
+from controller.commands import ArmCommand
+from controller.types import ControlStatus, StabilityState
 from hardware.base import Fault
 from server.formats.foxglove import SCHEMAS as FOXGLOVE_SCHEMAS
 from server.formats.foxglove import ArmFrames

@@ -6,20 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controller.commands import CHUNK_POINTS, ArmCommand, CommandRefused, ReplayChunk, ReplayStart, ReplayStop
 from controller.config import ControllerConfig
 from controller.kinematics import workpartner_arm
 from controller.replay import APPROACH_SPEED_M_S, MIN_APPROACH_S, path_problem
-from controller.types import (
-    CHUNK_POINTS,
-    ArmCommand,
-    CommandRefused,
-    ControlRequest,
-    ModeCommand,
-    ReplayChunk,
-    ReplayStart,
-    ReplayStatus,
-    ReplayStop,
-)
+from controller.types import ControlRequest, ModeCommand, ReplayStatus
 from hardware.backends import open_backend, sim_world
 from hardware.world import ExternalForce, HandSpring
 from server.console.teach_service import chunks

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from controller import Controller
+from controller.commands import ArmCommand
 from controller.kinematics import ArmModel
-from controller.types import ArmCommand
 from hardware.base import ArmState, frozen_array
 from hardware.description import workpartner_description
 from hardware.sim import SimArm

@@ -20,9 +20,10 @@ import numpy as np
 import pytest
 
 from controller import Controller, ControllerConfig
+from controller.commands import ArmCommand
+from controller.commands import CommandRefused as Refused
 from controller.kinematics import ArmModel
-from controller.types import ArmCommand, ControlRequest, Gains, ModeCommand, Snapshot, Step
-from controller.types import CommandRefused as Refused
+from controller.types import ControlRequest, Gains, ModeCommand, Snapshot, Step
 from hardware.base import Arm, ArmState
 from hardware.description import ArmDescription, workpartner_description
 from hardware.elmo import open_can_sim

@@ -10,8 +10,9 @@ import pytest
 from pydantic import ValidationError
 
 from controller import Controller
+from controller.commands import ArmCommand
 from controller.kinematics import ArmModel
-from controller.types import ArmCommand, ControlRequest, ModeCommand
+from controller.types import ControlRequest, ModeCommand
 from hardware.sim import SimArm
 from hardware.world import HandSpring, Payload
 from server.console.auth import ControlLock, bearer_token

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
+from controller.commands import FixtureBox, FixturePlane, FixturesConfig
 from controller.fixtures import STIFFNESS_N_PER_M, Fixtures
 from controller.modes import PRESETS
 from controller.stability import MAX_DAMPING_SCALE, QUIET_S, RELAX_TAU_S, StabilityGuard
-from controller.types import FixtureBox, FixturePlane, FixturesConfig
 
 DT = 1e-3
 

@@ -40,7 +40,8 @@ import golden_scenario as g
 import numpy as np
 import pytest
 
-from controller.types import ArmCommand, ControlRequest, FixturesConfig, ModeCommand
+from controller.commands import ArmCommand, FixturesConfig
+from controller.types import ControlRequest, ModeCommand
 from hardware.description import workpartner_description
 from hardware.sim import SimArm
 from hardware.world import ExternalForce

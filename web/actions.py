@@ -15,9 +15,10 @@ import time
 import numpy as np
 import viser
 
+from controller.commands import ArmCommand, Command
 from controller.kinematics import ArmModel
 from controller.modes import PRESETS
-from controller.types import AXES, ArmCommand, Command, ControlRequest, Gains, ModeCommand
+from controller.types import AXES, ControlRequest, Gains, ModeCommand
 from hardware.world import HandSpring, Payload, Wall
 from web.feedback import Feedback, notify
 from web.panel import WorldValue

@@ -36,7 +36,8 @@ import warnings
 
 import viser
 
-from controller.types import Command, Gains
+from controller.commands import Command
+from controller.types import Gains
 from web.actions import PanelActions
 from web.feedback import Feedback, PageStats
 from web.frame_loop import FrameLoop

@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 import viser
 
-from controller.types import MAX_FIXTURE_PLANES, FixturesConfig, Snapshot
+from controller.commands import MAX_FIXTURE_PLANES, FixturesConfig
+from controller.types import Snapshot
 
 PLANE_RGB = (220, 50, 50)
 BOX_RGB = (40, 170, 80)

@@ -15,8 +15,9 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import Protocol
 
+from controller.commands import Command, FixturesConfig
 from controller.kinematics import ArmModel
-from controller.types import Command, ControlStatus, FixturesConfig, Snapshot
+from controller.types import ControlStatus, Snapshot
 from hardware.world import SimWorld
 
 

@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 import viser
 
-from controller.types import REPLAY_SPEED_BOUNDS, Snapshot
+from controller.commands import REPLAY_SPEED_BOUNDS
+from controller.types import Snapshot
 from web.port import RequestRefused
 from web.teach_port import PathInfo, TeachPort
 

@@ -26,7 +26,7 @@ from concurrent.futures import Future
 from dataclasses import asdict
 from typing import Any
 
-from controller.types import Command, CommandRefused
+from controller.commands import Command, CommandRefused
 from server.console.seams import ControlLink, RecordingStore
 
 #: ``owner`` of a request from the REST API or the WebSocket that holds no valid lease.

@@ -22,7 +22,8 @@ from concurrent.futures import Future
 from dataclasses import replace
 from typing import Any
 
-from controller.types import Command, CommandRefused, Snapshot
+from controller.commands import Command, CommandRefused
+from controller.types import Snapshot
 from hardware.backends import SIMULATED_BACKENDS
 from hardware.base import Fault
 from hardware.world import SimWorld

@@ -22,22 +22,19 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, TypeVar
 
-from controller.kinematics import ArmModel
-from controller.types import (
+from controller.commands import (
     ArmCommand,
     Command,
-    ControlRequest,
-    ControlStatus,
     FixturesConfig,
-    ForceSource,
     PayloadConfig,
     ReplayChunk,
     ReplayStart,
     ReplayStop,
     SensorRebias,
-    Snapshot,
     StabilitySetting,
 )
+from controller.kinematics import ArmModel
+from controller.types import ControlRequest, ControlStatus, ForceSource, Snapshot
 from hardware.world import SimWorld, WorldCommand
 from server.console.audit import API, PAGE, Audit
 from server.console.auth import ControlLock, TokenCheck

@@ -9,17 +9,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from controller.types import (
-    FIXTURE_BOUND_M,
-    GAIN_BOUNDS,
-    MAX_FIXTURE_PLANES,
-    MAX_TARGET_FORCE_N,
-    FixtureBox,
-    FixturePlane,
-    FixturesConfig,
-    GainsChange,
-    ModeCommand,
-)
+from controller.commands import FIXTURE_BOUND_M, MAX_FIXTURE_PLANES, FixtureBox, FixturePlane, FixturesConfig
+from controller.types import GAIN_BOUNDS, MAX_TARGET_FORCE_N, GainsChange, ModeCommand
 from hardware.world import (
     MAX_DURATION_S,
     MAX_EXTERNAL_FORCE_N,

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from controller.types import Command, CommandRefused, Snapshot
+from controller.commands import Command, CommandRefused
+from controller.types import Snapshot
 from hardware.world import SimWorld
 from server.errors import PortError, Refused
 from server.formats.recording import RecordingInfo

@@ -28,7 +28,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from controller.types import MAX_REPLAY_POINTS, REPLAY_RATE_HZ, Snapshot, replay_id
+from controller.commands import MAX_REPLAY_POINTS, REPLAY_RATE_HZ, replay_id
+from controller.types import Snapshot
 from server.errors import Refused, storage_error
 from server.formats.durable import write_atomic
 from web.teach_port import PathInfo

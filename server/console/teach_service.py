@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from controller.commands import CHUNK_POINTS, MAX_REPLAY_POINTS, ReplayChunk, ReplayStart, ReplayStop
 from controller.config import ControllerConfig
 from controller.kinematics import ArmModel
 from controller.replay import path_problem
-from controller.types import CHUNK_POINTS, MAX_REPLAY_POINTS, ReplayChunk, ReplayStart, ReplayStop
 from hardware.values import Vec3
 from server.console.hub import Hub
 from server.console.seams import wait_applied

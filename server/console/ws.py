@@ -41,7 +41,8 @@ from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect, status
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
-from controller.types import ArmCommand, Command, ControlRequest
+from controller.commands import ArmCommand, Command
+from controller.types import ControlRequest
 from server.console.auth import bearer_token
 from server.console.limits import AdmittedHandshakes
 from server.console.schemas import AcquireBody, ExternalForceBody, GainsBody, ModeBody, PayloadBody, WallBody

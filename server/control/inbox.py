@@ -14,17 +14,17 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from typing import TYPE_CHECKING
 
-from controller.types import (
+from controller.commands import (
     ArmCommand,
     Command,
     CommandRefused,
-    ControlRequest,
     FixturesConfig,
     PayloadConfig,
     ReplayCommand,
     SensorRebias,
     StabilitySetting,
 )
+from controller.types import ControlRequest
 from hardware.backends import WorldTarget
 
 if TYPE_CHECKING:

@@ -11,7 +11,8 @@ from __future__ import annotations
 import threading
 import time
 
-from controller.types import CommandRefused, LoopStats, Snapshot
+from controller.commands import CommandRefused
+from controller.types import LoopStats, Snapshot
 from hardware.world import SimWorld
 from server.control.pacing import run_paced, set_realtime
 from server.control.tick import LoopTick

@@ -6,16 +6,8 @@ from __future__ import annotations
 from concurrent.futures import Future
 from typing import Protocol
 
-from controller.types import (
-    Command,
-    ControlRequest,
-    FixturesConfig,
-    Gains,
-    ModeCommand,
-    ReplayCommand,
-    Snapshot,
-    Step,
-)
+from controller.commands import Command, FixturesConfig, ReplayCommand
+from controller.types import ControlRequest, Gains, ModeCommand, Snapshot, Step
 from hardware.base import ArmState
 
 

@@ -26,7 +26,7 @@ import sys
 import time
 from typing import TYPE_CHECKING
 
-from controller.types import ArmCommand
+from controller.commands import ArmCommand
 from server.lifecycle import child_settings, die_with_parent
 
 if TYPE_CHECKING:

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from controller.types import ArmCommand, Command, CommandRefused, ControlRequest, Snapshot, Step
+from controller.commands import ArmCommand, Command, CommandRefused
+from controller.types import ControlRequest, Snapshot, Step
 from hardware.backends import RATE_BOUNDS_HZ, WorldTarget
 from hardware.base import Arm, ArmError, ArmState, Fault, frozen_array
 from server.control.budget import BudgetWatch

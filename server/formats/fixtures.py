@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from controller.types import FixtureBox, FixturePlane, FixturesConfig
+from controller.commands import FixtureBox, FixturePlane, FixturesConfig
 from server.formats.durable import Staged, stage, write_atomic
 
 FILE_NAME = "fixtures.json"

@@ -10,7 +10,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, Field
 
-from controller.types import ControlStatus, Gains, ReplayStatus, Snapshot, replay_id
+from controller.commands import replay_id
+from controller.types import ControlStatus, Gains, ReplayStatus, Snapshot
 
 Vec3Out = Annotated[list[float], Field(min_length=3, max_length=3)]
 

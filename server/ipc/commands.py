@@ -4,10 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from controller.types import (
+from controller.commands import (
     ArmCommand,
     Command,
-    ControlRequest,
     FixturesConfig,
     PayloadConfig,
     ReplayChunk,
@@ -16,6 +15,7 @@ from controller.types import (
     SensorRebias,
     StabilitySetting,
 )
+from controller.types import ControlRequest
 from hardware.world import DriveFault, ExternalForce, HandSpring, Payload, Wall
 from server.ipc import codec
 from server.ipc.bus import COMMAND_NUMBERS, CommandSample

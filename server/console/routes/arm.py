@@ -11,7 +11,8 @@ from collections.abc import Callable
 from fastapi import APIRouter
 from fastapi.responses import Response
 
-from controller.types import ARM_ACTIONS, ArmAction, ArmCommand, ControlRequest
+from controller.commands import ARM_ACTIONS, ArmAction, ArmCommand
+from controller.types import ControlRequest
 from server.console.routes.deps import (
     STATE,
     WRITE,

@@ -15,7 +15,7 @@ from fastapi import Depends, Header, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
-from controller.types import Command
+from controller.commands import Command
 from server.console.audit import API
 from server.console.auth import bearer_token
 from server.console.hub import Hub

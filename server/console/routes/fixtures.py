@@ -13,7 +13,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import Response
 
-from controller.types import FixturesConfig, StabilitySetting
+from controller.commands import FixturesConfig, StabilitySetting
 from server.console.hub import Hub
 from server.console.routes.deps import (
     READ,

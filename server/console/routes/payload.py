@@ -11,7 +11,8 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import Response
 
-from controller.types import MAX_PAYLOAD_KG, PayloadConfig, SensorRebias
+from controller.commands import PayloadConfig, SensorRebias
+from hardware.world import MAX_PAYLOAD_KG
 from server.console.payload import held_mass, watch_still
 from server.console.routes.deps import STATE, WRITE, Holder, HubDep, command_then_state, make_command, run_command
 from server.console.schemas import PayloadConfigBody, PayloadOut

@@ -17,7 +17,8 @@ from fastapi.responses import Response
 from pydantic import BaseModel, Field
 from starlette.convertors import Convertor, register_url_convertor
 
-from controller.types import GAIN_BOUNDS, REPLAY_SPEED_BOUNDS
+from controller.commands import REPLAY_SPEED_BOUNDS
+from controller.types import GAIN_BOUNDS
 from server.console.routes.deps import (
     READ,
     STATE,

@@ -14,8 +14,9 @@ import numpy as np
 from tqdm import tqdm
 
 from controller import Controller, ControllerConfig
+from controller.commands import ArmCommand
 from controller.kinematics import ArmModel
-from controller.types import ArmCommand, ControlRequest, Gains, ModeCommand, Snapshot
+from controller.types import ControlRequest, Gains, ModeCommand, Snapshot
 from hardware.backends import DEFAULT_RATE_HZ, open_backend, sim_world
 from hardware.calibration import Calibration, calibrated_description
 from hardware.world import WorldCommand
