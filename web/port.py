@@ -12,6 +12,7 @@ refuses arrives later, as the exception of the future ``send`` returns.
 from __future__ import annotations
 
 from concurrent.futures import Future
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
@@ -27,6 +28,18 @@ class RequestRefused(Exception):
 
 class LeaseRefused(RequestRefused):
     """The caller does not hold the control lock (never had it, released, expired or taken over)."""
+
+
+@dataclass(frozen=True)
+class RecordingRun:
+    """A recording running on the console (started from any front end): id, name, started [s since the epoch],
+    samples written, its file's size so far [bytes]."""
+
+    id: str
+    name: str
+    started_s: float
+    samples: int
+    size_bytes: int
 
 
 class ConsolePort(Protocol):
@@ -60,6 +73,27 @@ class ConsolePort(Protocol):
 
     def fixtures(self) -> FixturesConfig:
         """The virtual fixtures in force (drawn in the 3D view)."""
+        ...
+
+    def fixture_names(self) -> tuple[str, ...]:
+        """The name of each keep-out plane of ``fixtures()``, in the same order."""
+        ...
+
+    def set_fixtures(
+        self, token: str | None, lease: str | None, config: FixturesConfig, names: tuple[str, ...]
+    ) -> None:
+        """Replace the fixtures as ``PUT /api/fixtures`` does (token and lease checked; the loop applies them, then
+        they are persisted and served). Blocks until the loop answered; RequestRefused with its reason."""
+        ...
+
+    def recordings_running(self) -> tuple[RecordingRun, ...]:
+        """The recordings running now (from any front end)."""
+        ...
+
+    def page_resynced(self, client: str, silent_s: float, closed: bool) -> None:
+        """Browser ``client`` had taken in nothing for ``silent_s`` [s]: closed so that it reconnects with the whole
+        page (``closed``; its socket did not drain), or sent no plots until it caught up (its script was behind).
+        Counted (``GET /api/health``) and logged."""
         ...
 
     def acquire(self, token: str | None, owner: str, force: bool = False) -> str:

@@ -166,8 +166,9 @@ class ControlHealth:
 
 @dataclass(frozen=True)
 class Health:
-    """``GET /api/health``: ``ok``, ``starting`` or ``control_lost``, the processes, and how late the console's event
-    loop ran at worst over the last 10 s [ms]."""
+    """``GET /api/health``: ``ok``, ``starting`` or ``control_lost``, the processes, how many operator pages the
+    console resynchronised because they took in nothing for a second, and how late the console's event loop
+    ran at worst over the last 10 s [ms]."""
 
     SCHEMA: ClassVar[str] = "Health"
     status: Literal["ok", "starting", "control_lost"]
@@ -175,6 +176,7 @@ class Health:
     ticks: int
     control: ControlHealth
     console_pid: int
+    pages_resynced: int = 0
     loop_lag_ms: float = 0.0
 
 

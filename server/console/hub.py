@@ -22,44 +22,31 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, TypeVar
 
-from controller.commands import (
-    ArmCommand,
-    Command,
-    FixturesConfig,
-    PayloadConfig,
-    ReplayChunk,
-    ReplayStart,
-    ReplayStop,
-    SensorRebias,
-    StabilitySetting,
-)
+from controller.commands import ArmCommand, Command, FixturesConfig
 from controller.kinematics import ArmModel
-from controller.types import ControlRequest, ControlStatus, ForceSource, Snapshot
+from controller.types import ControlStatus, ForceSource, Snapshot
 from hardware.world import SimWorld, WorldCommand
 from server.console.audit import API, PAGE, Audit
 from server.console.auth import ControlLock, TokenCheck
+from server.console.fixtures_apply import put_fixtures
 from server.console.lease_watch import LeaseWatcher
-from server.console.seams import APPLY_TIMEOUT_S, ControlLink, RecordingStore, wait_applied
+from server.console.seams import (
+    APPLY_TIMEOUT_S,
+    LOOP_COMMANDS,
+    ControlLink,
+    RecordingStore,
+    running_recordings,
+    wait_applied,
+)
 from server.errors import LockConflict, NotAvailable, PortError
 from server.formats import fixtures as fixtures_store
 from server.formats.fixtures import NamedFixtures
 from server.formats.state import state_dict
+from web.port import RecordingRun
 
 STOP = ArmCommand("stop")
 DISABLE = ArmCommand("disable")
 T = TypeVar("T")
-#: Commands for the loop itself (the rest are simulated-world values).
-LOOP_COMMANDS = (
-    ControlRequest,
-    ArmCommand,
-    PayloadConfig,
-    SensorRebias,
-    FixturesConfig,
-    StabilitySetting,
-    ReplayChunk,
-    ReplayStart,
-    ReplayStop,
-)
 
 log = logging.getLogger("wpconsole.server")
 
@@ -94,6 +81,8 @@ class Hub:
         self.settings_dir = settings_dir
         self.named_fixtures = fixtures_store.load(settings_dir) or NamedFixtures()
         self.fixtures_lock = threading.Lock()
+        #: Operator pages that took in nothing for a second, resynchronised (``page_resynced``; ``/api/health``).
+        self.pages_resynced, self._pages_lock = 0, threading.Lock()
 
     # --- ConsolePort ------------------------------------------------------------------------------
     @property
@@ -130,6 +119,25 @@ class Hub:
 
     def fixtures(self) -> FixturesConfig:
         return self.named_fixtures.config
+
+    def fixture_names(self) -> tuple[str, ...]:
+        return self.named_fixtures.names
+
+    def set_fixtures(
+        self, token: str | None, lease: str | None, config: FixturesConfig, names: tuple[str, ...]
+    ) -> None:
+        owner = self.authorize(token, lease, kind="FixturesConfig", origin=PAGE, command=config)
+        put_fixtures(self, owner, NamedFixtures(config, names))
+
+    def recordings_running(self) -> tuple[RecordingRun, ...]:
+        return () if self.recordings is None else running_recordings(self.recordings)
+
+    def page_resynced(self, client: str, silent_s: float, closed: bool) -> None:
+        with self._pages_lock:
+            self.pages_resynced += 1
+        how = "closed so that it reconnects" if closed else "no plots sent until it caught up"
+        log.warning("operator page %s: nothing taken in for %.1f s, %s", client, silent_s, how)
+        self.audit.lock("page_resynced", client, silent_s=round(silent_s, 3), closed=closed)
 
     def acquire(self, token: str | None, owner: str, force: bool = False) -> str:
         self._checked(self._token.check, token, event="lock_acquire", owner=owner)

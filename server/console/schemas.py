@@ -204,6 +204,8 @@ class ControlHealth(BaseModel):
 
 class Health(BaseModel):
     """status: ``ok`` when the loop ticks, ``starting`` before its first tick, ``control_lost`` when it stopped;
+    pages_resynced: operator pages that took in nothing for a second, resynchronised (closed so that they reconnect,
+    or sent no plots until they caught up: ``web.delivery``);
     loop_lag_ms: the console's event loop at its latest over the last 10 s (``server.console.lag``)."""
 
     status: Literal["ok", "starting", "control_lost"]
@@ -211,6 +213,7 @@ class Health(BaseModel):
     ticks: int
     control: ControlHealth
     console_pid: int
+    pages_resynced: int = 0
     loop_lag_ms: float = 0.0
 
 

@@ -18,11 +18,36 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from controller.commands import Command, CommandRefused
-from controller.types import Snapshot
+from controller.commands import (
+    ArmCommand,
+    Command,
+    CommandRefused,
+    FixturesConfig,
+    PayloadConfig,
+    ReplayChunk,
+    ReplayStart,
+    ReplayStop,
+    SensorRebias,
+    StabilitySetting,
+)
+from controller.types import ControlRequest, Snapshot
 from hardware.world import SimWorld
 from server.errors import PortError, Refused
 from server.formats.recording import RecordingInfo
+from web.port import RecordingRun
+
+#: The commands for the loop itself; the rest (``hardware.world.WorldCommand``) are simulated-world values.
+LOOP_COMMANDS = (
+    ControlRequest,
+    ArmCommand,
+    PayloadConfig,
+    SensorRebias,
+    FixturesConfig,
+    StabilitySetting,
+    ReplayChunk,
+    ReplayStart,
+    ReplayStop,
+)
 
 
 @dataclass(frozen=True)
@@ -121,3 +146,14 @@ def wait_applied(fut: Future[None], timeout_s: float = APPLY_TIMEOUT_S) -> None:
         raise Refused(str(exc.args[0]) if exc.args else "refused by the control loop") from None
     except Exception as exc:  # an arm refusal the loop did not wrap
         raise Refused(str(exc)) from exc
+
+
+def running_recordings(store: RecordingStore) -> tuple[RecordingRun, ...]:
+    """The running recordings of ``store``, with the size of their file so far (0 before it exists)."""
+    runs = []
+    for r in store.list():
+        if r.running:
+            path = store.mcap_path(r.id)
+            size = path.stat().st_size if path is not None and path.exists() else 0
+            runs.append(RecordingRun(r.id, r.name, r.started_s, r.samples, size))
+    return tuple(runs)

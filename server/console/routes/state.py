@@ -25,6 +25,7 @@ def health(request: Request, hub: HubDep, served: ServedDep) -> Health:
         ticks=proc.ticks,
         control=ControlHealth(pid=proc.pid, alive=proc.alive, ticks=proc.ticks),
         console_pid=os.getpid(),
+        pages_resynced=hub.pages_resynced,
         loop_lag_ms=request.app.state.lag.max_ms(),
     )
 
