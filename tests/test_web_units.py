@@ -11,7 +11,7 @@ from controller.modes import PRESETS
 from controller.types import LoopStats, ModeCommand, Snapshot, Step
 from hardware.base import ArmState, Fault, frozen_array
 from web.console import ConsolePage
-from web.panel import LOG_K_MAX, LOG_K_MIN, k_from_slider, slider_from_k
+from web.controls_tab import LOG_K_MAX, LOG_K_MIN, k_from_slider, slider_from_k
 from web.scene import force_arrow_points, force_rgb, up_direction
 from web.status import arm_state_word, fault_markdown, scene_key, status_markdown
 

@@ -3,44 +3,34 @@
 Every action re-checks here that the client holds the control lock through this page, and the port checks
 token and lease again, so a forged callback from a viewer changes nothing. A refusal is shown to that browser
 (``Feedback.refuse``); a command the port accepted is watched until the loop answers (``Feedback.expect``).
-STOP is the exception: on every page, and without a lease the port decides (it may accept it with the token).
-On a simulated backend the holder gets a gizmo at the hand: dragging it pulls the hand through a spring.
+A number out of its bounds is refused here with the bounds the API's 422 names, and nothing is sent.
+STOP is the exception: on every page, and without a lease the port decides with the token the browser typed
+(taking control is not needed to stop the arm). Hand guiding and the simulated world: ``web.hand``; the
+fixtures: ``web.fixtures_editor``.
 """
 
 from __future__ import annotations
 
 import contextlib
+import re
 import time
 
-import numpy as np
-import viser
-
-from controller.commands import ArmCommand, Command
-from controller.kinematics import ArmModel
-from controller.modes import PRESETS
+from controller.commands import ArmCommand, Command, SensorRebias
+from controller.modes import preset_gains
 from controller.types import AXES, ControlRequest, Gains, ModeCommand
-from hardware.world import HandSpring, Payload, Wall
+from hardware.world import HandSpring
 from web.feedback import Feedback, notify
-from web.panel import WorldValue
+from web.fixture_edits import FixtureEdits
+from web.hand import HandGuide
 from web.port import ConsolePort, LeaseRefused, RequestRefused
 from web.session import Session, Sessions
 from web.world_shown import WorldShown
 
 #: A gains change builds on what this client sent last if that is younger than this [s].
 PENDING_GAINS_S = 0.3
-#: The hand spring's stiffness when the panel has no spring input [N/m].
-DEFAULT_SPRING_N_PER_M = HandSpring().stiffness_n_per_m
-
-
-def world_command(what: str, value: WorldValue) -> Payload | Wall:
-    """The world command of a Sim world input; ValueError / TypeError for a bad value."""
-    if what == "payload":
-        if isinstance(value, tuple):
-            raise TypeError(f"payload: a mass [kg], got {value!r}")
-        return Payload(float(value))
-    if not isinstance(value, tuple):
-        raise TypeError(f"wall: (enabled, x [m]), got {value!r}")
-    return Wall(enabled=bool(value[0]), point_m=(float(value[1]), 0.0, 0.0), normal=(1.0, 0.0, 0.0))
+#: An operator's name: what the page accepts (it is shown to everyone and written to /events).
+NAME_RE = re.compile(r"[A-Za-z0-9 _.\-]{1,64}")
+UNCHANGED = "; nothing was changed"
 
 
 class PanelActions:
@@ -52,30 +42,38 @@ class PanelActions:
         self.port = port
         self.sessions = sessions
         self.feedback = feedback
-        self.world_shown = world
         self.api_url = api_url
-        self.presets: dict[str, Gains] = {str(k): v for k, v in PRESETS.items()}
-        self._kin = ArmModel(port.arm.pin_arm)  # this thread's own pin.Data (the gizmo's start position)
+        self.hand = HandGuide(port, sessions, feedback, world, self.send)
+        self.fixtures = FixtureEdits(port, sessions, feedback)
+        self.world, self.hand_drag = self.hand.world, self.hand.hand_drag
+        self.add_plane, self.remove_plane = self.fixtures.add_plane, self.fixtures.remove_plane
+        self.set_box = self.fixtures.set_box
 
     def _refuse(self, client_id: int, s: Session | None, reason: str) -> None:
         self.feedback.refuse(client_id, s, reason)
 
     # --- the control lock -------------------------------------------------------------------------
-    def take_control(self, client_id: int, token: str) -> None:
+    def take_control(self, client_id: int, token: str, name: str = "") -> None:
+        """Take the lock under the typed ``name`` (empty: the session's own ``browser-<n>``)."""
         s = self.sessions.get(client_id)
         if s is None:
             return
+        name = name.strip()
+        if name and not NAME_RE.fullmatch(name):
+            self._refuse(client_id, s, "Take control: a name is 1-64 of A-Z a-z 0-9 space _ . -")
+            return
+        owner = name or s.owner
         try:
-            lease = self.port.acquire(token or None, s.owner)
+            lease = self.port.acquire(token or None, owner)
         except RequestRefused as e:
             self._refuse(client_id, s, f"Take control: {e}")
             return
-        s.token, s.lease = token or None, lease
+        s.token, s.lease, s.owner = token or None, lease, owner
         s.panel.clear_token()
         s.panel.set_owned(True)
         if self.port.simulated:
-            self._add_gizmo(s)
-        notify(s, "In control", "Inputs enabled. Release control when done.", color="green")
+            self.hand.add_gizmo(s)
+        notify(s, "In control", f"as {owner}: inputs enabled. Release control when done.", color="green")
 
     def release_control(self, client_id: int) -> None:
         s = self.sessions.get(client_id)
@@ -120,7 +118,7 @@ class PanelActions:
         try:
             cmd = ModeCommand(mode, axis, target_force_n)  # type: ignore[arg-type]
         except ValueError as e:
-            self._refuse(client_id, self.sessions.get(client_id), str(e))
+            self._refuse(client_id, self.sessions.get(client_id), f"Mode: {e}{UNCHANGED}")
             return
         self.send(client_id, ControlRequest(mode=cmd), "Mode")
 
@@ -130,50 +128,66 @@ class PanelActions:
         snap = self.port.latest()
         return None if snap is None else snap.step.gains
 
-    def set_gains(self, client_id: int, name: str, value: tuple[float, float, float]) -> None:
+    def set_gains(self, client_id: int, name: str, value: tuple[float, float, float], what: str = "Gains") -> None:
         s = self.sessions.get(client_id)
         base = self._base_gains(s)
         if base is None:
-            self._refuse(client_id, s, "Gains: no snapshot from the loop yet")
+            self._refuse(client_id, s, f"{what}: no snapshot from the loop yet")
             return
         try:
             gains = base.with_changes(**{name: value})
         except ValueError as e:
-            self._refuse(client_id, s, str(e))
+            self._refuse(client_id, s, f"{what}: {e}{UNCHANGED}")
             return
-        if self.send(client_id, ControlRequest(gains=gains), "Gains") and s is not None:
+        if self.send(client_id, ControlRequest(gains=gains), what) and s is not None:
             s.pending_gains = (time.monotonic(), gains)
 
     def set_stiffness(self, client_id: int, axis: int, k_n_per_m: float) -> None:
+        if not 0 <= axis < len(AXES):
+            raise ValueError(f"axis must be 0..2, got {axis!r}")
         base = self._base_gains(self.sessions.get(client_id))
         if base is None:
             self._refuse(client_id, self.sessions.get(client_id), "Stiffness: no snapshot from the loop yet")
             return
-        k = [float(v) for v in base.stiffness_n_per_m]
-        if not 0 <= axis < len(AXES):
-            raise ValueError(f"axis must be 0..2, got {axis!r}")
+        k: list[float] = [float(v) for v in base.stiffness_n_per_m]
         k[axis] = k_n_per_m
-        self.set_gains(client_id, "stiffness_n_per_m", (k[0], k[1], k[2]))
+        self.set_gains(client_id, "stiffness_n_per_m", (k[0], k[1], k[2]), f"K{AXES[axis]}")
 
-    def apply_preset(self, client_id: int, mode: str) -> None:
-        gains = self.presets.get(mode)
-        if gains is None:
-            self._refuse(client_id, self.sessions.get(client_id), f"No preset {mode!r}")
+    def restore_gains(self, client_id: int) -> None:
+        """The gains of the mode in force (what a mode change loads), after edits."""
+        snap = self.port.latest()
+        if snap is None:
+            self._refuse(client_id, self.sessions.get(client_id), "Restore gains: no snapshot from the loop yet")
             return
-        self.send(client_id, ControlRequest(gains=gains), "Preset")
+        self.send(client_id, ControlRequest(gains=preset_gains(snap.step.mode)), "Restore gains")
 
     def arm_action(self, client_id: int, action: str) -> None:
         s = self.sessions.get(client_id)
         if action == "stop" and (s is None or s.lease is None):
-            # STOP is on every page: without a lease the port decides (it may accept a stop with the token).
-            token = s.panel.token.value if s is not None else None
-            try:
-                fut = self.port.send(token or None, None, ArmCommand("stop"))
-                self.feedback.expect(client_id, "STOP", fut)
-            except RequestRefused as e:
-                self._refuse(client_id, s, f"STOP: {e}. Take control, or use the REST API / hardware stop.")
+            self._stop_without_lease(client_id, s)
             return
-        self.send(client_id, ArmCommand(action), action.capitalize())  # type: ignore[arg-type]
+        self.send(client_id, ArmCommand(action), "Reset faults" if action == "reset" else action.capitalize())  # type: ignore[arg-type]
+
+    def _stop_without_lease(self, client_id: int, s: Session | None) -> None:
+        """STOP from a page that does not hold control: the token typed in it arms STOP."""
+        token = s.panel.token.value if s is not None else None
+        if not token:
+            self._refuse(client_id, s, "STOP: type the operator token to arm STOP (taking control is not needed)")
+            return
+        try:
+            fut = self.port.send(token, None, ArmCommand("stop"))
+        except RequestRefused as e:
+            self._refuse(client_id, s, f"STOP: {e}: type the operator token to arm STOP")
+            return
+        self.feedback.expect(client_id, "STOP", fut)
+
+    def rebias(self, client_id: int) -> None:
+        """Re-tare the wrist sensor at the present pose (``POST /api/ft/rebias``'s command)."""
+        snap = self.port.latest()
+        if snap is None or snap.arm.wrench is None:
+            self._refuse(client_id, self.sessions.get(client_id), "Re-bias: no wrist force/torque sensor on this arm")
+            return
+        self.send(client_id, SensorRebias(), "Re-bias")
 
     # --- recording ----------------------------------------------------------------------------------
     def recording(self, client_id: int, start: bool) -> None:
@@ -192,7 +206,7 @@ class PanelActions:
         try:
             if start:
                 s.recording_id = self.port.start_recording(s.token, s.lease, "console")
-                s.panel.rec_info.content = f"Recording `{s.recording_id}` ..."
+                s.panel.rec_info.content = f"Recording `{s.recording_id}` ... (REC in the status strip)"
                 return
             rec_id = s.recording_id
             assert rec_id is not None
@@ -205,52 +219,3 @@ class PanelActions:
         s.panel.rec_info.content = f"Stopped `{rec_id}`; download: [{rec_id}.mcap]({url})"
         if path is not None:
             s.client.send_file_download(f"{rec_id}.mcap", path.read_bytes(), save_immediately=True)
-
-    # --- the simulated world and hand guiding -----------------------------------------------------
-    def world(self, client_id: int, what: str, value: WorldValue) -> None:
-        if not self.port.simulated:
-            self._refuse(client_id, self.sessions.get(client_id), "Simulated world only")
-            return
-        try:
-            cmd = world_command(what, value)
-        except (ValueError, TypeError) as e:
-            self._refuse(client_id, self.sessions.get(client_id), str(e))
-            return
-        if self.send(client_id, cmd, what.capitalize()):
-            self.world_shown.sent(cmd)
-
-    def _add_gizmo(self, s: Session) -> None:
-        snap = self.port.latest()
-        pos = self._kin.position(np.asarray(snap.arm.q_rad)) if snap is not None else np.zeros(3)
-        gizmo = s.client.scene.add_transform_controls(
-            "/hand_gizmo", scale=0.25, disable_rotations=True, depth_test=False, position=pos
-        )
-
-        def on_drag(event: viser.TransformControlsEvent) -> None:
-            if event.client_id is None:
-                return
-            if event.phase == "end":
-                self.hand_drag(event.client_id, None)
-            else:
-                p = event.target.position
-                self.hand_drag(event.client_id, (float(p[0]), float(p[1]), float(p[2])))
-
-        gizmo.on_update(on_drag)
-        s.gizmo = gizmo
-
-    def hand_drag(self, client_id: int, target_m: tuple[float, float, float] | None) -> bool:
-        """The gizmo's path: pull the hand toward ``target_m`` [m] with the panel's spring, None = let go."""
-        s = self.sessions.get(client_id)
-        if not self.port.simulated:
-            self._refuse(client_id, s, "Hand guiding needs the simulated arm")
-            return False
-        k = float(s.panel.spring_k.value) if s is not None and s.panel.has_world else DEFAULT_SPRING_N_PER_M
-        try:
-            cmd = HandSpring(target_m, stiffness_n_per_m=k)
-        except ValueError as e:
-            self._refuse(client_id, s, str(e))
-            return False
-        ok = self.send(client_id, cmd, "Hand guiding")
-        if ok and s is not None:
-            s.drag_target_m = None if target_m is None else np.asarray(target_m, dtype=float)
-        return ok

@@ -11,12 +11,18 @@ connects and every lease back when one leaves or the page stops. The parts, one 
 - ``web.feedback``: refusals and the loop's answers shown to the browser that asked; the page's counters;
 - ``web.frame_loop``: the update thread (scene, plots, mirroring into the panels, at ``scene_hz``);
 - ``web.status_pass``: its slow pass (status strip, fault log, lock owner, lease renewal, fixtures);
-- ``web.plots``, ``web.scene``, ``web.world_shown``, ``web.fixtures_panel``, ``web.teach_panel``: what they show.
+- ``web.delivery``: whether each browser still takes the page in (one whose socket does not drain for a second
+  is closed so that it reconnects, its lease given back; one whose script is behind gets no plots until it
+  catches up; the port counts both: ``/api/health``);
+- ``web.layout``, ``web.strip``: STOP and the status strip pinned in view, and how old what they show is;
+- ``web.plots``, ``web.scene``, ``web.world_shown``, ``web.fixtures_panel``, ``web.fixtures_editor``,
+  ``web.teach_panel``: what they show.
 
 Threads: viser's own thread and loop; viser's callback pool (user actions); one update thread of
 this page (``scene_hz``) that reads ``latest()``, moves the scene in one ``server.atomic()`` block,
-and mirrors the loop's state into every client's panel. No lock of this page is held while a GUI
-value is assigned or the port is called.
+and mirrors the loop's state into every client's panel; per browser a ping task on viser's loop and a probe
+thread (``web.delivery``).
+No lock of this page is held while a GUI value is assigned or the port is called.
 
 Control lock: every client sees everything; inputs are enabled only for the client that took
 control with the operator token. Every action re-checks that client's lease here and the port checks
@@ -37,8 +43,9 @@ import warnings
 import viser
 
 from controller.commands import Command
-from controller.types import Gains
+from hardware.values import Vec3
 from web.actions import PanelActions
+from web.delivery import STALL_S, DeliveryWatch, close_client
 from web.feedback import Feedback, PageStats
 from web.frame_loop import FrameLoop
 from web.panel import ClientPanel, PanelInfo, WorldValue
@@ -68,6 +75,7 @@ class ConsolePage:
         plot_every: int = 2,
         api_url: str | None = None,
         teach: TeachPort | None = None,
+        stall_s: float = STALL_S,
     ) -> None:
         if not 1.0 <= scene_hz <= 120.0:
             raise ValueError(f"scene_hz must be within 1..120 Hz, got {scene_hz!r}")
@@ -80,10 +88,12 @@ class ConsolePage:
         self.plot_every = plot_every
         self.stats = PageStats()
         self.sessions = Sessions()
-        self.feedback = Feedback(self.sessions, self.stats)
+        self.feedback = Feedback(self.sessions, self.stats, lambda: self.port.latest())
         self.world_shown = WorldShown()
         self.actions = PanelActions(port, self.sessions, self.feedback, self.world_shown, api_url)
-        self.teach = None if teach is None else TeachPanel(teach, self.sessions.lease_of)  # web/teach_panel.py
+        self.teach = None if teach is None else TeachPanel(teach, self.sessions.lease_of, lambda: self.port.latest())
+        self.stall_s = stall_s
+        self._delivery: DeliveryWatch | None = None
         self._server: viser.ViserServer | None = None
         self._frames: FrameLoop | None = None
 
@@ -97,15 +107,18 @@ class ConsolePage:
     def api_url(self, url: str | None) -> None:
         self.actions.api_url = url
 
-    @property
-    def presets(self) -> dict[str, Gains]:
-        return self.actions.presets
-
     # --- lifecycle --------------------------------------------------------------------------------
     @property
     def viser_port(self) -> int:
         """The port the page is served on (the bound one when ``port_num`` was 0)."""
         return int(self.server.get_port())
+
+    @property
+    def delivery(self) -> DeliveryWatch:
+        """The pings that tell whether each browser still receives the page (``web.delivery``)."""
+        if self._delivery is None:
+            raise RuntimeError("ConsolePage not started")
+        return self._delivery
 
     @property
     def server(self) -> viser.ViserServer:
@@ -120,6 +133,7 @@ class ConsolePage:
         warnings.filterwarnings("ignore", message="Queued a GuiUpdateMessage on a closed connection")
         server = viser.ViserServer(host=self.host, port=self.port_num, label="WorkPartner console", verbose=False)
         self._server = server
+        self._delivery = DeliveryWatch(server, self._stalled, self._behind, self.stall_s)
         server.gui.configure_theme(control_width="large", show_share_button=False)
         frames = FrameLoop(
             self.port,
@@ -130,6 +144,7 @@ class ConsolePage:
             scene_hz=self.scene_hz,
             plot_every=self.plot_every,
             teach=self.teach,
+            behind=self._delivery.behind,
         )  # builds the scene (web/scene.py) and the fixtures (web/fixtures_panel.py)
         self._frames = frames
         reach = self.port.arm.description.max_reach_m or 1.0
@@ -147,6 +162,8 @@ class ConsolePage:
         frames, self._frames = self._frames, None
         if frames is not None:
             frames.stop()
+        if self._delivery is not None:
+            self._delivery.stop()
         for s in self.sessions.take_all():
             self.actions.release(s)
         server, self._server = self._server, None
@@ -159,20 +176,41 @@ class ConsolePage:
             hint = f"Recordings: `POST {self.api_url}/api/recordings`, list and download at `GET /api/recordings`."
         else:
             hint = "Recordings are served by the REST API: `POST /api/recordings`."
-        info = PanelInfo(self.port.backend, self.port.simulated, tuple(self.presets), self.port.arm.nq, hint)
+        info = PanelInfo(self.port.backend, self.port.simulated, self.port.arm.nq, hint)
         panel = ClientPanel(client, self.actions, info)
         self.sessions.add(Session(client, panel, owner=f"browser-{client.client_id}"))
         frames = self._frames
         panel.owner.content = FREE_TEXT if frames is None else frames.status.owner_text
         if self.teach is not None:
-            self.teach.connect(client)
+            panel.add_inputs(self.teach.connect(client))
+        self.delivery.watch(client)
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        if self._delivery is not None:
+            self._delivery.forget(client.client_id)
         s = self.sessions.pop(client.client_id)
         if self.teach is not None:
             self.teach.disconnect(client.client_id)
         if s is not None:
             self.actions.release(s)
+
+    def _stalled(self, client_id: int, silent_s: float) -> None:
+        """Nothing reached browser ``client_id`` for ``silent_s``: its lease back (a page that shows old data must
+        not keep control: the arm holds), counted by the port, its connection closed so that it reconnects."""
+        s = self.sessions.get(client_id)
+        if s is None:
+            return
+        self.actions.release(s)
+        self.port.page_resynced(s.owner, silent_s, closed=True)
+        server = self._server
+        if server is not None:
+            close_client(server, client_id, f"nothing reached this page for {silent_s:.1f} s: reconnect")
+
+    def _behind(self, client_id: int, silent_s: float) -> None:
+        """The page script of ``client_id`` is ``silent_s`` behind: it gets no plots until it catches up (counted)."""
+        s = self.sessions.get(client_id)
+        if s is not None:
+            self.port.page_resynced(s.owner, silent_s, closed=False)
 
     def session_ids(self) -> list[int]:
         return self.sessions.ids()
@@ -196,8 +234,8 @@ class ConsolePage:
         return None if s is None else s.panel
 
     # --- the panel's actions for a client id (web/actions.py) --------------------------------------
-    def take_control(self, client_id: int, token: str) -> None:
-        self.actions.take_control(client_id, token)
+    def take_control(self, client_id: int, token: str, name: str = "") -> None:
+        self.actions.take_control(client_id, token, name)
 
     def release_control(self, client_id: int) -> None:
         self.actions.release_control(client_id)
@@ -215,8 +253,17 @@ class ConsolePage:
     def set_stiffness(self, client_id: int, axis: int, k_n_per_m: float) -> None:
         self.actions.set_stiffness(client_id, axis, k_n_per_m)
 
-    def apply_preset(self, client_id: int, mode: str) -> None:
-        self.actions.apply_preset(client_id, mode)
+    def restore_gains(self, client_id: int) -> None:
+        self.actions.restore_gains(client_id)
+
+    def rebias(self, client_id: int) -> None:
+        self.actions.rebias(client_id)
+
+    def add_plane(self, client_id: int, name: str, point_m: Vec3, normal: Vec3) -> None:
+        self.actions.add_plane(client_id, name, point_m, normal)
+
+    def remove_plane(self, client_id: int, name: str) -> None:
+        self.actions.remove_plane(client_id, name)
 
     def arm_action(self, client_id: int, action: str) -> None:
         self.actions.arm_action(client_id, action)

@@ -3,17 +3,22 @@
 ``Feedback.refuse`` shows a refusal to the browser that asked (a notification) and counts it in
 ``PageStats.refused``. ``Feedback.expect`` keeps the future of a command sent for a browser; the update thread
 calls ``show_answers`` each pass, which shows a refusal by the control loop (e.g. enable while faulted), or a
-command the loop did not answer within ANSWER_TIMEOUT_S, to that browser in the same way.
+command the loop did not answer within ANSWER_TIMEOUT_S, to that browser in the same way. A refusal that says
+faults are active is shown with those faults (``with_faults``): the reason, not just that there is one.
 """
 
 from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Literal
 
+import viser
+
+from controller.types import Snapshot
 from web.session import Session, Sessions
 
 #: A command the loop has not answered within this long is reported as unanswered [s].
@@ -32,15 +37,28 @@ class PageStats:
     updates: int = 0
     scene_frames: int = 0
     plot_frames: int = 0
+    #: Plot windows not sent to a browser that was behind (``web.delivery``).
+    plots_held: int = 0
     #: CPU time the update thread spent on frames and mirroring [s] (thread time, not wall time).
     busy_s: float = 0.0
     refused: list[tuple[int, str]] = field(default_factory=list)
 
 
-def notify(s: Session | None, title: str, body: str, color: NotifyColor = "red") -> None:
-    """A notification in the browser of ``s`` (none without a session), closing after NOTIFICATION_S."""
-    if s is not None:
-        s.client.add_notification(title, body, color=color, auto_close_seconds=NOTIFICATION_S)
+def notify(
+    s: Session | None, title: str, body: str, color: NotifyColor = "red", close_s: float | None = NOTIFICATION_S
+) -> viser.NotificationHandle | None:
+    """A notification in the browser of ``s`` (none without a session), closing after ``close_s`` (None: when
+    the operator closes it, or the page removes it); its handle."""
+    if s is None:
+        return None
+    return s.client.add_notification(title, body, color=color, auto_close_seconds=close_s)
+
+
+def with_faults(reason: str, snap: Snapshot | None) -> str:
+    """``reason``, and the active faults of ``snap`` when it says there are faults without naming them."""
+    if snap is None or not snap.faults or "faults are active" not in reason:
+        return reason
+    return f"{reason} ({'; '.join(f'{f.code}: {f.message}' for f in snap.faults)})"
 
 
 @dataclass(frozen=True)
@@ -54,9 +72,10 @@ class _Sent:
 class Feedback:
     """Refusals and the loop's answers, each shown to the browser it concerns."""
 
-    def __init__(self, sessions: Sessions, stats: PageStats) -> None:
+    def __init__(self, sessions: Sessions, stats: PageStats, latest: Callable[[], Snapshot | None]) -> None:
         self.sessions = sessions
         self.stats = stats
+        self.latest = latest
         #: Commands sent and not yet answered by the loop (appended by callbacks, read by the update thread).
         self._pending: deque[_Sent] = deque()
 
@@ -85,7 +104,8 @@ class Feedback:
                 continue
             exc = sent.future.exception()
             if exc is not None:
-                self._refuse_id(sent.client_id, f"{sent.what}: {exc.args[0] if exc.args else exc}")
+                reason = with_faults(str(exc.args[0] if exc.args else exc), self.latest())
+                self._refuse_id(sent.client_id, f"{sent.what}: {reason}")
 
     def _refuse_id(self, client_id: int, reason: str) -> None:
         self.refuse(client_id, self.sessions.get(client_id), reason)

@@ -3,20 +3,24 @@
 Each pass (at MIRROR_HZ, or ``scene_hz`` when faster) shows the loop's answers to the browsers that sent
 commands, reads ``latest()`` and either mirrors mode and gains into every panel (cheap: only changed values are
 sent) or, at ``scene_hz``, draws a frame: the scene moved in one ``server.atomic()`` block when what it shows
-changed (a still arm is not re-sent), the plot window every ``plot_every`` frames, and the status pass
-(web/status_pass.py) and the teach panel when due. A pass that raises shows the error in the status strip
-instead of ending the thread. No lock is held while a GUI value is assigned or the port is called.
+changed (a still arm is not re-sent), the plot window every ``plot_every`` frames (not to a browser that is
+behind, ``web.delivery``, until it has caught up), and the status pass (web/status_pass.py) and the teach panel
+when due. A pass that raises shows the error in the status strip instead of ending the thread. No lock is held
+while a GUI value is assigned or the port is called.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
+from html import escape
 
 import viser
 
 from controller.types import Snapshot
 from web.feedback import Feedback, PageStats
+from web.layout import STRIP_ID
 from web.plots import PlotHistory
 from web.port import ConsolePort
 from web.scene import ArmScene
@@ -44,8 +48,11 @@ class FrameLoop:
         scene_hz: float,
         plot_every: int,
         teach: TeachPanel | None,
+        behind: Callable[[int, float], bool] = lambda client_id, now: False,
     ) -> None:
         self.port = port
+        #: Whether a browser is behind (``web.delivery.DeliveryWatch.behind``): it gets no plot data meanwhile.
+        self.behind = behind
         self.server = server
         self.sessions = sessions
         self.feedback = feedback
@@ -139,11 +146,18 @@ class FrameLoop:
         self.stats.scene_frames += 1
 
     def _push_plots(self, sessions: list[Session], t_now_s: float) -> None:
+        """The window into every panel but those of browsers that are behind (they get the current one once they
+        have caught up, instead of a queue of old ones)."""
         data = self.history.data(t_now_s)
+        now = time.monotonic()
         for s in sessions:
-            s.panel.plots.show(data)
+            if self.behind(s.client.client_id, now):
+                self.stats.plots_held += 1
+            else:
+                s.panel.plots.show(data)
         self.stats.plot_frames += 1
 
     def _show_error(self, e: Exception) -> None:
+        text = f'<div id="{STRIP_ID}"><b>Page error:</b> <code>{escape(f"{type(e).__name__}: {e}")}</code></div>'
         for s in self.sessions.all():
-            s.panel.status.content = f"**Page error:** `{type(e).__name__}: {e}`"
+            s.panel.status.content = text

@@ -83,6 +83,29 @@ class PlotHistory:
 
 #: Line colours: x, y, z, then the joints.
 COLORS = ("#d62728", "#2ca02c", "#1f77b4", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2")
+#: Tick steps the y axes may use: never finer than their labels' 3 decimals (uPlot's default shows 3, so
+#: finer steps printed duplicates such as 0.001, 0.001, 0, 0).
+Y_INCRS = tuple(m * 10.0**e for e in range(-3, 4) for m in (1.0, 2.0, 5.0))
+#: The force's sign convention, said once (in the Plots tab).
+FORCE_SIGN_NOTE = (
+    "Force: the external force on the hand (a person or a contact pushing it), base axes (x forward, z up): a"
+    " person pushing the hand along +x plots positive x; in **push** mode the contact's reaction to a +10 N"
+    " target plots as -10 N. Time: seconds before now (0 = now)."
+)
+
+
+def y_scale(half_span: float) -> uplot.Scale:
+    """A y scale that fits the data but spans at least +-``half_span`` (uPlot soft limits)."""
+    limits = {"min": {"pad": 0.1, "soft": -half_span, "mode": 2}, "max": {"pad": 0.1, "soft": half_span, "mode": 2}}
+    return uplot.Scale(auto=True, range=limits)
+
+
+def axes(y_label: str) -> tuple[uplot.Axis, uplot.Axis]:
+    """The time axis and a y axis, both labelled with their unit."""
+    return (
+        uplot.Axis(label="time [s] (0 = now)", labelSize=18, size=30),
+        uplot.Axis(label=y_label, labelSize=18, size=48, incrs=Y_INCRS),
+    )
 
 
 class PlotsView:
@@ -91,9 +114,11 @@ class PlotsView:
 
     def __init__(self, gui: viser.GuiApi, nq: int) -> None:
         self.pause = gui.add_checkbox("Pause plots", False)
+        gui.add_markdown(FORCE_SIGN_NOTE)
         # Relative time, a fixed 10 s window: with auto=True the x scale kept the range of the first data here.
-        x = {"x": uplot.Scale(time=False, auto=False, range=(-PLOT_WINDOW_S, 0.0))}
+        x = uplot.Scale(time=False, auto=False, range=(-PLOT_WINDOW_S, 0.0))
         empty = np.array([-PLOT_WINDOW_S, 0.0])
+        legend = uplot.Legend(live=False)
         xyz = (
             uplot.Series(label="t [s]"),
             uplot.Series(label="x", stroke=COLORS[0], width=1.5),
@@ -109,14 +134,21 @@ class PlotsView:
             ),
         )
         self.force = gui.add_uplot(
-            (empty,) * 7, both, title="Force on the hand [N]: sensor, currents (dashed)", scales=x, aspect=2.0
-        )
-        self.offset = gui.add_uplot((empty,) * 4, xyz, title="Set-point offset [mm]", scales=x, aspect=2.0)
+            (empty,) * 7, both, title="Force on the hand [N]: sensor, currents (dashed)", aspect=1.6,
+            scales={"x": x, "y": y_scale(5.0)}, axes=axes("force [N]"), legend=legend,
+        )  # fmt: skip
+        self.offset = gui.add_uplot(
+            (empty,) * 4, xyz, title="Set-point offset from the anchor [mm]", aspect=1.6,
+            scales={"x": x, "y": y_scale(1.0)}, axes=axes("offset [mm]"), legend=legend,
+        )  # fmt: skip
         cur = (
             uplot.Series(label="t [s]"),
             *(uplot.Series(label=f"j{j + 1}", stroke=COLORS[j % len(COLORS)], width=1.5) for j in range(nq)),
         )
-        self.current = gui.add_uplot((empty,) * (nq + 1), cur, title="Motor current [A]", scales=x, aspect=2.0)
+        self.current = gui.add_uplot(
+            (empty,) * (nq + 1), cur, title="Motor current per joint [A]", aspect=1.6,
+            scales={"x": x, "y": y_scale(0.1)}, axes=axes("current [A]"), legend=legend,
+        )  # fmt: skip
 
     def show(self, data: PlotData) -> None:
         """The window into the charts, unless paused."""

@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import viser
 
 from controller.types import Gains
-from web.panel import ClientPanel
+
+if TYPE_CHECKING:
+    from web.panel import ClientPanel
 
 
 @dataclass

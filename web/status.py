@@ -1,11 +1,18 @@
-"""Texts and keys the operator page derives from a snapshot: status strip, fault log, scene change key."""
+"""Texts and keys the operator page derives from a snapshot: the status as text, the fault log, scene change key.
+
+``status_markdown`` is the whole status as markdown (banner, state line, details); the page pins the state line
+and the banners in its strip (``web.strip``, coloured) and shows ``details_markdown`` under it.
+"""
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 
 from controller.types import Snapshot
 from hardware.base import Fault
+from web.fault_log import LoggedFault, wall_clock
 from web.fixtures_panel import stability_line
 
 
@@ -28,6 +35,19 @@ def arm_state_word(snap: Snapshot) -> str:
     if snap.stopped:
         return "STOPPED"
     return "ENABLED" if snap.enabled else "disabled"
+
+
+def arm_not_ready(snap: Snapshot | None) -> str | None:
+    """Why the arm cannot start a motion now (its faults with their reasons, the STOP latch, or that it is not
+    enabled), None when it is enabled."""
+    if snap is None:
+        return "no state from the control loop yet"
+    if snap.faults:
+        faults = "; ".join(f"{f.code}: {f.message}" for f in snap.faults)
+        return f"the arm is faulted ({faults}); reset faults, then enable"
+    if snap.stopped:
+        return "the arm is stopped (STOP was pressed); reset faults, then enable"
+    return None if snap.enabled else "the arm is not enabled; enable it first"
 
 
 #: Faults that concern the console's processes, shown as a banner above the status strip.
@@ -56,32 +76,61 @@ def banner_markdown(snap: Snapshot) -> str:
     return "".join(f"> **⚠ {text}**\n\n" for text in lines)
 
 
-def status_markdown(snap: Snapshot, backend: str, owner: str | None) -> str:
-    """The status strip (under a banner for process faults): backend, loop rate and p99 period, the share of the
-    period the loop uses (``budget_used``), arm state, mode, control owner, force."""
-    loop = snap.loop
+def mode_text(snap: Snapshot) -> str:
+    """The mode in force, with its axis for adapt and push; ``replay (phase)`` while a taught path replays."""
     m = snap.step.mode
-    f = float(np.linalg.norm(snap.step.force_n))
-    mode = m.mode + (f" ({m.axis})" if m.mode in ("adapt", "push") else "")
     if snap.step.replay is not None:  # the state's mode "replay" (controller.replay)
-        mode = f"replay ({snap.step.replay.phase})"
+        return f"replay ({snap.step.replay.phase})"
+    return m.mode + (f" ({m.axis})" if m.mode in ("adapt", "push") else "")
+
+
+def details_markdown(snap: Snapshot, backend: str) -> str:
+    """What the status shows beyond the strip: backend, loop rate, p99 period, overruns, budget, force, payload,
+    the stability guard and the nearest fixture, and the step's notes."""
+    loop = snap.loop
+    f = float(np.linalg.norm(snap.step.force_n))
     force = f"{f:.1f} N" if snap.step.force_detectable else f"< detectable ({f:.1f} N)"
     fc = snap.step.force_current_n
     if fc is not None:
         force += f" (currents {float(np.linalg.norm(fc)):.1f} N)"
     force += f" · payload {snap.step.payload_kg:.2f} kg"
-    return banner_markdown(snap) + (
-        f"**{arm_state_word(snap)}** · mode **{mode}** · backend `{backend}`  \n"
-        f"loop {loop.achieved_rate_hz:.0f}/{loop.rate_hz:.0f} Hz · p99 period {loop.period_p99_ms:.2f} ms · "
-        f"overruns {loop.overruns} · budget {loop.budget_used:.0%} (compute p99 {loop.compute_p99_ms:.2f} ms)  \n"
-        f"|F| {force} · control: {owner or 'free'}  \n{stability_line(snap)}"
+    return (
+        f"backend `{backend}` · loop {loop.achieved_rate_hz:.0f}/{loop.rate_hz:.0f} Hz · p99 period "
+        f"{loop.period_p99_ms:.2f} ms · overruns {loop.overruns} · budget {loop.budget_used:.0%} (compute p99 "
+        f"{loop.compute_p99_ms:.2f} ms)  \n|F| {force}  \n{stability_line(snap)}"
         + (f"  \n_{'; '.join(snap.step.notes)}_" if snap.step.notes else "")
     )
 
 
-def fault_markdown(faults: list[Fault]) -> str:
-    """The fault log, newest first: time [s], source, code, reason."""
+def status_markdown(snap: Snapshot, backend: str, owner: str | None) -> str:
+    """The whole status as markdown, under a banner for process faults and the drift alarm: the arm's state, mode,
+    control owner, then ``details_markdown``."""
+    return (
+        banner_markdown(snap)
+        + f"**{arm_state_word(snap)}** · mode **{mode_text(snap)}** · control: {owner or 'free'}  \n"
+        + details_markdown(snap, backend)
+    )
+
+
+def fault_markdown(faults: Sequence[Fault | LoggedFault]) -> str:
+    """Faults, newest first. Logged ones (``web.fault_log``) as a list, one per line, with the times they were raised
+    and cleared on the console's clock, then code, source, loop time and reason (a table is too wide for the
+    panel); plain ones as a table of loop time [s], source, code, reason."""
     if not faults:
         return "No faults."
-    rows = [f"| {f.t_s:.3f} | {f.source} | `{f.code}` | {f.message} |" for f in reversed(faults)]
+    if all(isinstance(f, LoggedFault) for f in faults):
+        return "\n".join(_logged_line(f) for f in reversed(faults) if isinstance(f, LoggedFault))
+    rows = [
+        f"| {f.t_s:.3f} | {f.source} | `{f.code}` | {f.message} |" for f in reversed(faults) if isinstance(f, Fault)
+    ]
     return "| t [s] | source | code | reason |\n|---|---|---|---|\n" + "\n".join(rows)
+
+
+def _logged_line(e: LoggedFault) -> str:
+    f = e.fault
+    when = (
+        f"since {wall_clock(e.raised_wall_s)}"
+        if e.cleared_wall_s is None
+        else (f"{wall_clock(e.raised_wall_s)} to {wall_clock(e.cleared_wall_s)}")
+    )
+    return f"- {when}: **{f.code}** ({f.source}, loop {f.t_s:.3f} s): {f.message}"

@@ -3,8 +3,10 @@ stop, the taught paths, replay with a speed, stop replay, progress), and one pol
 path selected last, drawn where it was taught.
 
 Everything goes through ``web.teach_port.TeachPort`` with the browser's own token and lease (``lease_of``:
-the console page's sessions); a refusal is shown to that browser as a notification. The console page calls
-``connect`` / ``disconnect`` per browser and ``update`` from its status pass (progress, the path list).
+the console page's sessions); a refusal is shown to that browser as a notification. A replay the arm cannot
+start is refused here with the reason the snapshot gives (its faults, the STOP latch, not enabled), and a
+replay that a fault ended says so. The console page calls ``connect`` / ``disconnect`` per browser (``connect``
+returns the inputs only the control holder may use) and ``update`` from its status pass (progress, the list).
 """
 
 from __future__ import annotations
@@ -20,13 +22,17 @@ import viser
 
 from controller.commands import REPLAY_SPEED_BOUNDS
 from controller.types import Snapshot
+from web.layout import dom_id, hidden_number_boxes_css
 from web.port import RequestRefused
+from web.status import arm_not_ready
 from web.teach_port import PathInfo, TeachPort
 
 NONE = "(no taught path)"
 #: How often the path list is re-read (paths taught or deleted through REST show up) [s].
 LIST_PERIOD_S = 1.0
 PATH_COLOR = (220, 40, 220)
+#: The replay speed slider's labels (its number box is hidden: ``web.layout.hidden_number_boxes_css``).
+SPEED_MARKS = ((0.1, "0.1"), (0.5, "0.5"), (1.0, "1 (as taught)"), (1.5, "1.5"), (2.0, "2"))
 
 
 @dataclass
@@ -47,11 +53,18 @@ def _label(p: PathInfo) -> str:
 
 class TeachPanel:
     """The teach folder of every browser and the path polyline. lease_of(client id) -> (token, lease) of a
-    browser holding the control lock through the page, else None."""
+    browser holding the control lock through the page, else None; latest: the loop's newest snapshot."""
 
-    def __init__(self, teach: TeachPort, lease_of: Callable[[int], tuple[str | None, str] | None]) -> None:
+    def __init__(
+        self,
+        teach: TeachPort,
+        lease_of: Callable[[int], tuple[str | None, str] | None],
+        latest: Callable[[], Snapshot | None],
+    ) -> None:
         self.teach = teach
         self.lease_of = lease_of
+        self.latest = latest
+        self._interrupted: str | None = None  # why the last replay ended early
         self._panels: dict[int, _Panel] = {}
         self._mutex = threading.Lock()
         self._server: viser.ViserServer | None = None
@@ -64,7 +77,8 @@ class TeachPanel:
         self._server = server
         self._paths = self.teach.paths()
 
-    def connect(self, client: viser.ClientHandle) -> None:
+    def connect(self, client: viser.ClientHandle) -> list[Any]:
+        """Build the folder of ``client``; its inputs that only the control holder may use."""
         gui = client.gui
         with gui.add_folder("Teach and replay", order=4):
             name = gui.add_text("Path name", "taught", hint="1-64 of A-Z a-z 0-9 space _ . -")
@@ -72,7 +86,8 @@ class TeachPanel:
             stop = gui.add_button("Teach stop", icon=viser.Icon.PLAYER_STOP)
             paths = gui.add_dropdown("Taught path", (NONE,))
             lo, hi = REPLAY_SPEED_BOUNDS
-            speed = gui.add_slider("Replay speed", min=lo, max=hi, step=0.05, initial_value=1.0)
+            speed = gui.add_slider("Replay speed", min=lo, max=hi, step=0.05, initial_value=1.0, marks=SPEED_MARKS)
+            gui.add_html(hidden_number_boxes_css([dom_id(speed)]))
             replay = gui.add_button("Replay", icon=viser.Icon.PLAYER_PLAY)
             stop_replay = gui.add_button("Stop replay", icon=viser.Icon.PLAYER_PAUSE)
             progress = gui.add_progress_bar(0.0)
@@ -88,6 +103,7 @@ class TeachPanel:
         replay.on_click(lambda _: self._act(cid, "Replay", lambda t, le: self._replay(panel, t, le)))
         stop_replay.on_click(lambda _: self._act(cid, "Stop replay", self.teach.stop_replay))
         paths.on_update(lambda _: self._draw(panel.labels.get(paths.value)))
+        return [name, start, stop, paths, speed, replay, stop_replay]
 
     def disconnect(self, client_id: int) -> None:
         with self._mutex:
@@ -121,7 +137,11 @@ class TeachPanel:
         path_id = panel.labels.get(panel.paths.value)
         if path_id is None:
             raise RequestRefused("choose a taught path first")
+        why = arm_not_ready(self.latest())
+        if why is not None:
+            raise RequestRefused(f"replay refused: {why}")
         self._draw(path_id)
+        self._interrupted = None
         speed = float(panel.speed.value)
         self.teach.replay(token, lease, path_id, speed)
         panel.info.content = f"Replaying `{path_id}` at speed {speed:g}."
@@ -165,10 +185,18 @@ class TeachPanel:
             self._next_list_t = now + LIST_PERIOD_S
             self._refresh()
         r = snap.step.replay
+        if r is not None and snap.faults:
+            self._interrupted = f"ended by {snap.faults[0].code}: {snap.faults[0].message}"
         if r is None:
             text, value = "No replay." if self.teach.teaching is None else "Teaching...", 0.0
+            if self._interrupted is not None:
+                text = f"The last replay {self._interrupted}."
         else:
             text, value = f"Replay `{r.key:08x}`: {r.phase}, {100 * r.progress:.0f} %", 100.0 * r.progress
+            if snap.faults:
+                text += f" (stopped: {self._interrupted})"
+            else:
+                self._interrupted = None
         with self._mutex:
             panels = list(self._panels.values())
         for p in panels:
