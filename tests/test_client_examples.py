@@ -56,7 +56,10 @@ def test_the_stiffness_sweep_lands_within_5_percent_of_f_over_k(sweep: tuple[str
     for k, sag_mm, f_over_k_mm, err_pct in rows:
         assert abs(f_over_k_mm - 3.11 * 9.81 / k * 1e3) < 1e-3
         assert abs(sag_mm / f_over_k_mm - 1.0) < 0.05, (k, sag_mm, f_over_k_mm)
-        assert abs(err_pct - 100.0 * (sag_mm / f_over_k_mm - 1.0)) < 0.1
+        # the table prints mm to 3 decimals and the error to 1: recomputed from the printed mm, the error may be off
+        # by the printed error's rounding (0.05) plus what 0.0005 mm of rounding on sag and F/K makes of it
+        rounding_pct = 0.05 + 100.0 * 0.0005 * (1.0 + sag_mm / f_over_k_mm) / f_over_k_mm
+        assert abs(err_pct - 100.0 * (sag_mm / f_over_k_mm - 1.0)) <= rounding_pct + 1e-9
 
 
 def test_the_analysis_finds_each_stiffness_from_force_against_displacement(
