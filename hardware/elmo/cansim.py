@@ -8,6 +8,8 @@ import os
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 from hardware.base import Arm
 from hardware.description import ArmDescription
 from hardware.elmo.connect import open_elmo_arm
@@ -39,6 +41,14 @@ class CanSimWorld:
     @property
     def true_description(self) -> ArmDescription:
         return self.sim.true_description  # type: ignore[no-any-return]
+
+    def applied_force_n(self) -> np.ndarray:
+        """The force the world applies to the hand now [N] (the simulated arm's; the experiments' rig reads it)."""
+        return self.sim.applied_force_n()  # type: ignore[no-any-return]
+
+    def contact_force_n(self) -> np.ndarray:
+        """The wall's part of it [N]."""
+        return self.sim.contact_force_n()  # type: ignore[no-any-return]
 
 
 def new_channel_name() -> str:
