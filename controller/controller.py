@@ -21,130 +21,18 @@ import math
 import numpy as np
 
 from controller import safety
-from controller.admittance import DT_MAX_S, DT_MIN_S, Admittance
-from controller.commands import FixturesConfig, ReplayChunk, ReplayCommand, ReplayStart
-from controller.config import ControllerConfig
-from controller.fixtures import Fixtures
-from controller.force_pipeline import ForcePipeline
-from controller.kinematics import ArmModel
-from controller.modes import DEFAULT_MODE, law_input, preset_gains
-from controller.reach import Reach
-from controller.replay import Replay, replay_gains
-from controller.stability import SWING_CURRENT_N, SWING_N, StabilityGuard
+from controller.admittance import DT_MAX_S, DT_MIN_S
+from controller.core import ZERO3, ControllerCore
+from controller.modes import law_input, preset_gains
 from controller.types import ControlRequest, Gains, ModeCommand, Step, axis_index
 from hardware.base import ArmState, Fault, frozen_array
 
-_ZERO3 = frozen_array((0.0, 0.0, 0.0))
 
-
-class Controller:
-    """The admittance controller of one arm (module doc). One instance per control loop (not thread-safe).
+class Controller(ControllerCore):
+    """The admittance controller of one arm (module doc): ``step`` runs one tick over ``ControllerCore``'s state.
 
     The tick's vectors are read-only arrays that are replaced, never changed in place, so a ``Step`` holds
     them as they are (no copies); the law's arithmetic on three axes runs on plain floats."""
-
-    def __init__(self, arm: ArmModel, config: ControllerConfig | None = None) -> None:
-        if not isinstance(arm, ArmModel):
-            raise ValueError(f"arm must be an ArmModel, got {type(arm).__name__}")
-        self.arm = arm
-        self.config = config if config is not None else ControllerConfig()
-        if not isinstance(self.config, ControllerConfig):
-            raise ValueError(f"config must be a ControllerConfig, got {type(config).__name__}")
-        cfg = self.config
-        self._force = ForcePipeline(arm, cfg)  # controller.force_pipeline
-        self._mode = DEFAULT_MODE
-        self._push_axis = axis_index(DEFAULT_MODE.axis)
-        self._gains = preset_gains(DEFAULT_MODE)
-        self._adm = Admittance(self._gains, max_offset_m=cfg.max_offset_m, max_speed_m_s=cfg.max_speed_m_s, law=cfg.law)
-        self._reach = Reach(arm, cfg)  # controller.reach: workspace guard, IK, joint speed limit
-        self._q_min, self._q_max = arm.q_min_rad.tolist(), arm.q_max_rad.tolist()
-        self._hold_axes = [not t for t in arm.task_axes.tolist()]
-        self._held = tuple(i for i, hold in enumerate(self._hold_axes) if hold)
-        self._faults: list[Fault] = []
-        self._fault_tuple: tuple[Fault, ...] = ()
-        self._need_anchor = True
-        self._settled = True
-        self._q_cmd = frozen_array(arm.home_q_rad)
-        self._last_good_q = self._q_cmd
-        self._anchor = self._setpoint = self._p = _ZERO3
-        self._u = [0.0, 0.0, 0.0]
-        self._f_db = [0.0, 0.0, 0.0]
-        self._J = np.zeros((6, arm.nq))
-        self._q_meas: list[float] = []
-        self._replay = Replay()  # its path buffer is allocated here, once
-        self._active = False
-        self._fixtures = Fixtures()  # in the law, every mode (controller.fixtures)
-        swing = SWING_N if cfg.force_source == "sensor" else SWING_CURRENT_N
-        self._guard = StabilityGuard(self._gains, swing_n=swing)  # controller.stability
-        self._min_mass = min(self._gains.mass_kg)
-
-    # --- public state ------------------------------------------------------------------------------
-    @property
-    def faults(self) -> tuple[Fault, ...]:
-        return self._fault_tuple
-
-    @property
-    def mode(self) -> ModeCommand:
-        return self._mode
-
-    @property
-    def gains(self) -> Gains:
-        return self._gains
-
-    @property
-    def force_limit_n(self) -> float:
-        """|F| above this latches ``force_limit`` [N] (``config.force_limit_n``)."""
-        return self.config.force_limit_n
-
-    def reset(self) -> None:
-        """Clear latched controller faults; the next step re-anchors at the measured pose."""
-        self._faults.clear()
-        self._fault_tuple = ()
-        self._need_anchor = True
-        self._replay.cancel()
-
-    def tare(self) -> None:
-        """Restart the force sensor's bias average (the hand must be free)."""
-        self._force.tare()
-
-    @property
-    def payload_kg(self) -> float:
-        return self._force.payload_kg
-
-    def set_payload(self, mass_kg: float) -> None:
-        """The mass the hand holds [kg] (``PayloadConfig``): both force estimates take its weight out."""
-        self._force.set_payload(mass_kg)
-
-    def rebias(self, reanchor: bool = True) -> None:
-        """Re-tare the wrist sensor at the present pose (``SensorRebias``). The tare zeroes the force the
-        set-point answers to, so with ``reanchor`` the admittance restarts at rest at the present set-point
-        (anchor = set-point): it does not spring back by F/K."""
-        self._force.sensor.tare()
-        if reanchor:
-            self._anchor = self._setpoint
-            self._adm.reset()
-
-    @property
-    def fixtures(self) -> FixturesConfig:
-        return self._fixtures.config
-
-    def set_fixtures(self, config: FixturesConfig, check: bool = True) -> str | None:
-        """Replace the virtual fixtures; refused (the reason returned, nothing changed) when the allowed region
-        does not contain the present set-point: a person may be touching the arm, it must not jump.
-        ``check`` False: before the first tick (no set-point yet)."""
-        trial = Fixtures(config)
-        why = trial.refusal(self._setpoint) if check else None
-        if why is None:
-            self._fixtures = trial
-        return why
-
-    def set_stability(self, enabled: bool) -> None:
-        """Turn the stability guard on or off (``StabilitySetting``)."""
-        self._guard.set_enabled(enabled)
-
-    def payload_problem(self) -> str | None:
-        """Why enable must be refused (``ForcePipeline.payload_problem``), or None."""
-        return self._force.payload_problem(self.config.payload_tolerance_kg)
 
     # --- the tick ----------------------------------------------------------------------------------
     def step(self, state: ArmState, request: ControlRequest | None, dt_s: float) -> Step:
@@ -214,43 +102,6 @@ class Controller:
         if gains is not None:
             self._set_gains(gains)
 
-    def _set_gains(self, gains: Gains) -> None:
-        """The gains in force: the admittance law's, the stability guard's and the fixtures' mass bound."""
-        self._gains = gains
-        self._adm.set_gains(gains)
-        self._guard.set_gains(gains)
-        self._min_mass = min(gains.mass_kg)
-
-    def replay_command(self, command: ReplayCommand) -> str | None:
-        """Apply a replay command (``controller.replay``); the reason when refused. A start re-anchors at the
-        present set-point (no jump), loads the replay's gains and reads mode hold underneath."""
-        if isinstance(command, ReplayChunk):
-            self._replay.path.load(command)
-            return None
-        if not isinstance(command, ReplayStart):
-            if self._replay.active:
-                self._end_replay(reanchor=True)
-            return None
-        if not self._active or self._need_anchor:
-            return "replay refused: the arm is not enabled (or faulted, or stopped)"
-        why = self._replay.start(command, self._setpoint)
-        if why is not None:
-            return why
-        self._anchor = self._setpoint
-        self._adm.reset()
-        self._mode = ModeCommand("hold")
-        self._set_gains(replay_gains(command.stiffness_n_per_m))
-        return None
-
-    def _end_replay(self, *, reanchor: bool) -> None:
-        """Hold (preset gains) at the last point, or with ``reanchor`` where the set-point is (offset 0)."""
-        self._replay.cancel()
-        if reanchor:
-            self._anchor = self._setpoint
-            self._adm.reset()
-        self._mode = ModeCommand("hold")
-        self._set_gains(preset_gains(self._mode))
-
     def _track(self, q: np.ndarray, p: np.ndarray) -> None:
         self._q_cmd = q
         self._anchor = self._setpoint = p
@@ -310,7 +161,7 @@ class Controller:
         self._q_cmd = self._last_good_q
         self._adm.reset()
         self._need_anchor = True
-        return self._make_step(_ZERO3, False, ["state rejected: holding the last finite pose"])
+        return self._make_step(ZERO3, False, ["state rejected: holding the last finite pose"])
 
     def _make_step(self, force: np.ndarray, detectable: bool, notes: list[str]) -> Step:
         cross = self._force.cross
