@@ -1,7 +1,7 @@
 """The refusals of the server's front ends, with the HTTP status REST answers (WebSocket replies carry it too).
 
 Each subclasses ``web.port.RequestRefused`` (and ``LockConflict`` also ``web.port.LeaseRefused``), so the
-page catches them without knowing HTTP. The loop refuses with ``controller.types.CommandRefused``; the hub
+page catches them without knowing HTTP. The loop refuses with ``controller.commands.CommandRefused``; the hub
 turns that into ``Refused`` (409) with the loop's reason.
 """
 

@@ -65,7 +65,7 @@ class Settings(BaseSettings):
     #: a ``[calibration]`` table; ``--config DIR/calibration.toml``); schema in ``hardware.calibration``.
     calibration: Calibration | None = None
     force_source: ForceSource = "sensor"
-    #: Controller overrides (None = the controller's default; bounds ``controller.controller.CONFIG_BOUNDS``):
+    #: Controller overrides (None = the controller's default; bounds ``controller.config.CONFIG_BOUNDS``):
     #: force deadband [N], force limit [N].
     deadband_n: Annotated[float | None, _config_bounds("deadband_n")] = None
     force_limit_n: Annotated[float | None, _config_bounds("force_limit_n")] = None

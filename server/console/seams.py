@@ -92,7 +92,7 @@ class ControlLink(Protocol):
 
     def submit(self, command: Command) -> Future[None]:
         """Queue ``command`` for the loop (never blocks); the future resolves after the tick that applied
-        it, or raises ``controller.types.CommandRefused`` with the loop's reason."""
+        it, or raises ``controller.commands.CommandRefused`` with the loop's reason."""
         ...
 
     def wait_tick(self, after: int, timeout_s: float) -> Snapshot | None:

@@ -6,7 +6,7 @@
 rename: ``server.formats.durable``), so a crash leaves the old file or the new one, never half of one; a disk that
 cannot take it is a 507 naming the directory (no temporary left), and the path stays with the teacher until a
 later stop saves it. Ids are 8 lowercase hex digits (a random
-32-bit key: the number the replay carries to the control process, ``controller.types.replay_id``).
+32-bit key: the number the replay carries to the control process, ``controller.commands.replay_id``).
 
 ``Teacher`` records one path at a time: a console thread reads the newest snapshot every
 ``SAMPLE_PERIOD_S`` and keeps the measured hand position (``Step.ee_position_m``) with the loop's time
