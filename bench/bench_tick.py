@@ -21,8 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from controller.commands import ArmCommand, FixturePlane, FixturesConfig
 from controller.types import ControlRequest, ModeCommand
+
+try:  # the code before issue 19 moved the command values out of controller.types (the bench runs on both)
+    from controller.types import ArmCommand, FixturePlane, FixturesConfig  # type: ignore[attr-defined]
+except ImportError:
+    from controller.commands import ArmCommand, FixturePlane, FixturesConfig
 from hardware.description import workpartner_description
 from hardware.sim import SimArm
 from hardware.world import ExternalForce
@@ -40,16 +44,17 @@ STAGES: tuple[tuple[str, str], ...] = (
     ("arm command", "arm.command"),
     ("publish", "io.publish"),
 )
-#: The controller's inner stages: (label, attribute path from the controller to a callable). Missing ones are skipped.
-PROBES: tuple[tuple[str, str], ...] = (
-    ("force estimate (sensor)", "_sensor.update"),
-    ("force estimate (currents)", "_current.update"),
-    ("cross-check", "_cross.update"),
-    ("kinematics (FK + J)", "arm.position_and_jacobian"),
-    ("stability guard", "_stability.update"),
-    ("fixtures", "_fixtures.limit"),
-    ("admittance", "_adm.step"),
-    ("IK", "_ik_solve"),
+#: The controller's inner stages: (label, attribute paths from the controller to a callable, the first that exists:
+#: today's names, then those before the tick was made lean). A stage the controller has under neither is skipped.
+PROBES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("force estimate (sensor)", ("_force.sensor.update", "_sensor.update")),
+    ("force estimate (currents)", ("_force.current.update", "_current.update")),
+    ("cross-check", ("_force.cross.update", "_cross.update")),
+    ("kinematics (FK + J)", ("arm.position_and_jacobian",)),
+    ("stability guard", ("_guard.observe", "_stability.observe")),
+    ("fixtures", ("_fixtures.add_force",)),
+    ("admittance", ("_adm.advance", "_adm.step")),
+    ("workspace, IK, speed limit", ("_reach.joints",)),
 )
 PUSHES_N = (
     (10.0, 0.0, 0.0),
@@ -91,7 +96,7 @@ def run(source: str, seconds: float) -> dict[str, np.ndarray]:
         arm = SimArm(workpartner_description())
         loop = build_loop(settings, arm)
         loop.paced = False  # ticked here: no wall-clock watchdog or overrun fault
-        loop.io = ControlIO(bus.open_node(), f"benchtick{os.getpid()}", os.getpid(), world_state=loop.world_state,
+        loop.io = ControlIO(bus.open_node(), f"benchtick{os.getpid()}{source}", os.getpid(), world_state=loop.world_state,
                             clock=time.monotonic)  # fmt: skip
         loop.submit(FixturesConfig(planes=(FixturePlane((0.0, 0.0, -0.3), (0.0, 0.0, 1.0)),)))
         loop.run_ticks(100)
@@ -99,8 +104,9 @@ def run(source: str, seconds: float) -> dict[str, np.ndarray]:
         loop.submit(ControlRequest(mode=ModeCommand("follow")))
         loop.run_ticks(200)
         probes: dict[str, list[int]] = {}
-        for label, path in (*STAGES, *((label, f"controller.{p}") for label, p in PROBES)):
-            found = _resolve(loop, path)
+        for label, paths in (*((label, (path,)) for label, path in STAGES), *PROBES):
+            root = loop if (label, paths[0]) in STAGES else loop.controller
+            found = next((f for f in map(lambda path: _resolve(root, path), paths) if f is not None), None)
             if found is not None:
                 probes[label] = [0]
                 _wrap(*found, probes[label])
