@@ -96,8 +96,8 @@ def run(source: str, seconds: float) -> dict[str, np.ndarray]:
         arm = SimArm(workpartner_description())
         loop = build_loop(settings, arm)
         loop.paced = False  # ticked here: no wall-clock watchdog or overrun fault
-        loop.io = ControlIO(bus.open_node(), f"benchtick{os.getpid()}{source}", os.getpid(), world_state=loop.world_state,
-                            clock=time.monotonic)  # fmt: skip
+        instance = f"benchtick{os.getpid()}{source}"
+        loop.io = ControlIO(bus.open_node(), instance, os.getpid(), world_state=loop.world_state, clock=time.monotonic)
         loop.submit(FixturesConfig(planes=(FixturePlane((0.0, 0.0, -0.3), (0.0, 0.0, 1.0)),)))
         loop.run_ticks(100)
         loop.submit(ArmCommand("enable"))
