@@ -25,6 +25,9 @@ from test_web_console import CHROMIUM_ARGS, choose, chromium_path, click_take_co
 
 from hardware.world import ExternalForce
 
+#: Each test builds on a page that a software renderer draws on a shared 2-core machine: a step took 60 s at load
+#: 15 here. The first test also opens both pages (the module's fixtures), within its limit.
+pytestmark = pytest.mark.timeout(600)
 TOKEN = "page-test-token"
 OPERATOR = {"width": 1024, "height": 700}
 VIEWER = {"width": 1400, "height": 850}
