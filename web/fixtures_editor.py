@@ -61,7 +61,7 @@ class FixturesEditor:
         self.hand_m: Vec3 = (0.0, 0.0, 0.0)
         with gui.add_folder("Add a keep-out plane"):
             self.name = keep(gui.add_text("Plane name", "table", hint="1-32 characters, unique"))
-            self.point = keep(gui.add_vector3("Point [m]", (0.5, 0.0, 0.0), step=0.01))
+            self.point = keep(gui.add_vector3("Point [m]", (0.5, 0.0, 0.0), step=0.001))
             self.normal = keep(gui.add_vector3("Normal (into the allowed side)", (0.0, 0.0, 1.0), step=0.1))
             self.at_hand = keep(gui.add_button("Use the hand's position", icon=viser.Icon.HAND_FINGER))
             self.add = keep(gui.add_button("Add plane", icon=viser.Icon.PLUS))
@@ -69,8 +69,8 @@ class FixturesEditor:
             self.which = keep(gui.add_dropdown("Plane to remove", (NONE,)))
             self.remove = keep(gui.add_button("Remove plane", icon=viser.Icon.TRASH))
         with gui.add_folder("Keep-in box"):
-            self.box_min = keep(gui.add_vector3("Box min [m]", (0.2, -0.4, -0.2), step=0.01))
-            self.box_max = keep(gui.add_vector3("Box max [m]", (0.8, 0.4, 0.5), step=0.01))
+            self.box_min = keep(gui.add_vector3("Box min [m]", (0.2, -0.4, -0.2), step=0.001))
+            self.box_max = keep(gui.add_vector3("Box max [m]", (0.8, 0.4, 0.5), step=0.001))
             self.set = keep(gui.add_button("Set box", icon=viser.Icon.BOX))
             self.clear = keep(gui.add_button("Remove box", icon=viser.Icon.TRASH))
         self.at_hand.on_click(on(lambda e: self._point_at_hand()))
