@@ -13,8 +13,8 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import Response
 
-from controller.commands import FixturesConfig, StabilitySetting
-from server.console.hub import Hub
+from controller.commands import StabilitySetting
+from server.console.fixtures_apply import put_fixtures as put_fixtures_of
 from server.console.routes.deps import (
     READ,
     STATE,
@@ -25,11 +25,8 @@ from server.console.routes.deps import (
     command_then_state,
     errors,
     make_command,
-    run_command,
 )
 from server.console.schemas import FixturesBody, FixturesOut, StabilityBody
-from server.errors import storage_error
-from server.formats import fixtures as fixtures_store
 from server.formats.fixtures import NamedFixtures
 
 router = APIRouter(prefix="/api")
@@ -56,33 +53,8 @@ def get_fixtures(hub: HubDep) -> FixturesOut:
 def put_fixtures(body: FixturesBody, hub: HubDep, owner: Holder) -> FixturesOut:
     command = make_command(body.to_command)
     named = NamedFixtures(command, tuple(p.name for p in body.planes))  # type: ignore[arg-type]
-    with hub.fixtures_lock:  # the file, the loop and the hub's copy in the same order
-        _persist_then_apply(hub, owner, named)
-        hub.named_fixtures = named
+    put_fixtures_of(hub, owner, named)  # the file, the loop and the hub's copy in one order (module doc there)
     return _out(named)
-
-
-def _persist_then_apply(hub: Hub, owner: str, named: NamedFixtures) -> None:
-    """Stage the file (507 when the disk refuses: nothing applied), apply in the loop (its 409: the staged file
-    removed), commit the file (507 when the rename fails: the loop gets the previous fixtures back)."""
-    try:
-        staged = fixtures_store.staged(hub.settings_dir, named)
-    except OSError as exc:
-        raise storage_error("the fixtures", exc) from None
-    try:
-        run_command(hub, owner, named.config)
-    except BaseException:
-        if staged is not None:
-            staged.discard()
-        raise
-    if staged is None:
-        return
-    try:
-        staged.commit()
-    except OSError as exc:
-        previous: FixturesConfig = hub.named_fixtures.config
-        run_command(hub, owner, previous)
-        raise storage_error("the fixtures", exc) from None
 
 
 @router.put(
