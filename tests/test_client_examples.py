@@ -79,7 +79,8 @@ def test_teach_and_replay_replays_the_path_within_5_mm(served: ServeProcess) -> 
     stdout = run_example(served, "teach_and_replay.py", "--speed", "0.5")
     taught = re.search(r"taught 'three pushes' \(([0-9a-f]{8})\): (\d+) samples over ([\d.]+) s", stdout)
     assert taught and int(taught.group(2)) > 100 and float(taught.group(3)) > 1.5, stdout
-    assert "path  75 %" in stdout  # watched to the end
+    quarters = {int(q) // 25 for q in re.findall(r"^  path +(\d+) %$", stdout, re.MULTILINE)}
+    assert quarters >= {0, 1, 2, 3}, stdout  # watched to the end: a line in each quarter of the path
     m = re.search(r"replayed at speed 0.5, ended in hold: farthest from the taught path ([\d.]+) mm", stdout)
     assert m, stdout
     assert 0.0 < float(m.group(1)) < 5.0
