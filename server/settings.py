@@ -9,6 +9,7 @@ configuration source: this module imports nothing else from ``server``.
 from __future__ import annotations
 
 import contextvars
+import ipaddress
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -37,6 +38,29 @@ MAX_VIEWERS = 50
 LIVE_RATE_BOUNDS_HZ = (1.0, 200.0)
 #: A Zenoh endpoint as the settings accept it: ``<protocol>/<host>:<port>`` (e.g. ``tcp/127.0.0.1:7447``).
 ENDPOINT_PATTERN = r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):\d{1,5}$"
+
+#: Host names that always mean this machine's loopback interface (``is_loopback``).
+LOOPBACK_NAMES = frozenset({"localhost", "localhost.localdomain", "ip6-localhost", "ip6-loopback"})
+
+
+def is_loopback(host: str) -> bool:
+    """True when binding ``host`` exposes nothing beyond this machine: an address in 127.0.0.0/8 or ::1, or a
+    name in ``LOOPBACK_NAMES``. Everything else (``0.0.0.0``, ``::``, ``""``, another name, a LAN address) is off
+    loopback. The one source of this fact for every listener (REST/WS, page, Foxglove, Zenoh endpoints)."""
+    name = host.strip().strip("[]").lower()
+    if name in LOOPBACK_NAMES:
+        return True
+    try:
+        return ipaddress.ip_address(name.split("%", 1)[0]).is_loopback
+    except ValueError:
+        return False
+
+
+def endpoint_host(endpoint: str) -> str:
+    """The host of a Zenoh endpoint ``<protocol>/<host>:<port>``: ``tcp/[::1]:7447`` -> ``::1``."""
+    address = endpoint.split("/", 1)[-1].split("#", 1)[0]
+    return address.rsplit(":", 1)[0].strip("[]")
+
 
 _CONFIG_PATH: contextvars.ContextVar[Path | None] = contextvars.ContextVar("wpconsole_config", default=None)
 
