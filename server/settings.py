@@ -39,6 +39,8 @@ LIVE_RATE_BOUNDS_HZ = (1.0, 200.0)
 #: A Zenoh endpoint as the settings accept it: ``<protocol>/<host>:<port>`` (e.g. ``tcp/127.0.0.1:7447``).
 ENDPOINT_PATTERN = r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):\d{1,5}$"
 
+#: Wrong tokens per minute one client address may send off loopback, by default (``auth_failures_per_min``).
+OFF_LOOPBACK_FAILURES_PER_MIN = 5
 #: Host names that always mean this machine's loopback interface (``is_loopback``).
 LOOPBACK_NAMES = frozenset({"localhost", "localhost.localdomain", "ip6-localhost", "ip6-loopback"})
 
@@ -103,7 +105,17 @@ class Settings(BaseSettings):
     #: With a payload configured, enable is refused while the sensor measures a mass this far from it [kg].
     payload_tolerance_kg: Annotated[float, _config_bounds("payload_tolerance_kg")] = 0.5
     token: SecretStr | None = None
+    #: The viewer token (``WPCONSOLE_VIEWER_TOKEN``): reads and streams, every write 403 (``server.console.access``);
+    #: ``serve`` makes one when it is not set.
+    viewer_token: SecretStr | None = None
+    #: Reads (REST, the WebSocket) need the viewer's or the operator's token. Default: true when ``host`` is off
+    #: loopback (``is_loopback``), false on loopback (``_off_loopback_defaults``).
     read_requires_token: bool = False
+    #: Wrong tokens one client address may send per minute; beyond, its requests with a token are 429
+    #: (``server.console.ratelimit``). Default: 5 off loopback, None (no limit) on loopback.
+    auth_failures_per_min: Annotated[int | None, Field(ge=1, le=10_000)] = None
+    #: Browser origins allowed to call the API across origins (CORS, ``--cors-origin``); none by default.
+    cors_origins: tuple[str, ...] = ()
     lease_timeout_s: Annotated[float, Field(gt=0.0, le=3600.0)] = 5.0
     recordings_dir: Path = Path("recordings")
     #: Taught paths (``server.console.teach``), one JSON file each; None: ``<recordings_dir>/teach``.
@@ -143,6 +155,14 @@ class Settings(BaseSettings):
     zenoh_listen: Annotated[str | None, Field(pattern=ENDPOINT_PATTERN)] = None
     zenoh_connect: Annotated[str | None, Field(pattern=ENDPOINT_PATTERN)] = None
     zenoh_rate_hz: Annotated[float, Field(ge=LIVE_RATE_BOUNDS_HZ[0], le=LIVE_RATE_BOUNDS_HZ[1])] = 50.0
+
+    @model_validator(mode="before")
+    @classmethod
+    def _off_loopback_defaults(cls, data: Any) -> Any:
+        """Off loopback, reads need a token and wrong tokens are limited unless the settings say otherwise."""
+        if isinstance(data, dict) and not is_loopback(str(data.get("host", cls.model_fields["host"].default))):
+            data = {"read_requires_token": True, "auth_failures_per_min": OFF_LOOPBACK_FAILURES_PER_MIN, **data}
+        return data
 
     @model_validator(mode="after")
     def _rate_fits_the_backend(self) -> Settings:
