@@ -155,6 +155,21 @@ class Settings(BaseSettings):
     zenoh_listen: Annotated[str | None, Field(pattern=ENDPOINT_PATTERN)] = None
     zenoh_connect: Annotated[str | None, Field(pattern=ENDPOINT_PATTERN)] = None
     zenoh_rate_hz: Annotated[float, Field(ge=LIVE_RATE_BOUNDS_HZ[0], le=LIVE_RATE_BOUNDS_HZ[1])] = 50.0
+    #: TLS (``server.console.tls``): a PEM certificate chain and its key, or ``tls_self_signed`` (a local CA and a
+    #: server certificate for ``tls_san``, kept in ``<settings_path()>/tls``). Off loopback, serving needs one of
+    #: them or ``insecure_http`` (``server.console.tls_policy``). ``tls_ca``: the CA clients trust (PEM; the
+    #: self-signed one's, filled in by ``serve``), also Zenoh's ``root_ca_certificate``.
+    tls_cert: Path | None = None
+    tls_key: Path | None = None
+    tls_ca: Path | None = None
+    tls_self_signed: bool = False
+    #: The self-signed certificate's subject alternative names (host names and addresses); empty: this machine's
+    #: host name, localhost, 127.0.0.1, ::1 and the bound address.
+    tls_san: tuple[str, ...] = ()
+    insecure_http: bool = False
+    #: Off loopback, Foxglove and Zenoh stay on loopback unless these are set (then over TLS only).
+    foxglove_public: bool = False
+    zenoh_public: bool = False
 
     @model_validator(mode="before")
     @classmethod
@@ -175,6 +190,19 @@ class Settings(BaseSettings):
         if not self.zenoh and (self.zenoh_listen or self.zenoh_connect):
             raise ValueError("zenoh_listen / zenoh_connect need zenoh on (--zenoh)")
         return self
+
+    @model_validator(mode="after")
+    def _tls_is_one_choice(self) -> Settings:
+        if (self.tls_cert is None) != (self.tls_key is None):
+            raise ValueError("tls_cert and tls_key go together (--tls-cert F --tls-key F)")
+        if self.tls_self_signed and self.tls_cert is not None:
+            raise ValueError("tls_self_signed makes its own certificate: not with tls_cert / tls_key")
+        return self
+
+    @property
+    def tls(self) -> bool:
+        """True when the console serves over TLS (a certificate given, or a self-signed one asked for)."""
+        return self.tls_cert is not None or self.tls_self_signed
 
     def teach_path(self) -> Path:
         """The directory of the taught paths: ``teach_dir``, default ``<recordings_dir>/teach``."""
