@@ -19,6 +19,7 @@ from pydantic import ValidationError
 
 from controller.types import FORCE_SOURCES
 from hardware.backends import ARMS, BACKENDS
+from server.console.tls_policy import check_exposure, resolve_tls, tls_banner_lines
 from server.formats import fixtures as fixtures_store
 from server.settings import Settings, load_settings
 
@@ -67,7 +68,27 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--zenoh", action="store_true", help="publish state and events on Zenoh (read-only)")
     p.add_argument("--zenoh-listen", default=None, metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
     p.add_argument("--zenoh-connect", default=None, metavar="ENDPOINT", help="e.g. tcp/192.168.1.10:7447")
+    add_tls_arguments(p)
     p.add_argument("--zenoh-rate-hz", type=float, default=None, help="Zenoh state rate (default 50, 1-200)")
+
+
+def add_tls_arguments(p: argparse.ArgumentParser) -> None:
+    """Transport security (``server.console.tls_policy``): off loopback, TLS or ``--insecure-http``."""
+    p.add_argument("--tls-cert", default=None, metavar="FILE", help="PEM certificate (chain): serve over TLS")
+    p.add_argument("--tls-key", default=None, metavar="FILE", help="PEM private key of --tls-cert")
+    p.add_argument("--tls-ca", default=None, metavar="FILE", help="the CA clients trust (Zenoh's root CA)")
+    p.add_argument(
+        "--tls-self-signed", action="store_true", help="make (or reuse) a local CA and certificate in the settings dir"
+    )
+    p.add_argument(
+        "--tls-san", action="append", default=None, metavar="NAME", help="a name or address for --tls-self-signed"
+    )
+    p.add_argument("--insecure-http", action="store_true", help="allow plain HTTP off loopback (token in clear)")
+    p.add_argument("--foxglove-public", action="store_true", help="Foxglove off loopback too (TLS only)")
+    p.add_argument("--zenoh-public", action="store_true", help="Zenoh endpoints off loopback (tls/ only)")
+
+
+_TLS_FLAGS = ("tls_self_signed", "insecure_http", "foxglove_public", "zenoh_public")
 
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
@@ -97,7 +118,12 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         "zenoh_listen": args.zenoh_listen,
         "zenoh_connect": args.zenoh_connect,
         "zenoh_rate_hz": args.zenoh_rate_hz,
+        "tls_cert": args.tls_cert,
+        "tls_key": args.tls_key,
+        "tls_ca": args.tls_ca,
+        "tls_san": tuple(args.tls_san) if args.tls_san else None,
     }
+    overrides |= {flag: True for flag in _TLS_FLAGS if getattr(args, flag)}
     if args.no_viser:
         overrides["viser"] = False
     if args.no_rt:
@@ -108,6 +134,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         overrides["zenoh"] = True
     settings = load_settings(args.config, **overrides)
     fixtures_store.load(settings.settings_path())  # a bad fixtures file: ValueError naming it (exit 2)
+    check_exposure(settings)  # off loopback without TLS: ValueError naming the risk (exit 2)
     return settings
 
 
@@ -127,6 +154,10 @@ def run_serve(args: argparse.Namespace) -> int:
     except ValidationError as exc:
         errs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors())
         return _bad_input(errs)
+    except (ValueError, OSError) as exc:
+        return _bad_input(str(exc))
+    try:
+        settings, material = resolve_tls(settings)
     except (ValueError, OSError) as exc:
         return _bad_input(str(exc))
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -150,7 +181,7 @@ def run_serve(args: argparse.Namespace) -> int:
         except RuntimeError as exc:
             print(f"wpconsole serve: could not start: {exc}", file=sys.stderr)
             return 1
-        _announce(supervisor)
+        _announce(supervisor, tls_banner_lines(settings, material))
         try:
             supervisor.watch()
         except RuntimeError as exc:
@@ -164,14 +195,16 @@ def run_serve(args: argparse.Namespace) -> int:
     return 0
 
 
-def _announce(supervisor: Supervisor) -> None:
+def _announce(supervisor: Supervisor, tls_lines: list[str]) -> None:
     s = supervisor.settings
+    base = f"{'https' if s.tls else 'http'}://{s.host}:{s.port}"
     lines = [
         f"wpconsole serve: {s.backend} backend, {s.arm} arm, {supervisor.rate_hz:g} Hz",
-        f"  REST + WebSocket: http://{s.host}:{s.port}/api  (docs: http://{s.host}:{s.port}/docs)",
+        f"  REST + WebSocket: {base}/api  (docs: {base}/docs)",
     ]
     if s.viser:
-        lines.append(f"  operator page:    http://{s.host}:{s.viser_port}")
+        lines.append(f"  operator page:    {base}/" if s.tls else f"  operator page:    http://{s.host}:{s.viser_port}")
+    lines += tls_lines
     from server.console.live.start import banner_lines
 
     lines += banner_lines(s)

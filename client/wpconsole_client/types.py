@@ -168,7 +168,7 @@ class ControlHealth:
 class Health:
     """``GET /api/health``: ``ok``, ``starting`` or ``control_lost``, the processes, how many operator pages the
     console resynchronised because they took in nothing for a second, and how late the console's event loop
-    ran at worst over the last 10 s [ms]."""
+    ran at worst over the last 10 s [ms]; ``tls``: the answer came over TLS (https)."""
 
     SCHEMA: ClassVar[str] = "Health"
     status: Literal["ok", "starting", "control_lost"]
@@ -178,6 +178,7 @@ class Health:
     console_pid: int
     pages_resynced: int = 0
     loop_lag_ms: float = 0.0
+    tls: bool = False
 
 
 @dataclass(frozen=True)

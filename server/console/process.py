@@ -92,10 +92,8 @@ def run(instance: str, standby: bool = False) -> int:
     """Serve until SIGTERM. ``standby``: import and build everything that does not touch the ports or the
     shared memory, then wait for ``go`` on stdin (the supervisor promotes a standby when the console it
     replaces is gone: a restart then costs no imports)."""
-    import uvicorn
-
     from server.console.app import create_app
-    from server.console.serving import ConsoleServer, start_page
+    from server.console.serving import ConsoleServer, console_config, start_page
     from server.console.ws import BoundedWebSocketProtocol
 
     settings = child_settings()
@@ -118,10 +116,9 @@ def run(instance: str, standby: bool = False) -> int:
             log.error("%s: serving without the live publishers", exc)
         page = start_page(runtime.hub, runtime.teach, settings)
         app = create_app(runtime)
-        config = uvicorn.Config(
+        config = console_config(
             app,
-            host=settings.host,
-            port=settings.port,
+            settings,
             log_level="warning",
             lifespan="on",
             ws=BoundedWebSocketProtocol,

@@ -215,6 +215,8 @@ class Health(BaseModel):
     console_pid: int
     pages_resynced: int = 0
     loop_lag_ms: float = 0.0
+    #: True when this answer came over TLS (``https``); false over plain HTTP (loopback, or ``--insecure-http``).
+    tls: bool = False
 
 
 class LeaseOut(BaseModel):

@@ -1,9 +1,10 @@
 """Foxglove live: the console's state, frames and force over the Foxglove WebSocket protocol (``foxglove-sdk``).
 
-``FoxgloveLive(hub, host, port, rate_hz)`` runs the SDK's WebSocket server (its I/O on the SDK's own Rust
-runtime) and one feeder thread (``server.console.live.feed.Feeder``) that takes the newest snapshot at ``rate_hz``,
-encodes it once and logs it once on each channel, whatever the number of clients. It lives in the console
-process (or the in-process runtime of headless runs), never in the control process: ``log()`` holds the GIL.
+``FoxgloveLive(hub, host, port, rate_hz, tls)`` runs the SDK's WebSocket server (its I/O on the SDK's own Rust
+runtime; ``wss://`` only when ``tls`` gives a certificate and key) and one feeder thread
+(``server.console.live.feed.Feeder``) that takes the newest snapshot at ``rate_hz``, encodes it once and logs it
+once on each channel, whatever the number of clients. It lives in the console process (or the in-process runtime
+of headless runs), never in the control process: ``log()`` holds the GIL.
 Nothing is encoded while no client subscribes (``Channel.has_sinks``).
 
 Channels (schemas in ``server.formats.foxglove`` and ``server.recorder.writer.SCHEMAS``, the recordings' own):
@@ -69,9 +70,18 @@ def _channel(ctx: foxglove.Context, topic: str, name: str, schema: dict[str, Any
 class FoxgloveLive:
     """The Foxglove WebSocket server over ``hub`` on ``host:port`` (0 = ephemeral), fed at ``rate_hz``."""
 
-    def __init__(self, hub: Hub, host: str = "127.0.0.1", port: int = 8765, rate_hz: float = 50.0) -> None:
+    def __init__(
+        self,
+        hub: Hub,
+        host: str = "127.0.0.1",
+        port: int = 8765,
+        rate_hz: float = 50.0,
+        tls: tuple[bytes, bytes] | None = None,
+    ) -> None:
         self.hub = hub
         self.host = host
+        #: PEM certificate chain and PKCS#8 key: the server then accepts ``wss://`` only.
+        self.tls = tls
         self.requested_port = port
         self._frames = ArmFrames(hub.arm)  # its own pin.Data: this thread's
         self._ctx = foxglove.Context()
@@ -95,7 +105,7 @@ class FoxgloveLive:
 
     @property
     def url(self) -> str:
-        return f"ws://{self.host}:{self.port}"
+        return f"{'wss' if self.tls else 'ws'}://{self.host}:{self.port}"
 
     def start(self) -> None:
         """Bind and serve; ``FoxgloveUnavailable`` naming the port when it cannot."""
@@ -106,6 +116,8 @@ class FoxgloveLive:
                 port=self.requested_port,
                 context=self._ctx,
                 server_listener=_Listener(self),
+                tls_cert=self.tls[0] if self.tls else None,
+                tls_key=self.tls[1] if self.tls else None,
             )
         except RuntimeError as exc:
             raise FoxgloveUnavailable(f"Foxglove server on {self.host}:{self.requested_port}: {exc}") from None

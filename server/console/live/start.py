@@ -2,7 +2,9 @@
 
 ``start_live(hub, settings)`` starts them (Foxglove unless ``foxglove`` is off, Zenoh when ``zenoh`` is on) and
 routes the hub's ``/events`` to them too (``EventTee`` around ``hub.recordings``); ``LiveServers.stop()``
-stops them. Used by the console process (``server.console.process``) and the in-process runtime (``server.inprocess``).
+stops them. Off loopback Foxglove binds loopback unless ``foxglove_public`` (``server.console.tls_policy``); with
+a certificate Foxglove serves ``wss://`` and Zenoh's ``tls/`` endpoints present it. Used by the console process
+(``server.console.process``) and the in-process runtime (``server.inprocess``).
 A server that cannot start raises ``LiveUnavailable`` naming the port or endpoint and the reason.
 """
 
@@ -15,11 +17,12 @@ from typing import TYPE_CHECKING, Any
 from server.console.config import served_config
 from server.console.hub import Hub
 from server.console.live.feed import EventTee
+from server.console.tls_policy import foxglove_host
 from server.settings import Settings
 
 if TYPE_CHECKING:  # imported when asked for (foxglove-sdk and zenoh take time to load)
     from server.console.live.foxglove import FoxgloveLive
-    from server.console.live.zenoh import ZenohLive
+    from server.console.live.zenoh import ZenohLive, ZenohTls
 
 
 class LiveUnavailable(RuntimeError):
@@ -44,12 +47,30 @@ def banner_lines(settings: Settings) -> list[str]:
     """The start-up banner's lines for the live servers ``settings`` ask for."""
     lines = []
     if settings.foxglove:
-        lines.append(f"  Foxglove:         ws://{settings.host}:{settings.foxglove_port}")
+        scheme = "wss" if settings.tls else "ws"
+        lines.append(f"  Foxglove:         {scheme}://{foxglove_host(settings)}:{settings.foxglove_port}")
     if settings.zenoh:
         ends = (("listen", settings.zenoh_listen), ("connect", settings.zenoh_connect))
         where = ", ".join(f"{what} {ep}" for what, ep in ends if ep)
         lines.append(f"  Zenoh:            wpconsole/{settings.arm}/state, {where or 'peer with multicast scouting'}")
     return lines
+
+
+def _foxglove_tls(settings: Settings) -> tuple[bytes, bytes] | None:
+    """The certificate chain and PKCS#8 key Foxglove serves ``wss://`` with (the console's), or None."""
+    if settings.tls_cert is None or settings.tls_key is None:
+        return None
+    from server.console.tls import pem_pair
+
+    return pem_pair(settings.tls_cert, settings.tls_key)
+
+
+def _zenoh_tls(settings: Settings) -> ZenohTls | None:
+    if settings.tls_cert is None or settings.tls_key is None:
+        return None
+    from server.console.live.zenoh import ZenohTls
+
+    return ZenohTls(settings.tls_cert, settings.tls_key, settings.tls_ca)
 
 
 def start_live(hub: Hub, settings: Settings) -> LiveServers:
@@ -59,7 +80,9 @@ def start_live(hub: Hub, settings: Settings) -> LiveServers:
         if settings.foxglove:
             from server.console.live.foxglove import FoxgloveLive, FoxgloveUnavailable
 
-            live.foxglove = FoxgloveLive(hub, settings.host, settings.foxglove_port, settings.foxglove_rate_hz)
+            live.foxglove = FoxgloveLive(
+                hub, foxglove_host(settings), settings.foxglove_port, settings.foxglove_rate_hz, _foxglove_tls(settings)
+            )
             try:
                 live.foxglove.start()
             except FoxgloveUnavailable as exc:
@@ -72,6 +95,7 @@ def start_live(hub: Hub, settings: Settings) -> LiveServers:
             live.zenoh = ZenohLive(
                 hub, settings.arm, listen=settings.zenoh_listen, connect=settings.zenoh_connect,
                 rate_hz=settings.zenoh_rate_hz, config_json=served_config(hub).model_dump_json(),
+                tls=_zenoh_tls(settings),
             )  # fmt: skip
             try:
                 live.zenoh.start()

@@ -11,7 +11,8 @@
 - a liveliness token ``wpconsole/<arm>/alive`` while the console serves.
 
 Commands stay on REST and the WebSocket (token and lease): nothing here subscribes to anything.
-With an explicit ``listen`` or ``connect`` endpoint multicast scouting is off (only the named peers).
+With an explicit ``listen`` or ``connect`` endpoint multicast scouting is off (only the named peers). ``tls``
+(``ZenohTls``): the certificate a ``tls/`` listen endpoint presents and the CA a ``tls/`` connect trusts.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import json
 import logging
 import threading
 import time
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import zenoh
@@ -39,9 +42,15 @@ def key_prefix(arm: str) -> str:
     return f"wpconsole/{arm}"
 
 
-def session_config(listen: str | None, connect: str | None) -> zenoh.Config:
-    """A peer's configuration listening on / connecting to the given endpoints."""
+def session_config(listen: str | None, connect: str | None, tls: ZenohTls | None = None) -> zenoh.Config:
+    """A peer's configuration listening on / connecting to the given endpoints; ``tls``: the certificate and key
+    its ``tls/`` listen endpoint presents and the CA it trusts on a ``tls/`` connect endpoint."""
     cfg = zenoh.Config()
+    if tls is not None:
+        for key, path in (("listen_certificate", tls.cert), ("listen_private_key", tls.key)):
+            cfg.insert_json5(f"transport/link/tls/{key}", json.dumps(str(path)))
+        if tls.ca is not None:
+            cfg.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(tls.ca)))
     if listen is not None:
         cfg.insert_json5("listen/endpoints", json.dumps([listen]))
     if connect is not None:
@@ -49,6 +58,15 @@ def session_config(listen: str | None, connect: str | None) -> zenoh.Config:
     if listen is not None or connect is not None:
         cfg.insert_json5("scouting/multicast/enabled", "false")
     return cfg
+
+
+@dataclass(frozen=True)
+class ZenohTls:
+    """PEM files for ``tls/`` endpoints: the certificate and key presented, and the CA trusted (None: none)."""
+
+    cert: Path
+    key: Path
+    ca: Path | None = None
 
 
 class ZenohLive:
@@ -63,10 +81,12 @@ class ZenohLive:
         connect: str | None = None,
         rate_hz: float = 50.0,
         config_json: str = "{}",
+        tls: ZenohTls | None = None,
     ) -> None:
         self.hub = hub
         self.prefix = key_prefix(arm)
         self.listen, self.connect = listen, connect
+        self.tls = tls
         self._config_json = config_json
         self._faults: tuple[str, ...] | None = None
         self._events_lock = threading.Lock()
@@ -85,7 +105,7 @@ class ZenohLive:
     def start(self) -> None:
         """Open the session, declare everything, start the feed; ``ZenohUnavailable`` with the reason."""
         try:
-            self._session = zenoh.open(session_config(self.listen, self.connect))
+            self._session = zenoh.open(session_config(self.listen, self.connect, self.tls))
         except zenoh.ZError as exc:
             raise ZenohUnavailable(f"Zenoh session (listen {self.listen}, connect {self.connect}): {exc}") from None
         s = self._session

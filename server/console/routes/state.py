@@ -27,6 +27,7 @@ def health(request: Request, hub: HubDep, served: ServedDep) -> Health:
         console_pid=os.getpid(),
         pages_resynced=hub.pages_resynced,
         loop_lag_ms=request.app.state.lag.max_ms(),
+        tls=request.url.scheme == "https",
     )
 
 
