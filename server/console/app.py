@@ -9,6 +9,8 @@ naming the field), the loop's refusal (409 with its reason); token and lease are
 by the routers' dependencies (``server.console.routes.deps``). Before any of that, a body over the settings'
 ``max_body_bytes`` is a 413 (``server.console.limits.BodyLimit``); the telemetry WebSockets are capped at
 ``max_viewers``; the event loop's lag is measured while it serves (``server.console.lag``, ``/api/health``).
+Roles and failed tokens: ``server.console.access`` (``app.state.access``); headers on every response, CORS only for
+the settings' ``cors_origins``, and the client's address in the audit trail: ``server.console.headers``.
 """
 
 from __future__ import annotations
@@ -24,8 +26,11 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.middleware.cors import CORSMiddleware
 from starlette.routing import Match
 
+from server.console.access import Access
+from server.console.headers import CORS_OPTIONS, ClientAddress, Hygiene
 from server.console.lag import LoopLag
 from server.console.limits import BodyLimit, ViewerLimit
 from server.console.routes import arm, control, fixtures, payload, recordings, sim, state, teach
@@ -62,11 +67,29 @@ def create_app(runtime: Served) -> FastAPI:
     app.state.shared_state = SharedState(runtime.hub)
     app.add_middleware(BodyLimit, max_bytes=runtime.settings.max_body_bytes)
     app.add_middleware(ViewerLimit, max_viewers=runtime.settings.max_viewers)
+    app.state.access = access_of(runtime)
+    if runtime.settings.cors_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=list(runtime.settings.cors_origins), **CORS_OPTIONS)
+    app.add_middleware(ClientAddress)
+    app.add_middleware(Hygiene)  # outermost of ours: every answer has its headers, a 413 or a 429 too
     _add_error_handlers(app)
     for module in (state, control, arm, payload, sim, recordings, teach, fixtures):
         app.include_router(module.router)
     app.include_router(ws_router)
     return app
+
+
+def access_of(runtime: Served) -> Access:
+    """The role checks of ``runtime``: its hub's operator token, the settings' viewer token and limits."""
+    s, hub = runtime.settings, runtime.hub
+    viewer = s.viewer_token.get_secret_value() if s.viewer_token is not None else None
+    return Access(
+        hub.check_token,
+        hub.audit,
+        viewer_token=viewer,
+        reads_need_token=hub.read_requires_token,
+        failures_per_min=s.auth_failures_per_min,
+    )
 
 
 def warm_routes(app: FastAPI) -> None:
@@ -102,4 +125,5 @@ def _add_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(PortError)
     async def port_error(request: Request, exc: PortError) -> JSONResponse:
-        return JSONResponse({"detail": str(exc.args[0]) if exc.args else type(exc).__name__}, status_code=exc.status)
+        detail = str(exc.args[0]) if exc.args else type(exc).__name__
+        return JSONResponse({"detail": detail}, status_code=exc.status, headers=getattr(exc, "headers", None))

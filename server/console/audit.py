@@ -14,7 +14,10 @@ and nothing here blocks the caller). A command refused at the hub (no or wrong t
 a simulated-world value without a simulated world) is logged as refused with the reason the caller gets
 (the reason texts never contain the token). Lock operations: ``lock_acquired``, ``lock_forced``,
 ``lock_released``, ``lock_expired`` (accepted, with ``owner``), and ``lock_acquire`` / ``lock_release``
-refused with their reason.
+refused with their reason. Authentication (``server.console.access``): ``auth_failed`` (a wrong token) and
+``auth_limited`` (an address refused with 429), each with the request's ``kind`` and ``address``. Every entry
+written while a REST or WebSocket request is handled carries that client's ``address`` (``CLIENT_ADDRESS``, set
+by ``server.console.app``), so each success and failure of taking control says where it came from.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import json
 import time
 from collections.abc import Callable
 from concurrent.futures import Future
+from contextvars import ContextVar
 from dataclasses import asdict
 from typing import Any
 
@@ -33,6 +37,13 @@ from server.console.seams import ControlLink, RecordingStore
 API = "api"
 #: ``owner`` of a request from the viser page that holds no valid lease.
 PAGE = "page"
+#: The address of the client whose request is being handled (None outside one); ``address`` of each entry.
+CLIENT_ADDRESS: ContextVar[str | None] = ContextVar("wpconsole_client_address", default=None)
+
+
+def _address() -> dict[str, str]:
+    address = CLIENT_ADDRESS.get()
+    return {} if address is None else {"address": address}
 
 
 def command_fields(command: Command) -> dict[str, Any]:
@@ -65,7 +76,7 @@ class Audit:
     def _log(self, message: dict[str, Any]) -> None:
         recs = self._recordings()
         if recs is not None:
-            recs.log("/events", message)
+            recs.log("/events", {**_address(), **message})
 
     def command(self, command: Command, owner: str) -> None:
         """``/command``: an accepted operator command with its owner and fields."""
@@ -78,6 +89,7 @@ class Audit:
         if self._recordings() is None:
             return
         entry = {"event": "command", "kind": type(command).__name__, "owner": owner, "command": command_fields(command)}
+        entry |= _address()  # the answer comes in another thread: the request's address is taken now
 
         def done(f: Future[None]) -> None:
             if f.cancelled():

@@ -21,7 +21,7 @@ from server.errors import Forbidden, LockConflict, Unauthorized
 
 
 def generate_token() -> str:
-    """A fresh random operator token (URL-safe, 32 bytes of entropy)."""
+    """A fresh random token, the operator's or the viewer's (URL-safe, 32 bytes of entropy)."""
     return secrets.token_urlsafe(32)
 
 
@@ -36,12 +36,16 @@ def bearer_token(authorization: str | None) -> str | None:
 
 
 class TokenCheck:
-    """Checks an operator token in constant time."""
+    """Checks a token (the operator's; the viewer's in ``server.console.access``) in constant time."""
 
     def __init__(self, token: str) -> None:
         if len(token) < 8:
             raise ValueError("token must be at least 8 characters")
         self._token = token.encode()
+
+    def matches(self, token: str) -> bool:
+        """Whether ``token`` is this one (constant time)."""
+        return hmac.compare_digest(token.encode(), self._token)
 
     def check(self, token: str | None) -> None:
         if token is None or token == "":

@@ -19,13 +19,15 @@ when it reads again.
 
 Commands (same bodies as REST): ``{"id": any, "cmd": "mode"|"gains"|"enable"|"disable"|"stop"|"reset"|
 "acquire"|"release"|"renew"|"payload"|"external_force"|"wall", "token": str, "lease": str, "body": {...}}``
--> ``{"type": "reply", "id": ..., "status": 200|401|403|404|409|422, "detail": str, ...}``. The loop's
-refusals are 409 with its reason, and ``stop`` needs the token but not the lease, as in REST.
-Read access with ``read_requires_token``: ``?token=`` or ``Authorization: Bearer``. A missing/wrong token or
-a bad ``rate_hz``/``window`` closes the socket with code 1008 and the reason. A malformed frame (binary, not
-JSON, not an object, a field of the wrong type) gets a 422 reply naming what is wrong, and the socket stays
-open (``server.console.ws_frames``). At most ``max_viewers`` sockets at once: one more is refused with HTTP 503
-(``server.console.limits.ViewerLimit``).
+-> ``{"type": "reply", "id": ..., "status": 200|401|403|404|409|422|429, "detail": str, ...}``. The loop's
+refusals are 409 with its reason, and ``stop`` needs the token but not the lease, as in REST. Every command is a
+write: the viewer token gets 403, an address with too many wrong tokens 429 (``server.console.access``).
+Read access with ``read_requires_token`` (default off loopback): the viewer's or the operator's token in
+``Authorization: Bearer`` (or ``?token=``, kept for scripts; a URL can end up in a proxy's log: prefer the header).
+A missing/wrong token or a bad ``rate_hz``/``window`` closes the socket with code 1008 and the reason. A malformed
+frame (binary, not JSON, not an object, a field of the wrong type) gets a 422 reply naming what is wrong, and the
+socket stays open (``server.console.ws_frames``). At most ``max_viewers`` sockets at once: one more is refused with
+HTTP 503 (``server.console.limits.ViewerLimit``).
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from starlette.concurrency import run_in_threadpool
 
 from controller.commands import ArmCommand, Command
 from controller.types import ControlRequest
+from server.console.access import Access
 from server.console.auth import bearer_token
 from server.console.limits import AdmittedHandshakes
 from server.console.schemas import AcquireBody, ExternalForceBody, GainsBody, ModeBody, PayloadBody, WallBody
@@ -76,8 +79,9 @@ def _command(hub: Hub, cmd: str, body: dict[str, Any]) -> Command:
     raise ValueError(f"cmd must be one of {(*ACTIONS, 'mode', 'gains', 'payload', 'external_force', 'wall')}")
 
 
-def handle_command(hub: Hub, msg: dict[str, Any]) -> dict[str, Any]:
-    """Run one WS command (blocking: call from a worker thread); the reply to send."""
+def handle_command(hub: Hub, access: Access, address: str, msg: dict[str, Any]) -> dict[str, Any]:
+    """Run one WS command of the client at ``address`` (blocking: call from a worker thread); the reply to send.
+    Every command is a write (``server.console.access``: the viewer token 403, too many wrong tokens 429)."""
     reply: dict[str, Any] = {"type": "reply", "id": msg.get("id"), "status": 200}
     if (problem := command_problem(msg)) is not None:
         return error_reply(problem, msg.get("id"))
@@ -88,13 +92,16 @@ def handle_command(hub: Hub, msg: dict[str, Any]) -> dict[str, Any]:
             raise ValueError("cmd must be a string and body an object")
         if cmd == "acquire":
             b = AcquireBody.model_validate(body)
-            reply["lease"] = hub.acquire(token, b.owner, b.force)
+            reply["lease"] = access.write(token, address, "ws acquire", lambda: hub.acquire(token, b.owner, b.force))
         elif cmd == "release":
-            hub.release(token, lease or "")
+            access.write(token, address, "ws release", lambda: hub.release(token, lease or ""))
         elif cmd == "renew":
-            hub.renew(token, lease)
+            access.write(token, address, "ws renew", lambda: hub.renew(token, lease))
         else:
-            owner = hub.authorize(token, lease, needs_lease=cmd != "stop", kind=f"ws {cmd}")
+            kind = f"ws {cmd}"
+            owner = access.write(
+                token, address, kind, lambda: hub.authorize(token, lease, needs_lease=cmd != "stop", kind=kind)
+            )
             wait_applied(hub.dispatch(_command(hub, cmd, body), owner))
     except PortError as exc:
         reply.update(status=exc.status, detail=str(exc.args[0]) if exc.args else "")
@@ -136,8 +143,9 @@ class _Client:
     """One connected socket. window: the credit window (None: a plain latest-value stream);
     seq: samples sent; skipped: send slots skipped (the client was not taking them)."""
 
-    def __init__(self, ws: WebSocket, hub: Hub, rate_hz: float, window: int | None) -> None:
-        self.ws, self.hub, self.rate_hz, self.window = ws, hub, rate_hz, window
+    def __init__(self, ws: WebSocket, hub: Hub, access: Access, rate_hz: float, window: int | None) -> None:
+        self.ws, self.hub, self.access, self.rate_hz, self.window = ws, hub, access, rate_hz, window
+        self.address = ws.client.host if ws.client is not None else "unknown"
         self.seq = 0
         self.acked = 0
         self.skipped = 0
@@ -180,7 +188,7 @@ class _Client:
             if isinstance(ack, int) and not isinstance(ack, bool):
                 self.acked = max(self.acked, min(ack, self.seq))
             if "cmd" in msg:
-                reply = await run_in_threadpool(handle_command, self.hub, msg)
+                reply = await run_in_threadpool(handle_command, self.hub, self.access, self.address, msg)
                 await self.send(json.dumps(reply))
 
 
@@ -196,9 +204,11 @@ async def telemetry(
     token: Annotated[str | None, Query()] = None,
 ) -> None:
     hub: Hub = websocket.app.state.runtime.hub
+    access: Access = websocket.app.state.access
+    address = websocket.client.host if websocket.client is not None else "unknown"
     await websocket.accept()
     try:
-        hub.check_read(token or bearer_token(websocket.headers.get("authorization")))
+        access.read(token or bearer_token(websocket.headers.get("authorization")), address, "ws stream")
         lo, hi = RATE_BOUNDS_HZ
         if not lo <= rate_hz <= hi:
             raise ValueError(f"rate_hz must be within [{lo:g}, {hi:g}], got {rate_hz!r}")
@@ -207,7 +217,7 @@ async def telemetry(
     except (PortError, ValueError) as exc:
         await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=str(exc)[:120])
         return
-    client = _Client(websocket, hub, rate_hz, window if ack else None)
+    client = _Client(websocket, hub, access, rate_hz, window if ack else None)
     tasks = [asyncio.create_task(client.sender()), asyncio.create_task(client.receiver())]
     try:
         done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)

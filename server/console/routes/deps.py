@@ -1,9 +1,11 @@
 """Dependencies of the REST routers: the hub and recordings of the served runtime, and the checks.
 
-``Operator``: the operator token (401/403); ``Reader``: read access (a token only with
-``read_requires_token``); ``Holder``: the token and the control lease (409 naming the holder), whose owner
-name it returns. FastAPI caches a dependency within a request, so each check runs once per request however
-many parameters depend on it. ``run_command`` waits for the loop and answers with the state after it.
+``Operator``: the operator token (401/403; 403 for the viewer token; 429 for an address with too many wrong
+tokens, ``server.console.access``): every write route has it, the one mark of a write; ``Reader``: read access
+(the viewer's or the operator's token with ``read_requires_token``); ``Holder``: the token and the control lease
+(409 naming the holder), whose owner name it returns. FastAPI caches a dependency within a request, so each check
+runs once per request however many parameters depend on it. ``run_command`` waits for the loop and answers with
+the state after it.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 
 from controller.commands import Command
+from server.console.access import Access
 from server.console.audit import API
 from server.console.auth import bearer_token
 from server.console.hub import Hub
@@ -95,15 +98,32 @@ def _audited(request: Request, h: Hub, check: Callable[[], str | None]) -> str |
         raise
 
 
-def operator(request: Request, h: HubDep, tok: TokenDep) -> str | None:
-    """The operator token, checked (401 missing, 403 wrong)."""
-    _audited(request, h, lambda: h.check_token(tok))
+def access(request: Request) -> Access:
+    return request.app.state.access  # type: ignore[no-any-return]
+
+
+AccessDep = Annotated[Access, Depends(access)]
+
+
+def client_address(request: Request) -> str:
+    """The address the request came from (the peer of its connection; no forwarding header is trusted)."""
+    return request.client.host if request.client is not None else "unknown"
+
+
+def _kind(request: Request) -> str:
+    return f"{request.method} {request.url.path}"
+
+
+def operator(request: Request, h: HubDep, a: AccessDep, tok: TokenDep) -> str | None:
+    """The operator token, checked (401 missing, 403 wrong or the viewer's, 429 too many wrong ones)."""
+    kind = _kind(request)
+    _audited(request, h, lambda: a.write(tok, client_address(request), kind, lambda: h.check_token(tok)))
     return tok
 
 
-def reader(h: HubDep, tok: TokenDep) -> None:
-    """Read access: open unless ``read_requires_token``."""
-    h.check_read(tok)
+def reader(request: Request, a: AccessDep, tok: TokenDep) -> None:
+    """Read access: open unless ``read_requires_token``; then the viewer's or the operator's token."""
+    a.read(tok, client_address(request), _kind(request))
 
 
 def lease(
@@ -131,8 +151,8 @@ def errors(*codes: int) -> dict[int | str, dict[str, Any]]:
     return {c: {"model": Error} for c in codes}
 
 
-READ = errors(401, 403)
-WRITE = errors(400, 401, 403, 409)  # 400: a body that is not JSON at all
+READ = errors(401, 403, 429)
+WRITE = errors(400, 401, 403, 409, 429)  # 400: a body that is not JSON at all
 STATE: dict[int | str, dict[str, Any]] = {200: {"model": StateOut}}
 
 
