@@ -8,10 +8,16 @@ import ctypes
 import os
 import signal
 
+from pydantic import SecretStr
+
 from server.settings import Settings
 
-#: The environment variable that carries the settings (JSON, the token excluded) to a child process.
+#: The environment variable that carries the settings (JSON, the tokens excluded) to a child process.
 SETTINGS_ENV = "WPCONSOLE_CHILD_SETTINGS"
+#: The viewer token travels beside them, like the operator's (``server.supervisor.TOKEN_ENV``).
+VIEWER_TOKEN_ENV = "WPCONSOLE_VIEWER_TOKEN"
+#: Settings never written into ``SETTINGS_ENV``.
+TOKENS = frozenset({"token", "viewer_token"})
 _PR_SET_PDEATHSIG = 1
 
 
@@ -22,10 +28,13 @@ def die_with_parent(sig: int = signal.SIGTERM) -> None:
 
 
 def child_settings() -> Settings:
-    """The settings the supervisor handed down (the token travels separately, in ``WPCONSOLE_TOKEN``)."""
-    return Settings.model_validate_json(os.environ[SETTINGS_ENV])
+    """The settings the supervisor handed down (the operator token travels separately, in ``WPCONSOLE_TOKEN``;
+    the viewer's in ``VIEWER_TOKEN_ENV``, read back here)."""
+    settings = Settings.model_validate_json(os.environ[SETTINGS_ENV])
+    viewer = os.environ.get(VIEWER_TOKEN_ENV)
+    return settings.model_copy(update={"viewer_token": SecretStr(viewer)}) if viewer else settings
 
 
 def settings_env(settings: Settings) -> str:
-    """``settings`` as the child reads them back (``child_settings``): JSON without the token."""
-    return settings.model_dump_json(exclude={"token"})
+    """``settings`` as the child reads them back (``child_settings``): JSON without the tokens."""
+    return settings.model_dump_json(exclude=set(TOKENS))

@@ -2,7 +2,8 @@
 (uvicorn with REST + WebSocket, and the viser operator page), see ``server.supervisor``.
 
 Settings: defaults < ``--config FILE`` (TOML) < ``WPCONSOLE_*`` environment < command-line options.
-Prints the URLs and the operator token once (generated unless ``WPCONSOLE_TOKEN`` is set). Ctrl-C and
+Prints the URLs, the operator token and the viewer token once (each generated unless ``WPCONSOLE_TOKEN`` /
+``WPCONSOLE_VIEWER_TOKEN`` is set; the viewer's reads only: ``server.console.access``). Ctrl-C and
 SIGTERM shut down cleanly: the console stops serving, then the arm is held and disabled and closed,
 then recordings are finalised. Bad input: a message on stderr and exit code 2.
 """
@@ -15,7 +16,7 @@ import signal
 import sys
 from typing import TYPE_CHECKING, Any
 
-from pydantic import ValidationError
+from pydantic import SecretStr, ValidationError
 
 from controller.types import FORCE_SOURCES
 from hardware.backends import ARMS, BACKENDS
@@ -84,6 +85,13 @@ def add_tls_arguments(p: argparse.ArgumentParser) -> None:
         "--tls-san", action="append", default=None, metavar="NAME", help="a name or address for --tls-self-signed"
     )
     p.add_argument("--insecure-http", action="store_true", help="allow plain HTTP off loopback (token in clear)")
+    p.add_argument(
+        "--cors-origin",
+        action="append",
+        default=None,
+        metavar="ORIGIN",
+        help="a browser origin allowed to call the API",
+    )
     p.add_argument("--foxglove-public", action="store_true", help="Foxglove off loopback too (TLS only)")
     p.add_argument("--zenoh-public", action="store_true", help="Zenoh endpoints off loopback (tls/ only)")
 
@@ -122,6 +130,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         "tls_key": args.tls_key,
         "tls_ca": args.tls_ca,
         "tls_san": tuple(args.tls_san) if args.tls_san else None,
+        "cors_origins": tuple(args.cors_origin) if args.cors_origin else None,
     }
     overrides |= {flag: True for flag in _TLS_FLAGS if getattr(args, flag)}
     if args.no_viser:
@@ -162,10 +171,15 @@ def run_serve(args: argparse.Namespace) -> int:
         return _bad_input(str(exc))
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     token = (settings.token.get_secret_value() if settings.token else None) or generate_token()
-    try:
-        TokenCheck(token)
-    except ValueError as exc:
-        return _bad_input(f"WPCONSOLE_TOKEN: {exc}")
+    viewer = (settings.viewer_token.get_secret_value() if settings.viewer_token else None) or generate_token()
+    for name, value in (("WPCONSOLE_TOKEN", token), ("WPCONSOLE_VIEWER_TOKEN", viewer)):
+        try:
+            TokenCheck(value)
+        except ValueError as exc:
+            return _bad_input(f"{name}: {exc}")
+    if viewer == token:
+        return _bad_input("WPCONSOLE_VIEWER_TOKEN: must differ from the operator token (WPCONSOLE_TOKEN)")
+    settings = settings.model_copy(update={"viewer_token": SecretStr(viewer)})
     try:
         from server.tools.bringup.report import check_required
 
@@ -210,6 +224,8 @@ def _announce(supervisor: Supervisor, tls_lines: list[str]) -> None:
     lines += banner_lines(s)
     lines.append(f"  processes:        control pid {supervisor.control.pid}, console pid {supervisor.console.pid}")
     lines.append(f"  operator token:   {supervisor.token}")
+    if s.viewer_token is not None:
+        lines.append(f"  viewer token:     {s.viewer_token.get_secret_value()}  (reads only)")
     print("\n".join(lines), flush=True)
 
 

@@ -34,7 +34,7 @@ from hardware.backends import description_by_name
 from server.formats.foxglove import ArmFrames
 from server.formats.provenance import provenance
 from server.ipc import bus
-from server.lifecycle import SETTINGS_ENV, settings_env
+from server.lifecycle import SETTINGS_ENV, VIEWER_TOKEN_ENV, settings_env
 from server.recorder.service import RecorderService
 from server.settings import Settings, control_rate_hz, controller_model
 
@@ -197,6 +197,8 @@ class Supervisor:
         env = dict(os.environ)
         env[SETTINGS_ENV] = settings_env(self.settings)
         env[TOKEN_ENV] = self.token
+        if self.settings.viewer_token is not None:
+            env[VIEWER_TOKEN_ENV] = self.settings.viewer_token.get_secret_value()
         return env
 
     def _spawn(self, child: Child, *extra: str) -> None:

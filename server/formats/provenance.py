@@ -39,7 +39,7 @@ CALIBRATION = "wpconsole.calibration"
 #: The metadata records of every recording, in the order written.
 METADATA = (SETTINGS, ARM, CALIBRATION)
 #: Settings never written into a recording.
-SECRET = frozenset({"token"})
+SECRET = frozenset({"token", "viewer_token"})
 
 
 def sha256(text: str) -> str:
