@@ -35,7 +35,7 @@ def calls(dependant: Any) -> set[Callable[..., Any]]:
 
 
 def test_every_write_route_checks_the_operator_and_every_read_route_the_reader(tmp_path: Any) -> None:
-    app = create_app(build_runtime(Settings(token=TOKEN, viser=False, recordings_dir=tmp_path)))
+    app = create_app(build_runtime(Settings(token=TOKEN, viser=False, recordings_dir=tmp_path)  # type: ignore[arg-type]))
     writes, reads = [], []
     routers = [getattr(r, "original_router", None) for r in app.routes]  # FastAPI keeps each included router
     routes = [route for router in routers if router is not None for route in router.routes]
@@ -45,11 +45,12 @@ def test_every_write_route_checks_the_operator_and_every_read_route_the_reader(t
         if not isinstance(route, APIRoute):
             continue  # FastAPI's /docs and /openapi.json: the API's description, no arm data
         deps_of = calls(route.dependant)
-        if route.methods & WRITE_METHODS:
+        methods = route.methods or set()
+        if methods & WRITE_METHODS:
             assert deps.operator in deps_of, route.path
             writes.append(route.path)
         else:
-            assert route.methods <= {"GET", "HEAD"}, route.path
+            assert methods <= {"GET", "HEAD"}, route.path
             assert deps.operator not in deps_of, route.path
             assert (deps.reader in deps_of) != (route.path in OPEN_PATHS), route.path
             reads.append(route.path)
