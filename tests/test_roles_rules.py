@@ -35,7 +35,8 @@ def calls(dependant: Any) -> set[Callable[..., Any]]:
 
 
 def test_every_write_route_checks_the_operator_and_every_read_route_the_reader(tmp_path: Any) -> None:
-    app = create_app(build_runtime(Settings(token=TOKEN, viser=False, recordings_dir=tmp_path)  # type: ignore[arg-type]))
+    settings = Settings(token=TOKEN, viser=False, recordings_dir=tmp_path)  # type: ignore[arg-type]
+    app = create_app(build_runtime(settings))
     writes, reads = [], []
     routers = [getattr(r, "original_router", None) for r in app.routes]  # FastAPI keeps each included router
     routes = [route for router in routers if router is not None for route in router.routes]
