@@ -73,7 +73,7 @@ def _address(hex_addr: str, width: int) -> str:
     return str(ipaddress.IPv6Address(words))
 
 
-def serve_exit(tmp: Path, *args: str, timeout_s: float = 60.0) -> tuple[int, str]:
+def serve_exit(tmp: Path, *args: str, timeout_s: float = 30.0) -> tuple[int, str]:
     """Run ``wpconsole serve ARGS`` that must end by itself (refused input): its exit code and output."""
     cmd = [sys.executable, "-m", "server.cli", "serve", "--port", "0", "--recordings-dir", str(tmp), "--no-rt", *args]
     env = {"WPCONSOLE_TOKEN": TOKEN, "PATH": "/usr/bin:/bin"}
