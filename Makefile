@@ -5,13 +5,16 @@ PYTHON ?= python3
 
 .PHONY: run test bench lint chromium clean mutate
 
-$(VENV)/.run-installed: pyproject.toml
+# The C kernels (issue 20) are built by `pip install -e .`: a changed source rebuilds them.
+KERNELS := controller/_kernel.c hardware/sim/_kernel.c
+
+$(VENV)/.run-installed: pyproject.toml $(KERNELS)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check -e .
 	touch $@
 
 # The tests also install the script client (client/, its own package; wpconsole does not depend on it).
-$(VENV)/.dev-installed: pyproject.toml client/pyproject.toml
+$(VENV)/.dev-installed: pyproject.toml client/pyproject.toml $(KERNELS)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check -e '.[dev]'
 	$(PY) -m pip install -q --disable-pip-version-check -e './client[data]'

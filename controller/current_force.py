@@ -24,8 +24,9 @@ sign(r) outside, 0 inside) of width w = c_s before the joint has moved (nothing 
 inside it: a small force there is unobservable, not zero (the thesis saw loads under about 1 kg vanish in
 the current). F = (J J^T + lambda^2 I)^-1 J r on the task rows, then low-pass.
 
-Per tick the joint-wise arithmetic runs on plain floats (five joints: cheaper than numpy's calls); the
-matrix products stay numpy's, whose BLAS sums in its own order (the estimate must not change by a bit).
+Per tick the joint-wise arithmetic (``controller.observer.observer_joints``, the law on plain floats) runs compiled
+(``controller/_kernel.c``, the same operations in the same order); the matrix products stay numpy's, whose BLAS sums
+in its own order (the estimate must not change by a bit).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
+import controller._kernel as _kernel
 from controller.force import lowpass_alpha
 from controller.kinematics import ArmModel
 from hardware.base import frozen_array
@@ -160,24 +162,6 @@ class CurrentForce:
             total += x[i] * x[i]
         return math.sqrt(total)
 
-    def _remember_motion(self, q: list[float], dq: list[float]) -> bool:
-        """The direction of each joint's last motion: the velocity's sign while |dq| is above ``moving_rad_s``,
-        else a play operator on q (width ``play_rad``), which also sees motions too slow for the readout. True
-        when a joint moved: then ``update`` drags the play operator's anchor along and renews the blind band."""
-        if not self._started:
-            self._anchor_q = q[:]
-        anchor, play, d, moving = self._anchor_q, self._play, self._dir, self.moving_rad_s
-        changed = False
-        for i in range(len(q)):
-            over, v, w = q[i] - anchor[i], dq[i], play[i]
-            if over < -w or v < -moving:
-                d[i] = -1.0
-                changed = True
-            elif over > w or v > moving:
-                d[i] = 1.0
-                changed = True
-        return changed
-
     def update(self, q: np.ndarray, dq: np.ndarray, current_a: np.ndarray, J: np.ndarray, dt_s: float) -> np.ndarray:
         """New filtered estimate (3,) [N] (read-only) from q, dq, currents (nq,) and J (6, nq) at q."""
         model, data = self.arm.model, self.arm.data
@@ -192,55 +176,25 @@ class CurrentForce:
         p = pin.rnea(model, data, q, self.arm.zero_nq, dq).tolist()
         # dp/dt without the external torque: tau_m - tau_f - g + C^T dq (below)
         ct = (pin.computeCoriolisMatrix(model, data, q, dq).T @ dq).tolist()
-        w0 = w1 = w2 = 0.0
+        w: tuple[float, float, float] | None = None
         Jx = Jy = Jz = self._zeros
         if self._payload:  # the payload's gravity torque joins the arm's (not its momentum: a point mass)
             w0, w1, w2 = self.payload_weight_n.tolist()
+            w = (w0, w1, w2)
             Jx, Jy, Jz = J[:3].tolist()
         if dt_s != self._alpha_dt:
             self._alpha, self._alpha_dt = lowpass_alpha(self.cutoff_hz, dt_s), dt_s
             self._v_alpha = lowpass_alpha(VELOCITY_CUTOFF_HZ, dt_s)
             self._gain = min(self.observer_gain_per_s, OBSERVER_GAIN_PER_PERIOD / dt_s)
             self._started = False
-        moved = self._remember_motion(ql, dql)
         started, self._started = self._started, True
-        va, inv, v_f, gain, payload = self._v_alpha, self._inv_moving, self._v_f, self._gain, self._payload
-        d, anchor, play, blind, tau = self._dir, self._anchor_q, self._play, self._blind, self._tau
-        integral, p0, r = self._integral, self._p0, self._residual
-        detectable = False
-        for i in range(len(ql)):
-            v, gi = dql[i], g[i]
-            pi = (p[i] - gi) + self._refl[i] * v
-            if payload:
-                gi -= Jx[i] * w0 + Jy[i] * w1 + Jz[i] * w2
-            if moved:  # the play operator's anchor follows q; the dead zone: the memory band once moved
-                qi, wi, ai = ql[i], play[i], anchor[i]
-                ai = qi - wi if qi - wi > ai else ai
-                anchor[i] = qi + wi if qi + wi < ai else ai
-                blind[i] = self._band[i] if d[i] == 0.0 else self._memory[i]
-            # how much the joint is at rest (1) or sliding (0), from the low-passed velocity readout: a continuous
-            # blend, since a switch on the noisy readout flips the dead zone on and off (a relay)
-            vf = v_f[i] = v_f[i] + va * (v - v_f[i])
-            at_rest = 1.0 - (vf if vf >= 0.0 else -vf) * inv
-            at_rest = at_rest if at_rest > 0.0 else 0.0
-            # tau_f: sliding model, or at rest the sliding friction of the last motion; a joint turning (slow,
-            # against its last direction) already slides the other way
-            di = d[i]
-            sign = (1.0 if v > 0.0 else -1.0) if v * di < 0.0 else di
-            dp = ((k[i] * cur[i] - gi + ct[i]) - self._coulomb[i] * sign) - self._viscous[i] * v
-            if started:
-                integral[i] += (dp + tau[i]) * dt_s
-                t = tau[i] = gain * (pi - p0[i] - integral[i])
-            else:  # start where the statics put it: r = g - tau_m (+ friction), no transient
-                t = tau[i] = -dp
-                integral[i] = -t / gain
-                p0[i] = pi
-            # static joints: dead zone of the blind band (soft); moving joints: as is
-            band = blind[i]
-            mag = t if t >= 0.0 else -t
-            detectable = detectable or at_rest == 0.0 or mag > band
-            shrink = (mag if mag < band else band) * at_rest
-            r[i] = t - shrink if t > 0.0 else t + shrink if t < 0.0 else t - 0.0 * shrink
+        # the joints' law: controller.observer.observer_joints, compiled (controller/_kernel.c, bit for bit)
+        detectable = _kernel.observer_joints(
+            ql, dql, cur, k, g, p, ct, Jx, Jy, Jz, w, self._refl, self._coulomb, self._viscous, self._band,
+            self._memory, self._play, self._dir, self._anchor_q, self._blind, self._tau, self._integral, self._p0,
+            self._residual, self._v_f, self._v_alpha, self._inv_moving, self._gain, dt_s, self.moving_rad_s, started,
+        )  # fmt: skip
+        r = self._residual
         self.detectable = detectable
         return self._filtered(self._solve(J, r, reuse=False))
 

@@ -53,9 +53,9 @@ STEP_SENSOR_CALLS = 175  # 167.0 with the tick on floats, no copies (controller/
 #: Controller.step, force from currents: momentum observer and friction band instead of the sensor.
 STEP_CURRENT_CALLS = 155  # 147.5 with the tick on floats, no copies (controller/); fc9b444: 236.9
 #: SimArm.command + read: drives, physics sub-steps (dynamics, world forces), sensor and current readout.
-SIM_SENSOR_CALLS = 65  # 62.0 with the sim's tick on floats (hardware/sim/physics.py); fc9b444: 113.0
+SIM_SENSOR_CALLS = 57  # 54.0 with the drive update and the physics step in C (hardware/sim/_kernel.c); fc9b444: 113.0
 #: The same arm under the force from currents (it differs only by the motion the controller drives it through).
-SIM_CURRENT_CALLS = 65  # 62.0 with the sim's tick on floats; fc9b444: 113.7
+SIM_CURRENT_CALLS = 57  # 54.0 with the drive update and the physics step in C; fc9b444: 113.7
 #: ControlLoop.tick, wrist sensor: inbox, read, Controller.step, guard, command, timing, snapshot.
 TICK_SENSOR_CALLS = 460  # fc9b444: 438.0
 #: ControlLoop.tick, force from currents.

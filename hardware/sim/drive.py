@@ -118,6 +118,8 @@ class DriveBank:
         self._cpr = self.counts_per_rad.tolist()
         self._rpc = self.rad_per_count.tolist()
         self.loop_constants = self._per_joint_loop_constants()
+        #: The same, packed as doubles row by row for the C kernel (``hardware.sim._kernel.drive_update``).
+        self.loop_constants_packed = b"".join(struct.pack(f"@{len(c)}d", *c) for c in self.loop_constants)
         self.setpoint_constants = list(
             zip(self.q_min.tolist(), self.q_max.tolist(), self.max_speed.tolist(), self.max_accel.tolist(),
                 self.inertia.tolist(), self.kd.tolist(), self.amp_per_nm.tolist(), strict=True)

@@ -16,6 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
+import hardware.sim._kernel as _kernel
 from hardware.sim.scalar import RINT_MAX, RINT_SHIFT, rint
 
 #: The drives' state, one row of nq floats each, in this order in ``DriveBank.state``.
@@ -31,6 +32,7 @@ class DriveArrays(Protocol):
     packer: struct.Struct
     state_buffer: memoryview
     loop_constants: list[tuple[float, ...]]
+    loop_constants_packed: bytes
     setpoint_constants: list[tuple[float, ...]]
 
 
@@ -96,6 +98,19 @@ class DrivePeriod:
 
     def update(self, q_rad: list[float], v_rad_s: list[float], frac: float, dt_s: float) -> list[float]:
         """One loop update at fraction ``frac`` (0..1] of the period; returns the motor joint torque [N m].
+        ``update_reference``'s law, computed by the C kernel (``hardware/sim/_kernel.c``: the same operations in
+        the same order, bit for bit; tests/test_tick_kernel_sim.py compares them)."""
+        tau, self.current_a, self.error, self.encoder_rad, folds = _kernel.drive_update(
+            self._bank.loop_constants_packed, self.ref_start, self.dref, self.ff_a, self.integ, self.i2t,
+            self.folded, self.limit_a, q_rad, v_rad_s, frac, dt_s,
+        )  # fmt: skip
+        if folds:
+            self._folds = True
+        tau_nm: list[float] = tau
+        return tau_nm
+
+    def update_reference(self, q_rad: list[float], v_rad_s: list[float], frac: float, dt_s: float) -> list[float]:
+        """``update`` in Python, the law as written (and the kernel's reference in the tests).
 
         Computed in amperes: I = (Kp e + Ki int(e) + Kd (v_ff - v) + tau_ff) / (N eta k_t), gains pre-scaled;
         clipped to the current limit (faded out near the speed limit), I^2t, integrator anti-windup.

@@ -96,6 +96,8 @@ class RigidArm:
                 self._inv_vs, self.sigma0, self.coulomb_nm, self._stribeck_nm, self._s1_plus_b, self.sigma1,
                 self.q_min, self.q_max, self.k_stop, self.c_stop, self._q_mid, self._q_half)), strict=True)
         )  # fmt: skip
+        #: The same, packed as doubles row by row for the C kernel (``hardware.sim._kernel.dynamics_step``).
+        self.constants_packed = b"".join(struct.pack(f"@{len(c)}d", *c) for c in self.constants)
         n = self.nq
         #: The state, one array (rows of nq in ``STATE_ROWS`` order; ``DynamicsPeriod`` copies it in and out).
         self.state = np.zeros(len(STATE_ROWS) * n)

@@ -17,6 +17,8 @@ from typing import Protocol
 import numpy as np
 import pinocchio as pin
 
+import hardware.sim._kernel as _kernel
+
 #: The joint state, one row of nq floats each, in this order in ``RigidArm.state``.
 STATE_ROWS = ("q", "v", "z", "friction_nm", "stop_nm")
 #: exp(-x) is exactly 0.0 for x above this (the C library underflows at x > 745.14).
@@ -39,6 +41,7 @@ class JointArrays(Protocol):
     rest_packer: struct.Struct
     tau_packer: struct.Struct
     constants: list[tuple[float, ...]]
+    constants_packed: bytes
     friction_enabled: bool
     stops_enabled: bool
     relax_at: tuple[list[float], list[float] | None]
@@ -76,7 +79,21 @@ class DynamicsPeriod:
         return out
 
     def step(self, tau_nm: list[float], dt_s: float, stops: bool = True) -> None:
-        """Advance by dt under applied joint torques tau (``RigidArm.step``)."""
+        """Advance by dt under applied joint torques tau (``RigidArm.step``): ``step_reference``'s law, computed by
+        the C kernel (``hardware/sim/_kernel.c``, bit for bit; tests/test_tick_kernel_sim.py compares them)."""
+        arm = self._arm
+        friction, stop, self._relax = _kernel.dynamics_step(
+            arm.constants_packed, self.q, self.v, self.z, self.stop_nm, tau_nm, self._relax, dt_s,
+            arm.friction_enabled, stops and arm.stops_enabled, pin.aba, arm.model, arm.data, arm.q, arm.v,
+            arm.tau_buffer, arm.state,
+        )  # fmt: skip
+        if friction is not None:
+            self.friction_nm = friction
+        if stop is not None:
+            self.stop_nm = stop
+
+    def step_reference(self, tau_nm: list[float], dt_s: float, stops: bool = True) -> None:
+        """``step`` in Python, the law as written (and the kernel's reference in the tests)."""
         arm = self._arm
         q, v = self.q, self.v
         n = arm.nq

@@ -1,0 +1,56 @@
+"""The controller's C kernel (controller/_kernel.c) against the Python law it compiles, bit for bit (issue 20).
+
+``CurrentForce.update`` runs ``controller._kernel.observer_joints``; ``controller.observer.observer_joints`` is the
+same law written in Python. Both run from the same state on the same inputs: random joint states across the
+observer's regimes (its start, joints at rest and sliding, turning against their last motion, inside and outside
+the dead zone, a payload or none), and every float they leave (returned or in the state lists) must be the same
+double (``struct`` bytes, so -0.0 and NaN count).
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+import controller._kernel as _kernel
+from controller.observer import observer_joints
+
+CASES = 2000
+N = 5
+
+
+def bits(values: list[float]) -> bytes:
+    return struct.pack(f"@{len(values)}d", *values)
+
+
+def test_the_observer_joints_are_the_reference_bit_for_bit() -> None:
+    rng = np.random.default_rng(22)
+    seen = {"detectable": 0, "hidden": 0, "moved": 0, "payload": 0}
+    for case in range(CASES):
+        small = rng.choice([0.0, 1e-4, 1e-2, 1.0], N)  # at rest to sliding, per joint
+        q, dq = rng.uniform(-1.0, 1.0, N).tolist(), (small * rng.standard_normal(N)).tolist()
+        inputs = [q, dq] + [rng.standard_normal(N).tolist() for _ in range(8)]  # cur, k, g, p, ct, Jx, Jy, Jz
+        w = tuple(rng.standard_normal(3).tolist()) if rng.uniform() < 0.3 else None
+        params = [rng.uniform(0.0, 2.0, N).tolist() for _ in range(5)] + [rng.uniform(0.0, 1e-3, N).tolist()]
+        state = [
+            rng.choice([-1.0, 0.0, 1.0], N).tolist(),  # d
+            (np.array(q) + rng.uniform(-2e-3, 2e-3, N)).tolist(),  # anchor: inside and outside the play
+            *[(rng.standard_normal(N) * rng.choice([0.01, 1.0])).tolist() for _ in range(6)],
+        ]
+        scalars = [float(rng.uniform(0.01, 0.2)), 1.0 / 0.01, float(rng.uniform(1.0, 150.0)), 0.001, 0.01]
+        started = bool(rng.uniform() < 0.8)
+        if rng.uniform() < 0.25:  # every joint at rest where it stopped, inside a wide dead zone: not detectable
+            dq[:] = [0.0] * N
+            state[1], state[2], state[7] = list(q), [1e6] * N, [0.0] * N  # anchor, blind, v_f
+        mine = [list(s) for s in state]
+        ref = [list(s) for s in state]
+        got = _kernel.observer_joints(*inputs, w, *params, *mine, *scalars, started)
+        want = observer_joints(*inputs, w, *params, *ref, *scalars, started)  # type: ignore[arg-type]
+        assert got is want, f"case {case}: detectable {got} != {want}"
+        for k, (a, b) in enumerate(zip(mine, ref, strict=True)):
+            assert bits(a) == bits(b), f"case {case}: state list {k} differs: {a} != {b}"
+        seen["detectable" if want else "hidden"] += 1
+        seen["moved"] += ref[0] != state[0]
+        seen["payload"] += w is not None
+    assert min(seen.values()) > 100, f"the cases must cover every regime: {seen}"

@@ -1,0 +1,133 @@
+"""The simulated arm's C kernel (hardware/sim/_kernel.c) against the Python law it compiles, bit for bit (issue 20).
+
+``DrivePeriod.update`` and ``DynamicsPeriod.step`` run ``hardware.sim._kernel``; their ``*_reference`` methods are
+the law as written in Python. Both run from the same state on the same inputs: random joint states across the
+drive's regimes (inside and beyond the deadband, saturated current, the speed cap, I^2t fold-back and restore)
+and the physics' (friction on and off, joints beyond a hard stop, a stop torque to clear), and every float they
+leave (returned or in the state lists) must be the same double (``struct`` bytes, so -0.0 and NaN count).
+"""
+
+from __future__ import annotations
+
+import copy
+import struct
+
+import numpy as np
+import pytest
+
+from hardware.description import workpartner_description
+from hardware.sim.drive import DriveBank
+from hardware.sim.drive_period import STATE_ROWS as DRIVE_ROWS
+from hardware.sim.drive_period import DrivePeriod
+from hardware.sim.dynamics import RigidArm
+from hardware.sim.dynamics_period import STATE_ROWS as JOINT_ROWS
+from hardware.sim.dynamics_period import DynamicsPeriod
+
+CASES = 400
+
+
+def bits(values: object) -> bytes:
+    """The doubles (or bools) of a list / nested lists, as bytes: equal bytes are the same floats bit for bit."""
+    if isinstance(values, bool):
+        return b"T" if values else b"F"
+    if isinstance(values, float):
+        return struct.pack("@d", values)
+    if isinstance(values, list | tuple):
+        return b"[" + b",".join(bits(v) for v in values) + b"]"
+    if values is None:
+        return b"None"
+    raise TypeError(type(values))
+
+
+def drive_state(period: DrivePeriod) -> bytes:
+    return bits([getattr(period, name) for name in DRIVE_ROWS] + [period.folded, period.encoder_rad])
+
+
+def random_drive(bank: DriveBank, rng: np.random.Generator) -> DrivePeriod:
+    n = bank.nq
+    period = bank.begin()
+    scale = rng.choice([1e-7, 1e-5, 1e-3, 0.05, 1.0])  # errors inside the deadband up to saturated currents
+    period.ref_start = (rng.uniform(-1.0, 1.0, n)).tolist()
+    period.dref = (scale * rng.standard_normal(n)).tolist()
+    period.ff_a = (rng.standard_normal(n) * rng.choice([0.0, 1.0, 50.0])).tolist()
+    period.integ = (rng.standard_normal(n) * 1e-3).tolist()
+    budget = bank.i2t_budget
+    period.i2t = (budget * rng.uniform(0.0, 1.2, n) * rng.choice([0.0, 1.0])).tolist()  # around fold and restore
+    period.folded = (rng.uniform(size=n) < 0.5).tolist()
+    period.limit_a = np.where(period.folded, bank.rated_a, bank.peak_a).tolist()
+    return period
+
+
+def test_the_drive_update_is_the_reference_bit_for_bit() -> None:
+    bank = DriveBank(workpartner_description(), np.ones(5))
+    rng = np.random.default_rng(20)
+    n, folds = bank.nq, 0
+    for case in range(CASES):
+        a = random_drive(bank, rng)
+        b = copy.copy(a)
+        for name in (*DRIVE_ROWS, "folded"):
+            setattr(b, name, list(getattr(a, name)))
+        q = (np.array(a.ref_start) + rng.standard_normal(n) * rng.choice([1e-6, 1e-3, 0.1])).tolist()
+        speed = bank.limit_speed * rng.choice([0.0, 0.5, 0.97, 1.1])  # the speed cap's band and beyond
+        v = (speed * rng.choice([-1.0, 1.0], n) * rng.uniform(0.9, 1.0, n)).tolist()
+        frac, dt = float(rng.choice([0.5, 1.0])), float(rng.choice([0.0005, 0.002]))
+        before = list(a.folded)
+        tau_a = a.update(q, v, frac, dt)
+        tau_b = b.update_reference(q, v, frac, dt)
+        folds += a.folded != before
+        assert bits(tau_a) == bits(tau_b), f"case {case}: tau {tau_a} != {tau_b}"
+        assert drive_state(a) == drive_state(b), f"case {case}: the drives' state differs"
+        assert a._folds == b._folds, f"case {case}: the fold flag differs"
+    assert folds > 10, f"the cases must fold back and restore some drives (did {folds})"
+
+
+def random_joints(arm: RigidArm, rng: np.random.Generator) -> DynamicsPeriod:
+    n = arm.nq
+    q = rng.uniform(arm.q_min, arm.q_max)
+    if rng.uniform() < 0.5:  # a joint beyond a hard stop
+        j = int(rng.integers(n))
+        q[j] = arm.q_max[j] + 0.01 if rng.uniform() < 0.5 else arm.q_min[j] - 0.01
+    arm.q[:] = q
+    arm.v[:] = rng.standard_normal(n) * rng.choice([0.0, 1e-4, 0.1, 1.0])
+    arm.z[:] = rng.standard_normal(n) * 1e-5
+    arm.stop_nm[:] = rng.standard_normal(n) * rng.choice([0.0, 1.0])
+    arm.friction_nm[:] = 0.0
+    return arm.begin()
+
+
+@pytest.mark.parametrize("friction", [True, False])
+def test_the_physics_step_is_the_reference_bit_for_bit(friction: bool) -> None:
+    arm = RigidArm(workpartner_description(), friction=friction)
+    rng = np.random.default_rng(21)
+    beyond = 0
+    for case in range(CASES):
+        a = random_joints(arm, rng)
+        saved = arm.state.copy()
+        tau = (rng.standard_normal(arm.nq) * 20.0).tolist()
+        dt, stops = float(rng.choice([0.0005, 0.001])), bool(rng.uniform() < 0.8)
+        beyond += bool(np.any((arm.q < arm.q_min) | (arm.q > arm.q_max)))
+        b = copy.copy(a)
+        for name in JOINT_ROWS:
+            setattr(b, name, list(getattr(a, name)))
+        if case % 2:  # the relaxation rate carried from the last step, or computed afresh
+            a._relax = b._relax = (np.abs(arm.v) * 3.0).tolist()
+        b.step_reference(tau, dt, stops)
+        after_b = arm.state.copy()
+        arm.state[:] = saved
+        a.step(tau, dt, stops)
+        assert bits([getattr(a, n) for n in JOINT_ROWS]) == bits([getattr(b, n) for n in JOINT_ROWS]), f"case {case}"
+        assert bits(a._relax) == bits(b._relax), f"case {case}: the relaxation rate differs"
+        assert arm.state.tobytes() == after_b.tobytes(), f"case {case}: the arm's state array differs"
+    assert beyond > 100, f"the cases must put joints beyond their hard stops (did {beyond})"
+
+
+def test_the_kernel_refuses_what_it_cannot_take() -> None:
+    import hardware.sim._kernel as _kernel
+
+    bank = DriveBank(workpartner_description(), np.ones(5))
+    p = bank.begin()
+    with pytest.raises(ValueError, match="ref_start"):
+        _kernel.drive_update(bank.loop_constants_packed, [0.0], p.dref, p.ff_a, p.integ, p.i2t, p.folded,
+                             p.limit_a, [0.0] * 5, [0.0] * 5, 1.0, 0.001)  # fmt: skip
+    with pytest.raises(ValueError, match="constants"):
+        _kernel.drive_update(b"123", *([[0.0] * 5] * 5), p.folded, p.limit_a, [0.0] * 5, [0.0] * 5, 1.0, 0.001)
