@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+import controller._kernel as _kernel
 from controller.kinematics import ArmModel
 from controller.types import Floats
 from hardware.base import frozen_array
@@ -147,8 +148,30 @@ def solve_prepared(
     """DLS from q_start with pre-validated settings and limits lo, hi (nq,) (finite values of the right shapes are
     the caller's duty): the hot-path form of ``controller.ik.solve_dls``. start_kinematics: (position (3,),
     J (6, nq)) already computed at q_start (within lo..hi), saving one FK + J pass; orientation: (R_target (3, 3),
-    weight [m/rad]) adds the weighted orientation rows."""
+    weight [m/rad]) adds the weighted orientation rows.
+
+    The 3-row task (x, y, z) without orientation, the controller's, runs ``_solve_from``'s iteration compiled
+    (``controller/_kernel.c``: the same operations in the same order, pinocchio's kinematics and numpy's SVD called
+    from it; tests/test_tick_kernel_controller.py compares the two bit for bit)."""
+    if orientation is None and arm.task_rows == (0, 1, 2) and arm.nq >= 3:
+        return _solve_compiled(arm, target, q_start, settings, lo, hi, start_kinematics)
     return _solve_from(arm, target, q_start, settings, lo, hi, start_kinematics, orientation)
+
+
+def _solve_compiled(
+    arm: ArmModel, target: Floats, q_start: np.ndarray, cfg: DlsSettings, lo: list[float], hi: list[float],
+    start_kinematics: tuple[np.ndarray, np.ndarray] | None,
+) -> IKResult:  # fmt: skip
+    """``_solve_from`` for the 3-row task without orientation, by ``controller._kernel.dls_solve3``."""
+    goal = target.tolist() if isinstance(target, np.ndarray) else list(target)
+    q_arr, p_arr, status, res, it = _kernel.dls_solve3(
+        goal, q_start.tolist(), lo, hi, cfg, start_kinematics, arm.position_and_jacobian, np.array, _thin_svd,
+        _limited_update,
+    )  # fmt: skip
+    if status == 0:
+        return IKResult(_read_only(q_arr), True, res, it, "converged", _read_only(p_arr))
+    why = "max_iterations" if status == 1 else "stalled: out of reach or blocked by a joint limit"
+    return IKResult(_read_only(q_arr), False, res, it, f"{why} (residual {res:.3g} m)", frozen_array(p_arr))
 
 
 def _solve_from(

@@ -12,6 +12,7 @@ from __future__ import annotations
 import struct
 
 import numpy as np
+import pytest
 
 import controller._kernel as _kernel
 from controller.observer import observer_joints
@@ -54,3 +55,49 @@ def test_the_observer_joints_are_the_reference_bit_for_bit() -> None:
         seen["moved"] += ref[0] != state[0]
         seen["payload"] += w is not None
     assert min(seen.values()) > 100, f"the cases must cover every regime: {seen}"
+
+
+def test_the_dls_iteration_is_the_reference_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``solve_prepared`` (compiled for the 3-row task) against ``_solve_from`` (the Python iteration) on targets near
+    and far (converged in a few steps, capped steps, joints locked at a limit, stalled out of reach, out of
+    iterations), from the controller's start kinematics or none: the same q, position, residual, iterations, reason."""
+    import controller.dls as dls
+    from controller.dls import _solve_from, dls_settings, solve_prepared
+    from controller.kinematics import workpartner_arm
+    from controller.safety import ik_limits
+
+    arm = workpartner_arm()
+    rng = np.random.default_rng(23)
+    lo0, hi0 = arm.q_min_rad.tolist(), arm.q_max_rad.tolist()
+    seen: dict[str, int] = {}
+    locked = [0]  # the kernel's calls back into the locked re-solve (a joint crossing a limit)
+    python_update = dls._limited_update
+
+    def counted_update(*args: object) -> list[float]:
+        locked[0] += 1
+        return python_update(*args)  # type: ignore[arg-type]
+
+    for case in range(300):
+        q0 = rng.uniform(arm.q_min_rad, arm.q_max_rad)
+        if case % 3 == 0:  # a joint at its limit: the step crosses it and is locked there
+            j = int(rng.integers(arm.nq))
+            q0[j] = arm.q_max_rad[j] - 0.011 if rng.uniform() < 0.5 else arm.q_min_rad[j] + 0.011
+        q0.setflags(write=False)
+        p0 = arm.position(q0)
+        target = (p0 + rng.standard_normal(3) * rng.choice([1e-4, 1e-2, 0.2, 2.0])).tolist()
+        cfg = dls_settings(tol_m=1e-6, max_iterations=int(rng.choice([3, 30])))
+        lo, hi = ik_limits(q0.tolist(), lo0, hi0, 0.01)
+        start = arm.position_and_jacobian(q0) if case % 2 else None
+        monkeypatch.setattr(dls, "_limited_update", counted_update)
+        got = solve_prepared(arm, target, q0, cfg, lo, hi, start)
+        monkeypatch.setattr(dls, "_limited_update", python_update)
+        start = arm.position_and_jacobian(q0) if case % 2 else None
+        want = _solve_from(arm, target, q0, cfg, lo, hi, start, None)
+        assert got.q.tobytes() == want.q.tobytes(), f"case {case}: q {got.q} != {want.q}"
+        assert got.position_m.tobytes() == want.position_m.tobytes(), f"case {case}: position differs"
+        assert (got.converged, got.iterations, got.reason) == (want.converged, want.iterations, want.reason), case
+        assert struct.pack("@d", got.residual_m) == struct.pack("@d", want.residual_m), f"case {case}: residual"
+        kind = want.reason.split(" ")[0].rstrip(":")
+        seen[kind] = seen.get(kind, 0) + 1
+    assert set(seen) == {"converged", "max_iterations", "stalled"} and min(seen.values()) >= 10, seen
+    assert locked[0] >= 20, f"the cases must lock joints at a limit (did {locked[0]})"

@@ -49,17 +49,17 @@ from server.control.build import build_loop
 
 # Budgets: calls per tick (mean over WINDOW_TICKS), set to the counts of fc9b444 plus about 5 %.
 #: Controller.step, wrist sensor: sensor force, cross-check (current observer too), fixtures, stability, law, IK.
-STEP_SENSOR_CALLS = 175  # 167.0 with the tick on floats, no copies (controller/); fc9b444: 260.0
+STEP_SENSOR_CALLS = 148  # 141.0 with the observer and the DLS iteration in C (controller/_kernel.c); fc9b444: 260.0
 #: Controller.step, force from currents: momentum observer and friction band instead of the sensor.
-STEP_CURRENT_CALLS = 155  # 147.5 with the tick on floats, no copies (controller/); fc9b444: 236.9
+STEP_CURRENT_CALLS = 128  # 121.5 with the observer's joints and the DLS iteration in C; fc9b444: 236.9
 #: SimArm.command + read: drives, physics sub-steps (dynamics, world forces), sensor and current readout.
 SIM_SENSOR_CALLS = 57  # 54.0 with the drive update and the physics step in C (hardware/sim/_kernel.c); fc9b444: 113.0
 #: The same arm under the force from currents (it differs only by the motion the controller drives it through).
 SIM_CURRENT_CALLS = 57  # 54.0 with the drive update and the physics step in C; fc9b444: 113.7
 #: ControlLoop.tick, wrist sensor: inbox, read, Controller.step, guard, command, timing, snapshot.
-TICK_SENSOR_CALLS = 460  # fc9b444: 438.0
+TICK_SENSOR_CALLS = 262  # 249.6 with the C kernels (controller/, hardware/sim/); fc9b444: 438.0
 #: ControlLoop.tick, force from currents.
-TICK_CURRENT_CALLS = 435  # fc9b444: 414.7
+TICK_CURRENT_CALLS = 244  # 232.0 with the C kernels; fc9b444: 414.7
 
 BUDGETS = {
     ("Controller.step", "sensor"): STEP_SENSOR_CALLS,
