@@ -94,7 +94,7 @@ def relay_endpoint(viser_port: int) -> object:
                         asyncio.CancelledError, WebSocketDisconnect, websockets.ConnectionClosed, RuntimeError
                     ):
                         await t
-        with contextlib.suppress(RuntimeError):
+        with contextlib.suppress(RuntimeError, WebSocketDisconnect):
             await ws.close()
 
     return relay
