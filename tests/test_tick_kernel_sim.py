@@ -131,3 +131,42 @@ def test_the_kernel_refuses_what_it_cannot_take() -> None:
                              p.limit_a, [0.0] * 5, [0.0] * 5, 1.0, 0.001)  # fmt: skip
     with pytest.raises(ValueError, match="constants"):
         _kernel.drive_update(b"123", *([[0.0] * 5] * 5), p.folded, p.limit_a, [0.0] * 5, [0.0] * 5, 1.0, 0.001)
+
+
+def test_a_period_in_one_kernel_call_is_the_python_sub_steps_bit_for_bit() -> None:
+    """``ArmPhysics._integrate`` (``hardware.sim._kernel.period``) against ``_integrate_reference`` (the Python drive
+    updates and physics steps) over periods with moving set-points, a timed push, a hand spring (contact forces
+    that read the hand's motion) and a payload: the drives', the joints' and the readout's floats stay the same."""
+    from hardware.sim.physics import ArmPhysics
+    from hardware.world import ExternalForce, HandSpring, Payload, SimWorld, with_command
+
+    desc = workpartner_description()
+    rng = np.random.default_rng(24)
+    q0 = np.array(desc.home_q_rad)
+    arms = [ArmPhysics(desc, q0, friction=True, period_s=0.001, substeps=2) for _ in range(2)]
+    ref = arms[1]
+    ref._integrate = ref._integrate_reference  # type: ignore[method-assign]
+    world = SimWorld()
+    push = ExternalForce((8.0, -3.0, 5.0), start_s=0.0505, duration_s=0.2)  # it starts mid-period
+    for cmd in (Payload(2.0), push):
+        world = with_command(world, cmd)
+    for arm in arms:
+        arm.set_world(world)
+        arm.hold(keep_integrator=False)
+    for k in range(600):
+        t = k * 0.001
+        if k == 300:  # a spring on the hand: the contact force reads the hand's position and velocity
+            spring = with_command(world, HandSpring(target_m=(0.5, 0.1, 0.2), stiffness_n_per_m=300.0))
+            for arm in arms:
+                arm.set_world(spring)
+        q_cmd = (q0 + 0.05 * np.sin(2.0 * np.pi * 2.0 * t) + rng.standard_normal(5) * 1e-4).tolist()
+        for arm in arms:
+            arm.period(q_cmd, t, arm.drives.max_speed)
+            arm.outputs(t + 0.001, True)
+        a, b = arms
+        assert a.dyn.state.tobytes() == b.dyn.state.tobytes(), f"period {k}: the joints' state differs"
+        assert a.drives.state.tobytes() == b.drives.state.tobytes(), f"period {k}: the drives' state differs"
+        assert bits([a.mean_current_a, a.velocity_rad_s, *a._enc_at]) == bits(
+            [b.mean_current_a, b.velocity_rad_s, *b._enc_at]
+        ), f"period {k}: the readout differs"
+    assert np.any(arms[0].dyn.v != 0.0) and np.abs(arms[0].dyn.q - q0).max() > 0.01, "the arm must move"

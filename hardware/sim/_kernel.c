@@ -86,34 +86,20 @@ static int get_double(PyObject *obj, double *out)
     return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
 }
 
-/* drive_update(constants, ref_start, dref, ff_a, integ, i2t, folded, limit_a, q, v, frac, dt)
-   -> (tau, current, error, encoder, folds): DrivePeriod.update_reference; integ, i2t, folded, limit_a in place. */
-static PyObject *drive_update(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
-{
-    (void)self;
-    if (nargs != 12) {
-        PyErr_SetString(PyExc_TypeError, "drive_update takes 12 arguments");
-        return NULL;
-    }
+/* The drives' state of one period, as doubles (DrivePeriod's lists). */
+typedef struct {
+    const double *C; /* DRIVE_COLUMNS per joint */
     Py_ssize_t n;
-    const double *C = constants(args[0], DRIVE_COLUMNS, &n);
-    if (C == NULL)
-        return NULL;
-    double rs[NMAX], dr[NMAX], ff[NMAX], integ[NMAX], i2t[NMAX], limit[NMAX], q[NMAX], v[NMAX], frac, dt;
-    if (read_list(args[1], rs, n, "ref_start") || read_list(args[2], dr, n, "dref") || read_list(args[3], ff, n, "ff_a")
-        || read_list(args[4], integ, n, "integ") || read_list(args[5], i2t, n, "i2t")
-        || read_list(args[7], limit, n, "limit_a") || read_list(args[8], q, n, "q")
-        || read_list(args[9], v, n, "v") || get_double(args[10], &frac) || get_double(args[11], &dt))
-        return NULL;
-    PyObject *folded = args[6];
-    if (!PyList_Check(folded) || PyList_GET_SIZE(folded) != n) {
-        PyErr_SetString(PyExc_ValueError, "folded must be a list of bools");
-        return NULL;
-    }
-    double tau[NMAX], current[NMAX], error[NMAX], enc[NMAX];
-    int any_fold = 0, limit_changed = 0;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        const double *c = C + i * DRIVE_COLUMNS;
+    double rs[NMAX], dr[NMAX], ff[NMAX], integ[NMAX], i2t[NMAX], limit[NMAX];
+    int folded[NMAX], any_fold, limit_changed;
+} Drives;
+
+/* DrivePeriod.update_reference on doubles: tau, current, error, enc (n each) out. */
+static void drive_core(Drives *d, const double *q, const double *v, double frac, double dt, double *tau,
+                       double *current, double *error, double *enc)
+{
+    for (Py_ssize_t i = 0; i < d->n; i++) {
+        const double *c = d->C + i * DRIVE_COLUMNS;
         const double cpr = c[0], rpc = c[1], db = c[2], kp = c[3], ki = c[4], kd = c[5], ls = c[6], icb = c[7];
         const double tpa = c[8], r2 = c[9], budget = c[10], half = c[11], rated = c[12], peak = c[13], free_ = c[14];
         double vi = v[i];
@@ -124,16 +110,16 @@ static PyObject *drive_update(PyObject *self, PyObject *const *args, Py_ssize_t 
         } else {
             q_enc = enc[i] = rint(x) * rpc;
         }
-        double e = rs[i] + dr[i] * frac;
+        double e = d->rs[i] + d->dr[i] * frac;
         e -= q_enc;
         double m = e < -db ? -db : e;
         m = m > db ? db : m;
-        double ig = integ[i] + (e - m) * dt;
+        double ig = d->integ[i] + (e - m) * dt;
         double cur = kp * e;
         cur += ki * ig;
         cur -= kd * vi;
-        cur += ff[i];
-        double lim = limit[i], hi, lo;
+        cur += d->ff[i];
+        double lim = d->limit[i], hi, lo;
         double speed = vi > 0.0 ? vi : 0.0 - vi;
         if (speed < free_) {
             hi = lim;
@@ -147,28 +133,86 @@ static PyObject *drive_update(PyObject *self, PyObject *const *args, Py_ssize_t 
         }
         double cl = cur < lo ? lo : cur;
         cl = cl > hi ? hi : cl;
-        double heat = i2t[i] + (cl * cl - r2) * dt;
-        heat = i2t[i] = heat < 0.0 ? 0.0 : heat;
-        int was = PyObject_IsTrue(PyList_GET_ITEM(folded, i));
-        if (was < 0)
-            return NULL;
+        double heat = d->i2t[i] + (cl * cl - r2) * dt;
+        heat = d->i2t[i] = heat < 0.0 ? 0.0 : heat;
+        int was = d->folded[i];
         int fold = was ? heat > half : heat >= budget;
         if (fold != was) {
-            PyObject *b = PyBool_FromLong(fold);
-            PyObject *old = PyList_GET_ITEM(folded, i);
-            PyList_SET_ITEM(folded, i, b);
-            Py_DECREF(old);
-            limit[i] = fold ? rated : peak;
-            any_fold = limit_changed = 1;
+            d->folded[i] = fold;
+            d->limit[i] = fold ? rated : peak;
+            d->any_fold = d->limit_changed = 1;
         }
         if (cl == cur)
-            integ[i] = ig;
+            d->integ[i] = ig;
         tau[i] = tpa * cl;
         current[i] = cl;
         error[i] = e;
     }
-    if (write_list(args[4], integ, n) || write_list(args[5], i2t, n) || (limit_changed && write_list(args[7], limit, n)))
+}
+
+/* Drives from (constants, ref_start, dref, ff_a, integ, i2t, folded, limit_a) at args[0..7]. */
+static int drives_in(Drives *d, PyObject *const *args)
+{
+    d->C = constants(args[0], DRIVE_COLUMNS, &d->n);
+    if (d->C == NULL)
+        return -1;
+    Py_ssize_t n = d->n;
+    if (read_list(args[1], d->rs, n, "ref_start") || read_list(args[2], d->dr, n, "dref")
+        || read_list(args[3], d->ff, n, "ff_a") || read_list(args[4], d->integ, n, "integ")
+        || read_list(args[5], d->i2t, n, "i2t") || read_list(args[7], d->limit, n, "limit_a"))
+        return -1;
+    PyObject *folded = args[6];
+    if (!PyList_Check(folded) || PyList_GET_SIZE(folded) != n) {
+        PyErr_SetString(PyExc_ValueError, "folded must be a list of bools");
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        int f = PyObject_IsTrue(PyList_GET_ITEM(folded, i));
+        if (f < 0)
+            return -1;
+        d->folded[i] = f;
+    }
+    d->any_fold = d->limit_changed = 0;
+    return 0;
+}
+
+/* integ, i2t (and folded, limit_a where they changed) back into the lists at args[4..7]. */
+static int drives_out(Drives *d, PyObject *const *args)
+{
+    Py_ssize_t n = d->n;
+    if (write_list(args[4], d->integ, n) || write_list(args[5], d->i2t, n))
+        return -1;
+    if (d->limit_changed) {
+        if (write_list(args[7], d->limit, n))
+            return -1;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            PyObject *old = PyList_GET_ITEM(args[6], i);
+            PyList_SET_ITEM(args[6], i, PyBool_FromLong(d->folded[i]));
+            Py_DECREF(old);
+        }
+    }
+    return 0;
+}
+
+/* drive_update(constants, ref_start, dref, ff_a, integ, i2t, folded, limit_a, q, v, frac, dt)
+   -> (tau, current, error, encoder, folds): DrivePeriod.update_reference; integ, i2t, folded, limit_a in place. */
+static PyObject *drive_update(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 12) {
+        PyErr_SetString(PyExc_TypeError, "drive_update takes 12 arguments");
         return NULL;
+    }
+    Drives d;
+    double q[NMAX], v[NMAX], frac, dt;
+    if (drives_in(&d, args) || read_list(args[8], q, d.n, "q") || read_list(args[9], v, d.n, "v")
+        || get_double(args[10], &frac) || get_double(args[11], &dt))
+        return NULL;
+    double tau[NMAX], current[NMAX], error[NMAX], enc[NMAX];
+    drive_core(&d, q, v, frac, dt, tau, current, error, enc);
+    if (drives_out(&d, args))
+        return NULL;
+    Py_ssize_t n = d.n;
     PyObject *t = new_list(tau, n), *cu = new_list(current, n), *er = new_list(error, n), *en = new_list(enc, n);
     if (t == NULL || cu == NULL || er == NULL || en == NULL) {
         Py_XDECREF(t);
@@ -177,7 +221,7 @@ static PyObject *drive_update(PyObject *self, PyObject *const *args, Py_ssize_t 
         Py_XDECREF(en);
         return NULL;
     }
-    return Py_BuildValue("(NNNNN)", t, cu, er, en, PyBool_FromLong(any_fold));
+    return Py_BuildValue("(NNNNN)", t, cu, er, en, PyBool_FromLong(d.any_fold));
 }
 
 /* DynamicsPeriod._relaxation: |v| sigma0 / (coulomb + stribeck exp(-w w)), w = v / v_s */
@@ -211,54 +255,41 @@ static int read_buffer(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writabl
     return 0;
 }
 
-/* dynamics_step(constants, q, v, z, stop_nm, tau_nm, relax, dt, friction, stops, aba, model, data, q_arr, v_arr,
-                 tau_buffer, state) -> (friction_nm | None, stop_nm | None, relax | None): DynamicsPeriod.step_reference;
-   q, v, z in place; the new friction and stop torques where they changed (None: keep), the relaxation rate at the new
-   v (None without friction). ABA is aba(model, data, q_arr, v_arr, tau_buffer); q, v go to state's first 2n floats. */
-static PyObject *dynamics_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
-{
-    (void)self;
-    if (nargs != 17) {
-        PyErr_SetString(PyExc_TypeError, "dynamics_step takes 17 arguments");
-        return NULL;
-    }
+/* The joints' state of one period, as doubles (DynamicsPeriod's lists), and what ABA needs. */
+typedef struct {
+    const double *C; /* JOINT_COLUMNS per joint */
     Py_ssize_t n;
-    const double *C = constants(args[0], JOINT_COLUMNS, &n);
-    if (C == NULL)
-        return NULL;
-    double q[NMAX], v[NMAX], z[NMAX], stop_nm[NMAX], tau_in[NMAX], relax[NMAX], dt;
-    int friction = PyObject_IsTrue(args[8]), stops = PyObject_IsTrue(args[9]);
-    if (friction < 0 || stops < 0 || read_list(args[1], q, n, "q") || read_list(args[2], v, n, "v")
-        || read_list(args[3], z, n, "z") || read_list(args[4], stop_nm, n, "stop_nm")
-        || read_list(args[5], tau_in, n, "tau_nm") || get_double(args[7], &dt))
-        return NULL;
-    double tau[NMAX], fr[NMAX];
+    double q[NMAX], v[NMAX], z[NMAX], stop_nm[NMAX], relax[NMAX], fr[NMAX];
+    int have_relax, friction, stops, stop_changed;
+    PyObject *aba, *aba_args[5], *state; /* aba(model, data, q_arr, v_arr, tau_buffer); state: q, v first */
+} Joints;
+
+/* DynamicsPeriod.step_reference on doubles (q, v, z, stop_nm, relax, fr in place). */
+static int dyn_core(Joints *j, const double *tau_in, double dt)
+{
+    Py_ssize_t n = j->n;
+    const double *C = j->C;
+    double tau[NMAX];
     for (Py_ssize_t i = 0; i < n; i++)
         tau[i] = tau_in[i];
-    if (friction) {
-        if (args[6] != Py_None) {
-            if (read_list(args[6], relax, n, "relax"))
-                return NULL;
-        } else if (relaxation(C, v, relax, n)) {
-            return NULL;
-        }
+    if (j->friction) {
+        if (!j->have_relax && relaxation(C, j->v, j->relax, n))
+            return -1;
         for (Py_ssize_t i = 0; i < n; i++) {
             const double *c = C + i * JOINT_COLUMNS;
-            double f = c[1] * z[i];
-            f += c[4] * v[i];
-            f -= c[5] * relax[i] * z[i];
-            fr[i] = f;
+            double f = c[1] * j->z[i];
+            f += c[4] * j->v[i];
+            f -= c[5] * j->relax[i] * j->z[i];
+            j->fr[i] = f;
             tau[i] = tau_in[i] - f;
         }
     }
-    int stop_changed = 0;
-    double stop[NMAX];
-    if (stops) { /* DynamicsPeriod._stops */
+    if (j->stops) { /* DynamicsPeriod._stops */
         double over[NMAX];
         int beyond = 0;
         for (Py_ssize_t i = 0; i < n; i++) {
             const double *c = C + i * JOINT_COLUMNS;
-            double lo = q[i] - c[6], hi = q[i] - c[7];
+            double lo = j->q[i] - c[6], hi = j->q[i] - c[7];
             double o = lo > 0.0 ? 0.0 : lo;
             o += hi < 0.0 ? 0.0 : hi;
             over[i] = o;
@@ -267,66 +298,100 @@ static PyObject *dynamics_step(PyObject *self, PyObject *const *args, Py_ssize_t
         }
         if (!beyond) {
             for (Py_ssize_t i = 0; i < n; i++) {
-                if (stop_nm[i] != 0.0)
-                    stop_changed = 1;
-                stop[i] = 0.0;
+                if (j->stop_nm[i] != 0.0)
+                    j->stop_changed = 1;
+                j->stop_nm[i] = 0.0;
             }
         } else {
-            stop_changed = 1;
+            j->stop_changed = 1;
             for (Py_ssize_t i = 0; i < n; i++) {
                 const double *c = C + i * JOINT_COLUMNS;
                 double o = over[i];
-                double push = -c[8] * o - c[9] * v[i] * (o != 0.0 ? 1.0 : 0.0);
+                double push = -c[8] * o - c[9] * j->v[i] * (o != 0.0 ? 1.0 : 0.0);
                 double s;
                 if (o < 0.0)
-                    s = stop[i] = push < 0.0 ? 0.0 : push;
+                    s = j->stop_nm[i] = push < 0.0 ? 0.0 : push;
                 else
-                    s = stop[i] = push > 0.0 ? 0.0 : push;
+                    s = j->stop_nm[i] = push > 0.0 ? 0.0 : push;
                 tau[i] = tau[i] + s;
             }
         }
     }
     Py_buffer tb, sb, ab;
-    if (read_buffer(args[15], &tb, n, 1, "tau_buffer"))
-        return NULL;
+    if (read_buffer(j->aba_args[4], &tb, n, 1, "tau_buffer"))
+        return -1;
     memcpy(tb.buf, tau, (size_t)n * sizeof(double));
     PyBuffer_Release(&tb);
-    PyObject *a = PyObject_Vectorcall(args[10], args + 11, 5, NULL); /* aba(model, data, q_arr, v_arr, tau_buffer) */
+    PyObject *a = PyObject_Vectorcall(j->aba, j->aba_args, 5, NULL);
     if (a == NULL)
-        return NULL;
+        return -1;
     if (read_buffer(a, &ab, n, 0, "aba's result")) {
         Py_DECREF(a);
-        return NULL;
+        return -1;
     }
     const double *acc = (const double *)ab.buf;
     for (Py_ssize_t i = 0; i < n; i++) {
-        double vi = v[i] = v[i] + acc[i] * dt;
-        q[i] += vi * dt;
+        double vi = j->v[i] = j->v[i] + acc[i] * dt;
+        j->q[i] += vi * dt;
     }
     PyBuffer_Release(&ab);
     Py_DECREF(a);
-    if (read_buffer(args[16], &sb, 2 * n, 1, "state"))
-        return NULL;
-    memcpy(sb.buf, q, (size_t)n * sizeof(double));
-    memcpy((double *)sb.buf + n, v, (size_t)n * sizeof(double));
+    if (read_buffer(j->state, &sb, 2 * n, 1, "state"))
+        return -1;
+    memcpy(sb.buf, j->q, (size_t)n * sizeof(double));
+    memcpy((double *)sb.buf + n, j->v, (size_t)n * sizeof(double));
     PyBuffer_Release(&sb);
-    if (friction) {
-        if (relaxation(C, v, relax, n))
-            return NULL;
+    if (j->friction) {
+        if (relaxation(C, j->v, j->relax, n))
+            return -1;
+        j->have_relax = 1;
         for (Py_ssize_t i = 0; i < n; i++) {
-            double den = 1.0 + dt * relax[i];
+            double den = 1.0 + dt * j->relax[i];
             if (den == 0.0) {
                 PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
-                return NULL;
+                return -1;
             }
-            z[i] = (z[i] + v[i] * dt) / den;
+            j->z[i] = (j->z[i] + j->v[i] * dt) / den;
         }
+    } else {
+        j->have_relax = 0;
     }
-    if (write_list(args[1], q, n) || write_list(args[2], v, n) || (friction && write_list(args[3], z, n)))
+    return 0;
+}
+
+/* Joints from (constants, q, v, z, stop_nm, relax, friction, stops, aba, model, data, q_arr, v_arr, tau_buffer,
+   state) at args[0..14]. */
+static int joints_in(Joints *j, PyObject *const *args)
+{
+    j->C = constants(args[0], JOINT_COLUMNS, &j->n);
+    if (j->C == NULL)
+        return -1;
+    Py_ssize_t n = j->n;
+    j->friction = PyObject_IsTrue(args[6]);
+    j->stops = PyObject_IsTrue(args[7]);
+    if (j->friction < 0 || j->stops < 0 || read_list(args[1], j->q, n, "q") || read_list(args[2], j->v, n, "v")
+        || read_list(args[3], j->z, n, "z") || read_list(args[4], j->stop_nm, n, "stop_nm"))
+        return -1;
+    j->have_relax = args[5] != Py_None;
+    if (j->have_relax && read_list(args[5], j->relax, n, "relax"))
+        return -1;
+    j->aba = args[8];
+    for (int k = 0; k < 5; k++)
+        j->aba_args[k] = args[9 + k];
+    j->state = args[14];
+    j->stop_changed = 0;
+    return 0;
+}
+
+/* q, v, z back into the lists at args[1..3]; (friction_nm | None, stop_nm | None, relax | None) out. */
+static PyObject *joints_out(Joints *j, PyObject *const *args)
+{
+    Py_ssize_t n = j->n;
+    if (write_list(args[1], j->q, n) || write_list(args[2], j->v, n) || (j->friction && write_list(args[3], j->z, n)))
         return NULL;
-    PyObject *fr_out = friction ? new_list(fr, n) : Py_NewRef(Py_None);
-    PyObject *stop_out = stop_changed ? new_list(stop, n) : Py_NewRef(Py_None);
-    PyObject *relax_out = friction ? new_list(relax, n) : Py_NewRef(Py_None);
+    PyObject *fr_out = j->friction ? new_list(j->fr, n) : Py_NewRef(Py_None);
+    PyObject *stop_out = j->stop_changed ? new_list(j->stop_nm, n) : Py_NewRef(Py_None);
+    PyObject *relax_out = j->have_relax ? new_list(j->relax, n) : Py_NewRef(Py_None);
     if (fr_out == NULL || stop_out == NULL || relax_out == NULL) {
         Py_XDECREF(fr_out);
         Py_XDECREF(stop_out);
@@ -336,11 +401,119 @@ static PyObject *dynamics_step(PyObject *self, PyObject *const *args, Py_ssize_t
     return Py_BuildValue("(NNN)", fr_out, stop_out, relax_out);
 }
 
+/* dynamics_step(constants, q, v, z, stop_nm, relax, friction, stops, aba, model, data, q_arr, v_arr, tau_buffer,
+                 state, tau_nm, dt) -> (friction_nm | None, stop_nm | None, relax | None): DynamicsPeriod.step_reference;
+   q, v, z in place; the new friction and stop torques where they changed (None: keep), the relaxation rate at the new
+   v (None without friction). q, v also go to state's first 2n floats (the arrays ABA reads). */
+static PyObject *dynamics_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 17) {
+        PyErr_SetString(PyExc_TypeError, "dynamics_step takes 17 arguments");
+        return NULL;
+    }
+    Joints j;
+    double tau[NMAX], dt;
+    if (joints_in(&j, args) || read_list(args[15], tau, j.n, "tau_nm") || get_double(args[16], &dt))
+        return NULL;
+    if (dyn_core(&j, tau, dt))
+        return NULL;
+    return joints_out(&j, args);
+}
+
+/* period(drive args[0..7], joint args[8..22], substeps, dt, t_s, contact)
+   -> ((friction_nm | None, stop_nm | None, relax | None), current, error, encoder, folds, mean_current, velocity,
+   encoder_end): ArmPhysics._integrate's sub-steps in one call, each a drive update (DrivePeriod.update) at its
+   fraction of the period, contact(tau, t, q) (adds the world's J^T f to the list tau; None: nothing acts) with q the
+   joints' list, then a physics step (DynamicsPeriod.step); then the mean active current over the sub-steps and the
+   velocity estimate (the encoder difference over the last sub-step). The drives' and joints' lists in place. */
+static PyObject *period(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 27) {
+        PyErr_SetString(PyExc_TypeError, "period takes 27 arguments");
+        return NULL;
+    }
+    Drives d;
+    Joints j;
+    PyObject *const *ja = args + 8;
+    double dt, t_s;
+    long substeps = PyLong_AsLong(args[23]);
+    if ((substeps == -1 && PyErr_Occurred()) || drives_in(&d, args) || joints_in(&j, ja)
+        || get_double(args[24], &dt) || get_double(args[25], &t_s))
+        return NULL;
+    if (substeps < 1 || d.n != j.n) {
+        PyErr_SetString(PyExc_ValueError, "period needs >= 1 sub-step and as many drives as joints");
+        return NULL;
+    }
+    PyObject *contact = args[26];
+    Py_ssize_t n = d.n;
+    double tau[NMAX], current[NMAX], error[NMAX], enc[NMAX], mean[NMAX], before[NMAX];
+    for (Py_ssize_t i = 0; i < n; i++)
+        mean[i] = 0.0;
+    for (long k = 0; k < substeps; k++) {
+        drive_core(&d, j.q, j.v, (double)(k + 1) / (double)substeps, dt, tau, current, error, enc);
+        for (Py_ssize_t i = 0; i < n; i++)
+            mean[i] += current[i];
+        if (contact != Py_None) {
+            PyObject *tl = new_list(tau, n), *t = PyFloat_FromDouble(t_s + (double)k * dt), *got = NULL;
+            if (tl != NULL && t != NULL && write_list(ja[1], j.q, n) == 0) {
+                PyObject *cargs[3] = {tl, t, ja[1]};
+                got = PyObject_Vectorcall(contact, cargs, 3, NULL);
+            }
+            Py_XDECREF(got);
+            Py_XDECREF(t);
+            if (got == NULL || read_list(tl, tau, n, "tau")) {
+                Py_XDECREF(tl);
+                return NULL;
+            }
+            Py_DECREF(tl);
+        }
+        for (Py_ssize_t i = 0; i < n; i++)
+            before[i] = enc[i];
+        if (dyn_core(&j, tau, dt))
+            return NULL;
+    }
+    double now[NMAX], velocity[NMAX];
+    for (Py_ssize_t i = 0; i < n; i++) { /* DriveBank.encoder_floats */
+        const double *c = d.C + i * DRIVE_COLUMNS;
+        double x = j.q[i] * c[0];
+        if (-RINT_MAX < x && x < RINT_MAX) {
+            double r = (x + RINT_SHIFT) - RINT_SHIFT;
+            now[i] = (r != 0.0 ? r : 0.0 * x) * c[1];
+        } else {
+            now[i] = rint(x) * c[1];
+        }
+        mean[i] /= (double)substeps;
+        velocity[i] = (now[i] - before[i]) / dt;
+    }
+    if (drives_out(&d, args))
+        return NULL;
+    PyObject *joints = joints_out(&j, ja);
+    if (joints == NULL)
+        return NULL;
+    PyObject *cu = new_list(current, n), *er = new_list(error, n), *en = new_list(enc, n);
+    PyObject *me = new_list(mean, n), *ve = new_list(velocity, n), *no = new_list(now, n);
+    if (cu == NULL || er == NULL || en == NULL || me == NULL || ve == NULL || no == NULL) {
+        Py_DECREF(joints);
+        Py_XDECREF(cu);
+        Py_XDECREF(er);
+        Py_XDECREF(en);
+        Py_XDECREF(me);
+        Py_XDECREF(ve);
+        Py_XDECREF(no);
+        return NULL;
+    }
+    return Py_BuildValue("(NNNNNNNN)", joints, cu, er, en, PyBool_FromLong(d.any_fold), me, ve, no);
+}
+
 static PyMethodDef methods[] = {
     {"drive_update", (PyCFunction)(void (*)(void))drive_update, METH_FASTCALL,
      "One drive loop update of every joint (hardware.sim.drive_period.DrivePeriod.update)."},
     {"dynamics_step", (PyCFunction)(void (*)(void))dynamics_step, METH_FASTCALL,
      "One physics sub-step (hardware.sim.dynamics_period.DynamicsPeriod.step)."},
+    {"period", (PyCFunction)(void (*)(void))period, METH_FASTCALL,
+     "A control period's sub-steps (hardware.sim.physics.ArmPhysics._integrate)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -2,12 +2,14 @@
 
 from typing import Any
 
-def drive_update(
-    constants: bytes, ref_start: list[float], dref: list[float], ff_a: list[float], integ: list[float],
-    i2t: list[float], folded: list[bool], limit_a: list[float], q: list[float], v: list[float], frac: float, dt: float,
-) -> tuple[list[float], list[float], list[float], list[float], bool]: ...  # fmt: skip
-def dynamics_step(
-    constants: bytes, q: list[float], v: list[float], z: list[float], stop_nm: list[float], tau_nm: list[float],
-    relax: list[float] | None, dt: float, friction: bool, stops: bool, aba: Any, model: Any, data: Any,
-    q_arr: Any, v_arr: Any, tau_buffer: Any, state: Any,
-) -> tuple[list[float] | None, list[float] | None, list[float] | None]: ...  # fmt: skip
+def drive_update(*args: Any) -> tuple[list[float], list[float], list[float], list[float], bool]:
+    """(constants, ref_start, dref, ff_a, integ, i2t, folded, limit_a, q, v, frac, dt) -> (tau, current, error,
+    encoder, folds)."""
+
+def dynamics_step(*args: Any) -> tuple[list[float] | None, list[float] | None, list[float] | None]:
+    """(constants, q, v, z, stop_nm, relax, friction, stops, aba, model, data, q_arr, v_arr, tau_buffer, state,
+    tau_nm, dt) -> (friction_nm, stop_nm, relax)."""
+
+def period(*args: Any) -> tuple[Any, ...]:
+    """(drive arguments, joint arguments, substeps, dt, t_s, contact) -> ((friction_nm, stop_nm, relax), current,
+    error, encoder, folds, mean_current, velocity, encoder_end)."""

@@ -12,6 +12,7 @@ gives NaN and a zero keeps numpy's sign). The loops call no functions: the per-t
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -21,6 +22,13 @@ from hardware.sim.scalar import RINT_MAX, RINT_SHIFT, rint
 
 #: The drives' state, one row of nq floats each, in this order in ``DriveBank.state``.
 STATE_ROWS = ("ref", "ref_start", "dref", "v_ff", "tau_ff", "ff_a", "integ", "i2t", "limit_a", "current_a", "error")
+
+
+class JointsForKernel(Protocol):
+    """What ``run_period`` needs of the joints' period (``hardware.sim.dynamics_period.DynamicsPeriod``)."""
+
+    def kernel_state(self, stops: bool) -> tuple[object, ...]: ...
+    def kernel_result(self, out: tuple[list[float] | None, list[float] | None, list[float] | None]) -> None: ...
 
 
 class DriveArrays(Protocol):
@@ -100,14 +108,34 @@ class DrivePeriod:
         """One loop update at fraction ``frac`` (0..1] of the period; returns the motor joint torque [N m].
         ``update_reference``'s law, computed by the C kernel (``hardware/sim/_kernel.c``: the same operations in
         the same order, bit for bit; tests/test_tick_kernel_sim.py compares them)."""
-        tau, self.current_a, self.error, self.encoder_rad, folds = _kernel.drive_update(
-            self._bank.loop_constants_packed, self.ref_start, self.dref, self.ff_a, self.integ, self.i2t,
-            self.folded, self.limit_a, q_rad, v_rad_s, frac, dt_s,
-        )  # fmt: skip
+        tau, self.current_a, self.error, self.encoder_rad, folds = _kernel.drive_update(*self.kernel_state(), q_rad,
+                                                                                       v_rad_s, frac, dt_s)  # fmt: skip
         if folds:
             self._folds = True
         tau_nm: list[float] = tau
         return tau_nm
+
+    def kernel_state(self) -> tuple[object, ...]:
+        """The C kernel's drive arguments (``drives_in`` in hardware/sim/_kernel.c): the constants, the state lists
+        (updated in place)."""
+        return (self._bank.loop_constants_packed, self.ref_start, self.dref, self.ff_a, self.integ, self.i2t,
+                self.folded, self.limit_a)  # fmt: skip
+
+    def run_period(
+        self, joints: JointsForKernel, substeps: int, dt_s: float, t_s: float, stops: bool,
+        contact: Callable[[list[float], float, list[float]], None] | None,
+    ) -> tuple[list[float], list[float], list[float]]:  # fmt: skip
+        """A control period's ``substeps`` sub-steps of ``dt_s`` from sim time t_s in one kernel call (``period`` in
+        hardware/sim/_kernel.c): each an ``update`` at its fraction of the period, ``contact(tau, t, q)`` (adds the
+        world's contact torques to tau in place; None: nothing acts), a physics step of ``joints``. Returns (the
+        active current averaged over the sub-steps [A], the velocity estimate: the encoder difference over the last
+        sub-step [rad/s], the encoder positions at the end [rad])."""
+        out = _kernel.period(*self.kernel_state(), *joints.kernel_state(stops), substeps, dt_s, t_s, contact)
+        joints.kernel_result(out[0])
+        self.current_a, self.error, self.encoder_rad, folds, mean, velocity, now = out[1:]
+        if folds:
+            self._folds = True
+        return mean, velocity, now
 
     def update_reference(self, q_rad: list[float], v_rad_s: list[float], frac: float, dt_s: float) -> list[float]:
         """``update`` in Python, the law as written (and the kernel's reference in the tests).

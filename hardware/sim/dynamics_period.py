@@ -81,12 +81,20 @@ class DynamicsPeriod:
     def step(self, tau_nm: list[float], dt_s: float, stops: bool = True) -> None:
         """Advance by dt under applied joint torques tau (``RigidArm.step``): ``step_reference``'s law, computed by
         the C kernel (``hardware/sim/_kernel.c``, bit for bit; tests/test_tick_kernel_sim.py compares them)."""
+        self.kernel_result(_kernel.dynamics_step(*self.kernel_state(stops), tau_nm, dt_s))
+
+    def kernel_state(self, stops: bool) -> tuple[object, ...]:
+        """The C kernel's joint arguments (``joints_in`` in hardware/sim/_kernel.c): the constants, the state lists
+        (updated in place), friction and stops on or off, ABA and its arguments, the arm's state array."""
         arm = self._arm
-        friction, stop, self._relax = _kernel.dynamics_step(
-            arm.constants_packed, self.q, self.v, self.z, self.stop_nm, tau_nm, self._relax, dt_s,
-            arm.friction_enabled, stops and arm.stops_enabled, pin.aba, arm.model, arm.data, arm.q, arm.v,
-            arm.tau_buffer, arm.state,
+        return (
+            arm.constants_packed, self.q, self.v, self.z, self.stop_nm, self._relax, arm.friction_enabled,
+            stops and arm.stops_enabled, pin.aba, arm.model, arm.data, arm.q, arm.v, arm.tau_buffer, arm.state,
         )  # fmt: skip
+
+    def kernel_result(self, out: tuple[list[float] | None, list[float] | None, list[float] | None]) -> None:
+        """Take the kernel's (friction torques, stop torques where they changed, relaxation rate) of its last step."""
+        friction, stop, self._relax = out
         if friction is not None:
             self.friction_nm = friction
         if stop is not None:

@@ -108,7 +108,19 @@ class ArmPhysics:
         return (True, *self._fault(drives, phys))
 
     def _integrate(self, drives: DrivePeriod, t_s: float) -> DynamicsPeriod:
-        """The period's sub-steps; the joint state it ends in."""
+        """The period's sub-steps, in one C kernel call (``DrivePeriod.run_period``; ``_integrate_reference`` is the
+        same in Python); the joint state it ends in."""
+        phys = self._dyn_period or self.dyn.begin()
+        stops = phys.near_limits(2.0 * self.period_s * max_abs(phys.v) + STOP_MARGIN_RAD)
+        contact = self._add_contact if self.forces.any_contact else None
+        mean, velocity, now = drives.run_period(phys, self.substeps, self.dt_s, t_s, stops, contact)
+        phys.store()
+        self.mean_current_a, self.velocity_rad_s = mean, velocity
+        self._enc_at = (phys.q[:], now)
+        return phys
+
+    def _integrate_reference(self, drives: DrivePeriod, t_s: float) -> DynamicsPeriod:
+        """``_integrate`` in Python, sub-step by sub-step (the kernel's reference in the tests)."""
         n, nq, dt = self.substeps, self.nq, self.dt_s
         phys = self._dyn_period or self.dyn.begin()
         q, v = phys.q, phys.v  # updated in place by phys.step
@@ -117,14 +129,14 @@ class ArmPhysics:
         mean = [0.0] * nq
         before = drives.encoder_rad
         for k in range(n):
-            tau = drives.update(q, v, (k + 1) / n, dt)
+            tau = drives.update_reference(q, v, (k + 1) / n, dt)
             current = drives.current_a
             for i in range(nq):
                 mean[i] += current[i]
             if contact:
                 self._add_contact(tau, t_s + k * dt, q)
             before = drives.encoder_rad
-            phys.step(tau, dt, stops)
+            phys.step_reference(tau, dt, stops)
         phys.store()
         now = self.drives.encoder_floats(q)
         velocity = [0.0] * nq
