@@ -223,9 +223,9 @@ def _announce(supervisor: Supervisor, tls_lines: list[str]) -> None:
 
     lines += banner_lines(s)
     lines.append(f"  processes:        control pid {supervisor.control.pid}, console pid {supervisor.console.pid}")
-    lines.append(f"  operator token:   {supervisor.token}")
-    if s.viewer_token is not None:
+    if s.viewer_token is not None:  # before the operator's: the last line of the banner (tests wait for it)
         lines.append(f"  viewer token:     {s.viewer_token.get_secret_value()}  (reads only)")
+    lines.append(f"  operator token:   {supervisor.token}")
     print("\n".join(lines), flush=True)
 
 

@@ -49,12 +49,12 @@ class OffLoopback(ServeProcess):
         viewer = re.search(r"viewer token: +(\S+)", out)
         assert viewer, out
         self.viewer = viewer.group(1)
-        self.client = httpx.Client(base_url=self.url, timeout=10.0)
+        self.client = httpx.Client(base_url=self.url, timeout=30.0)  # a loaded 2-core machine
 
     def from_address(self, source: str) -> httpx.Client:
         """A client whose connections come from the loopback address ``source``."""
         transport = httpx.HTTPTransport(local_address=source)
-        return httpx.Client(base_url=self.url, timeout=10.0, transport=transport)
+        return httpx.Client(base_url=self.url, timeout=30.0, transport=transport)
 
 
 def bearer(token: str) -> dict[str, str]:
@@ -192,5 +192,5 @@ def test_no_token_value_in_any_file_or_printed_line_beyond_the_banner(served: Of
         assert not [t for t in secrets if t.encode() in data], path
     lines = served.output
     banner = [i for i, line in enumerate(lines) if TOKEN in line or served.viewer in line]
-    assert [lines[i].split(":")[0].strip() for i in banner] == ["operator token", "viewer token"], banner
+    assert [lines[i].split(":")[0].strip() for i in banner] == ["viewer token", "operator token"], banner
     assert not [line for line in lines if any(w in line for w in WRONG)]

@@ -95,6 +95,13 @@ def hidden_number_boxes_css(slider_ids: list[str]) -> str:
     return f"<style>{_hide_boxes(slider_ids)}</style>"
 
 
+def masked_css(text_id: str) -> str:
+    """A ``<style>`` element that shows the text typed into the viser text input ``text_id`` (its GUI uuid: viser
+    1.1 gives it to the input's ``<label for>``, not to the input) as dots, like a password field."""
+    row = f'div.mantine-Flex-root:has(> div label[for="{text_id}"])'
+    return f"<style>{row} input {{ -webkit-text-security: disc; text-security: disc; }}</style>"
+
+
 def page_css(stop: str, reset: str, hidden_number_boxes: list[str]) -> str:
     """The ``<style>`` element of one browser's panel: ``stop`` and ``reset`` are the DOM ids of the STOP and
     Reset buttons (``dom_id``); ``hidden_number_boxes`` the sliders whose companion number box is hidden."""

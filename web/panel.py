@@ -5,11 +5,13 @@ position; under it the re-bias button (while the force estimates disagree), the 
 lock (name, token, take / release) and the tabs: Controls (``web.controls_tab``), Plots, Faults, Fixtures
 (``web.fixtures_editor``) and, on a simulated arm, Sim world.
 
-Every client gets the same panel; only the control holder's inputs are enabled (``set_owned``; STOP and the
-token field stay usable: the token alone arms STOP). The panel never talks to the port: each user action
-becomes a call on ``Actions`` (the page), which checks that client's lease on the server side. Values pushed
-from snapshots are assigned with ``client_id`` None in the resulting events, which the callbacks ignore: that
-is the guard against a REST -> page -> REST feedback loop.
+Every client gets the same panel; only the control holder's inputs are enabled (``set_owned``; STOP and the token
+field stay usable: the token alone arms STOP). A page that does not hold control says so ("Viewing"). The token
+field is a password field: what is typed shows as dots (``web.layout.masked_css``: viser 1.1 has no password input),
+is kept server-side once control is taken and emptied (``clear_token``); it never goes into a URL. The panel never
+talks to the port: each user action becomes a call on ``Actions`` (the page), which checks that client's lease on
+the server side. Values pushed from snapshots are assigned with ``client_id`` None in the resulting events, which
+the callbacks ignore: that is the guard against a REST -> page -> REST feedback loop.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import viser
 from controller.types import Gains, Snapshot
 from web.controls_tab import ControlsTab, TabActions, slider_from_k
 from web.fixtures_editor import FixtureActions, FixturesEditor
-from web.layout import STRIP_ID, dom_id, page_css
+from web.layout import STRIP_ID, dom_id, masked_css, page_css
 from web.plots import PlotsView
 from web.status import mode_text
 
@@ -34,6 +36,7 @@ WorldValue = float | tuple[bool, float]
 STOP_HINT_EMPTY = "Type the operator token to arm **STOP** (taking control is not needed to stop the arm)."
 STOP_HINT_ARMED = "**STOP is armed** with the token you typed (checked when you press it)."
 STOP_HINT_OWNED = "**STOP is armed**: you hold control."
+VIEWING_TEXT = "**Viewing**: everything is shown, every input is disabled; type the operator token to take control."
 
 
 class Actions(TabActions, FixtureActions, Protocol):
@@ -121,9 +124,11 @@ class ClientPanel:
     def _build_lock(self, gui: viser.GuiApi) -> None:
         a, cid = self.actions, self.cid
         with gui.add_folder("Control lock", order=3):
+            self.viewing = gui.add_markdown(VIEWING_TEXT)
             self.owner = gui.add_markdown("Control: free")
             self.name = gui.add_text("Your name", "", hint="1-64 of A-Z a-z 0-9 space _ . - ; empty: browser-<n>")
             self.token = gui.add_text("Operator token", "", hint="The operator token of this console")
+            gui.add_html(masked_css(dom_id(self.token)))
             self.stop_hint = gui.add_markdown(STOP_HINT_EMPTY)
             self.take = gui.add_button("Take control", icon=viser.Icon.LOCK_OPEN)
             self.release = gui.add_button("Release control", icon=viser.Icon.LOCK, visible=False)
@@ -149,6 +154,7 @@ class ClientPanel:
         for h in self.inputs:
             h.disabled = not owned
         self.take.visible = not owned
+        self.viewing.visible = not owned
         self.token.visible = not owned
         self.name.visible = not owned
         self.release.visible = owned
