@@ -3,7 +3,8 @@
 viser 1.1 serves plain HTTP and WebSocket only. With TLS on, the console serves viser's client (one
 self-contained ``index.html`` in the viser package, ``CLIENT_INDEX``) at ``/`` and relays the WebSocket the
 client opens on the page's own URL (``wss://host:port/``, subprotocol ``viser-v<version>``) to viser on
-loopback (``ws://127.0.0.1:<viser_port>/``), byte for byte in both directions. So a browser trusts one
+loopback (``ws://127.0.0.1:<viser_port>/``), message for message in both directions, holding at most
+``RELAY_QUEUE`` messages for a browser that does not read. So a browser trusts one
 certificate and one origin: the page, ``/api/...`` and ``/api/ws`` on one HTTPS port.
 
 ``add_page_relay(app, viser_port)`` adds both routes to the console's app.
@@ -33,6 +34,10 @@ log = logging.getLogger("wpconsole.relay")
 CLIENT_INDEX = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
 #: The largest message relayed from viser (its own server's limit) [bytes].
 MAX_MESSAGE_BYTES = 50 * 1024 * 1024
+#: Messages from viser the relay holds while the browser's socket does not drain. Small, so that a stalled browser
+#: stalls the relay's reading too: viser's pings then go unanswered and its delivery watch (``web.delivery``)
+#: sees the stall, as without the relay (the relay answers pings only when it reads).
+RELAY_QUEUE = 4
 
 
 @cache
@@ -76,7 +81,10 @@ def relay_endpoint(viser_port: int) -> object:
     async def relay(ws: WebSocket) -> None:
         offered = [p for p in ws.scope.get("subprotocols", []) if p.startswith("viser-v")]
         try:
-            upstream = await connect(url, subprotocols=offered or None, max_size=MAX_MESSAGE_BYTES, compression=None)  # type: ignore[arg-type]
+            upstream = await connect(
+                url, subprotocols=offered or None, max_size=MAX_MESSAGE_BYTES, max_queue=RELAY_QUEUE,  # type: ignore[arg-type]
+                compression=None, ping_interval=None,
+            )  # fmt: skip
         except (OSError, websockets.InvalidHandshake) as exc:
             log.warning("page relay: viser on %s unreachable: %s", url, exc)
             await ws.close(code=1011)
