@@ -176,10 +176,11 @@ def test_wrong_tokens_are_limited_per_address_and_audited(served: OffLoopback, t
     assert len(failed) == 5 and len(limited) == 46, (len(failed), len(limited))
     assert {e["address"] for e in failed + limited} == {"127.0.0.3"}
     assert {e["kind"] for e in failed} == {"POST /api/control/acquire", "GET /api/state"}
+    # (the recording may also hold "rec"'s own acquire: the audit is queued, the recording's start is not)
     taken_by = {e["owner"]: e["address"] for e in events if e["event"] in ("lock_acquired", "lock_forced")}
-    assert taken_by == {"carol": "127.0.0.1", "dave": "127.0.0.2"}, taken_by
-    refused = [e for e in events if e["event"] == "command" and e["outcome"] == "refused"]
-    assert refused and all(e["address"] == "127.0.0.3" for e in refused)
+    assert (taken_by["carol"], taken_by["dave"]) == ("127.0.0.1", "127.0.0.2"), taken_by
+    refused = [e for e in events if e["event"] == "command" and e["kind"] == "POST /api/control/acquire"]
+    assert len(refused) == 25 and all(e["address"] == "127.0.0.3" and e["outcome"] == "refused" for e in refused)
 
 
 def test_no_token_value_in_any_file_or_printed_line_beyond_the_banner(served: OffLoopback) -> None:
