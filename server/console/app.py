@@ -9,7 +9,8 @@ naming the field), the loop's refusal (409 with its reason); token and lease are
 by the routers' dependencies (``server.console.routes.deps``). Before any of that, a body over the settings'
 ``max_body_bytes`` is a 413 (``server.console.limits.BodyLimit``); the telemetry WebSockets are capped at
 ``max_viewers``; the event loop's lag is measured while it serves (``server.console.lag``, ``/api/health``).
-Roles and failed tokens: ``server.console.access`` (``app.state.access``); headers on every response, CORS only for
+Roles and failed tokens: ``server.console.access`` (``app.state.access``), the page behind a session when it is
+served here and reads need a token: ``server.console.page_gate``; headers on every response, CORS only for
 the settings' ``cors_origins``, and the client's address in the audit trail: ``server.console.headers``.
 """
 
@@ -33,6 +34,7 @@ from server.console.access import Access
 from server.console.headers import CORS_OPTIONS, ClientAddress, Hygiene
 from server.console.lag import LoopLag
 from server.console.limits import BodyLimit, ViewerLimit
+from server.console.page_gate import PageGate
 from server.console.routes import arm, control, fixtures, payload, recordings, sim, state, teach
 from server.console.routes.deps import Served
 from server.console.shared_state import SharedState
@@ -65,9 +67,10 @@ def create_app(runtime: Served) -> FastAPI:
     app.state.runtime = runtime
     app.state.lag = lag
     app.state.shared_state = SharedState(runtime.hub)
+    app.state.access = access_of(runtime)
+    app.add_middleware(PageGate, access=app.state.access)  # inside the body cap: it reads the login form
     app.add_middleware(BodyLimit, max_bytes=runtime.settings.max_body_bytes)
     app.add_middleware(ViewerLimit, max_viewers=runtime.settings.max_viewers)
-    app.state.access = access_of(runtime)
     if runtime.settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=list(runtime.settings.cors_origins), **CORS_OPTIONS)
     app.add_middleware(ClientAddress)

@@ -12,7 +12,8 @@ answers their preflights and only theirs (``CORS_OPTIONS``; ``server.console.app
 script (inline, then evaluated: ``'unsafe-inline' 'unsafe-eval'``), compiles WebAssembly (``'wasm-unsafe-eval'``),
 makes workers and images from ``blob:`` and ``data:`` URLs and talks to its own origin (``connect-src 'self'``:
 its WebSocket on the same host and port; CSP 3 browsers count ``ws``/``wss`` of the same origin as ``'self'``).
-Nothing from another origin loads, nothing may frame the page, forms post nowhere, no plug-ins.
+Nothing from another origin loads, nothing may frame the page, forms post only here (the page's login,
+``server.console.page_gate``), no plug-ins.
 
 ``ClientAddress`` sets ``server.console.audit.CLIENT_ADDRESS`` to the peer's address for the request (HTTP and
 WebSocket alike), so every ``/events`` entry written while it is handled carries it.
@@ -38,7 +39,7 @@ PAGE_CSP = "; ".join(
         "connect-src 'self' blob: data:",
         "object-src 'none'",
         "base-uri 'none'",
-        "form-action 'none'",
+        "form-action 'self'",
         "frame-ancestors 'none'",
     )
 )

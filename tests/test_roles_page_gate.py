@@ -1,0 +1,101 @@
+"""The page behind a token off loopback (issue 22 part B): ``serve --host 0.0.0.0 --tls-self-signed`` serves the
+page through the console's port, and without a session a browser gets a login form (401), not viser's client, and
+the page's WebSocket is refused; the viewer's or the operator's token posted in the form (never in a URL) opens a
+session (an ``HttpOnly; Secure; SameSite=Strict`` cookie) and then the page and its socket work; a wrong one is a
+403, counted per address (429 past the limit) like any other. The API keeps its own checks: the cookie is no
+token. Clients trust the generated CA and connect through 127.0.0.1 (127.0.0.4 for the wrong logins).
+"""
+
+from __future__ import annotations
+
+import ssl
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+import viser
+from server_support import TOKEN
+from tls_support import TlsServe
+from websockets.exceptions import InvalidStatus
+from websockets.sync.client import connect
+
+from server.console.headers import PAGE_CSP
+from server.console.page_gate import LOGIN_PATH, SESSION_COOKIE
+
+
+@pytest.fixture(scope="module")
+def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TlsServe]:
+    s = TlsServe(tmp_path_factory.mktemp("gate"), "--host", "0.0.0.0", "--tls-self-signed", viser=True)
+    try:
+        yield s
+    finally:
+        s.p.terminate()
+        s.finish()
+
+
+def viewer_token(srv: TlsServe) -> str:
+    return "".join(srv.output).split("viewer token:")[1].split()[0]
+
+
+def client(srv: TlsServe, source: str = "127.0.0.1") -> httpx.Client:
+    transport = httpx.HTTPTransport(local_address=source, verify=srv.trusting())
+    return httpx.Client(base_url=srv.url, timeout=30.0, transport=transport)
+
+
+def page_socket(srv: TlsServe, ctx: ssl.SSLContext, cookie: str | None = None) -> object:
+    headers = {"Cookie": f"{SESSION_COOKIE}={cookie}"} if cookie else {}
+    subprotocol = f"viser-v{viser.__version__}"
+    return connect(
+        f"wss://127.0.0.1:{srv.port}/",
+        ssl=ctx,
+        additional_headers=headers,
+        subprotocols=[subprotocol],  # type: ignore[list-item]
+    )
+
+
+def test_without_a_session_the_page_is_a_login_form_and_its_socket_is_refused(srv: TlsServe) -> None:
+    with client(srv) as c:
+        r = c.get("/")
+        assert r.status_code == 401 and 'type="password"' in r.text and f'action="{LOGIN_PATH}"' in r.text
+        assert len(r.content) < 5000  # not viser's client (800 kB)
+        assert r.headers["content-security-policy"] == PAGE_CSP and r.headers["x-content-type-options"] == "nosniff"
+        assert c.get("/api/health").status_code == 200
+    with pytest.raises(InvalidStatus) as info:
+        page_socket(srv, srv.trusting())
+    assert info.value.response.status_code == 403
+
+
+def test_a_token_posted_in_the_form_opens_the_page_and_its_socket(srv: TlsServe) -> None:
+    with client(srv) as c:
+        wrong = c.post(LOGIN_PATH, data={"token": "not-a-token-at-all"})
+        assert (
+            wrong.status_code == 403
+            and 'type="password"' in wrong.text
+            and SESSION_COOKIE not in wrong.headers.get("set-cookie", "")
+        )
+        r = c.post(LOGIN_PATH, data={"token": viewer_token(srv)})
+        assert r.status_code == 303 and r.headers["location"] == "/", r.text
+        cookie = r.headers["set-cookie"]
+        for attribute in ("HttpOnly", "Secure", "SameSite=Strict", "Path=/"):
+            assert attribute in cookie, cookie
+        sid = c.cookies[SESSION_COOKIE]
+        page = c.get("/")
+        assert page.status_code == 200 and len(page.content) > 100_000  # viser's client
+        assert c.get("/api/state").status_code == 401  # the cookie is no token: the API keeps its own checks
+    with page_socket(srv, srv.trusting(), sid) as ws:  # type: ignore[attr-defined]
+        assert ws.recv(timeout=30.0)  # viser's first message
+    with client(srv) as c:
+        r = c.post(LOGIN_PATH, data={"token": TOKEN})
+        assert r.status_code == 303 and c.get("/").status_code == 200
+
+
+def test_wrong_tokens_in_the_form_are_limited_like_any_other(srv: TlsServe, tmp_path: Path) -> None:
+    with client(srv, "127.0.0.4") as c:
+        codes = [c.post(LOGIN_PATH, data={"token": f"guess-{i:03d}-token"}).status_code for i in range(7)]
+        assert codes == [403] * 5 + [429] * 2, codes
+        r = c.post(LOGIN_PATH, data={"token": TOKEN})
+        assert r.status_code == 429 and 1 <= int(r.headers["Retry-After"]) <= 60
+        assert "too many failed authentications" in r.text
+    with client(srv, "127.0.0.5") as c:
+        assert c.post(LOGIN_PATH, data={"token": TOKEN}).status_code == 303
