@@ -11,11 +11,13 @@ from __future__ import annotations
 import ssl
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
 import viser
 from server_support import TOKEN
+from test_web_console import CHROMIUM_ARGS, chromium_path
 from tls_support import TlsServe
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
@@ -99,3 +101,29 @@ def test_wrong_tokens_in_the_form_are_limited_like_any_other(srv: TlsServe, tmp_
         assert "too many failed authentications" in r.text
     with client(srv, "127.0.0.5") as c:
         assert c.post(LOGIN_PATH, data={"token": TOKEN}).status_code == 303
+
+
+def log_in(pg: Any, url: str, token: str) -> None:
+    """Open the page at ``url`` in Chromium (``pg``), logging in through the form with ``token``."""
+    pg.goto(url)
+    pg.fill("input[name=token]", token)
+    pg.click("button[type=submit]")
+
+
+@pytest.mark.timeout(600)
+def test_a_browser_logs_in_with_the_viewer_token_and_sees_the_page(srv: TlsServe) -> None:
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        args = [*CHROMIUM_ARGS, f"--ignore-certificate-errors-spki-list={srv.spki}"]
+        b = p.chromium.launch(executable_path=chromium_path(), headless=True, args=args)
+        try:
+            pg = b.new_page(viewport={"width": 1280, "height": 900})
+            pg.set_default_timeout(120_000)
+            log_in(pg, f"https://127.0.0.1:{srv.port}/", viewer_token(srv))
+            pg.wait_for_function("() => document.body.innerText.includes('Control lock')", polling=100)
+            pg.get_by_text("Viewing", exact=False).first.wait_for()
+            assert pg.url == f"https://127.0.0.1:{srv.port}/"  # no token in it
+            assert max(pg.evaluate("[...document.querySelectorAll('canvas')].map((c) => c.width * c.height)")) > 0
+        finally:
+            b.close()
