@@ -170,3 +170,22 @@ def test_a_period_in_one_kernel_call_is_the_python_sub_steps_bit_for_bit() -> No
             [b.mean_current_a, b.velocity_rad_s, *b._enc_at]
         ), f"period {k}: the readout differs"
     assert np.any(arms[0].dyn.v != 0.0) and np.abs(arms[0].dyn.q - q0).max() > 0.01, "the arm must move"
+
+
+def test_the_readout_is_the_reference_bit_for_bit() -> None:
+    """``Readout.sample``'s floats (``hardware.sim._kernel.readout``) against ``readout_reference`` on random states,
+    with and without the wrist sensor, currents from rest to saturation (the per-mille quantisation, signed zeros)."""
+    import hardware.sim._kernel as _kernel
+    from hardware.sim.drive import CURRENT_NOISE_A
+    from hardware.sim.readout import readout_reference
+
+    rng = np.random.default_rng(25)
+    lsb = (np.array([10.0, 8.0, 6.0, 3.0, 2.0]) * 1e-3).tolist()
+    for case in range(500):
+        q, dq = rng.uniform(-2, 2, 5).tolist(), rng.standard_normal(5).tolist()
+        mean = (rng.standard_normal(5) * rng.choice([0.0, 1e-4, 1.0, 20.0])).tolist()
+        noise = rng.standard_normal(11) * rng.choice([0.0, 1.0])
+        ft_noise, ft_bias = [0.1] * 3 + [0.005] * 3, rng.uniform(-0.15, 0.15, 6).tolist()
+        force = rng.standard_normal(3).tolist() if case % 2 else None
+        args = (q, dq, mean, noise, lsb, CURRENT_NOISE_A, ft_noise, ft_bias, force)
+        assert _kernel.readout(*args) == readout_reference(*args), f"case {case}"

@@ -53,13 +53,13 @@ STEP_SENSOR_CALLS = 148  # 141.0 with the observer and the DLS iteration in C (c
 #: Controller.step, force from currents: momentum observer and friction band instead of the sensor.
 STEP_CURRENT_CALLS = 128  # 121.5 with the observer's joints and the DLS iteration in C; fc9b444: 236.9
 #: SimArm.command + read: drives, physics sub-steps (dynamics, world forces), sensor and current readout.
-SIM_SENSOR_CALLS = 53  # 50.0 with the period's sub-steps in one C call (hardware/sim/_kernel.c); fc9b444: 113.0
+SIM_SENSOR_CALLS = 52  # 49.0: the period and the readout in C (hardware/sim/_kernel.c); fc9b444: 113.0
 #: The same arm under the force from currents (it differs only by the motion the controller drives it through).
-SIM_CURRENT_CALLS = 53  # 50.0 with the period's sub-steps in one C call; fc9b444: 113.7
+SIM_CURRENT_CALLS = 52  # 49.0: the period and the readout in C; fc9b444: 113.7
 #: ControlLoop.tick, wrist sensor: inbox, read, Controller.step, guard, command, timing, snapshot.
-TICK_SENSOR_CALLS = 258  # 245.6 with the C kernels (controller/, hardware/sim/); fc9b444: 438.0
+TICK_SENSOR_CALLS = 257  # 244.6 with the C kernels (controller/, hardware/sim/); fc9b444: 438.0
 #: ControlLoop.tick, force from currents.
-TICK_CURRENT_CALLS = 240  # 228.0 with the C kernels; fc9b444: 414.7
+TICK_CURRENT_CALLS = 239  # 227.0 with the C kernels; fc9b444: 414.7
 
 BUDGETS = {
     ("Controller.step", "sensor"): STEP_SENSOR_CALLS,

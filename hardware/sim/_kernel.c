@@ -507,11 +507,69 @@ static PyObject *period(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     return Py_BuildValue("(NNNNNNNN)", joints, cu, er, en, PyBool_FromLong(d.any_fold), me, ve, no);
 }
 
+/* readout(q_enc, dq, mean_current, noise, lsb, current_noise_a, ft_noise, ft_bias, force_ee) -> bytes:
+   hardware.sim.readout.readout_reference (the sample's floats packed: q, dq, the noisy quantised currents and, with
+   force_ee (None: no sensor), the wrench = noise * ft_noise + ft_bias + (force_ee, 0, 0, 0)). noise: a float64 array
+   of n + 6 standard normals. */
+static PyObject *readout(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 9) {
+        PyErr_SetString(PyExc_TypeError, "readout takes 9 arguments");
+        return NULL;
+    }
+    if (!PyList_Check(args[0])) {
+        PyErr_SetString(PyExc_ValueError, "q_enc must be a list of floats");
+        return NULL;
+    }
+    Py_ssize_t n = PyList_GET_SIZE(args[0]);
+    if (n < 1 || n > NMAX) {
+        PyErr_Format(PyExc_ValueError, "1 to %d joints, got %zd", NMAX, n);
+        return NULL;
+    }
+    double out[3 * NMAX + 6], mean[NMAX], lsb[NMAX], ft_noise[6], ft_bias[6], force[3], noise_a;
+    int sensor = args[8] != Py_None;
+    if (read_list(args[0], out, n, "q_enc") || read_list(args[1], out + n, n, "dq")
+        || read_list(args[2], mean, n, "mean_current") || read_list(args[4], lsb, n, "lsb")
+        || get_double(args[5], &noise_a) || read_list(args[6], ft_noise, 6, "ft_noise")
+        || read_list(args[7], ft_bias, 6, "ft_bias") || (sensor && read_list(args[8], force, 3, "force_ee")))
+        return NULL;
+    Py_buffer nb;
+    if (read_buffer(args[3], &nb, n + 6, 0, "noise"))
+        return NULL;
+    const double *noise = (const double *)nb.buf;
+    double *current = out + 2 * n, *wrench = out + 3 * n;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (lsb[i] == 0.0) {
+            PyBuffer_Release(&nb);
+            PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
+            return NULL;
+        }
+        double x = (mean[i] + noise_a * noise[i]) / lsb[i];
+        if (-RINT_MAX < x && x < RINT_MAX) {
+            double r = (x + RINT_SHIFT) - RINT_SHIFT;
+            current[i] = (r != 0.0 ? r : 0.0 * x) * lsb[i];
+        } else {
+            current[i] = rint(x) * lsb[i];
+        }
+    }
+    if (sensor) {
+        for (int j = 0; j < 6; j++)
+            wrench[j] = noise[n + j] * ft_noise[j] + ft_bias[j];
+        for (int j = 0; j < 3; j++)
+            wrench[j] += force[j];
+    }
+    PyBuffer_Release(&nb);
+    return PyBytes_FromStringAndSize((const char *)out, (Py_ssize_t)((3 * n + (sensor ? 6 : 0)) * sizeof(double)));
+}
+
 static PyMethodDef methods[] = {
     {"drive_update", (PyCFunction)(void (*)(void))drive_update, METH_FASTCALL,
      "One drive loop update of every joint (hardware.sim.drive_period.DrivePeriod.update)."},
     {"dynamics_step", (PyCFunction)(void (*)(void))dynamics_step, METH_FASTCALL,
      "One physics sub-step (hardware.sim.dynamics_period.DynamicsPeriod.step)."},
+    {"readout", (PyCFunction)(void (*)(void))readout, METH_FASTCALL,
+     "One sample's floats, packed (hardware.sim.readout.Readout.sample)."},
     {"period", (PyCFunction)(void (*)(void))period, METH_FASTCALL,
      "A control period's sub-steps (hardware.sim.physics.ArmPhysics._integrate)."},
     {NULL, NULL, 0, NULL},

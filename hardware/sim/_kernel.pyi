@@ -13,3 +13,6 @@ def dynamics_step(*args: Any) -> tuple[list[float] | None, list[float] | None, l
 def period(*args: Any) -> tuple[Any, ...]:
     """(drive arguments, joint arguments, substeps, dt, t_s, contact) -> ((friction_nm, stop_nm, relax), current,
     error, encoder, folds, mean_current, velocity, encoder_end)."""
+
+def readout(*args: Any) -> bytes:
+    """(q_enc, dq, mean_current, noise, lsb, current_noise_a, ft_noise, ft_bias, force_ee) -> the packed floats."""

@@ -18,6 +18,7 @@ import struct
 
 import numpy as np
 
+import hardware.sim._kernel as _kernel
 from hardware.base import ArmState, Fault
 from hardware.sim.drive import CURRENT_NOISE_A, DriveBank
 from hardware.sim.scalar import RINT_MAX, RINT_SHIFT, rint
@@ -57,26 +58,42 @@ class Readout:
         """The state at t: encoder positions, velocity estimate, mean active currents (true, as floats), the
         force on the hand in end-effector axes (3; None: no sensor), (enabled, stopped, faults)."""
         n = self._nq
-        noise = self._rng.standard_normal(out=self._noise).tolist()  # n + 6 normals, into a buffer
-        current, big, shift = [0.0] * n, RINT_MAX, RINT_SHIFT
-        for i, lsb in enumerate(self._lsb):  # np.rint((mean + CURRENT_NOISE_A * noise[:n]) / lsb) * lsb
-            x = (mean_current_a[i] + CURRENT_NOISE_A * noise[i]) / lsb
-            if -big < x < big:
-                r = (x + shift) - shift
-                current[i] = (r if r != 0.0 else 0.0 * x) * lsb  # 0.0 * x: numpy's signed zero
-            else:
-                current[i] = rint(x) * lsb
-        wrench: list[float] = []
-        if force_ee_n is not None:  # noise[n:] * ft_noise + bias, plus the force on the first three
-            wrench = [0.0] * 6
-            for j, s in enumerate(self._ft_noise):
-                wrench[j] = noise[n + j] * s + self._ft_bias[j]
-            for j in range(3):
-                wrench[j] += force_ee_n[j]
-        # One immutable buffer: its arrays are read-only and cannot be made writeable.
-        buf = np.frombuffer(self._packers[bool(wrench)].pack(*q_enc_rad, *dq_rad_s, *current, *wrench))
+        noise = self._rng.standard_normal(out=self._noise)  # n + 6 normals, into a buffer
+        wrench = force_ee_n is not None
+        args = (q_enc_rad, dq_rad_s, mean_current_a, noise, self._lsb, CURRENT_NOISE_A, self._ft_noise, self._ft_bias)
+        # One immutable buffer: its arrays are read-only and cannot be made writeable (the floats packed by the C
+        # kernel, hardware/sim/_kernel.c; readout_reference is the same in Python)
+        buf = np.frombuffer(_kernel.readout(*args, force_ee_n))
         enabled, stopped, faults = flags
         # positional (t_s, q_rad, dq_rad_s, current_a, wrench, enabled, stopped, faults): cheaper than keywords
         return ArmState(
             t_s, buf[:n], buf[n : 2 * n], buf[2 * n : 3 * n], buf[3 * n :] if wrench else None, enabled, stopped, faults
         )
+
+
+def readout_reference(
+    q_enc_rad: list[float], dq_rad_s: list[float], mean_current_a: list[float], noise_arr: np.ndarray,
+    lsb_a: list[float], current_noise_a: float, ft_noise: list[float], ft_bias: list[float],
+    force_ee_n: list[float] | None,
+) -> bytes:  # fmt: skip
+    """The sample's floats packed (q, dq, currents, and the wrench with a sensor): the currents
+    np.rint((mean + current_noise_a * noise[:n]) / lsb) * lsb, the wrench noise[n:] * ft_noise + bias plus the
+    force on the first three; ``Readout.sample`` runs it compiled (``hardware.sim._kernel.readout``)."""
+    n = len(q_enc_rad)
+    noise = noise_arr.tolist()
+    current, big, shift = [0.0] * n, RINT_MAX, RINT_SHIFT
+    for i, lsb in enumerate(lsb_a):
+        x = (mean_current_a[i] + current_noise_a * noise[i]) / lsb
+        if -big < x < big:
+            r = (x + shift) - shift
+            current[i] = (r if r != 0.0 else 0.0 * x) * lsb  # 0.0 * x: numpy's signed zero
+        else:
+            current[i] = rint(x) * lsb
+    wrench: list[float] = []
+    if force_ee_n is not None:
+        wrench = [0.0] * 6
+        for j, s in enumerate(ft_noise):
+            wrench[j] = noise[n + j] * s + ft_bias[j]
+        for j in range(3):
+            wrench[j] += force_ee_n[j]
+    return struct.pack(f"@{3 * n + len(wrench)}d", *q_enc_rad, *dq_rad_s, *current, *wrench)
