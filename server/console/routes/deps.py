@@ -106,7 +106,8 @@ AccessDep = Annotated[Access, Depends(access)]
 
 
 def client_address(request: Request) -> str:
-    """The address the request came from (the peer of its connection; no forwarding header is trusted)."""
+    """The address the request came from, as uvicorn reports it (the connection's peer; ``X-Forwarded-For`` only
+    from 127.0.0.1, a proxy on this machine)."""
     return request.client.host if request.client is not None else "unknown"
 
 
