@@ -4,6 +4,10 @@ the page's WebSocket is refused; the viewer's or the operator's token posted in 
 session (an ``HttpOnly; Secure; SameSite=Strict`` cookie) and then the page and its socket work; a wrong one is a
 403, counted per address (429 past the limit) like any other. The API keeps its own checks: the cookie is no
 token. Clients trust the generated CA and connect through 127.0.0.1 (127.0.0.4 for the wrong logins).
+
+In Chromium (trusting the server's key alone, its SPKI hash) a viewer logs in and gets the page with the console's
+restrictive ``Content-Security-Policy`` (``server.console.headers``), under which viser's client still works; a page
+without control says "Viewing", its token field is a password field, and the viewer token takes no control.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import httpx
 import pytest
 import viser
 from server_support import TOKEN
-from test_web_console import CHROMIUM_ARGS, chromium_path
+from test_web_console import CHROMIUM_ARGS, chromium_path, gui_input, wait_for
 from tls_support import TlsServe
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
@@ -103,27 +107,56 @@ def test_wrong_tokens_in_the_form_are_limited_like_any_other(srv: TlsServe, tmp_
         assert c.post(LOGIN_PATH, data={"token": TOKEN}).status_code == 303
 
 
-def log_in(pg: Any, url: str, token: str) -> None:
-    """Open the page at ``url`` in Chromium (``pg``), logging in through the form with ``token``."""
+def log_in(pg: Any, url: str, token: str) -> Any:
+    """Open the page at ``url`` in Chromium (``pg``) through the login form with ``token``; the page's response."""
     pg.goto(url)
-    pg.fill("input[name=token]", token)
-    pg.click("button[type=submit]")
+    with pg.expect_response(lambda r: r.url == url and r.request.method == "GET" and r.status == 200) as page:
+        pg.fill("input[name=token]", token)
+        pg.click("button[type=submit]")
+    return page.value
 
 
-@pytest.mark.timeout(600)
-def test_a_browser_logs_in_with_the_viewer_token_and_sees_the_page(srv: TlsServe) -> None:
+VIOLATIONS_JS = "window.__csp = []; document.addEventListener('securitypolicyviolation', (e) => "
+VIOLATIONS_JS += "window.__csp.push(`${e.violatedDirective} ${e.blockedURI}`));"
+
+
+@pytest.mark.timeout(900)
+def test_in_chromium_a_viewer_logs_in_sees_the_page_under_the_csp_and_changes_nothing(srv: TlsServe) -> None:
+    """The viewer logs in through the form and gets the page with the CSP, under which viser's client works (no
+    violation, the 3D canvas, the strip following a mode set over REST); the page says "Viewing", its token field
+    shows dots, the viewer token typed there takes no control, the operator's does and "Viewing" goes."""
     from playwright.sync_api import sync_playwright
 
+    url, viewer = f"https://127.0.0.1:{srv.port}/", viewer_token(srv)
     with sync_playwright() as p:
         args = [*CHROMIUM_ARGS, f"--ignore-certificate-errors-spki-list={srv.spki}"]
         b = p.chromium.launch(executable_path=chromium_path(), headless=True, args=args)
         try:
             pg = b.new_page(viewport={"width": 1280, "height": 900})
             pg.set_default_timeout(120_000)
-            log_in(pg, f"https://127.0.0.1:{srv.port}/", viewer_token(srv))
+            pg.add_init_script(VIOLATIONS_JS)
+            headers = log_in(pg, url, viewer).headers
+            assert headers["content-security-policy"] == PAGE_CSP and headers["x-content-type-options"] == "nosniff"
             pg.wait_for_function("() => document.body.innerText.includes('Control lock')", polling=100)
+            assert pg.url == url  # no token in it
+            assert max(pg.evaluate("[...document.querySelectorAll('canvas')].map((c) => c.width * c.height)")) > 100_000
+            lease = srv.acquire("rest")
+            assert srv.client.put("/api/mode", json={"mode": "follow"}, headers=srv.h(lease)).status_code == 200
+            pg.wait_for_function("() => document.querySelector('#wp-strip').innerText.includes('follow')", polling=100)
+            assert srv.client.post("/api/control/release", headers=srv.h(lease)).status_code == 200
             pg.get_by_text("Viewing", exact=False).first.wait_for()
-            assert pg.url == f"https://127.0.0.1:{srv.port}/"  # no token in it
-            assert max(pg.evaluate("[...document.querySelectorAll('canvas')].map((c) => c.width * c.height)")) > 0
+            field = gui_input(pg, "Operator token")
+            assert field.evaluate("(e) => getComputedStyle(e).webkitTextSecurity") == "disc"
+            field.fill(viewer)
+            pg.get_by_role("button", name="Take control").click()
+            pg.get_by_text("wrong operator token").first.wait_for()
+            assert srv.client.get("/api/control", headers=srv.h()).json()["held"] is False
+            field.fill(TOKEN)
+            pg.get_by_role("button", name="Take control").click()
+            held = lambda: srv.client.get("/api/control", headers=srv.h()).json()["held"]  # noqa: E731
+            wait_for(held, 60.0, "the page to take control")
+            pg.get_by_role("button", name="Release control").wait_for()
+            assert not pg.get_by_text("Viewing", exact=False).first.is_visible()
+            assert pg.evaluate("window.__csp") == []
         finally:
             b.close()
