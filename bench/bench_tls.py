@@ -10,7 +10,9 @@ loopback, one plain, one ``--tls-self-signed``, both with the operator page.
   per second each page's socket receives, and the console's CPU per page [ms/s] beyond the console's without
   pages (measured before they open).
 
-Prints every figure for both and the ratios TLS / plain. Wall-clock figures are medians over ``--repeat`` runs.
+``--caddy``: also the plain console behind Debian's Caddy (TLS there, the same certificate; the reverse-proxy
+alternative to the relay), its CPU figures the console's and Caddy's together. Prints every figure for each and
+the ratios against plain. Wall-clock figures are medians over ``--repeat`` runs.
 
     .venv/bin/python bench/bench_tls.py [--clients 10] [--pages 2] [--rate-hz 50] [--seconds 10] [--repeat 3]
 """
@@ -22,11 +24,13 @@ import asyncio
 import os
 import re
 import shutil
+import socket
 import ssl
 import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,6 +52,9 @@ class Server:
     ctx: ssl.SSLContext | None
     console_pid: int
     spki: str | None
+    banner: str = ""
+    #: Other processes whose CPU counts with the console's (a reverse proxy in front of it).
+    extra_pids: tuple[int, ...] = ()
     pages: tuple[list[object], list[int]] = ([], [])
 
 
@@ -62,6 +69,7 @@ def start(tmp: Path, tls: bool) -> Server:
         out += line
         if "operator token" in line:
             break
+    threading.Thread(target=lambda: [None for _ in p.stdout], daemon=True).start()  # type: ignore[union-attr]
     m = re.search(r"REST \+ WebSocket: (https?://[\d.]+:\d+)/api", out)
     if not m:
         raise SystemExit(f"server did not start:\n{out}")
@@ -73,13 +81,66 @@ def start(tmp: Path, tls: bool) -> Server:
     assert page is not None, out
     health = httpx.get(f"{base}/api/health", verify=ctx or True).json()
     return Server(
-        p, base, base.replace("http", "ws"), page.group(1) + "/", ctx, health["console_pid"], spki and spki.group(1)
+        p,
+        base,
+        base.replace("http", "ws"),
+        page.group(1) + "/",
+        ctx,
+        health["console_pid"],
+        spki and spki.group(1),
+        out,
     )
 
 
 def cpu_s(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) * TICK_S  # utime, stime
+    return (int(fields[11]) + int(fields[12])) * TICK_S  # utime, stime (all its threads)
+
+
+def server_cpu(s: Server) -> float:
+    return sum(cpu_s(pid) for pid in (s.console_pid, *s.extra_pids))
+
+
+CADDYFILE = """{{
+    admin off
+    auto_https off
+}}
+https://127.0.0.1:{port} {{
+    tls {cert} {key}
+    handle /api/* {{
+        reverse_proxy {api}
+    }}
+    handle {{
+        reverse_proxy {page}
+    }}
+}}
+"""
+
+
+def start_caddy(tmp: Path, plain: Server, tls: Server) -> tuple[subprocess.Popen[str], Server]:
+    """Caddy in front of the plain console (its API and viser's own port) with the TLS console's certificate: the
+    reverse-proxy alternative to the relay, on one HTTPS origin too."""
+    cert = re.search(r"TLS: +certificate (\S+) for", tls.banner)
+    assert cert is not None, tls.banner
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    conf = tmp / "Caddyfile"
+    key = Path(cert.group(1)).with_suffix(".key")
+    api, page = plain.base.split("//")[1], plain.page_http.split("//")[1].rstrip("/")
+    conf.write_text(CADDYFILE.format(port=port, cert=cert.group(1), key=key, api=api, page=page))
+    cmd = [shutil.which("caddy") or "caddy", "run", "--config", str(conf), "--adapter", "caddyfile"]
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
+    base = f"https://127.0.0.1:{port}"
+    for _ in range(100):
+        try:
+            httpx.get(f"{base}/api/health", verify=tls.ctx or True)
+            break
+        except httpx.HTTPError:
+            time.sleep(0.1)
+    proxied = Server(p, base, base.replace("https", "wss"), base + "/", tls.ctx, plain.console_pid, tls.spki)
+    proxied.extra_pids = (p.pid,)
+    return p, proxied
 
 
 def rest_round_trips(s: Server, n: int, fresh: bool) -> list[float]:
@@ -116,26 +177,26 @@ def stream_cpu(s: Server, url: str, clients: int, seconds: float) -> tuple[float
     async def run() -> list[tuple[int, int]]:
         return await asyncio.gather(*(_stream(s, url, seconds) for _ in range(clients)))
 
-    c0, t0 = cpu_s(s.console_pid), time.monotonic()
+    c0, t0 = server_cpu(s), time.monotonic()
     got = asyncio.run(run())
     dt = time.monotonic() - t0
-    cpu_ms = (cpu_s(s.console_pid) - c0) / dt * 1000.0
+    cpu_ms = (server_cpu(s) - c0) / dt * 1000.0
     return cpu_ms, sum(g[0] for g in got) / clients / seconds, sum(g[1] for g in got) / clients / seconds
 
 
 def idle_cpu(s: Server, seconds: float) -> float:
-    c0, t0 = cpu_s(s.console_pid), time.monotonic()
+    c0, t0 = server_cpu(s), time.monotonic()
     time.sleep(seconds)
-    return (cpu_s(s.console_pid) - c0) / (time.monotonic() - t0) * 1000.0
+    return (server_cpu(s) - c0) / (time.monotonic() - t0) * 1000.0
 
 
 def page_figures(s: Server, pages: list[object], counts: list[int], seconds: float) -> tuple[float, float]:
     """(console CPU [ms/s], WebSocket frames per second per page) while ``pages`` (open, connected) run."""
-    del pages
-    n0, c0, t0 = sum(counts), cpu_s(s.console_pid), time.monotonic()
-    time.sleep(seconds)
+    pages[0].wait_for_timeout(500)  # type: ignore[attr-defined]  # the frames so far counted
+    n0, c0, t0 = sum(counts), server_cpu(s), time.monotonic()
+    pages[0].wait_for_timeout(seconds * 1000.0)  # type: ignore[attr-defined]  # Playwright delivers events meanwhile
     dt = time.monotonic() - t0
-    return (cpu_s(s.console_pid) - c0) / dt * 1000.0, (sum(counts) - n0) / dt / max(1, len(counts))
+    return (server_cpu(s) - c0) / dt * 1000.0, (sum(counts) - n0) / dt / max(1, len(counts))
 
 
 def open_pages(browser: object, s: Server, n: int) -> tuple[list[object], list[int]]:
@@ -149,7 +210,7 @@ def open_pages(browser: object, s: Server, n: int) -> tuple[list[object], list[i
             ws.on("framereceived", lambda _payload: counts.__setitem__(i, counts[i] + 1))  # type: ignore[attr-defined]
 
         pg.on("websocket", on_socket)
-        pg.goto(s.page_http)
+        pg.goto(s.page_http, timeout=180_000)
         pg.wait_for_function("() => document.body.innerText.includes('Control lock')", timeout=180_000)
         pages.append(pg)
     return pages, counts
@@ -186,20 +247,24 @@ def main() -> int:
     ap.add_argument("--rate-hz", type=float, default=50.0)
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--caddy", action="store_true", help="also Caddy (Debian's) in front of the plain console")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_tls_"))
     servers = {"plain": start(tmp / "plain", tls=False), "tls": start(tmp / "tls", tls=True)}
+    caddy = None
+    if args.caddy:
+        caddy, servers["caddy"] = start_caddy(tmp, servers["plain"], servers["tls"])
     runs: dict[str, list[dict[str, float]]] = {k: [] for k in servers}
     from playwright.sync_api import sync_playwright
 
     chromium = ["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]
     pw = None
     try:
-        pw = sync_playwright().start()
         time.sleep(3.0)  # both loops ticking
         for _ in range(args.repeat):
             for name, s in servers.items():  # interleaved: the machine's load falls on both alike
                 runs[name].append(measure(s, args))
+        pw = sync_playwright().start()  # its event loop in this thread: after the asyncio phases
         for s in servers.values():
             trust = [f"--ignore-certificate-errors-spki-list={s.spki}"] if s.spki else []
             browser = pw.chromium.launch(executable_path=shutil.which("chromium"), headless=True, args=chromium + trust)
@@ -211,17 +276,23 @@ def main() -> int:
     finally:
         if pw is not None:
             pw.stop()
-        for s in servers.values():
-            s.p.terminate()
-            s.p.wait(30)
+        if caddy is not None:
+            caddy.terminate()
+            caddy.wait(10)
+        for name in ("plain", "tls"):
+            servers[name].p.terminate()
+            servers[name].p.wait(30)
         shutil.rmtree(tmp, ignore_errors=True)
     print(f"load average {os.getloadavg()[0]:.1f}; medians of {args.repeat} interleaved runs")
-    print(f"{'figure':58s} {'plain':>9s} {'TLS':>9s} {'TLS/plain':>9s}")
+    if caddy is not None:
+        print("caddy: the plain console behind Caddy (TLS at Caddy); its CPU counts the console's and Caddy's")
+    names = list(servers)
+    head = "".join(f"{n:>9s}" for n in names) + "".join(f"{n + '/plain':>13s}" for n in names[1:])
+    print(f"{'figure':58s} {head}")
     for key in runs["plain"][0]:
-        plain = statistics.median(r[key] for r in runs["plain"])
-        tls = statistics.median(r[key] for r in runs["tls"])
-        ratio = f"{tls / plain:9.2f}" if plain > 0 else "        -"
-        print(f"{key:58s} {plain:9.2f} {tls:9.2f} {ratio}")
+        med = {n: statistics.median(r[key] for r in runs[n]) for n in names}
+        ratios = "".join(f"{med[n] / med['plain']:13.2f}" if med["plain"] > 0 else f"{'-':>13s}" for n in names[1:])
+        print(f"{key:58s} {''.join(f'{med[n]:9.2f}' for n in names)}{ratios}")
     return 0
 
 
