@@ -22,8 +22,12 @@ class Unauthorized(PortError):
     status = 401
 
 
+class WrongToken(Unauthorized):
+    """A token that is not this console's (401: not authenticated; counted per address by the console)."""
+
+
 class Forbidden(PortError):
-    """Wrong token (403)."""
+    """Authenticated but not allowed (403), e.g. a write with the viewer token."""
 
     status = 403
 

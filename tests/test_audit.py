@@ -65,7 +65,7 @@ def test_a_scripted_session_is_audited_with_owner_and_outcome(tmp_path: Path) ->
         assert s.client.post("/api/reset", headers=h).status_code == 200
         assert s.client.put("/api/mode", json={"mode": "hold"}, headers=s.auth("not-a-lease")).status_code == 409
         wrong = {"Authorization": "Bearer wrong-token-0000", "X-Control-Lease": alice}
-        assert s.client.post("/api/disable", headers=wrong).status_code == 403
+        assert s.client.post("/api/disable", headers=wrong).status_code == 401
         with pytest.raises(LockConflict):  # the page's command without the lease
             s.runtime.hub.send(TOKEN, None, ArmCommand("enable"))
         r = s.client.post("/api/control/acquire", json={"owner": "bob"}, headers=s.auth())

@@ -125,7 +125,7 @@ def test_each_error_from_its_real_cause(served: ServeProcess) -> None:
     assert e.value.status == 401 and "missing operator token" in e.value.detail
     with pytest.raises(Unauthorized) as e, Console(served.url, token="not-the-token").control():
         pass
-    assert e.value.status == 403 and e.value.detail == "wrong operator token"
+    assert e.value.status == 401 and e.value.detail == "wrong operator token"
     with pytest.raises(Refused) as e:
         c.enable()  # outside control(): no lease
     assert "control lock not held" in e.value.detail and not isinstance(e.value, LeaseLost)

@@ -172,7 +172,7 @@ def test_refused_requests_change_nothing_that_the_accepted_one_changes(  # type:
     before = observe(srv)
     refused = [
         ({"X-Control-Lease": owner}, 401),  # no token
-        ({"Authorization": "Bearer wrong-token-xyz", "X-Control-Lease": owner}, 403),
+        ({"Authorization": "Bearer wrong-token-xyz", "X-Control-Lease": owner}, 401),
         ({"Authorization": TOKEN, "X-Control-Lease": owner}, 401),  # not Bearer
         (srv.auth(), 409),  # token, no lease
         (srv.auth(stale), 409),  # the displaced owner's lease
@@ -194,7 +194,7 @@ def test_a_refused_stop_changes_nothing(srv: Served) -> None:
     owner = srv.acquire("owner")
     _enable(srv, owner)
     assert _enabled(srv) is True
-    for headers, code in (({}, 401), ({"Authorization": "Bearer nope"}, 403), ({"Authorization": TOKEN}, 401)):
+    for headers, code in (({}, 401), ({"Authorization": "Bearer nope"}, 401), ({"Authorization": TOKEN}, 401)):
         assert srv.client.post("/api/stop", headers=headers).status_code == code
     s = settled_state(srv)
     assert s["enabled"] and not s["stopped"]

@@ -2,7 +2,7 @@
 page through the console's port, and without a session a browser gets a login form (401), not viser's client, and
 the page's WebSocket is refused; the viewer's or the operator's token posted in the form (never in a URL) opens a
 session (an ``HttpOnly; Secure; SameSite=Strict`` cookie) and then the page and its socket work; a wrong one is a
-403, counted per address (429 past the limit) like any other. The API keeps its own checks: the cookie is no
+401, counted per address (429 past the limit) like any other. The API keeps its own checks: the cookie is no
 token. Clients trust the generated CA and connect through 127.0.0.1 (127.0.0.4 for the wrong logins).
 
 In Chromium (trusting the server's key alone, its SPKI hash) a viewer logs in and gets the page with the console's
@@ -76,7 +76,7 @@ def test_a_token_posted_in_the_form_opens_the_page_and_its_socket(srv: TlsServe)
     with client(srv) as c:
         wrong = c.post(LOGIN_PATH, data={"token": "not-a-token-at-all"})
         assert (
-            wrong.status_code == 403
+            wrong.status_code == 401
             and 'type="password"' in wrong.text
             and SESSION_COOKIE not in wrong.headers.get("set-cookie", "")
         )
@@ -99,7 +99,7 @@ def test_a_token_posted_in_the_form_opens_the_page_and_its_socket(srv: TlsServe)
 def test_wrong_tokens_in_the_form_are_limited_like_any_other(srv: TlsServe, tmp_path: Path) -> None:
     with client(srv, "127.0.0.4") as c:
         codes = [c.post(LOGIN_PATH, data={"token": f"guess-{i:03d}-token"}).status_code for i in range(7)]
-        assert codes == [403] * 5 + [429] * 2, codes
+        assert codes == [401] * 5 + [429] * 2, codes
         r = c.post(LOGIN_PATH, data={"token": TOKEN})
         assert r.status_code == 429 and 1 <= int(r.headers["Retry-After"]) <= 60
         assert "too many failed authentications" in r.text

@@ -116,7 +116,7 @@ def test_on_loopback_reads_stay_open_and_wrong_tokens_are_not_limited() -> None:
         wrong = [
             s.client.post("/api/enable", headers={"Authorization": f"Bearer wrong-{i:03d}-token"}) for i in range(8)
         ]
-        assert [r.status_code for r in wrong] == [403] * 8
+        assert [r.status_code for r in wrong] == [401] * 8
         r = s.client.post("/api/control/acquire", json={"owner": "v"}, headers={"Authorization": f"Bearer {VIEWER}"})
         assert r.status_code == 403 and r.json()["detail"] == VIEWER_WRITE
         assert s.client.get("/api/control").json()["held"] is False
@@ -127,7 +127,7 @@ def test_a_limit_on_loopback_when_asked_and_its_429_names_when_to_retry() -> Non
         codes = [
             s.client.get("/api/state", headers={"Authorization": f"Bearer bad-{i}-token"}).status_code for i in range(4)
         ]
-        assert codes == [403, 403, 429, 429]
+        assert codes == [401, 401, 429, 429]
         r = s.client.get("/api/state", headers={"Authorization": f"Bearer {VIEWER}"})
         assert r.status_code == 429 and 1 <= int(r.headers["Retry-After"]) <= 60
         assert s.client.get("/api/state").status_code == 401  # no token: not an attempt, and still needed

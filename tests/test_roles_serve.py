@@ -2,7 +2,7 @@
 
 Off loopback, by default: reads need a token (the viewer's or the operator's), the viewer token reads and streams
 and every write with it is 403 (REST and WebSocket commands), no token is 401, the operator token works as before;
-50 wrong tokens from one address get at most 5 answers of 403 within the minute and 429 with ``Retry-After`` for the
+50 wrong tokens from one address get at most 5 answers of 401 within the minute and 429 with ``Retry-After`` for the
 rest, while the right token from another address still works; every failure is in ``/events`` with its address,
 and no token value is in any file the run wrote or in what it printed beyond the banner.
 
@@ -156,8 +156,8 @@ def test_wrong_tokens_are_limited_per_address_and_audited(served: OffLoopback, t
             r = attacker.post("/api/control/acquire", json={"owner": "mallory", "force": True}, headers=bearer(wrong))
         answers.append(r)
     codes = [r.status_code for r in answers]
-    print(f"50 wrong tokens from 127.0.0.3: {codes.count(403)} x 403, {codes.count(429)} x 429")
-    assert codes[:5] == [403] * 5 and codes[5:] == [429] * 45, codes
+    print(f"50 wrong tokens from 127.0.0.3: {codes.count(401)} x 401, {codes.count(429)} x 429")
+    assert codes[:5] == [401] * 5 and codes[5:] == [429] * 45, codes
     retry = [int(r.headers["Retry-After"]) for r in answers[5:]]
     assert all(1 <= s <= 60 for s in retry), retry
     assert "too many failed authentications" in answers[-1].json()["detail"]

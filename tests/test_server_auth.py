@@ -64,7 +64,7 @@ def test_matrix(srv: Served, method: str, path: str, body: dict | None) -> None:
     r = call(srv, method, path, body, {"X-Control-Lease": owner})
     assert r.status_code == 401, r.text
     r = call(srv, method, path, body, {"Authorization": "Bearer wrong-token-xyz", "X-Control-Lease": owner})
-    assert r.status_code == 403, r.text
+    assert r.status_code == 401, r.text
     r = call(srv, method, path, body, {"Authorization": TOKEN, "X-Control-Lease": owner})  # not Bearer
     assert r.status_code == 401, r.text
     r = call(srv, method, path, body, srv.auth())  # token, no lease
@@ -103,7 +103,7 @@ def test_stop_needs_the_token_but_not_the_lease(srv: Served) -> None:
     owner = srv.acquire("owner", force=True)
     assert srv.client.post("/api/enable", headers=srv.auth(owner)).status_code == 200
     assert srv.client.post("/api/stop").status_code == 401
-    assert srv.client.post("/api/stop", headers={"Authorization": "Bearer wrong"}).status_code == 403
+    assert srv.client.post("/api/stop", headers={"Authorization": "Bearer wrong"}).status_code == 401
     assert not srv.state()["stopped"]
     r = srv.client.post("/api/stop", headers=srv.auth("not-the-lease"))
     assert r.status_code == 200, r.text
@@ -126,7 +126,7 @@ def test_acquire_needs_only_the_token(srv: Served) -> None:
     r = srv.client.post(
         "/api/control/acquire", json={"owner": "x", "force": True}, headers={"Authorization": "Bearer no"}
     )
-    assert r.status_code == 403
+    assert r.status_code == 401
     r = srv.client.post("/api/control/acquire", json={"owner": "x", "force": True}, headers=srv.auth())
     assert r.status_code == 200 and len(r.json()["lease"]) >= 16
 
@@ -136,6 +136,6 @@ def test_recording_stop_needs_token_and_lease(srv: Served) -> None:
     rec_id = srv.client.post("/api/recordings", json={"name": "auth"}, headers=srv.auth(owner)).json()["id"]
     path = f"/api/recordings/{rec_id}/stop"
     assert srv.client.post(path).status_code == 401
-    assert srv.client.post(path, headers={"Authorization": "Bearer nope"}).status_code == 403
+    assert srv.client.post(path, headers={"Authorization": "Bearer nope"}).status_code == 401
     assert srv.client.post(path, headers=srv.auth()).status_code == 409
     assert srv.client.post(path, headers=srv.auth(owner)).status_code == 200

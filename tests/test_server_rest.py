@@ -261,6 +261,6 @@ def test_sim_endpoints_are_404_without_a_simulated_world(tmp_path: Path) -> None
 def test_token_only_reading_when_configured(tmp_path: Path) -> None:
     with serve(recordings_dir=tmp_path, read_requires_token=True) as s:
         assert s.client.get("/api/state").status_code == 401
-        assert s.client.get("/api/state", headers={"Authorization": "Bearer nope-nope-nope"}).status_code == 403
+        assert s.client.get("/api/state", headers={"Authorization": "Bearer nope-nope-nope"}).status_code == 401
         assert s.client.get("/api/state", headers={"Authorization": f"Bearer {TOKEN}"}).status_code == 200
         assert s.client.get("/api/health").status_code == 200

@@ -1,7 +1,7 @@
 """schemathesis against /openapi.json: no 5xx, only documented status codes and bodies, >= 500 cases.
 
 Two of every three cases carry the real token and the current lease (so requests get past the lock and
-reach validation and the loop); one in six a wrong token (403); the rest schemathesis' own headers.
+reach validation and the loop); one in six a wrong token (401); the rest schemathesis' own headers.
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ def _check_case(case: schemathesis.Case, runtime: Runtime) -> None:
 def test_enough_cases_ran_and_statuses_were_exercised(runtime: Runtime) -> None:
     print(f"schemathesis: {CASES['n']} cases, statuses {sorted(CASES['statuses'])}")
     assert CASES["n"] >= 500, f"only {CASES['n']} cases"
-    assert {200, 401, 403, 409, 422} <= CASES["statuses"], CASES["statuses"]
+    assert {200, 401, 409, 422} <= CASES["statuses"], CASES["statuses"]
 
 
 def test_recordings_dir_is_outside_the_repo(runtime: Runtime) -> None:

@@ -93,7 +93,7 @@ def test_commands_over_the_socket(srv: Served) -> None:
                 if m.get("type") == "reply" and m.get("id") == msg.get("id"):
                     return m  # type: ignore[no-any-return]
 
-        assert cmd(id=1, cmd="acquire", token="wrong-token", body={"owner": "ws"})["status"] == 403
+        assert cmd(id=1, cmd="acquire", token="wrong-token", body={"owner": "ws"})["status"] == 401
         r = cmd(id=2, cmd="acquire", token=TOKEN, body={"owner": "ws", "force": True})
         assert r["status"] == 200
         lease = r["lease"]

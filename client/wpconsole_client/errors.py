@@ -6,7 +6,7 @@ Every error of this client is a ``ConsoleError``; none is a bare ``httpx`` or ``
 | --- | --- |
 | ``Refused`` | 409: the control loop refused in its present state (its reason), or the lock is held by another |
 | ``LeaseLost`` | the control lock was lost inside ``console.control()`` (taken by force, expired, a console restart) |
-| ``Unauthorized`` | 401 (no token) or 403 (wrong token) |
+| ``Unauthorized`` | 401 (no or a wrong token) or 403 (the viewer token's write) |
 | ``Invalid`` | 422: a value the console does not accept; ``field`` names it (``"stiffness_n_per_m.0"``) |
 | ``NotFound`` | 404: unknown id, or not on this backend (simulated-world calls on the real arm) |
 | ``TooLarge`` | 413: beyond what the loop can hold (a taught path longer than the replay buffer) |
@@ -40,7 +40,7 @@ class LeaseLost(Refused):
 
 
 class Unauthorized(ConsoleError):
-    """401: no operator token; 403: a wrong one."""
+    """401: no operator token or a wrong one; 403: a token that may not do this (the viewer's write)."""
 
 
 class Invalid(ConsoleError):

@@ -9,7 +9,7 @@ Which requests are writes has one source: REST routes with the ``Operator`` depe
 ``server.console.routes.deps``), which are exactly the routes of ``WRITE_METHODS`` (tests/test_roles_rules.py checks
 every route), and every WebSocket command. Reads are the routes with ``Reader`` and the WebSocket's stream.
 
-A token that is neither is a failed authentication: 403 as before, counted per client address
+A token that is neither is a failed authentication: 401 (the issue's wording; it was 403), counted per client address
 (``server.console.ratelimit``) and an ``/events`` entry ``auth_failed`` with the address and the request's kind;
 once an address has ``auth_failures_per_min`` of them within a minute, every request of it that carries a token is
 429 with ``Retry-After`` (``auth_limited`` in ``/events``) before its token is compared. A missing token is not a
@@ -25,7 +25,7 @@ from typing import Literal, TypeVar
 from server.console.audit import API, Audit
 from server.console.auth import TokenCheck
 from server.console.ratelimit import FailureLimit, TooManyFailures
-from server.errors import Forbidden, Unauthorized
+from server.errors import Forbidden, Unauthorized, WrongToken
 
 Role = Literal["operator", "viewer"]
 T = TypeVar("T")
@@ -38,7 +38,7 @@ VIEWER_WRITE = "the viewer token reads only: this change needs the operator toke
 
 
 class Access:
-    """The role checks of one console. operator: the hub's operator-token check (401 missing, 403 wrong)."""
+    """The role checks of one console. operator: the hub's operator-token check (401 missing or wrong)."""
 
     def __init__(
         self,
@@ -74,13 +74,13 @@ class Access:
         return self._viewer is not None and token is not None and self._viewer.matches(token)
 
     def role(self, token: str | None, address: str, kind: str) -> Role | None:
-        """None without a token; the token's role; 429 while ``address`` is limited; 403 (counted) for a wrong one."""
+        """None without a token; the token's role; 429 while ``address`` is limited; 401 (counted) for a wrong one."""
         if not token:
             return None
         self._checked_limit(address, kind)
         try:
             self._operator(token)
-        except Forbidden as exc:
+        except WrongToken as exc:
             if self.is_viewer(token):
                 return "viewer"
             self.failed(address, kind, str(exc.args[0]) if exc.args else "wrong token")
@@ -110,7 +110,7 @@ class Access:
         self.before_write(token, address, kind)
         try:
             return check()
-        except Forbidden as exc:
+        except WrongToken as exc:
             if token:
                 self.failed(address, kind, str(exc.args[0]) if exc.args else "wrong token")
             raise

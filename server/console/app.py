@@ -4,9 +4,9 @@ WebSocket ``/api/ws``.
 ``create_app(runtime)`` serves an existing runtime (anything with ``hub``, ``recordings`` and ``teach``:
 ``server.console.routes.deps.Served``; whoever built it owns its lifecycle: the console process, or
 ``server.inprocess`` for tests).
-Every handler goes through the hub: token (401/403), lease (409 naming the holder), validation (422
-naming the field), the loop's refusal (409 with its reason); token and lease are checked once per request
-by the routers' dependencies (``server.console.routes.deps``). Before any of that, a body over the settings'
+Every handler goes through the hub: token (401 missing or wrong, 403 the viewer's), lease (409 naming the holder),
+validation (422 naming the field), the loop's refusal (409 with its reason); token and lease are checked once per
+request by the routers' dependencies (``server.console.routes.deps``). Before any of that, a body over the settings'
 ``max_body_bytes`` is a 413 (``server.console.limits.BodyLimit``); the telemetry WebSockets are capped at
 ``max_viewers``; the event loop's lag is measured while it serves (``server.console.lag``, ``/api/health``).
 Roles and failed tokens: ``server.console.access`` (``app.state.access``), the page behind a session when it is

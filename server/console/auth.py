@@ -1,7 +1,7 @@
 """The operator token and the control lock (one owner at a time, a lease with an inactivity timeout).
 
 Token: compared in constant time (``hmac.compare_digest``); None -> ``Unauthorized`` (401), wrong ->
-``Forbidden`` (403). Lock: ``acquire`` returns a lease id; every state-changing call must present the
+``WrongToken`` (401). Lock: ``acquire`` returns a lease id; every state-changing call must present the
 current holder's lease (``LockConflict``, 409, naming the holder, otherwise). A lease not used for
 ``timeout_s`` expires (the hub then holds the arm). Thread-safe: a short lock guards the lease record,
 never held across I/O or the loop.
@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from controller.types import ControlStatus
-from server.errors import Forbidden, LockConflict, Unauthorized
+from server.errors import LockConflict, Unauthorized, WrongToken
 
 
 def generate_token() -> str:
@@ -51,7 +51,7 @@ class TokenCheck:
         if token is None or token == "":
             raise Unauthorized("missing operator token: send Authorization: Bearer <token>")
         if not hmac.compare_digest(token.encode(), self._token):
-            raise Forbidden("wrong operator token")
+            raise WrongToken("wrong operator token")
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Dependencies of the REST routers: the hub and recordings of the served runtime, and the checks.
 
-``Operator``: the operator token (401/403; 403 for the viewer token; 429 for an address with too many wrong
+``Operator``: the operator token (401 missing or wrong; 403 for the viewer token; 429 for an address with too many wrong
 tokens, ``server.console.access``): every write route has it, the one mark of a write; ``Reader``: read access
 (the viewer's or the operator's token with ``read_requires_token``); ``Holder``: the token and the control lease
 (409 naming the holder), whose owner name it returns. FastAPI caches a dependency within a request, so each check
@@ -116,7 +116,7 @@ def _kind(request: Request) -> str:
 
 
 def operator(request: Request, h: HubDep, a: AccessDep, tok: TokenDep) -> str | None:
-    """The operator token, checked (401 missing, 403 wrong or the viewer's, 429 too many wrong ones)."""
+    """The operator token, checked (401 missing or wrong, 403 the viewer's, 429 too many wrong ones)."""
     kind = _kind(request)
     _audited(request, h, lambda: a.write(tok, client_address(request), kind, lambda: h.check_token(tok)))
     return tok
