@@ -208,11 +208,6 @@ class Hub:
         """The owner of ``lease`` when it holds the control lock (refreshing its timer); LockConflict otherwise."""
         return self.lock.check(lease, refresh=refresh).owner
 
-    def check_read(self, token: str | None) -> None:
-        """Reading is open unless ``read_requires_token``."""
-        if self.read_requires_token:
-            self._token.check(token)
-
     def submit(self, token: str | None, lease: str | None, command: Command, origin: str = API) -> Future[None]:
         """Check token and lease, then ``dispatch`` ``command``; the loop's future. ``origin``: the owner
         audited for a refusal without a valid lease (``server.console.audit.API`` or ``PAGE``).
