@@ -2,7 +2,8 @@
 page, one origin (``https://127.0.0.1:PORT/`` the page, its WebSocket ``wss://127.0.0.1:PORT/`` relayed to viser on
 loopback, ``/api`` the API). Chromium trusts the server's key alone (``--ignore-certificate-errors-spki-list``
 with its SPKI hash, never a blanket ignore): the page loads, the 3D view shows the arm, the plots and the strip
-update, take control and Enable work (the arm enabled, seen over REST). A Chromium without the key's hash refuses
+update, take control and Enable work (the arm enabled, seen over REST). Off loopback the page first asks for a
+token (part B's login form): the test logs in with the operator's. A Chromium without the key's hash refuses
 the page. viser's own port is on 127.0.0.1 only.
 """
 
@@ -52,8 +53,12 @@ def page(srv: TlsServe, browser: Any) -> Any:
     sockets: list[str] = []
     pg.on("websocket", lambda ws: sockets.append(ws.url))
     response = pg.goto(f"https://127.0.0.1:{srv.port}/")
-    assert response is not None and response.status == 200
-    assert response.headers.get("strict-transport-security", "").startswith("max-age=")
+    assert response is not None and response.headers.get("strict-transport-security", "").startswith("max-age=")
+    if response.status == 401:  # off loopback the page wants a session first (part B's login form, page_gate)
+        pg.fill("input[name=token]", TOKEN)
+        with pg.expect_navigation(timeout=120_000):
+            pg.click("button[type=submit]")
+    assert pg.url.startswith(f"https://127.0.0.1:{srv.port}/")
     pg.wait_for_function(
         "() => !document.body.innerText.includes('Connecting...') && document.body.innerText.includes('Control lock')",
         timeout=120_000,
