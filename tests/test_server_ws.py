@@ -14,6 +14,8 @@ from server_support import TOKEN, Served, serve
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 
+from server.console.ws import TOKEN_IN_URL
+
 
 @pytest.fixture(scope="module")
 def srv(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
@@ -109,8 +111,9 @@ def test_commands_over_the_socket(srv: Served) -> None:
     assert srv.state()["mode"] == "follow"
 
 
-def closed_with(url: str) -> tuple[int, str]:
-    with connect(url) as ws, pytest.raises(ConnectionClosed) as info:
+def closed_with(url: str, token: str | None = None) -> tuple[int, str]:
+    headers = None if token is None else {"Authorization": f"Bearer {token}"}
+    with connect(url, additional_headers=headers) as ws, pytest.raises(ConnectionClosed) as info:
         ws.recv(timeout=2.0)
     rcvd = info.value.rcvd
     assert rcvd is not None
@@ -121,11 +124,13 @@ def test_bad_rate_and_missing_token_close_with_1008(tmp_path: Path) -> None:
     with serve(recordings_dir=tmp_path, read_requires_token=True) as s:
         code, reason = closed_with(ws_url(s, "rate_hz=50"))
         assert code == 1008 and "token" in reason
-        code, reason = closed_with(ws_url(s, "rate_hz=50&token=wrong-token-1"))
+        code, reason = closed_with(ws_url(s, "rate_hz=50"), "wrong-token-1")
         assert code == 1008 and "wrong" in reason
-        code, reason = closed_with(ws_url(s, f"rate_hz=500&token={TOKEN}"))
+        code, reason = closed_with(ws_url(s, "rate_hz=500"), TOKEN)
         assert code == 1008 and "rate_hz" in reason
-        code, reason = closed_with(ws_url(s, f"rate_hz=50&ack=1&window=0&token={TOKEN}"))
+        code, reason = closed_with(ws_url(s, "rate_hz=50&ack=1&window=0"), TOKEN)
         assert code == 1008 and "window" in reason
-        with connect(ws_url(s, f"rate_hz=50&token={TOKEN}")) as ws:
+        code, reason = closed_with(ws_url(s, f"rate_hz=50&token={TOKEN}"), TOKEN)  # never in a URL, even with it
+        assert code == 1008 and reason == TOKEN_IN_URL
+        with connect(ws_url(s, "rate_hz=50"), additional_headers={"Authorization": f"Bearer {TOKEN}"}) as ws:
             assert "q_rad" in read_sample(ws)

@@ -23,7 +23,7 @@ Commands (same bodies as REST): ``{"id": any, "cmd": "mode"|"gains"|"enable"|"di
 refusals are 409 with its reason, and ``stop`` needs the token but not the lease, as in REST. Every command is a
 write: the viewer token gets 403, an address with too many wrong tokens 429 (``server.console.access``).
 Read access with ``read_requires_token`` (default off loopback): the viewer's or the operator's token in
-``Authorization: Bearer`` (or ``?token=``, kept for scripts; a URL can end up in a proxy's log: prefer the header).
+``Authorization: Bearer``, never in the URL (a URL ends up in proxies' logs): ``?token=`` is refused (1008).
 A missing/wrong token or a bad ``rate_hz``/``window`` closes the socket with code 1008 and the reason. A malformed
 frame (binary, not JSON, not an object, a field of the wrong type) gets a 422 reply naming what is wrong, and the
 socket stays open (``server.console.ws_frames``). At most ``max_viewers`` sockets at once: one more is refused with
@@ -57,6 +57,7 @@ if TYPE_CHECKING:
     from server.console.hub import Hub
 
 ACTIONS = ("enable", "disable", "stop", "reset")
+TOKEN_IN_URL = "a token in the URL is refused (URLs end up in logs): send Authorization: Bearer <token>"
 
 
 def _command(hub: Hub, cmd: str, body: dict[str, Any]) -> Command:
@@ -201,14 +202,15 @@ async def telemetry(
     rate_hz: Annotated[float, Query()] = 20.0,
     ack: Annotated[bool, Query(description="1: credit-window flow control with {'ack': seq}")] = False,
     window: Annotated[int, Query(description="the credit window with ack=1 [samples]")] = 8,
-    token: Annotated[str | None, Query()] = None,
 ) -> None:
     hub: Hub = websocket.app.state.runtime.hub
     access: Access = websocket.app.state.access
     address = websocket.client.host if websocket.client is not None else "unknown"
     await websocket.accept()
     try:
-        access.read(token or bearer_token(websocket.headers.get("authorization")), address, "ws stream")
+        if "token" in websocket.query_params:
+            raise ValueError(TOKEN_IN_URL)
+        access.read(bearer_token(websocket.headers.get("authorization")), address, "ws stream")
         lo, hi = RATE_BOUNDS_HZ
         if not lo <= rate_hz <= hi:
             raise ValueError(f"rate_hz must be within [{lo:g}, {hi:g}], got {rate_hz!r}")
