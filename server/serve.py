@@ -94,6 +94,9 @@ def add_tls_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--foxglove-public", action="store_true", help="Foxglove off loopback too (TLS only)")
     p.add_argument("--zenoh-public", action="store_true", help="Zenoh endpoints off loopback (tls/ only)")
+    p.add_argument(
+        "--zenoh-client-ca", default=None, metavar="FILE", help="mutual TLS: Zenoh subscribers need a cert of this CA"
+    )
 
 
 _TLS_FLAGS = ("tls_self_signed", "insecure_http", "foxglove_public", "zenoh_public")
@@ -129,6 +132,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
         "tls_cert": args.tls_cert,
         "tls_key": args.tls_key,
         "tls_ca": args.tls_ca,
+        "zenoh_client_ca": args.zenoh_client_ca,
         "tls_san": tuple(args.tls_san) if args.tls_san else None,
         "cors_origins": tuple(args.cors_origin) if args.cors_origin else None,
     }

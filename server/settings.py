@@ -170,6 +170,9 @@ class Settings(BaseSettings):
     #: Off loopback, Foxglove and Zenoh stay on loopback unless these are set (then over TLS only).
     foxglove_public: bool = False
     zenoh_public: bool = False
+    #: Mutual TLS on Zenoh's ``tls/`` listen endpoint: a subscriber must present a certificate signed by this CA
+    #: (PEM). Zenoh's one ``root_ca_certificate`` is then this CA (``server.console.live.zenoh``).
+    zenoh_client_ca: Path | None = None
 
     @model_validator(mode="before")
     @classmethod

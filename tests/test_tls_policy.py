@@ -4,6 +4,8 @@ tests/test_tls_serve.py and tests/test_tls_exposure.py)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from server.console.tls_policy import exposure_problems, foxglove_host, insecure_off_loopback, page_host
@@ -65,6 +67,20 @@ def test_foxglove_stays_on_loopback_unless_public_and_then_tls_only() -> None:
         ({"zenoh_connect": "tcp/192.168.1.5:7447", "tls_self_signed": True}, "add --zenoh-public"),
         ({"zenoh_listen": "tcp/0.0.0.0:7447", "zenoh_public": True, "tls_self_signed": True}, "use a tls/ endpoint"),
         ({"zenoh_listen": "tls/127.0.0.1:7447"}, "needs a certificate"),
+        ({"zenoh_listen": "tcp/127.0.0.1:7447", "zenoh_client_ca": Path(__file__)}, "needs a tls/ listen endpoint"),
+        (
+            {
+                "zenoh_listen": "tls/127.0.0.1:7447",
+                "zenoh_connect": "tls/127.0.0.1:7448",
+                "tls_self_signed": True,
+                "zenoh_client_ca": Path(__file__),
+            },
+            "one root CA",
+        ),
+        (
+            {"zenoh_listen": "tls/127.0.0.1:7447", "tls_self_signed": True, "zenoh_client_ca": Path("/nonexistent")},
+            "no such file",
+        ),
     ],
 )
 def test_zenoh_refusals(kw: dict[str, object], words: str) -> None:

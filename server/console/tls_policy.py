@@ -33,6 +33,15 @@ def _zenoh_problems(s: Settings) -> list[str]:
             "Zenoh without an endpoint scouts and listens on every interface, with no access control: give "
             "--zenoh-listen tcp/127.0.0.1:PORT, or --zenoh-public with --zenoh-listen tls/HOST:PORT and TLS"
         )
+    if s.zenoh_client_ca is not None and not (s.zenoh_listen or "").startswith("tls/"):
+        problems.append("--zenoh-client-ca (mutual TLS) needs a tls/ listen endpoint: --zenoh-listen tls/HOST:PORT")
+    if s.zenoh_client_ca is not None and (s.zenoh_connect or "").startswith("tls/"):
+        problems.append(
+            "--zenoh-client-ca with a tls/ connect endpoint: Zenoh has one root CA, the client CA would be the one "
+            "the console trusts for its peer too; connect over a listen endpoint of the peer's instead"
+        )
+    if s.zenoh_client_ca is not None and not s.zenoh_client_ca.is_file():
+        problems.append(f"--zenoh-client-ca {s.zenoh_client_ca}: no such file")
     for ep in ends:
         if ep.startswith("tls/") and not s.tls:
             problems.append(f"the Zenoh endpoint {ep} needs a certificate: {_tls_hint()}")

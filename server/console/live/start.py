@@ -70,7 +70,7 @@ def _zenoh_tls(settings: Settings) -> ZenohTls | None:
         return None
     from server.console.live.zenoh import ZenohTls
 
-    return ZenohTls(settings.tls_cert, settings.tls_key, settings.tls_ca)
+    return ZenohTls(settings.tls_cert, settings.tls_key, settings.tls_ca, settings.zenoh_client_ca)
 
 
 def start_live(hub: Hub, settings: Settings) -> LiveServers:

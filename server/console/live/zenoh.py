@@ -49,8 +49,11 @@ def session_config(listen: str | None, connect: str | None, tls: ZenohTls | None
     if tls is not None:
         for key, path in (("listen_certificate", tls.cert), ("listen_private_key", tls.key)):
             cfg.insert_json5(f"transport/link/tls/{key}", json.dumps(str(path)))
-        if tls.ca is not None:
-            cfg.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(tls.ca)))
+        root = tls.ca if tls.client_ca is None else tls.client_ca
+        if root is not None:
+            cfg.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(root)))
+        if tls.client_ca is not None:
+            cfg.insert_json5("transport/link/tls/enable_mtls", "true")
     if listen is not None:
         cfg.insert_json5("listen/endpoints", json.dumps([listen]))
     if connect is not None:
@@ -62,11 +65,13 @@ def session_config(listen: str | None, connect: str | None, tls: ZenohTls | None
 
 @dataclass(frozen=True)
 class ZenohTls:
-    """PEM files for ``tls/`` endpoints: the certificate and key presented, and the CA trusted (None: none)."""
+    """PEM files for ``tls/`` endpoints: the certificate and key presented, and the CA trusted (None: none).
+    ``client_ca``: mutual TLS, a subscriber must present a certificate of this CA (Zenoh's one root CA then)."""
 
     cert: Path
     key: Path
     ca: Path | None = None
+    client_ca: Path | None = None
 
 
 class ZenohLive:
