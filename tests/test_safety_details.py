@@ -20,7 +20,7 @@ from hardware.sim import SimArm
 from server.console.auth import ControlLock, TokenCheck, bearer_token, generate_token
 from server.control.guard import SetpointGuard
 from server.control.loop import ControlLoop
-from server.errors import Forbidden, LockConflict, Unauthorized
+from server.errors import LockConflict, Unauthorized, WrongToken
 
 # --- the operator token ----------------------------------------------------------------------------------
 
@@ -34,9 +34,9 @@ def test_token_check_refusals_read_exactly() -> None:
         with pytest.raises(Unauthorized) as err:
             check.check(missing)
         assert str(err.value) == "missing operator token: send Authorization: Bearer <token>"
-    with pytest.raises(Forbidden) as forbidden:
+    with pytest.raises(WrongToken) as wrong:
         check.check("12345679")
-    assert str(forbidden.value) == "wrong operator token"
+    assert str(wrong.value) == "wrong operator token" and wrong.value.status == 401
 
 
 def test_generated_tokens_carry_32_random_bytes() -> None:

@@ -18,7 +18,7 @@ from hardware.world import HandSpring, Payload
 from server.console.auth import ControlLock, bearer_token
 from server.console.hub import Hub
 from server.control.loop import ControlLoop
-from server.errors import Forbidden, LockConflict, Refused, Unauthorized
+from server.errors import LockConflict, Refused, Unauthorized, WrongToken
 from server.settings import load_settings
 from web.port import ConsolePort
 
@@ -47,13 +47,13 @@ def test_hub_is_a_console_port_and_checks_token_then_lease(hub: Hub) -> None:
     assert port.simulated and port.backend == "sim" and port.arm.nq == 2
     with pytest.raises(Unauthorized):
         port.acquire(None, "web")
-    with pytest.raises(Forbidden):
+    with pytest.raises(WrongToken):
         port.acquire("not-it", "web")
     lease = port.acquire(TOKEN, "web")
     assert port.control_status().owner == "web"
     with pytest.raises(LockConflict, match="web"):
         port.send(TOKEN, None, ArmCommand("enable"))
-    with pytest.raises(Forbidden):
+    with pytest.raises(WrongToken):
         port.send("not-it", lease, ArmCommand("enable"))
     assert port.send(TOKEN, lease, HandSpring(target_m=(0.4, 0.1, 0.0))).result(timeout=2.0) is None
     assert port.world().spring.target_m == (0.4, 0.1, 0.0)  # type: ignore[union-attr]
