@@ -1,5 +1,6 @@
-"""Under ``make mutate`` (mutmut sets MUTANT_UNDER_TEST) run a mutant's tests fastest first, by the
-durations mutmut measured in its stats run: most mutants are killed by the first test that fails (-x)."""
+"""The suite's environment and order: the longest files first (``LONGEST_FILES_FIRST``); under ``make mutate``
+(mutmut sets MUTANT_UNDER_TEST) a mutant's tests fastest first, by the durations mutmut measured in its stats
+run: most mutants are killed by the first test that fails (-x)."""
 
 from __future__ import annotations
 
@@ -29,7 +30,24 @@ if "MUTANT_UNDER_TEST" in os.environ:
 os.environ["WPCONSOLE_RECORDINGS_DIR"] = tempfile.mkdtemp(prefix="wpconsole-tests-")
 
 
+#: The files that take a minute or more of a worker (a fresh-clone CI run, 2 cores), longest first: `make test`
+#: starts them first (files run a file at a time on two workers, in collection order), so that neither worker
+#: ends the run alone on a long file that happened to sort last. Within a file the order stays as written.
+LONGEST_FILES_FIRST = (
+    "test_browser_page_console.py",
+    "test_web_console.py",
+    "test_tls_browser.py",
+    "test_browser_teach.py",
+    "test_roles_page_gate.py",
+    "test_client_console.py",
+    "test_processes.py",
+    "test_golden_tick.py",
+)
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    rank = {name: i for i, name in enumerate(LONGEST_FILES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: the rest keep their order
     stats = Path("mutmut-stats.json")
     if not os.environ.get("MUTANT_UNDER_TEST") or not stats.is_file():
         return

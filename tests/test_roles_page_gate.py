@@ -21,7 +21,7 @@ import httpx
 import pytest
 import viser
 from server_support import TOKEN
-from test_web_console import CHROMIUM_ARGS, chromium_path, gui_input, wait_for
+from test_web_console import CHROMIUM_ARGS, capped, chromium_path, gui_input, wait_for
 from tls_support import TlsServe
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
@@ -132,7 +132,7 @@ def test_in_chromium_a_viewer_logs_in_sees_the_page_under_the_csp_and_changes_no
         args = [*CHROMIUM_ARGS, f"--ignore-certificate-errors-spki-list={srv.spki}"]
         b = p.chromium.launch(executable_path=chromium_path(), headless=True, args=args)
         try:
-            pg = b.new_page(viewport={"width": 1280, "height": 900})
+            pg = capped(b.new_page(viewport={"width": 1280, "height": 900}))
             pg.set_default_timeout(120_000)
             pg.add_init_script(VIOLATIONS_JS)
             headers = log_in(pg, url, viewer).headers

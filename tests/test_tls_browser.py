@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 from server_support import TOKEN, wait_until
-from test_web_console import CHROMIUM_ARGS, chromium_path, gui_input, wait_for
+from test_web_console import CHROMIUM_ARGS, capped, chromium_path, gui_input, wait_for
 from tls_support import TlsServe, listeners
 
 pytestmark = pytest.mark.timeout(600)
@@ -48,7 +48,7 @@ def browser(srv: TlsServe) -> Iterator[Any]:
 
 @pytest.fixture(scope="module")
 def page(srv: TlsServe, browser: Any) -> Any:
-    pg = browser[0].new_page(viewport={"width": 1024, "height": 700})
+    pg = capped(browser[0].new_page(viewport={"width": 1024, "height": 700}))
     pg.set_default_timeout(120_000)  # software GL on a shared 2-core machine: a click took over 60 s at load 18
     sockets: list[str] = []
     pg.on("websocket", lambda ws: sockets.append(ws.url))
@@ -91,7 +91,7 @@ def test_the_page_comes_over_one_https_origin(srv: TlsServe, page: Any) -> None:
 
 
 def test_a_browser_without_the_keys_hash_refuses_the_page(srv: TlsServe, browser: Any) -> None:
-    pg = browser[1].new_page()
+    pg = capped(browser[1].new_page())
     with pytest.raises(Exception, match="ERR_CERT_AUTHORITY_INVALID"):
         pg.goto(f"https://127.0.0.1:{srv.port}/", timeout=30_000)
     pg.close()

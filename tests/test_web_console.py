@@ -30,6 +30,34 @@ CHROMIUM_ARGS = [
 ]
 
 
+#: The tests' pages draw at most 10 frames a second: requestAnimationFrame batched on a 100 ms timer (as the
+#: browser batches a frame's callbacks). Chromium here renders WebGL in software (SwiftShader), and two pages at
+#: 60 frames a second took both cores of the 2-core machine from the console they test. Playwright's own waits
+#: run in an isolated world and keep the real requestAnimationFrame.
+FRAME_CAP_JS = """(() => {
+  let queue = [], timer = null, next = 1;
+  const flush = () => {
+    timer = null;
+    const due = queue;
+    queue = [];
+    const t = performance.now();
+    for (const [, cb] of due) cb(t);
+  };
+  window.requestAnimationFrame = (cb) => {
+    queue.push([next, cb]);
+    if (timer === null) timer = setTimeout(flush, 100);
+    return next++;
+  };
+  window.cancelAnimationFrame = (id) => { queue = queue.filter(([i]) => i !== id); };
+})();"""
+
+
+def capped(page: Any) -> Any:
+    """``page`` (a new Playwright page, before its ``goto``) drawing at most 10 frames a second (FRAME_CAP_JS)."""
+    page.add_init_script(FRAME_CAP_JS)
+    return page
+
+
 def chromium_path() -> str:
     """Debian's chromium; missing = skip locally, FAIL on CI (CI=true)."""
     path = shutil.which("chromium")
@@ -154,7 +182,7 @@ def browser(served: Served) -> Iterator[Any]:
 def open_page(browser: Any, served: Served) -> tuple[Any, int]:
     """A new browser page on the console, connected; returns (page, its client id on the server)."""
     before = set(served.page.session_ids())
-    pg = browser.new_page(viewport=VIEWPORT)
+    pg = capped(browser.new_page(viewport=VIEWPORT))
     pg.goto(f"http://127.0.0.1:{served.page.viser_port}/")
     pg.wait_for_function(
         "() => !document.body.innerText.includes('Connecting...') && document.body.innerText.includes('Control lock')",
