@@ -15,17 +15,22 @@ from pathlib import Path
 import pytest
 from tls_support import TlsServe, listeners, serve_exit
 
-#: A Zenoh client in its own process: connects to ENDPOINT trusting CA ("-": no CA), prints how many
-#: ``wpconsole/workpartner/state`` samples arrived in S seconds, and the last one's tick.
+#: A Zenoh client in its own process: connects to ENDPOINT trusting CA ("-": no CA), with its certificate CERT and
+#: key KEY when given (mutual TLS), prints how many ``wpconsole/workpartner/state`` samples arrived in S seconds,
+#: and the last one's tick.
 SUBSCRIBER = """
 import json, sys, time, zenoh
-endpoint, ca, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+endpoint, ca, seconds, cert, key = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4], sys.argv[5]
 cfg = zenoh.Config()
 cfg.insert_json5("mode", '"client"')
 cfg.insert_json5("connect/endpoints", json.dumps([endpoint]))
 cfg.insert_json5("scouting/multicast/enabled", "false")
 if ca != "-":
     cfg.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(ca))
+if cert != "-":
+    cfg.insert_json5("transport/link/tls/enable_mtls", "true")  # else the client sends no certificate
+    cfg.insert_json5("transport/link/tls/connect_certificate", json.dumps(cert))
+    cfg.insert_json5("transport/link/tls/connect_private_key", json.dumps(key))
 got = []
 try:
     session = zenoh.open(cfg)
@@ -39,14 +44,17 @@ session.close()
 """
 
 
-def _free_port() -> int:
+def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
 
 
-def _subscribe(endpoint: str, ca: Path | None, seconds: float = 3.0) -> dict:  # type: ignore[type-arg]
-    cmd = [sys.executable, "-c", SUBSCRIBER, endpoint, str(ca) if ca else "-", str(seconds)]
+def subscribe(
+    endpoint: str, ca: Path | None, seconds: float = 3.0, cert: Path | None = None, key: Path | None = None
+) -> dict:  # type: ignore[type-arg]
+    """Run SUBSCRIBER in its own process; its JSON line."""
+    cmd = [sys.executable, "-c", SUBSCRIBER, endpoint, str(ca or "-"), str(seconds), str(cert or "-"), str(key or "-")]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
@@ -100,7 +108,7 @@ def test_insecure_http_serves_off_loopback_and_says_so(tmp_path: Path) -> None:
 
 
 def test_zenoh_over_tls_reaches_a_subscriber_in_another_process_that_trusts_the_ca(tmp_path: Path) -> None:
-    port = _free_port()
+    port = free_port()
     srv = TlsServe(
         tmp_path, "--host", "0.0.0.0", "--tls-self-signed", "--zenoh", "--zenoh-public",
         "--zenoh-listen", f"tls/0.0.0.0:{port}", "--no-foxglove",
@@ -108,12 +116,12 @@ def test_zenoh_over_tls_reaches_a_subscriber_in_another_process_that_trusts_the_
     try:
         assert srv.ca_path is not None
         assert listeners(port) == {"0.0.0.0"}
-        trusted = _subscribe(f"tls/127.0.0.1:{port}", srv.ca_path)
+        trusted = subscribe(f"tls/127.0.0.1:{port}", srv.ca_path)
         assert trusted["count"] >= 20, trusted  # 50 Hz for 3 s: at least 20 even on a loaded machine
         assert trusted["tick"] > 0
-        stranger = _subscribe(f"tls/127.0.0.1:{port}", None, seconds=1.5)  # the system's CAs only
+        stranger = subscribe(f"tls/127.0.0.1:{port}", None, seconds=1.5)  # the system's CAs only
         assert stranger["count"] == 0, stranger
-        plain = _subscribe(f"tcp/127.0.0.1:{port}", None, seconds=1.5)  # plain TCP to the TLS endpoint
+        plain = subscribe(f"tcp/127.0.0.1:{port}", None, seconds=1.5)  # plain TCP to the TLS endpoint
         assert plain["count"] == 0, plain
     finally:
         srv.p.terminate()

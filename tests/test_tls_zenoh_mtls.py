@@ -7,43 +7,14 @@ listen endpoint exits 2. Clients connect through 127.0.0.1.
 from __future__ import annotations
 
 import datetime
-import json
-import subprocess
-import sys
 from pathlib import Path
 
 from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
-from test_tls_exposure import _free_port
+from test_tls_exposure import free_port, subscribe
 from tls_support import TlsServe, serve_exit
-
-#: A Zenoh client in its own process: ENDPOINT, the server's CA, S seconds, then its certificate and key ("-":
-#: none); prints how many ``wpconsole/workpartner/state`` samples arrived.
-SUBSCRIBER = """
-import json, sys, time, zenoh
-endpoint, ca, seconds, cert, key = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4], sys.argv[5]
-cfg = zenoh.Config()
-cfg.insert_json5("mode", '"client"')
-cfg.insert_json5("connect/endpoints", json.dumps([endpoint]))
-cfg.insert_json5("scouting/multicast/enabled", "false")
-cfg.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(ca))
-if cert != "-":
-    cfg.insert_json5("transport/link/tls/enable_mtls", "true")  # else the client sends no certificate
-    cfg.insert_json5("transport/link/tls/connect_certificate", json.dumps(cert))
-    cfg.insert_json5("transport/link/tls/connect_private_key", json.dumps(key))
-got = []
-try:
-    session = zenoh.open(cfg)
-except zenoh.ZError as exc:
-    print(json.dumps({"count": 0, "error": str(exc)}), flush=True)
-    sys.exit(0)
-sub = session.declare_subscriber("wpconsole/workpartner/state", lambda s: got.append(1))
-time.sleep(seconds)
-print(json.dumps({"count": len(got)}), flush=True)
-session.close()
-"""
 
 
 def _pem_key(key: ec.EllipticCurvePrivateKey) -> bytes:
@@ -89,28 +60,21 @@ def client_ca(directory: Path, name: str) -> tuple[Path, Path, Path]:
     return paths
 
 
-def _subscribe(port: int, ca: Path, cert: Path | None, key: Path | None, seconds: float) -> dict:  # type: ignore[type-arg]
-    args = [f"tls/127.0.0.1:{port}", str(ca), str(seconds), str(cert or "-"), str(key or "-")]
-    r = subprocess.run([sys.executable, "-c", SUBSCRIBER, *args], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0, r.stderr
-    return json.loads(r.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
-
-
 def test_mutual_tls_lets_only_a_subscriber_with_a_certificate_of_the_client_ca_in(tmp_path: Path) -> None:
     lab_ca, lab_cert, lab_key = client_ca(tmp_path / "lab", "lab")
     _, other_cert, other_key = client_ca(tmp_path / "other", "other")
-    port = _free_port()
+    port = free_port()
     srv = TlsServe(
         tmp_path / "rec", "--host", "0.0.0.0", "--tls-self-signed", "--zenoh", "--zenoh-public",
         "--zenoh-listen", f"tls/0.0.0.0:{port}", "--zenoh-client-ca", str(lab_ca), "--no-foxglove",
     )  # fmt: skip
     try:
         assert srv.ca_path is not None
-        member = _subscribe(port, srv.ca_path, lab_cert, lab_key, 3.0)
+        member = subscribe(f"tls/127.0.0.1:{port}", srv.ca_path, 3.0, lab_cert, lab_key)
         assert member["count"] >= 20, member  # 50 Hz for 3 s: at least 20 on a loaded machine
-        anonymous = _subscribe(port, srv.ca_path, None, None, 1.5)
+        anonymous = subscribe(f"tls/127.0.0.1:{port}", srv.ca_path, 1.5)
         assert anonymous["count"] == 0, anonymous
-        stranger = _subscribe(port, srv.ca_path, other_cert, other_key, 1.5)
+        stranger = subscribe(f"tls/127.0.0.1:{port}", srv.ca_path, 1.5, other_cert, other_key)
         assert stranger["count"] == 0, stranger
     finally:
         srv.p.terminate()
