@@ -21,7 +21,17 @@ from typing import Any
 
 import pytest
 from server_support import OVERRUN_FAULT_AFTER, WATCHDOG_S
-from test_web_console import CHROMIUM_ARGS, capped, choose, chromium_path, click_take_control, gui_input, shot, wait_for
+from test_web_console import (
+    CHROMIUM_ARGS,
+    capped,
+    choose,
+    chromium_path,
+    click_take_control,
+    gui_input,
+    shot,
+    uncap,
+    wait_for,
+)
 
 from hardware.world import ExternalForce
 
@@ -452,6 +462,10 @@ def test_a_stalled_page_says_it_is_stale_and_the_console_closes_it_so_it_reconne
 
     viewer, vid, page = pages["viewer"], pages["viewer_id"], served.page
     before = served.rest.get("/api/health").json()["pages_resynced"]
+    uncap(viewer)  # a timing of what the page shows: at its real frame rate, caught up (two strips more)
+    seq = "() => Number(document.getElementById('wp-strip').dataset.seq)"
+    seq0 = viewer.evaluate(seq)
+    viewer.wait_for_function(f"() => ({seq})() >= {seq0 + 2}", timeout=60_000, polling=20)
     wait_for(lambda: vid in page.delivery.round_trip_s, 30.0, "a ping answered by the viewer")
     stalled_at = time.time()
     served.relay.pause()

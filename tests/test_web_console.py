@@ -35,6 +35,8 @@ CHROMIUM_ARGS = [
 #: 60 frames a second took both cores of the 2-core machine from the console they test. Playwright's own waits
 #: run in an isolated world and keep the real requestAnimationFrame.
 FRAME_CAP_JS = """(() => {
+  const real = [window.requestAnimationFrame, window.cancelAnimationFrame];
+  window.__wpUncap = () => { [window.requestAnimationFrame, window.cancelAnimationFrame] = real; };
   let queue = [], timer = null, next = 1;
   const flush = () => {
     timer = null;
@@ -56,6 +58,12 @@ def capped(page: Any) -> Any:
     """``page`` (a new Playwright page, before its ``goto``) drawing at most 10 frames a second (FRAME_CAP_JS)."""
     page.add_init_script(FRAME_CAP_JS)
     return page
+
+
+def uncap(page: Any) -> None:
+    """Give a capped page its real frame rate back, for a test that times what the page shows: viser's client
+    applies the server's messages in its frames, so the cap would add up to 100 ms to what it measures."""
+    page.evaluate("() => window.__wpUncap()")
 
 
 def chromium_path() -> str:
