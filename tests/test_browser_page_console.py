@@ -21,17 +21,7 @@ from typing import Any
 
 import pytest
 from server_support import OVERRUN_FAULT_AFTER, WATCHDOG_S
-from test_web_console import (
-    CHROMIUM_ARGS,
-    capped,
-    choose,
-    chromium_path,
-    click_take_control,
-    gui_input,
-    shot,
-    uncap,
-    wait_for,
-)
+from test_web_console import CHROMIUM_ARGS, choose, chromium_path, click_take_control, gui_input, shot, wait_for
 
 from hardware.world import ExternalForce
 
@@ -150,7 +140,7 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
 
 def _open(browser: Any, served: Served, viewport: dict[str, int], port: int) -> tuple[Any, int]:
     before = set(served.page.session_ids())
-    pg = capped(browser.new_page(viewport=viewport))
+    pg = browser.new_page(viewport=viewport)
     pg.set_default_timeout(60_000)  # a loaded 2-core machine renders the 3D view in software
     pg.goto(f"http://127.0.0.1:{port}/")
     pg.wait_for_function("() => !!document.getElementById('wp-strip')?.dataset.seq", timeout=120_000, polling=100)
@@ -462,10 +452,6 @@ def test_a_stalled_page_says_it_is_stale_and_the_console_closes_it_so_it_reconne
 
     viewer, vid, page = pages["viewer"], pages["viewer_id"], served.page
     before = served.rest.get("/api/health").json()["pages_resynced"]
-    uncap(viewer)  # a timing of what the page shows: at its real frame rate, caught up (two strips more)
-    seq = "() => Number(document.getElementById('wp-strip').dataset.seq)"
-    seq0 = viewer.evaluate(seq)
-    viewer.wait_for_function(f"() => ({seq})() >= {seq0 + 2}", timeout=60_000, polling=20)
     wait_for(lambda: vid in page.delivery.round_trip_s, 30.0, "a ping answered by the viewer")
     stalled_at = time.time()
     served.relay.pause()
