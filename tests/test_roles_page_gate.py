@@ -57,6 +57,7 @@ def page_socket(srv: TlsServe, ctx: ssl.SSLContext, cookie: str | None = None) -
         ssl=ctx,
         additional_headers=headers,
         subprotocols=[subprotocol],  # type: ignore[list-item]
+        open_timeout=60.0,  # the TLS handshake, the relay and viser on a loaded 2-core machine (10 s ran out once)
     )
 
 
