@@ -25,10 +25,15 @@ LIMIT_TOL_RAD = 1e-3
 HOLD_NOTES = ("hold: controller output unusable",)
 
 
+#: Read-only zero vectors by length, for ``all_finite`` (no allocation per call up to 32 elements).
+_ZEROS = tuple(frozen_array(np.zeros(n)) for n in range(33))
+
+
 def all_finite(values: np.ndarray) -> bool:
     """Whether every element of ``values`` is finite: its dot product with zeros is 0.0 for finite values (however
     large: x * 0 == 0) and NaN as soon as one is NaN or infinite. One call instead of ``isfinite`` + ``all``."""
-    return values.dot(np.zeros(values.shape[0])) == 0.0
+    n = values.shape[0]
+    return values.dot(_ZEROS[n] if n <= 32 else np.zeros(n)) == 0.0
 
 
 def finite_state(state: ArmState) -> str | None:
@@ -62,28 +67,49 @@ class SetpointGuard:
         self._q_min = self.q_min_rad.tolist()
         self._q_max = self.q_max_rad.tolist()
         self._dq_max = self.dq_max_rad_s.tolist()
+        self._shape = self.q_min_rad.shape
+        self._nonfinite = ("guard_nonfinite", "controller produced a non-finite or ill-shaped set-point")
 
     def check(self, state: ArmState, q: np.ndarray, last_cmd: np.ndarray | None) -> tuple[str, str] | None:
         """(fault code, message) when ``q`` must not reach the drives, None when it may. last_cmd: the last
-        set-point accepted while enabled (None: the speed is measured from the measured pose)."""
-        if q.shape != self.q_min_rad.shape or not all_finite(q):
-            return "guard_nonfinite", "controller produced a non-finite or ill-shaped set-point"
+        set-point accepted while enabled (None: the speed is measured from the measured pose).
+
+        One pass over the joints (no calls but the two ``tolist``): a set-point inside every joint's range is
+        finite (NaN and infinities fail the range test), so the finiteness check runs only when a joint is out
+        of range, and then first, as in the vector form."""
+        if q.shape != self._shape:
+            return self._nonfinite
         qs = q.tolist()
+        q_min, q_max = self._q_min, self._q_max
         for j in range(len(qs)):
-            if qs[j] < self._q_min[j] or qs[j] > self._q_max[j]:
-                return "guard_joint_limit", f"set-point of {self._names[j]} outside its limits: {qs[j]:.4f} rad"
+            x = qs[j]
+            if not q_min[j] <= x <= q_max[j]:
+                return self._out_of_range(qs)
         if state.enabled and not state.stopped:
             ref = (last_cmd if last_cmd is not None else state.q_rad).tolist()
-            worst: int | None = None  # the joint np.argmax(speed - dq_max) names: the largest excess, first on a tie
+            worst = -1  # the joint np.argmax(speed - dq_max) names: the largest excess, first on a tie
             worst_excess = -math.inf
+            dq_max, period = self._dq_max, self.period_s
             for j in range(len(qs)):
-                speed = abs(qs[j] - ref[j]) / self.period_s
-                if speed > self._dq_max[j] + 1e-9 and speed - self._dq_max[j] > worst_excess:
-                    worst, worst_excess = j, speed - self._dq_max[j]
-            if worst is not None:
-                speed = abs(qs[worst] - ref[worst]) / self.period_s
+                d = qs[j] - ref[j]
+                speed = (d if d >= 0.0 else -d) / period  # abs(d): |d| for a finite d, inline (no call)
+                excess = speed - dq_max[j]
+                if speed > dq_max[j] + 1e-9 and excess > worst_excess:
+                    worst, worst_excess = j, excess
+            if worst >= 0:
+                d = qs[worst] - ref[worst]
+                speed = (d if d >= 0.0 else -d) / period
                 return "guard_speed", f"set-point of {self._names[worst]} moves at {speed:.3f} rad/s"
         return None
+
+    def _out_of_range(self, qs: list[float]) -> tuple[str, str]:
+        """The refusal of a set-point with a joint out of range: non-finite first, else the first joint outside."""
+        if not math.isfinite(sum(x * 0.0 for x in qs)):  # x * 0.0 is 0.0 for any finite x, NaN otherwise
+            return self._nonfinite
+        for j, x in enumerate(qs):
+            if x < self._q_min[j] or x > self._q_max[j]:
+                return "guard_joint_limit", f"set-point of {self._names[j]} outside its limits: {x:.4f} rad"
+        raise AssertionError("a set-point out of range has a joint outside its limits")  # pragma: no cover
 
 
 def hold_step(base: Step | None, q_rad: np.ndarray, mode: ModeCommand, gains: Gains) -> Step:

@@ -10,6 +10,7 @@ beyond the few small values of a command.
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any
@@ -23,6 +24,17 @@ from server.ipc.state import StatePacker
 
 #: The console is lost after this long without a heartbeat [s].
 CONSOLE_TIMEOUT_S = 0.5
+
+
+def _send_sample(loan: Callable[[], Any], address: int, size: int) -> None:
+    """``Publisher.send_copy`` of the ``size`` bytes at ``address`` without its per-call Python checks (the payload
+    type's origin twice, its size and alignment: fixed for the publisher's life, checked once in ``ControlIO``):
+    loan a sample, copy the bytes in, mark it initialised, send. ``loan`` is the publisher's ``__loan_uninit``
+    (iceoryx2's own ``loan_uninit`` minus its ``get_origin`` assert); ``__assume_init`` is what iceoryx2's
+    ``send_copy`` calls (a module function: no class-private name mangling)."""
+    sample = loan()
+    ctypes.memmove(sample.payload_ptr, address, size)
+    sample.__assume_init().send()
 
 
 def _reply(ok: bool, reason: str = "") -> Reply:
@@ -50,6 +62,8 @@ class ControlIO:
         self._server = bus.command_service(node, instance).server_builder().create()
         self._beats = bus.heartbeat_service(node, instance).subscriber_builder().buffer_size(4).create()
         self._packer = StatePacker(pid)
+        sample = self._packer.sample  # a StateSample, the state service's payload type (bus.state_service)
+        self._sample_at = (getattr(self._pub, "__loan_uninit"), ctypes.addressof(sample), ctypes.sizeof(sample))
         self._clock = clock
         self._world_state = world_state
         self.console_timeout_s = console_timeout_s
@@ -99,7 +113,8 @@ class ControlIO:
 
     # --- tick end ---------------------------------------------------------------------------------
     def publish(self, snap: Any) -> None:
-        self._pub.send_copy(self._packer.pack(snap, self._world_state()))
+        self._packer.pack(snap, self._world_state())
+        _send_sample(*self._sample_at)
         if not self._answers:
             return
         keep: list[tuple[Any, Future[None] | None, Reply | None]] = []

@@ -130,56 +130,48 @@ def _encode_texts(
     return SEP_ITEM.encode().join(out)
 
 
+#: The header's integers (tick .. text_len, as ``StateSample`` lays them out) then the float run: one ``struct`` for
+#: both, so a tick writes them in one ``pack_into`` (native alignment pads text_len to the floats' offset).
+_HEAD = "@QqiIiiqqQi"
+_HEAD_AND_FLOATS = struct.Struct(f"{_HEAD}{N_FLOATS}d")
+assert struct.calcsize(f"{_HEAD}0d") == StateSample.floats.offset, "the header's layout differs from StateSample's"
+
+
 class StatePacker:
     """Packs snapshots into one reusable ``StateSample`` (owned by the control thread).
 
-    The float run is written in one ``struct.pack_into`` from a list built of plain floats (``tolist``), every
-    slot every tick (an absent optional field as zeros, its flag clear): a few microseconds, where a numpy slice
-    assignment per field cost about one each."""
+    The header's integers and the float run are written in one ``struct.pack_into`` from a list built of plain
+    floats (``tolist``), every slot every tick (an absent optional field as zeros, its flag clear): a few
+    microseconds, where a numpy slice assignment per field cost about one each, and a ctypes field set ~0.1 us."""
 
     def __init__(self, pid: int) -> None:
         self.sample = StateSample()
         self.sample.pid = pid
-        self._floats = struct.Struct(f"{N_FLOATS}d")
-        #: The float run as bytes: ``pack_into`` writes into a plain buffer faster than into a ctypes array.
-        self._float_bytes = (ctypes.c_char * ctypes.sizeof(self.sample.floats)).from_buffer(self.sample.floats)
+        self._pid = pid
+        #: The header and the float run as bytes: ``pack_into`` writes into a plain buffer faster than into ctypes.
+        self._head_bytes = (ctypes.c_char * _HEAD_AND_FLOATS.size).from_buffer(self.sample)
         self._w = np.ctypeslib.as_array(self.sample.world)
         self._texts: tuple[object, ...] = ((), (), (), ())
         self._world: SimWorld | None = None
         self._pad: list[float] = []
+        self._mode: object = None  # the ModeCommand whose (mode, axis) indices are in _mode_axis
+        self._mode_axis = (0, 0)
 
     def pack(self, snap: Snapshot, world: SimWorld | None = None) -> StateSample:
         """Fill the sample from ``snap`` (and the simulated world, when there is one); returns it."""
-        s, arm, step, g, st, stab = self.sample, snap.arm, snap.step, snap.step.gains, snap.loop, snap.step.stability
+        s, arm, step, st = self.sample, snap.arm, snap.step, snap.loop
+        g, stab, mode = step.gains, step.stability, step.mode
         nq = arm.q_rad.shape[0]
         pad = self._pad if len(self._pad) == MAX_JOINTS - nq else [0.0] * (MAX_JOINTS - nq)
         self._pad = pad
+        if mode is not self._mode:
+            self._mode, self._mode_axis = mode, (MODES.index(mode.mode), AXES.index(mode.axis))
         cross = step.force_difference_n is not None and step.force_current_n is not None
-        r = step.replay
-        values = [
-            snap.t_s, arm.t_s,
-            *arm.q_rad.tolist(), *pad, *arm.dq_rad_s.tolist(), *pad, *arm.current_a.tolist(), *pad,
-            *(_ZERO6 if arm.wrench is None else arm.wrench.tolist()),
-            *step.q_cmd_rad.tolist(), *pad,
-            *step.setpoint_m.tolist(), *step.anchor_m.tolist(), *step.ee_position_m.tolist(), *step.force_n.tolist(),
-            step.mode.target_force_n, *g.mass_kg, *g.damping_ns_per_m, *g.stiffness_n_per_m,
-            st.rate_hz, st.achieved_rate_hz, st.period_mean_ms, st.period_p99_ms, st.jitter_ms, st.tick_p99_ms,
-            snap.period_s, snap.compute_s,
-            *(step.force_current_n.tolist() if cross else _ZERO3),  # type: ignore[union-attr]
-            *(step.force_difference_n.tolist() if cross else _ZERO3),  # type: ignore[union-attr]
-            step.payload_kg,
-            *(_ZERO3 if r is None else (r.key, REPLAY_PHASES.index(r.phase), r.progress)),
-            0.0 if step.fixture_distance_m is None else step.fixture_distance_m,
-            stab.damping_scale, stab.stiffness_scale, st.compute_p99_ms, st.budget_used,
-        ]  # fmt: skip
-        self._floats.pack_into(self._float_bytes, 0, *values)
-        s.tick, s.nq = snap.tick, nq
-        s.overruns, s.ticks = st.overruns, st.ticks
-        s.mode, s.axis = MODES.index(step.mode.mode), AXES.index(step.mode.axis)
-        s.flags = (
+        r, wrench, fixture = step.replay, arm.wrench, step.fixture_distance_m
+        flags = (
             (ARM_ENABLED if arm.enabled else 0)
             | (ARM_STOPPED if arm.stopped else 0)
-            | (HAS_WRENCH if arm.wrench is not None else 0)
+            | (HAS_WRENCH if wrench is not None else 0)
             | (FORCE_DETECTABLE if step.force_detectable else 0)
             | (ENABLED if snap.enabled else 0)
             | (STOPPED if snap.stopped else 0)
@@ -187,7 +179,7 @@ class StatePacker:
             | (HAS_CROSS if cross else 0)
             | (FORCE_DRIFT if step.force_drift else 0)
             | (HAS_REPLAY if r is not None else 0)
-            | (HAS_FIXTURES if step.fixture_distance_m is not None else 0)
+            | (HAS_FIXTURES if fixture is not None else 0)
             | (STABILITY_ENABLED if stab.enabled else 0)
             | (STABILITY_ACTIVE if stab.active else 0)
         )
@@ -196,12 +188,30 @@ class StatePacker:
             numbers = codec.encode(world)
             self._w[: len(numbers)] = numbers
             self._w[len(numbers) :] = 0.0
-        self._pack_texts(arm.faults, step.faults, snap.faults, step.notes)
+        self._pack_texts(arm.faults, step.faults, snap.faults, step.notes)  # before the header: its text version
+        _HEAD_AND_FLOATS.pack_into(
+            self._head_bytes, 0,
+            snap.tick, self._pid, nq, flags, *self._mode_axis, st.overruns, st.ticks, s.text_version, s.text_len,
+            snap.t_s, arm.t_s,
+            *arm.q_rad.tolist(), *pad, *arm.dq_rad_s.tolist(), *pad, *arm.current_a.tolist(), *pad,
+            *(_ZERO6 if wrench is None else wrench.tolist()),
+            *step.q_cmd_rad.tolist(), *pad,
+            *step.setpoint_m.tolist(), *step.anchor_m.tolist(), *step.ee_position_m.tolist(), *step.force_n.tolist(),
+            mode.target_force_n, *g.mass_kg, *g.damping_ns_per_m, *g.stiffness_n_per_m,
+            st.rate_hz, st.achieved_rate_hz, st.period_mean_ms, st.period_p99_ms, st.jitter_ms, st.tick_p99_ms,
+            snap.period_s, snap.compute_s,
+            *(step.force_current_n.tolist() if cross else _ZERO3),  # type: ignore[union-attr]
+            *(step.force_difference_n.tolist() if cross else _ZERO3),  # type: ignore[union-attr]
+            step.payload_kg,
+            *(_ZERO3 if r is None else (r.key, REPLAY_PHASES.index(r.phase), r.progress)),
+            0.0 if fixture is None else fixture,
+            stab.damping_scale, stab.stiffness_scale, st.compute_p99_ms, st.budget_used,
+        )  # fmt: skip
         return s
 
     def _pack_texts(self, *texts: tuple[object, ...]) -> None:
         old = self._texts
-        if all(a is b for a, b in zip(texts, old, strict=True)) or texts == old:
+        if (texts[0] is old[0] and texts[1] is old[1] and texts[2] is old[2] and texts[3] is old[3]) or texts == old:
             self._texts = texts
             return
         self._texts = texts
