@@ -1,7 +1,5 @@
 """Type stubs of the controller's C kernel (controller/_kernel.c)."""
 
-from typing import Any
-
 def observer_joints(
     q: list[float], dq: list[float], cur: list[float], k: list[float], g: list[float], p: list[float],
     ct: list[float], Jx: list[float], Jy: list[float], Jz: list[float], w: tuple[float, float, float] | None,
@@ -10,7 +8,3 @@ def observer_joints(
     integral: list[float], p0: list[float], r: list[float], v_f: list[float],
     va: float, inv: float, gain: float, dt_s: float, moving: float, started: bool, /,
 ) -> bool: ...  # fmt: skip
-def dls_solve3(
-    target: list[float], q_start: list[float], lo: list[float], hi: list[float], settings: Any,
-    start: tuple[Any, Any] | None, fk_jacobian: Any, to_array: Any, svd: Any, locked_update: Any, /,
-) -> tuple[Any, Any, int, float, int]: ...  # fmt: skip

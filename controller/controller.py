@@ -146,7 +146,8 @@ class Controller(ControllerCore):
             sp.setflags(write=False)
         else:  # the joints cannot follow this fast: the set-point goes where they can
             notes.append(f"joint speed limited (step scaled by {scale:.3f})")
-            self._setpoint = frozen_array(self.arm.position(q_new))
+            self._setpoint = self.arm.position_and_jacobian(q_new)[0]  # compiled: cheaper than position()
+            self._setpoint.setflags(write=False)
             adm.set_state((self._setpoint - self._anchor).tolist(), scale)
 
     def _latch(self, code: str, message: str, t_s: float) -> None:

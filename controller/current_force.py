@@ -25,8 +25,8 @@ inside it: a small force there is unobservable, not zero (the thesis saw loads u
 the current). F = (J J^T + lambda^2 I)^-1 J r on the task rows, then low-pass.
 
 Per tick the joint-wise arithmetic (``controller.observer.observer_joints``, the law on plain floats) runs compiled
-(``controller/_kernel.c``, the same operations in the same order); the matrix products stay numpy's, whose BLAS sums
-in its own order (the estimate must not change by a bit).
+(``controller/_kernel.c``, the same operations in the same order), and so does the damped pseudo-inverse for the
+three task rows (``controller._chain.damped_force3``: equal to numpy's to rounding).
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
+import controller._chain as _chain
 import controller._kernel as _kernel
 from controller.force import lowpass_alpha
 from controller.kinematics import ArmModel
@@ -215,7 +216,12 @@ class CurrentForce:
         return force
 
     def _solve(self, J: np.ndarray, torque_nm: list[float], reuse: bool) -> list[float]:
-        """(J J^T + lambda^2 I)^-1 J tau on the task rows; with ``reuse`` the last factorisation when it was of J."""
+        """(J J^T + lambda^2 I)^-1 J tau on the task rows (compiled for x, y, z: ``controller._chain``); with
+        ``reuse`` the last factorisation when it was of J."""
+        if self._all_rows:
+            compiled = _chain.damped_force3(J, torque_nm, self.lam2)
+            if compiled is not None:
+                return compiled
         solved = self._solved
         if not reuse or solved is None or solved[0] is not J:
             Jt = J[self._task_sel]

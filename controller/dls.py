@@ -1,9 +1,10 @@
 """The damped-least-squares iteration of ``controller.ik`` (eq. 3.15-3.16), the controller's per-tick IK.
 
 ``solve_prepared`` runs it with settings validated once (``dls_settings``) and limits the caller computed;
-``controller.ik.solve_dls`` is the checked entry for everything else. The iteration works on plain floats,
-except where numpy's LAPACK and BLAS decide the last bit of the result (the SVD; products whose summation
-order numpy's BLAS fixes are summed in that order here): the controller's numbers must not change by a bit.
+``controller.ik.solve_dls`` is the checked entry for everything else. The controller's case (the 3-row task of a
+revolute chain, no orientation) runs compiled (``controller._chain.dls3``); ``_solve_from`` is the same iteration
+in Python on numpy's SVD (every other case, and the reference tests/test_tick_kernel_controller.py compares the
+compiled one with: equal to rounding).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-import controller._kernel as _kernel
+import controller._chain as _chain
 from controller.kinematics import ArmModel
 from controller.types import Floats
 from hardware.base import frozen_array
@@ -108,6 +109,12 @@ class DlsSettings:
     max_step: float
     max_err: float
 
+    @functools.cached_property
+    def packed(self) -> tuple[float, int, float, float, float, float, float]:
+        """The settings in ``controller._chain.dls3``'s order."""
+        return (self.tol, self.max_iterations, self.eps, self.lam_max, self.damping_error_m, self.max_step,
+                self.max_err)  # fmt: skip
+
 
 @functools.lru_cache(maxsize=32)
 def dls_settings(
@@ -150,10 +157,8 @@ def solve_prepared(
     J (6, nq)) already computed at q_start (within lo..hi), saving one FK + J pass; orientation: (R_target (3, 3),
     weight [m/rad]) adds the weighted orientation rows.
 
-    The 3-row task (x, y, z) without orientation, the controller's, runs ``_solve_from``'s iteration compiled
-    (``controller/_kernel.c``: the same operations in the same order, pinocchio's kinematics and numpy's SVD called
-    from it; tests/test_tick_kernel_controller.py compares the two bit for bit)."""
-    if orientation is None and arm.task_rows == (0, 1, 2) and arm.nq >= 3:
+    The 3-row task (x, y, z) without orientation of an arm with a compiled chain (module doc) runs compiled."""
+    if orientation is None and arm.task_rows == (0, 1, 2) and arm.chain is not None:
         return _solve_compiled(arm, target, q_start, settings, lo, hi, start_kinematics)
     return _solve_from(arm, target, q_start, settings, lo, hi, start_kinematics, orientation)
 
@@ -162,16 +167,13 @@ def _solve_compiled(
     arm: ArmModel, target: Floats, q_start: np.ndarray, cfg: DlsSettings, lo: list[float], hi: list[float],
     start_kinematics: tuple[np.ndarray, np.ndarray] | None,
 ) -> IKResult:  # fmt: skip
-    """``_solve_from`` for the 3-row task without orientation, by ``controller._kernel.dls_solve3``."""
-    goal = target.tolist() if isinstance(target, np.ndarray) else list(target)
-    q_arr, p_arr, status, res, it = _kernel.dls_solve3(
-        goal, q_start.tolist(), lo, hi, cfg, start_kinematics, arm.position_and_jacobian, np.array, _thin_svd,
-        _limited_update,
-    )  # fmt: skip
+    """``_solve_from`` for the 3-row task without orientation, by ``controller._chain.dls3`` on the arm's chain."""
+    sp, sJ = (None, None) if start_kinematics is None else start_kinematics
+    q, p, status, res, it = _chain.dls3(arm.chain, target, q_start, lo, hi, cfg.packed, sp, sJ)
     if status == 0:
-        return IKResult(_read_only(q_arr), True, res, it, "converged", _read_only(p_arr))
+        return IKResult(frozen_array(q), True, res, it, "converged", frozen_array(p))
     why = "max_iterations" if status == 1 else "stalled: out of reach or blocked by a joint limit"
-    return IKResult(_read_only(q_arr), False, res, it, f"{why} (residual {res:.3g} m)", frozen_array(p_arr))
+    return IKResult(frozen_array(q), False, res, it, f"{why} (residual {res:.3g} m)", frozen_array(p))
 
 
 def _solve_from(
@@ -219,7 +221,7 @@ def _solve_from(
         e_norm = res
         if orientation is not None:
             R_target, w_ori = orientation
-            e_ori = pin.log3(R_target @ arm.ee_placement.rotation.T)
+            e_ori = pin.log3(R_target @ arm.ee_rotation.T)
             ori_ok = float(np.linalg.norm(e_ori)) * w_ori < cfg.tol
             e += (w_ori * e_ori).tolist()
             J = np.vstack([J, w_ori * J6[3:]])

@@ -14,7 +14,7 @@ box: six, its faces' inward normals). Inside the law, for the set-point x and it
 Nothing clips the set-point after the fact: the constraint acts on the admittance state, so whatever a mode
 feeds the law (follow, hold, adapt, push, a replayed anchor) meets the same wall. ``distance_m`` is the
 signed distance of a point to the nearest fixture (negative inside a forbidden region; outside the box,
-the deepest face's). Scalar work only per tick: one small matrix-vector product into preallocated arrays.
+the deepest face's). Scalar work only per tick: plain floats, one dot product per half-space.
 """
 
 from __future__ import annotations
@@ -67,36 +67,33 @@ class Fixtures:
         self.config = config
         self._n, self._c = half_spaces(config)
         self._rows = [tuple(float(a) for a in row) for row in self._n]
-        self._d = np.zeros(len(self._c))
+        self._planes = [(*row, float(c)) for row, c in zip(self._rows, self._c.tolist(), strict=True)]
 
     @property
     def empty(self) -> bool:
         return len(self._c) == 0
 
-    def depths(self, x: Floats) -> np.ndarray:
-        """Signed distance of ``x`` (3,) to each half-space's boundary [m], positive on the allowed side
-        (a view of a preallocated array)."""
-        d = self._d
-        np.dot(self._n, x, out=d)
-        d -= self._c
-        return d
+    def depths(self, x: Floats) -> list[float]:
+        """Signed distance of ``x`` (3,) to each half-space's boundary [m], positive on the allowed side."""
+        x0, x1, x2 = float(x[0]), float(x[1]), float(x[2])
+        return [n0 * x0 + n1 * x1 + n2 * x2 - c for n0, n1, n2, c in self._planes]
 
     def distance_m(self, x: Floats) -> float | None:
         """The signed distance of ``x`` to the nearest fixture [m] (negative inside a forbidden region); None
         without fixtures. Planes count by their own distance, the box by its nearest (or deepest) face."""
         if not self._rows:
             return None
-        return float(self.depths(x).min())
+        return min(self.depths(x))
 
     def contains(self, x: Floats, tol_m: float = 0.0) -> bool:
         """True when ``x`` lies in the allowed region (within ``tol_m``)."""
-        return self.empty or float(self.depths(x).min()) >= -tol_m
+        return self.empty or min(self.depths(x)) >= -tol_m
 
     def refusal(self, x: Floats) -> str | None:
         """Why these fixtures cannot be taken with the set-point at ``x``: it lies in a forbidden region."""
         if self.contains(x):
             return None
-        mm = -1e3 * float(self.depths(x).min())
+        mm = -1e3 * min(self.depths(x))
         return f"fixtures refused: the present set-point would lie {mm:.1f} mm inside a forbidden region"
 
     def add_force(self, x: Floats, v: Floats, min_mass_kg: float, dt_s: float, u: MutableFloats) -> None:
@@ -104,12 +101,12 @@ class Fixtures:
         if not self._rows:
             return
         d = self.depths(x)
-        if float(d.min()) >= 0.0:
+        if min(d) >= 0.0:
             return
         k = min(STIFFNESS_N_PER_M, STEP_STIFFNESS * min_mass_kg / (dt_s * dt_s))
         c = min(DAMPING_NS_PER_M, STEP_DAMPING * min_mass_kg / dt_s)
         v0, v1, v2 = float(v[0]), float(v[1]), float(v[2])
-        for i, depth in enumerate(d.tolist()):
+        for i, depth in enumerate(d):
             if depth < 0.0:
                 n0, n1, n2 = self._rows[i]
                 f = -k * depth - c * (n0 * v0 + n1 * v1 + n2 * v2)
@@ -123,9 +120,9 @@ class Fixtures:
         if not self._rows:
             return
         d = self.depths(x)
-        if float(d.min()) >= 0.0:
+        if min(d) >= 0.0:
             return
-        for i, depth in enumerate(d.tolist()):
+        for i, depth in enumerate(d):
             if depth < 0.0:
                 n0, n1, n2 = self._rows[i]
                 vn = n0 * float(v[0]) + n1 * float(v[1]) + n2 * float(v[2])
@@ -140,11 +137,11 @@ class Fixtures:
         if not self._rows:
             return False
         d = self.depths(prev)
-        if float(d.min()) >= -GENTLE_DEPTH_M:
+        if min(d) >= -GENTLE_DEPTH_M:
             return False
         changed = False
         max_step = EXIT_SPEED_M_S * dt_s
-        for i, depth in enumerate(d.tolist()):
+        for i, depth in enumerate(d):
             if depth < -GENTLE_DEPTH_M:
                 n = self._rows[i]
                 step = sum(n[k] * (float(x[k]) - float(prev[k])) for k in range(3))

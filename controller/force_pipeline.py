@@ -72,11 +72,11 @@ class ForcePipeline:
 
     def estimate(self, state: ArmState, J: np.ndarray, dt_s: float, notes: list[str]) -> tuple[np.ndarray, bool]:
         """(force (3,) [N], read-only; detectable) at the measured state, whose kinematics (J (6, nq), the hand's
-        orientation in ``arm.ee_placement``) were just computed; the drift alarm's note joins ``notes``."""
+        orientation in ``arm.ee_rotation``) were just computed; the drift alarm's note joins ``notes``."""
         if self.from_sensor:
             assert state.wrench is not None  # checked by safety.state_problem
             sensor = self.sensor
-            force = sensor.update(self.arm.ee_placement.rotation, state.wrench, dt_s)
+            force = sensor.update(self.arm.ee_rotation, state.wrench, dt_s)
             detectable = not sensor.taring
         elif self._drives_settled(state):
             force = self.current.update(state.q_rad, state.dq_rad_s, state.current_a, J, dt_s)

@@ -3,7 +3,8 @@
 ``workpartner_arm()`` is the thesis' table 3.2; ``simpartner_arm(l1_m, l2_m)`` the planar 2-link arm of
 section 3.4.1. The description and the pinocchio model come from ``hardware`` (the bottom layer);
 this module adds the computations the controller needs. An ``ArmModel`` owns one ``pin.Data``: use one
-model per thread.
+model per thread. The hot path's kinematics (``position_and_jacobian``) run compiled for a serial chain of revolute
+joints (``controller.chain``: every arm here), pinocchio's otherwise.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+import controller._chain as _chain
+from controller.chain import chain_params
 from hardware.description import ArmDescription, Tool, simpartner_description, workpartner_description
 from hardware.model import PinocchioArm, build_pinocchio_arm
 
@@ -40,8 +43,10 @@ class ArmModel:
         #: Zeros (nq,), read-only (RNEA's velocity for M dq).
         self.zero_nq = np.zeros(self.nq)
         self.zero_nq.setflags(write=False)
-        #: The end-effector's placement in ``data`` (a live reference: it reads what the last pass computed).
-        self.ee_placement = self.data.oMf[self.ee_frame_id]
+        #: The end-effector's orientation R_base_ee (3, 3) at the last ``position_and_jacobian`` (updated in place).
+        self.ee_rotation = np.eye(3)
+        #: The compiled chain (``controller.chain``), or None: pinocchio's calls.
+        self.chain = chain_params(self.model, self.ee_frame_id)
 
     @classmethod
     def from_description(cls, desc: ArmDescription) -> ArmModel:
@@ -91,11 +96,17 @@ class ArmModel:
         )
 
     def position_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(position [m] (3,), J (6, nq)) in one kinematics pass: the hot-path call. The pass also leaves the
-        end-effector's orientation in ``ee_placement.rotation``."""
+        """(position [m] (3,), J (6, nq)), new arrays, in one kinematics pass: the hot-path call (compiled for a
+        chain). The pass also leaves the end-effector's orientation in ``ee_rotation``."""
+        if self.chain is not None:
+            p, J = np.empty(3), np.empty((6, self.nq))
+            _chain.fk(self.chain, q, p, J, self.ee_rotation)
+            return p, J
         J = pin.computeFrameJacobian(self.model, self.data, q, self.ee_frame_id, _LWA)
         pin.updateFramePlacement(self.model, self.data, self.ee_frame_id)
-        return self.ee_placement.translation.copy(), J
+        placement = self.data.oMf[self.ee_frame_id]
+        self.ee_rotation[:] = placement.rotation
+        return placement.translation.copy(), J
 
     def rotation(self, q: np.ndarray) -> np.ndarray:
         """Orientation of the end-effector in base axes, R_base_ee, shape (3, 3)."""

@@ -214,10 +214,15 @@ class GoldenRun:
             yield i, snap
 
 
-def run_case(case: Case, n: int = TICKS) -> dict[str, np.ndarray]:
-    """All ``n`` ticks of ``case``: quantity -> float64 array (n, width)."""
+def run_case(case: Case, n: int = TICKS, commands_rad: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """All ``n`` ticks of ``case``: quantity -> float64 array (n, width). ``commands_rad`` (n, nq): open loop, the
+    simulated arm is driven by these joint commands (a golden run's ``q_cmd_rad``) instead of the loop's own, so
+    the controller's output does not feed back into what it measures (tests/test_golden_tick.py says why)."""
     out = {k: np.empty((n, w)) for k, w in QUANTITIES.items()}
     with GoldenRun(case) as run:
+        if commands_rad is not None:
+            drive, ticked = run.arm.command, iter(commands_rad)
+            run.arm.command = lambda q_rad: drive(next(ticked))  # type: ignore[method-assign]
         for i, snap in run.ticks(n):
             for k, v in record(snap).items():
                 out[k][i] = v

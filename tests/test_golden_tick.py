@@ -5,16 +5,26 @@ keep-out plane, the cross-check and the stability guard on) is replayed tick by 
 and compared with tests/data/golden_tick.npz, which tests/golden_generate.py wrote from the untouched base
 commit (its ``commit``). Every tick of ``golden_scenario.SECONDS`` per case is compared.
 
+Open loop at the ``Arm`` seam: the simulated arm is driven by the golden run's own joint commands (``q_cmd_rad``,
+``golden_scenario.run_case(commands_rad=...)``), not by today's controller; the controller reads the simulated
+arm as usual. So the simulator is held to the golden states it produces from the golden commands (``q_rad``),
+and the controller to the golden outputs (``q_cmd_rad``, ``setpoint_m``, ``force_n``, ``force_current_n``) from
+the states it reads: each half is checked on the other half's golden data.
+Why not closed loop: there the controller's last bits reach the plant, and the plant amplifies them. Measured
+with the compiled kinematics (controller/_chain.c, rounding ~1e-16 off pinocchio's): the hand's contact with the
+wall and the spring of the hand turn 1e-16 rad of command into force differences of 1e-14 N at tick 772, 1e-10 N at
+1643; at 2307 a drive's current crosses its per-mille quantum (the force from currents then jumps 3.4 N) and at
+2411 an encoder crosses a count (2.07e-6 rad). A closed-loop golden run thus holds any reordered float to
+bitwise equality, which no compiled kernel (nor numpy's BLAS on another machine) can promise; open, nothing
+feeds back and rounding stays rounding.
+
 Tolerance: the run is deterministic (fixed seeds, the same noise RNG draws in the same order, no wall clock:
-the loop is unpaced), so today's code matches bitwise. A refactor that reorders or fuses float operations may
-change last bits; those stay around 1e-15 relative and, the closed loop being stable, do not grow to 1e-9.
-So every quantity is held to the issue's bar, ``TOLERANCE`` absolute, in its own unit: rad (q_cmd_rad,
-q_rad), m (setpoint_m), N (force_n, force_current_n; about 1e-15 N of rounding on forces of 1-60 N).
-A real change in the law, the filters, the physics or the order of the noise draws moves them by far more
-(a follow damping 1e-6 higher: 1e-9 N off at tick 404, one encoder count, 2.07e-6 rad, at tick 666). The
-simulated encoder quantises q (counts of about 2e-6 rad) and the drives' currents (per mille): a change
-that moves a value across a count boundary shows as a whole count; last-bit rounding does that with odds of
-about 1e-10 per sample (1e-16 against a 2e-6 count), so a pure refactor does not trip it in practice.
+the loop is unpaced). Reordered or fused float operations change last bits (~1e-15 relative); the filters and
+the admittance law are stable, so they do not grow to 1e-9. Every quantity is held to the issue's bar,
+``TOLERANCE`` absolute, in its own unit: rad (q_cmd_rad, q_rad), m (setpoint_m), N (force_n, force_current_n;
+about 1e-14 N of rounding on forces of 1-60 N). A real change in the law, the filters, the physics or the order
+of the noise draws moves them by far more (a follow damping 1e-6 higher: 1e-9 N off at tick 404). The simulator
+must stay bitwise (tests/test_tick_kernel_sim.py): its encoder and current readouts are quantised.
 NaN (force_current_n with the force from currents: no cross-check) must stay NaN at the same places.
 """
 
@@ -67,7 +77,7 @@ def test_the_data_is_the_scenarios(golden: dict[str, np.ndarray]) -> None:
 
 @pytest.mark.parametrize("case", g.CASES)
 def test_golden_tick(case: str, golden: dict[str, np.ndarray]) -> None:
-    got = g.run_case(g.Case.named(case))
+    got = g.run_case(g.Case.named(case), commands_rad=golden[f"{case}/q_cmd_rad"])
     found = []
     for q in g.QUANTITIES:
         diff = first_difference(q, golden[f"{case}/{q}"], got[q], TOLERANCE[q])

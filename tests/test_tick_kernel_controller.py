@@ -1,4 +1,4 @@
-"""The controller's C kernel (controller/_kernel.c) against the Python law it compiles, bit for bit (issue 20).
+"""The controller's C kernels (controller/_kernel.c, controller/_chain.c) against the Python they compile (issue 20).
 
 ``CurrentForce.update`` runs ``controller._kernel.observer_joints``; ``controller.observer.observer_joints`` is the
 same law written in Python. Both run from the same state on the same inputs: random joint states across the
@@ -18,6 +18,11 @@ import controller._kernel as _kernel
 from controller.observer import observer_joints
 
 CASES = 2000
+#: Largest difference between the compiled DLS and the Python reference [rad, m] (rounding: ~1e-15).
+DLS_AGREEMENT = 1e-12
+#: A stall (out of reach) may be declared this many steps apart, and its residual differ by this [m] (1 of 300
+#: cases: 23 and 25 steps, 6e-9 m).
+STALL_STEPS, STALL_RESIDUAL_M = 3, 1e-6
 N = 5
 
 
@@ -57,26 +62,30 @@ def test_the_observer_joints_are_the_reference_bit_for_bit() -> None:
     assert min(seen.values()) > 100, f"the cases must cover every regime: {seen}"
 
 
-def test_the_dls_iteration_is_the_reference_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
-    """``solve_prepared`` (compiled for the 3-row task) against ``_solve_from`` (the Python iteration) on targets near
-    and far (converged in a few steps, capped steps, joints locked at a limit, stalled out of reach, out of
-    iterations), from the controller's start kinematics or none: the same q, position, residual, iterations, reason."""
+def test_the_dls_iteration_is_the_reference(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``solve_prepared`` (compiled for the 3-row task: ``controller._chain.dls3``) against ``_solve_from`` (the
+    Python iteration on numpy's SVD) on targets near and far (converged in a few steps, capped steps, joints locked
+    at a limit, stalled out of reach, out of iterations), from the controller's start kinematics or none: the same
+    outcome, iterations and reason, q and position equal to rounding (``DLS_AGREEMENT``: the two SVDs differ in
+    their last bits, and a locked joint's re-solve or a stall amplifies that a little)."""
     import controller.dls as dls
     from controller.dls import _solve_from, dls_settings, solve_prepared
     from controller.kinematics import workpartner_arm
     from controller.safety import ik_limits
 
     arm = workpartner_arm()
+    assert arm.chain is not None, "the WorkPartner arm must run the compiled chain"
     rng = np.random.default_rng(23)
     lo0, hi0 = arm.q_min_rad.tolist(), arm.q_max_rad.tolist()
     seen: dict[str, int] = {}
-    locked = [0]  # the kernel's calls back into the locked re-solve (a joint crossing a limit)
+    locked = [0]  # the reference's locked re-solves (a joint crossing a limit)
     python_update = dls._limited_update
 
-    def counted_update(*args: object) -> list[float]:
-        locked[0] += 1
-        return python_update(*args)  # type: ignore[arg-type]
+    def counted_update(q: list[float], dq: list[float], *args: object) -> list[float]:
+        locked[0] += any(not a <= v + d <= b for v, d, a, b in zip(q, dq, args[-2], args[-1], strict=True))  # type: ignore[call-overload]
+        return python_update(q, dq, *args)  # type: ignore[arg-type]
 
+    monkeypatch.setattr(dls, "_limited_update", counted_update)
     for case in range(300):
         q0 = rng.uniform(arm.q_min_rad, arm.q_max_rad)
         if case % 3 == 0:  # a joint at its limit: the step crosses it and is locked there
@@ -88,16 +97,18 @@ def test_the_dls_iteration_is_the_reference_bit_for_bit(monkeypatch: pytest.Monk
         cfg = dls_settings(tol_m=1e-6, max_iterations=int(rng.choice([3, 30])))
         lo, hi = ik_limits(q0.tolist(), lo0, hi0, 0.01)
         start = arm.position_and_jacobian(q0) if case % 2 else None
-        monkeypatch.setattr(dls, "_limited_update", counted_update)
         got = solve_prepared(arm, target, q0, cfg, lo, hi, start)
-        monkeypatch.setattr(dls, "_limited_update", python_update)
-        start = arm.position_and_jacobian(q0) if case % 2 else None
         want = _solve_from(arm, target, q0, cfg, lo, hi, start, None)
-        assert got.q.tobytes() == want.q.tobytes(), f"case {case}: q {got.q} != {want.q}"
-        assert got.position_m.tobytes() == want.position_m.tobytes(), f"case {case}: position differs"
-        assert (got.converged, got.iterations, got.reason) == (want.converged, want.iterations, want.reason), case
-        assert struct.pack("@d", got.residual_m) == struct.pack("@d", want.residual_m), f"case {case}: residual"
+        assert got.reason.split(" (")[0] == want.reason.split(" (")[0], case
+        off = max(float(np.abs(got.q - want.q).max()), float(np.abs(got.position_m - want.position_m).max()))
         kind = want.reason.split(" ")[0].rstrip(":")
+        if kind == "stalled":  # declared after 5 steps of < 1e-9 relative progress: rounding may move it a step or two
+            assert abs(got.iterations - want.iterations) <= STALL_STEPS, case
+            assert abs(got.residual_m - want.residual_m) <= STALL_RESIDUAL_M, f"case {case}: residual"
+        else:
+            assert got.iterations == want.iterations, case
+            assert off <= DLS_AGREEMENT, f"case {case}: q {got.q} != {want.q} (off by {off:.3g})"
+            assert abs(got.residual_m - want.residual_m) <= DLS_AGREEMENT, f"case {case}: residual"
         seen[kind] = seen.get(kind, 0) + 1
     assert set(seen) == {"converged", "max_iterations", "stalled"} and min(seen.values()) >= 10, seen
     assert locked[0] >= 20, f"the cases must lock joints at a limit (did {locked[0]})"

@@ -1,0 +1,518 @@
+/* Kinematics of a serial chain of revolute joints, and the controller's per-tick IK and force solve, in C:
+   controller._chain (built by setuptools at install; the Python side and its checks: controller/chain.py).
+
+   A chain is a float64 array (controller.chain.chain_params): n, then per joint its placement in the previous
+   joint's frame (R row-major 9, t 3) and its unit axis in its own frame (3), then the end-effector frame's placement
+   in the last joint's frame (R 9, t 3). Forward kinematics composes oM_i = oM_(i-1) M_i Rot(axis_i, q_i) as
+   pinocchio does; the Jacobian is pinocchio's LOCAL_WORLD_ALIGNED one at the end-effector's origin (column i:
+   z_i x (p - o_i) over z_i). The results agree with pinocchio's to rounding (~1e-16; checked when a chain is made).
+
+   dls3 is controller.dls._solve_from for the 3-row task (x, y, z) without orientation, the SVD of the 3 x n Jacobian
+   by one-sided Jacobi rotations (Hestenes) instead of LAPACK's: the same iteration, equal to rounding (the
+   differences stay around 1e-15 and the golden run, tests/test_golden_tick.py, holds them to 1e-9).
+*/
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#define NMAX 16
+#define JOINT_STRIDE 15
+#define JACOBI_SWEEPS 40
+
+typedef struct {
+    int n;
+    const double *joint; /* n x (R 9, t 3, axis 3) */
+    const double *ee;    /* R 9, t 3 */
+} Chain;
+
+typedef struct {
+    double tol, eps, lam_max, damping_error, max_step, max_err;
+    long max_iterations;
+} Settings;
+
+/* ---- argument helpers --------------------------------------------------------------------------------------- */
+
+static int get_chain(PyObject *obj, Py_buffer *view, Chain *c)
+{
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        return -1;
+    const double *d = (const double *)view->buf;
+    Py_ssize_t len = view->len / (Py_ssize_t)sizeof(double);
+    int n = len > 0 ? (int)d[0] : 0;
+    if (view->format == NULL || strcmp(view->format, "d") != 0 || n < 1 || n > NMAX
+        || len != 1 + (Py_ssize_t)n * JOINT_STRIDE + 12) {
+        PyBuffer_Release(view);
+        PyErr_SetString(PyExc_ValueError, "chain must be the float64 array of controller.chain.chain_params");
+        return -1;
+    }
+    c->n = n;
+    c->joint = d + 1;
+    c->ee = d + 1 + n * JOINT_STRIDE;
+    return 0;
+}
+
+/* n floats from a list of floats or a float64 buffer. */
+static int read_vec(PyObject *obj, double *out, Py_ssize_t n, const char *name)
+{
+    if (PyList_Check(obj)) {
+        if (PyList_GET_SIZE(obj) != n)
+            goto bad;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            PyObject *item = PyList_GET_ITEM(obj, i);
+            double x = PyFloat_CheckExact(item) ? PyFloat_AS_DOUBLE(item) : PyFloat_AsDouble(item);
+            if (x == -1.0 && PyErr_Occurred())
+                return -1;
+            out[i] = x;
+        }
+        return 0;
+    }
+    Py_buffer v;
+    if (PyObject_GetBuffer(obj, &v, PyBUF_RECORDS_RO) < 0)
+        return -1;
+    int ok = v.ndim == 1 && v.format != NULL && strcmp(v.format, "d") == 0 && v.shape[0] == n;
+    if (ok)
+        for (Py_ssize_t i = 0; i < n; i++)
+            out[i] = *(const double *)((const char *)v.buf + i * v.strides[0]);
+    PyBuffer_Release(&v);
+    if (ok)
+        return 0;
+bad:
+    PyErr_Format(PyExc_ValueError, "%s must be %zd floats (a list or a float64 array)", name, n);
+    return -1;
+}
+
+/* A writable C-contiguous float64 buffer of exactly n doubles (None: out->buf NULL). */
+static int get_out(PyObject *obj, Py_buffer *view, Py_ssize_t n, const char *name)
+{
+    if (obj == Py_None) {
+        view->buf = NULL;
+        return 0;
+    }
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0)
+        return -1;
+    if (view->format == NULL || strcmp(view->format, "d") != 0 || view->len != n * (Py_ssize_t)sizeof(double)) {
+        PyBuffer_Release(view);
+        PyErr_Format(PyExc_ValueError, "%s must be a writable C-contiguous float64 array of %zd values", name, n);
+        return -1;
+    }
+    return 0;
+}
+
+static void release(Py_buffer *view)
+{
+    if (view->buf != NULL)
+        PyBuffer_Release(view);
+}
+
+static PyObject *list_of(const double *x, Py_ssize_t n)
+{
+    PyObject *list = PyList_New(n);
+    if (list == NULL)
+        return NULL;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *f = PyFloat_FromDouble(x[i]);
+        if (f == NULL) {
+            Py_DECREF(list);
+            return NULL;
+        }
+        PyList_SET_ITEM(list, i, f);
+    }
+    return list;
+}
+
+/* ---- kinematics ------------------------------------------------------------------------------------------------ */
+
+/* out = A B, 3x3 row-major. */
+static void mat_mul(const double *A, const double *B, double *out)
+{
+    for (int r = 0; r < 3; r++)
+        for (int c = 0; c < 3; c++)
+            out[3 * r + c] = A[3 * r] * B[c] + A[3 * r + 1] * B[3 + c] + A[3 * r + 2] * B[6 + c];
+}
+
+/* The rotation by angle q about the unit axis a (Rodrigues; the exact sin/cos matrix for a coordinate axis). */
+static void axis_rotation(const double *a, double q, double *R)
+{
+    double s = sin(q), c = cos(q), v = 1.0 - c;
+    R[0] = c + v * a[0] * a[0];
+    R[1] = v * a[0] * a[1] - s * a[2];
+    R[2] = v * a[0] * a[2] + s * a[1];
+    R[3] = v * a[1] * a[0] + s * a[2];
+    R[4] = c + v * a[1] * a[1];
+    R[5] = v * a[1] * a[2] - s * a[0];
+    R[6] = v * a[2] * a[0] - s * a[1];
+    R[7] = v * a[2] * a[1] + s * a[0];
+    R[8] = c + v * a[2] * a[2];
+}
+
+/* Position p (3), Jacobian J (6 x n row-major, or NULL) and orientation R (9, or NULL) of the end-effector at q. */
+static void chain_fk(const Chain *c, const double *q, double *p, double *J, double *R)
+{
+    double oR[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, ot[3] = {0, 0, 0}, tmp[9], Rq[9];
+    double z[NMAX][3], o[NMAX][3];
+    for (int i = 0; i < c->n; i++) {
+        const double *Mi = c->joint + i * JOINT_STRIDE, *ti = Mi + 9, *ai = Mi + 12;
+        for (int r = 0; r < 3; r++)
+            ot[r] += oR[3 * r] * ti[0] + oR[3 * r + 1] * ti[1] + oR[3 * r + 2] * ti[2];
+        mat_mul(oR, Mi, tmp);
+        for (int r = 0; r < 3; r++) {
+            z[i][r] = tmp[3 * r] * ai[0] + tmp[3 * r + 1] * ai[1] + tmp[3 * r + 2] * ai[2];
+            o[i][r] = ot[r];
+        }
+        axis_rotation(ai, q[i], Rq);
+        mat_mul(tmp, Rq, oR);
+    }
+    const double *te = c->ee + 9;
+    for (int r = 0; r < 3; r++)
+        p[r] = ot[r] + oR[3 * r] * te[0] + oR[3 * r + 1] * te[1] + oR[3 * r + 2] * te[2];
+    if (R != NULL)
+        mat_mul(oR, c->ee, R);
+    if (J == NULL)
+        return;
+    int n = c->n;
+    for (int i = 0; i < n; i++) {
+        double d0 = p[0] - o[i][0], d1 = p[1] - o[i][1], d2 = p[2] - o[i][2];
+        J[i] = z[i][1] * d2 - z[i][2] * d1;
+        J[n + i] = z[i][2] * d0 - z[i][0] * d2;
+        J[2 * n + i] = z[i][0] * d1 - z[i][1] * d0;
+        J[3 * n + i] = z[i][0];
+        J[4 * n + i] = z[i][1];
+        J[5 * n + i] = z[i][2];
+    }
+}
+
+/* fk(chain, q, p_out, J_out, R_out): the end-effector's position into p_out (3,), its Jacobian into J_out (6, n)
+   and its orientation into R_out (3, 3) (each a writable float64 array, or None for J and R). */
+static PyObject *fk(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "fk takes 5 arguments (chain, q, p_out, J_out, R_out)");
+        return NULL;
+    }
+    Py_buffer cv, pv, Jv, Rv;
+    Chain c;
+    double q[NMAX];
+    if (get_chain(args[0], &cv, &c))
+        return NULL;
+    PyObject *result = NULL;
+    Jv.buf = Rv.buf = NULL;
+    if (read_vec(args[1], q, c.n, "q") || get_out(args[2], &pv, 3, "p_out"))
+        goto done_chain;
+    if (args[2] == Py_None) {
+        PyErr_SetString(PyExc_ValueError, "p_out must be an array");
+        goto done_chain;
+    }
+    if (get_out(args[3], &Jv, 6 * c.n, "J_out") || get_out(args[4], &Rv, 9, "R_out"))
+        goto done;
+    chain_fk(&c, q, (double *)pv.buf, (double *)Jv.buf, (double *)Rv.buf);
+    result = Py_NewRef(Py_None);
+done:
+    release(&Jv);
+    release(&Rv);
+    PyBuffer_Release(&pv);
+done_chain:
+    PyBuffer_Release(&cv);
+    return result;
+}
+
+/* ---- damped least squares -------------------------------------------------------------------------------------- */
+
+/* controller.dls._dls_step for a 3-row task: dq (n) for the error e (3) and Jacobian rows J (3 x n, row-major).
+   The SVD J = U S V^T by one-sided Jacobi on the rows of J (they end up as s_j v_j^T, the rotations make U): then
+   dq = V diag(s / (s^2 + lambda^2)) U^T e = sum_j row_j (u_j . e) / (s_j^2 + lambda^2). */
+static void dls_step3(const double *J, int n, const double *e, double eps, double lam_max, double err_scale,
+                      double *dq)
+{
+    double B[3][NMAX], U[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+    for (int j = 0; j < 3; j++)
+        memcpy(B[j], J + j * n, (size_t)n * sizeof(double));
+    static const int pairs[3][2] = {{0, 1}, {0, 2}, {1, 2}};
+    for (int sweep = 0; sweep < JACOBI_SWEEPS; sweep++) {
+        int rotated = 0;
+        for (int k = 0; k < 3; k++) {
+            int a = pairs[k][0], b = pairs[k][1];
+            double alpha = 0.0, beta = 0.0, gamma = 0.0;
+            for (int i = 0; i < n; i++) {
+                alpha += B[a][i] * B[a][i];
+                beta += B[b][i] * B[b][i];
+                gamma += B[a][i] * B[b][i];
+            }
+            if (gamma == 0.0 || fabs(gamma) <= 1e-15 * sqrt(alpha * beta))
+                continue;
+            rotated = 1;
+            double zeta = (beta - alpha) / (2.0 * gamma);
+            double t = (zeta >= 0.0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
+            double cs = 1.0 / sqrt(1.0 + t * t), sn = cs * t;
+            for (int i = 0; i < n; i++) {
+                double x = B[a][i], y = B[b][i];
+                B[a][i] = cs * x - sn * y;
+                B[b][i] = sn * x + cs * y;
+            }
+            for (int i = 0; i < 3; i++) { /* U's columns a and b: the same rotation */
+                double x = U[i][a], y = U[i][b];
+                U[i][a] = cs * x - sn * y;
+                U[i][b] = sn * x + cs * y;
+            }
+        }
+        if (!rotated)
+            break;
+    }
+    double s2[3], s_min = INFINITY;
+    for (int j = 0; j < 3; j++) {
+        double t = 0.0;
+        for (int i = 0; i < n; i++)
+            t += B[j][i] * B[j][i];
+        s2[j] = t;
+        double s = sqrt(t);
+        s_min = s < s_min ? s : s_min;
+    }
+    double lam2 = s_min < eps ? (1.0 - (s_min / eps) * (s_min / eps)) * lam_max * lam_max * err_scale : 0.0;
+    double y[3];
+    for (int j = 0; j < 3; j++) {
+        double ue = U[0][j] * e[0] + U[1][j] * e[1] + U[2][j] * e[2];
+        if (lam2 > 0.0)
+            y[j] = ue / (s2[j] + lam2);
+        else
+            y[j] = sqrt(s2[j]) > 1e-12 ? ue / s2[j] : 0.0;
+    }
+    for (int k = 0; k < n; k++)
+        dq[k] = B[0][k] * y[0] + B[1][k] * y[1] + B[2][k] * y[2];
+}
+
+static void cap_step(double *dq, int n, double max_step)
+{
+    double peak = 0.0;
+    for (int k = 0; k < n; k++)
+        peak = fabs(dq[k]) > peak ? fabs(dq[k]) : peak;
+    if (peak > max_step) {
+        double f = max_step / peak;
+        for (int k = 0; k < n; k++)
+            dq[k] *= f;
+    }
+}
+
+static double clip(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
+
+/* controller.dls._limited_update: q + dq with the step capped at max_step and joints that would cross a limit locked
+   there (the others re-solved with their columns only). J: the task rows (3 x n). */
+static void limited_update(double *q, double *dq, const double *J, int n, const double *e, const Settings *s,
+                           double scale, const double *lo, const double *hi)
+{
+    double q_new[NMAX], dq_lock[NMAX], J_free[3 * NMAX], e_free[3], dq_free[NMAX];
+    int out[NMAX], any = 0;
+    cap_step(dq, n, s->max_step);
+    for (int k = 0; k < n; k++) {
+        q_new[k] = q[k] + dq[k];
+        out[k] = q_new[k] < lo[k] || q_new[k] > hi[k];
+        any |= out[k];
+    }
+    if (!any) {
+        memcpy(q, q_new, (size_t)n * sizeof(double));
+        return;
+    }
+    for (int k = 0; k < n; k++)
+        dq_lock[k] = out[k] ? clip(q_new[k], lo[k], hi[k]) - q[k] : 0.0;
+    for (int r = 0; r < 3; r++) {
+        double jd = 0.0;
+        for (int k = 0; k < n; k++) {
+            J_free[r * n + k] = out[k] ? 0.0 : J[r * n + k];
+            jd += J[r * n + k] * dq_lock[k];
+        }
+        e_free[r] = e[r] - jd;
+    }
+    dls_step3(J_free, n, e_free, s->eps, s->lam_max, scale, dq_free);
+    cap_step(dq_free, n, s->max_step);
+    for (int k = 0; k < n; k++)
+        q[k] = clip(q[k] + (out[k] ? dq_lock[k] : dq_free[k]), lo[k], hi[k]);
+}
+
+/* The iteration of controller.dls._solve_from (3-row task, no orientation): status 0 converged, 1 max_iterations,
+   2 stalled; q (n) in/out (the start, then the result), p (3) the position there, *res and *it. start_p / start_J:
+   the kinematics at the start (or NULL). */
+static int dls_iterate(const Chain *c, const double *goal, double *q, const double *lo, const double *hi,
+                       const Settings *s, const double *start_p, const double *start_J, double *p, double *res_out,
+                       long *it_out)
+{
+    int n = c->n;
+    double J[6 * NMAX], e[3], dq[NMAX], best = INFINITY;
+    int no_progress = 0;
+    long it = 0;
+    for (int k = 0; k < n; k++)
+        q[k] = clip(q[k], lo[k], hi[k]);
+    for (;;) {
+        if (start_p != NULL) {
+            memcpy(p, start_p, 3 * sizeof(double));
+            memcpy(J, start_J, 6 * (size_t)n * sizeof(double));
+            start_p = NULL;
+        } else {
+            chain_fk(c, q, p, J, NULL);
+        }
+        e[0] = goal[0] - p[0];
+        e[1] = goal[1] - p[1];
+        e[2] = goal[2] - p[2];
+        double res = sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
+        *res_out = res;
+        *it_out = it;
+        if (res < s->tol)
+            return 0;
+        if (it >= s->max_iterations)
+            return 1;
+        no_progress = res > best * (1.0 - 1e-9) ? no_progress + 1 : 0;
+        best = res < best ? res : best;
+        if (no_progress >= 5)
+            return 2;
+        if (res > s->max_err) {
+            double f = s->max_err / res;
+            e[0] *= f;
+            e[1] *= f;
+            e[2] *= f;
+        }
+        double scale = (res / s->damping_error) * (res / s->damping_error);
+        scale = scale > 1.0 ? 1.0 : scale;
+        dls_step3(J, n, e, s->eps, s->lam_max, scale, dq);
+        limited_update(q, dq, J, n, e, s, scale, lo, hi);
+        it++;
+    }
+}
+
+/* dls3(chain, target, q_start, lo, hi, settings, start_p, start_J) -> (q, p, status, residual, iterations):
+   controller.dls._solve_from for the 3-row task without orientation (module doc). target (3), q_start, lo, hi (n):
+   lists or float64 arrays; settings: (tol, max_iterations, eps, lam_max, damping_error_m, max_step, max_err);
+   start_p (3,) and start_J (6, n): the kinematics at q_start, or None. q and p come back as lists. */
+static PyObject *dls3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError, "dls3 takes 8 arguments");
+        return NULL;
+    }
+    Py_buffer cv;
+    Chain c;
+    if (get_chain(args[0], &cv, &c))
+        return NULL;
+    int n = c.n;
+    double goal[3], q[NMAX], lo[NMAX], hi[NMAX], sp[3], sJ[6 * NMAX], p[3], res = 0.0;
+    Settings s;
+    long it = 0;
+    PyObject *result = NULL;
+    if (read_vec(args[1], goal, 3, "target") || read_vec(args[2], q, n, "q_start") || read_vec(args[3], lo, n, "lo")
+        || read_vec(args[4], hi, n, "hi"))
+        goto done;
+    if (!PyTuple_Check(args[5]) || PyTuple_GET_SIZE(args[5]) != 7) {
+        PyErr_SetString(PyExc_ValueError, "settings must be a 7-tuple");
+        goto done;
+    }
+    double *fields[7] = {&s.tol, NULL, &s.eps, &s.lam_max, &s.damping_error, &s.max_step, &s.max_err};
+    for (int k = 0; k < 7; k++) {
+        PyObject *v = PyTuple_GET_ITEM(args[5], k);
+        if (k == 1) {
+            s.max_iterations = PyLong_AsLong(v);
+            if (s.max_iterations == -1 && PyErr_Occurred())
+                goto done;
+            continue;
+        }
+        *fields[k] = PyFloat_AsDouble(v);
+        if (*fields[k] == -1.0 && PyErr_Occurred())
+            goto done;
+    }
+    int has_start = args[6] != Py_None;
+    if (has_start) {
+        Py_buffer Jv;
+        if (read_vec(args[6], sp, 3, "start_p"))
+            goto done;
+        if (PyObject_GetBuffer(args[7], &Jv, PyBUF_RECORDS_RO) < 0)
+            goto done;
+        int ok = Jv.ndim == 2 && Jv.format != NULL && strcmp(Jv.format, "d") == 0 && Jv.shape[0] == 6
+                 && Jv.shape[1] == n;
+        if (ok)
+            for (int r = 0; r < 6; r++)
+                for (int k = 0; k < n; k++)
+                    sJ[r * n + k] = *(const double *)((const char *)Jv.buf + r * Jv.strides[0] + k * Jv.strides[1]);
+        PyBuffer_Release(&Jv);
+        if (!ok) {
+            PyErr_Format(PyExc_ValueError, "start_J must be a float64 array of shape (6, %d)", n);
+            goto done;
+        }
+    }
+    int status = dls_iterate(&c, goal, q, lo, hi, &s, has_start ? sp : NULL, has_start ? sJ : NULL, p, &res, &it);
+    PyObject *ql = list_of(q, n), *pl = list_of(p, 3);
+    if (ql != NULL && pl != NULL)
+        result = Py_BuildValue("(NNidl)", ql, pl, status, res, it);
+    else {
+        Py_XDECREF(ql);
+        Py_XDECREF(pl);
+    }
+done:
+    PyBuffer_Release(&cv);
+    return result;
+}
+
+/* ---- the force from joint torques ------------------------------------------------------------------------------ */
+
+/* damped_force3(J, tau, lam2) -> [f0, f1, f2] or None: (Jv Jv^T + lam2 I)^-1 Jv tau with Jv the translational rows
+   of J (6, n) (controller.current_force._solve for the 3 task rows), by cofactors; None when the system is singular
+   (the caller solves it with numpy). tau: n floats (list or float64 array). */
+static PyObject *damped_force3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "damped_force3 takes 3 arguments (J, tau, lam2)");
+        return NULL;
+    }
+    Py_buffer Jv;
+    if (PyObject_GetBuffer(args[0], &Jv, PyBUF_RECORDS_RO) < 0)
+        return NULL;
+    int n = Jv.ndim == 2 ? (int)Jv.shape[1] : 0;
+    if (Jv.ndim != 2 || Jv.format == NULL || strcmp(Jv.format, "d") != 0 || Jv.shape[0] != 6 || n < 1 || n > NMAX) {
+        PyBuffer_Release(&Jv);
+        PyErr_SetString(PyExc_ValueError, "J must be a float64 array of shape (6, n)");
+        return NULL;
+    }
+    double J[3][NMAX], tau[NMAX];
+    for (int r = 0; r < 3; r++)
+        for (int k = 0; k < n; k++)
+            J[r][k] = *(const double *)((const char *)Jv.buf + r * Jv.strides[0] + k * Jv.strides[1]);
+    PyBuffer_Release(&Jv);
+    double lam2 = PyFloat_AsDouble(args[2]);
+    if ((lam2 == -1.0 && PyErr_Occurred()) || read_vec(args[1], tau, n, "tau"))
+        return NULL;
+    double A[3][3], b[3];
+    for (int r = 0; r < 3; r++) {
+        b[r] = 0.0;
+        for (int k = 0; k < n; k++)
+            b[r] += J[r][k] * tau[k];
+        for (int c = 0; c < 3; c++) {
+            double t = 0.0;
+            for (int k = 0; k < n; k++)
+                t += J[r][k] * J[c][k];
+            A[r][c] = t + (r == c ? lam2 : 0.0);
+        }
+    }
+    double co[3][3] = {
+        {A[1][1] * A[2][2] - A[1][2] * A[2][1], A[0][2] * A[2][1] - A[0][1] * A[2][2], A[0][1] * A[1][2] - A[0][2] * A[1][1]},
+        {A[1][2] * A[2][0] - A[1][0] * A[2][2], A[0][0] * A[2][2] - A[0][2] * A[2][0], A[0][2] * A[1][0] - A[0][0] * A[1][2]},
+        {A[1][0] * A[2][1] - A[1][1] * A[2][0], A[0][1] * A[2][0] - A[0][0] * A[2][1], A[0][0] * A[1][1] - A[0][1] * A[1][0]},
+    };
+    double det = A[0][0] * co[0][0] + A[0][1] * co[1][0] + A[0][2] * co[2][0];
+    if (!(fabs(det) > 1e-300))
+        Py_RETURN_NONE;
+    double f[3];
+    for (int r = 0; r < 3; r++)
+        f[r] = (co[r][0] * b[0] + co[r][1] * b[1] + co[r][2] * b[2]) / det;
+    return list_of(f, 3);
+}
+
+static PyMethodDef methods[] = {
+    {"fk", (PyCFunction)(void (*)(void))fk, METH_FASTCALL, "Position, Jacobian and orientation of a chain at q."},
+    {"dls3", (PyCFunction)(void (*)(void))dls3, METH_FASTCALL, "The controller's DLS iteration (3-row task)."},
+    {"damped_force3", (PyCFunction)(void (*)(void))damped_force3, METH_FASTCALL,
+     "The damped pseudo-inverse force from joint torques."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_chain", "Serial-chain kinematics, IK and force solve.",
+                                    -1, methods, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__chain(void) { return PyModule_Create(&module); }

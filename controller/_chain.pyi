@@ -1,0 +1,10 @@
+"""Type stubs of the compiled serial-chain kinematics (controller/_chain.c)."""
+
+from typing import Any
+
+def fk(chain: Any, q: Any, p_out: Any, J_out: Any, R_out: Any, /) -> None: ...
+def dls3(
+    chain: Any, target: Any, q_start: Any, lo: Any, hi: Any,
+    settings: tuple[float, int, float, float, float, float, float], start_p: Any, start_J: Any, /,
+) -> tuple[list[float], list[float], int, float, int]: ...  # fmt: skip
+def damped_force3(J: Any, tau: Any, lam2: float, /) -> list[float] | None: ...

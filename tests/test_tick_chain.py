@@ -1,0 +1,99 @@
+"""The compiled serial-chain kinematics (controller/_chain.c, controller/chain.py) against pinocchio (issue 20).
+
+The controller's per-tick FK + Jacobian, its DLS iteration and the damped force solve run in C for an arm that is a
+serial chain of revolute joints; ``chain_params`` packs the chain and checks it against pinocchio before it is used.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import controller._chain as _chain
+import controller.chain as chain
+from controller.current_force import CurrentForce
+from controller.kinematics import ArmModel, simpartner_arm, workpartner_arm
+from hardware.description import Tool
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def arms() -> list[tuple[str, ArmModel]]:
+    tool = Tool(offset_m=(0.02, -0.01, 0.12), mass_kg=0.5, com_m=(0.0, 0.0, 0.05))
+    return [("workpartner", workpartner_arm()), ("tool", workpartner_arm(tool)), ("simpartner", simpartner_arm())]
+
+
+@pytest.mark.parametrize("name, arm", arms())
+def test_position_jacobian_and_orientation_are_pinocchios(name: str, arm: ArmModel) -> None:
+    assert arm.chain is not None, f"{name} must run the compiled chain"
+    rng = np.random.default_rng(5)
+    data = arm.model.createData()
+    worst = 0.0
+    for _ in range(300):
+        q = rng.uniform(np.maximum(arm.q_min_rad, -4.0), np.minimum(arm.q_max_rad, 4.0))
+        p, J = arm.position_and_jacobian(q)
+        J_pin = pin.computeFrameJacobian(arm.model, data, q, arm.ee_frame_id, LWA)
+        pin.updateFramePlacement(arm.model, data, arm.ee_frame_id)
+        oMf = data.oMf[arm.ee_frame_id]
+        worst = max(worst, *(float(np.abs(a - b).max()) for a, b in ((p, oMf.translation), (J, J_pin))))
+        worst = max(worst, float(np.abs(arm.ee_rotation - oMf.rotation).max()))
+    assert worst <= 1e-13, f"{name}: off pinocchio by {worst:.3g}"
+
+
+def test_each_call_returns_new_arrays() -> None:
+    """A Step holds the arrays it is given: the next tick's kinematics must not change them."""
+    arm = workpartner_arm()
+    p1, J1 = arm.position_and_jacobian(arm.home_q_rad)
+    keep = p1.copy(), J1.copy()
+    p2, J2 = arm.position_and_jacobian(arm.home_q_rad + 0.3)
+    assert p2 is not p1 and J2 is not J1
+    np.testing.assert_array_equal(p1, keep[0])
+    np.testing.assert_array_equal(J1, keep[1])
+
+
+def test_a_model_that_is_no_revolute_chain_keeps_pinocchio() -> None:
+    """A floating base (pinocchio's sample humanoid) is no chain: None, and ``ArmModel`` would call pinocchio."""
+    humanoid = pin.buildSampleModelHumanoid()
+    assert chain.chain_params(humanoid, humanoid.nframes - 1) is None
+
+
+def test_a_chain_that_disagrees_with_pinocchio_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The check, not the packing, decides: a chain packed with a wrong joint axis is refused."""
+    arm = workpartner_arm()
+    assert chain.chain_params(arm.model, arm.ee_frame_id) is not None
+    monkeypatch.setattr(chain, "_axis", lambda joint: (1.0, 0.0, 0.0))
+    assert chain.chain_params(arm.model, arm.ee_frame_id) is None
+
+
+def test_the_compiled_calls_refuse_bad_arguments_with_an_error() -> None:
+    arm = workpartner_arm()
+    assert arm.chain is not None
+    p, J, R = np.empty(3), np.empty((6, 5)), np.empty((3, 3))
+    with pytest.raises(ValueError, match="q must be 5 floats"):
+        _chain.fk(arm.chain, [0.0] * 4, p, J, R)
+    with pytest.raises(ValueError, match="J_out"):
+        _chain.fk(arm.chain, [0.0] * 5, p, np.empty((6, 4)), R)
+    with pytest.raises(ValueError, match="chain must be"):
+        _chain.fk(np.zeros(7), [0.0] * 5, p, J, R)
+    with pytest.raises(ValueError, match="read-only"):
+        _chain.fk(arm.chain, [0.0] * 5, arm.chain[:3], J, R)  # the chain itself is read-only
+    with pytest.raises(ValueError, match="settings"):
+        _chain.dls3(arm.chain, [0.5, 0.0, 0.0], [0.0] * 5, [-1.0] * 5, [1.0] * 5, (1e-6,), None, None)
+    with pytest.raises(ValueError, match="J must be"):
+        _chain.damped_force3(np.zeros((3, 5)), [0.0] * 5, 0.0)
+
+
+def test_the_damped_force_is_numpys_and_a_singular_system_falls_back() -> None:
+    arm = workpartner_arm()
+    est = CurrentForce(arm)
+    rng = np.random.default_rng(9)
+    for _ in range(200):
+        _, J = arm.position_and_jacobian(rng.uniform(arm.q_min_rad, arm.q_max_rad))
+        tau = rng.standard_normal(5)
+        Jv = J[:3]
+        want = np.linalg.solve(Jv @ Jv.T + est.lam2 * np.eye(3), Jv @ tau)
+        got = _chain.damped_force3(J, tau.tolist(), est.lam2)
+        assert got is not None
+        np.testing.assert_allclose(got, want, rtol=1e-11, atol=1e-12)
+    assert _chain.damped_force3(np.zeros((6, 5)), [1.0] * 5, 0.0) is None  # J = 0, no damping: singular
