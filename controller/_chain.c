@@ -377,6 +377,48 @@ static int dls_iterate(const Chain *c, const double *goal, double *q, const doub
     }
 }
 
+/* settings: (tol, max_iterations, eps, lam_max, damping_error_m, max_step, max_err). */
+static int read_settings(PyObject *t, Settings *s)
+{
+    if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 7) {
+        PyErr_SetString(PyExc_ValueError, "settings must be a 7-tuple");
+        return -1;
+    }
+    double *fields[7] = {&s->tol, NULL, &s->eps, &s->lam_max, &s->damping_error, &s->max_step, &s->max_err};
+    for (int k = 0; k < 7; k++) {
+        PyObject *v = PyTuple_GET_ITEM(t, k);
+        if (k == 1) {
+            s->max_iterations = PyLong_AsLong(v);
+            if (s->max_iterations == -1 && PyErr_Occurred())
+                return -1;
+            continue;
+        }
+        *fields[k] = PyFloat_AsDouble(v);
+        if (*fields[k] == -1.0 && PyErr_Occurred())
+            return -1;
+    }
+    return 0;
+}
+
+/* The start kinematics (position (3), J (6, n)) into sp, sJ, or nothing when start_p is None. */
+static int read_start(PyObject *start_p, PyObject *start_J, int n, double *sp, double *sJ)
+{
+    if (start_p == Py_None)
+        return 0;
+    Py_buffer Jv;
+    if (read_vec(start_p, sp, 3, "start_p") || PyObject_GetBuffer(start_J, &Jv, PyBUF_RECORDS_RO) < 0)
+        return -1;
+    int ok = Jv.ndim == 2 && Jv.format != NULL && strcmp(Jv.format, "d") == 0 && Jv.shape[0] == 6 && Jv.shape[1] == n;
+    if (ok)
+        for (int r = 0; r < 6; r++)
+            for (int k = 0; k < n; k++)
+                sJ[r * n + k] = *(const double *)((const char *)Jv.buf + r * Jv.strides[0] + k * Jv.strides[1]);
+    PyBuffer_Release(&Jv);
+    if (!ok)
+        PyErr_Format(PyExc_ValueError, "start_J must be a float64 array of shape (6, %d)", n);
+    return ok ? 0 : -1;
+}
+
 /* dls3(chain, target, q_start, lo, hi, settings, start_p, start_J) -> (q, p, status, residual, iterations):
    controller.dls._solve_from for the 3-row task without orientation (module doc). target (3), q_start, lo, hi (n):
    lists or float64 arrays; settings: (tol, max_iterations, eps, lam_max, damping_error_m, max_step, max_err);
@@ -400,42 +442,9 @@ static PyObject *dls3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     if (read_vec(args[1], goal, 3, "target") || read_vec(args[2], q, n, "q_start") || read_vec(args[3], lo, n, "lo")
         || read_vec(args[4], hi, n, "hi"))
         goto done;
-    if (!PyTuple_Check(args[5]) || PyTuple_GET_SIZE(args[5]) != 7) {
-        PyErr_SetString(PyExc_ValueError, "settings must be a 7-tuple");
+    if (read_settings(args[5], &s) || read_start(args[6], args[7], n, sp, sJ))
         goto done;
-    }
-    double *fields[7] = {&s.tol, NULL, &s.eps, &s.lam_max, &s.damping_error, &s.max_step, &s.max_err};
-    for (int k = 0; k < 7; k++) {
-        PyObject *v = PyTuple_GET_ITEM(args[5], k);
-        if (k == 1) {
-            s.max_iterations = PyLong_AsLong(v);
-            if (s.max_iterations == -1 && PyErr_Occurred())
-                goto done;
-            continue;
-        }
-        *fields[k] = PyFloat_AsDouble(v);
-        if (*fields[k] == -1.0 && PyErr_Occurred())
-            goto done;
-    }
     int has_start = args[6] != Py_None;
-    if (has_start) {
-        Py_buffer Jv;
-        if (read_vec(args[6], sp, 3, "start_p"))
-            goto done;
-        if (PyObject_GetBuffer(args[7], &Jv, PyBUF_RECORDS_RO) < 0)
-            goto done;
-        int ok = Jv.ndim == 2 && Jv.format != NULL && strcmp(Jv.format, "d") == 0 && Jv.shape[0] == 6
-                 && Jv.shape[1] == n;
-        if (ok)
-            for (int r = 0; r < 6; r++)
-                for (int k = 0; k < n; k++)
-                    sJ[r * n + k] = *(const double *)((const char *)Jv.buf + r * Jv.strides[0] + k * Jv.strides[1]);
-        PyBuffer_Release(&Jv);
-        if (!ok) {
-            PyErr_Format(PyExc_ValueError, "start_J must be a float64 array of shape (6, %d)", n);
-            goto done;
-        }
-    }
     int status = dls_iterate(&c, goal, q, lo, hi, &s, has_start ? sp : NULL, has_start ? sJ : NULL, p, &res, &it);
     PyObject *ql = list_of(q, n), *pl = list_of(p, 3);
     if (ql != NULL && pl != NULL)
@@ -444,6 +453,62 @@ static PyObject *dls3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         Py_XDECREF(ql);
         Py_XDECREF(pl);
     }
+done:
+    PyBuffer_Release(&cv);
+    return result;
+}
+
+/* reach3(chain, target, q_prev, q_min, q_max, margin, settings, start_p, start_J, max_step)
+   -> (q, status, residual, iterations, scale): controller.reach.Reach.joints past its workspace guard, for a chain:
+   the IK bounds (controller.safety.ik_limits: the limits shrunk by margin [rad], widened to include q_prev), dls3
+   from q_prev within them, then the joint speed limit (controller.safety.limit_joint_step: the step scaled so that
+   no joint moves more than max_step (n) [rad]). status as dls3's; q: the limited joints (a list), scale in (0, 1]. */
+static PyObject *reach3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 10) {
+        PyErr_SetString(PyExc_TypeError, "reach3 takes 10 arguments");
+        return NULL;
+    }
+    Py_buffer cv;
+    Chain c;
+    if (get_chain(args[0], &cv, &c))
+        return NULL;
+    int n = c.n;
+    double goal[3], q_prev[NMAX], q[NMAX], lo[NMAX], hi[NMAX], max_step[NMAX], sp[3], sJ[6 * NMAX], p[3], res = 0.0;
+    Settings s;
+    long it = 0;
+    PyObject *result = NULL;
+    double margin = PyFloat_AsDouble(args[5]);
+    if ((margin == -1.0 && PyErr_Occurred()) || read_vec(args[1], goal, 3, "target")
+        || read_vec(args[2], q_prev, n, "q_prev") || read_vec(args[3], lo, n, "q_min")
+        || read_vec(args[4], hi, n, "q_max") || read_vec(args[9], max_step, n, "max_step")
+        || read_settings(args[6], &s) || read_start(args[7], args[8], n, sp, sJ))
+        goto done;
+    for (int k = 0; k < n; k++) { /* controller.safety.ik_limits */
+        double a = lo[k] + margin, b = hi[k] - margin, r = q_prev[k];
+        lo[k] = r < a ? r : a;
+        hi[k] = r > b ? r : b;
+    }
+    memcpy(q, q_prev, (size_t)n * sizeof(double));
+    int has_start = args[7] != Py_None;
+    int status = dls_iterate(&c, goal, q, lo, hi, &s, has_start ? sp : NULL, has_start ? sJ : NULL, p, &res, &it);
+    double scale = 1.0;
+    if (status == 0) { /* controller.safety.limit_joint_step */
+        double ratio = -INFINITY;
+        for (int k = 0; k < n; k++) {
+            double d = q[k] - q_prev[k], r = (d >= 0.0 ? d : -d) / max_step[k];
+            ratio = r > ratio ? r : ratio;
+        }
+        if (!(ratio <= 1.0)) {
+            for (int k = 0; k < n; k++)
+                q[k] = q_prev[k] + (q[k] - q_prev[k]) / ratio;
+            scale = 1.0 / ratio;
+        }
+    }
+    PyObject *ql = list_of(q, n);
+    if (ql != NULL)
+        result = Py_BuildValue("(Nidld)", ql, status, res, it, scale);
 done:
     PyBuffer_Release(&cv);
     return result;
@@ -504,9 +569,40 @@ static PyObject *damped_force3(PyObject *self, PyObject *const *args, Py_ssize_t
     return list_of(f, 3);
 }
 
+/* squares_finite(a, ...) -> bool: every argument (a float64 array, or None: skipped) has a finite sum of squares
+   (NaN and inf propagate through it, as through a @ a: controller.safety.state_problem's test of a state). */
+static PyObject *squares_finite(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    for (Py_ssize_t k = 0; k < nargs; k++) {
+        if (args[k] == Py_None)
+            continue;
+        Py_buffer v;
+        if (PyObject_GetBuffer(args[k], &v, PyBUF_RECORDS_RO) < 0)
+            return NULL;
+        if (v.ndim != 1 || v.format == NULL || strcmp(v.format, "d") != 0) {
+            PyBuffer_Release(&v);
+            PyErr_SetString(PyExc_ValueError, "squares_finite takes 1-D float64 arrays");
+            return NULL;
+        }
+        double t = 0.0;
+        for (Py_ssize_t i = 0; i < v.shape[0]; i++) {
+            double x = *(const double *)((const char *)v.buf + i * v.strides[0]);
+            t += x * x;
+        }
+        PyBuffer_Release(&v);
+        if (!isfinite(t))
+            Py_RETURN_FALSE;
+    }
+    Py_RETURN_TRUE;
+}
+
 static PyMethodDef methods[] = {
     {"fk", (PyCFunction)(void (*)(void))fk, METH_FASTCALL, "Position, Jacobian and orientation of a chain at q."},
     {"dls3", (PyCFunction)(void (*)(void))dls3, METH_FASTCALL, "The controller's DLS iteration (3-row task)."},
+    {"reach3", (PyCFunction)(void (*)(void))reach3, METH_FASTCALL, "IK bounds, the DLS iteration, joint speed limit."},
+    {"squares_finite", (PyCFunction)(void (*)(void))squares_finite, METH_FASTCALL,
+     "Whether every array's sum of squares is finite."},
     {"damped_force3", (PyCFunction)(void (*)(void))damped_force3, METH_FASTCALL,
      "The damped pseudo-inverse force from joint torques."},
     {NULL, NULL, 0, NULL},

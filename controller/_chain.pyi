@@ -8,3 +8,8 @@ def dls3(
     settings: tuple[float, int, float, float, float, float, float], start_p: Any, start_J: Any, /,
 ) -> tuple[list[float], list[float], int, float, int]: ...  # fmt: skip
 def damped_force3(J: Any, tau: Any, lam2: float, /) -> list[float] | None: ...
+def squares_finite(*arrays: Any) -> bool: ...
+def reach3(
+    chain: Any, target: Any, q_prev: Any, q_min: Any, q_max: Any, margin_rad: float,
+    settings: tuple[float, int, float, float, float, float, float], start_p: Any, start_J: Any, max_step: Any, /,
+) -> tuple[list[float], int, float, int, float]: ...  # fmt: skip

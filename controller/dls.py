@@ -170,10 +170,14 @@ def _solve_compiled(
     """``_solve_from`` for the 3-row task without orientation, by ``controller._chain.dls3`` on the arm's chain."""
     sp, sJ = (None, None) if start_kinematics is None else start_kinematics
     q, p, status, res, it = _chain.dls3(arm.chain, target, q_start, lo, hi, cfg.packed, sp, sJ)
-    if status == 0:
-        return IKResult(frozen_array(q), True, res, it, "converged", frozen_array(p))
+    reason = "converged" if status == 0 else failure_reason(status, res)
+    return IKResult(frozen_array(q), status == 0, res, it, reason, frozen_array(p))
+
+
+def failure_reason(status: int, residual_m: float) -> str:
+    """``IKResult.reason`` of a compiled iteration that did not converge (status 1: out of iterations, 2: stalled)."""
     why = "max_iterations" if status == 1 else "stalled: out of reach or blocked by a joint limit"
-    return IKResult(frozen_array(q), False, res, it, f"{why} (residual {res:.3g} m)", frozen_array(p))
+    return f"{why} (residual {residual_m:.3g} m)"
 
 
 def _solve_from(
@@ -229,13 +233,11 @@ def _solve_from(
         if res < cfg.tol and ori_ok:
             return IKResult(_read_only(q_arr), True, res, it, "converged", _read_only(p_arr))
         if it >= cfg.max_iterations:
-            return IKResult(
-                _read_only(q_arr), False, res, it, f"max_iterations (residual {res:.3g} m)", frozen_array(p)
-            )
+            return IKResult(_read_only(q_arr), False, res, it, failure_reason(1, res), frozen_array(p))
         no_progress = no_progress + 1 if res > best_res * (1.0 - 1e-9) else 0
         best_res = res if res < best_res else best_res
         if no_progress >= 5:
-            reason = f"stalled: out of reach or blocked by a joint limit (residual {res:.3g} m)"
+            reason = failure_reason(2, res)
             return IKResult(_read_only(q_arr), False, res, it, reason, frozen_array(p))
         if e_norm > cfg.max_err:
             f = cfg.max_err / e_norm

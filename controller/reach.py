@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 
+import controller._chain as _chain
 from controller import safety
 from controller.config import ControllerConfig
-from controller.dls import dls_settings, solve_prepared
+from controller.dls import dls_settings, failure_reason, solve_prepared
 from controller.kinematics import ArmModel
 from hardware.base import frozen_array
 
@@ -29,6 +30,8 @@ class Reach:
         self._reach_m = float(arm.description.max_reach_m)
         self._margin_m, self._min_radius_m = cfg.workspace_margin_m, cfg.min_radius_m
         self._joint_margin_rad = cfg.joint_limit_margin_rad
+        #: The 3-row task of a compiled chain runs in one call (``controller._chain.reach3``).
+        self._compiled = arm.chain is not None and arm.task_rows == (0, 1, 2)
 
     def joints(
         self, target_m: list[float], q_cmd: np.ndarray, start: tuple[np.ndarray, np.ndarray] | None, dt_s: float
@@ -39,13 +42,22 @@ class Reach:
         why = safety.workspace_problem(target_m, self._shoulder, self._reach_m, self._margin_m, self._min_radius_m)
         if why is not None:
             return None, 0.0, why + ": kept the previous set-point"
+        if dt_s != self._max_step_dt:
+            self._max_step = [v * dt_s for v in self._max_joint_speed]
+            self._max_step_dt = dt_s
         q_prev = q_cmd.tolist()
+        if self._compiled:
+            sp, sJ = (None, None) if start is None else start
+            q, status, res, _, scale = _chain.reach3(
+                self.arm.chain, target_m, q_prev, self._q_min, self._q_max, self._joint_margin_rad, self._ik.packed,
+                sp, sJ, self._max_step,
+            )  # fmt: skip
+            if status != 0:
+                return None, 0.0, f"IK failed ({failure_reason(status, res)}): kept the previous set-point"
+            return frozen_array(q), scale, ""
         lo, hi = safety.ik_limits(q_prev, self._q_min, self._q_max, self._joint_margin_rad)
         r = solve_prepared(self.arm, target_m, q_cmd, self._ik, lo, hi, start)
         if not r.converged:
             return None, 0.0, f"IK failed ({r.reason}): kept the previous set-point"
-        if dt_s != self._max_step_dt:
-            self._max_step = [v * dt_s for v in self._max_joint_speed]
-            self._max_step_dt = dt_s
         q_new, scale = safety.limit_joint_step(q_prev, r.q.tolist(), self._max_step)
         return (r.q if scale == 1.0 else frozen_array(q_new)), scale, ""

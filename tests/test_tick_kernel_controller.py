@@ -112,3 +112,36 @@ def test_the_dls_iteration_is_the_reference(monkeypatch: pytest.MonkeyPatch) -> 
         seen[kind] = seen.get(kind, 0) + 1
     assert set(seen) == {"converged", "max_iterations", "stalled"} and min(seen.values()) >= 10, seen
     assert locked[0] >= 20, f"the cases must lock joints at a limit (did {locked[0]})"
+
+
+def test_the_compiled_reach_is_the_python_one() -> None:
+    """``Reach.joints`` in one compiled call (IK bounds, DLS, joint speed limit: ``controller._chain.reach3``) against
+    its Python path (``safety.ik_limits``, ``solve_prepared``, ``safety.limit_joint_step``) on set-points near and
+    far from the previous command, some beyond the joints' speed: the same refusals and scales, q to rounding."""
+    from controller.config import ControllerConfig
+    from controller.kinematics import workpartner_arm
+    from controller.reach import Reach
+
+    arm = workpartner_arm()
+    compiled, python = Reach(arm, ControllerConfig()), Reach(arm, ControllerConfig())
+    python._compiled = False
+    assert compiled._compiled, "the WorkPartner arm must reach through the compiled chain"
+    rng = np.random.default_rng(24)
+    seen = {"ok": 0, "scaled": 0, "refused": 0}
+    for case in range(400):
+        q_cmd = rng.uniform(arm.q_min_rad + 0.02, arm.q_max_rad - 0.02)
+        q_cmd.setflags(write=False)
+        target = (arm.position(q_cmd) + rng.standard_normal(3) * rng.choice([1e-5, 1e-3, 0.05])).tolist()
+        start = arm.position_and_jacobian(q_cmd) if case % 2 else None
+        got = compiled.joints(target, q_cmd, start, 0.001)
+        want = python.joints(target, q_cmd, start, 0.001)
+        if want[0] is None:
+            assert got[0] is None and got[1:] == want[1:], f"case {case}: {got[2]!r} != {want[2]!r}"
+            seen["refused"] += 1
+            continue
+        assert got[0] is not None, f"case {case}: refused {got[2]!r}"
+        assert not got[0].flags.writeable
+        np.testing.assert_allclose(got[0], want[0], rtol=0.0, atol=DLS_AGREEMENT, err_msg=f"case {case}")
+        assert abs(got[1] - want[1]) <= 1e-9 and (got[1] == 1.0) == (want[1] == 1.0), f"case {case}: scale"
+        seen["ok" if want[1] == 1.0 else "scaled"] += 1
+    assert min(seen.values()) >= 20, seen
