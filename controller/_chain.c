@@ -2,8 +2,9 @@
    controller._chain (built by setuptools at install; the Python side and its checks: controller/chain.py).
 
    A chain is a float64 array (controller.chain.chain_params): n, then per joint its placement in the previous
-   joint's frame (R row-major 9, t 3) and its unit axis in its own frame (3), then the end-effector frame's placement
-   in the last joint's frame (R 9, t 3). Forward kinematics composes oM_i = oM_(i-1) M_i Rot(axis_i, q_i) as
+   joint's frame (R row-major 9, t 3), its unit axis in its own frame (3) and its body's inertia (mass 1, centre of
+   mass 3, rotational inertia about it 9, in the joint's frame), then the end-effector frame's placement in the last
+   joint's frame (R 9, t 3) and gravity (3, base axes). Forward kinematics composes oM_i = oM_(i-1) M_i Rot(axis_i, q_i) as
    pinocchio does; the Jacobian is pinocchio's LOCAL_WORLD_ALIGNED one at the end-effector's origin (column i:
    z_i x (p - o_i) over z_i). The results agree with pinocchio's to rounding (~1e-16; checked when a chain is made).
 
@@ -17,13 +18,14 @@
 #include <string.h>
 
 #define NMAX 16
-#define JOINT_STRIDE 15
+#define JOINT_STRIDE 28 /* R 9, t 3, axis 3, mass 1, lever 3, inertia about the com 9 */
 #define JACOBI_SWEEPS 40
 
 typedef struct {
     int n;
     const double *joint; /* n x (R 9, t 3, axis 3) */
     const double *ee;    /* R 9, t 3 */
+    const double *gravity; /* 3 [m/s^2], base axes */
 } Chain;
 
 typedef struct {
@@ -41,7 +43,7 @@ static int get_chain(PyObject *obj, Py_buffer *view, Chain *c)
     Py_ssize_t len = view->len / (Py_ssize_t)sizeof(double);
     int n = len > 0 ? (int)d[0] : 0;
     if (view->format == NULL || strcmp(view->format, "d") != 0 || n < 1 || n > NMAX
-        || len != 1 + (Py_ssize_t)n * JOINT_STRIDE + 12) {
+        || len != 1 + (Py_ssize_t)n * JOINT_STRIDE + 15) {
         PyBuffer_Release(view);
         PyErr_SetString(PyExc_ValueError, "chain must be the float64 array of controller.chain.chain_params");
         return -1;
@@ -49,6 +51,7 @@ static int get_chain(PyObject *obj, Py_buffer *view, Chain *c)
     c->n = n;
     c->joint = d + 1;
     c->ee = d + 1 + n * JOINT_STRIDE;
+    c->gravity = c->ee + 12;
     return 0;
 }
 
@@ -459,10 +462,11 @@ done:
 }
 
 /* reach3(chain, target, q_prev, q_min, q_max, margin, settings, start_p, start_J, max_step)
-   -> (q, status, residual, iterations, scale): controller.reach.Reach.joints past its workspace guard, for a chain:
+   -> (q, status, residual, iterations, scale, position): controller.reach.Reach.joints past its workspace guard:
    the IK bounds (controller.safety.ik_limits: the limits shrunk by margin [rad], widened to include q_prev), dls3
    from q_prev within them, then the joint speed limit (controller.safety.limit_joint_step: the step scaled so that
-   no joint moves more than max_step (n) [rad]). status as dls3's; q: the limited joints (a list), scale in (0, 1]. */
+   no joint moves more than max_step (n) [rad]). status as dls3's; q: the limited joints (a list), scale in (0, 1],
+   position: the hand's position at q (3, a list). */
 static PyObject *reach3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
@@ -504,11 +508,201 @@ static PyObject *reach3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
             for (int k = 0; k < n; k++)
                 q[k] = q_prev[k] + (q[k] - q_prev[k]) / ratio;
             scale = 1.0 / ratio;
+            chain_fk(&c, q, p, NULL, NULL);
         }
     }
-    PyObject *ql = list_of(q, n);
-    if (ql != NULL)
-        result = Py_BuildValue("(Nidld)", ql, status, res, it, scale);
+    PyObject *ql = list_of(q, n), *pl = list_of(p, 3);
+    if (ql != NULL && pl != NULL)
+        result = Py_BuildValue("(NidldN)", ql, status, res, it, scale, pl);
+    else {
+        Py_XDECREF(ql);
+        Py_XDECREF(pl);
+    }
+done:
+    PyBuffer_Release(&cv);
+    return result;
+}
+
+/* ---- the momentum observer's dynamics --------------------------------------------------------------------------- */
+
+/* A dual number a + b e (e^2 = 0): forward-mode derivative along q(e) = q + e dq. */
+typedef struct {
+    double a, b;
+} Dual;
+
+static inline Dual dd(double a) { return (Dual){a, 0.0}; }
+static inline Dual dadd(Dual x, Dual y) { return (Dual){x.a + y.a, x.b + y.b}; }
+static inline Dual dsub(Dual x, Dual y) { return (Dual){x.a - y.a, x.b - y.b}; }
+static inline Dual dmul(Dual x, Dual y) { return (Dual){x.a * y.a, x.a * y.b + x.b * y.a}; }
+static inline Dual dscale(double k, Dual x) { return (Dual){k * x.a, k * x.b}; }
+
+static void dcross(const Dual *x, const Dual *y, Dual *out)
+{
+    Dual o0 = dsub(dmul(x[1], y[2]), dmul(x[2], y[1]));
+    Dual o1 = dsub(dmul(x[2], y[0]), dmul(x[0], y[2]));
+    Dual o2 = dsub(dmul(x[0], y[1]), dmul(x[1], y[0]));
+    out[0] = o0, out[1] = o1, out[2] = o2;
+}
+
+/* out = R^T x (R row-major, 3x3 duals). */
+static void dmul_rt(const Dual *R, const Dual *x, Dual *out)
+{
+    for (int c = 0; c < 3; c++)
+        out[c] = dadd(dadd(dmul(R[c], x[0]), dmul(R[3 + c], x[1])), dmul(R[6 + c], x[2]));
+}
+
+/* out = R x. */
+static void dmul_r(const Dual *R, const Dual *x, Dual *out)
+{
+    for (int r = 0; r < 3; r++)
+        out[r] = dadd(dadd(dmul(R[3 * r], x[0]), dmul(R[3 * r + 1], x[1])), dmul(R[3 * r + 2], x[2]));
+}
+
+/* Recursive Newton-Euler (pinocchio's, on a revolute chain): tau (n) = M(q) a + C(q, v) v + [gravity] g(q), in dual
+   numbers. Spatial vectors in each joint's frame: motion (linear, angular), force (force, moment). */
+static void rnea_dual(const Chain *c, const Dual *q, const double *v, const double *a, int gravity, Dual *tau)
+{
+    int n = c->n;
+    Dual R[NMAX][9], vl[NMAX][3], vw[NMAX][3], al[NMAX][3], aw[NMAX][3], fl[NMAX][3], fn[NMAX][3];
+    for (int i = 0; i < n; i++) {
+        const double *Mi = c->joint + i * JOINT_STRIDE, *t = Mi + 9, *ax = Mi + 12, *inert = Mi + 15;
+        /* R_i = placement.R Rot(axis, q): Rodrigues in duals (sin, cos of q + e dq) */
+        Dual sn = {sin(q[i].a), cos(q[i].a) * q[i].b}, cs = {cos(q[i].a), -sin(q[i].a) * q[i].b};
+        Dual one_c = dsub(dd(1.0), cs), Rq[9];
+        const double x = ax[0], y = ax[1], z = ax[2];
+        Rq[0] = dadd(cs, dscale(x * x, one_c));
+        Rq[1] = dsub(dscale(x * y, one_c), dscale(z, sn));
+        Rq[2] = dadd(dscale(x * z, one_c), dscale(y, sn));
+        Rq[3] = dadd(dscale(y * x, one_c), dscale(z, sn));
+        Rq[4] = dadd(cs, dscale(y * y, one_c));
+        Rq[5] = dsub(dscale(y * z, one_c), dscale(x, sn));
+        Rq[6] = dsub(dscale(z * x, one_c), dscale(y, sn));
+        Rq[7] = dadd(dscale(z * y, one_c), dscale(x, sn));
+        Rq[8] = dadd(cs, dscale(z * z, one_c));
+        for (int r = 0; r < 3; r++)
+            for (int k = 0; k < 3; k++)
+                R[i][3 * r + k] = dadd(dadd(dscale(Mi[3 * r], Rq[k]), dscale(Mi[3 * r + 1], Rq[3 + k])),
+                                       dscale(Mi[3 * r + 2], Rq[6 + k]));
+        /* the parent's motion at this joint's origin, in its frame: (R^T (v + w x t), R^T w) */
+        Dual pv[3], pw[3], pa[3], paw[3], tmp[3], td[3] = {dd(t[0]), dd(t[1]), dd(t[2])};
+        if (i == 0) {
+            for (int k = 0; k < 3; k++) {
+                pv[k] = pw[k] = paw[k] = dd(0.0);
+                pa[k] = dd(gravity ? -c->gravity[k] : 0.0);
+            }
+        } else {
+            dcross(vw[i - 1], td, tmp);
+            for (int k = 0; k < 3; k++)
+                tmp[k] = dadd(vl[i - 1][k], tmp[k]);
+            dmul_rt(R[i], tmp, pv);
+            dmul_rt(R[i], vw[i - 1], pw);
+            dcross(aw[i - 1], td, tmp);
+            for (int k = 0; k < 3; k++)
+                tmp[k] = dadd(al[i - 1][k], tmp[k]);
+            dmul_rt(R[i], tmp, pa);
+            dmul_rt(R[i], aw[i - 1], paw);
+        }
+        if (i == 0) { /* the base: R^T of the (zero or gravity) acceleration */
+            Dual g0[3] = {pa[0], pa[1], pa[2]};
+            dmul_rt(R[i], g0, pa);
+        }
+        Dual s_v[3] = {dd(x * v[i]), dd(y * v[i]), dd(z * v[i])}, s_a[3] = {dd(x * a[i]), dd(y * a[i]), dd(z * a[i])};
+        for (int k = 0; k < 3; k++) {
+            vl[i][k] = pv[k];
+            vw[i][k] = dadd(pw[k], s_v[k]);
+        }
+        /* a = X a_parent + S a_i + v x (S v_i): v x (0, w2) = (v_lin x w2, v_ang x w2) */
+        Dual c1[3], c2[3];
+        dcross(vl[i], s_v, c1);
+        dcross(vw[i], s_v, c2);
+        for (int k = 0; k < 3; k++) {
+            al[i][k] = dadd(pa[k], c1[k]);
+            aw[i][k] = dadd(dadd(paw[k], s_a[k]), c2[k]);
+        }
+        /* f = I a + v x* (I v), I at the joint's origin from mass m, com cm, inertia Ic about the com */
+        double m = inert[0];
+        Dual cm[3] = {dd(inert[1]), dd(inert[2]), dd(inert[3])}, Ic[9];
+        for (int k = 0; k < 9; k++)
+            Ic[k] = dd(inert[4 + k]);
+        Dual Iv_l[3], Iv_n[3], Ia_l[3], Ia_n[3];
+        for (int pass = 0; pass < 2; pass++) {
+            Dual *lin = pass ? al[i] : vl[i], *ang = pass ? aw[i] : vw[i];
+            Dual *out_l = pass ? Ia_l : Iv_l, *out_n = pass ? Ia_n : Iv_n, cw[3], lw[3], icw[3], ccl[3];
+            dcross(cm, ang, cw); /* linear: m (v - c x w) */
+            for (int k = 0; k < 3; k++)
+                lw[k] = dscale(m, dsub(lin[k], cw[k]));
+            dmul_r(Ic, ang, icw); /* angular: Ic w + c x linear */
+            dcross(cm, lw, ccl);
+            for (int k = 0; k < 3; k++) {
+                out_l[k] = lw[k];
+                out_n[k] = dadd(icw[k], ccl[k]);
+            }
+        }
+        Dual wf[3], wn[3], vf[3]; /* v x* (f, n) = (w x f, w x n + v x f) */
+        dcross(vw[i], Iv_l, wf);
+        dcross(vw[i], Iv_n, wn);
+        dcross(vl[i], Iv_l, vf);
+        for (int k = 0; k < 3; k++) {
+            fl[i][k] = dadd(Ia_l[k], wf[k]);
+            fn[i][k] = dadd(dadd(Ia_n[k], wn[k]), vf[k]);
+        }
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        const double *Mi = c->joint + i * JOINT_STRIDE, *t = Mi + 9, *ax = Mi + 12;
+        tau[i] = dadd(dadd(dscale(ax[0], fn[i][0]), dscale(ax[1], fn[i][1])), dscale(ax[2], fn[i][2]));
+        if (i == 0)
+            break;
+        Dual Rf[3], Rn[3], tf[3], td[3] = {dd(t[0]), dd(t[1]), dd(t[2])}; /* to the parent: (R f, R n + t x R f) */
+        dmul_r(R[i], fl[i], Rf);
+        dmul_r(R[i], fn[i], Rn);
+        dcross(td, Rf, tf);
+        for (int k = 0; k < 3; k++) {
+            fl[i - 1][k] = dadd(fl[i - 1][k], Rf[k]);
+            fn[i - 1][k] = dadd(dadd(fn[i - 1][k], Rn[k]), tf[k]);
+        }
+    }
+}
+
+/* observer_terms(chain, q, dq) -> (g, p, ct): what controller.current_force's momentum observer takes from the
+   dynamics at (q, dq): g(q) (pinocchio's computeGeneralizedGravity), M(q) dq + g(q) (pinocchio's rnea(q, 0, dq)) and
+   C(q, dq)^T dq (pinocchio's computeCoriolisMatrix, transposed, times dq), each n floats (lists). C^T dq = dM/dt dq -
+   C dq (dM/dt = C + C^T): dM/dt dq is the derivative of M(q + e dq) dq along e (dual numbers), C dq the velocity
+   terms of the RNEA without gravity. */
+static PyObject *observer_terms(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "observer_terms takes 3 arguments (chain, q, dq)");
+        return NULL;
+    }
+    Py_buffer cv;
+    Chain c;
+    if (get_chain(args[0], &cv, &c))
+        return NULL;
+    int n = c.n;
+    double q[NMAX], dq[NMAX], zero[NMAX] = {0}, g[NMAX], p[NMAX], ct[NMAX];
+    PyObject *result = NULL;
+    if (read_vec(args[1], q, n, "q") || read_vec(args[2], dq, n, "dq"))
+        goto done;
+    Dual qd[NMAX] = {{0}}, qs[NMAX] = {{0}}, t_g[NMAX], t_m[NMAX], t_c[NMAX];
+    for (int k = 0; k < n; k++) {
+        qd[k] = (Dual){q[k], dq[k]};
+        qs[k] = dd(q[k]);
+    }
+    rnea_dual(&c, qs, zero, zero, 1, t_g);  /* g(q) */
+    rnea_dual(&c, qd, zero, dq, 0, t_m);    /* M dq, and dM/dt dq */
+    rnea_dual(&c, qs, dq, zero, 0, t_c);    /* C dq */
+    for (int k = 0; k < n; k++) {
+        g[k] = t_g[k].a;
+        p[k] = t_m[k].a + t_g[k].a;
+        ct[k] = t_m[k].b - t_c[k].a;
+    }
+    PyObject *gl = list_of(g, n), *pl = list_of(p, n), *cl = list_of(ct, n);
+    if (gl != NULL && pl != NULL && cl != NULL)
+        result = PyTuple_Pack(3, gl, pl, cl);
+    Py_XDECREF(gl);
+    Py_XDECREF(pl);
+    Py_XDECREF(cl);
 done:
     PyBuffer_Release(&cv);
     return result;
@@ -603,6 +797,8 @@ static PyMethodDef methods[] = {
     {"reach3", (PyCFunction)(void (*)(void))reach3, METH_FASTCALL, "IK bounds, the DLS iteration, joint speed limit."},
     {"squares_finite", (PyCFunction)(void (*)(void))squares_finite, METH_FASTCALL,
      "Whether every array's sum of squares is finite."},
+    {"observer_terms", (PyCFunction)(void (*)(void))observer_terms, METH_FASTCALL,
+     "g(q), M(q) dq + g(q) and C(q, dq)^T dq of a chain."},
     {"damped_force3", (PyCFunction)(void (*)(void))damped_force3, METH_FASTCALL,
      "The damped pseudo-inverse force from joint torques."},
     {NULL, NULL, 0, NULL},

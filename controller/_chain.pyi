@@ -12,4 +12,5 @@ def squares_finite(*arrays: Any) -> bool: ...
 def reach3(
     chain: Any, target: Any, q_prev: Any, q_min: Any, q_max: Any, margin_rad: float,
     settings: tuple[float, int, float, float, float, float, float], start_p: Any, start_J: Any, max_step: Any, /,
-) -> tuple[list[float], int, float, int, float]: ...  # fmt: skip
+) -> tuple[list[float], int, float, int, float, list[float]]: ...  # fmt: skip
+def observer_terms(chain: Any, q: Any, dq: Any, /) -> tuple[list[float], list[float], list[float]]: ...

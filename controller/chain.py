@@ -3,8 +3,9 @@
 ``chain_params(model, ee_frame_id)`` packs the chain (``controller/_chain.c`` module doc gives the layout) when the
 model is one: every joint revolute about a fixed axis (pinocchio's RX, RY, RZ or RevoluteUnaligned), each the child of
 the one before, the end-effector frame on the last. It then checks the compiled kinematics against pinocchio's at
-seeded poses across the joint range: position, Jacobian and orientation within ``AGREEMENT`` (they agree to rounding,
-~1e-16); a model that is not such a chain, or disagrees, gets None and ``ArmModel`` keeps pinocchio's calls.
+seeded poses across the joint range: position, Jacobian and orientation, and the momentum observer's dynamics terms
+(``observer_terms``: g(q), M(q) dq + g(q), C(q, dq)^T dq at seeded velocities) within ``AGREEMENT`` (they agree to
+rounding, ~1e-15); a model that is not such a chain, or disagrees, gets None and ``ArmModel`` keeps pinocchio's calls.
 """
 
 from __future__ import annotations
@@ -14,8 +15,8 @@ import pinocchio as pin
 
 import controller._chain as _chain
 
-#: Largest difference from pinocchio accepted at the check [m, m/rad, 1] (rounding is ~1e-16).
-AGREEMENT = 1e-12
+#: Largest difference from pinocchio accepted at the check [m, m/rad, 1, N m] (rounding is ~1e-15).
+AGREEMENT = 1e-11
 #: Poses of the check (seeded, uniform within the joint limits clipped to +-pi).
 CHECK_POSES = 8
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
@@ -40,10 +41,11 @@ def _packed(model: pin.Model, ee_frame_id: int) -> np.ndarray | None:
         axis = _axis(model.joints[i])
         if axis is None or model.parents[i] != i - 1:
             return None
-        M = model.jointPlacements[i]
+        M, inertia = model.jointPlacements[i], model.inertias[i]
         values += [*M.rotation.ravel().tolist(), *M.translation.tolist(), *axis]
+        values += [float(inertia.mass), *inertia.lever.tolist(), *inertia.inertia.ravel().tolist()]
     F = model.frames[ee_frame_id].placement
-    values += [*F.rotation.ravel().tolist(), *F.translation.tolist()]
+    values += [*F.rotation.ravel().tolist(), *F.translation.tolist(), *model.gravity.linear.tolist()]
     params = np.array(values)
     params.setflags(write=False)
     return params
@@ -67,6 +69,14 @@ def chain_params(model: pin.Model, ee_frame_id: int) -> np.ndarray | None:
         pin.updateFramePlacement(model, data, ee_frame_id)
         oMf = data.oMf[ee_frame_id]
         off = max(np.abs(p - oMf.translation).max(), np.abs(J - J_pin).max(), np.abs(R - oMf.rotation).max())
+        dq = rng.standard_normal(n)
+        terms = _chain.observer_terms(params, q, dq)
+        pinocchio = (
+            pin.computeGeneralizedGravity(model, data, q),
+            pin.rnea(model, data, q, np.zeros(n), dq),
+            pin.computeCoriolisMatrix(model, data, q, dq).T @ dq,
+        )
+        off = max(off, *(float(np.abs(np.array(a) - b).max()) for a, b in zip(terms, pinocchio, strict=True)))
         if not off <= AGREEMENT:
             return None
     return params

@@ -17,12 +17,13 @@ a measured joint beyond its hard limit latches ``joint_limit``.
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 
 from controller import safety
 from controller.admittance import DT_MAX_S, DT_MIN_S
-from controller.core import ZERO3, ControllerCore
+from controller.core import JOINT_LIMIT_TOL_RAD, ZERO3, ControllerCore
 from controller.modes import law_input, preset_gains
 from controller.types import ControlRequest, Gains, ModeCommand, Step, axis_index
 from hardware.base import ArmState, Fault, frozen_array
@@ -59,9 +60,11 @@ class Controller(ControllerCore):
         f_mag = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
         if f_mag > self.config.force_limit_n:
             self._latch("force_limit", f"force {f_mag:.1f} N over the limit {self.config.force_limit_n:g} N", state.t_s)
-        lim = safety.joint_limit_problem(self._q_meas, self._q_min, self._q_max, 0.01)
-        if lim is not None:
-            self._latch("joint_limit", lim, state.t_s)
+        qm = self._q_meas
+        if not (all(map(operator.le, self._q_floor, qm)) and all(map(operator.le, qm, self._q_ceil))):
+            lim = safety.joint_limit_problem(qm, self._q_min, self._q_max, JOINT_LIMIT_TOL_RAD)
+            if lim is not None:
+                self._latch("joint_limit", lim, state.t_s)
         active = state.enabled and not state.stopped and not state.faults and not self._faults
         self._active = active
         if not active:
@@ -134,7 +137,7 @@ class Controller(ControllerCore):
         if self._settled and candidate == setpoint:
             return
         start = (self._p, self._J) if self._q_cmd.tolist() == self._q_meas else None
-        q_new, scale, why = self._reach.joints(candidate, self._q_cmd, start, dt)
+        q_new, scale, why, reached = self._reach.joints(candidate, self._q_cmd, start, dt)
         if q_new is None:
             notes.append(why)
             adm.reset([setpoint[0] - a0, setpoint[1] - a1, setpoint[2] - a2])
@@ -146,8 +149,8 @@ class Controller(ControllerCore):
             sp.setflags(write=False)
         else:  # the joints cannot follow this fast: the set-point goes where they can
             notes.append(f"joint speed limited (step scaled by {scale:.3f})")
-            self._setpoint = self.arm.position_and_jacobian(q_new)[0]  # compiled: cheaper than position()
-            self._setpoint.setflags(write=False)
+            assert reached is not None  # Reach.joints gives it with every scaled step
+            self._setpoint = reached
             adm.set_state((self._setpoint - self._anchor).tolist(), scale)
 
     def _latch(self, code: str, message: str, t_s: float) -> None:

@@ -20,6 +20,8 @@ from controller.types import Gains, ModeCommand, axis_index
 from hardware.base import Fault, frozen_array
 
 ZERO3 = frozen_array((0.0, 0.0, 0.0))
+#: A measured joint this far beyond its hard limit latches ``joint_limit`` [rad].
+JOINT_LIMIT_TOL_RAD = 0.01
 
 
 class ControllerCore:
@@ -44,6 +46,9 @@ class ControllerCore:
         self._adm = Admittance(self._gains, max_offset_m=cfg.max_offset_m, max_speed_m_s=cfg.max_speed_m_s, law=cfg.law)
         self._reach = Reach(arm, cfg)  # controller.reach: workspace guard, IK, joint speed limit
         self._q_min, self._q_max = arm.q_min_rad.tolist(), arm.q_max_rad.tolist()
+        #: The joint_limit latch's bounds (limits widened by JOINT_LIMIT_TOL_RAD): a quick test before the reason.
+        self._q_floor = [a - JOINT_LIMIT_TOL_RAD for a in self._q_min]
+        self._q_ceil = [b + JOINT_LIMIT_TOL_RAD for b in self._q_max]
         self._hold_axes = [not t for t in arm.task_axes.tolist()]
         self._held = tuple(i for i, hold in enumerate(self._hold_axes) if hold)
         self._faults: list[Fault] = []

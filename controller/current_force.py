@@ -165,18 +165,21 @@ class CurrentForce:
 
     def update(self, q: np.ndarray, dq: np.ndarray, current_a: np.ndarray, J: np.ndarray, dt_s: float) -> np.ndarray:
         """New filtered estimate (3,) [N] (read-only) from q, dq, currents (nq,) and J (6, nq) at q."""
-        model, data = self.arm.model, self.arm.data
         ql, dql, cur = q.tolist(), dq.tolist(), current_a.tolist()
         if self._offset:
             cur = [c - o for c, o in zip(cur, self._offset_a, strict=True)]
         k = self._k_pos
         if not self._same_k:
             k = [a if c >= 0.0 else b for a, b, c in zip(k, self._k_neg, cur, strict=True)]
-        g = pin.computeGeneralizedGravity(model, data, q).tolist()
-        # p = M dq, rotor inertias included: RNEA with zero velocity and dq as acceleration is M dq + g
-        p = pin.rnea(model, data, q, self.arm.zero_nq, dq).tolist()
-        # dp/dt without the external torque: tau_m - tau_f - g + C^T dq (below)
-        ct = (pin.computeCoriolisMatrix(model, data, q, dq).T @ dq).tolist()
+        if self.arm.chain is not None:  # compiled (controller._chain.observer_terms: pinocchio's to rounding)
+            g, p, ct = _chain.observer_terms(self.arm.chain, q, dq)
+        else:
+            model, data = self.arm.model, self.arm.data
+            g = pin.computeGeneralizedGravity(model, data, q).tolist()
+            # p = M dq, rotor inertias included: RNEA with zero velocity and dq as acceleration is M dq + g
+            p = pin.rnea(model, data, q, self.arm.zero_nq, dq).tolist()
+            # dp/dt without the external torque: tau_m - tau_f - g + C^T dq (below)
+            ct = (pin.computeCoriolisMatrix(model, data, q, dq).T @ dq).tolist()
         w: tuple[float, float, float] | None = None
         Jx = Jy = Jz = self._zeros
         if self._payload:  # the payload's gravity torque joins the arm's (not its momentum: a point mass)

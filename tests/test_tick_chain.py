@@ -97,3 +97,39 @@ def test_the_damped_force_is_numpys_and_a_singular_system_falls_back() -> None:
         assert got is not None
         np.testing.assert_allclose(got, want, rtol=1e-11, atol=1e-12)
     assert _chain.damped_force3(np.zeros((6, 5)), [1.0] * 5, 0.0) is None  # J = 0, no damping: singular
+
+
+@pytest.mark.parametrize("name, arm", arms())
+def test_the_observers_dynamics_terms_are_pinocchios(name: str, arm: ArmModel) -> None:
+    """g(q), M(q) dq + g(q) and C(q, dq)^T dq (the momentum observer's terms) at random states, fast and slow."""
+    assert arm.chain is not None
+    rng = np.random.default_rng(6)
+    data = arm.model.createData()
+    worst = 0.0
+    for _ in range(300):
+        q = rng.uniform(np.maximum(arm.q_min_rad, -4.0), np.minimum(arm.q_max_rad, 4.0))
+        dq = rng.standard_normal(arm.nq) * rng.choice([1e-3, 1.0, 3.0])
+        got = _chain.observer_terms(arm.chain, q, dq)
+        want = (
+            pin.computeGeneralizedGravity(arm.model, data, q),
+            pin.rnea(arm.model, data, q, np.zeros(arm.nq), dq),
+            pin.computeCoriolisMatrix(arm.model, data, q, dq).T @ dq,
+        )
+        worst = max(worst, *(float(np.abs(np.array(a) - b).max()) for a, b in zip(got, want, strict=True)))
+    assert worst <= 1e-12, f"{name}: off pinocchio by {worst:.3g} N m"
+
+
+def test_a_chain_with_wrong_inertias_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The check covers the dynamics too: a chain packed with the upper arm's mass doubled is refused."""
+    arm = workpartner_arm()
+    packed = chain._packed
+
+    def heavier(model: pin.Model, ee_frame_id: int) -> np.ndarray | None:
+        params = packed(model, ee_frame_id)
+        assert params is not None
+        params = params.copy()
+        params[1 + 2 * 28 + 15] *= 2.0  # joint 2's body's mass (28 values a joint; the mass after R, t and axis)
+        return params
+
+    monkeypatch.setattr(chain, "_packed", heavier)
+    assert chain.chain_params(arm.model, arm.ee_frame_id) is None

@@ -143,5 +143,10 @@ def test_the_compiled_reach_is_the_python_one() -> None:
         assert not got[0].flags.writeable
         np.testing.assert_allclose(got[0], want[0], rtol=0.0, atol=DLS_AGREEMENT, err_msg=f"case {case}")
         assert abs(got[1] - want[1]) <= 1e-9 and (got[1] == 1.0) == (want[1] == 1.0), f"case {case}: scale"
+        if want[1] < 1.0:
+            assert got[3] is not None and want[3] is not None
+            np.testing.assert_allclose(got[3], want[3], rtol=0.0, atol=DLS_AGREEMENT, err_msg=f"case {case}")
+        else:
+            assert got[3] is None and want[3] is None
         seen["ok" if want[1] == 1.0 else "scaled"] += 1
     assert min(seen.values()) >= 20, seen
