@@ -5,7 +5,8 @@ With roboticstoolbox-python installed (a bench-only dependency: ``pip install ro
 cold-start targets also go to its ``ikine_LM`` (Levenberg-Marquardt, C++ core) on the same arm, built from the
 description's modified-DH table: position only (mask x, y, z), one search from the home pose (no random
 restarts, like ``solve_dls`` here), its error measure E = e^T e / 2 held to the same 1e-6 m as ``solve_dls``'s
-tolerance (tol = 0.5e-12), joint limits on. The ratio of the medians is printed (goal: solve_dls <= 0.1x).
+tolerance (tol = 0.5e-12), joint limits on. The ratio of the medians is printed (goal: solve_dls <= 0.1x), for
+solve_dls alone and with ``RESTARTS`` restarts (a target home does not reach is tried from other starts).
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from controller.ik import solve_dls
 from controller.kinematics import ArmModel, workpartner_arm
 
 TOL_M = 1e-6
+#: Restarts of the second cold-start run (deterministic other starts when home does not converge).
+RESTARTS = 10
 
 
 def targets(arm: ArmModel, n: int, seed: int = 7) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -33,7 +36,7 @@ def targets(arm: ArmModel, n: int, seed: int = 7) -> list[tuple[np.ndarray, np.n
 
 def dls(arm: ArmModel, cases: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, float]:
     rng = np.random.default_rng(11)
-    cold_us, cold_it, warm_us, warm_it = [], [], [], []
+    cold_us, cold_it, warm_us, warm_it, restart_us = [], [], [], [], []
     converged = restarted = 0
     for target, q_true in cases:
         t0 = time.perf_counter_ns()
@@ -41,7 +44,9 @@ def dls(arm: ArmModel, cases: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, 
         cold_us.append((time.perf_counter_ns() - t0) / 1000)
         cold_it.append(r.iterations)
         converged += r.converged
-        restarted += r.converged or solve_dls(arm, target, arm.home_q_rad, tol_m=TOL_M, restarts=3).converged
+        t0 = time.perf_counter_ns()
+        restarted += solve_dls(arm, target, arm.home_q_rad, tol_m=TOL_M, restarts=RESTARTS).converged
+        restart_us.append((time.perf_counter_ns() - t0) / 1000)
         step = rng.normal(size=3)
         target2 = target + 1e-3 * step / np.linalg.norm(step)
         t0 = time.perf_counter_ns()
@@ -53,6 +58,7 @@ def dls(arm: ArmModel, cases: list[tuple[np.ndarray, np.ndarray]]) -> dict[str, 
         "cold_it": float(np.median(cold_it)),
         "converged": converged / len(cases),
         "restarted": restarted / len(cases),
+        "restart_us": float(np.median(restart_us)),
         "warm_us": float(np.median(warm_us)),
         "warm_it": float(np.median(warm_it)),
     }
@@ -92,7 +98,8 @@ def main(n: int = 400) -> None:
     r = dls(arm, cases)
     print(
         f"DLS cold start (home): median {r['cold_us']:.0f} us, median {r['cold_it']:.0f} iterations, "
-        f"converged {r['converged']:.1%} (no restarts; {r['restarted']:.1%} with restarts=3)"
+        f"converged {r['converged']:.1%} (no restarts); with restarts={RESTARTS}: converged {r['restarted']:.1%}, "
+        f"median {r['restart_us']:.0f} us"
     )
     print(f"DLS warm start (1 mm away): median {r['warm_us']:.0f} us, median {r['warm_it']:.0f} iterations")
     lm = ikine_lm(arm, cases)
@@ -101,7 +108,8 @@ def main(n: int = 400) -> None:
         return
     print(
         f"roboticstoolbox ikine_LM, same cold-start targets: median {lm['cold_us']:.0f} us, converged "
-        f"{lm['converged']:.1%}; solve_dls / ikine_LM = {r['cold_us'] / lm['cold_us']:.3f}x (goal <= 0.1x)"
+        f"{lm['converged']:.1%}; solve_dls / ikine_LM = {r['cold_us'] / lm['cold_us']:.3f}x, with restarts "
+        f"{r['restart_us'] / lm['cold_us']:.3f}x (goal <= 0.1x, >= 99 % converged)"
     )
 
 
