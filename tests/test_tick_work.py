@@ -18,8 +18,8 @@ no call event for them (they are not builtin functions); their cost shows in ben
 A budget is the count per tick (mean over the window) this code may reach; the failure prints the count, the
 budget, the stage, the ten callees called most and the ten functions with the most calls inside them (where a
 new ``np.allclose`` shows: 48 calls). Adding work? Decide in the open whether the budget rises; cutting work?
-Lower the budget to the new count plus about 5 %. With 5 % of headroom a single cheap call slips through
-(``np.linalg.norm``: 9 calls; the step's headroom is 13), two or a heavier one do not.
+Lower the budget to the new count plus about 5 %. With 5 % of headroom a single call to a builtin slips through,
+a numpy helper does not (``np.linalg.norm``: 9 calls; the step's headroom is 5 calls, the whole tick's about 8).
 """
 
 from __future__ import annotations
@@ -49,9 +49,9 @@ from server.control.build import build_loop
 
 # Budgets: calls per tick (mean over WINDOW_TICKS), set to the counts of fc9b444 plus about 5 %.
 #: Controller.step, wrist sensor: sensor force, cross-check (current observer too), fixtures, stability, law, IK.
-STEP_SENSOR_CALLS = 148  # 141.0 with the observer and the DLS iteration in C (controller/_kernel.c); fc9b444: 260.0
+STEP_SENSOR_CALLS = 106  # 101.0 with kinematics, reach, observer terms in C (controller/_chain.c); fc9b444: 260.0
 #: Controller.step, force from currents: momentum observer and friction band instead of the sensor.
-STEP_CURRENT_CALLS = 128  # 121.5 with the observer's joints and the DLS iteration in C; fc9b444: 236.9
+STEP_CURRENT_CALLS = 88  # 83.2 with the chain's kinematics, reach and observer terms in C; fc9b444: 236.9
 #: SimArm.command + read: drives, physics sub-steps (dynamics, world forces), sensor and current readout.
 SIM_SENSOR_CALLS = 52  # 49.0: the period and the readout in C (hardware/sim/_kernel.c); fc9b444: 113.0
 #: The same arm under the force from currents (it differs only by the motion the controller drives it through).
