@@ -146,6 +146,7 @@ def test_a_period_in_one_kernel_call_is_the_python_sub_steps_bit_for_bit() -> No
     arms = [ArmPhysics(desc, q0, friction=True, period_s=0.001, substeps=2) for _ in range(2)]
     ref = arms[1]
     ref._integrate = ref._integrate_reference  # type: ignore[method-assign]
+    ref._follow = ref._follow_reference  # type: ignore[method-assign]  # the set-point and the stores in Python too
     world = SimWorld()
     push = ExternalForce((8.0, -3.0, 5.0), start_s=0.0505, duration_s=0.2)  # it starts mid-period
     for cmd in (Payload(2.0), push):
@@ -189,3 +190,72 @@ def test_the_readout_is_the_reference_bit_for_bit() -> None:
         force = rng.standard_normal(3).tolist() if case % 2 else None
         args = (q, dq, mean, noise, lsb, CURRENT_NOISE_A, ft_noise, ft_bias, force)
         assert _kernel.readout(*args) == readout_reference(*args), f"case {case}"
+
+
+@pytest.mark.parametrize("sensor", [True, False])
+def test_a_following_period_and_its_outputs_in_one_kernel_call_are_the_python_bit_for_bit(sensor: bool) -> None:
+    """``ArmPhysics._follow`` (``hardware.sim._kernel.follow``: the set-point, the sub-steps, the stores, the fault
+    tests and the period end's outputs in one call) against ``_follow_reference`` + ``outputs`` in Python: set-points
+    far enough for the speed and acceleration limits, a joint pushed into its hard stop, a push alone (in the kernel;
+    it starts and ends mid-period), a payload, periods without contact, drives folding back at their I^2t budget,
+    and a following-error fault. The drives', the joints' and the outputs' floats (encoder, force in end-effector
+    axes, ground truth, the hand kept for the next period), and each period's fault, stay the same."""
+    from hardware.sim.physics import ArmPhysics
+    from hardware.world import ExternalForce, Payload, SimWorld, with_command
+
+    desc = workpartner_description()
+    rng = np.random.default_rng(26)
+    q0 = np.array(desc.home_q_rad)
+    q0[2] = desc.joints[2].q_max_rad - 0.004  # the elbow near its limit: the hard stops checked, and pushed into
+    arms = [ArmPhysics(desc, q0, friction=True, period_s=0.001, substeps=2) for _ in range(2)]
+    ref = arms[1]
+    ref._integrate = ref._integrate_reference  # type: ignore[method-assign]
+    ref._follow = ref._follow_reference  # type: ignore[method-assign]
+    for arm in arms:
+        arm.ft_sensor = sensor
+        arm.hold(keep_integrator=False)
+        arm.drives.i2t[:] = arm.drives.i2t_budget * 0.9995  # a saturated drive folds back within a few periods
+    world = with_command(SimWorld(), Payload(1.5))
+    push = ExternalForce((30.0, -10.0, 20.0), start_s=0.1005, duration_s=0.1502)  # starts and ends mid-period
+    faults, folds, limited, stopped = [], 0, 0, 0
+    for k in range(500):
+        t = k * 0.001
+        if k == 50:
+            world = with_command(world, push)
+            for arm in arms:
+                arm.set_world(world)
+        if k < 40:  # a far set-point: the speed limit, then the acceleration ramp
+            q_cmd = (q0 + np.array([0.6, -0.5, 0.4, 0.8, -0.7]) * min(1.0, k / 10)).tolist()
+        else:
+            q_cmd = (q0 + 0.05 * np.sin(2.0 * np.pi * 3.0 * t) + rng.standard_normal(5) * 1e-4).tolist()
+        if k == 480:  # the joints knocked 0.2 rad off their references: a following-error fault
+            for arm in arms:
+                arm.dyn.q[:] += 0.2
+                arm._dyn_period = None
+        got = [arm.period(q_cmd, t, arm.drives.max_speed) for arm in arms]
+        outs = [arm.outputs(t + 0.001, sensor) for arm in arms]
+        a, b = arms
+        assert got[0] == got[1], f"period {k}: the fault differs: {got}"
+        faults += [got[0][1]] if got[0][1] else []
+        assert a.dyn.state.tobytes() == b.dyn.state.tobytes(), f"period {k}: the joints' state differs"
+        assert a.drives.state.tobytes() == b.drives.state.tobytes(), f"period {k}: the drives' state differs"
+        assert a.drives.folded.tobytes() == b.drives.folded.tobytes(), f"period {k}: the fold-back differs"
+        assert bits([a.mean_current_a, a.velocity_rad_s, *a._enc_at]) == bits(
+            [b.mean_current_a, b.velocity_rad_s, *b._enc_at]
+        ), f"period {k}: the readout differs"
+        assert bits(list(outs[0][:2]) + [list(x) for x in outs[0][2]]) == bits(
+            list(outs[1][:2]) + [list(x) for x in outs[1][2]]
+        ), f"period {k}: the outputs differ: {outs}"
+        assert bits(a._hand_at[:2]) == bits(b._hand_at[:2]), f"period {k}: the hand kept differs"
+        assert a._hand_at[2].tobytes() == b._hand_at[2].tobytes(), f"period {k}: the hand's Jacobian kept differs"
+        folds += int(a.drives.folded.sum())
+        stopped += bool(np.any(a.dyn.stop_nm))
+        limited += int(np.any(np.abs(a.drives.v_ff) >= a.drives.max_speed * 0.999))
+        if got[0][1]:
+            for arm in arms:
+                arm.brake()
+                arm.hold(keep_integrator=False)
+    assert folds > 0, "some drive must fold back"
+    assert limited > 0, "some period must run at the speed limit"
+    assert stopped > 0, "some period must end with a joint in its hard stop"
+    assert "following_error" in faults, f"the far set-point must fault (faults: {faults})"

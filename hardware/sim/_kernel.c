@@ -18,6 +18,7 @@
 #define EXP_ZERO_ABOVE 746.0          /* hardware.sim.dynamics_period.EXP_ZERO_ABOVE */
 #define DRIVE_COLUMNS 15              /* hardware.sim.drive.DriveBank.loop_constants, per joint */
 #define JOINT_COLUMNS 12              /* hardware.sim.dynamics.RigidArm.constants, per joint */
+#define SETPOINT_COLUMNS 7            /* hardware.sim.drive.DriveBank.setpoint_constants, per joint */
 
 static int read_list(PyObject *obj, double *out, Py_ssize_t n, const char *name)
 {
@@ -296,11 +297,14 @@ static int dyn_core(Joints *j, const double *tau_in, double dt)
             if (o)
                 beyond = 1;
         }
-        if (!beyond) {
-            for (Py_ssize_t i = 0; i < n; i++) {
-                if (j->stop_nm[i] != 0.0)
-                    j->stop_changed = 1;
-                j->stop_nm[i] = 0.0;
+        if (!beyond) { /* stop_nm = [0.0] * n when stop_nm != [0.0] * n: signed zeros kept when all are zero */
+            int any = 0;
+            for (Py_ssize_t i = 0; i < n; i++)
+                any |= j->stop_nm[i] != 0.0;
+            if (any) {
+                j->stop_changed = 1;
+                for (Py_ssize_t i = 0; i < n; i++)
+                    j->stop_nm[i] = 0.0;
             }
         } else {
             j->stop_changed = 1;
@@ -507,6 +511,411 @@ static PyObject *period(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     return Py_BuildValue("(NNNNNNNN)", joints, cu, er, en, PyBool_FromLong(d.any_fold), me, ve, no);
 }
 
+/* DrivePeriod.new_setpoint on doubles: from ref, v_ff (n each) and q_cmd, the period's ref_start, ref, dref, v_ff, tau_ff
+   (out) and the drives' ff_a (d->ff). S: SETPOINT_COLUMNS per joint (DriveBank.setpoint_constants). */
+static void setpoint_core(Drives *d, const double *S, const double *q_cmd, double period_s, double *ref,
+                          double *v_ff, double *tau_ff)
+{
+    Py_ssize_t n = d->n;
+    double v[NMAX];
+    int limited = 0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const double *c = S + i * SETPOINT_COLUMNS;
+        double x = q_cmd[i];
+        x = x < c[0] ? c[0] : x;
+        x = x > c[1] ? c[1] : x;
+        double vi = v[i] = (x - ref[i]) / period_s;
+        if ((vi > 0.0 ? vi : 0.0 - vi) >= c[2])
+            limited = 1;
+    }
+    if (limited) { /* DrivePeriod._limit_speed */
+        for (Py_ssize_t i = 0; i < n; i++) {
+            const double *c = S + i * SETPOINT_COLUMNS;
+            double ms = c[2], dv = c[3] * period_s, vi = v[i];
+            int lim = (vi > 0.0 ? vi : 0.0 - vi) >= ms;
+            vi = vi < -ms ? -ms : vi;
+            vi = vi > ms ? ms : vi;
+            if (lim) {
+                double lo = v_ff[i] - dv, hi = v_ff[i] + dv;
+                vi = vi < lo ? lo : vi;
+                vi = vi > hi ? hi : vi;
+            }
+            v[i] = vi;
+        }
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const double *c = S + i * SETPOINT_COLUMNS;
+        double vi = v[i];
+        double step = vi * period_s;
+        d->rs[i] = ref[i];
+        ref[i] = ref[i] + step;
+        d->dr[i] = step;
+        double tf = tau_ff[i] = c[4] * ((vi - v_ff[i]) / period_s);
+        d->ff[i] = (c[5] * vi + tf) * c[6];
+        v_ff[i] = vi;
+    }
+}
+
+/* The push-only world of ArmPhysics._add_contact in C: (fx, fy, fz, start_s, end_s) packed, the hand cache
+   (ArmPhysics._hand_at: q list, position list, J array (3, n)) and the Jacobian's call (computeFrameJacobian and its
+   5 arguments: model, data, q array, frame id, reference frame). */
+typedef struct {
+    double f[3], start, end;
+    PyObject *at_q, *at_J, *jac, *jac_args[5];
+} Push;
+
+static int push_in(Push *p, PyObject *spec)
+{
+    if (!PyTuple_Check(spec) || PyTuple_GET_SIZE(spec) != 9 || !PyBytes_Check(PyTuple_GET_ITEM(spec, 0))
+        || PyBytes_GET_SIZE(PyTuple_GET_ITEM(spec, 0)) != 5 * sizeof(double)) {
+        PyErr_SetString(PyExc_ValueError, "push must be (5 packed doubles, hand q, hand J, jacobian, 5 arguments)");
+        return -1;
+    }
+    const double *x = (const double *)PyBytes_AS_STRING(PyTuple_GET_ITEM(spec, 0));
+    for (int k = 0; k < 3; k++)
+        p->f[k] = x[k];
+    p->start = x[3];
+    p->end = x[4];
+    p->at_q = PyTuple_GET_ITEM(spec, 1);
+    p->at_J = PyTuple_GET_ITEM(spec, 2);
+    p->jac = PyTuple_GET_ITEM(spec, 3);
+    for (int k = 0; k < 5; k++)
+        p->jac_args[k] = PyTuple_GET_ITEM(spec, 4 + k);
+    return 0;
+}
+
+/* tau += J^T f of the push at time t (WorldForces.contact with a push alone, then ArmPhysics._add_contact): nothing
+   when the push does not act or is zero; J the cached hand's when q is the cache's q, else computed (the q array is
+   the joints' present state). J^T f summed over the 3 rows in order, as numpy's matmul does for this layout. */
+static int push_core(Push *p, const double *q, Py_ssize_t n, double t, double *tau)
+{
+    if (!(p->start <= t && t < p->end))
+        return 0;
+    double tx = 0.0 + p->f[0], ty = 0.0 + p->f[1], tz = 0.0 + p->f[2];
+    if (tx == 0.0 && ty == 0.0 && tz == 0.0)
+        return 0;
+    int cached = PyList_Check(p->at_q) && PyList_GET_SIZE(p->at_q) == n;
+    for (Py_ssize_t i = 0; cached && i < n; i++) {
+        PyObject *item = PyList_GET_ITEM(p->at_q, i);
+        cached = PyFloat_CheckExact(item) && PyFloat_AS_DOUBLE(item) == q[i];
+    }
+    PyObject *J = NULL;
+    if (cached) {
+        J = Py_NewRef(p->at_J);
+    } else {
+        J = PyObject_Vectorcall(p->jac, p->jac_args, 5, NULL);
+        if (J == NULL)
+            return -1;
+    }
+    Py_buffer jb;
+    if (read_buffer(J, &jb, 3 * n, 0, "the hand's Jacobian")) {
+        Py_DECREF(J);
+        return -1;
+    }
+    const double *Jd = (const double *)jb.buf; /* rows of n: the first 3 (of 3, or of 6 when computed) */
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double s = Jd[i] * tx;
+        s += Jd[n + i] * ty;
+        s += Jd[2 * n + i] * tz;
+        tau[i] += s;
+    }
+    PyBuffer_Release(&jb);
+    Py_DECREF(J);
+    return 0;
+}
+
+/* The encoder positions of q (DriveBank.encoder_floats). */
+static void encoder_core(const Drives *d, const double *q, double *out)
+{
+    for (Py_ssize_t i = 0; i < d->n; i++) {
+        const double *c = d->C + i * DRIVE_COLUMNS;
+        double x = q[i] * c[0];
+        if (-RINT_MAX < x && x < RINT_MAX) {
+            double r = (x + RINT_SHIFT) - RINT_SHIFT;
+            out[i] = (r != 0.0 ? r : 0.0 * x) * c[1];
+        } else {
+            out[i] = rint(x) * c[1];
+        }
+    }
+}
+
+/* The outputs of a period's end (ArmPhysics.outputs) for a world without a spring or a wall: spec = (t_end, push (the
+   push_in tuple, or None: no contact), hand position view (3,), R^T view (3, 3), f_buf (3,), weight (3 packed doubles),
+   weight array (3,), ft_sensor, forward kinematics call (function + model, data, q array)). Returns (p, total | None,
+   force_ee | None, J (3, n) | None): the hand position, the applied force (push + weight, None without contact), the
+   force in end-effector axes (R^T applied by numpy's matmul, as ArmPhysics.outputs computes it) and the hand's
+   Jacobian with contact (the next period's first sub-step's). */
+static PyObject *period_outputs(PyObject *spec, Py_ssize_t n)
+{
+    if (!PyTuple_Check(spec) || PyTuple_GET_SIZE(spec) != 12) {
+        PyErr_SetString(PyExc_ValueError, "outputs must be a tuple of 12");
+        return NULL;
+    }
+    double t_end;
+    if (get_double(PyTuple_GET_ITEM(spec, 0), &t_end))
+        return NULL;
+    PyObject *push_spec = PyTuple_GET_ITEM(spec, 1), *pos = PyTuple_GET_ITEM(spec, 2), *RT = PyTuple_GET_ITEM(spec, 3);
+    PyObject *f_buf = PyTuple_GET_ITEM(spec, 4), *weight = PyTuple_GET_ITEM(spec, 5);
+    PyObject *weight_arr = PyTuple_GET_ITEM(spec, 6);
+    int sensor = PyObject_IsTrue(PyTuple_GET_ITEM(spec, 7));
+    if (sensor < 0 || !PyBytes_Check(weight) || PyBytes_GET_SIZE(weight) != 3 * sizeof(double)) {
+        PyErr_SetString(PyExc_ValueError, "outputs: the weight must be 3 packed doubles");
+        return NULL;
+    }
+    PyObject *J6 = NULL, *J = NULL, *total = NULL, *force_ee = NULL, *applied = weight_arr;
+    if (push_spec != Py_None) {
+        Push p;
+        if (push_in(&p, push_spec))
+            return NULL;
+        J6 = PyObject_Vectorcall(p.jac, p.jac_args, 5, NULL); /* RigidArm.hand: the position comes with it */
+        if (J6 == NULL)
+            return NULL;
+        J = PySequence_GetSlice(J6, 0, 3);
+        Py_DECREF(J6);
+        if (J == NULL)
+            return NULL;
+        const double *w = (const double *)PyBytes_AS_STRING(weight);
+        double tot[3] = {0.0, 0.0, 0.0};
+        if (p.start <= t_end && t_end < p.end) { /* WorldForces.contact: the push alone */
+            for (int k = 0; k < 3; k++)
+                tot[k] = 0.0 + p.f[k];
+        }
+        for (int k = 0; k < 3; k++)
+            tot[k] = tot[k] + w[k];
+        Py_buffer fb;
+        if (read_buffer(f_buf, &fb, 3, 1, "f_buf")) {
+            Py_DECREF(J);
+            return NULL;
+        }
+        memcpy(fb.buf, tot, sizeof tot);
+        PyBuffer_Release(&fb);
+        total = new_list(tot, 3);
+        if (total == NULL) {
+            Py_DECREF(J);
+            return NULL;
+        }
+        applied = f_buf;
+    } else {
+        PyObject *fk = PyTuple_GET_ITEM(spec, 8);
+        PyObject *fk_args[3] = {PyTuple_GET_ITEM(spec, 9), PyTuple_GET_ITEM(spec, 10), PyTuple_GET_ITEM(spec, 11)};
+        PyObject *got = PyObject_Vectorcall(fk, fk_args, 3, NULL); /* RigidArm.hand_position */
+        if (got == NULL)
+            return NULL;
+        Py_DECREF(got);
+        J = Py_NewRef(Py_None);
+        total = Py_NewRef(Py_None);
+    }
+    Py_buffer pb;
+    double pv[3];
+    if (read_buffer(pos, &pb, 3, 0, "the hand position")) {
+        Py_DECREF(J);
+        Py_DECREF(total);
+        return NULL;
+    }
+    memcpy(pv, pb.buf, sizeof pv);
+    PyBuffer_Release(&pb);
+    if (sensor) {
+        PyObject *f = PyNumber_MatrixMultiply(RT, applied);
+        Py_buffer eb;
+        if (f != NULL && read_buffer(f, &eb, 3, 0, "R^T f") == 0) {
+            force_ee = new_list((const double *)eb.buf, 3);
+            PyBuffer_Release(&eb);
+        }
+        Py_XDECREF(f);
+        if (force_ee == NULL) {
+            Py_DECREF(J);
+            Py_DECREF(total);
+            return NULL;
+        }
+    } else {
+        force_ee = Py_NewRef(Py_None);
+    }
+    PyObject *pl = new_list(pv, 3);
+    if (pl == NULL) {
+        Py_DECREF(J);
+        Py_DECREF(total);
+        Py_DECREF(force_ee);
+        return NULL;
+    }
+    (void)n;
+    return Py_BuildValue("(NNNN)", pl, total, force_ee, J);
+}
+
+/* follow(drive args[0..7], ref, v_ff, tau_ff, setpoint constants, q_cmd, period_s, joint args[14..28] (stops: the
+   arm's stops_enabled), substeps, dt, t_s, stop_margin, contact, drive state array, folded array, following_error,
+   outputs) -> (what ``period`` returns, no_fault, period_outputs' tuple | None): ArmPhysics._follow in one call:
+   DrivePeriod.new_setpoint, the hard-stop check of ArmPhysics._integrate (near_limits(2 period max|v| + margin)),
+   its sub-steps as ``period`` runs them (contact: None, a callable contact(tau, t, q) as for ``period``, or a push
+   alone as push_in takes it), DrivePeriod.store (the drive state array, rows as DriveBank.state, and folded where it
+   changed), DynamicsPeriod.store's rows (the joints' state array), ArmPhysics._fault's tests (no_fault: neither
+   fault can be; else the caller runs _fault) and, with no fault and an outputs spec, period_outputs. The drives' and
+   joints' lists in place. */
+static PyObject *follow(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 38) {
+        PyErr_SetString(PyExc_TypeError, "follow takes 38 arguments");
+        return NULL;
+    }
+    Drives d;
+    Joints j;
+    PyObject *const *ja = args + 14;
+    double period_s, dt, t_s, margin, ref[NMAX], v_ff[NMAX], tau_ff[NMAX], q_cmd[NMAX];
+    long substeps = PyLong_AsLong(args[29]);
+    if ((substeps == -1 && PyErr_Occurred()) || drives_in(&d, args) || joints_in(&j, ja)
+        || get_double(args[13], &period_s) || get_double(args[30], &dt) || get_double(args[31], &t_s)
+        || get_double(args[32], &margin))
+        return NULL;
+    Py_ssize_t n = d.n;
+    if (substeps < 1 || n != j.n || !PyBytes_Check(args[11])
+        || PyBytes_GET_SIZE(args[11]) != (Py_ssize_t)(n * SETPOINT_COLUMNS * sizeof(double))) {
+        PyErr_SetString(PyExc_ValueError, "follow needs >= 1 sub-step, as many drives as joints, setpoint constants");
+        return NULL;
+    }
+    if (read_list(args[8], ref, n, "ref") || read_list(args[9], v_ff, n, "v_ff")
+        || read_list(args[10], tau_ff, n, "tau_ff") || read_list(args[12], q_cmd, n, "q_cmd"))
+        return NULL;
+    setpoint_core(&d, (const double *)PyBytes_AS_STRING(args[11]), q_cmd, period_s, ref, v_ff, tau_ff);
+    if (j.stops) { /* DynamicsPeriod.near_limits(2 period max_abs(v) + margin); max_abs is NaN for a NaN v */
+        double top = 0.0;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            double a = j.v[i] > 0.0 ? j.v[i] : 0.0 - j.v[i];
+            if (a > top) {
+                top = a;
+            } else if (a != a) {
+                top = NAN;
+                break;
+            }
+        }
+        double m = 2.0 * period_s * top + margin;
+        int near = 0;
+        for (Py_ssize_t i = 0; i < n && !near; i++) {
+            const double *c = j.C + i * JOINT_COLUMNS;
+            double dd = j.q[i] - c[10];
+            near = (dd > 0.0 ? dd : 0.0 - dd) > c[11] - m;
+        }
+        j.stops = near;
+    }
+    PyObject *contact = args[33];
+    Push push;
+    int is_push = contact != Py_None && PyTuple_Check(contact);
+    if (is_push && push_in(&push, contact))
+        return NULL;
+    double tau[NMAX], current[NMAX], error[NMAX], enc[NMAX], mean[NMAX], before[NMAX];
+    for (Py_ssize_t i = 0; i < n; i++)
+        mean[i] = 0.0;
+    for (long k = 0; k < substeps; k++) {
+        drive_core(&d, j.q, j.v, (double)(k + 1) / (double)substeps, dt, tau, current, error, enc);
+        for (Py_ssize_t i = 0; i < n; i++)
+            mean[i] += current[i];
+        if (is_push) {
+            if (push_core(&push, j.q, n, t_s + (double)k * dt, tau))
+                return NULL;
+        } else if (contact != Py_None) {
+            PyObject *tl = new_list(tau, n), *t = PyFloat_FromDouble(t_s + (double)k * dt), *got = NULL;
+            if (tl != NULL && t != NULL && write_list(ja[1], j.q, n) == 0) {
+                PyObject *cargs[3] = {tl, t, ja[1]};
+                got = PyObject_Vectorcall(contact, cargs, 3, NULL);
+            }
+            Py_XDECREF(got);
+            Py_XDECREF(t);
+            if (got == NULL || read_list(tl, tau, n, "tau")) {
+                Py_XDECREF(tl);
+                return NULL;
+            }
+            Py_DECREF(tl);
+        }
+        for (Py_ssize_t i = 0; i < n; i++)
+            before[i] = enc[i];
+        if (dyn_core(&j, tau, dt))
+            return NULL;
+    }
+    double now[NMAX], velocity[NMAX];
+    encoder_core(&d, j.q, now);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        mean[i] /= (double)substeps;
+        velocity[i] = (now[i] - before[i]) / dt;
+    }
+    /* DrivePeriod.store: the drives' rows (STATE_ROWS order) and folded where a drive folded or restored */
+    Py_buffer db, fb, sb;
+    if (read_buffer(args[34], &db, 11 * n, 1, "the drives' state"))
+        return NULL;
+    double *row = (double *)db.buf;
+    const double *rows[11] = {ref, d.rs, d.dr, v_ff, tau_ff, d.ff, d.integ, d.i2t, d.limit, current, error};
+    for (int r = 0; r < 11; r++)
+        memcpy(row + r * n, rows[r], (size_t)n * sizeof(double));
+    PyBuffer_Release(&db);
+    if (d.any_fold) {
+        if (PyObject_GetBuffer(args[35], &fb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
+            return NULL;
+        if (fb.len != n || fb.itemsize != 1) {
+            PyBuffer_Release(&fb);
+            PyErr_SetString(PyExc_ValueError, "folded must be a bool array of one byte per joint");
+            return NULL;
+        }
+        for (Py_ssize_t i = 0; i < n; i++)
+            ((unsigned char *)fb.buf)[i] = (unsigned char)(d.folded[i] != 0);
+        PyBuffer_Release(&fb);
+    }
+    /* DynamicsPeriod.store: q, v (already there), z, friction_nm, stop_nm */
+    if (read_buffer(j.state, &sb, 5 * n, 1, "state"))
+        return NULL;
+    double *srow = (double *)sb.buf;
+    if (j.friction) {
+        memcpy(srow + 2 * n, j.z, (size_t)n * sizeof(double));
+        memcpy(srow + 3 * n, j.fr, (size_t)n * sizeof(double));
+    }
+    memcpy(srow + 4 * n, j.stop_nm, (size_t)n * sizeof(double));
+    PyBuffer_Release(&sb);
+    /* the lists of the periods (DrivePeriod's, DynamicsPeriod's) in place */
+    if (drives_out(&d, args) || write_list(args[1], d.rs, n) || write_list(args[2], d.dr, n)
+        || write_list(args[3], d.ff, n) || write_list(args[8], ref, n) || write_list(args[9], v_ff, n)
+        || write_list(args[10], tau_ff, n))
+        return NULL;
+    /* ArmPhysics._fault's tests: no fault when sum(q) + sum(v) is finite and max_abs(error) is within the window */
+    double following;
+    if (get_double(args[36], &following))
+        return NULL;
+    double sq = 0.0, sv = 0.0, top = 0.0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        sq += j.q[i];
+        sv += j.v[i];
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double a = error[i] > 0.0 ? error[i] : 0.0 - error[i];
+        if (a > top) {
+            top = a;
+        } else if (a != a) {
+            top = NAN;
+            break;
+        }
+    }
+    int ok = isfinite(sq + sv) && !(top > following);
+    PyObject *outputs = (ok && args[37] != Py_None) ? period_outputs(args[37], n) : Py_NewRef(Py_None);
+    if (outputs == NULL)
+        return NULL;
+    PyObject *joints = joints_out(&j, ja);
+    if (joints == NULL) {
+        Py_DECREF(outputs);
+        return NULL;
+    }
+    PyObject *cu = new_list(current, n), *er = new_list(error, n), *en = new_list(enc, n);
+    PyObject *me = new_list(mean, n), *ve = new_list(velocity, n), *no = new_list(now, n);
+    if (cu == NULL || er == NULL || en == NULL || me == NULL || ve == NULL || no == NULL) {
+        Py_DECREF(joints);
+        Py_DECREF(outputs);
+        Py_XDECREF(cu);
+        Py_XDECREF(er);
+        Py_XDECREF(en);
+        Py_XDECREF(me);
+        Py_XDECREF(ve);
+        Py_XDECREF(no);
+        return NULL;
+    }
+    return Py_BuildValue("(NNNNNNNNNN)", joints, cu, er, en, PyBool_FromLong(d.any_fold), me, ve, no,
+                         PyBool_FromLong(ok), outputs);
+}
+
 /* readout(q_enc, dq, mean_current, noise, lsb, current_noise_a, ft_noise, ft_bias, force_ee) -> bytes:
    hardware.sim.readout.readout_reference (the sample's floats packed: q, dq, the noisy quantised currents and, with
    force_ee (None: no sensor), the wrench = noise * ft_noise + ft_bias + (force_ee, 0, 0, 0)). noise: a float64 array
@@ -572,6 +981,8 @@ static PyMethodDef methods[] = {
      "One sample's floats, packed (hardware.sim.readout.Readout.sample)."},
     {"period", (PyCFunction)(void (*)(void))period, METH_FASTCALL,
      "A control period's sub-steps (hardware.sim.physics.ArmPhysics._integrate)."},
+    {"follow", (PyCFunction)(void (*)(void))follow, METH_FASTCALL,
+     "A following control period: set-point, sub-steps, store (hardware.sim.physics.ArmPhysics._follow)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -91,6 +91,7 @@ class SimArm:
         self._physics = ArmPhysics(self._true, q0, friction=friction, period_s=self._period, substeps=self._nsub)
         self._decel = self._physics.drives.max_speed / QUICK_STOP_S
         self._readout = Readout(self._physics.drives, np.random.default_rng(seed), ft_sensor)
+        self._physics.ft_sensor = ft_sensor
         self._world_lock = threading.Lock()
         self._world = SimWorld()
         self._t = 0.0

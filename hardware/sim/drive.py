@@ -124,6 +124,8 @@ class DriveBank:
             zip(self.q_min.tolist(), self.q_max.tolist(), self.max_speed.tolist(), self.max_accel.tolist(),
                 self.inertia.tolist(), self.kd.tolist(), self.amp_per_nm.tolist(), strict=True)
         )  # fmt: skip
+        #: The same, packed as doubles row by row for the C kernel (``hardware.sim._kernel.follow``).
+        self.setpoint_constants_packed = b"".join(struct.pack(f"@{len(c)}d", *c) for c in self.setpoint_constants)
 
     def _per_joint_loop_constants(self) -> list[tuple[float, ...]]:
         """Per joint, what ``DrivePeriod.update`` needs (floats). ``free_speed``: below it the velocity cap is

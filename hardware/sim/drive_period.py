@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Callable
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -42,6 +42,7 @@ class DriveArrays(Protocol):
     loop_constants: list[tuple[float, ...]]
     loop_constants_packed: bytes
     setpoint_constants: list[tuple[float, ...]]
+    setpoint_constants_packed: bytes
 
 
 class DrivePeriod:
@@ -136,6 +137,28 @@ class DrivePeriod:
         if folds:
             self._folds = True
         return mean, velocity, now
+
+    def follow(
+        self, q_cmd: list[float], period_s: float, joints: JointsForKernel, substeps: int, dt_s: float, t_s: float,
+        stop_margin_rad: float, following_rad: float, contact: object, outputs: object,
+    ) -> tuple[list[float], list[float], list[float], bool, Any]:  # fmt: skip
+        """``new_setpoint(q_cmd, period_s)``, then ``run_period`` (the hard stops checked when a joint is within
+        ``2 period max|v| + stop_margin_rad`` of a limit, ``ArmPhysics._integrate``'s test), then ``store()`` and the
+        joints' ``store()`` (their state rows; not ``relax_at``: a later ``begin()`` recomputes the same rate), all
+        in one kernel call (``follow`` in hardware/sim/_kernel.c). ``contact``: None, ``run_period``'s callable, or
+        a push alone as the kernel takes it (``ArmPhysics._push``). Returns what ``run_period`` returns, then whether
+        the period surely ended without a fault (``ArmPhysics._fault``'s tests, against ``following_rad``) and, when
+        it did and ``outputs`` (``ArmPhysics._outputs_spec``) is given, the period end's outputs as the kernel gives
+        them (None else)."""
+        b = self._bank
+        out = _kernel.follow(
+            *self.kernel_state(), self.ref, self.v_ff, self.tau_ff, b.setpoint_constants_packed, q_cmd, period_s,
+            *joints.kernel_state(True), substeps, dt_s, t_s, stop_margin_rad, contact, b.state, b.folded,
+            following_rad, outputs,
+        )  # fmt: skip
+        joints.kernel_result(out[0])
+        self.current_a, self.error, self.encoder_rad, _, mean, velocity, now, ok, ends = out[1:]
+        return mean, velocity, now, ok, ends
 
     def update_reference(self, q_rad: list[float], v_rad_s: list[float], frac: float, dt_s: float) -> list[float]:
         """``update`` in Python, the law as written (and the kernel's reference in the tests).

@@ -70,6 +70,9 @@ class RigidArm:
         self._base_inertia = pin.Inertia(self.model.inertias[self._last_joint])
         self.data = self.model.createData()
         self._ee_pose = self.data.oMf[self.ee_frame_id]  # a live reference into data (kept while data is)
+        #: Live views of the hand's position (3,) and the transpose of its rotation (3, 3) in ``data`` (what the
+        #: last kinematics call left there; renewed with ``data``).
+        self.ee_views = (self._ee_pose.translation, self._ee_pose.rotation.T)
         self.payload_kg = 0.0
         self.friction_enabled = friction
         self.stops_enabled = stops
@@ -129,6 +132,7 @@ class RigidArm:
         self.model.inertias[self._last_joint] = self._base_inertia + point
         self.data = self.model.createData()
         self._ee_pose = self.data.oMf[self.ee_frame_id]
+        self.ee_views = (self._ee_pose.translation, self._ee_pose.rotation.T)
         self.payload_kg = mass_kg
 
     # --- dynamics quantities --------------------------------------------------------------------------
@@ -158,6 +162,17 @@ class RigidArm:
         """Hand position [m] (3,) and linear Jacobian (3, nq) in base axes at the current q."""
         J6 = pin.computeFrameJacobian(self.model, self.data, self.q, self.ee_frame_id, pin.LOCAL_WORLD_ALIGNED)
         return self._ee_pose.translation, J6[:3]
+
+    @property
+    def fk_call(self) -> tuple[object, ...]:
+        """``hand_position()``'s kinematics as a call: (function, its three arguments), as ``jacobian_call``."""
+        return (pin.framesForwardKinematics, self.model, self.data, self.q)
+
+    @property
+    def jacobian_call(self) -> tuple[object, ...]:
+        """``hand()``'s Jacobian as a call: (function, its five arguments); the C kernel calls it (the data object
+        changes with the payload: take it anew for each period)."""
+        return (pin.computeFrameJacobian, self.model, self.data, self.q, self.ee_frame_id, pin.LOCAL_WORLD_ALIGNED)
 
     def ee_rotation(self) -> np.ndarray:
         """Rotation of the end-effector frame in base axes (3, 3), from the last ``hand()``/``hand_position()``."""

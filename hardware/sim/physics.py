@@ -18,6 +18,7 @@ period serves the next period's first sub-step (the same joint positions).
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 
@@ -37,6 +38,8 @@ STOP_MARGIN_RAD = 0.01
 FOLLOWING_ERROR_RAD = 0.1
 
 _ZERO3 = frozen_array(np.zeros(3))
+_PUSH = struct.Struct("@5d")
+_WEIGHT = struct.Struct("@3d")
 
 Truth = tuple[list[float], "list[float] | np.ndarray", "tuple[float, float, float] | np.ndarray"]
 
@@ -68,10 +71,19 @@ class ArmPhysics:
         self._hand_at: tuple[list[float], list[float], np.ndarray] = ([], [], np.zeros((3, n)))
         self._enc_at: tuple[list[float], list[float]] = ([], [])  # (q, its encoder reading) at that end
         self._f_buf = np.zeros(3)  # a force handed to numpy's J^T f and R^T f
+        self._push_of: WorldForces | None = None  # the forces whose push _push_bytes packs
+        self._push_bytes = b""
+        self._weight_of: WorldForces | None = None  # the forces whose payload weight _weight_bytes packs
+        self._weight_bytes = b""
+        #: Whether ``outputs`` gives the force on the hand (the arm's F/T sensor): the kernel computes it with a period.
+        self.ft_sensor = True
+        self._no_fault = False  # the last _follow's kernel found no fault
+        self._ends: tuple[float, list[float], list[float] | None, Truth] | None = None  # outputs at (t, ...) from it
 
     def set_world(self, world: SimWorld) -> None:
         """Take the world value (its forces, its payload in the dynamics) if it is a new one."""
         if world is not self.forces.world:
+            self._ends = None
             self.forces = WorldForces(world, self.gravity)
             self.dyn.set_payload(world.payload.mass_kg)
 
@@ -79,12 +91,14 @@ class ArmPhysics:
         """The drives hold the present pose (``DriveBank.hold``)."""
         self.drives.hold(self.dyn.q, keep_integrator=keep_integrator)
         self._drive_period = None
+        self._ends = None
 
     def brake(self) -> None:
         """Brakes on, power stage off: the joints locked, no current, no velocity."""
         self.dyn.lock()
         self.drives.current_a[:] = 0.0
         self._drive_period = self._dyn_period = None
+        self._ends = None
         self.mean_current_a = [0.0] * self.nq
         self.velocity_rad_s = [0.0] * self.nq
 
@@ -96,16 +110,79 @@ class ArmPhysics:
         """
         if q_cmd is not None:
             drives = self._drive_period or self.drives.begin()
-            drives.new_setpoint(q_cmd, self.period_s)
+            phys = self._follow(drives, q_cmd, t_s)
+            if self._no_fault:
+                self._drive_period, self._dyn_period = drives, phys
+                return True, "", ""
         else:
             self._drive_period = None
             if self.drives.quick_stop(decel_rad_s2, self.period_s):
                 return False, "", ""
             drives = self.drives.begin()
-        phys = self._integrate(drives, t_s)
-        drives.store()
+            phys = self._integrate(drives, t_s)
+            drives.store()
         self._drive_period, self._dyn_period = drives, phys
         return (True, *self._fault(drives, phys))
+
+    def _follow(self, drives: DrivePeriod, q_cmd: list[float], t_s: float) -> DynamicsPeriod:
+        """A period following ``q_cmd``: the set-point, ``_integrate``'s sub-steps, both stores, ``_fault``'s tests
+        and (without a spring or a wall) ``outputs`` at its end in one C kernel call (``DrivePeriod.follow``;
+        ``_follow_reference`` is the same in Python); a push alone acts in the kernel, a spring or a wall through
+        ``_add_contact`` (and ``outputs`` computes the end then)."""
+        phys = self._dyn_period or self.dyn.begin()
+        forces = self.forces
+        t_end = t_s + self.period_s
+        self._ends = None
+        if forces.needs_motion:
+            contact: object = self._add_contact
+            spec = None
+        else:
+            contact = self._push() if forces.any_contact else None
+            spec = self._outputs_spec(t_end, contact)
+        out = drives.follow(
+            q_cmd, self.period_s, phys, self.substeps, self.dt_s, t_s, STOP_MARGIN_RAD, FOLLOWING_ERROR_RAD, contact,
+            spec,
+        )  # fmt: skip
+        self.mean_current_a, self.velocity_rad_s, now, self._no_fault, ends = out
+        self._enc_at = (phys.q[:], now)
+        if ends is not None:
+            p, total, force_ee, J = ends
+            if total is None:
+                truth: Truth = (p, forces.weight_frozen_n, _ZERO3)
+            else:
+                self._hand_at = (phys.q[:], p, J)
+                truth = (p, total, (0.0, 0.0, 0.0))
+            self._ends = (t_end, now, force_ee, truth)
+        return phys
+
+    def _outputs_spec(self, t_end_s: float, push: tuple[object, ...] | None) -> tuple[object, ...]:
+        """What the kernel needs for ``outputs`` at the period's end (``period_outputs`` in hardware/sim/_kernel.c)."""
+        dyn, forces = self.dyn, self.forces
+        if self._weight_of is not forces:
+            self._weight_of, self._weight_bytes = forces, _WEIGHT.pack(*forces.weight_vec_n)
+        position, rotation_t = dyn.ee_views
+        return (
+            t_end_s, push, position, rotation_t, self._f_buf, self._weight_bytes, forces.weight_n, self.ft_sensor,
+            *dyn.fk_call,
+        )  # fmt: skip
+
+    def _follow_reference(self, drives: DrivePeriod, q_cmd: list[float], t_s: float) -> DynamicsPeriod:
+        """``_follow`` in Python (the kernel's reference in the tests)."""
+        drives.new_setpoint(q_cmd, self.period_s)
+        phys = self._integrate_reference(drives, t_s)
+        drives.store()
+        self._no_fault = False  # _fault tests
+        return phys
+
+    def _push(self) -> tuple[object, ...]:
+        """The world's push as the kernel takes it (``push_in`` in hardware/sim/_kernel.c): (fx, fy, fz, start,
+        end) packed, the hand of the last period's end (``_hand``'s cache), the Jacobian's call (``RigidArm.hand``)."""
+        forces = self.forces
+        if self._push_of is not forces:
+            f = forces.push_n
+            self._push_of, self._push_bytes = forces, _PUSH.pack(*f, forces.push_start_s, forces.push_end_s)
+        at, dyn = self._hand_at, self.dyn
+        return (self._push_bytes, at[0], at[2], *dyn.jacobian_call)
 
     def _integrate(self, drives: DrivePeriod, t_s: float) -> DynamicsPeriod:
         """The period's sub-steps, in one C kernel call (``DrivePeriod.run_period``; ``_integrate_reference`` is the
@@ -194,7 +271,12 @@ class ArmPhysics:
     def outputs(self, t_s: float, ft_sensor: bool) -> tuple[list[float], list[float] | None, Truth]:
         """At the end of a period (or now): (encoder positions [rad], the force on the hand in end-effector
         axes [N] (None without a sensor), ground truth (hand position, applied force, contact force; base
-        axes))."""
+        axes)). Right after a period that computed them (``_follow``), those."""
+        ends = self._ends
+        if ends is not None:
+            self._ends = None
+            if ends[0] == t_s and ft_sensor == self.ft_sensor:
+                return ends[1], ends[2], ends[3]
         dyn, forces = self.dyn, self.forces
         q = self._dyn_period.q if self._dyn_period is not None else dyn.q.tolist()
         applied: np.ndarray = forces.weight_n

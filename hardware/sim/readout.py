@@ -23,6 +23,8 @@ from hardware.base import ArmState, Fault
 from hardware.sim.drive import CURRENT_NOISE_A, DriveBank
 from hardware.sim.scalar import RINT_MAX, RINT_SHIFT, rint
 
+_new = object.__new__
+
 #: F/T sensor: noise (standard deviation) [N], [N m]; largest constant bias per force axis [N].
 FT_NOISE_N = 0.1
 FT_NOISE_NM = 0.005
@@ -59,16 +61,25 @@ class Readout:
         force on the hand in end-effector axes (3; None: no sensor), (enabled, stopped, faults)."""
         n = self._nq
         noise = self._rng.standard_normal(out=self._noise)  # n + 6 normals, into a buffer
-        wrench = force_ee_n is not None
-        args = (q_enc_rad, dq_rad_s, mean_current_a, noise, self._lsb, CURRENT_NOISE_A, self._ft_noise, self._ft_bias)
         # One immutable buffer: its arrays are read-only and cannot be made writeable (the floats packed by the C
         # kernel, hardware/sim/_kernel.c; readout_reference is the same in Python)
-        buf = np.frombuffer(_kernel.readout(*args, force_ee_n))
-        enabled, stopped, faults = flags
-        # positional (t_s, q_rad, dq_rad_s, current_a, wrench, enabled, stopped, faults): cheaper than keywords
-        return ArmState(
-            t_s, buf[:n], buf[n : 2 * n], buf[2 * n : 3 * n], buf[3 * n :] if wrench else None, enabled, stopped, faults
-        )
+        buf = np.frombuffer(
+            _kernel.readout(
+                q_enc_rad, dq_rad_s, mean_current_a, noise, self._lsb, CURRENT_NOISE_A, self._ft_noise, self._ft_bias,
+                force_ee_n,
+            )
+        )  # fmt: skip
+        # ArmState's fields set as its frozen dataclass __init__ sets them (it validates nothing), without the
+        # eight object.__setattr__ calls: half the cost
+        state = _new(ArmState)
+        fields = state.__dict__
+        fields["t_s"] = t_s
+        fields["q_rad"] = buf[:n]
+        fields["dq_rad_s"] = buf[n : 2 * n]
+        fields["current_a"] = buf[2 * n : 3 * n]
+        fields["wrench"] = buf[3 * n :] if force_ee_n is not None else None
+        fields["enabled"], fields["stopped"], fields["faults"] = flags
+        return state
 
 
 def readout_reference(
