@@ -25,7 +25,7 @@ from controller import safety
 from controller.admittance import DT_MAX_S, DT_MIN_S
 from controller.core import JOINT_LIMIT_TOL_RAD, ZERO3, ControllerCore
 from controller.modes import law_input, preset_gains
-from controller.types import ControlRequest, Gains, ModeCommand, Step, axis_index
+from controller.types import ControlRequest, Gains, ModeCommand, Step, axis_index, step_of
 from hardware.base import ArmState, Fault, frozen_array
 
 
@@ -38,7 +38,7 @@ class Controller(ControllerCore):
     # --- the tick ----------------------------------------------------------------------------------
     def step(self, state: ArmState, request: ControlRequest | None, dt_s: float) -> Step:
         """One tick: the joint set-points for ``state`` (see module doc). dt_s: control period [s]."""
-        if not (isinstance(dt_s, float | int) and DT_MIN_S <= dt_s <= DT_MAX_S):
+        if not (isinstance(dt_s, (float, int)) and DT_MIN_S <= dt_s <= DT_MAX_S):  # a tuple: no union made per call
             raise ValueError(f"dt_s must be within [{DT_MIN_S:g}, {DT_MAX_S:g}] s, got {dt_s!r}")
         if request is not None and not isinstance(request, ControlRequest):
             raise ValueError(f"request must be a ControlRequest or None, got {type(request).__name__}")
@@ -169,22 +169,24 @@ class Controller(ControllerCore):
 
     def _make_step(self, force: np.ndarray, detectable: bool, notes: list[str]) -> Step:
         cross = self._force.cross
-        return Step(
-            q_cmd_rad=self._q_cmd,
-            setpoint_m=self._setpoint,
-            anchor_m=self._anchor,
-            ee_position_m=self._p,
-            force_n=force,
-            force_detectable=detectable,
-            mode=self._mode,
-            gains=self._gains,
-            faults=self._fault_tuple,
-            notes=tuple(notes),
-            force_difference_n=None if cross is None else cross.difference_n,
-            force_drift=cross is not None and cross.drifting,
-            force_current_n=None if cross is None else self._force.current.force_n,
-            payload_kg=self._force.payload_kg,
-            replay=self._replay.status(),
-            fixture_distance_m=self._fixtures.distance_m(self._p),
-            stability=self._guard.state,
+        return step_of(
+            {
+                "q_cmd_rad": self._q_cmd,
+                "setpoint_m": self._setpoint,
+                "anchor_m": self._anchor,
+                "ee_position_m": self._p,
+                "force_n": force,
+                "force_detectable": detectable,
+                "mode": self._mode,
+                "gains": self._gains,
+                "faults": self._fault_tuple,
+                "notes": tuple(notes),
+                "force_difference_n": None if cross is None else cross.difference_n,
+                "force_drift": cross is not None and cross.drifting,
+                "force_current_n": None if cross is None else self._force.current.force_n,
+                "payload_kg": self._force.payload_kg,
+                "replay": self._replay.status() if self._replay.active else None,
+                "fixture_distance_m": self._fixtures.distance_m(self._p),
+                "stability": self._guard.state,
+            }
         )

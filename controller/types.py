@@ -221,6 +221,19 @@ class Step:
     stability: StabilityState = StabilityState()
 
 
+#: Step's field names, in order (``step_of`` must be given every one).
+STEP_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(Step))
+
+
+def step_of(values: dict[str, object]) -> Step:
+    """The ``Step`` with these field values (every field, by name: ``STEP_FIELDS``), made without the frozen
+    dataclass's ``__init__`` (its 17 per-field ``object.__setattr__`` calls cost ~3 us a tick): for the controller's
+    tick, whose values are its own checked state."""
+    step: Step = object.__new__(Step)
+    step.__dict__.update(values)
+    return step
+
+
 @dataclass(frozen=True)
 class LoopStats:
     """Timing of the control loop. rate_hz: configured; achieved_rate_hz: measured over the last

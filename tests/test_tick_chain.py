@@ -133,3 +133,19 @@ def test_a_chain_with_wrong_inertias_is_refused(monkeypatch: pytest.MonkeyPatch)
 
     monkeypatch.setattr(chain, "_packed", heavier)
     assert chain.chain_params(arm.model, arm.ee_frame_id) is None
+
+
+def test_the_controllers_step_has_every_field_of_a_step() -> None:
+    """``step_of`` skips the dataclass's __init__: the controller must still give a Step every field, with its type."""
+    from dataclasses import fields
+
+    from controller import Controller
+    from controller.types import STEP_FIELDS, Step
+    from hardware.ideal import IdealArm
+
+    arm = workpartner_arm()
+    ideal, ctl = IdealArm(arm.description), Controller(arm)
+    step = ctl.step(ideal.read(), None, 0.001)
+    assert isinstance(step, Step) and tuple(vars(step)) == STEP_FIELDS == tuple(f.name for f in fields(Step))
+    with pytest.raises(AttributeError):
+        step.payload_kg = 1.0  # type: ignore[misc]  # still frozen
