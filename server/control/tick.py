@@ -30,6 +30,8 @@ from server.control.timing import LoopTiming
 from server.ipc.subscriptions import Subscriptions
 from server.settings import OVERRUN_FAULT_AFTER
 
+_new = object.__new__
+
 
 class LoopTick:
     """The control tick over ``arm`` with ``controller`` at ``rate_hz``, and the loop's latches (module doc).
@@ -150,19 +152,21 @@ class LoopTick:
         if self._timing.record(period, compute, overrun):
             self.budget.check(self._timing.stats, t0)
         self._tick += 1
-        snap = Snapshot(
-            tick=self._tick,
-            t_s=state.t_s,
-            backend=self.backend,
-            arm=state,
-            step=step,
-            enabled=state.enabled and not faults,
-            stopped=state.stopped or self._stopped_by_loop,
-            faults=faults,
-            loop=self._timing.stats,
-            period_s=period or 0.0,
-            compute_s=compute,
-        )
+        # Snapshot's fields set as its frozen dataclass __init__ sets them (it validates nothing), without its eleven
+        # object.__setattr__ calls: half the cost
+        snap = _new(Snapshot)
+        fields = snap.__dict__
+        fields["tick"] = self._tick
+        fields["t_s"] = state.t_s
+        fields["backend"] = self.backend
+        fields["arm"] = state
+        fields["step"] = step
+        fields["enabled"] = state.enabled and not faults
+        fields["stopped"] = state.stopped or self._stopped_by_loop
+        fields["faults"] = faults
+        fields["loop"] = self._timing.stats
+        fields["period_s"] = period or 0.0
+        fields["compute_s"] = compute
         self._publish(snap, applied)
         stage[5] += clock() - t5
         return snap
