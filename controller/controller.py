@@ -151,7 +151,8 @@ class Controller(ControllerCore):
             notes.append(f"joint speed limited (step scaled by {scale:.3f})")
             assert reached is not None  # Reach.joints gives it with every scaled step
             self._setpoint = reached
-            adm.set_state((self._setpoint - self._anchor).tolist(), scale)
+            r0, r1, r2 = reached.tolist()
+            adm.set_state([r0 - a0, r1 - a1, r2 - a2], scale)
 
     def _latch(self, code: str, message: str, t_s: float) -> None:
         if any(f.code == code for f in self._faults):
