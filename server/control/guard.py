@@ -37,7 +37,14 @@ def all_finite(values: np.ndarray) -> bool:
 
 
 def finite_state(state: ArmState) -> str | None:
-    """Name of the first non-finite ArmState field, or None when all are finite."""
+    """Name of the first non-finite ArmState field, or None when all are finite.
+
+    First one sum of every value: finite, every value is (a NaN or an infinity makes it NaN or infinite); not finite
+    (also when finite values overflow it), the fields are checked one by one."""
+    w = state.wrench
+    total = sum(state.q_rad.tolist()) + sum(state.dq_rad_s.tolist()) + sum(state.current_a.tolist()) + state.t_s
+    if math.isfinite(total if w is None else total + sum(w.tolist())):
+        return None
     if not all_finite(state.q_rad):
         return "q_rad"
     if not all_finite(state.dq_rad_s):
