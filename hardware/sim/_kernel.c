@@ -556,9 +556,9 @@ static void setpoint_core(Drives *d, const double *S, const double *q_cmd, doubl
     }
 }
 
-/* The push-only world of ArmPhysics._add_contact in C: (fx, fy, fz, start_s, end_s) packed, the hand cache
-   (ArmPhysics._hand_at: q list, position list, J array (3, n)) and the Jacobian's call (computeFrameJacobian and its
-   5 arguments: model, data, q array, frame id, reference frame). */
+/* The push-only world of ArmPhysics._add_contact in C: spec = (fixed, hand) with fixed = ((fx, fy, fz, start_s, end_s)
+   packed, the Jacobian's call: computeFrameJacobian and its 5 arguments: model, data, q array, frame id, reference
+   frame) and hand = ArmPhysics._hand_at (q list, position list, J array (3, n)). */
 typedef struct {
     double f[3], start, end;
     PyObject *at_q, *at_J, *jac, *jac_args[5];
@@ -566,21 +566,24 @@ typedef struct {
 
 static int push_in(Push *p, PyObject *spec)
 {
-    if (!PyTuple_Check(spec) || PyTuple_GET_SIZE(spec) != 9 || !PyBytes_Check(PyTuple_GET_ITEM(spec, 0))
-        || PyBytes_GET_SIZE(PyTuple_GET_ITEM(spec, 0)) != 5 * sizeof(double)) {
-        PyErr_SetString(PyExc_ValueError, "push must be (5 packed doubles, hand q, hand J, jacobian, 5 arguments)");
+    PyObject *fixed = PyTuple_Check(spec) && PyTuple_GET_SIZE(spec) == 2 ? PyTuple_GET_ITEM(spec, 0) : NULL;
+    PyObject *hand = fixed != NULL ? PyTuple_GET_ITEM(spec, 1) : NULL;
+    if (fixed == NULL || !PyTuple_Check(fixed) || PyTuple_GET_SIZE(fixed) != 7 || !PyTuple_Check(hand)
+        || PyTuple_GET_SIZE(hand) != 3 || !PyBytes_Check(PyTuple_GET_ITEM(fixed, 0))
+        || PyBytes_GET_SIZE(PyTuple_GET_ITEM(fixed, 0)) != 5 * sizeof(double)) {
+        PyErr_SetString(PyExc_ValueError, "push must be ((5 packed doubles, jacobian, 5 arguments), (q, p, J))");
         return -1;
     }
-    const double *x = (const double *)PyBytes_AS_STRING(PyTuple_GET_ITEM(spec, 0));
+    const double *x = (const double *)PyBytes_AS_STRING(PyTuple_GET_ITEM(fixed, 0));
     for (int k = 0; k < 3; k++)
         p->f[k] = x[k];
     p->start = x[3];
     p->end = x[4];
-    p->at_q = PyTuple_GET_ITEM(spec, 1);
-    p->at_J = PyTuple_GET_ITEM(spec, 2);
-    p->jac = PyTuple_GET_ITEM(spec, 3);
+    p->jac = PyTuple_GET_ITEM(fixed, 1);
     for (int k = 0; k < 5; k++)
-        p->jac_args[k] = PyTuple_GET_ITEM(spec, 4 + k);
+        p->jac_args[k] = PyTuple_GET_ITEM(fixed, 2 + k);
+    p->at_q = PyTuple_GET_ITEM(hand, 0);
+    p->at_J = PyTuple_GET_ITEM(hand, 2);
     return 0;
 }
 
@@ -640,24 +643,25 @@ static void encoder_core(const Drives *d, const double *q, double *out)
 }
 
 /* The outputs of a period's end (ArmPhysics.outputs) for a world without a spring or a wall: spec = (t_end, push (the
-   push_in tuple, or None: no contact), hand position view (3,), R^T view (3, 3), f_buf (3,), weight (3 packed doubles),
-   weight array (3,), ft_sensor, forward kinematics call (function + model, data, q array)). Returns (p, total | None,
-   force_ee | None, J (3, n) | None): the hand position, the applied force (push + weight, None without contact), the
-   force in end-effector axes (R^T applied by numpy's matmul, as ArmPhysics.outputs computes it) and the hand's
-   Jacobian with contact (the next period's first sub-step's). */
+   push_in tuple, or None: no contact), fixed) with fixed = (hand position view (3,), R^T view (3, 3), f_buf (3,),
+   weight (3 packed doubles), weight array (3,), ft_sensor, forward kinematics call (function + model, data, q
+   array)). Returns (p, total | None, force_ee | None, J (3, n) | None): the hand position, the applied force (push +
+   weight, None without contact), the force in end-effector axes (R^T applied by numpy's matmul, as
+   ArmPhysics.outputs computes it) and the hand's Jacobian with contact (the next period's first sub-step's). */
 static PyObject *period_outputs(PyObject *spec, Py_ssize_t n)
 {
-    if (!PyTuple_Check(spec) || PyTuple_GET_SIZE(spec) != 12) {
-        PyErr_SetString(PyExc_ValueError, "outputs must be a tuple of 12");
+    PyObject *fixed = PyTuple_Check(spec) && PyTuple_GET_SIZE(spec) == 3 ? PyTuple_GET_ITEM(spec, 2) : NULL;
+    if (fixed == NULL || !PyTuple_Check(fixed) || PyTuple_GET_SIZE(fixed) != 10) {
+        PyErr_SetString(PyExc_ValueError, "outputs must be (t_end, push, a tuple of 10)");
         return NULL;
     }
     double t_end;
     if (get_double(PyTuple_GET_ITEM(spec, 0), &t_end))
         return NULL;
-    PyObject *push_spec = PyTuple_GET_ITEM(spec, 1), *pos = PyTuple_GET_ITEM(spec, 2), *RT = PyTuple_GET_ITEM(spec, 3);
-    PyObject *f_buf = PyTuple_GET_ITEM(spec, 4), *weight = PyTuple_GET_ITEM(spec, 5);
-    PyObject *weight_arr = PyTuple_GET_ITEM(spec, 6);
-    int sensor = PyObject_IsTrue(PyTuple_GET_ITEM(spec, 7));
+    PyObject *push_spec = PyTuple_GET_ITEM(spec, 1), *pos = PyTuple_GET_ITEM(fixed, 0);
+    PyObject *RT = PyTuple_GET_ITEM(fixed, 1), *f_buf = PyTuple_GET_ITEM(fixed, 2);
+    PyObject *weight = PyTuple_GET_ITEM(fixed, 3), *weight_arr = PyTuple_GET_ITEM(fixed, 4);
+    int sensor = PyObject_IsTrue(PyTuple_GET_ITEM(fixed, 5));
     if (sensor < 0 || !PyBytes_Check(weight) || PyBytes_GET_SIZE(weight) != 3 * sizeof(double)) {
         PyErr_SetString(PyExc_ValueError, "outputs: the weight must be 3 packed doubles");
         return NULL;
@@ -696,8 +700,8 @@ static PyObject *period_outputs(PyObject *spec, Py_ssize_t n)
         }
         applied = f_buf;
     } else {
-        PyObject *fk = PyTuple_GET_ITEM(spec, 8);
-        PyObject *fk_args[3] = {PyTuple_GET_ITEM(spec, 9), PyTuple_GET_ITEM(spec, 10), PyTuple_GET_ITEM(spec, 11)};
+        PyObject *fk = PyTuple_GET_ITEM(fixed, 6);
+        PyObject *fk_args[3] = {PyTuple_GET_ITEM(fixed, 7), PyTuple_GET_ITEM(fixed, 8), PyTuple_GET_ITEM(fixed, 9)};
         PyObject *got = PyObject_Vectorcall(fk, fk_args, 3, NULL); /* RigidArm.hand_position */
         if (got == NULL)
             return NULL;

@@ -71,10 +71,8 @@ class ArmPhysics:
         self._hand_at: tuple[list[float], list[float], np.ndarray] = ([], [], np.zeros((3, n)))
         self._enc_at: tuple[list[float], list[float]] = ([], [])  # (q, its encoder reading) at that end
         self._f_buf = np.zeros(3)  # a force handed to numpy's J^T f and R^T f
-        self._push_of: WorldForces | None = None  # the forces whose push _push_bytes packs
-        self._push_bytes = b""
-        self._weight_of: WorldForces | None = None  # the forces whose payload weight _weight_bytes packs
-        self._weight_bytes = b""
+        self._fixed_of: tuple[object, ...] = (None, None, None)  # (forces, data, sensor) of _fixed_args
+        self._fixed_args: tuple[tuple[object, ...], tuple[object, ...]] = ((), ())
         #: Whether ``outputs`` gives the force on the hand (the arm's F/T sensor): the kernel computes it with a period.
         self.ft_sensor = True
         self._no_fault = False  # the last _follow's kernel found no fault
@@ -157,14 +155,7 @@ class ArmPhysics:
 
     def _outputs_spec(self, t_end_s: float, push: tuple[object, ...] | None) -> tuple[object, ...]:
         """What the kernel needs for ``outputs`` at the period's end (``period_outputs`` in hardware/sim/_kernel.c)."""
-        dyn, forces = self.dyn, self.forces
-        if self._weight_of is not forces:
-            self._weight_of, self._weight_bytes = forces, _WEIGHT.pack(*forces.weight_vec_n)
-        position, rotation_t = dyn.ee_views
-        return (
-            t_end_s, push, position, rotation_t, self._f_buf, self._weight_bytes, forces.weight_n, self.ft_sensor,
-            *dyn.fk_call,
-        )  # fmt: skip
+        return (t_end_s, push, self._fixed()[1])
 
     def _follow_reference(self, drives: DrivePeriod, q_cmd: list[float], t_s: float) -> DynamicsPeriod:
         """``_follow`` in Python (the kernel's reference in the tests)."""
@@ -176,13 +167,22 @@ class ArmPhysics:
 
     def _push(self) -> tuple[object, ...]:
         """The world's push as the kernel takes it (``push_in`` in hardware/sim/_kernel.c): (fx, fy, fz, start,
-        end) packed, the hand of the last period's end (``_hand``'s cache), the Jacobian's call (``RigidArm.hand``)."""
-        forces = self.forces
-        if self._push_of is not forces:
-            f = forces.push_n
-            self._push_of, self._push_bytes = forces, _PUSH.pack(*f, forces.push_start_s, forces.push_end_s)
-        at, dyn = self._hand_at, self.dyn
-        return (self._push_bytes, at[0], at[2], *dyn.jacobian_call)
+        end) packed and the Jacobian's call (``RigidArm.hand``), then the hand of the last period's end (``_hand``'s
+        cache)."""
+        return (self._fixed()[0], self._hand_at)
+
+    def _fixed(self) -> tuple[tuple[object, ...], tuple[object, ...]]:
+        """The kernel's arguments that change only with the world, the payload (the dynamics' data) or the sensor:
+        (the push's, the outputs'), made anew when one of them changed."""
+        forces, dyn = self.forces, self.dyn
+        key = self._fixed_of
+        if key[0] is not forces or key[1] is not dyn.data or key[2] is not self.ft_sensor:
+            f, (position, rotation_t) = forces.push_n, dyn.ee_views
+            push = (_PUSH.pack(*f, forces.push_start_s, forces.push_end_s), *dyn.jacobian_call)
+            weight = _WEIGHT.pack(*forces.weight_vec_n)
+            ends = (position, rotation_t, self._f_buf, weight, forces.weight_n, self.ft_sensor, *dyn.fk_call)
+            self._fixed_of, self._fixed_args = (forces, dyn.data, self.ft_sensor), (push, ends)
+        return self._fixed_args
 
     def _integrate(self, drives: DrivePeriod, t_s: float) -> DynamicsPeriod:
         """The period's sub-steps, in one C kernel call (``DrivePeriod.run_period``; ``_integrate_reference`` is the
