@@ -259,3 +259,47 @@ def test_a_following_period_and_its_outputs_in_one_kernel_call_are_the_python_bi
     assert limited > 0, "some period must run at the speed limit"
     assert stopped > 0, "some period must end with a joint in its hard stop"
     assert "following_error" in faults, f"the far set-point must fault (faults: {faults})"
+
+
+@pytest.mark.parametrize("ft_sensor", [True, False])
+def test_the_simulated_arm_reads_the_same_with_its_periods_in_python(ft_sensor: bool) -> None:
+    """Two ``SimArm``s, one with its physics' periods in C (the default: the period samples its sensors in the kernel,
+    ``Readout.kernel_args``) and one with them in Python (``_follow_reference``, ``_integrate_reference``: the sensors
+    sampled by ``Readout.sample``), through enable, set-points, a payload, pushes (in the kernel), a hand spring (the
+    Python contact), a quick stop, a reset and a re-enable: every ``read()`` (its arrays, time and flags) and the
+    ground truth are the same, bit for bit (the noise drawn once per sample, in the same order)."""
+    from hardware.sim import SimArm
+    from hardware.world import ExternalForce, HandSpring, Payload, WorldCommand
+
+    desc = workpartner_description()
+    arms = [SimArm(desc, seed=7, ft_sensor=ft_sensor) for _ in range(2)]
+    ref = arms[1]._physics
+    ref._follow = ref._follow_reference  # type: ignore[method-assign]
+    ref._integrate = ref._integrate_reference  # type: ignore[method-assign]
+    q0 = np.array(desc.home_q_rad)
+    push = ExternalForce((12.0, -5.0, 8.0), start_s=0.1205, duration_s=0.15)
+    spring = HandSpring(target_m=(0.55, 0.1, 0.25), stiffness_n_per_m=150.0)
+    script: dict[int, WorldCommand] = {10: Payload(2.5), 100: push, 300: spring, 400: HandSpring()}
+    sampled = 0
+    for arm in arms:
+        arm.enable()
+    for k in range(600):
+        for arm in arms:
+            if k in script:
+                arm.set_world(script[k])
+            if k == 450:
+                arm.stop()
+            elif k == 520:
+                arm.reset()
+                arm.enable()
+            arm.command(q0 + 0.04 * np.sin(2.0 * np.pi * 2.0 * k * 0.001))
+        sampled += arms[0]._physics.sampled is not None
+        a, b = (arm.read() for arm in arms)
+        assert (a.t_s, a.enabled, a.stopped, a.faults) == (b.t_s, b.enabled, b.stopped, b.faults), f"tick {k}"
+        for name in ("q_rad", "dq_rad_s", "current_a"):
+            assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), f"tick {k}: {name} differs"
+        assert (a.wrench is None) == (b.wrench is None) == (not ft_sensor)
+        assert a.wrench is None or a.wrench.tobytes() == b.wrench.tobytes(), f"tick {k}: the wrench differs"  # type: ignore[union-attr]
+        assert arms[0].applied_force_n().tobytes() == arms[1].applied_force_n().tobytes(), f"tick {k}: applied"
+        assert arms[0].hand_position_m().tobytes() == arms[1].hand_position_m().tobytes(), f"tick {k}: hand"
+    assert sampled > 300, f"most ticks must sample in the kernel (did {sampled})"

@@ -18,7 +18,9 @@
 #define EXP_ZERO_ABOVE 746.0          /* hardware.sim.dynamics_period.EXP_ZERO_ABOVE */
 #define DRIVE_COLUMNS 15              /* hardware.sim.drive.DriveBank.loop_constants, per joint */
 #define JOINT_COLUMNS 12              /* hardware.sim.dynamics.RigidArm.constants, per joint */
-#define SETPOINT_COLUMNS 7            /* hardware.sim.drive.DriveBank.setpoint_constants, per joint */
+#define SETPOINT_COLUMNS 7
+static PyObject *out_name; /* "out": the keyword of rng.standard_normal(out=...) */
+#define SETPOINT_COLUMNS_DEFINED 1            /* hardware.sim.drive.DriveBank.setpoint_constants, per joint */
 
 static int read_list(PyObject *obj, double *out, Py_ssize_t n, const char *name)
 {
@@ -642,17 +644,61 @@ static void encoder_core(const Drives *d, const double *q, double *out)
     }
 }
 
+/* Readout.sample's floats packed as bytes (readout_reference): q_enc, dq, the noisy quantised currents and, with
+   force (NULL: no sensor), the wrench; spec[0..4] = noise (a float64 array of n + 6 standard normals), lsb (list),
+   current_noise_a, ft_noise (list of 6), ft_bias (list of 6). */
+static PyObject *readout_core(const double *q, const double *dq, const double *mean, PyObject *const *spec,
+                              const double *force, Py_ssize_t n)
+{
+    double out[3 * NMAX + 6], lsb[NMAX], ft_noise[6], ft_bias[6], noise_a;
+    if (read_list(spec[1], lsb, n, "lsb") || get_double(spec[2], &noise_a) || read_list(spec[3], ft_noise, 6, "ft_noise")
+        || read_list(spec[4], ft_bias, 6, "ft_bias"))
+        return NULL;
+    Py_buffer nb;
+    if (read_buffer(spec[0], &nb, n + 6, 0, "noise"))
+        return NULL;
+    const double *noise = (const double *)nb.buf;
+    memcpy(out, q, (size_t)n * sizeof(double));
+    memcpy(out + n, dq, (size_t)n * sizeof(double));
+    double *current = out + 2 * n, *wrench = out + 3 * n;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (lsb[i] == 0.0) {
+            PyBuffer_Release(&nb);
+            PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
+            return NULL;
+        }
+        double x = (mean[i] + noise_a * noise[i]) / lsb[i];
+        if (-RINT_MAX < x && x < RINT_MAX) {
+            double r = (x + RINT_SHIFT) - RINT_SHIFT;
+            current[i] = (r != 0.0 ? r : 0.0 * x) * lsb[i];
+        } else {
+            current[i] = rint(x) * lsb[i];
+        }
+    }
+    if (force != NULL) {
+        for (int j = 0; j < 6; j++)
+            wrench[j] = noise[n + j] * ft_noise[j] + ft_bias[j];
+        for (int j = 0; j < 3; j++)
+            wrench[j] += force[j];
+    }
+    PyBuffer_Release(&nb);
+    return PyBytes_FromStringAndSize((const char *)out, (Py_ssize_t)((3 * n + (force != NULL ? 6 : 0)) * sizeof(double)));
+}
+
 /* The outputs of a period's end (ArmPhysics.outputs) for a world without a spring or a wall: spec = (t_end, push (the
    push_in tuple, or None: no contact), fixed) with fixed = (hand position view (3,), R^T view (3, 3), f_buf (3,),
    weight (3 packed doubles), weight array (3,), ft_sensor, forward kinematics call (function + model, data, q
-   array)). Returns (p, total | None, force_ee | None, J (3, n) | None): the hand position, the applied force (push +
-   weight, None without contact), the force in end-effector axes (R^T applied by numpy's matmul, as
-   ArmPhysics.outputs computes it) and the hand's Jacobian with contact (the next period's first sub-step's). */
-static PyObject *period_outputs(PyObject *spec, Py_ssize_t n)
+   array), readout: None or (draw, noise, lsb, current_noise_a, ft_noise, ft_bias) as Readout.sample uses them).
+   Returns (p, total | None, force_ee | None, J (3, n) | None, sample | None): the hand position, the applied force
+   (push + weight, None without contact), the force in end-effector axes (R^T applied by numpy's matmul, as
+   ArmPhysics.outputs computes it), the hand's Jacobian with contact (the next period's first sub-step's), and with
+   a readout Readout.sample's packed floats of the period's end (draw(out=noise) called once, as sample does). */
+static PyObject *period_outputs(PyObject *spec, Py_ssize_t n, const double *now, const double *velocity,
+                                const double *mean)
 {
     PyObject *fixed = PyTuple_Check(spec) && PyTuple_GET_SIZE(spec) == 3 ? PyTuple_GET_ITEM(spec, 2) : NULL;
-    if (fixed == NULL || !PyTuple_Check(fixed) || PyTuple_GET_SIZE(fixed) != 10) {
-        PyErr_SetString(PyExc_ValueError, "outputs must be (t_end, push, a tuple of 10)");
+    if (fixed == NULL || !PyTuple_Check(fixed) || PyTuple_GET_SIZE(fixed) != 11) {
+        PyErr_SetString(PyExc_ValueError, "outputs must be (t_end, push, a tuple of 11)");
         return NULL;
     }
     double t_end;
@@ -734,15 +780,39 @@ static PyObject *period_outputs(PyObject *spec, Py_ssize_t n)
     } else {
         force_ee = Py_NewRef(Py_None);
     }
+    PyObject *sample = Py_None, *rd = PyTuple_GET_ITEM(fixed, 10);
+    Py_INCREF(sample);
+    if (rd != Py_None) { /* Readout.sample: the noise drawn (rng.standard_normal(out=noise)), then the floats packed */
+        double fe[3];
+        PyObject *drawn = NULL, *kw = PyTuple_Pack(1, out_name);
+        if (PyTuple_Check(rd) && PyTuple_GET_SIZE(rd) == 6 && kw != NULL) {
+            PyObject *dargs[1] = {PyTuple_GET_ITEM(rd, 1)};
+            drawn = PyObject_Vectorcall(PyTuple_GET_ITEM(rd, 0), dargs, 0, kw);
+        } else if (kw != NULL) {
+            PyErr_SetString(PyExc_ValueError, "readout must be (draw, noise, lsb, current_noise_a, ft_noise, ft_bias)");
+        }
+        Py_XDECREF(kw);
+        Py_DECREF(sample);
+        sample = NULL;
+        if (drawn != NULL && (force_ee == Py_None || read_list(force_ee, fe, 3, "force_ee") == 0))
+            sample = readout_core(now, velocity, mean, &PyTuple_GET_ITEM(rd, 1), force_ee == Py_None ? NULL : fe, n);
+        Py_XDECREF(drawn);
+        if (sample == NULL) {
+            Py_DECREF(J);
+            Py_DECREF(total);
+            Py_DECREF(force_ee);
+            return NULL;
+        }
+    }
     PyObject *pl = new_list(pv, 3);
     if (pl == NULL) {
         Py_DECREF(J);
         Py_DECREF(total);
         Py_DECREF(force_ee);
+        Py_DECREF(sample);
         return NULL;
     }
-    (void)n;
-    return Py_BuildValue("(NNNN)", pl, total, force_ee, J);
+    return Py_BuildValue("(NNNNN)", pl, total, force_ee, J, sample);
 }
 
 /* follow(drive args[0..7], ref, v_ff, tau_ff, setpoint constants, q_cmd, period_s, joint args[14..28] (stops: the
@@ -895,7 +965,8 @@ static PyObject *follow(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         }
     }
     int ok = isfinite(sq + sv) && !(top > following);
-    PyObject *outputs = (ok && args[37] != Py_None) ? period_outputs(args[37], n) : Py_NewRef(Py_None);
+    PyObject *outputs = (ok && args[37] != Py_None) ? period_outputs(args[37], n, now, velocity, mean)
+                                                     : Py_NewRef(Py_None);
     if (outputs == NULL)
         return NULL;
     PyObject *joints = joints_out(&j, ja);
@@ -940,40 +1011,12 @@ static PyObject *readout(PyObject *self, PyObject *const *args, Py_ssize_t nargs
         PyErr_Format(PyExc_ValueError, "1 to %d joints, got %zd", NMAX, n);
         return NULL;
     }
-    double out[3 * NMAX + 6], mean[NMAX], lsb[NMAX], ft_noise[6], ft_bias[6], force[3], noise_a;
+    double q[NMAX], dq[NMAX], mean[NMAX], force[3];
     int sensor = args[8] != Py_None;
-    if (read_list(args[0], out, n, "q_enc") || read_list(args[1], out + n, n, "dq")
-        || read_list(args[2], mean, n, "mean_current") || read_list(args[4], lsb, n, "lsb")
-        || get_double(args[5], &noise_a) || read_list(args[6], ft_noise, 6, "ft_noise")
-        || read_list(args[7], ft_bias, 6, "ft_bias") || (sensor && read_list(args[8], force, 3, "force_ee")))
+    if (read_list(args[0], q, n, "q_enc") || read_list(args[1], dq, n, "dq")
+        || read_list(args[2], mean, n, "mean_current") || (sensor && read_list(args[8], force, 3, "force_ee")))
         return NULL;
-    Py_buffer nb;
-    if (read_buffer(args[3], &nb, n + 6, 0, "noise"))
-        return NULL;
-    const double *noise = (const double *)nb.buf;
-    double *current = out + 2 * n, *wrench = out + 3 * n;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        if (lsb[i] == 0.0) {
-            PyBuffer_Release(&nb);
-            PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
-            return NULL;
-        }
-        double x = (mean[i] + noise_a * noise[i]) / lsb[i];
-        if (-RINT_MAX < x && x < RINT_MAX) {
-            double r = (x + RINT_SHIFT) - RINT_SHIFT;
-            current[i] = (r != 0.0 ? r : 0.0 * x) * lsb[i];
-        } else {
-            current[i] = rint(x) * lsb[i];
-        }
-    }
-    if (sensor) {
-        for (int j = 0; j < 6; j++)
-            wrench[j] = noise[n + j] * ft_noise[j] + ft_bias[j];
-        for (int j = 0; j < 3; j++)
-            wrench[j] += force[j];
-    }
-    PyBuffer_Release(&nb);
-    return PyBytes_FromStringAndSize((const char *)out, (Py_ssize_t)((3 * n + (sensor ? 6 : 0)) * sizeof(double)));
+    return readout_core(q, dq, mean, args + 3, sensor ? force : NULL, n);
 }
 
 static PyMethodDef methods[] = {
@@ -993,4 +1036,10 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernel", "The simulated arm's per-sub-step arithmetic.",
                                     -1, methods, NULL, NULL, NULL, NULL};
 
-PyMODINIT_FUNC PyInit__kernel(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__kernel(void)
+{
+    out_name = PyUnicode_InternFromString("out");
+    if (out_name == NULL)
+        return NULL;
+    return PyModule_Create(&module);
+}

@@ -92,6 +92,7 @@ class SimArm:
         self._decel = self._physics.drives.max_speed / QUICK_STOP_S
         self._readout = Readout(self._physics.drives, np.random.default_rng(seed), ft_sensor)
         self._physics.ft_sensor = ft_sensor
+        self._physics.readout_args = self._readout.kernel_args()  # a following period samples the sensors itself
         self._world_lock = threading.Lock()
         self._world = SimWorld()
         self._t = 0.0
@@ -256,11 +257,10 @@ class SimArm:
         """Ground truth and the cached ArmState at the current sim time."""
         physics = self._physics
         q_enc, force_ee, self._truth = physics.outputs(self._t, self._readout.ft_sensor)
+        flags = (self._enabled, self._stopped, self._faults)
+        if physics.sampled is not None:  # the period's kernel sampled the sensors (Readout.kernel_args)
+            self._state = self._readout.state(self._t, physics.sampled, force_ee is not None, flags)
+            return
         self._state = self._readout.sample(
-            self._t,
-            q_enc,
-            physics.velocity_rad_s,
-            physics.mean_current_a,
-            force_ee,
-            (self._enabled, self._stopped, self._faults),
-        )
+            self._t, q_enc, physics.velocity_rad_s, physics.mean_current_a, force_ee, flags
+        )  # fmt: skip

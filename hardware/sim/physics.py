@@ -71,12 +71,16 @@ class ArmPhysics:
         self._hand_at: tuple[list[float], list[float], np.ndarray] = ([], [], np.zeros((3, n)))
         self._enc_at: tuple[list[float], list[float]] = ([], [])  # (q, its encoder reading) at that end
         self._f_buf = np.zeros(3)  # a force handed to numpy's J^T f and R^T f
-        self._fixed_of: tuple[object, ...] = (None, None, None)  # (forces, data, sensor) of _fixed_args
+        self._fixed_of: tuple[object, ...] = (None,) * 4  # (forces, data, sensor, readout) of _fixed_args
+        #: The sensors' draw and constants (``Readout.kernel_args``): given, a following period also samples them.
+        self.readout_args: tuple[object, ...] | None = None
+        #: The packed sample of the period that ``outputs`` returned the end of (``Readout.state``), or None.
+        self.sampled: bytes | None = None
         self._fixed_args: tuple[tuple[object, ...], tuple[object, ...]] = ((), ())
         #: Whether ``outputs`` gives the force on the hand (the arm's F/T sensor): the kernel computes it with a period.
         self.ft_sensor = True
         self._no_fault = False  # the last _follow's kernel found no fault
-        self._ends: tuple[float, list[float], list[float] | None, Truth] | None = None  # outputs at (t, ...) from it
+        self._ends: tuple[float, list[float], list[float] | None, Truth, bytes | None] | None = None  # at t, from it
 
     def set_world(self, world: SimWorld) -> None:
         """Take the world value (its forces, its payload in the dynamics) if it is a new one."""
@@ -136,7 +140,7 @@ class ArmPhysics:
             spec = None
         else:
             contact = self._push() if forces.any_contact else None
-            spec = self._outputs_spec(t_end, contact)
+            spec = (t_end, contact, self._fixed()[1])  # outputs at the end (period_outputs in hardware/sim/_kernel.c)
         out = drives.follow(
             q_cmd, self.period_s, phys, self.substeps, self.dt_s, t_s, STOP_MARGIN_RAD, FOLLOWING_ERROR_RAD, contact,
             spec,
@@ -144,18 +148,14 @@ class ArmPhysics:
         self.mean_current_a, self.velocity_rad_s, now, self._no_fault, ends = out
         self._enc_at = (phys.q[:], now)
         if ends is not None:
-            p, total, force_ee, J = ends
+            p, total, force_ee, J, sample = ends
             if total is None:
                 truth: Truth = (p, forces.weight_frozen_n, _ZERO3)
             else:
                 self._hand_at = (phys.q[:], p, J)
                 truth = (p, total, (0.0, 0.0, 0.0))
-            self._ends = (t_end, now, force_ee, truth)
+            self._ends = (t_end, now, force_ee, truth, sample)
         return phys
-
-    def _outputs_spec(self, t_end_s: float, push: tuple[object, ...] | None) -> tuple[object, ...]:
-        """What the kernel needs for ``outputs`` at the period's end (``period_outputs`` in hardware/sim/_kernel.c)."""
-        return (t_end_s, push, self._fixed()[1])
 
     def _follow_reference(self, drives: DrivePeriod, q_cmd: list[float], t_s: float) -> DynamicsPeriod:
         """``_follow`` in Python (the kernel's reference in the tests)."""
@@ -166,22 +166,21 @@ class ArmPhysics:
         return phys
 
     def _push(self) -> tuple[object, ...]:
-        """The world's push as the kernel takes it (``push_in`` in hardware/sim/_kernel.c): (fx, fy, fz, start,
-        end) packed and the Jacobian's call (``RigidArm.hand``), then the hand of the last period's end (``_hand``'s
-        cache)."""
+        """The world's push as the kernel takes it (``push_in`` in hardware/sim/_kernel.c): ``_fixed``'s, then the hand
+        of the last period's end (``_hand``'s cache)."""
         return (self._fixed()[0], self._hand_at)
 
     def _fixed(self) -> tuple[tuple[object, ...], tuple[object, ...]]:
-        """The kernel's arguments that change only with the world, the payload (the dynamics' data) or the sensor:
-        (the push's, the outputs'), made anew when one of them changed."""
+        """The kernel's arguments that change only with the world, the payload (the dynamics' data) or the sensors: the
+        push's ((fx, fy, fz, start, end) packed, the Jacobian's call), the outputs'; made anew when one changed."""
         forces, dyn = self.forces, self.dyn
-        key = self._fixed_of
-        if key[0] is not forces or key[1] is not dyn.data or key[2] is not self.ft_sensor:
+        key, sensor, readout = self._fixed_of, self.ft_sensor, self.readout_args
+        if key[0] is not forces or key[1] is not dyn.data or key[2] is not sensor or key[3] is not readout:
             f, (position, rotation_t) = forces.push_n, dyn.ee_views
             push = (_PUSH.pack(*f, forces.push_start_s, forces.push_end_s), *dyn.jacobian_call)
             weight = _WEIGHT.pack(*forces.weight_vec_n)
-            ends = (position, rotation_t, self._f_buf, weight, forces.weight_n, self.ft_sensor, *dyn.fk_call)
-            self._fixed_of, self._fixed_args = (forces, dyn.data, self.ft_sensor), (push, ends)
+            ends = (position, rotation_t, self._f_buf, weight, forces.weight_n, sensor, *dyn.fk_call, readout)
+            self._fixed_of, self._fixed_args = (forces, dyn.data, sensor, readout), (push, ends)
         return self._fixed_args
 
     def _integrate(self, drives: DrivePeriod, t_s: float) -> DynamicsPeriod:
@@ -271,11 +270,13 @@ class ArmPhysics:
     def outputs(self, t_s: float, ft_sensor: bool) -> tuple[list[float], list[float] | None, Truth]:
         """At the end of a period (or now): (encoder positions [rad], the force on the hand in end-effector
         axes [N] (None without a sensor), ground truth (hand position, applied force, contact force; base
-        axes)). Right after a period that computed them (``_follow``), those."""
+        axes)). Right after a period that computed them (``_follow``), those (and ``sampled``, the sample it drew)."""
         ends = self._ends
+        self.sampled = None
         if ends is not None:
             self._ends = None
             if ends[0] == t_s and ft_sensor == self.ft_sensor:
+                self.sampled = ends[4]
                 return ends[1], ends[2], ends[3]
         dyn, forces = self.dyn, self.forces
         q = self._dyn_period.q if self._dyn_period is not None else dyn.q.tolist()

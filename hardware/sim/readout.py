@@ -43,6 +43,13 @@ class Readout:
         self._lsb: list[float] = (drives.rated_a * 1e-3).tolist()
         self._noise = np.empty(self._nq + 6)
         self._packers = (struct.Struct(f"@{3 * self._nq}d"), struct.Struct(f"@{3 * self._nq + 6}d"))  # +wrench
+        draw = rng.standard_normal
+        self._kernel_args = (draw, self._noise, self._lsb, CURRENT_NOISE_A, self._ft_noise, self._ft_bias)
+
+    def kernel_args(self) -> tuple[object, ...]:
+        """What a following period needs to sample these sensors itself (``period_outputs`` in hardware/sim/_kernel.c:
+        the draw into the noise buffer, then ``readout``'s constants); its sample goes to ``state``."""
+        return self._kernel_args
 
     def drift_bias(self, force_n: object) -> None:
         """Add ``force_n`` [N] (sensor axes, 3) to the F/T sensor's bias."""
@@ -59,7 +66,6 @@ class Readout:
     ) -> ArmState:
         """The state at t: encoder positions, velocity estimate, mean active currents (true, as floats), the
         force on the hand in end-effector axes (3; None: no sensor), (enabled, stopped, faults)."""
-        n = self._nq
         noise = self._rng.standard_normal(out=self._noise)  # n + 6 normals, into a buffer
         # One immutable buffer: its arrays are read-only and cannot be made writeable (the floats packed by the C
         # kernel, hardware/sim/_kernel.c; readout_reference is the same in Python)
@@ -69,15 +75,24 @@ class Readout:
                 force_ee_n,
             )
         )  # fmt: skip
-        # ArmState's fields set as its frozen dataclass __init__ sets them (it validates nothing), without the
-        # eight object.__setattr__ calls: half the cost
+        return self.state(t_s, buf, force_ee_n is not None, flags)
+
+    def state(
+        self, t_s: float, sample: np.ndarray | bytes, wrench: bool, flags: tuple[bool, bool, tuple[Fault, ...]]
+    ) -> ArmState:
+        """The ArmState of a sample's packed floats (``sample``'s own, or a following period's ``ArmPhysics.sampled``).
+
+        ArmState's fields set as its frozen dataclass __init__ sets them (it validates nothing), without the eight
+        object.__setattr__ calls: half the cost."""
+        buf = sample if isinstance(sample, np.ndarray) else np.frombuffer(sample)
+        n = self._nq
         state = _new(ArmState)
         fields = state.__dict__
         fields["t_s"] = t_s
         fields["q_rad"] = buf[:n]
         fields["dq_rad_s"] = buf[n : 2 * n]
         fields["current_a"] = buf[2 * n : 3 * n]
-        fields["wrench"] = buf[3 * n :] if force_ee_n is not None else None
+        fields["wrench"] = buf[3 * n :] if wrench else None
         fields["enabled"], fields["stopped"], fields["faults"] = flags
         return state
 
