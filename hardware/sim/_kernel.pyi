@@ -20,4 +20,4 @@ def readout(*args: Any) -> bytes:
 def follow(*args: Any) -> tuple[Any, ...]:
     """(drive arguments, ref, v_ff, tau_ff, setpoint constants, q_cmd, period_s, joint arguments, substeps, dt, t_s,
     stop_margin, contact, drive state, folded, following_error, outputs) -> ((friction_nm, stop_nm, relax), current,
-    error, encoder, folds, mean_current, velocity, encoder_end, no_fault, (p, total, force_ee, J) | None)."""
+    error, encoder, folds, mean_current, velocity, encoder_end, no_fault, (p, total, force_ee, J, sample) | None)."""
