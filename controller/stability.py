@@ -60,6 +60,7 @@ class StabilityGuard:
     def __init__(self, gains: Gains, enabled: bool = True, swing_n: float = SWING_N) -> None:
         self.enabled = enabled
         self.swing_n = swing_n
+        self._a, self._a_dt = 0.0, -1.0  # the detector's low-pass coefficient, for the period it was made for
         self.set_gains(gains)
         self.reset()
 
@@ -108,11 +109,16 @@ class StabilityGuard:
         self._t += dt_s
         t = self._t
         f = force_n.tolist() if isinstance(force_n, np.ndarray) else force_n
-        a = dt_s / (dt_s + 1.0 / (2.0 * math.pi * DETECT_CUTOFF_HZ))
-        lp = self._lp
+        if dt_s != self._a_dt:
+            self._a, self._a_dt = dt_s / (dt_s + 1.0 / (2.0 * math.pi * DETECT_CUTOFF_HZ)), dt_s
+        a, lp, ext, dirs = self._a, self._lp, self._ext, self._dir
         for i in range(3):
-            lp[i] += a * (f[i] - lp[i])
-            self._swing(i, lp[i], t)
+            y = lp[i] = lp[i] + a * (f[i] - lp[i])
+            d = dirs[i]
+            if d != 0 and (y - ext[i]) * d > 0.0:  # still going the same way: _swing's own first case, inline
+                ext[i] = y
+                continue
+            self._swing(i, y, t)
         if t - self._osc_t < HALF_PERIOD_MAX_S:
             self.damping_scale = min(MAX_DAMPING_SCALE, self.damping_scale * math.exp(RAMP_PER_S * dt_s))
             self._needed = self.damping_scale
