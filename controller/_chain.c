@@ -12,8 +12,7 @@
    by one-sided Jacobi rotations (Hestenes) instead of LAPACK's: the same iteration, equal to rounding (the
    differences stay around 1e-15 and the golden run, tests/test_golden_tick.py, holds them to 1e-9).
 */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "pyfloats.h"
 #include <math.h>
 #include <string.h>
 
@@ -58,29 +57,22 @@ static int get_chain(PyObject *obj, Py_buffer *view, Chain *c)
 /* n floats from a list of floats or a float64 buffer. */
 static int read_vec(PyObject *obj, double *out, Py_ssize_t n, const char *name)
 {
+    int ok = 0;
     if (PyList_Check(obj)) {
-        if (PyList_GET_SIZE(obj) != n)
-            goto bad;
-        for (Py_ssize_t i = 0; i < n; i++) {
-            PyObject *item = PyList_GET_ITEM(obj, i);
-            double x = PyFloat_CheckExact(item) ? PyFloat_AS_DOUBLE(item) : PyFloat_AsDouble(item);
-            if (x == -1.0 && PyErr_Occurred())
-                return -1;
-            out[i] = x;
-        }
-        return 0;
+        if (PyList_GET_SIZE(obj) == n)
+            return read_list(obj, out, n, name);
+    } else {
+        Py_buffer v;
+        if (PyObject_GetBuffer(obj, &v, PyBUF_RECORDS_RO) < 0)
+            return -1;
+        ok = v.ndim == 1 && v.format != NULL && strcmp(v.format, "d") == 0 && v.shape[0] == n;
+        if (ok)
+            for (Py_ssize_t i = 0; i < n; i++)
+                out[i] = *(const double *)((const char *)v.buf + i * v.strides[0]);
+        PyBuffer_Release(&v);
     }
-    Py_buffer v;
-    if (PyObject_GetBuffer(obj, &v, PyBUF_RECORDS_RO) < 0)
-        return -1;
-    int ok = v.ndim == 1 && v.format != NULL && strcmp(v.format, "d") == 0 && v.shape[0] == n;
-    if (ok)
-        for (Py_ssize_t i = 0; i < n; i++)
-            out[i] = *(const double *)((const char *)v.buf + i * v.strides[0]);
-    PyBuffer_Release(&v);
     if (ok)
         return 0;
-bad:
     PyErr_Format(PyExc_ValueError, "%s must be %zd floats (a list or a float64 array)", name, n);
     return -1;
 }
@@ -106,22 +98,6 @@ static void release(Py_buffer *view)
 {
     if (view->buf != NULL)
         PyBuffer_Release(view);
-}
-
-static PyObject *list_of(const double *x, Py_ssize_t n)
-{
-    PyObject *list = PyList_New(n);
-    if (list == NULL)
-        return NULL;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        PyObject *f = PyFloat_FromDouble(x[i]);
-        if (f == NULL) {
-            Py_DECREF(list);
-            return NULL;
-        }
-        PyList_SET_ITEM(list, i, f);
-    }
-    return list;
 }
 
 /* ---- kinematics ------------------------------------------------------------------------------------------------ */
@@ -449,7 +425,7 @@ static PyObject *dls3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         goto done;
     int has_start = args[6] != Py_None;
     int status = dls_iterate(&c, goal, q, lo, hi, &s, has_start ? sp : NULL, has_start ? sJ : NULL, p, &res, &it);
-    PyObject *ql = list_of(q, n), *pl = list_of(p, 3);
+    PyObject *ql = new_list(q, n), *pl = new_list(p, 3);
     if (ql != NULL && pl != NULL)
         result = Py_BuildValue("(NNidl)", ql, pl, status, res, it);
     else {
@@ -511,7 +487,7 @@ static PyObject *reach3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
             chain_fk(&c, q, p, NULL, NULL);
         }
     }
-    PyObject *ql = list_of(q, n), *pl = list_of(p, 3);
+    PyObject *ql = new_list(q, n), *pl = new_list(p, 3);
     if (ql != NULL && pl != NULL)
         result = Py_BuildValue("(NidldN)", ql, status, res, it, scale, pl);
     else {
@@ -697,7 +673,7 @@ static PyObject *observer_terms(PyObject *self, PyObject *const *args, Py_ssize_
         p[k] = t_m[k].a + t_g[k].a;
         ct[k] = t_m[k].b - t_c[k].a;
     }
-    PyObject *gl = list_of(g, n), *pl = list_of(p, n), *cl = list_of(ct, n);
+    PyObject *gl = new_list(g, n), *pl = new_list(p, n), *cl = new_list(ct, n);
     if (gl != NULL && pl != NULL && cl != NULL)
         result = PyTuple_Pack(3, gl, pl, cl);
     Py_XDECREF(gl);
@@ -760,7 +736,7 @@ static PyObject *damped_force3(PyObject *self, PyObject *const *args, Py_ssize_t
     double f[3];
     for (int r = 0; r < 3; r++)
         f[r] = (co[r][0] * b[0] + co[r][1] * b[1] + co[r][2] * b[2]) / det;
-    return list_of(f, 3);
+    return new_list(f, 3);
 }
 
 /* squares_finite(a, ...) -> bool: every argument (a float64 array, or None: skipped) has a finite sum of squares

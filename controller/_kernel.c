@@ -6,46 +6,10 @@
    -ffast-math: no fused multiply-add, no reassociation). The state stays in the Python lists of floats the caller
    holds (updated in place).
 */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "pyfloats.h"
 #include <math.h>
 
 #define NMAX 16
-
-static int read_list(PyObject *obj, double *out, Py_ssize_t n, const char *name)
-{
-    if (!PyList_Check(obj) || PyList_GET_SIZE(obj) != n) {
-        PyErr_Format(PyExc_ValueError, "%s must be a list of %zd floats", name, n);
-        return -1;
-    }
-    for (Py_ssize_t i = 0; i < n; i++) {
-        PyObject *item = PyList_GET_ITEM(obj, i);
-        double x = PyFloat_CheckExact(item) ? PyFloat_AS_DOUBLE(item) : PyFloat_AsDouble(item);
-        if (x == -1.0 && PyErr_Occurred())
-            return -1;
-        out[i] = x;
-    }
-    return 0;
-}
-
-static int write_list(PyObject *list, const double *x, Py_ssize_t n)
-{
-    for (Py_ssize_t i = 0; i < n; i++) {
-        PyObject *f = PyFloat_FromDouble(x[i]);
-        if (f == NULL)
-            return -1;
-        PyObject *old = PyList_GET_ITEM(list, i);
-        PyList_SET_ITEM(list, i, f);
-        Py_DECREF(old);
-    }
-    return 0;
-}
-
-static int get_double(PyObject *obj, double *out)
-{
-    *out = PyFloat_AsDouble(obj);
-    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
-}
 
 enum { Q, DQ, CUR, K, G, P, CT, JX, JY, JZ, W, REFL, COUL, VISC, BAND, MEM, PLAY,
        D, ANCHOR, BLIND, TAU, INTEG, P0, R, VF, VA, INV, GAIN, DT, MOVING, STARTED, NARGS };
