@@ -261,14 +261,24 @@ def test_a_following_period_and_its_outputs_in_one_kernel_call_are_the_python_bi
     assert "following_error" in faults, f"the far set-point must fault (faults: {faults})"
 
 
+@pytest.mark.parametrize("rt_in_c", [True, False])
 @pytest.mark.parametrize("ft_sensor", [True, False])
-def test_the_simulated_arm_reads_the_same_with_its_periods_in_python(ft_sensor: bool) -> None:
+def test_the_simulated_arm_reads_the_same_with_its_periods_in_python(
+    ft_sensor: bool, rt_in_c: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Two ``SimArm``s, one with its physics' periods in C (the default: the period samples its sensors in the kernel,
     ``Readout.kernel_args``) and one with them in Python (``_follow_reference``, ``_integrate_reference``: the sensors
     sampled by ``Readout.sample``), through enable, set-points, a payload, pushes (in the kernel), a hand spring (the
     Python contact), a quick stop, a reset and a re-enable: every ``read()`` (its arrays, time and flags) and the
-    ground truth are the same, bit for bit (the noise drawn once per sample, in the same order)."""
+    ground truth are the same, bit for bit (the noise drawn once per sample, in the same order). The hand force's R^T f
+    in the kernel (``rt_in_c``: only where ``rt_times_matches_numpy`` holds, as on this machine) or through numpy's
+    matmul."""
+    import hardware.sim.physics as physics
     from hardware.sim import SimArm
+
+    if rt_in_c and not physics.RT_IN_C:
+        pytest.skip("the kernel's R^T f differs from numpy's matmul on this machine: the period uses numpy's")
+    monkeypatch.setattr(physics, "RT_IN_C", rt_in_c)
     from hardware.world import ExternalForce, HandSpring, Payload, WorldCommand
 
     desc = workpartner_description()
@@ -303,3 +313,31 @@ def test_the_simulated_arm_reads_the_same_with_its_periods_in_python(ft_sensor: 
         assert arms[0].applied_force_n().tobytes() == arms[1].applied_force_n().tobytes(), f"tick {k}: applied"
         assert arms[0].hand_position_m().tobytes() == arms[1].hand_position_m().tobytes(), f"tick {k}: hand"
     assert sampled > 300, f"most ticks must sample in the kernel (did {sampled})"
+
+
+def test_the_kernels_hand_force_is_used_only_where_it_is_numpys_bit_for_bit() -> None:
+    """``rt_times_matches_numpy`` accepts the kernel's R^T f exactly when it is numpy's matmul on its cases: a sum in
+    another order (numpy's own loop, no fused multiply-add) or zeros of the other sign are refused."""
+    import hardware.sim._kernel as _kernel
+    from hardware.sim.scalar import rt_times_matches_numpy
+
+    def plain(rt: np.ndarray, f: np.ndarray) -> list[float]:
+        return [rt[i, 0] * f[0] + rt[i, 1] * f[1] + rt[i, 2] * f[2] for i in range(3)]
+
+    def signed(rt: np.ndarray, f: np.ndarray) -> list[float]:
+        return [-0.0 if x == 0.0 else x for x in (rt @ f).tolist()]  # numpy's, but its zeros negative
+
+    def numpys(rt: np.ndarray, f: np.ndarray) -> list[float]:
+        return (rt @ f).tolist()
+
+    assert not rt_times_matches_numpy(plain)
+    assert not rt_times_matches_numpy(signed)
+    assert rt_times_matches_numpy(numpys)
+    rng = np.random.default_rng(27)
+    agree = True
+    for _ in range(200):
+        rt = np.asfortranarray(rng.standard_normal((3, 3))).T
+        f = rng.standard_normal(3) * 30.0
+        agree &= bits(_kernel.rt_times(rt, f)) == bits((rt @ f).tolist())
+    if agree:  # the kernel's is numpy's here: the check must say so (where it is not, the period uses numpy's)
+        assert rt_times_matches_numpy()

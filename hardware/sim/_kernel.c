@@ -685,10 +685,45 @@ static PyObject *readout_core(const double *q, const double *dq, const double *m
     return PyBytes_FromStringAndSize((const char *)out, (Py_ssize_t)((3 * n + (force != NULL ? 6 : 0)) * sizeof(double)));
 }
 
+/* R^T f of a C-contiguous (3, 3) RT and a (3,) f in the order numpy's matmul (OpenBLAS's gemv) computes it on this
+   platform: 0 + fma(A[i][2], x[2], fma(A[i][0], x[0], A[i][1] x[1])) (exact fma: the C library's). Used only where
+   hardware.sim.physics found it equal to numpy's, bit for bit, on its check cases (rt_times_matches_numpy). */
+static int rt_times(PyObject *RT, PyObject *f, double *out)
+{
+    Py_buffer rb, fb;
+    if (read_buffer(RT, &rb, 9, 0, "R^T"))
+        return -1;
+    if (read_buffer(f, &fb, 3, 0, "f")) {
+        PyBuffer_Release(&rb);
+        return -1;
+    }
+    const double *A = (const double *)rb.buf, *x = (const double *)fb.buf;
+    for (int i = 0; i < 3; i++)
+        out[i] = 0.0 + fma(A[3 * i + 2], x[2], fma(A[3 * i], x[0], A[3 * i + 1] * x[1])); /* y = 0, y += t */
+    PyBuffer_Release(&fb);
+    PyBuffer_Release(&rb);
+    return 0;
+}
+
+/* rt_times(RT, f) -> [3 floats]: rt_times for the check in Python. */
+static PyObject *rt_times_py(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "rt_times takes 2 arguments");
+        return NULL;
+    }
+    double out[3];
+    if (rt_times(args[0], args[1], out))
+        return NULL;
+    return new_list(out, 3);
+}
+
 /* The outputs of a period's end (ArmPhysics.outputs) for a world without a spring or a wall: spec = (t_end, push (the
    push_in tuple, or None: no contact), fixed) with fixed = (hand position view (3,), R^T view (3, 3), f_buf (3,),
    weight (3 packed doubles), weight array (3,), ft_sensor, forward kinematics call (function + model, data, q
-   array), readout: None or (draw, noise, lsb, current_noise_a, ft_noise, ft_bias) as Readout.sample uses them).
+   array), readout: None or (draw, noise, lsb, current_noise_a, ft_noise, ft_bias) as Readout.sample uses them,
+   R^T f by rt_times (True) or by numpy's matmul (False)).
    Returns (p, total | None, force_ee | None, J (3, n) | None, sample | None): the hand position, the applied force
    (push + weight, None without contact), the force in end-effector axes (R^T applied by numpy's matmul, as
    ArmPhysics.outputs computes it), the hand's Jacobian with contact (the next period's first sub-step's), and with
@@ -697,8 +732,8 @@ static PyObject *period_outputs(PyObject *spec, Py_ssize_t n, const double *now,
                                 const double *mean)
 {
     PyObject *fixed = PyTuple_Check(spec) && PyTuple_GET_SIZE(spec) == 3 ? PyTuple_GET_ITEM(spec, 2) : NULL;
-    if (fixed == NULL || !PyTuple_Check(fixed) || PyTuple_GET_SIZE(fixed) != 11) {
-        PyErr_SetString(PyExc_ValueError, "outputs must be (t_end, push, a tuple of 11)");
+    if (fixed == NULL || !PyTuple_Check(fixed) || PyTuple_GET_SIZE(fixed) != 12) {
+        PyErr_SetString(PyExc_ValueError, "outputs must be (t_end, push, a tuple of 12)");
         return NULL;
     }
     double t_end;
@@ -764,7 +799,22 @@ static PyObject *period_outputs(PyObject *spec, Py_ssize_t n, const double *now,
     }
     memcpy(pv, pb.buf, sizeof pv);
     PyBuffer_Release(&pb);
-    if (sensor) {
+    int rt_in_c = PyObject_IsTrue(PyTuple_GET_ITEM(fixed, 11));
+    if (rt_in_c < 0) {
+        Py_DECREF(J);
+        Py_DECREF(total);
+        return NULL;
+    }
+    if (sensor && rt_in_c) {
+        double fe[3];
+        if (rt_times(RT, applied, fe) == 0)
+            force_ee = new_list(fe, 3);
+        if (force_ee == NULL) {
+            Py_DECREF(J);
+            Py_DECREF(total);
+            return NULL;
+        }
+    } else if (sensor) {
         PyObject *f = PyNumber_MatrixMultiply(RT, applied);
         Py_buffer eb;
         if (f != NULL && read_buffer(f, &eb, 3, 0, "R^T f") == 0) {
@@ -1028,6 +1078,8 @@ static PyMethodDef methods[] = {
      "One sample's floats, packed (hardware.sim.readout.Readout.sample)."},
     {"period", (PyCFunction)(void (*)(void))period, METH_FASTCALL,
      "A control period's sub-steps (hardware.sim.physics.ArmPhysics._integrate)."},
+    {"rt_times", (PyCFunction)(void (*)(void))rt_times_py, METH_FASTCALL,
+     "R^T f as the kernel computes it where numpy's matmul does the same (hardware.sim.physics)."},
     {"follow", (PyCFunction)(void (*)(void))follow, METH_FASTCALL,
      "A following control period: set-point, sub-steps, store (hardware.sim.physics.ArmPhysics._follow)."},
     {NULL, NULL, 0, NULL},

@@ -21,3 +21,6 @@ def follow(*args: Any) -> tuple[Any, ...]:
     """(drive arguments, ref, v_ff, tau_ff, setpoint constants, q_cmd, period_s, joint arguments, substeps, dt, t_s,
     stop_margin, contact, drive state, folded, following_error, outputs) -> ((friction_nm, stop_nm, relax), current,
     error, encoder, folds, mean_current, velocity, encoder_end, no_fault, (p, total, force_ee, J, sample) | None)."""
+
+def rt_times(rt: Any, f: Any) -> list[float]:
+    """R^T f (RT a C-contiguous (3, 3), f (3,)) as the follow kernel computes it where it equals numpy's matmul."""

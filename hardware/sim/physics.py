@@ -29,7 +29,7 @@ from hardware.sim.drive_period import DrivePeriod
 from hardware.sim.dynamics import RigidArm
 from hardware.sim.dynamics_period import DynamicsPeriod
 from hardware.sim.forces import WorldForces
-from hardware.sim.scalar import max_abs
+from hardware.sim.scalar import max_abs, rt_times_matches_numpy
 from hardware.world import SimWorld
 
 #: Joints closer than this to a limit [rad] (plus twice a period's travel) get the hard-stop check.
@@ -40,6 +40,8 @@ FOLLOWING_ERROR_RAD = 0.1
 _ZERO3 = frozen_array(np.zeros(3))
 _PUSH = struct.Struct("@5d")
 _WEIGHT = struct.Struct("@3d")
+#: The kernel computes the hand force's R^T f itself (else through numpy's matmul): where it matches numpy bit for bit.
+RT_IN_C = rt_times_matches_numpy()
 
 Truth = tuple[list[float], "list[float] | np.ndarray", "tuple[float, float, float] | np.ndarray"]
 
@@ -166,8 +168,7 @@ class ArmPhysics:
         return phys
 
     def _push(self) -> tuple[object, ...]:
-        """The world's push as the kernel takes it (``push_in`` in hardware/sim/_kernel.c): ``_fixed``'s, then the hand
-        of the last period's end (``_hand``'s cache)."""
+        """The push as the kernel takes it (``push_in``): ``_fixed``'s, then the last period end's hand (``_hand``)."""
         return (self._fixed()[0], self._hand_at)
 
     def _fixed(self) -> tuple[tuple[object, ...], tuple[object, ...]]:
@@ -179,7 +180,7 @@ class ArmPhysics:
             f, (position, rotation_t) = forces.push_n, dyn.ee_views
             push = (_PUSH.pack(*f, forces.push_start_s, forces.push_end_s), *dyn.jacobian_call)
             weight = _WEIGHT.pack(*forces.weight_vec_n)
-            ends = (position, rotation_t, self._f_buf, weight, forces.weight_n, sensor, *dyn.fk_call, readout)
+            ends = (position, rotation_t, self._f_buf, weight, forces.weight_n, sensor, *dyn.fk_call, readout, RT_IN_C)
             self._fixed_of, self._fixed_args = (forces, dyn.data, sensor, readout), (push, ends)
         return self._fixed_args
 
