@@ -534,15 +534,12 @@ static void dmul_r(const Dual *R, const Dual *x, Dual *out)
         out[r] = dadd(dadd(dmul(R[3 * r], x[0]), dmul(R[3 * r + 1], x[1])), dmul(R[3 * r + 2], x[2]));
 }
 
-/* Recursive Newton-Euler (pinocchio's, on a revolute chain): tau (n) = M(q) a + C(q, v) v + [gravity] g(q), in dual
-   numbers. Spatial vectors in each joint's frame: motion (linear, angular), force (force, moment). */
-static void rnea_dual(const Chain *c, const Dual *q, const double *v, const double *a, int gravity, Dual *tau)
+/* R_i = placement.R Rot(axis, q_i) per joint, in duals: Rodrigues on sin, cos of q + e dq. The real parts are those
+   of q's rotations alone (a dual's real part never reads its derivative), so one set serves every RNEA pass. */
+static void joint_rotations(const Chain *c, const Dual *q, Dual (*R)[9])
 {
-    int n = c->n;
-    Dual R[NMAX][9], vl[NMAX][3], vw[NMAX][3], al[NMAX][3], aw[NMAX][3], fl[NMAX][3], fn[NMAX][3];
-    for (int i = 0; i < n; i++) {
-        const double *Mi = c->joint + i * JOINT_STRIDE, *t = Mi + 9, *ax = Mi + 12, *inert = Mi + 15;
-        /* R_i = placement.R Rot(axis, q): Rodrigues in duals (sin, cos of q + e dq) */
+    for (int i = 0; i < c->n; i++) {
+        const double *Mi = c->joint + i * JOINT_STRIDE, *ax = Mi + 12;
         Dual sn = {sin(q[i].a), cos(q[i].a) * q[i].b}, cs = {cos(q[i].a), -sin(q[i].a) * q[i].b};
         Dual one_c = dsub(dd(1.0), cs), Rq[9];
         const double x = ax[0], y = ax[1], z = ax[2];
@@ -559,85 +556,67 @@ static void rnea_dual(const Chain *c, const Dual *q, const double *v, const doub
             for (int k = 0; k < 3; k++)
                 R[i][3 * r + k] = dadd(dadd(dscale(Mi[3 * r], Rq[k]), dscale(Mi[3 * r + 1], Rq[3 + k])),
                                        dscale(Mi[3 * r + 2], Rq[6 + k]));
-        /* the parent's motion at this joint's origin, in its frame: (R^T (v + w x t), R^T w) */
-        Dual pv[3], pw[3], pa[3], paw[3], tmp[3], td[3] = {dd(t[0]), dd(t[1]), dd(t[2])};
-        if (i == 0) {
-            for (int k = 0; k < 3; k++) {
-                pv[k] = pw[k] = paw[k] = dd(0.0);
-                pa[k] = dd(gravity ? -c->gravity[k] : 0.0);
-            }
-        } else {
-            dcross(vw[i - 1], td, tmp);
-            for (int k = 0; k < 3; k++)
-                tmp[k] = dadd(vl[i - 1][k], tmp[k]);
-            dmul_rt(R[i], tmp, pv);
-            dmul_rt(R[i], vw[i - 1], pw);
-            dcross(aw[i - 1], td, tmp);
-            for (int k = 0; k < 3; k++)
-                tmp[k] = dadd(al[i - 1][k], tmp[k]);
-            dmul_rt(R[i], tmp, pa);
-            dmul_rt(R[i], aw[i - 1], paw);
-        }
-        if (i == 0) { /* the base: R^T of the (zero or gravity) acceleration */
-            Dual g0[3] = {pa[0], pa[1], pa[2]};
-            dmul_rt(R[i], g0, pa);
-        }
-        Dual s_v[3] = {dd(x * v[i]), dd(y * v[i]), dd(z * v[i])}, s_a[3] = {dd(x * a[i]), dd(y * a[i]), dd(z * a[i])};
-        for (int k = 0; k < 3; k++) {
-            vl[i][k] = pv[k];
-            vw[i][k] = dadd(pw[k], s_v[k]);
-        }
-        /* a = X a_parent + S a_i + v x (S v_i): v x (0, w2) = (v_lin x w2, v_ang x w2) */
-        Dual c1[3], c2[3];
-        dcross(vl[i], s_v, c1);
-        dcross(vw[i], s_v, c2);
-        for (int k = 0; k < 3; k++) {
-            al[i][k] = dadd(pa[k], c1[k]);
-            aw[i][k] = dadd(dadd(paw[k], s_a[k]), c2[k]);
-        }
-        /* f = I a + v x* (I v), I at the joint's origin from mass m, com cm, inertia Ic about the com */
-        double m = inert[0];
-        Dual cm[3] = {dd(inert[1]), dd(inert[2]), dd(inert[3])}, Ic[9];
-        for (int k = 0; k < 9; k++)
-            Ic[k] = dd(inert[4 + k]);
-        Dual Iv_l[3], Iv_n[3], Ia_l[3], Ia_n[3];
-        for (int pass = 0; pass < 2; pass++) {
-            Dual *lin = pass ? al[i] : vl[i], *ang = pass ? aw[i] : vw[i];
-            Dual *out_l = pass ? Ia_l : Iv_l, *out_n = pass ? Ia_n : Iv_n, cw[3], lw[3], icw[3], ccl[3];
-            dcross(cm, ang, cw); /* linear: m (v - c x w) */
-            for (int k = 0; k < 3; k++)
-                lw[k] = dscale(m, dsub(lin[k], cw[k]));
-            dmul_r(Ic, ang, icw); /* angular: Ic w + c x linear */
-            dcross(cm, lw, ccl);
-            for (int k = 0; k < 3; k++) {
-                out_l[k] = lw[k];
-                out_n[k] = dadd(icw[k], ccl[k]);
-            }
-        }
-        Dual wf[3], wn[3], vf[3]; /* v x* (f, n) = (w x f, w x n + v x f) */
-        dcross(vw[i], Iv_l, wf);
-        dcross(vw[i], Iv_n, wn);
-        dcross(vl[i], Iv_l, vf);
-        for (int k = 0; k < 3; k++) {
-            fl[i][k] = dadd(Ia_l[k], wf[k]);
-            fn[i][k] = dadd(dadd(Ia_n[k], wn[k]), vf[k]);
-        }
-    }
-    for (int i = n - 1; i >= 0; i--) {
-        const double *Mi = c->joint + i * JOINT_STRIDE, *t = Mi + 9, *ax = Mi + 12;
-        tau[i] = dadd(dadd(dscale(ax[0], fn[i][0]), dscale(ax[1], fn[i][1])), dscale(ax[2], fn[i][2]));
-        if (i == 0)
-            break;
-        Dual Rf[3], Rn[3], tf[3], td[3] = {dd(t[0]), dd(t[1]), dd(t[2])}; /* to the parent: (R f, R n + t x R f) */
-        dmul_r(R[i], fl[i], Rf);
-        dmul_r(R[i], fn[i], Rn);
-        dcross(td, Rf, tf);
-        for (int k = 0; k < 3; k++) {
-            fl[i - 1][k] = dadd(fl[i - 1][k], Rf[k]);
-            fn[i - 1][k] = dadd(dadd(fn[i - 1][k], Rn[k]), tf[k]);
-        }
     }
 }
+
+/* rnea_dual and rnea_real: controller/_rnea.h over duals and over doubles. */
+#define RNEA_NAME rnea_dual
+#define RNEA_T Dual
+#define LIFT dd
+#define ADD dadd
+#define SUB dsub
+#define SCALE dscale
+#define CROSS dcross
+#define MUL_RT dmul_rt
+#define MUL_R dmul_r
+#include "_rnea.h"
+#undef RNEA_NAME
+#undef RNEA_T
+#undef LIFT
+#undef ADD
+#undef SUB
+#undef SCALE
+#undef CROSS
+#undef MUL_RT
+#undef MUL_R
+
+static void rcross(const double *x, const double *y, double *out)
+{
+    double o0 = x[1] * y[2] - x[2] * y[1], o1 = x[2] * y[0] - x[0] * y[2], o2 = x[0] * y[1] - x[1] * y[0];
+    out[0] = o0, out[1] = o1, out[2] = o2;
+}
+
+static void rmul_rt(const double *R, const double *x, double *out)
+{
+    for (int c = 0; c < 3; c++)
+        out[c] = (R[c] * x[0] + R[3 + c] * x[1]) + R[6 + c] * x[2];
+}
+
+static void rmul_r(const double *R, const double *x, double *out)
+{
+    for (int r = 0; r < 3; r++)
+        out[r] = (R[3 * r] * x[0] + R[3 * r + 1] * x[1]) + R[3 * r + 2] * x[2];
+}
+
+#define RNEA_NAME rnea_real
+#define RNEA_T double
+#define LIFT(x) (x)
+#define ADD(x, y) ((x) + (y))
+#define SUB(x, y) ((x) - (y))
+#define SCALE(k, x) ((k) * (x))
+#define CROSS rcross
+#define MUL_RT rmul_rt
+#define MUL_R rmul_r
+#include "_rnea.h"
+#undef RNEA_NAME
+#undef RNEA_T
+#undef LIFT
+#undef ADD
+#undef SUB
+#undef SCALE
+#undef CROSS
+#undef MUL_RT
+#undef MUL_R
 
 /* observer_terms(chain, q, dq) -> (g, p, ct): what controller.current_force's momentum observer takes from the
    dynamics at (q, dq): g(q) (pinocchio's computeGeneralizedGravity), M(q) dq + g(q) (pinocchio's rnea(q, 0, dq)) and
@@ -660,18 +639,21 @@ static PyObject *observer_terms(PyObject *self, PyObject *const *args, Py_ssize_
     PyObject *result = NULL;
     if (read_vec(args[1], q, n, "q") || read_vec(args[2], dq, n, "dq"))
         goto done;
-    Dual qd[NMAX] = {{0}}, qs[NMAX] = {{0}}, t_g[NMAX], t_m[NMAX], t_c[NMAX];
-    for (int k = 0; k < n; k++) {
+    Dual qd[NMAX] = {{0}}, R[NMAX][9], t_m[NMAX];
+    double Rr[NMAX][9], t_g[NMAX], t_c[NMAX];
+    for (int k = 0; k < n; k++)
         qd[k] = (Dual){q[k], dq[k]};
-        qs[k] = dd(q[k]);
-    }
-    rnea_dual(&c, qs, zero, zero, 1, t_g);  /* g(q) */
-    rnea_dual(&c, qd, zero, dq, 0, t_m);    /* M dq, and dM/dt dq */
-    rnea_dual(&c, qs, dq, zero, 0, t_c);    /* C dq */
+    joint_rotations(&c, qd, R);
+    for (int i = 0; i < n; i++)
+        for (int k = 0; k < 9; k++)
+            Rr[i][k] = R[i][k].a;
+    rnea_real(&c, Rr, zero, zero, 1, t_g);  /* g(q) */
+    rnea_dual(&c, R, zero, dq, 0, t_m);     /* M dq, and dM/dt dq */
+    rnea_real(&c, Rr, dq, zero, 0, t_c);    /* C dq */
     for (int k = 0; k < n; k++) {
-        g[k] = t_g[k].a;
-        p[k] = t_m[k].a + t_g[k].a;
-        ct[k] = t_m[k].b - t_c[k].a;
+        g[k] = t_g[k];
+        p[k] = t_m[k].a + t_g[k];
+        ct[k] = t_m[k].b - t_c[k];
     }
     PyObject *gl = new_list(g, n), *pl = new_list(p, n), *cl = new_list(ct, n);
     if (gl != NULL && pl != NULL && cl != NULL)
@@ -686,14 +668,15 @@ done:
 
 /* ---- the force from joint torques ------------------------------------------------------------------------------ */
 
-/* damped_force3(J, tau, lam2) -> [f0, f1, f2] or None: (Jv Jv^T + lam2 I)^-1 Jv tau with Jv the translational rows
-   of J (6, n) (controller.current_force._solve for the 3 task rows), by cofactors; None when the system is singular
-   (the caller solves it with numpy). tau: n floats (list or float64 array). */
+/* damped_force3(J, tau, lam2[, tau2]) -> [f0, f1, f2] or None: (Jv Jv^T + lam2 I)^-1 Jv tau with Jv the translational
+   rows of J (6, n) (controller.current_force._solve for the 3 task rows), by cofactors; None when the system is
+   singular (the caller solves it with numpy). tau, tau2: n floats (list or float64 array). With tau2 the list has a
+   fourth item: the length of tau2's solution, sqrt((x0 x0 + x1 x1) + x2 x2) (CurrentForce.blind_force_n's sum). */
 static PyObject *damped_force3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 3) {
-        PyErr_SetString(PyExc_TypeError, "damped_force3 takes 3 arguments (J, tau, lam2)");
+    if (nargs != 3 && nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "damped_force3 takes 3 or 4 arguments (J, tau, lam2[, tau2])");
         return NULL;
     }
     Py_buffer Jv;
@@ -705,19 +688,23 @@ static PyObject *damped_force3(PyObject *self, PyObject *const *args, Py_ssize_t
         PyErr_SetString(PyExc_ValueError, "J must be a float64 array of shape (6, n)");
         return NULL;
     }
-    double J[3][NMAX], tau[NMAX];
+    double J[3][NMAX], tau[NMAX], tau2[NMAX] = {0};
     for (int r = 0; r < 3; r++)
         for (int k = 0; k < n; k++)
             J[r][k] = *(const double *)((const char *)Jv.buf + r * Jv.strides[0] + k * Jv.strides[1]);
     PyBuffer_Release(&Jv);
     double lam2 = PyFloat_AsDouble(args[2]);
-    if ((lam2 == -1.0 && PyErr_Occurred()) || read_vec(args[1], tau, n, "tau"))
+    int second = nargs == 4;
+    if ((lam2 == -1.0 && PyErr_Occurred()) || read_vec(args[1], tau, n, "tau")
+        || (second && read_vec(args[3], tau2, n, "tau2")))
         return NULL;
-    double A[3][3], b[3];
+    double A[3][3], b[3], b2[3];
     for (int r = 0; r < 3; r++) {
-        b[r] = 0.0;
-        for (int k = 0; k < n; k++)
+        b[r] = b2[r] = 0.0;
+        for (int k = 0; k < n; k++) {
             b[r] += J[r][k] * tau[k];
+            b2[r] += J[r][k] * tau2[k];
+        }
         for (int c = 0; c < 3; c++) {
             double t = 0.0;
             for (int k = 0; k < n; k++)
@@ -733,10 +720,13 @@ static PyObject *damped_force3(PyObject *self, PyObject *const *args, Py_ssize_t
     double det = A[0][0] * co[0][0] + A[0][1] * co[1][0] + A[0][2] * co[2][0];
     if (!(fabs(det) > 1e-300))
         Py_RETURN_NONE;
-    double f[3];
-    for (int r = 0; r < 3; r++)
+    double f[4], x[3];
+    for (int r = 0; r < 3; r++) {
         f[r] = (co[r][0] * b[0] + co[r][1] * b[1] + co[r][2] * b[2]) / det;
-    return new_list(f, 3);
+        x[r] = (co[r][0] * b2[0] + co[r][1] * b2[1] + co[r][2] * b2[2]) / det;
+    }
+    f[3] = sqrt((x[0] * x[0] + x[1] * x[1]) + x[2] * x[2]);
+    return new_list(f, second ? 4 : 3);
 }
 
 /* squares_finite(a, ...) -> bool: every argument (a float64 array, or None: skipped) has a finite sum of squares

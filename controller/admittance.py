@@ -173,11 +173,19 @@ class Admittance:
             if dt_s != self._dt:
                 self._update_matrices(dt_s)
             a00, a01, a10, a11, b0, b1 = self._coef
-            x = [0.0, 0.0, 0.0]
-            v = [0.0, 0.0, 0.0]
-            for i in range(3):
-                x[i] = a00[i] * x0[i] + a01[i] * v0[i] + b0[i] * f[i]
-                v[i] = a10[i] * x0[i] + a11[i] * v0[i] + b1[i] * f[i]
+            p0, p1, p2 = x0
+            w0, w1, w2 = v0
+            f0, f1, f2 = f
+            x = [
+                a00[0] * p0 + a01[0] * w0 + b0[0] * f0,
+                a00[1] * p1 + a01[1] * w1 + b0[1] * f1,
+                a00[2] * p2 + a01[2] * w2 + b0[2] * f2,
+            ]
+            v = [
+                a10[0] * p0 + a11[0] * w0 + b1[0] * f0,
+                a10[1] * p1 + a11[1] * w1 + b1[1] * f1,
+                a10[2] * p2 + a11[2] * w2 + b1[2] * f2,
+            ]
         else:
             if not (DT_MIN_S <= dt_s <= DT_MAX_S):
                 raise ValueError(f"dt_s must be within [{DT_MIN_S:g}, {DT_MAX_S:g}] s, got {dt_s!r}")
@@ -191,20 +199,23 @@ class Admittance:
 
     def _saturate(self, x0: list[float], x: list[float], v: list[float], dt_s: float) -> None:
         lim = self.max_offset_m
-        for i in range(3):
-            if x[i] > lim or x[i] < -lim:
-                x[i] = lim if x[i] > 0.0 else -lim
-                if v[i] * x[i] > 0.0:
-                    v[i] = 0.0
+        if not (-lim <= x[0] <= lim and -lim <= x[1] <= lim and -lim <= x[2] <= lim):
+            for i in range(3):
+                if x[i] > lim or x[i] < -lim:
+                    x[i] = lim if x[i] > 0.0 else -lim
+                    if v[i] * x[i] > 0.0:
+                        v[i] = 0.0
         vmax = self.max_speed_m_s
-        speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        v0, v1, v2 = v
+        speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
         if speed > vmax:
             for i in range(3):
                 v[i] *= vmax / speed
-        dx = [x[0] - x0[0], x[1] - x0[1], x[2] - x0[2]]
-        step_m = math.sqrt(dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2])
+        d0, d1, d2 = x[0] - x0[0], x[1] - x0[1], x[2] - x0[2]
+        step_m = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         max_step = vmax * dt_s
         if step_m > max_step:
+            dx = (d0, d1, d2)
             for i in range(3):
                 x[i] = x0[i] + dx[i] * (max_step / step_m)
         if self.law == "stiffness":

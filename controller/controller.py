@@ -53,7 +53,7 @@ class Controller(ControllerCore):
         q = state.q_rad if not state.q_rad.flags.writeable else frozen_array(state.q_rad)
         self._last_good_q = q
         p, J = self.arm.position_and_jacobian(q)
-        p.setflags(write=False)
+        p = frozen_array(p)
         self._p, self._J, self._q_meas = p, J, q.tolist()
         force, detectable = self._force.estimate(state, J, dt, notes)
         f = force.tolist()
@@ -145,8 +145,7 @@ class Controller(ControllerCore):
         self._q_cmd = q_new
         self._settled = scale == 1.0
         if self._settled:
-            sp = self._setpoint = np.array(candidate)
-            sp.setflags(write=False)
+            self._setpoint = frozen_array(candidate)
         else:  # the joints cannot follow this fast: the set-point goes where they can
             notes.append(f"joint speed limited (step scaled by {scale:.3f})")
             assert reached is not None  # Reach.joints gives it with every scaled step

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from hardware.base import frozen_array
+from hardware.base import frozen3, frozen_array
 from hardware.values import check_float
 
 _ZERO3 = frozen_array((0.0, 0.0, 0.0))
@@ -43,9 +43,7 @@ class ForceCrossCheck:
         s0, s1, s2 = sensor_n.tolist()
         c0, c1, c2 = current_n.tolist()
         d0, d1, d2 = s0 - c0, s1 - c1, s2 - c2
-        diff = np.array([d0, d1, d2])
-        diff.setflags(write=False)
-        self.difference_n = diff
+        self.difference_n = frozen3(d0, d1, d2)
         mag = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         if mag - current_blind_n > self.threshold_n:
             self._above_s += dt_s

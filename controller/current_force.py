@@ -41,7 +41,7 @@ import controller._chain as _chain
 import controller._kernel as _kernel
 from controller.force import lowpass_alpha
 from controller.kinematics import ArmModel
-from hardware.base import frozen_array
+from hardware.base import frozen3, frozen_array
 from hardware.values import check_float
 
 #: Corner of the low-pass on the velocity readout that tells sliding from rest [Hz].
@@ -122,6 +122,8 @@ class CurrentForce:
         self._task_rows, self._all_rows = arm.task_rows, arm.task_rows == (0, 1, 2)
         self._task_sel: slice | np.ndarray = slice(0, 3) if self._all_rows else self.rows
         self._solved: tuple[np.ndarray, np.ndarray, np.ndarray, float] | None = None  # (J, Jt, cofactors, det)
+        #: (J, blind_force_n at J) from the last compiled ``update``: the band's force solved beside the residual's.
+        self._blind_at: tuple[np.ndarray, float] | None = None
         self._gravity = np.asarray(arm.description.gravity_m_s2, dtype=float)
         #: Weight of the configured payload at the end-effector [N] (base axes), taken out with g(q).
         self.payload_weight_n = np.zeros(3)
@@ -156,7 +158,10 @@ class CurrentForce:
 
     def blind_force_n(self, J: np.ndarray) -> float:
         """How large a force at the hand [N] the dead zone hides now: the blind band mapped like the residual.
-        J (6, nq): the Jacobian at the present q (the last ``update``'s, unchanged, reuses its factorisation)."""
+        J (6, nq): the Jacobian at the present q (the last ``update``'s, unchanged: its solve, or its factorisation)."""
+        at = self._blind_at
+        if at is not None and at[0] is J:
+            return at[1]
         x = self._solve(J, self._blind, reuse=True)
         total = x[0] * x[0]
         for i in range(1, len(x)):
@@ -200,12 +205,18 @@ class CurrentForce:
         )  # fmt: skip
         r = self._residual
         self.detectable = detectable
+        if self._all_rows:  # the residual's force and the band's in one compiled solve (None: singular)
+            both = _chain.damped_force3(J, r, self.lam2, self._blind)
+            if both is not None:
+                self._blind_at = (J, both[3])
+                return self._filtered(both)
+        self._blind_at = None
         return self._filtered(self._solve(J, r, reuse=False))
 
     def _filtered(self, x: list[float]) -> np.ndarray:
-        """The low-passed force (3,) [N] from the task rows' raw force x."""
+        """The low-passed force (3,) [N] from the task rows' raw force x (its first three items)."""
         if self._all_rows:
-            r0, r1, r2 = x
+            r0, r1, r2 = x[0], x[1], x[2]
         else:
             raw = [0.0, 0.0, 0.0]
             for i, row in enumerate(self._task_rows):
@@ -213,9 +224,7 @@ class CurrentForce:
             r0, r1, r2 = raw
         a = self._alpha
         f0, f1, f2 = self.force_n.tolist()
-        force = np.array([f0 + a * (r0 - f0), f1 + a * (r1 - f1), f2 + a * (r2 - f2)])
-        force.setflags(write=False)
-        self.force_n = force
+        force = self.force_n = frozen3(f0 + a * (r0 - f0), f1 + a * (r1 - f1), f2 + a * (r2 - f2))
         return force
 
     def _solve(self, J: np.ndarray, torque_nm: list[float], reuse: bool) -> list[float]:

@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from controller.kinematics import ArmModel
-from hardware.base import frozen_array
+from hardware.base import frozen3, frozen_array
 from hardware.values import check_float
 
 _ZERO3 = frozen_array((0.0, 0.0, 0.0))
@@ -98,7 +98,5 @@ class SensorForce:
         y0 += a * (((r00 * x0 + r01 * x1 + r02 * x2) - w0) - y0)
         y1 += a * (((r10 * x0 + r11 * x1 + r12 * x2) - w1) - y1)
         y2 += a * (((r20 * x0 + r21 * x1 + r22 * x2) - w2) - y2)
-        force = np.array([y0, y1, y2])
-        force.setflags(write=False)
-        self.force_n = force
+        force = self.force_n = frozen3(y0, y1, y2)
         return force

@@ -23,6 +23,7 @@ says what is still wrong.
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -43,11 +44,37 @@ class Fault:
     source: str = "arm"
 
 
+#: Packers of n float64s for the read-only arrays below (n up to 16: the tick's vectors).
+_PACKERS = {n: struct.Struct(f"{n}d").pack for n in range(1, 17)}
+_PACK3 = _PACKERS[3]
+_F64 = np.dtype(np.float64)
+
+
 def frozen_array(values: object) -> np.ndarray:
-    """A float64 copy of ``values`` that cannot be written to (for frozen values across threads)."""
+    """A float64 copy of ``values`` that cannot be written to (for frozen values across threads).
+
+    A flat list or tuple of up to 16 numbers, or a 1-D float64 array, becomes an array over an immutable bytes
+    object (``frozen3``'s way: numpy's ``setflags(write=False)`` alone costs ~0.6 us, more than the copy); anything
+    else, or what ``struct`` refuses, goes through ``np.array``, whose errors it raises."""
+    kind = values.__class__
+    if kind is np.ndarray:
+        if values.ndim == 1 and values.dtype is _F64:  # type: ignore[attr-defined]
+            return np.frombuffer(values.tobytes())  # type: ignore[attr-defined]
+    elif kind is list or kind is tuple:
+        pack = _PACKERS.get(len(values))  # type: ignore[arg-type]
+        if pack is not None:
+            try:
+                return np.frombuffer(pack(*values))  # type: ignore[misc]
+            except struct.error:
+                pass
     a = np.array(values, dtype=float)
     a.setflags(write=False)
     return a
+
+
+def frozen3(x: float, y: float, z: float) -> np.ndarray:
+    """The read-only float64 array (x, y, z): three floats of the tick (a force, a position) without a list."""
+    return np.frombuffer(_PACK3(x, y, z))
 
 
 @dataclass(frozen=True)

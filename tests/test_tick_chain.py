@@ -6,6 +6,8 @@ serial chain of revolute joints; ``chain_params`` packs the chain and checks it 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -96,7 +98,33 @@ def test_the_damped_force_is_numpys_and_a_singular_system_falls_back() -> None:
         got = _chain.damped_force3(J, tau.tolist(), est.lam2)
         assert got is not None
         np.testing.assert_allclose(got, want, rtol=1e-11, atol=1e-12)
+        # a second right-hand side (the friction band's): the same solve, its length in the fourth item, bit for bit
+        band = rng.uniform(0.0, 2.0, 5).tolist()
+        both = _chain.damped_force3(J, tau.tolist(), est.lam2, band)
+        alone = _chain.damped_force3(J, band, est.lam2)
+        assert both is not None and alone is not None and both[:3] == got
+        assert both[3] == math.sqrt(alone[0] * alone[0] + alone[1] * alone[1] + alone[2] * alone[2])
     assert _chain.damped_force3(np.zeros((6, 5)), [1.0] * 5, 0.0) is None  # J = 0, no damping: singular
+    assert _chain.damped_force3(np.zeros((6, 5)), [1.0] * 5, 0.0, [1.0] * 5) is None
+
+
+def test_the_blind_force_is_the_same_solved_beside_the_residual_or_alone() -> None:
+    """CurrentForce.update solves the friction band's force with the residual's (one compiled call) and
+    blind_force_n hands it out for that J; for another J it solves again: both give the same number."""
+    arm = workpartner_arm()
+    est = CurrentForce(arm)
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        q = rng.uniform(arm.q_min_rad, arm.q_max_rad)
+        _, J = arm.position_and_jacobian(q)
+        est.update(q, rng.normal(0.0, 0.2, 5), rng.normal(0.0, 2.0, 5), J, 0.001)
+        cached = est.blind_force_n(J)
+        assert cached == est.blind_force_n(J.copy())  # another array, the same values: solved anew
+        x = np.linalg.solve(J[:3] @ J[:3].T + est.lam2 * np.eye(3), J[:3] @ est.blind_band_nm)
+        assert cached == pytest.approx(float(np.linalg.norm(x)), rel=1e-12)
+        other = arm.position_and_jacobian(q + 0.1)[1]  # not the update's J: not its answer
+        y = np.linalg.solve(other[:3] @ other[:3].T + est.lam2 * np.eye(3), other[:3] @ est.blind_band_nm)
+        assert est.blind_force_n(other) == pytest.approx(float(np.linalg.norm(y)), rel=1e-12)
 
 
 @pytest.mark.parametrize("name, arm", arms())

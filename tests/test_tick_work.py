@@ -49,9 +49,11 @@ from server.control.build import build_loop
 
 # Budgets: calls per tick (mean over WINDOW_TICKS), set to the counts of fc9b444 plus about 5 %.
 #: Controller.step, wrist sensor: sensor force, cross-check (current observer too), fixtures, stability, law, IK.
-STEP_SENSOR_CALLS = 106  # 101.0 with kinematics, reach, observer terms in C (controller/_chain.c); fc9b444: 260.0
+#: Raised in the open from 106 and 88: the tick's read-only arrays are made over bytes (hardware.base.frozen_array,
+#: frozen3: pack + frombuffer, one Python call more each, 0.3-0.6 us less than np.array + setflags(write=False)).
+STEP_SENSOR_CALLS = 112  # 107.0 with frozen3 (101.0 before); kinematics, reach, observer in C; fc9b444: 260.0
 #: Controller.step, force from currents: momentum observer and friction band instead of the sensor.
-STEP_CURRENT_CALLS = 88  # 83.2 with the chain's kinematics, reach and observer terms in C; fc9b444: 236.9
+STEP_CURRENT_CALLS = 96  # 91.2 with frozen3 (83.2 before); kinematics, reach and observer in C; fc9b444: 236.9
 #: SimArm.command + read: drives, physics sub-steps (dynamics, world forces), sensor and current readout.
 SIM_SENSOR_CALLS = 24  # 23.0: a following period in one C call (hardware.sim._kernel.follow); 49.0; fc9b444: 113.0
 #: The same arm under the force from currents (it differs only by the motion the controller drives it through).
