@@ -8,8 +8,7 @@
    reassociation); exp and rint are the C library's, as Python's math.exp and numpy's rint on this platform.
    The state stays in the Python lists of floats the periods hold (updated in place), so nothing else changes.
 */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "pyfloats.h"
 #include <math.h>
 
 #define NMAX 16
@@ -21,52 +20,6 @@
 #define SETPOINT_COLUMNS 7
 static PyObject *out_name; /* "out": the keyword of rng.standard_normal(out=...) */
 #define SETPOINT_COLUMNS_DEFINED 1            /* hardware.sim.drive.DriveBank.setpoint_constants, per joint */
-
-static int read_list(PyObject *obj, double *out, Py_ssize_t n, const char *name)
-{
-    if (!PyList_Check(obj) || PyList_GET_SIZE(obj) != n) {
-        PyErr_Format(PyExc_ValueError, "%s must be a list of %zd floats", name, n);
-        return -1;
-    }
-    for (Py_ssize_t i = 0; i < n; i++) {
-        PyObject *item = PyList_GET_ITEM(obj, i);
-        double x = PyFloat_CheckExact(item) ? PyFloat_AS_DOUBLE(item) : PyFloat_AsDouble(item);
-        if (x == -1.0 && PyErr_Occurred())
-            return -1;
-        out[i] = x;
-    }
-    return 0;
-}
-
-/* list[i] = x[i] (new float objects), the list's length already checked */
-static int write_list(PyObject *list, const double *x, Py_ssize_t n)
-{
-    for (Py_ssize_t i = 0; i < n; i++) {
-        PyObject *f = PyFloat_FromDouble(x[i]);
-        if (f == NULL)
-            return -1;
-        PyObject *old = PyList_GET_ITEM(list, i);
-        PyList_SET_ITEM(list, i, f);
-        Py_DECREF(old);
-    }
-    return 0;
-}
-
-static PyObject *new_list(const double *x, Py_ssize_t n)
-{
-    PyObject *list = PyList_New(n);
-    if (list == NULL)
-        return NULL;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        PyObject *f = PyFloat_FromDouble(x[i]);
-        if (f == NULL) {
-            Py_DECREF(list);
-            return NULL;
-        }
-        PyList_SET_ITEM(list, i, f);
-    }
-    return list;
-}
 
 /* The per-joint constants: a bytes object of n rows of `columns` doubles; n from its size. */
 static const double *constants(PyObject *obj, Py_ssize_t columns, Py_ssize_t *n)
@@ -81,12 +34,6 @@ static const double *constants(PyObject *obj, Py_ssize_t columns, Py_ssize_t *n)
         return NULL;
     }
     return (const double *)PyBytes_AS_STRING(obj);
-}
-
-static int get_double(PyObject *obj, double *out)
-{
-    *out = PyFloat_AsDouble(obj);
-    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
 }
 
 /* The drives' state of one period, as doubles (DrivePeriod's lists). */
