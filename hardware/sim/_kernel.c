@@ -36,6 +36,25 @@ static const double *constants(PyObject *obj, Py_ssize_t columns, Py_ssize_t *n)
     return (const double *)PyBytes_AS_STRING(obj);
 }
 
+/* The world's torques added to tau by the callable contact(tau, t, q) (period's argument) on the list q_list
+   (filled with q first) and a list of tau, read back into tau. */
+static int call_contact(PyObject *contact, double *tau, Py_ssize_t n, double t_s, PyObject *q_list, const double *q)
+{
+    PyObject *tl = new_list(tau, n), *t = PyFloat_FromDouble(t_s), *got = NULL;
+    if (tl != NULL && t != NULL && write_list(q_list, q, n) == 0) {
+        PyObject *cargs[3] = {tl, t, q_list};
+        got = PyObject_Vectorcall(contact, cargs, 3, NULL);
+    }
+    Py_XDECREF(got);
+    Py_XDECREF(t);
+    if (got == NULL || read_list(tl, tau, n, "tau")) {
+        Py_XDECREF(tl);
+        return -1;
+    }
+    Py_DECREF(tl);
+    return 0;
+}
+
 /* The drives' state of one period, as doubles (DrivePeriod's lists). */
 typedef struct {
     const double *C; /* DRIVE_COLUMNS per joint */
@@ -409,18 +428,8 @@ static PyObject *period(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         for (Py_ssize_t i = 0; i < n; i++)
             mean[i] += current[i];
         if (contact != Py_None) {
-            PyObject *tl = new_list(tau, n), *t = PyFloat_FromDouble(t_s + (double)k * dt), *got = NULL;
-            if (tl != NULL && t != NULL && write_list(ja[1], j.q, n) == 0) {
-                PyObject *cargs[3] = {tl, t, ja[1]};
-                got = PyObject_Vectorcall(contact, cargs, 3, NULL);
-            }
-            Py_XDECREF(got);
-            Py_XDECREF(t);
-            if (got == NULL || read_list(tl, tau, n, "tau")) {
-                Py_XDECREF(tl);
+            if (call_contact(contact, tau, n, t_s + (double)k * dt, ja[1], j.q))
                 return NULL;
-            }
-            Py_DECREF(tl);
         }
         for (Py_ssize_t i = 0; i < n; i++)
             before[i] = enc[i];
@@ -883,18 +892,8 @@ static PyObject *follow(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
             if (push_core(&push, j.q, n, t_s + (double)k * dt, tau))
                 return NULL;
         } else if (contact != Py_None) {
-            PyObject *tl = new_list(tau, n), *t = PyFloat_FromDouble(t_s + (double)k * dt), *got = NULL;
-            if (tl != NULL && t != NULL && write_list(ja[1], j.q, n) == 0) {
-                PyObject *cargs[3] = {tl, t, ja[1]};
-                got = PyObject_Vectorcall(contact, cargs, 3, NULL);
-            }
-            Py_XDECREF(got);
-            Py_XDECREF(t);
-            if (got == NULL || read_list(tl, tau, n, "tau")) {
-                Py_XDECREF(tl);
+            if (call_contact(contact, tau, n, t_s + (double)k * dt, ja[1], j.q))
                 return NULL;
-            }
-            Py_DECREF(tl);
         }
         for (Py_ssize_t i = 0; i < n; i++)
             before[i] = enc[i];
