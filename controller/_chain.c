@@ -398,6 +398,19 @@ static int read_start(PyObject *start_p, PyObject *start_J, int n, double *sp, d
     return ok ? 0 : -1;
 }
 
+/* The joints q (n) and the hand's position p (3) as new lists, for dls3's and reach3's results (-1, none made, on
+   failure). */
+static int q_p_lists(const double *q, int n, const double *p, PyObject **ql, PyObject **pl)
+{
+    *ql = new_list(q, n);
+    *pl = *ql == NULL ? NULL : new_list(p, 3);
+    if (*pl == NULL) {
+        Py_XDECREF(*ql);
+        return -1;
+    }
+    return 0;
+}
+
 /* dls3(chain, target, q_start, lo, hi, settings, start_p, start_J) -> (q, p, status, residual, iterations):
    controller.dls._solve_from for the 3-row task without orientation (module doc). target (3), q_start, lo, hi (n):
    lists or float64 arrays; settings: (tol, max_iterations, eps, lam_max, damping_error_m, max_step, max_err);
@@ -425,13 +438,9 @@ static PyObject *dls3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         goto done;
     int has_start = args[6] != Py_None;
     int status = dls_iterate(&c, goal, q, lo, hi, &s, has_start ? sp : NULL, has_start ? sJ : NULL, p, &res, &it);
-    PyObject *ql = new_list(q, n), *pl = new_list(p, 3);
-    if (ql != NULL && pl != NULL)
+    PyObject *ql, *pl;
+    if (q_p_lists(q, n, p, &ql, &pl) == 0)
         result = Py_BuildValue("(NNidl)", ql, pl, status, res, it);
-    else {
-        Py_XDECREF(ql);
-        Py_XDECREF(pl);
-    }
 done:
     PyBuffer_Release(&cv);
     return result;
@@ -487,13 +496,9 @@ static PyObject *reach3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
             chain_fk(&c, q, p, NULL, NULL);
         }
     }
-    PyObject *ql = new_list(q, n), *pl = new_list(p, 3);
-    if (ql != NULL && pl != NULL)
+    PyObject *ql, *pl;
+    if (q_p_lists(q, n, p, &ql, &pl) == 0)
         result = Py_BuildValue("(NidldN)", ql, status, res, it, scale, pl);
-    else {
-        Py_XDECREF(ql);
-        Py_XDECREF(pl);
-    }
 done:
     PyBuffer_Release(&cv);
     return result;

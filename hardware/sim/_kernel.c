@@ -17,9 +17,18 @@
 #define EXP_ZERO_ABOVE 746.0          /* hardware.sim.dynamics_period.EXP_ZERO_ABOVE */
 #define DRIVE_COLUMNS 15              /* hardware.sim.drive.DriveBank.loop_constants, per joint */
 #define JOINT_COLUMNS 12              /* hardware.sim.dynamics.RigidArm.constants, per joint */
-#define SETPOINT_COLUMNS 7
+#define SETPOINT_COLUMNS 7             /* hardware.sim.drive.DriveBank.setpoint_constants, per joint */
 static PyObject *out_name; /* "out": the keyword of rng.standard_normal(out=...) */
-#define SETPOINT_COLUMNS_DEFINED 1            /* hardware.sim.drive.DriveBank.setpoint_constants, per joint */
+
+/* np.rint of one double, bit for bit (hardware.sim.scalar.rint): ties to even, a zero result keeps x's sign. */
+static inline double rint_np(double x)
+{
+    if (-RINT_MAX < x && x < RINT_MAX) {
+        double r = (x + RINT_SHIFT) - RINT_SHIFT;
+        return r != 0.0 ? r : 0.0 * x;
+    }
+    return rint(x);
+}
 
 /* The per-joint constants: a bytes object of n rows of `columns` doubles; n from its size. */
 static const double *constants(PyObject *obj, Py_ssize_t columns, Py_ssize_t *n)
@@ -72,13 +81,7 @@ static void drive_core(Drives *d, const double *q, const double *v, double frac,
         const double cpr = c[0], rpc = c[1], db = c[2], kp = c[3], ki = c[4], kd = c[5], ls = c[6], icb = c[7];
         const double tpa = c[8], r2 = c[9], budget = c[10], half = c[11], rated = c[12], peak = c[13], free_ = c[14];
         double vi = v[i];
-        double x = q[i] * cpr, q_enc;
-        if (-RINT_MAX < x && x < RINT_MAX) {
-            double r = (x + RINT_SHIFT) - RINT_SHIFT;
-            q_enc = enc[i] = (r != 0.0 ? r : 0.0 * x) * rpc;
-        } else {
-            q_enc = enc[i] = rint(x) * rpc;
-        }
+        double q_enc = enc[i] = rint_np(q[i] * cpr) * rpc;
         double e = d->rs[i] + d->dr[i] * frac;
         e -= q_enc;
         double m = e < -db ? -db : e;
@@ -393,80 +396,30 @@ static PyObject *dynamics_step(PyObject *self, PyObject *const *args, Py_ssize_t
     return joints_out(&j, args);
 }
 
-/* period(drive args[0..7], joint args[8..22], substeps, dt, t_s, contact)
-   -> ((friction_nm | None, stop_nm | None, relax | None), current, error, encoder, folds, mean_current, velocity,
-   encoder_end): ArmPhysics._integrate's sub-steps in one call, each a drive update (DrivePeriod.update) at its
-   fraction of the period, contact(tau, t, q) (adds the world's J^T f to the list tau; None: nothing acts) with q the
-   joints' list, then a physics step (DynamicsPeriod.step); then the mean active current over the sub-steps and the
-   velocity estimate (the encoder difference over the last sub-step). The drives' and joints' lists in place. */
-static PyObject *period(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+/* A period's per-joint outputs as new lists, in out[0..5]: current, error, enc, mean, velocity, now (-1 and none made
+   on failure). */
+static int period_lists(Py_ssize_t n, const double *current, const double *error, const double *enc,
+                        const double *mean, const double *velocity, const double *now, PyObject **out)
 {
-    (void)self;
-    if (nargs != 27) {
-        PyErr_SetString(PyExc_TypeError, "period takes 27 arguments");
-        return NULL;
-    }
-    Drives d;
-    Joints j;
-    PyObject *const *ja = args + 8;
-    double dt, t_s;
-    long substeps = PyLong_AsLong(args[23]);
-    if ((substeps == -1 && PyErr_Occurred()) || drives_in(&d, args) || joints_in(&j, ja)
-        || get_double(args[24], &dt) || get_double(args[25], &t_s))
-        return NULL;
-    if (substeps < 1 || d.n != j.n) {
-        PyErr_SetString(PyExc_ValueError, "period needs >= 1 sub-step and as many drives as joints");
-        return NULL;
-    }
-    PyObject *contact = args[26];
-    Py_ssize_t n = d.n;
-    double tau[NMAX], current[NMAX], error[NMAX], enc[NMAX], mean[NMAX], before[NMAX];
-    for (Py_ssize_t i = 0; i < n; i++)
-        mean[i] = 0.0;
-    for (long k = 0; k < substeps; k++) {
-        drive_core(&d, j.q, j.v, (double)(k + 1) / (double)substeps, dt, tau, current, error, enc);
-        for (Py_ssize_t i = 0; i < n; i++)
-            mean[i] += current[i];
-        if (contact != Py_None) {
-            if (call_contact(contact, tau, n, t_s + (double)k * dt, ja[1], j.q))
-                return NULL;
+    const double *rows[6] = {current, error, enc, mean, velocity, now};
+    for (int r = 0; r < 6; r++) {
+        out[r] = new_list(rows[r], n);
+        if (out[r] == NULL) {
+            while (r > 0)
+                Py_DECREF(out[--r]);
+            return -1;
         }
-        for (Py_ssize_t i = 0; i < n; i++)
-            before[i] = enc[i];
-        if (dyn_core(&j, tau, dt))
-            return NULL;
     }
-    double now[NMAX], velocity[NMAX];
-    for (Py_ssize_t i = 0; i < n; i++) { /* DriveBank.encoder_floats */
-        const double *c = d.C + i * DRIVE_COLUMNS;
-        double x = j.q[i] * c[0];
-        if (-RINT_MAX < x && x < RINT_MAX) {
-            double r = (x + RINT_SHIFT) - RINT_SHIFT;
-            now[i] = (r != 0.0 ? r : 0.0 * x) * c[1];
-        } else {
-            now[i] = rint(x) * c[1];
-        }
-        mean[i] /= (double)substeps;
-        velocity[i] = (now[i] - before[i]) / dt;
+    return 0;
+}
+
+/* The encoder positions of q (DriveBank.encoder_floats). */
+static void encoder_core(const Drives *d, const double *q, double *out)
+{
+    for (Py_ssize_t i = 0; i < d->n; i++) {
+        const double *c = d->C + i * DRIVE_COLUMNS;
+        out[i] = rint_np(q[i] * c[0]) * c[1];
     }
-    if (drives_out(&d, args))
-        return NULL;
-    PyObject *joints = joints_out(&j, ja);
-    if (joints == NULL)
-        return NULL;
-    PyObject *cu = new_list(current, n), *er = new_list(error, n), *en = new_list(enc, n);
-    PyObject *me = new_list(mean, n), *ve = new_list(velocity, n), *no = new_list(now, n);
-    if (cu == NULL || er == NULL || en == NULL || me == NULL || ve == NULL || no == NULL) {
-        Py_DECREF(joints);
-        Py_XDECREF(cu);
-        Py_XDECREF(er);
-        Py_XDECREF(en);
-        Py_XDECREF(me);
-        Py_XDECREF(ve);
-        Py_XDECREF(no);
-        return NULL;
-    }
-    return Py_BuildValue("(NNNNNNNN)", joints, cu, er, en, PyBool_FromLong(d.any_fold), me, ve, no);
 }
 
 /* DrivePeriod.new_setpoint on doubles: from ref, v_ff (n each) and q_cmd, the period's ref_start, ref, dref, v_ff, tau_ff
@@ -585,19 +538,82 @@ static int push_core(Push *p, const double *q, Py_ssize_t n, double t, double *t
     return 0;
 }
 
-/* The encoder positions of q (DriveBank.encoder_floats). */
-static void encoder_core(const Drives *d, const double *q, double *out)
+/* A period's sub-steps: each a drive update (drive_core) at its fraction of the period, the world's torques (push:
+   the push in C, else contact(tau, t, q) on the joints' list q_list, None: nothing acts), a physics step (dyn_core);
+   then the encoders at the end (now), the mean active current over the sub-steps and the velocity estimate (the
+   encoder difference over the last sub-step). current, error, enc: the last sub-step's. -1 on a Python error. */
+static int substeps_core(Drives *d, Joints *j, long substeps, double dt, double t_s, Push *push, PyObject *contact,
+                         PyObject *q_list, double *current, double *error, double *enc, double *mean, double *now,
+                         double *velocity)
 {
-    for (Py_ssize_t i = 0; i < d->n; i++) {
-        const double *c = d->C + i * DRIVE_COLUMNS;
-        double x = q[i] * c[0];
-        if (-RINT_MAX < x && x < RINT_MAX) {
-            double r = (x + RINT_SHIFT) - RINT_SHIFT;
-            out[i] = (r != 0.0 ? r : 0.0 * x) * c[1];
-        } else {
-            out[i] = rint(x) * c[1];
+    Py_ssize_t n = d->n;
+    double tau[NMAX], before[NMAX];
+    for (Py_ssize_t i = 0; i < n; i++)
+        mean[i] = 0.0;
+    for (long k = 0; k < substeps; k++) {
+        drive_core(d, j->q, j->v, (double)(k + 1) / (double)substeps, dt, tau, current, error, enc);
+        for (Py_ssize_t i = 0; i < n; i++)
+            mean[i] += current[i];
+        if (push != NULL) {
+            if (push_core(push, j->q, n, t_s + (double)k * dt, tau))
+                return -1;
+        } else if (contact != Py_None) {
+            if (call_contact(contact, tau, n, t_s + (double)k * dt, q_list, j->q))
+                return -1;
         }
+        for (Py_ssize_t i = 0; i < n; i++)
+            before[i] = enc[i];
+        if (dyn_core(j, tau, dt))
+            return -1;
     }
+    encoder_core(d, j->q, now);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        mean[i] /= (double)substeps;
+        velocity[i] = (now[i] - before[i]) / dt;
+    }
+    return 0;
+}
+
+/* period(drive args[0..7], joint args[8..22], substeps, dt, t_s, contact)
+   -> ((friction_nm | None, stop_nm | None, relax | None), current, error, encoder, folds, mean_current, velocity,
+   encoder_end): ArmPhysics._integrate's sub-steps in one call, each a drive update (DrivePeriod.update) at its
+   fraction of the period, contact(tau, t, q) (adds the world's J^T f to the list tau; None: nothing acts) with q the
+   joints' list, then a physics step (DynamicsPeriod.step); then the mean active current over the sub-steps and the
+   velocity estimate (the encoder difference over the last sub-step). The drives' and joints' lists in place. */
+static PyObject *period(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 27) {
+        PyErr_SetString(PyExc_TypeError, "period takes 27 arguments");
+        return NULL;
+    }
+    Drives d;
+    Joints j;
+    PyObject *const *ja = args + 8;
+    double dt, t_s;
+    long substeps = PyLong_AsLong(args[23]);
+    if ((substeps == -1 && PyErr_Occurred()) || drives_in(&d, args) || joints_in(&j, ja)
+        || get_double(args[24], &dt) || get_double(args[25], &t_s))
+        return NULL;
+    if (substeps < 1 || d.n != j.n) {
+        PyErr_SetString(PyExc_ValueError, "period needs >= 1 sub-step and as many drives as joints");
+        return NULL;
+    }
+    PyObject *contact = args[26];
+    Py_ssize_t n = d.n;
+    double current[NMAX], error[NMAX], enc[NMAX], mean[NMAX], now[NMAX], velocity[NMAX];
+    if (substeps_core(&d, &j, substeps, dt, t_s, NULL, contact, ja[1], current, error, enc, mean, now, velocity))
+        return NULL;
+    if (drives_out(&d, args))
+        return NULL;
+    PyObject *joints = joints_out(&j, ja), *L[6];
+    if (joints == NULL)
+        return NULL;
+    if (period_lists(n, current, error, enc, mean, velocity, now, L)) {
+        Py_DECREF(joints);
+        return NULL;
+    }
+    return Py_BuildValue("(NNNNNNNN)", joints, L[0], L[1], L[2], PyBool_FromLong(d.any_fold), L[3], L[4], L[5]);
 }
 
 /* Readout.sample's floats packed as bytes (readout_reference): q_enc, dq, the noisy quantised currents and, with
@@ -623,13 +639,7 @@ static PyObject *readout_core(const double *q, const double *dq, const double *m
             PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
             return NULL;
         }
-        double x = (mean[i] + noise_a * noise[i]) / lsb[i];
-        if (-RINT_MAX < x && x < RINT_MAX) {
-            double r = (x + RINT_SHIFT) - RINT_SHIFT;
-            current[i] = (r != 0.0 ? r : 0.0 * x) * lsb[i];
-        } else {
-            current[i] = rint(x) * lsb[i];
-        }
+        current[i] = rint_np((mean[i] + noise_a * noise[i]) / lsb[i]) * lsb[i];
     }
     if (force != NULL) {
         for (int j = 0; j < 6; j++)
@@ -881,31 +891,10 @@ static PyObject *follow(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     int is_push = contact != Py_None && PyTuple_Check(contact);
     if (is_push && push_in(&push, contact))
         return NULL;
-    double tau[NMAX], current[NMAX], error[NMAX], enc[NMAX], mean[NMAX], before[NMAX];
-    for (Py_ssize_t i = 0; i < n; i++)
-        mean[i] = 0.0;
-    for (long k = 0; k < substeps; k++) {
-        drive_core(&d, j.q, j.v, (double)(k + 1) / (double)substeps, dt, tau, current, error, enc);
-        for (Py_ssize_t i = 0; i < n; i++)
-            mean[i] += current[i];
-        if (is_push) {
-            if (push_core(&push, j.q, n, t_s + (double)k * dt, tau))
-                return NULL;
-        } else if (contact != Py_None) {
-            if (call_contact(contact, tau, n, t_s + (double)k * dt, ja[1], j.q))
-                return NULL;
-        }
-        for (Py_ssize_t i = 0; i < n; i++)
-            before[i] = enc[i];
-        if (dyn_core(&j, tau, dt))
-            return NULL;
-    }
-    double now[NMAX], velocity[NMAX];
-    encoder_core(&d, j.q, now);
-    for (Py_ssize_t i = 0; i < n; i++) {
-        mean[i] /= (double)substeps;
-        velocity[i] = (now[i] - before[i]) / dt;
-    }
+    double current[NMAX], error[NMAX], enc[NMAX], mean[NMAX], now[NMAX], velocity[NMAX];
+    if (substeps_core(&d, &j, substeps, dt, t_s, is_push ? &push : NULL, contact, ja[1], current, error, enc, mean,
+                      now, velocity))
+        return NULL;
     /* DrivePeriod.store: the drives' rows (STATE_ROWS order) and folded where a drive folded or restored */
     Py_buffer db, fb, sb;
     if (read_buffer(args[34], &db, 11 * n, 1, "the drives' state"))
@@ -965,25 +954,13 @@ static PyObject *follow(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
                                                      : Py_NewRef(Py_None);
     if (outputs == NULL)
         return NULL;
-    PyObject *joints = joints_out(&j, ja);
-    if (joints == NULL) {
+    PyObject *joints = joints_out(&j, ja), *L[6];
+    if (joints == NULL || period_lists(n, current, error, enc, mean, velocity, now, L)) {
+        Py_XDECREF(joints);
         Py_DECREF(outputs);
         return NULL;
     }
-    PyObject *cu = new_list(current, n), *er = new_list(error, n), *en = new_list(enc, n);
-    PyObject *me = new_list(mean, n), *ve = new_list(velocity, n), *no = new_list(now, n);
-    if (cu == NULL || er == NULL || en == NULL || me == NULL || ve == NULL || no == NULL) {
-        Py_DECREF(joints);
-        Py_DECREF(outputs);
-        Py_XDECREF(cu);
-        Py_XDECREF(er);
-        Py_XDECREF(en);
-        Py_XDECREF(me);
-        Py_XDECREF(ve);
-        Py_XDECREF(no);
-        return NULL;
-    }
-    return Py_BuildValue("(NNNNNNNNNN)", joints, cu, er, en, PyBool_FromLong(d.any_fold), me, ve, no,
+    return Py_BuildValue("(NNNNNNNNNN)", joints, L[0], L[1], L[2], PyBool_FromLong(d.any_fold), L[3], L[4], L[5],
                          PyBool_FromLong(ok), outputs);
 }
 
