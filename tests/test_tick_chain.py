@@ -14,6 +14,7 @@ import pytest
 
 import controller._chain as _chain
 import controller.chain as chain
+import hardware.chain
 from controller.current_force import CurrentForce
 from controller.kinematics import ArmModel, simpartner_arm, workpartner_arm
 from hardware.description import Tool
@@ -64,7 +65,7 @@ def test_a_chain_that_disagrees_with_pinocchio_is_refused(monkeypatch: pytest.Mo
     """The check, not the packing, decides: a chain packed with a wrong joint axis is refused."""
     arm = workpartner_arm()
     assert chain.chain_params(arm.model, arm.ee_frame_id) is not None
-    monkeypatch.setattr(chain, "_axis", lambda joint: (1.0, 0.0, 0.0))
+    monkeypatch.setattr(hardware.chain, "_axis", lambda joint: (1.0, 0.0, 0.0))
     assert chain.chain_params(arm.model, arm.ee_frame_id) is None
 
 
@@ -150,7 +151,7 @@ def test_the_observers_dynamics_terms_are_pinocchios(name: str, arm: ArmModel) -
 def test_a_chain_with_wrong_inertias_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
     """The check covers the dynamics too: a chain packed with the upper arm's mass doubled is refused."""
     arm = workpartner_arm()
-    packed = chain._packed
+    packed = chain.pack_chain
 
     def heavier(model: pin.Model, ee_frame_id: int) -> np.ndarray | None:
         params = packed(model, ee_frame_id)
@@ -159,7 +160,7 @@ def test_a_chain_with_wrong_inertias_is_refused(monkeypatch: pytest.MonkeyPatch)
         params[1 + 2 * 28 + 15] *= 2.0  # joint 2's body's mass (28 values a joint; the mass after R, t and axis)
         return params
 
-    monkeypatch.setattr(chain, "_packed", heavier)
+    monkeypatch.setattr(chain, "pack_chain", heavier)
     assert chain.chain_params(arm.model, arm.ee_frame_id) is None
 
 

@@ -227,14 +227,41 @@ static int read_buffer(PyObject *obj, Py_buffer *view, Py_ssize_t n, int writabl
     return 0;
 }
 
+#include "_aba.h" /* chain_aba, aba_py, hand_py, position_py: after read_buffer, which they use */
+
 /* The joints' state of one period, as doubles (DynamicsPeriod's lists), and what ABA needs. */
 typedef struct {
     const double *C; /* JOINT_COLUMNS per joint */
     Py_ssize_t n;
     double q[NMAX], v[NMAX], z[NMAX], stop_nm[NMAX], relax[NMAX], fr[NMAX];
     int have_relax, friction, stops, stop_changed;
-    PyObject *aba, *aba_args[5], *state; /* aba(model, data, q_arr, v_arr, tau_buffer); state: q, v first */
+    PyObject *aba, *aba_args[5], *state; /* aba(*aba_args): RigidArm.aba_call, tau_buffer last; state: q, v first */
+    Chain chain; /* chain.n > 0: aba is this module's (hardware.sim.rigid_calls), run as chain_aba directly */
 } Joints;
+
+/* The chain behind one of this module's calls (aba, hand) with its arguments: chain->n = 0 when fn is another
+   callable. The chain array is held by the caller's arguments for the whole kernel call, so its pointer outlives
+   the buffer view released here. */
+static int direct_chain(PyObject *fn, PyCFunction own, PyObject *chain_arg, Chain *chain)
+{
+    chain->n = 0;
+    if (!PyCFunction_Check(fn) || PyCFunction_GET_FUNCTION(fn) != own)
+        return 0;
+    Py_buffer view;
+    if (get_chain(chain_arg, &view, chain))
+        return -1;
+    PyBuffer_Release(&view);
+    return 0;
+}
+
+/* v += a dt, then q += v dt. */
+static void integrate(Joints *j, const double *acc, double dt)
+{
+    for (Py_ssize_t i = 0; i < j->n; i++) {
+        double vi = j->v[i] = j->v[i] + acc[i] * dt;
+        j->q[i] += vi * dt;
+    }
+}
 
 /* DynamicsPeriod.step_reference on doubles (q, v, z, stop_nm, relax, fr in place). */
 static int dyn_core(Joints *j, const double *tau_in, double dt)
@@ -292,25 +319,29 @@ static int dyn_core(Joints *j, const double *tau_in, double dt)
             }
         }
     }
-    Py_buffer tb, sb, ab;
+    Py_buffer tb, sb;
     if (read_buffer(j->aba_args[4], &tb, n, 1, "tau_buffer"))
         return -1;
     memcpy(tb.buf, tau, (size_t)n * sizeof(double));
     PyBuffer_Release(&tb);
-    PyObject *a = PyObject_Vectorcall(j->aba, j->aba_args, 5, NULL);
-    if (a == NULL)
-        return -1;
-    if (read_buffer(a, &ab, n, 0, "aba's result")) {
+    if (j->chain.n > 0) {
+        double acc[NMAX];
+        if (chain_aba(&j->chain, j->q, j->v, tau, acc))
+            return -1;
+        integrate(j, acc, dt);
+    } else {
+        Py_buffer ab;
+        PyObject *a = PyObject_Vectorcall(j->aba, j->aba_args, 5, NULL);
+        if (a == NULL)
+            return -1;
+        if (read_buffer(a, &ab, n, 0, "aba's result")) {
+            Py_DECREF(a);
+            return -1;
+        }
+        integrate(j, (const double *)ab.buf, dt);
+        PyBuffer_Release(&ab);
         Py_DECREF(a);
-        return -1;
     }
-    const double *acc = (const double *)ab.buf;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        double vi = j->v[i] = j->v[i] + acc[i] * dt;
-        j->q[i] += vi * dt;
-    }
-    PyBuffer_Release(&ab);
-    Py_DECREF(a);
     if (read_buffer(j->state, &sb, 2 * n, 1, "state"))
         return -1;
     memcpy(sb.buf, j->q, (size_t)n * sizeof(double));
@@ -334,7 +365,7 @@ static int dyn_core(Joints *j, const double *tau_in, double dt)
     return 0;
 }
 
-/* Joints from (constants, q, v, z, stop_nm, relax, friction, stops, aba, model, data, q_arr, v_arr, tau_buffer,
+/* Joints from (constants, q, v, z, stop_nm, relax, friction, stops, aba and its 5 arguments (RigidArm.aba_call),
    state) at args[0..14]. */
 static int joints_in(Joints *j, PyObject *const *args)
 {
@@ -355,6 +386,12 @@ static int joints_in(Joints *j, PyObject *const *args)
         j->aba_args[k] = args[9 + k];
     j->state = args[14];
     j->stop_changed = 0;
+    if (direct_chain(j->aba, (PyCFunction)(void (*)(void))aba_py, args[9], &j->chain))
+        return -1;
+    if (j->chain.n > 0 && j->chain.n != n) {
+        PyErr_SetString(PyExc_ValueError, "the chain's joints differ from the constants'");
+        return -1;
+    }
     return 0;
 }
 
@@ -376,7 +413,7 @@ static PyObject *joints_out(Joints *j, PyObject *const *args)
     return Py_BuildValue("(NNN)", fr_out, stop_out, relax_out);
 }
 
-/* dynamics_step(constants, q, v, z, stop_nm, relax, friction, stops, aba, model, data, q_arr, v_arr, tau_buffer,
+/* dynamics_step(constants, q, v, z, stop_nm, relax, friction, stops, aba and its 5 arguments (RigidArm.aba_call),
                  state, tau_nm, dt) -> (friction_nm | None, stop_nm | None, relax | None): DynamicsPeriod.step_reference;
    q, v, z in place; the new friction and stop torques where they changed (None: keep), the relaxation rate at the new
    v (None without friction). q, v also go to state's first 2n floats (the arrays ABA reads). */
@@ -468,11 +505,12 @@ static void setpoint_core(Drives *d, const double *S, const double *q_cmd, doubl
 }
 
 /* The push-only world of ArmPhysics._add_contact in C: spec = (fixed, hand) with fixed = ((fx, fy, fz, start_s, end_s)
-   packed, the Jacobian's call: computeFrameJacobian and its 5 arguments: model, data, q array, frame id, reference
-   frame) and hand = ArmPhysics._hand_at (q list, position list, J array (3, n)). */
+   packed, the Jacobian's call: RigidArm.jacobian_call, a function and its 5 arguments, the second the q array) and
+   hand = ArmPhysics._hand_at (q list, position list, J array (3, n)). */
 typedef struct {
     double f[3], start, end;
     PyObject *at_q, *at_J, *jac, *jac_args[5];
+    Chain chain; /* chain.n > 0: jac is this module's hand (hardware.sim.rigid_calls), run as chain_fk directly */
 } Push;
 
 static int push_in(Push *p, PyObject *spec)
@@ -495,7 +533,18 @@ static int push_in(Push *p, PyObject *spec)
         p->jac_args[k] = PyTuple_GET_ITEM(fixed, 2 + k);
     p->at_q = PyTuple_GET_ITEM(hand, 0);
     p->at_J = PyTuple_GET_ITEM(hand, 2);
-    return 0;
+    return direct_chain(p->jac, (PyCFunction)(void (*)(void))hand_py, p->jac_args[0], &p->chain);
+}
+
+/* tau += J^T (tx, ty, tz) over J's first 3 rows of n (row-major). */
+static void add_push_torque(const double *J, Py_ssize_t n, double tx, double ty, double tz, double *tau)
+{
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double s = J[i] * tx;
+        s += J[n + i] * ty;
+        s += J[2 * n + i] * tz;
+        tau[i] += s;
+    }
 }
 
 /* tau += J^T f of the push at time t (WorldForces.contact with a push alone, then ArmPhysics._add_contact): nothing
@@ -513,6 +562,12 @@ static int push_core(Push *p, const double *q, Py_ssize_t n, double t, double *t
         PyObject *item = PyList_GET_ITEM(p->at_q, i);
         cached = PyFloat_CheckExact(item) && PyFloat_AS_DOUBLE(item) == q[i];
     }
+    if (!cached && p->chain.n == n) { /* the compiled hand: its Jacobian here, nothing called */
+        double J6[6 * NMAX], pos[3];
+        chain_fk(&p->chain, q, pos, J6, NULL);
+        add_push_torque(J6, n, tx, ty, tz, tau);
+        return 0;
+    }
     PyObject *J = NULL;
     if (cached) {
         J = Py_NewRef(p->at_J);
@@ -526,13 +581,7 @@ static int push_core(Push *p, const double *q, Py_ssize_t n, double t, double *t
         Py_DECREF(J);
         return -1;
     }
-    const double *Jd = (const double *)jb.buf; /* rows of n: the first 3 (of 3, or of 6 when computed) */
-    for (Py_ssize_t i = 0; i < n; i++) {
-        double s = Jd[i] * tx;
-        s += Jd[n + i] * ty;
-        s += Jd[2 * n + i] * tz;
-        tau[i] += s;
-    }
+    add_push_torque((const double *)jb.buf, n, tx, ty, tz, tau); /* the first 3 rows (of 3, or of 6 when computed) */
     PyBuffer_Release(&jb);
     Py_DECREF(J);
     return 0;
@@ -993,6 +1042,9 @@ static PyObject *readout(PyObject *self, PyObject *const *args, Py_ssize_t nargs
 }
 
 static PyMethodDef methods[] = {
+    {"aba", (PyCFunction)(void (*)(void))aba_py, METH_FASTCALL, "Joint accelerations of a chain (pinocchio's aba)."},
+    {"hand", (PyCFunction)(void (*)(void))hand_py, METH_FASTCALL, "The hand's pose and Jacobian of a chain."},
+    {"position", (PyCFunction)(void (*)(void))position_py, METH_FASTCALL, "The hand's pose of a chain."},
     {"drive_update", (PyCFunction)(void (*)(void))drive_update, METH_FASTCALL,
      "One drive loop update of every joint (hardware.sim.drive_period.DrivePeriod.update)."},
     {"dynamics_step", (PyCFunction)(void (*)(void))dynamics_step, METH_FASTCALL,

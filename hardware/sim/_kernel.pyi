@@ -7,7 +7,7 @@ def drive_update(*args: Any) -> tuple[list[float], list[float], list[float], lis
     encoder, folds)."""
 
 def dynamics_step(*args: Any) -> tuple[list[float] | None, list[float] | None, list[float] | None]:
-    """(constants, q, v, z, stop_nm, relax, friction, stops, aba, model, data, q_arr, v_arr, tau_buffer, state,
+    """(constants, q, v, z, stop_nm, relax, friction, stops, aba and its 5 arguments (RigidArm.aba_call), state,
     tau_nm, dt) -> (friction_nm, stop_nm, relax)."""
 
 def period(*args: Any) -> tuple[Any, ...]:
@@ -24,3 +24,12 @@ def follow(*args: Any) -> tuple[Any, ...]:
 
 def rt_times(rt: Any, f: Any) -> list[float]:
     """R^T f (RT a C-contiguous (3, 3), f (3,)) as the follow kernel computes it where it equals numpy's matmul."""
+
+def aba(chain: Any, out: Any, q: Any, v: Any, tau: Any) -> Any:
+    """Joint accelerations (n,) of a chain (hardware.chain.pack_chain, armature appended) into ``out``, returned."""
+
+def hand(chain: Any, q: Any, p_out: Any, rt_out: Any, j_like: Any) -> Any:
+    """The hand's position into p_out (3,), R^T into rt_out (3, 3); with j_like a new (6, n) Jacobian, else None."""
+
+def position(chain: Any, q: Any, outs: tuple[Any, Any]) -> None:
+    """``hand`` without the Jacobian: the pose into outs = (p_out, rt_out)."""

@@ -1,4 +1,5 @@
-"""Rigid-body dynamics of the simulated arm: pinocchio ABA, joint friction, hard joint stops.
+"""Rigid-body dynamics of the simulated arm: pinocchio's ABA (or its compiled equal, ``hardware.sim.rigid_calls``),
+joint friction, hard joint stops.
 
 ``RigidArm`` owns a private copy of the pinocchio model of ``hardware.model.build_pinocchio_arm`` with
 
@@ -37,6 +38,7 @@ import pinocchio as pin
 from hardware.description import ArmDescription
 from hardware.model import build_pinocchio_arm
 from hardware.sim.dynamics_period import STATE_ROWS, DynamicsPeriod
+from hardware.sim.rigid_calls import rigid_calls
 
 #: Bristle deflection at full Coulomb friction [rad] (pre-sliding displacement, under one encoder count).
 PRESLIDE_RAD = 1e-6
@@ -69,10 +71,6 @@ class RigidArm:
         self._ee_in_joint = self.model.frames[self.ee_frame_id].placement.translation.copy()
         self._base_inertia = pin.Inertia(self.model.inertias[self._last_joint])
         self.data = self.model.createData()
-        self._ee_pose = self.data.oMf[self.ee_frame_id]  # a live reference into data (kept while data is)
-        #: Live views of the hand's position (3,) and the transpose of its rotation (3, 3) in ``data`` (what the
-        #: last kinematics call left there; renewed with ``data``).
-        self.ee_views = (self._ee_pose.translation, self._ee_pose.rotation.T)
         self.payload_kg = 0.0
         self.friction_enabled = friction
         self.stops_enabled = stops
@@ -108,6 +106,7 @@ class RigidArm:
             setattr(self, name, self.state[k * n : (k + 1) * n])
         self.q[:] = desc.home_q_rad
         self.tau_buffer = np.zeros(n)  # the torques handed to ABA
+        self._new_calls()
         # floats into the arrays (struct packs a list twice as fast as numpy's slice assignment converts it)
         self.qv_packer = struct.Struct(f"@{2 * n}d")  # q and v, the first rows of state
         self.rest_packer = struct.Struct(f"@{(len(STATE_ROWS) - 2) * n}d")  # the rows after them
@@ -131,9 +130,20 @@ class RigidArm:
         point = pin.Inertia(mass_kg, self._ee_in_joint, np.zeros((3, 3)))
         self.model.inertias[self._last_joint] = self._base_inertia + point
         self.data = self.model.createData()
-        self._ee_pose = self.data.oMf[self.ee_frame_id]
-        self.ee_views = (self._ee_pose.translation, self._ee_pose.rotation.T)
+        self._new_calls()
         self.payload_kg = mass_kg
+
+    def _new_calls(self) -> None:
+        """The rigid-body calls for the model as it is now (``hardware.sim.rigid_calls``; the data object, and with
+        it the calls, change with the payload: the periods take them anew)."""
+        calls = rigid_calls(self.model, self.data, self.ee_frame_id, self.q, self.v, self.tau_buffer)
+        #: ABA as a call (``RigidCalls.aba``): the periods call it on ``q``, ``v`` and ``tau_buffer``.
+        self.aba_call = calls.aba
+        #: ``hand()``'s Jacobian and ``hand_position()``'s kinematics as calls (function, its arguments).
+        self.jacobian_call, self.fk_call = calls.jacobian, calls.kinematics
+        #: Live arrays of the hand's position (3,) and the transpose of its rotation (3, 3): what the last
+        #: kinematics call left there (renewed with the calls).
+        self.ee_views = calls.ee_views
 
     # --- dynamics quantities --------------------------------------------------------------------------
 
@@ -155,28 +165,18 @@ class RigidArm:
     def hand_position(self) -> np.ndarray:
         """Hand position [m] (3,) in base axes at the current q (forward kinematics only; a view that the next
         kinematics call overwrites), as ``hand()`` gives it."""
-        pin.framesForwardKinematics(self.model, self.data, self.q)
-        return self._ee_pose.translation
+        fk, *args = self.fk_call
+        fk(*args)
+        return self.ee_views[0]
 
     def hand(self) -> tuple[np.ndarray, np.ndarray]:
         """Hand position [m] (3,) and linear Jacobian (3, nq) in base axes at the current q."""
-        J6 = pin.computeFrameJacobian(self.model, self.data, self.q, self.ee_frame_id, pin.LOCAL_WORLD_ALIGNED)
-        return self._ee_pose.translation, J6[:3]
-
-    @property
-    def fk_call(self) -> tuple[object, ...]:
-        """``hand_position()``'s kinematics as a call: (function, its three arguments), as ``jacobian_call``."""
-        return (pin.framesForwardKinematics, self.model, self.data, self.q)
-
-    @property
-    def jacobian_call(self) -> tuple[object, ...]:
-        """``hand()``'s Jacobian as a call: (function, its five arguments); the C kernel calls it (the data object
-        changes with the payload: take it anew for each period)."""
-        return (pin.computeFrameJacobian, self.model, self.data, self.q, self.ee_frame_id, pin.LOCAL_WORLD_ALIGNED)
+        jacobian, *args = self.jacobian_call
+        return self.ee_views[0], jacobian(*args)[:3]
 
     def ee_rotation(self) -> np.ndarray:
         """Rotation of the end-effector frame in base axes (3, 3), from the last ``hand()``/``hand_position()``."""
-        return self._ee_pose.rotation
+        return self.ee_views[1].T
 
     # --- one step -------------------------------------------------------------------------------------
 

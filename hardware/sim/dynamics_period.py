@@ -12,10 +12,9 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
-import pinocchio as pin
 
 import hardware.sim._kernel as _kernel
 
@@ -29,8 +28,8 @@ class JointArrays(Protocol):
     """What a period needs of its ``RigidArm`` (declared here: the arm imports this module)."""
 
     nq: int
-    model: pin.Model
-    data: pin.Data
+    #: ABA as a call: (function, its five arguments; the last the torques ``tau_buffer``) -> the accelerations.
+    aba_call: tuple[Any, ...]
     q: np.ndarray
     v: np.ndarray
     state: np.ndarray
@@ -89,7 +88,7 @@ class DynamicsPeriod:
         arm = self._arm
         return (
             arm.constants_packed, self.q, self.v, self.z, self.stop_nm, self._relax, arm.friction_enabled,
-            stops and arm.stops_enabled, pin.aba, arm.model, arm.data, arm.q, arm.v, arm.tau_buffer, arm.state,
+            stops and arm.stops_enabled, *arm.aba_call, arm.state,
         )  # fmt: skip
 
     def kernel_result(self, out: tuple[list[float] | None, list[float] | None, list[float] | None]) -> None:
@@ -119,7 +118,8 @@ class DynamicsPeriod:
         if stops and arm.stops_enabled:
             tau = self._stops(tau)
         arm.tau_packer.pack_into(arm.tau_view, 0, *tau)
-        a = pin.aba(arm.model, arm.data, arm.q, arm.v, arm.tau_buffer).tolist()
+        aba, *args = arm.aba_call
+        a = aba(*args).tolist()
         for i in range(n):  # v += a dt, then q += v dt
             vi = v[i] = v[i] + a[i] * dt_s
             q[i] += vi * dt_s
