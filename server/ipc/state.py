@@ -4,8 +4,10 @@ into the same frozen ``Snapshot`` on the other side.
 Layout: integer header (tick, control pid, flags, mode, counters), a flat run of float64 (``FLOATS`` says
 which field sits where, one source for both directions), the simulated world as numbers
 (``server.ipc.codec``), and the fault and note texts. The texts change rarely: the packer re-encodes them
-only when the fault or note tuples change (identity first, then equality), so a tick costs a few numpy
-slice copies and one ``memmove`` — no JSON, no pickle, no allocation per field.
+only when the fault or note tuples change (identity first, then equality), so a tick costs one small
+``struct.pack_into`` for the header and one call of the C kernel ``server.ipc._pack`` for the float run, which
+takes each field's value as it is (a float64 array, a tuple of floats, a float, None) — no JSON, no pickle, no
+list per field. ``StatePacker.pack_reference`` is the same packing in pure ``struct``, byte for byte.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import struct
 
 import numpy as np
 
+import server.ipc._pack as _pack
 from controller.types import (
     AXES,
     MODES,
@@ -130,19 +133,27 @@ def _encode_texts(
     return SEP_ITEM.encode().join(out)
 
 
-#: The header's integers (tick .. text_len, as ``StateSample`` lays them out) then the float run: one ``struct`` for
-#: both, so a tick writes them in one ``pack_into`` (native alignment pads text_len to the floats' offset).
+#: The header's integers (tick .. text_len, as ``StateSample`` lays them out) then the float run: the reference
+#: packs both in one ``struct`` (native alignment pads text_len to the floats' offset); ``pack`` the header alone.
 _HEAD = "@QqiIiiqqQi"
+_HEAD_ONLY = struct.Struct(_HEAD)
 _HEAD_AND_FLOATS = struct.Struct(f"{_HEAD}{N_FLOATS}d")
-assert struct.calcsize(f"{_HEAD}0d") == StateSample.floats.offset, "the header's layout differs from StateSample's"
+#: Where the float run starts in the sample [bytes].
+FLOATS_OFFSET = StateSample.floats.offset
+assert struct.calcsize(f"{_HEAD}0d") == FLOATS_OFFSET, "the header's layout differs from StateSample's"
 
 
 class StatePacker:
     """Packs snapshots into one reusable ``StateSample`` (owned by the control thread).
 
-    The header's integers and the float run are written in one ``struct.pack_into`` from a list built of plain
-    floats (``tolist``), every slot every tick (an absent optional field as zeros, its flag clear): a few
-    microseconds, where a numpy slice assignment per field cost about one each, and a ctypes field set ~0.1 us."""
+    Every slot is written every tick (an absent optional field as zeros, its flag clear). ``pack`` writes the
+    float run with one call of the C kernel ``_pack.pack_floats``, which takes the fields' values as the snapshot
+    holds them (arrays through the buffer protocol), then the header's integers with one small ``struct.pack_into``
+    (~0.2 us; in C it would save ~0.15 us for a copy of struct's integer checks). ``pack_reference`` is the same
+    packing in pure ``struct`` (one ``pack_into`` of ~90 plain arguments, built with a ``tolist`` per array and
+    star-unpacking), the reference tests/test_state_pack_kernel.py compares ``pack`` with, byte for byte. Medians
+    of 3 on a sim snapshot (2026-12-22): ``pack`` 3.6 us, the pure-``struct`` pack 4.8 us; most of what is left is
+    reading the snapshot's ~60 attributes and making the flags, which both do."""
 
     def __init__(self, pid: int) -> None:
         self.sample = StateSample()
@@ -151,47 +162,62 @@ class StatePacker:
         #: The header and the float run as bytes: ``pack_into`` writes into a plain buffer faster than into ctypes.
         self._head_bytes = (ctypes.c_char * _HEAD_AND_FLOATS.size).from_buffer(self.sample)
         self._w = np.ctypeslib.as_array(self.sample.world)
-        self._texts: tuple[object, ...] = ((), (), (), ())
+        self._texts: tuple[tuple[object, ...], ...] = ((), (), (), ())
+        self._text_version = 0  # the sample's text_version and text_len, as plain ints (ctypes reads cost)
+        self._text_len = 0
         self._world: SimWorld | None = None
         self._pad: list[float] = []
         self._mode: object = None  # the ModeCommand whose (mode, axis) indices are in _mode_axis
         self._mode_axis = (0, 0)
 
     def pack(self, snap: Snapshot, world: SimWorld | None = None) -> StateSample:
-        """Fill the sample from ``snap`` (and the simulated world, when there is one); returns it."""
+        """Fill the sample from ``snap`` (and the simulated world, when there is one); returns it.
+
+        Raises ``TypeError`` for a snapshot array that is not 1-D C-contiguous float64 (every producer's
+        ``frozen_array``/``frozen3`` is; another dtype is refused, not converted), ``ValueError`` for one longer
+        than its slots (more joints than ``MAX_JOINTS``); the header and the float run are then left as they were."""
         s, arm, step, st = self.sample, snap.arm, snap.step, snap.loop
         g, stab, mode = step.gains, step.stability, step.mode
+        flags, cross = self._prepare(snap, world)
+        r = step.replay
+        _pack.pack_floats(
+            self._head_bytes, FLOATS_OFFSET, FLOATS,
+            (  # one value per field, in FLOATS order; None: the field's slots zero
+                snap.t_s, arm.t_s, arm.q_rad, arm.dq_rad_s, arm.current_a, arm.wrench, step.q_cmd_rad,
+                step.setpoint_m, step.anchor_m, step.ee_position_m, step.force_n,
+                mode.target_force_n, g.mass_kg, g.damping_ns_per_m, g.stiffness_n_per_m,
+                st.rate_hz, st.achieved_rate_hz, st.period_mean_ms, st.period_p99_ms, st.jitter_ms, st.tick_p99_ms,
+                snap.period_s, snap.compute_s,
+                step.force_current_n if cross else None, step.force_difference_n if cross else None,
+                step.payload_kg,
+                None if r is None else (r.key, REPLAY_PHASES.index(r.phase), r.progress),
+                step.fixture_distance_m,
+                stab.damping_scale, stab.stiffness_scale, st.compute_p99_ms, st.budget_used,
+            ),
+        )  # fmt: skip
+        # The header after the floats: a refused value leaves the sample's numbers as they were.
+        _HEAD_ONLY.pack_into(
+            self._head_bytes, 0,
+            snap.tick, self._pid, len(arm.q_rad), flags, *self._mode_axis, st.overruns, st.ticks,
+            self._text_version, self._text_len,
+        )  # fmt: skip
+        return s
+
+    def pack_reference(self, snap: Snapshot, world: SimWorld | None = None) -> StateSample:
+        """``pack`` in pure ``struct``: the header and the float run in one ``pack_into`` of plain floats
+        (``tolist``), the zeros of absent fields and short joint runs spelled out. The same bytes as ``pack``
+        (tests/test_state_pack_kernel.py), ~1.3 us more a tick; the reference, not used by the loop."""
+        s, arm, step, st = self.sample, snap.arm, snap.step, snap.loop
+        g, stab, mode = step.gains, step.stability, step.mode
+        flags, cross = self._prepare(snap, world)
         nq = arm.q_rad.shape[0]
         pad = self._pad if len(self._pad) == MAX_JOINTS - nq else [0.0] * (MAX_JOINTS - nq)
         self._pad = pad
-        if mode is not self._mode:
-            self._mode, self._mode_axis = mode, (MODES.index(mode.mode), AXES.index(mode.axis))
-        cross = step.force_difference_n is not None and step.force_current_n is not None
         r, wrench, fixture = step.replay, arm.wrench, step.fixture_distance_m
-        flags = (
-            (ARM_ENABLED if arm.enabled else 0)
-            | (ARM_STOPPED if arm.stopped else 0)
-            | (HAS_WRENCH if wrench is not None else 0)
-            | (FORCE_DETECTABLE if step.force_detectable else 0)
-            | (ENABLED if snap.enabled else 0)
-            | (STOPPED if snap.stopped else 0)
-            | (HAS_WORLD if world is not None else 0)
-            | (HAS_CROSS if cross else 0)
-            | (FORCE_DRIFT if step.force_drift else 0)
-            | (HAS_REPLAY if r is not None else 0)
-            | (HAS_FIXTURES if fixture is not None else 0)
-            | (STABILITY_ENABLED if stab.enabled else 0)
-            | (STABILITY_ACTIVE if stab.active else 0)
-        )
-        if world is not None and world is not self._world:
-            self._world = world
-            numbers = codec.encode(world)
-            self._w[: len(numbers)] = numbers
-            self._w[len(numbers) :] = 0.0
-        self._pack_texts(arm.faults, step.faults, snap.faults, step.notes)  # before the header: its text version
         _HEAD_AND_FLOATS.pack_into(
             self._head_bytes, 0,
-            snap.tick, self._pid, nq, flags, *self._mode_axis, st.overruns, st.ticks, s.text_version, s.text_len,
+            snap.tick, self._pid, nq, flags, *self._mode_axis, st.overruns, st.ticks,
+            self._text_version, self._text_len,
             snap.t_s, arm.t_s,
             *arm.q_rad.tolist(), *pad, *arm.dq_rad_s.tolist(), *pad, *arm.current_a.tolist(), *pad,
             *(_ZERO6 if wrench is None else wrench.tolist()),
@@ -209,13 +235,46 @@ class StatePacker:
         )  # fmt: skip
         return s
 
-    def _pack_texts(self, *texts: tuple[object, ...]) -> None:
+    def _prepare(self, snap: Snapshot, world: SimWorld | None) -> tuple[int, bool]:
+        """What both packings share: the world's numbers and the texts (when they changed), the mode's indices;
+        returns the flags and whether the cross-check's two fields are present (both, or neither is sent)."""
+        arm, step, mode, stab = snap.arm, snap.step, snap.step.mode, snap.step.stability
+        if mode is not self._mode:
+            self._mode, self._mode_axis = mode, (MODES.index(mode.mode), AXES.index(mode.axis))
+        cross = step.force_difference_n is not None and step.force_current_n is not None
+        flags = (
+            (ARM_ENABLED if arm.enabled else 0)
+            | (ARM_STOPPED if arm.stopped else 0)
+            | (HAS_WRENCH if arm.wrench is not None else 0)
+            | (FORCE_DETECTABLE if step.force_detectable else 0)
+            | (ENABLED if snap.enabled else 0)
+            | (STOPPED if snap.stopped else 0)
+            | (HAS_WORLD if world is not None else 0)
+            | (HAS_CROSS if cross else 0)
+            | (FORCE_DRIFT if step.force_drift else 0)
+            | (HAS_REPLAY if step.replay is not None else 0)
+            | (HAS_FIXTURES if step.fixture_distance_m is not None else 0)
+            | (STABILITY_ENABLED if stab.enabled else 0)
+            | (STABILITY_ACTIVE if stab.active else 0)
+        )
+        if world is not None and world is not self._world:
+            self._world = world
+            numbers = codec.encode(world)
+            self._w[: len(numbers)] = numbers
+            self._w[len(numbers) :] = 0.0
+        self._pack_texts(arm.faults, step.faults, snap.faults, step.notes)  # before the header: its text version
+        return flags, cross
+
+    def _pack_texts(
+        self, arm: tuple[Fault, ...], step: tuple[Fault, ...], every: tuple[Fault, ...], notes: tuple[str, ...]
+    ) -> None:
         old = self._texts
-        if (texts[0] is old[0] and texts[1] is old[1] and texts[2] is old[2] and texts[3] is old[3]) or texts == old:
-            self._texts = texts
+        if arm is old[0] and step is old[1] and every is old[2] and notes is old[3]:
             return
+        texts = (arm, step, every, notes)
         self._texts = texts
-        data = _encode_texts(*texts)  # type: ignore[arg-type]
-        self.sample.text = data
-        self.sample.text_len = len(data)
-        self.sample.text_version += 1
+        if texts == old:
+            return
+        data = _encode_texts(*texts)
+        self._text_len, self._text_version = len(data), self._text_version + 1
+        self.sample.text, self.sample.text_len, self.sample.text_version = data, self._text_len, self._text_version
