@@ -18,7 +18,6 @@
 #define DRIVE_COLUMNS 15              /* hardware.sim.drive.DriveBank.loop_constants, per joint */
 #define JOINT_COLUMNS 12              /* hardware.sim.dynamics.RigidArm.constants, per joint */
 #define SETPOINT_COLUMNS 7             /* hardware.sim.drive.DriveBank.setpoint_constants, per joint */
-static PyObject *out_name; /* "out": the keyword of rng.standard_normal(out=...) */
 
 /* np.rint of one double, bit for bit (hardware.sim.scalar.rint): ties to even, a zero result keeps x's sign. */
 static inline double rint_np(double x)
@@ -666,25 +665,20 @@ static PyObject *period(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 }
 
 /* Readout.sample's floats packed as bytes (readout_reference): q_enc, dq, the noisy quantised currents and, with
-   force (NULL: no sensor), the wrench; spec[0..4] = noise (a float64 array of n + 6 standard normals), lsb (list),
-   current_noise_a, ft_noise (list of 6), ft_bias (list of 6). */
-static PyObject *readout_core(const double *q, const double *dq, const double *mean, PyObject *const *spec,
-                              const double *force, Py_ssize_t n)
+   force (NULL: no sensor), the wrench; noise: n + 6 standard normals; spec[0..3] = lsb (list), current_noise_a,
+   ft_noise (list of 6), ft_bias (list of 6). */
+static PyObject *readout_core(const double *q, const double *dq, const double *mean, const double *noise,
+                              PyObject *const *spec, const double *force, Py_ssize_t n)
 {
     double out[3 * NMAX + 6], lsb[NMAX], ft_noise[6], ft_bias[6], noise_a;
-    if (read_list(spec[1], lsb, n, "lsb") || get_double(spec[2], &noise_a) || read_list(spec[3], ft_noise, 6, "ft_noise")
-        || read_list(spec[4], ft_bias, 6, "ft_bias"))
+    if (read_list(spec[0], lsb, n, "lsb") || get_double(spec[1], &noise_a) || read_list(spec[2], ft_noise, 6, "ft_noise")
+        || read_list(spec[3], ft_bias, 6, "ft_bias"))
         return NULL;
-    Py_buffer nb;
-    if (read_buffer(spec[0], &nb, n + 6, 0, "noise"))
-        return NULL;
-    const double *noise = (const double *)nb.buf;
     memcpy(out, q, (size_t)n * sizeof(double));
     memcpy(out + n, dq, (size_t)n * sizeof(double));
     double *current = out + 2 * n, *wrench = out + 3 * n;
     for (Py_ssize_t i = 0; i < n; i++) {
         if (lsb[i] == 0.0) {
-            PyBuffer_Release(&nb);
             PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
             return NULL;
         }
@@ -696,7 +690,6 @@ static PyObject *readout_core(const double *q, const double *dq, const double *m
         for (int j = 0; j < 3; j++)
             wrench[j] += force[j];
     }
-    PyBuffer_Release(&nb);
     return PyBytes_FromStringAndSize((const char *)out, (Py_ssize_t)((3 * n + (force != NULL ? 6 : 0)) * sizeof(double)));
 }
 
@@ -732,6 +725,39 @@ static PyObject *rt_times_py(PyObject *self, PyObject *const *args, Py_ssize_t n
     if (rt_times(args[0], args[1], out))
         return NULL;
     return new_list(out, 3);
+}
+
+/* The next sample's row of noise (Readout.next_noise): the block's (rows x (n + 6) standard normals, held in nb on
+   success) row cursor[0], refilled by refill() first when every row was used; cursor[0] moves on. */
+static int next_noise(PyObject *refill, PyObject *block, PyObject *cursor, Py_ssize_t n, Py_buffer *nb, Py_ssize_t *row)
+{
+    PyObject *at = PyList_Check(cursor) && PyList_GET_SIZE(cursor) == 1 ? PyList_GET_ITEM(cursor, 0) : NULL;
+    Py_ssize_t k = at != NULL && PyLong_CheckExact(at) ? PyLong_AsSsize_t(at) : -1;
+    if (k < 0) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "the noise cursor must be a list of one int >= 0");
+        return -1;
+    }
+    if (read_buffer(block, nb, n + 6, 0, "the noise block"))
+        return -1;
+    Py_ssize_t rows = nb->len / (Py_ssize_t)((n + 6) * sizeof(double));
+    if (k >= rows) {
+        PyObject *got = PyObject_CallNoArgs(refill);
+        if (got == NULL) {
+            PyBuffer_Release(nb);
+            return -1;
+        }
+        Py_DECREF(got);
+        k = 0;
+    }
+    PyObject *next = PyLong_FromSsize_t(k + 1);
+    if (next == NULL) {
+        PyBuffer_Release(nb);
+        return -1;
+    }
+    PyList_SetItem(cursor, 0, next); /* steals next */
+    *row = k;
+    return 0;
 }
 
 /* The outputs of a period's end (ArmPhysics.outputs) for a world without a spring or a wall: spec = (t_end, push (the
@@ -847,21 +873,22 @@ static PyObject *period_outputs(PyObject *spec, Py_ssize_t n, const double *now,
     }
     PyObject *sample = Py_None, *rd = PyTuple_GET_ITEM(fixed, 10);
     Py_INCREF(sample);
-    if (rd != Py_None) { /* Readout.sample: the noise drawn (rng.standard_normal(out=noise)), then the floats packed */
+    if (rd != Py_None) { /* Readout.sample: the next row of noise (Readout.next_noise), then the floats packed */
         double fe[3];
-        PyObject *drawn = NULL, *kw = PyTuple_Pack(1, out_name);
-        if (PyTuple_Check(rd) && PyTuple_GET_SIZE(rd) == 6 && kw != NULL) {
-            PyObject *dargs[1] = {PyTuple_GET_ITEM(rd, 1)};
-            drawn = PyObject_Vectorcall(PyTuple_GET_ITEM(rd, 0), dargs, 0, kw);
-        } else if (kw != NULL) {
-            PyErr_SetString(PyExc_ValueError, "readout must be (draw, noise, lsb, current_noise_a, ft_noise, ft_bias)");
-        }
-        Py_XDECREF(kw);
         Py_DECREF(sample);
         sample = NULL;
-        if (drawn != NULL && (force_ee == Py_None || read_list(force_ee, fe, 3, "force_ee") == 0))
-            sample = readout_core(now, velocity, mean, &PyTuple_GET_ITEM(rd, 1), force_ee == Py_None ? NULL : fe, n);
-        Py_XDECREF(drawn);
+        Py_buffer nb;
+        Py_ssize_t row;
+        if (!PyTuple_Check(rd) || PyTuple_GET_SIZE(rd) != 7) {
+            PyErr_SetString(PyExc_ValueError,
+                            "readout must be (refill, block, cursor, lsb, current_noise_a, ft_noise, ft_bias)");
+        } else if (next_noise(PyTuple_GET_ITEM(rd, 0), PyTuple_GET_ITEM(rd, 1), PyTuple_GET_ITEM(rd, 2), n, &nb, &row)
+                   == 0) {
+            const double *noise = (const double *)nb.buf + row * (n + 6);
+            if (force_ee == Py_None || read_list(force_ee, fe, 3, "force_ee") == 0)
+                sample = readout_core(now, velocity, mean, noise, &PyTuple_GET_ITEM(rd, 3), force_ee == Py_None ? NULL : fe, n);
+            PyBuffer_Release(&nb);
+        }
         if (sample == NULL) {
             Py_DECREF(J);
             Py_DECREF(total);
@@ -1038,7 +1065,12 @@ static PyObject *readout(PyObject *self, PyObject *const *args, Py_ssize_t nargs
     if (read_list(args[0], q, n, "q_enc") || read_list(args[1], dq, n, "dq")
         || read_list(args[2], mean, n, "mean_current") || (sensor && read_list(args[8], force, 3, "force_ee")))
         return NULL;
-    return readout_core(q, dq, mean, args + 3, sensor ? force : NULL, n);
+    Py_buffer nb;
+    if (read_buffer(args[3], &nb, n + 6, 0, "noise"))
+        return NULL;
+    PyObject *packed = readout_core(q, dq, mean, (const double *)nb.buf, args + 4, sensor ? force : NULL, n);
+    PyBuffer_Release(&nb);
+    return packed;
 }
 
 static PyMethodDef methods[] = {
@@ -1063,10 +1095,4 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernel", "The simulated arm's per-sub-step arithmetic.",
                                     -1, methods, NULL, NULL, NULL, NULL};
 
-PyMODINIT_FUNC PyInit__kernel(void)
-{
-    out_name = PyUnicode_InternFromString("out");
-    if (out_name == NULL)
-        return NULL;
-    return PyModule_Create(&module);
-}
+PyMODINIT_FUNC PyInit__kernel(void) { return PyModule_Create(&module); }

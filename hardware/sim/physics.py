@@ -74,7 +74,7 @@ class ArmPhysics:
         self._enc_at: tuple[list[float], list[float]] = ([], [])  # (q, its encoder reading) at that end
         self._f_buf = np.zeros(3)  # a force handed to numpy's J^T f and R^T f
         self._fixed_of: tuple[object, ...] = (None,) * 4  # (forces, data, sensor, readout) of _fixed_args
-        #: The sensors' draw and constants (``Readout.kernel_args``): given, a following period also samples them.
+        #: The sensors' noise and constants (``Readout.kernel_args``): given, a following period also samples them.
         self.readout_args: tuple[object, ...] | None = None
         #: The packed sample of the period that ``outputs`` returned the end of (``Readout.state``), or None.
         self.sampled: bytes | None = None

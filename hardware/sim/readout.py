@@ -7,9 +7,9 @@
 - ``wrench`` (``ft_sensor``): the force on the hand in end-effector axes plus a constant bias (drawn once,
   up to ``FT_BIAS_N`` per force axis) and noise ``FT_NOISE_N``; torques are zero plus noise ``FT_NOISE_NM``.
 
-One draw of ``n + 6`` standard normals per sample (currents, then the sensor's six axes; drawn also without
-a sensor), from the arm's generator. The sample's arrays are read-only views of one fresh array per tick
-(one immutable buffer per tick: they cannot be made writeable).
+``n + 6`` standard normals per sample (currents, then the sensor's six axes; drawn also without a sensor), from
+the arm's generator, drawn ``NOISE_ROWS`` samples at a time. The sample's arrays are read-only views of one fresh
+array per tick (one immutable buffer per tick: they cannot be made writeable).
 """
 
 from __future__ import annotations
@@ -25,6 +25,9 @@ from hardware.sim.scalar import RINT_MAX, RINT_SHIFT, rint
 
 _new = object.__new__
 
+#: Samples whose noise is drawn at once: one generator call per NOISE_ROWS samples, the same numbers in the same
+#: order as one draw of n + 6 per sample (the generator fills an array element by element).
+NOISE_ROWS = 256
 #: F/T sensor: noise (standard deviation) [N], [N m]; largest constant bias per force axis [N].
 FT_NOISE_N = 0.1
 FT_NOISE_NM = 0.005
@@ -41,15 +44,29 @@ class Readout:
         self._ft_bias: list[float] = rng.uniform(-FT_BIAS_N, FT_BIAS_N, 3).tolist() + [0.0] * 3
         self._ft_noise = [FT_NOISE_N] * 3 + [FT_NOISE_NM] * 3
         self._lsb: list[float] = (drives.rated_a * 1e-3).tolist()
-        self._noise = np.empty(self._nq + 6)
         self._packers = (struct.Struct(f"@{3 * self._nq}d"), struct.Struct(f"@{3 * self._nq + 6}d"))  # +wrench
-        draw = rng.standard_normal
-        self._kernel_args = (draw, self._noise, self._lsb, CURRENT_NOISE_A, self._ft_noise, self._ft_bias)
+        self._block = np.empty((NOISE_ROWS, self._nq + 6))
+        self._cursor = [NOISE_ROWS]  # the block's next row; every row used: refill first
+        self._kernel_args = (
+            self._refill, self._block, self._cursor, self._lsb, CURRENT_NOISE_A, self._ft_noise, self._ft_bias,
+        )  # fmt: skip
 
     def kernel_args(self) -> tuple[object, ...]:
         """What a following period needs to sample these sensors itself (``period_outputs`` in hardware/sim/_kernel.c:
-        the draw into the noise buffer, then ``readout``'s constants); its sample goes to ``state``."""
+        ``next_noise``'s refill, block and cursor, then ``readout``'s constants); its sample goes to ``state``."""
         return self._kernel_args
+
+    def _refill(self) -> None:
+        self._rng.standard_normal(out=self._block)
+
+    def next_noise(self) -> np.ndarray:
+        """The next sample's n + 6 standard normals (a view of the block, valid until the block is refilled)."""
+        row = self._cursor[0]
+        if row >= NOISE_ROWS:
+            self._refill()
+            row = 0
+        self._cursor[0] = row + 1
+        return self._block[row]
 
     def drift_bias(self, force_n: object) -> None:
         """Add ``force_n`` [N] (sensor axes, 3) to the F/T sensor's bias."""
@@ -66,7 +83,7 @@ class Readout:
     ) -> ArmState:
         """The state at t: encoder positions, velocity estimate, mean active currents (true, as floats), the
         force on the hand in end-effector axes (3; None: no sensor), (enabled, stopped, faults)."""
-        noise = self._rng.standard_normal(out=self._noise)  # n + 6 normals, into a buffer
+        noise = self.next_noise()
         # One immutable buffer: its arrays are read-only and cannot be made writeable (the floats packed by the C
         # kernel, hardware/sim/_kernel.c; readout_reference is the same in Python)
         buf = np.frombuffer(
