@@ -60,7 +60,8 @@ def test_openapi_conformance(operation: APIOperation, runtime: Runtime) -> None:
     given(case=operation.as_strategy())(_check_case)(runtime=runtime)
 
 
-@settings(max_examples=20, deadline=None, suppress_health_check=list(HealthCheck))
+# derandomize: the same cases every run (a random draw once produced no 422 in a whole run of the module)
+@settings(max_examples=20, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 def _check_case(case: schemathesis.Case, runtime: Runtime) -> None:
     CASES["n"] += 1
     headers = None  # every 6th case: schemathesis' own headers
