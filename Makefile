@@ -6,7 +6,7 @@ PYTHON ?= python3
 .PHONY: run test bench lint chromium clean mutate
 
 # The C kernels (issue 20) are built by `pip install -e .`: a changed source rebuilds them.
-KERNELS := controller/_kernel.c controller/_chain.c controller/_rnea.h hardware/sim/_kernel.c hardware/pyfloats.h hardware/chain.h hardware/sim/_aba.h server/ipc/_pack.c
+KERNELS := controller/_kernel.c controller/_chain.c controller/_rnea.h hardware/sim/_kernel.c hardware/pyfloats.h hardware/chain.h hardware/sim/_aba.h server/ipc/_pack.c controller/_observer.h
 
 $(VENV)/.run-installed: pyproject.toml $(KERNELS)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)

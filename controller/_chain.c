@@ -13,6 +13,7 @@
 
 #define NMAX 16
 #include "chain.h"
+#include "_observer.h"
 #define JACOBI_SWEEPS 40
 
 typedef struct {
@@ -537,6 +538,29 @@ static void rmul_r(const double *R, const double *x, double *out)
    C(q, dq)^T dq (pinocchio's computeCoriolisMatrix, transposed, times dq), each n floats (lists). C^T dq = dM/dt dq -
    C dq (dM/dt = C + C^T): dM/dt dq is the derivative of M(q + e dq) dq along e (dual numbers), C dq the velocity
    terms of the RNEA without gravity. */
+/* g(q), M(q) dq + g(q) and C(q, dq)^T dq of a chain into g, p, ct (n each): observer_terms' arithmetic. */
+static void terms_core(const Chain *c, const double *q, const double *dq, double *g, double *p, double *ct)
+{
+    int n = c->n;
+    double zero[NMAX] = {0};
+    Dual qd[NMAX] = {{0}}, R[NMAX][9], t_m[NMAX];
+    double Rr[NMAX][9], t_g[NMAX], t_c[NMAX];
+    for (int k = 0; k < n; k++)
+        qd[k] = (Dual){q[k], dq[k]};
+    joint_rotations(c, qd, R);
+    for (int i = 0; i < n; i++)
+        for (int k = 0; k < 9; k++)
+            Rr[i][k] = R[i][k].a;
+    rnea_real(c, Rr, zero, zero, 1, t_g);  /* g(q) */
+    rnea_dual(c, R, zero, dq, 0, t_m);     /* M dq, and dM/dt dq */
+    rnea_real(c, Rr, dq, zero, 0, t_c);    /* C dq */
+    for (int k = 0; k < n; k++) {
+        g[k] = t_g[k];
+        p[k] = t_m[k].a + t_g[k];
+        ct[k] = t_m[k].b - t_c[k];
+    }
+}
+
 static PyObject *observer_terms(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
@@ -549,26 +573,11 @@ static PyObject *observer_terms(PyObject *self, PyObject *const *args, Py_ssize_
     if (get_chain(args[0], &cv, &c))
         return NULL;
     int n = c.n;
-    double q[NMAX], dq[NMAX], zero[NMAX] = {0}, g[NMAX], p[NMAX], ct[NMAX];
+    double q[NMAX], dq[NMAX], g[NMAX], p[NMAX], ct[NMAX];
     PyObject *result = NULL;
     if (read_vec(args[1], q, n, "q") || read_vec(args[2], dq, n, "dq"))
         goto done;
-    Dual qd[NMAX] = {{0}}, R[NMAX][9], t_m[NMAX];
-    double Rr[NMAX][9], t_g[NMAX], t_c[NMAX];
-    for (int k = 0; k < n; k++)
-        qd[k] = (Dual){q[k], dq[k]};
-    joint_rotations(&c, qd, R);
-    for (int i = 0; i < n; i++)
-        for (int k = 0; k < 9; k++)
-            Rr[i][k] = R[i][k].a;
-    rnea_real(&c, Rr, zero, zero, 1, t_g);  /* g(q) */
-    rnea_dual(&c, R, zero, dq, 0, t_m);     /* M dq, and dM/dt dq */
-    rnea_real(&c, Rr, dq, zero, 0, t_c);    /* C dq */
-    for (int k = 0; k < n; k++) {
-        g[k] = t_g[k];
-        p[k] = t_m[k].a + t_g[k];
-        ct[k] = t_m[k].b - t_c[k];
-    }
+    terms_core(&c, q, dq, g, p, ct);
     PyObject *gl = new_list(g, n), *pl = new_list(p, n), *cl = new_list(ct, n);
     if (gl != NULL && pl != NULL && cl != NULL)
         result = PyTuple_Pack(3, gl, pl, cl);
@@ -586,32 +595,29 @@ done:
    rows of J (6, n) (controller.current_force._solve for the 3 task rows), by cofactors; None when the system is
    singular (the caller solves it with numpy). tau, tau2: n floats (list or float64 array). With tau2 the list has a
    fourth item: the length of tau2's solution, sqrt((x0 x0 + x1 x1) + x2 x2) (CurrentForce.blind_force_n's sum). */
-static PyObject *damped_force3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+/* The translational rows of a (6, n) float64 array J into Jr (n from its shape); -1 with ValueError when J is none. */
+static int jacobian_rows(PyObject *obj, double (*Jr)[NMAX], int *n_out)
 {
-    (void)self;
-    if (nargs != 3 && nargs != 4) {
-        PyErr_SetString(PyExc_TypeError, "damped_force3 takes 3 or 4 arguments (J, tau, lam2[, tau2])");
-        return NULL;
-    }
     Py_buffer Jv;
-    if (PyObject_GetBuffer(args[0], &Jv, PyBUF_RECORDS_RO) < 0)
-        return NULL;
+    if (PyObject_GetBuffer(obj, &Jv, PyBUF_RECORDS_RO) < 0)
+        return -1;
     int n = Jv.ndim == 2 ? (int)Jv.shape[1] : 0;
     if (Jv.ndim != 2 || Jv.format == NULL || strcmp(Jv.format, "d") != 0 || Jv.shape[0] != 6 || n < 1 || n > NMAX) {
         PyBuffer_Release(&Jv);
         PyErr_SetString(PyExc_ValueError, "J must be a float64 array of shape (6, n)");
-        return NULL;
+        return -1;
     }
-    double J[3][NMAX], tau[NMAX], tau2[NMAX] = {0};
     for (int r = 0; r < 3; r++)
         for (int k = 0; k < n; k++)
-            J[r][k] = *(const double *)((const char *)Jv.buf + r * Jv.strides[0] + k * Jv.strides[1]);
+            Jr[r][k] = *(const double *)((const char *)Jv.buf + r * Jv.strides[0] + k * Jv.strides[1]);
     PyBuffer_Release(&Jv);
-    double lam2 = PyFloat_AsDouble(args[2]);
-    int second = nargs == 4;
-    if ((lam2 == -1.0 && PyErr_Occurred()) || read_vec(args[1], tau, n, "tau")
-        || (second && read_vec(args[3], tau2, n, "tau2")))
-        return NULL;
+    *n_out = n;
+    return 0;
+}
+
+/* damped_force3's arithmetic: f[0..2] = (Jv Jv^T + lam2 I)^-1 Jv tau, f[3] the length of tau2's; 0 when singular. */
+static int damped_core(const double (*J)[NMAX], int n, const double *tau, const double *tau2, double lam2, double *f)
+{
     double A[3][3], b[3], b2[3];
     for (int r = 0; r < 3; r++) {
         b[r] = b2[r] = 0.0;
@@ -633,14 +639,125 @@ static PyObject *damped_force3(PyObject *self, PyObject *const *args, Py_ssize_t
     };
     double det = A[0][0] * co[0][0] + A[0][1] * co[1][0] + A[0][2] * co[2][0];
     if (!(fabs(det) > 1e-300))
-        Py_RETURN_NONE;
-    double f[4], x[3];
+        return 0;
+    double x[3];
     for (int r = 0; r < 3; r++) {
         f[r] = (co[r][0] * b[0] + co[r][1] * b[1] + co[r][2] * b[2]) / det;
         x[r] = (co[r][0] * b2[0] + co[r][1] * b2[1] + co[r][2] * b2[2]) / det;
     }
     f[3] = sqrt((x[0] * x[0] + x[1] * x[1]) + x[2] * x[2]);
+    return 1;
+}
+
+/* damped_force3(J, tau, lam2[, tau2]) -> [f0, f1, f2] or None: (Jv Jv^T + lam2 I)^-1 Jv tau with Jv the translational
+   rows of J (6, n) (controller.current_force._solve for the 3 task rows), by cofactors; None when the system is
+   singular (the caller solves it with numpy). tau, tau2: n floats (list or float64 array). With tau2 the list has a
+   fourth item: the length of tau2's solution, sqrt((x0 x0 + x1 x1) + x2 x2) (CurrentForce.blind_force_n's sum). */
+static PyObject *damped_force3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3 && nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "damped_force3 takes 3 or 4 arguments (J, tau, lam2[, tau2])");
+        return NULL;
+    }
+    double J[3][NMAX], tau[NMAX], tau2[NMAX] = {0}, f[4];
+    int n;
+    if (jacobian_rows(args[0], J, &n))
+        return NULL;
+    double lam2 = PyFloat_AsDouble(args[2]);
+    int second = nargs == 4;
+    if ((lam2 == -1.0 && PyErr_Occurred()) || read_vec(args[1], tau, n, "tau")
+        || (second && read_vec(args[3], tau2, n, "tau2")))
+        return NULL;
+    if (!damped_core((const double (*)[NMAX])J, n, tau, tau2, lam2, f))
+        Py_RETURN_NONE;
     return new_list(f, second ? 4 : 3);
+}
+
+/* current_force(chain, q, dq, current, J, lists, w, va, inv, gain, dt, moving, started, lam2, alpha, force)
+   -> (detectable, (f0, f1, f2, blind_n) | None): controller.current_force.CurrentForce.update for the 3 task rows of
+   a chain in one call, the same operations in the same order as its steps (observer_terms, observer_joints,
+   damped_force3 with the band, the low-pass):
+   - q, dq, current (n): float64 arrays; J (6, n) at q; lists: (k_pos, k_neg | None, offset | None, refl, coulomb,
+     viscous, band, memory, play, d, anchor, blind, tau, integral, p0, r, v_f), lists of n floats (the last eight
+     the observer's state, updated in place); k_neg None: the same k for both signs; offset None: no current offset;
+   - w: the payload's weight (3 floats) or None; va, inv, gain, dt, moving, started: observer_joints' scalars;
+   - lam2: lambda^2 of the damped pseudo-inverse; alpha: the low-pass gain; force: the last estimate (3 floats).
+   The second item is the new estimate and the band's force, or None when the damped system is singular (the state
+   is then updated; the caller solves for r itself). */
+static PyObject *current_force(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    enum { LISTS = 17 };
+    if (nargs != 16) {
+        PyErr_SetString(PyExc_TypeError, "current_force takes 16 arguments");
+        return NULL;
+    }
+    PyObject *lists = args[5];
+    if (!PyTuple_Check(lists) || PyTuple_GET_SIZE(lists) != LISTS) {
+        PyErr_SetString(PyExc_ValueError, "lists must be a tuple of 17 lists (see controller._chain.current_force)");
+        return NULL;
+    }
+    Py_buffer cv;
+    Chain c;
+    if (get_chain(args[0], &cv, &c))
+        return NULL;
+    Py_ssize_t n = c.n;
+    double a[O_VF + 1][NMAX], Jr[3][NMAX], k_neg[NMAX], offset[NMAX], force[3], w[3] = {0.0, 0.0, 0.0};
+    double va, inv, gain, dt, moving, lam2, alpha;
+    int nj = 0, started = PyObject_IsTrue(args[12]);
+    PyObject *item = NULL, *k_neg_l = PyTuple_GET_ITEM(lists, 1), *offset_l = PyTuple_GET_ITEM(lists, 2);
+    int payload = args[6] != Py_None;
+    int ok = started >= 0 && read_vec(args[1], a[O_Q], n, "q") == 0 && read_vec(args[2], a[O_DQ], n, "dq") == 0
+             && read_vec(args[3], a[O_CUR], n, "current") == 0 && jacobian_rows(args[4], Jr, &nj) == 0
+             && read_list(PyTuple_GET_ITEM(lists, 0), a[O_K], n, "k_pos") == 0
+             && (k_neg_l == Py_None || read_list(k_neg_l, k_neg, n, "k_neg") == 0)
+             && (offset_l == Py_None || read_list(offset_l, offset, n, "offset") == 0)
+             && (!payload || read_list(args[6], w, 3, "w") == 0) && get_double(args[7], &va) == 0
+             && get_double(args[8], &inv) == 0 && get_double(args[9], &gain) == 0 && get_double(args[10], &dt) == 0
+             && get_double(args[11], &moving) == 0 && get_double(args[13], &lam2) == 0
+             && get_double(args[14], &alpha) == 0 && read_vec(args[15], force, 3, "force") == 0;
+    static const char *names[] = {"refl", "coulomb", "viscous", "band", "memory", "play", "d", "anchor", "blind",
+                                  "tau", "integral", "p0", "r", "v_f"};
+    for (int j = O_REFL; ok && j <= O_VF; j++)
+        ok = read_list(PyTuple_GET_ITEM(lists, 3 + (j - O_REFL)), a[j], n, names[j - O_REFL]) == 0;
+    if (ok && nj != n) {
+        PyErr_SetString(PyExc_ValueError, "J's columns differ from the chain's joints");
+        ok = 0;
+    }
+    if (!ok)
+        goto done;
+    for (Py_ssize_t i = 0; i < n; i++) { /* the current without its offset, and k by its sign (CurrentForce.update) */
+        if (offset_l != Py_None)
+            a[O_CUR][i] = a[O_CUR][i] - offset[i];
+        if (k_neg_l != Py_None && !(a[O_CUR][i] >= 0.0))
+            a[O_K][i] = k_neg[i];
+    }
+    terms_core(&c, a[O_Q], a[O_DQ], a[O_G], a[O_P], a[O_CT]);
+    if (payload)
+        for (Py_ssize_t i = 0; i < n; i++)
+            a[O_JX][i] = Jr[0][i], a[O_JY][i] = Jr[1][i], a[O_JZ][i] = Jr[2][i];
+    int detectable;
+    if (observer_core(n, a, payload, w[0], w[1], w[2], va, inv, gain, dt, moving, started, &detectable))
+        goto done;
+    for (int j = O_D; j <= O_VF; j++)
+        if (write_list(PyTuple_GET_ITEM(lists, 3 + (j - O_REFL)), a[j], n))
+            goto done;
+    double f[4];
+    PyObject *solved;
+    if (damped_core((const double (*)[NMAX])Jr, (int)n, a[O_R], a[O_BLIND], lam2, f)) {
+        for (int k = 0; k < 3; k++)
+            f[k] = force[k] + alpha * (f[k] - force[k]); /* CurrentForce._filtered */
+        solved = new_list(f, 4);
+        if (solved == NULL)
+            goto done;
+    } else {
+        solved = Py_NewRef(Py_None);
+    }
+    item = Py_BuildValue("(NN)", PyBool_FromLong(detectable), solved);
+done:
+    PyBuffer_Release(&cv);
+    return item;
 }
 
 /* squares_finite(a, ...) -> bool: every argument (a float64 array, or None: skipped) has a finite sum of squares
@@ -681,6 +798,8 @@ static PyMethodDef methods[] = {
      "g(q), M(q) dq + g(q) and C(q, dq)^T dq of a chain."},
     {"damped_force3", (PyCFunction)(void (*)(void))damped_force3, METH_FASTCALL,
      "The damped pseudo-inverse force from joint torques."},
+    {"current_force", (PyCFunction)(void (*)(void))current_force, METH_FASTCALL,
+     "One update of the force from motor currents (CurrentForce.update) for a chain's 3 task rows."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -14,3 +14,7 @@ def reach3(
     settings: tuple[float, int, float, float, float, float, float], start_p: Any, start_J: Any, max_step: Any, /,
 ) -> tuple[list[float], int, float, int, float, list[float]]: ...  # fmt: skip
 def observer_terms(chain: Any, q: Any, dq: Any, /) -> tuple[list[float], list[float], list[float]]: ...
+def current_force(
+    chain: Any, q: Any, dq: Any, current: Any, J: Any, lists: tuple[Any, ...], w: list[float] | None, va: float,
+    inv: float, gain: float, dt: float, moving: float, started: bool, lam2: float, alpha: float, force: Any, /,
+) -> tuple[bool, list[float] | None]: ...  # fmt: skip

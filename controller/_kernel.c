@@ -11,22 +11,21 @@
 
 #define NMAX 16
 
-enum { Q, DQ, CUR, K, G, P, CT, JX, JY, JZ, W, REFL, COUL, VISC, BAND, MEM, PLAY,
-       D, ANCHOR, BLIND, TAU, INTEG, P0, R, VF, VA, INV, GAIN, DT, MOVING, STARTED, NARGS };
+#include "_observer.h"
 
 /* observer_joints(...) -> detectable: controller.observer.observer_joints (its arguments, in its order). */
 static PyObject *observer_joints(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != NARGS) {
-        PyErr_Format(PyExc_TypeError, "observer_joints takes %d arguments", (int)NARGS);
+    if (nargs != O_NARGS) {
+        PyErr_Format(PyExc_TypeError, "observer_joints takes %d arguments", (int)O_NARGS);
         return NULL;
     }
-    if (!PyList_Check(args[Q])) {
+    if (!PyList_Check(args[O_Q])) {
         PyErr_SetString(PyExc_ValueError, "q must be a list of floats");
         return NULL;
     }
-    Py_ssize_t n = PyList_GET_SIZE(args[Q]);
+    Py_ssize_t n = PyList_GET_SIZE(args[O_Q]);
     if (n < 1 || n > NMAX) {
         PyErr_Format(PyExc_ValueError, "1 to %d joints, got %zd", NMAX, n);
         return NULL;
@@ -34,17 +33,17 @@ static PyObject *observer_joints(PyObject *self, PyObject *const *args, Py_ssize
     static const char *names[] = {"q", "dq", "cur", "k", "g", "p", "ct", "Jx", "Jy", "Jz", "w", "refl", "coulomb",
                                   "viscous", "band", "memory", "play", "d", "anchor", "blind", "tau", "integral",
                                   "p0", "r", "v_f"};
-    double a[VF + 1][NMAX];
-    int payload = args[W] != Py_None;
+    double a[O_VF + 1][NMAX];
+    int payload = args[O_W] != Py_None;
     double w0 = 0.0, w1 = 0.0, w2 = 0.0;
-    for (int j = Q; j <= VF; j++) {
-        if (j == W || ((j == JX || j == JY || j == JZ) && !payload))
+    for (int j = O_Q; j <= O_VF; j++) {
+        if (j == O_W || ((j == O_JX || j == O_JY || j == O_JZ) && !payload))
             continue;
         if (read_list(args[j], a[j], n, names[j]))
             return NULL;
     }
     if (payload) {
-        PyObject *w = args[W];
+        PyObject *w = args[O_W];
         if (!PyTuple_Check(w) || PyTuple_GET_SIZE(w) != 3 || get_double(PyTuple_GET_ITEM(w, 0), &w0)
             || get_double(PyTuple_GET_ITEM(w, 1), &w1) || get_double(PyTuple_GET_ITEM(w, 2), &w2)) {
             if (!PyErr_Occurred())
@@ -53,66 +52,14 @@ static PyObject *observer_joints(PyObject *self, PyObject *const *args, Py_ssize
         }
     }
     double va, inv, gain, dt, moving;
-    int started = PyObject_IsTrue(args[STARTED]);
-    if (started < 0 || get_double(args[VA], &va) || get_double(args[INV], &inv) || get_double(args[GAIN], &gain)
-        || get_double(args[DT], &dt) || get_double(args[MOVING], &moving))
+    int started = PyObject_IsTrue(args[O_STARTED]);
+    if (started < 0 || get_double(args[O_VA], &va) || get_double(args[O_INV], &inv) || get_double(args[O_GAIN], &gain)
+        || get_double(args[O_DT], &dt) || get_double(args[O_MOVING], &moving))
         return NULL;
-    double *q = a[Q], *dq = a[DQ], *cur = a[CUR], *k = a[K], *g = a[G], *p = a[P], *ct = a[CT];
-    double *Jx = a[JX], *Jy = a[JY], *Jz = a[JZ], *refl = a[REFL], *coulomb = a[COUL], *viscous = a[VISC];
-    double *band = a[BAND], *memory = a[MEM], *play = a[PLAY], *d = a[D], *anchor = a[ANCHOR], *blind = a[BLIND];
-    double *tau = a[TAU], *integral = a[INTEG], *p0 = a[P0], *r = a[R], *v_f = a[VF];
-    if (!started)
-        for (Py_ssize_t i = 0; i < n; i++)
-            anchor[i] = q[i];
-    int moved = 0;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        double over = q[i] - anchor[i], v = dq[i], wi = play[i];
-        if (over < -wi || v < -moving) {
-            d[i] = -1.0;
-            moved = 1;
-        } else if (over > wi || v > moving) {
-            d[i] = 1.0;
-            moved = 1;
-        }
-    }
-    int detectable = 0;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        double v = dq[i], gi = g[i];
-        double pi = (p[i] - gi) + refl[i] * v;
-        if (payload)
-            gi -= Jx[i] * w0 + Jy[i] * w1 + Jz[i] * w2;
-        if (moved) {
-            double qi = q[i], wi = play[i], ai = anchor[i];
-            ai = qi - wi > ai ? qi - wi : ai;
-            anchor[i] = qi + wi < ai ? qi + wi : ai;
-            blind[i] = d[i] == 0.0 ? band[i] : memory[i];
-        }
-        double vf = v_f[i] = v_f[i] + va * (v - v_f[i]);
-        double at_rest = 1.0 - (vf >= 0.0 ? vf : -vf) * inv;
-        at_rest = at_rest > 0.0 ? at_rest : 0.0;
-        double di = d[i];
-        double sign = v * di < 0.0 ? (v > 0.0 ? 1.0 : -1.0) : di;
-        double dp = ((k[i] * cur[i] - gi + ct[i]) - coulomb[i] * sign) - viscous[i] * v;
-        double t;
-        if (started) {
-            integral[i] += (dp + tau[i]) * dt;
-            t = tau[i] = gain * (pi - p0[i] - integral[i]);
-        } else {
-            t = tau[i] = -dp;
-            if (gain == 0.0) {
-                PyErr_SetString(PyExc_ZeroDivisionError, "float division by zero");
-                return NULL;
-            }
-            integral[i] = -t / gain;
-            p0[i] = pi;
-        }
-        double width = blind[i];
-        double mag = t >= 0.0 ? t : -t;
-        detectable = detectable || at_rest == 0.0 || mag > width;
-        double shrink = (mag < width ? mag : width) * at_rest;
-        r[i] = t > 0.0 ? t - shrink : t < 0.0 ? t + shrink : t - 0.0 * shrink;
-    }
-    for (int j = D; j <= VF; j++)
+    int detectable;
+    if (observer_core(n, a, payload, w0, w1, w2, va, inv, gain, dt, moving, started, &detectable))
+        return NULL;
+    for (int j = O_D; j <= O_VF; j++)
         if (write_list(args[j], a[j], n))
             return NULL;
     return PyBool_FromLong(detectable);

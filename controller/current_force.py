@@ -24,9 +24,11 @@ sign(r) outside, 0 inside) of width w = c_s before the joint has moved (nothing 
 inside it: a small force there is unobservable, not zero (the thesis saw loads under about 1 kg vanish in
 the current). F = (J J^T + lambda^2 I)^-1 J r on the task rows, then low-pass.
 
-Per tick the joint-wise arithmetic (``controller.observer.observer_joints``, the law on plain floats) runs compiled
-(``controller/_kernel.c``, the same operations in the same order), and so does the damped pseudo-inverse for the
-three task rows (``controller._chain.damped_force3``: equal to numpy's to rounding).
+Per tick, for a compiled chain with the task rows x, y, z, the whole update is one call
+(``controller._chain.current_force``): the observer's dynamics terms, the joint-wise law
+(``controller.observer.observer_joints`` on plain floats, compiled from controller/_observer.h: the same operations
+in the same order), the damped pseudo-inverse with the band's force beside it and the low-pass, bit for bit the
+step-by-step ``_update`` (tests/test_tick_kernel_controller.py); other arms take ``_update``'s steps.
 """
 
 from __future__ import annotations
@@ -117,6 +119,12 @@ class CurrentForce:
         self._anchor_q = [0.0] * n  # the play operator's anchor (set at the first update)
         self._v_f, self._p0, self._integral, self._zeros = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
         self._v_alpha, self._inv_moving = 1.0, 1.0 / max(self.moving_rad_s, 1e-9)
+        #: ``controller._chain.current_force``'s lists (the parameters, then the state lists it updates in place).
+        self._lists = (
+            self._k_pos, None if self._same_k else self._k_neg, self._offset_a if self._offset else None,
+            self._refl, self._coulomb, self._viscous, self._band, self._memory, self._play,
+            self._dir, self._anchor_q, self._blind, self._tau, self._integral, self._p0, self._residual, self._v_f,
+        )  # fmt: skip
         self._started, self._gain, self._alpha_dt, self._alpha = False, self.observer_gain_per_s, -1.0, 1.0
         self._lam2_eye = self.lam2 * np.eye(len(self.rows))
         self._task_rows, self._all_rows = arm.task_rows, arm.task_rows == (0, 1, 2)
@@ -170,6 +178,27 @@ class CurrentForce:
 
     def update(self, q: np.ndarray, dq: np.ndarray, current_a: np.ndarray, J: np.ndarray, dt_s: float) -> np.ndarray:
         """New filtered estimate (3,) [N] (read-only) from q, dq, currents (nq,) and J (6, nq) at q."""
+        self._period(dt_s)
+        if self._all_rows and self.arm.chain is not None:  # the whole update in one compiled call (_update's steps)
+            started, self._started = self._started, True
+            w = self.payload_weight_n.tolist() if self._payload else None
+            detectable, solved = _chain.current_force(
+                self.arm.chain, q, dq, current_a, J, self._lists, w, self._v_alpha, self._inv_moving, self._gain,
+                dt_s, self.moving_rad_s, started, self.lam2, self._alpha, self.force_n,
+            )  # fmt: skip
+            self.detectable = detectable
+            if solved is not None:
+                self._blind_at = (J, solved[3])
+                force = self.force_n = frozen3(solved[0], solved[1], solved[2])
+                return force
+            self._blind_at = None
+            return self._filtered(self._solve(J, self._residual, reuse=False))
+        return self._update(q, dq, current_a, J, dt_s)
+
+    def _update(self, q: np.ndarray, dq: np.ndarray, current_a: np.ndarray, J: np.ndarray, dt_s: float) -> np.ndarray:
+        """``update`` step by step: the observer's terms, its joints, the damped force and the low-pass (the path of
+        an arm that is not a compiled chain or whose task rows are not x, y, z, and the reference of the one call)."""
+        self._period(dt_s)
         ql, dql, cur = q.tolist(), dq.tolist(), current_a.tolist()
         if self._offset:
             cur = [c - o for c, o in zip(cur, self._offset_a, strict=True)]
@@ -191,11 +220,6 @@ class CurrentForce:
             w0, w1, w2 = self.payload_weight_n.tolist()
             w = (w0, w1, w2)
             Jx, Jy, Jz = J[:3].tolist()
-        if dt_s != self._alpha_dt:
-            self._alpha, self._alpha_dt = lowpass_alpha(self.cutoff_hz, dt_s), dt_s
-            self._v_alpha = lowpass_alpha(VELOCITY_CUTOFF_HZ, dt_s)
-            self._gain = min(self.observer_gain_per_s, OBSERVER_GAIN_PER_PERIOD / dt_s)
-            self._started = False
         started, self._started = self._started, True
         # the joints' law: controller.observer.observer_joints, compiled (controller/_kernel.c, bit for bit)
         detectable = _kernel.observer_joints(
@@ -212,6 +236,14 @@ class CurrentForce:
                 return self._filtered(both)
         self._blind_at = None
         return self._filtered(self._solve(J, r, reuse=False))
+
+    def _period(self, dt_s: float) -> None:
+        """The low-passes' and the observer's gains for the period dt_s [s]; a new period restarts the observer."""
+        if dt_s != self._alpha_dt:
+            self._alpha, self._alpha_dt = lowpass_alpha(self.cutoff_hz, dt_s), dt_s
+            self._v_alpha = lowpass_alpha(VELOCITY_CUTOFF_HZ, dt_s)
+            self._gain = min(self.observer_gain_per_s, OBSERVER_GAIN_PER_PERIOD / dt_s)
+            self._started = False
 
     def _filtered(self, x: list[float]) -> np.ndarray:
         """The low-passed force (3,) [N] from the task rows' raw force x (its first three items)."""

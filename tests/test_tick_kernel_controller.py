@@ -150,3 +150,41 @@ def test_the_compiled_reach_is_the_python_one() -> None:
             assert got[3] is None and want[3] is None
         seen["ok" if want[1] == 1.0 else "scaled"] += 1
     assert min(seen.values()) >= 20, seen
+
+
+@pytest.mark.parametrize("variant", ["plain", "payload, offsets and a k per sign"])
+def test_the_current_force_in_one_call_is_the_step_by_step_update_bit_for_bit(variant: str) -> None:
+    """``CurrentForce.update`` (one ``controller._chain.current_force`` call) against ``CurrentForce._update`` (the
+    observer's terms, joints, damped force and low-pass, one call each): two estimators fed the same states."""
+    from controller.current_force import CurrentForce
+    from controller.kinematics import workpartner_arm
+
+    arm = workpartner_arm()
+    extra = variant != "plain"
+    desc_k = np.array([j.torque_per_amp_nm for j in arm.description.joints])
+    kwargs = {"torque_per_amp_neg_nm": desc_k * 1.1} if extra else {}
+    one, steps = CurrentForce(arm, **kwargs), CurrentForce(arm, **kwargs)  # type: ignore[arg-type]
+    if extra:
+        for est in (one, steps):
+            est.set_payload(1.7)
+            est._offset_a[:] = [0.01, -0.02, 0.0, 0.03, -0.01]  # a current offset per drive (JointSpec's)
+            est._offset = True
+        one._lists = (*one._lists[:2], one._offset_a, *one._lists[3:])
+    rng = np.random.default_rng(3)
+    q = arm.home_q_rad.copy()
+    for k in range(CASES):
+        if k % 500 == 250:
+            one.tare(), steps.tare()  # a restart of the observer
+        q = q + rng.normal(0.0, 2e-3, N) * (k % 7 != 0)  # some ticks at rest
+        dq = rng.normal(0.0, 0.2, N) * (k % 5 != 0)
+        cur = rng.normal(0.0, 2.0, N)
+        cur[k % N] = -0.0 if k % 3 else 0.0
+        _, J = arm.position_and_jacobian(q)
+        dt = 0.001 if k < CASES // 2 else 0.004  # a new period restarts both
+        a = one.update(q, dq, cur, J, dt)
+        b = steps._update(q, dq, cur, J, dt)
+        assert a.tobytes() == b.tobytes(), f"case {k}: the force differs"
+        assert one.detectable == steps.detectable, f"case {k}"
+        assert bits(one._tau) == bits(steps._tau) and bits(one._blind) == bits(steps._blind), f"case {k}"
+        assert bits(one._integral) == bits(steps._integral) and bits(one._v_f) == bits(steps._v_f), f"case {k}"
+        assert one.blind_force_n(J) == steps.blind_force_n(J), f"case {k}: the band's force differs"
