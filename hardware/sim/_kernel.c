@@ -412,9 +412,9 @@ static PyObject *joints_out(Joints *j, PyObject *const *args)
     return Py_BuildValue("(NNN)", fr_out, stop_out, relax_out);
 }
 
-/* dynamics_step(constants, q, v, z, stop_nm, relax, friction, stops, aba and its 5 arguments (RigidArm.aba_call),
-                 state, tau_nm, dt) -> (friction_nm | None, stop_nm | None, relax | None): DynamicsPeriod.step_reference;
-   q, v, z in place; the new friction and stop torques where they changed (None: keep), the relaxation rate at the new
+/* dynamics_step(constants, q, v, z, stop_nm, relax, friction, stops, aba and its 5 arguments
+                 (RigidArm.aba_call), state, tau_nm, dt) -> (friction_nm | None, stop_nm | None, relax | None):
+   DynamicsPeriod.step_reference; q, v, z in place; the new friction and stop torques where they changed (None: keep), the relaxation rate at the new
    v (None without friction). q, v also go to state's first 2n floats (the arrays ABA reads). */
 static PyObject *dynamics_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
@@ -886,7 +886,8 @@ static PyObject *period_outputs(PyObject *spec, Py_ssize_t n, const double *now,
                    == 0) {
             const double *noise = (const double *)nb.buf + row * (n + 6);
             if (force_ee == Py_None || read_list(force_ee, fe, 3, "force_ee") == 0)
-                sample = readout_core(now, velocity, mean, noise, &PyTuple_GET_ITEM(rd, 3), force_ee == Py_None ? NULL : fe, n);
+                sample = readout_core(now, velocity, mean, noise, &PyTuple_GET_ITEM(rd, 3),
+                                      force_ee == Py_None ? NULL : fe, n);
             PyBuffer_Release(&nb);
         }
         if (sample == NULL) {
