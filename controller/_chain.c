@@ -71,8 +71,9 @@ static void release(Py_buffer *view)
 
 /* ---- kinematics ------------------------------------------------------------------------------------------------ */
 
-/* fk(chain, q, p_out, J_out, R_out): the end-effector's position into p_out (3,), its Jacobian into J_out (6, n)
-   and its orientation into R_out (3, 3) (each a writable float64 array, or None for J and R). */
+/* fk(chain, q, p_out, J_out, R_out) -> None | bytes: the end-effector's position into p_out (3,), its Jacobian into
+   J_out (6, n) and its orientation into R_out (3, 3) (each a writable float64 array, or None for J and R); with
+   p_out None the position comes back as the bytes of 3 doubles (np.frombuffer makes it a read-only array). */
 static PyObject *fk(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
@@ -82,28 +83,45 @@ static PyObject *fk(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     }
     Py_buffer cv, pv, Jv, Rv;
     Chain c;
-    double q[NMAX];
+    double q[NMAX], p[3];
     if (get_chain(args[0], &cv, &c))
         return NULL;
     PyObject *result = NULL;
-    Jv.buf = Rv.buf = NULL;
-    if (read_vec(args[1], q, c.n, "q") || get_out(args[2], &pv, 3, "p_out"))
-        goto done_chain;
-    if (args[2] == Py_None) {
-        PyErr_SetString(PyExc_ValueError, "p_out must be an array");
-        goto done_chain;
-    }
-    if (get_out(args[3], &Jv, 6 * c.n, "J_out") || get_out(args[4], &Rv, 9, "R_out"))
+    pv.buf = Jv.buf = Rv.buf = NULL;
+    if (read_vec(args[1], q, c.n, "q") || get_out(args[2], &pv, 3, "p_out") || get_out(args[3], &Jv, 6 * c.n, "J_out")
+        || get_out(args[4], &Rv, 9, "R_out"))
         goto done;
-    chain_fk(&c, q, (double *)pv.buf, (double *)Jv.buf, (double *)Rv.buf);
-    result = Py_NewRef(Py_None);
+    chain_fk(&c, q, pv.buf != NULL ? (double *)pv.buf : p, (double *)Jv.buf, (double *)Rv.buf);
+    result = pv.buf != NULL ? Py_NewRef(Py_None) : PyBytes_FromStringAndSize((const char *)p, sizeof p);
 done:
+    release(&pv);
     release(&Jv);
     release(&Rv);
-    PyBuffer_Release(&pv);
-done_chain:
     PyBuffer_Release(&cv);
     return result;
+}
+
+/* within(x, lo, hi) -> bool: lo[i] <= x[i] <= hi[i] for every i (n floats each, lists or float64 arrays, n from lo);
+   False for a NaN. */
+static PyObject *within(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 3 || !PyList_Check(args[1])) {
+        PyErr_SetString(PyExc_TypeError, "within takes 3 arguments (x, lo, hi), lo a list");
+        return NULL;
+    }
+    Py_ssize_t n = PyList_GET_SIZE(args[1]);
+    double x[NMAX], lo[NMAX], hi[NMAX];
+    if (n > NMAX) {
+        PyErr_Format(PyExc_ValueError, "at most %d values", NMAX);
+        return NULL;
+    }
+    if (read_vec(args[0], x, n, "x") || read_vec(args[1], lo, n, "lo") || read_vec(args[2], hi, n, "hi"))
+        return NULL;
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (!(lo[i] <= x[i] && x[i] <= hi[i]))
+            Py_RETURN_FALSE;
+    Py_RETURN_TRUE;
 }
 
 /* ---- damped least squares -------------------------------------------------------------------------------------- */
@@ -790,6 +808,7 @@ static PyObject *squares_finite(PyObject *self, PyObject *const *args, Py_ssize_
 
 static PyMethodDef methods[] = {
     {"fk", (PyCFunction)(void (*)(void))fk, METH_FASTCALL, "Position, Jacobian and orientation of a chain at q."},
+    {"within", (PyCFunction)(void (*)(void))within, METH_FASTCALL, "Whether every value lies within its bounds."},
     {"dls3", (PyCFunction)(void (*)(void))dls3, METH_FASTCALL, "The controller's DLS iteration (3-row task)."},
     {"reach3", (PyCFunction)(void (*)(void))reach3, METH_FASTCALL, "IK bounds, the DLS iteration, joint speed limit."},
     {"squares_finite", (PyCFunction)(void (*)(void))squares_finite, METH_FASTCALL,

@@ -2,7 +2,8 @@
 
 from typing import Any
 
-def fk(chain: Any, q: Any, p_out: Any, J_out: Any, R_out: Any, /) -> None: ...
+def fk(chain: Any, q: Any, p_out: Any, J_out: Any, R_out: Any, /) -> bytes | None: ...
+def within(x: Any, lo: list[float], hi: Any, /) -> bool: ...
 def dls3(
     chain: Any, target: Any, q_start: Any, lo: Any, hi: Any,
     settings: tuple[float, int, float, float, float, float, float], start_p: Any, start_J: Any, /,

@@ -17,10 +17,10 @@ a measured joint beyond its hard limit latches ``joint_limit``.
 from __future__ import annotations
 
 import math
-import operator
 
 import numpy as np
 
+import controller._chain as _chain
 from controller import safety
 from controller.admittance import DT_MAX_S, DT_MIN_S
 from controller.core import JOINT_LIMIT_TOL_RAD, ZERO3, ControllerCore
@@ -52,8 +52,7 @@ class Controller(ControllerCore):
             return self._bad_state_step()
         q = state.q_rad if not state.q_rad.flags.writeable else frozen_array(state.q_rad)
         self._last_good_q = q
-        p, J = self.arm.position_and_jacobian(q)
-        p = frozen_array(p)
+        p, J = self.arm.position_and_jacobian(q)  # p read-only: the Step holds it as it is
         self._p, self._J, self._q_meas = p, J, q.tolist()
         force, detectable = self._force.estimate(state, J, dt, notes)
         f = force.tolist()
@@ -61,7 +60,7 @@ class Controller(ControllerCore):
         if f_mag > self.config.force_limit_n:
             self._latch("force_limit", f"force {f_mag:.1f} N over the limit {self.config.force_limit_n:g} N", state.t_s)
         qm = self._q_meas
-        if not (all(map(operator.le, self._q_floor, qm)) and all(map(operator.le, qm, self._q_ceil))):
+        if not _chain.within(qm, self._q_floor, self._q_ceil):
             lim = safety.joint_limit_problem(qm, self._q_min, self._q_max, JOINT_LIMIT_TOL_RAD)
             if lim is not None:
                 self._latch("joint_limit", lim, state.t_s)

@@ -16,6 +16,7 @@ import pinocchio as pin
 
 import controller._chain as _chain
 from controller.chain import chain_params
+from hardware.base import frozen_array
 from hardware.description import ArmDescription, Tool, simpartner_description, workpartner_description
 from hardware.model import PinocchioArm, build_pinocchio_arm
 
@@ -96,17 +97,16 @@ class ArmModel:
         )
 
     def position_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(position [m] (3,), J (6, nq)), new arrays, in one kinematics pass: the hot-path call (compiled for a
-        chain). The pass also leaves the end-effector's orientation in ``ee_rotation``."""
+        """(position [m] (3,), read-only; J (6, nq)), new arrays, in one kinematics pass: the hot-path call (compiled
+        for a chain). The pass also leaves the end-effector's orientation in ``ee_rotation``."""
         if self.chain is not None:
-            p, J = np.empty(3), np.empty((6, self.nq))
-            _chain.fk(self.chain, q, p, J, self.ee_rotation)
-            return p, J
+            J = np.empty((6, self.nq))
+            return np.frombuffer(_chain.fk(self.chain, q, None, J, self.ee_rotation)), J  # type: ignore[arg-type]
         J = pin.computeFrameJacobian(self.model, self.data, q, self.ee_frame_id, _LWA)
         pin.updateFramePlacement(self.model, self.data, self.ee_frame_id)
         placement = self.data.oMf[self.ee_frame_id]
         self.ee_rotation[:] = placement.rotation
-        return placement.translation.copy(), J
+        return frozen_array(placement.translation), J
 
     def rotation(self, q: np.ndarray) -> np.ndarray:
         """Orientation of the end-effector in base axes, R_base_ee, shape (3, 3)."""
