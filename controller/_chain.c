@@ -778,41 +778,83 @@ done:
     return item;
 }
 
-/* squares_finite(a, ...) -> bool: every argument (a float64 array, or None: skipped) has a finite sum of squares
-   (NaN and inf propagate through it, as through a @ a: controller.safety.state_problem's test of a state). */
-static PyObject *squares_finite(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+/* sensor_force(R, wrench, bias, weight, force, alpha) -> bytes of 3 doubles: controller.force.SensorForce.update past
+   its tare, the same operations in the same order: x = wrench[:3] - bias, y += alpha ((R x - weight) - y) per axis.
+   R (3, 3) and wrench (6,) float64 arrays, bias and weight lists of 3 floats, force (3): the last estimate. */
+static PyObject *sensor_force(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    for (Py_ssize_t k = 0; k < nargs; k++) {
-        if (args[k] == Py_None)
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "sensor_force takes 6 arguments (R, wrench, bias, weight, force, alpha)");
+        return NULL;
+    }
+    Py_buffer Rv;
+    if (PyObject_GetBuffer(args[0], &Rv, PyBUF_RECORDS_RO) < 0)
+        return NULL;
+    double R[3][3], f[6], b[3], w[3], y[3], alpha;
+    int ok = Rv.ndim == 2 && Rv.format != NULL && strcmp(Rv.format, "d") == 0 && Rv.shape[0] == 3 && Rv.shape[1] == 3;
+    for (int r = 0; ok && r < 3; r++)
+        for (int c = 0; c < 3; c++)
+            R[r][c] = *(const double *)((const char *)Rv.buf + r * Rv.strides[0] + c * Rv.strides[1]);
+    PyBuffer_Release(&Rv);
+    if (!ok) {
+        PyErr_SetString(PyExc_ValueError, "R must be a float64 array of shape (3, 3)");
+        return NULL;
+    }
+    if (read_vec(args[1], f, 6, "wrench") || read_vec(args[2], b, 3, "bias") || read_vec(args[3], w, 3, "weight")
+        || read_vec(args[4], y, 3, "force") || get_double(args[5], &alpha))
+        return NULL;
+    double x0 = f[0] - b[0], x1 = f[1] - b[1], x2 = f[2] - b[2];
+    for (int r = 0; r < 3; r++)
+        y[r] += alpha * (((R[r][0] * x0 + R[r][1] * x1 + R[r][2] * x2) - w[r]) - y[r]);
+    return PyBytes_FromStringAndSize((const char *)y, sizeof y);
+}
+
+/* state_usable(q, dq, current, wrench, nq, t_s) -> bool: controller.safety.state_problem's test of a usable state past
+   its type checks: q, dq, current 1-D float64 arrays of nq values, wrench None or one of 6, each with a finite sum of
+   squares (NaN and inf propagate through it, as through a @ a), and t_s finite. */
+static PyObject *state_usable(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "state_usable takes 6 arguments (q, dq, current, wrench, nq, t_s)");
+        return NULL;
+    }
+    Py_ssize_t nq = PyLong_AsSsize_t(args[4]);
+    double t_s;
+    if ((nq == -1 && PyErr_Occurred()) || get_double(args[5], &t_s))
+        return NULL;
+    int usable = isfinite(t_s);
+    for (int k = 0; usable && k < 4; k++) {
+        if (args[k] == Py_None && k == 3)
             continue;
         Py_buffer v;
-        if (PyObject_GetBuffer(args[k], &v, PyBUF_RECORDS_RO) < 0)
-            return NULL;
-        if (v.ndim != 1 || v.format == NULL || strcmp(v.format, "d") != 0) {
-            PyBuffer_Release(&v);
-            PyErr_SetString(PyExc_ValueError, "squares_finite takes 1-D float64 arrays");
-            return NULL;
+        if (PyObject_GetBuffer(args[k], &v, PyBUF_RECORDS_RO) < 0) {
+            PyErr_Clear(); /* not an array: not usable (the caller says why) */
+            usable = 0;
+            break;
         }
+        usable = v.ndim == 1 && v.format != NULL && strcmp(v.format, "d") == 0 && v.shape[0] == (k == 3 ? 6 : nq);
         double t = 0.0;
-        for (Py_ssize_t i = 0; i < v.shape[0]; i++) {
+        for (Py_ssize_t i = 0; usable && i < v.shape[0]; i++) {
             double x = *(const double *)((const char *)v.buf + i * v.strides[0]);
             t += x * x;
         }
         PyBuffer_Release(&v);
-        if (!isfinite(t))
-            Py_RETURN_FALSE;
+        usable = usable && isfinite(t);
     }
-    Py_RETURN_TRUE;
+    return PyBool_FromLong(usable);
 }
 
 static PyMethodDef methods[] = {
     {"fk", (PyCFunction)(void (*)(void))fk, METH_FASTCALL, "Position, Jacobian and orientation of a chain at q."},
     {"within", (PyCFunction)(void (*)(void))within, METH_FASTCALL, "Whether every value lies within its bounds."},
+    {"sensor_force", (PyCFunction)(void (*)(void))sensor_force, METH_FASTCALL,
+     "One low-passed update of the force from the wrist sensor (SensorForce.update)."},
     {"dls3", (PyCFunction)(void (*)(void))dls3, METH_FASTCALL, "The controller's DLS iteration (3-row task)."},
     {"reach3", (PyCFunction)(void (*)(void))reach3, METH_FASTCALL, "IK bounds, the DLS iteration, joint speed limit."},
-    {"squares_finite", (PyCFunction)(void (*)(void))squares_finite, METH_FASTCALL,
-     "Whether every array's sum of squares is finite."},
+    {"state_usable", (PyCFunction)(void (*)(void))state_usable, METH_FASTCALL,
+     "Whether a state's arrays have their shapes and finite values."},
     {"observer_terms", (PyCFunction)(void (*)(void))observer_terms, METH_FASTCALL,
      "g(q), M(q) dq + g(q) and C(q, dq)^T dq of a chain."},
     {"damped_force3", (PyCFunction)(void (*)(void))damped_force3, METH_FASTCALL,

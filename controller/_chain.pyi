@@ -9,7 +9,7 @@ def dls3(
     settings: tuple[float, int, float, float, float, float, float], start_p: Any, start_J: Any, /,
 ) -> tuple[list[float], list[float], int, float, int]: ...  # fmt: skip
 def damped_force3(J: Any, tau: Any, lam2: float, tau2: Any = ..., /) -> list[float] | None: ...
-def squares_finite(*arrays: Any) -> bool: ...
+def state_usable(q: Any, dq: Any, current: Any, wrench: Any, nq: int, t_s: float, /) -> bool: ...
 def reach3(
     chain: Any, target: Any, q_prev: Any, q_min: Any, q_max: Any, margin_rad: float,
     settings: tuple[float, int, float, float, float, float, float], start_p: Any, start_J: Any, max_step: Any, /,
@@ -19,3 +19,4 @@ def current_force(
     chain: Any, q: Any, dq: Any, current: Any, J: Any, lists: tuple[Any, ...], w: list[float] | None, va: float,
     inv: float, gain: float, dt: float, moving: float, started: bool, lam2: float, alpha: float, force: Any, /,
 ) -> tuple[bool, list[float] | None]: ...  # fmt: skip
+def sensor_force(R: Any, wrench: Any, bias: list[float], weight: list[float], force: Any, alpha: float, /) -> bytes: ...

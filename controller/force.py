@@ -7,7 +7,8 @@ Sign: ``force_n`` is the force the environment (a person, a contact) applies to 
 The reading f_ee (EE axes) = R^T (F_ext + m_tool g) + bias. The bias is tared as the mean of the first
 ``tare_samples`` readings after construction or ``tare()`` (the hand must be free then; the estimate is 0
 while taring), with the tool weight taken out at each sample's pose; then F_ext = R (f_ee - bias) - m_tool g.
-Low-pass filtered. Per tick on plain floats (three axes: cheaper than numpy's calls, the same arithmetic).
+Low-pass filtered. Per tick in one compiled call (``controller._chain.sensor_force``; ``update_reference`` is the same
+arithmetic on plain floats).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import math
 
 import numpy as np
 
+import controller._chain as _chain
 from controller.kinematics import ArmModel
 from hardware.base import frozen3, frozen_array
 from hardware.values import check_float
@@ -77,8 +79,8 @@ class SensorForce:
 
     def update(self, R_base_ee: np.ndarray, wrench: np.ndarray, dt_s: float) -> np.ndarray:
         """New filtered estimate (3,) [N] from R_base_ee (3, 3) and the wrench (6,) in EE axes."""
-        f0, f1, f2 = wrench[:3].tolist()
         if self.taring:
+            f0, f1, f2 = wrench[:3].tolist()
             w0, w1, w2 = (R_base_ee.T @ self._tool_weight_n).tolist()
             s = self._sum
             s[0], s[1], s[2] = s[0] + (f0 - w0), s[1] + (f1 - w1), s[2] + (f2 - w2)
@@ -87,6 +89,17 @@ class SensorForce:
             self._bias = [s[0] / n, s[1] / n, s[2] / n]
             self.taring = n < self.tare_samples
             return self.force_n
+        if dt_s != self._alpha_dt:
+            self._alpha, self._alpha_dt = lowpass_alpha(self.cutoff_hz, dt_s), dt_s
+        force = self.force_n = np.frombuffer(
+            _chain.sensor_force(R_base_ee, wrench, self._bias, self._weight, self.force_n, self._alpha)
+        )
+        return force
+
+    def update_reference(self, R_base_ee: np.ndarray, wrench: np.ndarray, dt_s: float) -> np.ndarray:
+        """``update`` in Python past the tare, the law as written: the compiled ``controller._chain.sensor_force`` is
+        its arithmetic statement for statement (tests/test_tick_kernel_controller.py compares them bit for bit)."""
+        f0, f1, f2 = wrench[:3].tolist()
         b0, b1, b2 = self._bias
         x0, x1, x2 = f0 - b0, f1 - b1, f2 - b2
         if dt_s != self._alpha_dt:

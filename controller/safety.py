@@ -15,25 +15,20 @@ import controller._chain as _chain
 from controller.types import Floats, MutableFloats
 from hardware.base import ArmState
 
-_F64 = np.dtype(np.float64)
 _Out = TypeVar("_Out", bound=MutableFloats)
 
 
 def state_problem(state: ArmState, nq: int, need_wrench: bool) -> str | None:
     """Why ``state`` cannot be used (wrong shape, NaN/inf in q, dq, current or wrench), or None. A usable state
-    costs one compiled pass (``controller._chain.squares_finite``: a @ a of each, as below); the reason is sought
-    only when that fails."""
+    costs one compiled pass (``controller._chain.state_usable``: each array's shape, dtype and a @ a, t_s); the
+    reason is sought only when that fails."""
     q, dq, cur, w = state.q_rad, state.dq_rad_s, state.current_a, state.wrench
     if (
         isinstance(q, np.ndarray)
         and isinstance(dq, np.ndarray)
         and isinstance(cur, np.ndarray)
-        and q.shape == dq.shape == cur.shape == (nq,)
-        and (w.shape == (6,) if isinstance(w, np.ndarray) else w is None and not need_wrench)
-        and q.dtype == dq.dtype == cur.dtype == _F64
-        and (w is None or w.dtype == _F64)
-        and _chain.squares_finite(q, dq, cur, w)
-        and math.isfinite(state.t_s)
+        and (isinstance(w, np.ndarray) or (w is None and not need_wrench))
+        and _chain.state_usable(q, dq, cur, w, nq, state.t_s)
     ):
         return None
     why = (

@@ -188,3 +188,28 @@ def test_the_current_force_in_one_call_is_the_step_by_step_update_bit_for_bit(va
         assert bits(one._tau) == bits(steps._tau) and bits(one._blind) == bits(steps._blind), f"case {k}"
         assert bits(one._integral) == bits(steps._integral) and bits(one._v_f) == bits(steps._v_f), f"case {k}"
         assert one.blind_force_n(J) == steps.blind_force_n(J), f"case {k}: the band's force differs"
+
+
+def test_the_sensor_force_in_one_call_is_the_python_law_bit_for_bit() -> None:
+    """``SensorForce.update`` (``controller._chain.sensor_force``) against ``update_reference`` past the tare: random
+    orientations and wrenches, a payload change, a new period; every estimate the same double."""
+    from controller.force import SensorForce
+    from controller.kinematics import workpartner_arm
+
+    arm = workpartner_arm()
+    one, ref = SensorForce(arm, tare_samples=5), SensorForce(arm, tare_samples=5)
+    rng = np.random.default_rng(4)
+    R = np.linalg.qr(rng.standard_normal((3, 3)))[0]
+    for _ in range(5):  # the same tare for both
+        w = rng.normal(0.0, 1.0, 6)
+        one.update(R, w, 0.001), ref.update(R, w, 0.001)
+    for k in range(CASES):
+        if k == CASES // 3:
+            one.set_payload(2.5), ref.set_payload(2.5)
+        R = np.linalg.qr(rng.standard_normal((3, 3)))[0]
+        w = rng.normal(0.0, 20.0, 6) * 10.0 ** rng.uniform(-3, 1)
+        w[k % 3] = -0.0 if k % 2 else 0.0
+        dt = 0.001 if k < CASES // 2 else 0.004
+        a, b = one.update(R, w, dt), ref.update_reference(R, w, dt)
+        assert a.tobytes() == b.tobytes(), f"case {k}"
+        assert not a.flags.writeable

@@ -51,17 +51,17 @@ from server.control.build import build_loop
 #: Controller.step, wrist sensor: sensor force, cross-check (current observer too), fixtures, stability, law, IK.
 #: Raised in the open from 106 and 88: the tick's read-only arrays are made over bytes (hardware.base.frozen_array,
 #: frozen3: pack + frombuffer, one Python call more each, 0.3-0.6 us less than np.array + setflags(write=False)).
-STEP_SENSOR_CALLS = 102  # 97.0: the force from currents, the hand's position, the limits' test in C; fc9b444: 260.0
+STEP_SENSOR_CALLS = 97  # 92.0: both force estimates, hand position, limits' and state's tests in C; fc9b444: 260.0
 #: Controller.step, force from currents: momentum observer and friction band instead of the sensor.
-STEP_CURRENT_CALLS = 86  # 81.2: the same (91.2 before the force from currents' one call); fc9b444: 236.9
+STEP_CURRENT_CALLS = 84  # 80.2: the same (91.2 before the force from currents' one call); fc9b444: 236.9
 #: SimArm.command + read: drives, physics sub-steps (dynamics, world forces), sensor and current readout.
 SIM_SENSOR_CALLS = 24  # 22.0: a following period in one C call (hardware.sim._kernel.follow); 49.0; fc9b444: 113.0
 #: The same arm under the force from currents (it differs only by the motion the controller drives it through).
 SIM_CURRENT_CALLS = 24  # 22.0: the period, its outputs and the readout in C; 49.0 before; fc9b444: 113.7
 #: ControlLoop.tick, wrist sensor: inbox, read, Controller.step, guard, command, timing, snapshot.
-TICK_SENSOR_CALLS = 170  # 161.6 (step 97.0, sim 22.0); 171.6 at 8a00fed; 244.6 earlier; fc9b444: 438.0
+TICK_SENSOR_CALLS = 164  # 156.6 (step 92.0, sim 22.0); 171.6 at 8a00fed; 244.6 earlier; fc9b444: 438.0
 #: ControlLoop.tick, force from currents.
-TICK_CURRENT_CALLS = 154  # 146.5 (step 81.2, sim 22.0); 156.5 at 8a00fed; 227.0 earlier; fc9b444: 414.7
+TICK_CURRENT_CALLS = 153  # 145.5 (step 80.2, sim 22.0); 156.5 at 8a00fed; 227.0 earlier; fc9b444: 414.7
 
 BUDGETS = {
     ("Controller.step", "sensor"): STEP_SENSOR_CALLS,
