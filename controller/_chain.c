@@ -513,31 +513,13 @@ static void joint_rotations(const Chain *c, const Dual *q, Dual (*R)[9])
 #undef MUL_RT
 #undef MUL_R
 
-static void rcross(const double *x, const double *y, double *out)
-{
-    double o0 = x[1] * y[2] - x[2] * y[1], o1 = x[2] * y[0] - x[0] * y[2], o2 = x[0] * y[1] - x[1] * y[0];
-    out[0] = o0, out[1] = o1, out[2] = o2;
-}
-
-static void rmul_rt(const double *R, const double *x, double *out)
-{
-    for (int c = 0; c < 3; c++)
-        out[c] = (R[c] * x[0] + R[3 + c] * x[1]) + R[6 + c] * x[2];
-}
-
-static void rmul_r(const double *R, const double *x, double *out)
-{
-    for (int r = 0; r < 3; r++)
-        out[r] = (R[3 * r] * x[0] + R[3 * r + 1] * x[1]) + R[3 * r + 2] * x[2];
-}
-
 #define RNEA_NAME rnea_real
 #define RNEA_T double
 #define LIFT(x) (x)
 #define ADD(x, y) ((x) + (y))
 #define SUB(x, y) ((x) - (y))
 #define SCALE(k, x) ((k) * (x))
-#define CROSS rcross
+#define CROSS cross3
 #define MUL_RT rmul_rt
 #define MUL_R rmul_r
 #include "_rnea.h"

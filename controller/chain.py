@@ -14,7 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 import controller._chain as _chain
-from hardware.chain import pack_chain
+from hardware.chain import check_range, pack_chain
 
 #: Largest difference from pinocchio accepted at the check [m, m/rad, 1, N m] (rounding is ~1e-15).
 AGREEMENT = 1e-11
@@ -29,8 +29,7 @@ def chain_params(model: pin.Model, ee_frame_id: int) -> np.ndarray | None:
         return None
     data = model.createData()
     rng = np.random.default_rng(0)
-    lo = np.maximum(model.lowerPositionLimit, -np.pi)
-    hi = np.minimum(model.upperPositionLimit, np.pi)
+    lo, hi = check_range(model)
     n = model.nq
     p, J, R = np.empty(3), np.empty((6, n)), np.empty((3, 3))
     for _ in range(CHECK_POSES):

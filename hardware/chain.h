@@ -50,6 +50,27 @@ static int get_chain(PyObject *obj, Py_buffer *view, Chain *c)
     return 0;
 }
 
+/* out = x x y (out may be x or y). */
+static void cross3(const double *x, const double *y, double *out)
+{
+    double o0 = x[1] * y[2] - x[2] * y[1], o1 = x[2] * y[0] - x[0] * y[2], o2 = x[0] * y[1] - x[1] * y[0];
+    out[0] = o0, out[1] = o1, out[2] = o2;
+}
+
+/* out = R^T x (R 3 x 3 row-major; out must not be x). */
+static void rmul_rt(const double *R, const double *x, double *out)
+{
+    for (int c = 0; c < 3; c++)
+        out[c] = (R[c] * x[0] + R[3 + c] * x[1]) + R[6 + c] * x[2];
+}
+
+/* out = R x (out must not be x). */
+static void rmul_r(const double *R, const double *x, double *out)
+{
+    for (int r = 0; r < 3; r++)
+        out[r] = (R[3 * r] * x[0] + R[3 * r + 1] * x[1]) + R[3 * r + 2] * x[2];
+}
+
 /* out = A B, 3x3 row-major. */
 static void mat_mul(const double *A, const double *B, double *out)
 {

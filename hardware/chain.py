@@ -26,6 +26,11 @@ def _axis(joint: pin.JointModel) -> tuple[float, float, float] | None:
     return None
 
 
+def check_range(model: pin.Model) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) [rad]: where a chain's check against pinocchio draws its poses, the joint limits clipped to +-pi."""
+    return np.maximum(model.lowerPositionLimit, -np.pi), np.minimum(model.upperPositionLimit, np.pi)
+
+
 def pack_chain(model: pin.Model, ee_frame_id: int, armature_kg_m2: Sequence[float] | None = None) -> np.ndarray | None:
     """The chain of ``model`` to the frame ``ee_frame_id`` as a read-only float64 array, with each joint's armature
     [kg m^2] appended when given (the simulator's ABA reads it); None when the model is not such a chain."""

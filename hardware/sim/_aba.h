@@ -13,12 +13,6 @@
 
 typedef double Mat6[36]; /* row-major: blocks (linear, angular) x (linear, angular) */
 
-static void cross3(const double *x, const double *y, double *out)
-{
-    double o0 = x[1] * y[2] - x[2] * y[1], o1 = x[2] * y[0] - x[0] * y[2], o2 = x[0] * y[1] - x[1] * y[0];
-    out[0] = o0, out[1] = o1, out[2] = o2;
-}
-
 /* Motion from the parent's frame to the child's at (R, t) in it: (R^T (v + w x t), R^T w). */
 static void motion_to_child(const double *R, const double *t, const double *m, double *out)
 {
@@ -26,20 +20,16 @@ static void motion_to_child(const double *R, const double *t, const double *m, d
     cross3(m + 3, t, wt);
     for (int k = 0; k < 3; k++)
         l[k] = m[k] + wt[k];
-    for (int c = 0; c < 3; c++) {
-        out[c] = R[c] * l[0] + R[3 + c] * l[1] + R[6 + c] * l[2];
-        out[3 + c] = R[c] * m[3] + R[3 + c] * m[4] + R[6 + c] * m[5];
-    }
+    rmul_rt(R, l, out);
+    rmul_rt(R, m + 3, out + 3);
 }
 
 /* Force from the child's frame to the parent's, added to out: (R f, R n + t x R f). */
 static void add_force_to_parent(const double *R, const double *t, const double *f, double *out)
 {
     double Rf[3], Rn[3], tf[3];
-    for (int r = 0; r < 3; r++) {
-        Rf[r] = R[3 * r] * f[0] + R[3 * r + 1] * f[1] + R[3 * r + 2] * f[2];
-        Rn[r] = R[3 * r] * f[3] + R[3 * r + 1] * f[4] + R[3 * r + 2] * f[5];
-    }
+    rmul_r(R, f, Rf);
+    rmul_r(R, f + 3, Rn);
     cross3(t, Rf, tf);
     for (int k = 0; k < 3; k++) {
         out[k] += Rf[k];

@@ -318,18 +318,18 @@ static int dyn_core(Joints *j, const double *tau_in, double dt)
             }
         }
     }
-    Py_buffer tb, sb;
-    if (read_buffer(j->aba_args[4], &tb, n, 1, "tau_buffer"))
-        return -1;
-    memcpy(tb.buf, tau, (size_t)n * sizeof(double));
-    PyBuffer_Release(&tb);
+    Py_buffer sb;
     if (j->chain.n > 0) {
         double acc[NMAX];
         if (chain_aba(&j->chain, j->q, j->v, tau, acc))
             return -1;
         integrate(j, acc, dt);
-    } else {
-        Py_buffer ab;
+    } else { /* the call reads the torques from its tau_buffer */
+        Py_buffer tb, ab;
+        if (read_buffer(j->aba_args[4], &tb, n, 1, "tau_buffer"))
+            return -1;
+        memcpy(tb.buf, tau, (size_t)n * sizeof(double));
+        PyBuffer_Release(&tb);
         PyObject *a = PyObject_Vectorcall(j->aba, j->aba_args, 5, NULL);
         if (a == NULL)
             return -1;
@@ -414,8 +414,9 @@ static PyObject *joints_out(Joints *j, PyObject *const *args)
 
 /* dynamics_step(constants, q, v, z, stop_nm, relax, friction, stops, aba and its 5 arguments
                  (RigidArm.aba_call), state, tau_nm, dt) -> (friction_nm | None, stop_nm | None, relax | None):
-   DynamicsPeriod.step_reference; q, v, z in place; the new friction and stop torques where they changed (None: keep), the relaxation rate at the new
-   v (None without friction). q, v also go to state's first 2n floats (the arrays ABA reads). */
+   DynamicsPeriod.step_reference; q, v, z in place; the new friction and stop torques where they changed (None:
+   keep), the relaxation rate at the new v (None without friction). q, v also go to state's first 2n floats (the
+   arrays pinocchio's calls read), the torques to tau_buffer when ABA is a Python call. */
 static PyObject *dynamics_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;

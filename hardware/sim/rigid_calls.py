@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 import hardware.sim._kernel as _kernel
-from hardware.chain import pack_chain
+from hardware.chain import check_range, pack_chain
 
 #: Largest difference from pinocchio accepted at the check: accelerations relative to max(1, |ddq|); positions [m],
 #: Jacobian [m/rad, 1] and rotation absolute (rounding is ~1e-15).
@@ -37,8 +37,6 @@ class RigidCalls(NamedTuple):
     kinematics: tuple[Any, ...]
     #: The hand's position (3,) and the transpose of its rotation (3, 3), as the last call left them (live arrays).
     ee_views: tuple[np.ndarray, np.ndarray]
-    #: Whether these are the compiled calls.
-    compiled: bool
 
 
 def rigid_calls(
@@ -54,7 +52,6 @@ def rigid_calls(
             jacobian=(_kernel.hand, chain, q, p, RT, np.zeros((6, n))),
             kinematics=(_kernel.position, chain, q, (p, RT)),
             ee_views=(p, RT),
-            compiled=True,
         )
     pose = data.oMf[ee_frame_id]  # a live reference into data (kept while data is)
     return RigidCalls(
@@ -62,7 +59,6 @@ def rigid_calls(
         jacobian=(pin.computeFrameJacobian, model, data, q, ee_frame_id, pin.LOCAL_WORLD_ALIGNED),
         kinematics=(pin.framesForwardKinematics, model, data, q),
         ee_views=(pose.translation, pose.rotation.T),
-        compiled=False,
     )
 
 
@@ -70,8 +66,7 @@ def _agrees(chain: np.ndarray, model: pin.Model, data: pin.Data, ee_frame_id: in
     """Whether the compiled ABA, pose and Jacobian of ``chain`` match pinocchio's at ``CHECK_STATES`` seeded states."""
     rng = np.random.default_rng(0)
     n = model.nq
-    lo = np.maximum(model.lowerPositionLimit, -np.pi)
-    hi = np.minimum(model.upperPositionLimit, np.pi)
+    lo, hi = check_range(model)
     out, p, RT, like = np.zeros(n), np.zeros(3), np.zeros((3, 3)), np.zeros((6, n))
     for _ in range(CHECK_STATES):
         q, v, tau = rng.uniform(lo, hi), rng.standard_normal(n), 20.0 * rng.standard_normal(n)
