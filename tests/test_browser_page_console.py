@@ -430,12 +430,21 @@ def test_a_fixture_plane_is_added_and_removed_on_the_page(served: Served, pages:
     op.get_by_role("tab", name="Controls").click()
 
 
+#: Installed before the stall: the wall-clock time [ms] at which the page last put a new strip in (an update
+#: reaching the page's script; a loaded machine's software-rendered page can be behind what it was sent).
+WATCH_STRIPS_JS = """() => { window.wpLastStripMs = null;
+  new MutationObserver((records) => { if (records.some((r) => [...r.addedNodes].some((n) =>
+      n.nodeType === 1 && (n.matches('.wp-stale') || n.querySelector('.wp-stale')))))
+    window.wpLastStripMs = performance.timeOrigin + performance.now(); })
+  .observe(document.body, {childList: true, subtree: true}); }"""
+#: When the stale warning became visible (its animation's start + the delay) and the last strip's arrival [ms].
 STALE_AT_JS = """() => new Promise((resolve) => {
   const at = () => { const a = document.getAnimations().find((x) => x.animationName === 'wp-show'
                        && x.effect.target.closest('#wp-strip'));
                      return a ? performance.timeOrigin + a.startTime + 1000 * %s : null; };
   const poll = () => { const s = document.querySelector('#wp-strip .wp-stale');
-    if (s && getComputedStyle(s).visibility === 'visible') resolve(at()); else setTimeout(poll, 20); };
+    if (s && getComputedStyle(s).visibility === 'visible') resolve([at(), window.wpLastStripMs]);
+    else setTimeout(poll, 20); };
   poll();
 })"""
 
@@ -444,21 +453,29 @@ def test_a_stalled_page_says_it_is_stale_and_the_console_closes_it_so_it_reconne
     served: Served, pages: dict[str, Any]
 ) -> None:
     """The viewer's socket stops carrying the server's data. The page itself shows the stale warning once no
-    update has arrived for 0.5 s (its own CSS clock; the measure is when its animation made it visible). The
-    console notices that its pings go unanswered for 1 s: it closes the connection (counted in /api/health: a page
-    merely behind, on this loaded machine, counts too), and once the network carries data again the page
-    reconnects, gets the whole page and is fresh."""
+    update has reached it for 0.5 s (its own CSS clock): within 1 s of the last update it took in (the measure is
+    when its animation made the warning visible; how far behind the stall that last update came is printed: on a
+    loaded machine a software-rendered page works through what it was sent before it runs dry). The console
+    notices that its pings go unanswered for 1 s: it closes the connection (counted in /api/health: a page merely
+    behind, on this loaded machine, counts too), and once the network carries data again the page reconnects,
+    gets the whole page and is fresh."""
     from web.layout import STALE_AFTER_S
 
     viewer, vid, page = pages["viewer"], pages["viewer_id"], served.page
     before = served.rest.get("/api/health").json()["pages_resynced"]
     wait_for(lambda: vid in page.delivery.round_trip_s, 30.0, "a ping answered by the viewer")
+    viewer.evaluate(WATCH_STRIPS_JS)
     stalled_at = time.time()
     served.relay.pause()
     try:
-        shown_at = viewer.evaluate(STALE_AT_JS % STALE_AFTER_S) / 1000.0
-        print(f"stale warning visible {shown_at - stalled_at:.3f} s after the socket stalled")
-        assert shown_at - stalled_at < 1.0
+        shown_ms, last_strip_ms = viewer.evaluate(STALE_AT_JS % STALE_AFTER_S)
+        shown_at, last_strip_at = shown_ms / 1000.0, last_strip_ms / 1000.0
+        print(
+            f"stale warning visible {shown_at - last_strip_at:.3f} s after the last update reached the page, "
+            f"{shown_at - stalled_at:.3f} s after the socket stalled"
+        )
+        # (an animation's times are its frame's: on a loaded machine one long frame before the script that made it)
+        assert STALE_AFTER_S / 2 < shown_at - last_strip_at < 1.0
         closed = wait_for(lambda: vid not in page.session_ids(), 30.0, "the console to close the stalled page")
         print(f"closed {time.time() - stalled_at:.2f} s after the stall")
         assert closed and served.rest.get("/api/health").json()["pages_resynced"] >= before + 1
