@@ -21,7 +21,7 @@ from typing import Any
 
 import pytest
 from server_support import OVERRUN_FAULT_AFTER, WATCHDOG_S
-from test_web_console import CHROMIUM_ARGS, choose, chromium_path, click_take_control, gui_input, shot, wait_for
+from test_web_console import CHROMIUM_ARGS, capped, choose, chromium_path, click_take_control, gui_input, shot, wait_for
 
 from hardware.world import ExternalForce
 
@@ -140,7 +140,7 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
 
 def _open(browser: Any, served: Served, viewport: dict[str, int], port: int) -> tuple[Any, int]:
     before = set(served.page.session_ids())
-    pg = browser.new_page(viewport=viewport)
+    pg = capped(browser.new_page(viewport=viewport))
     pg.set_default_timeout(60_000)  # a loaded 2-core machine renders the 3D view in software
     pg.goto(f"http://127.0.0.1:{port}/")
     pg.wait_for_function("() => !!document.getElementById('wp-strip')?.dataset.seq", timeout=120_000, polling=100)

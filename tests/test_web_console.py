@@ -31,11 +31,11 @@ CHROMIUM_ARGS = [
 
 
 #: The tests' pages draw at most 10 frames a second: requestAnimationFrame batched on a 100 ms timer (as the
-#: browser batches a frame's callbacks). Not the operator page's own tests (tests/test_browser_page_console.py):
-#: viser's client applies the server's messages in its frames, and they time what the page shows (the stale
-#: warning within 1 s; with the cap it came 1.2 s late, and a reconnected page stayed stale, at load). Chromium
-#: here renders WebGL in software (SwiftShader), and two pages at 60 frames a second took both cores of the
-#: 2-core machine from the console they test. Playwright's own waits run in an isolated world and keep the real
+#: browser batches a frame's callbacks). Chromium here renders WebGL in software (SwiftShader), and two pages at
+#: 60 frames a second took both cores of the 2-core machine from the console they test. viser's client applies
+#: the server's messages in its frames, so a timing a test takes in the page is from when the page took the
+#: update in (tests/test_browser_page_console.py times the stale warning from the last strip put in), not from
+#: when the server sent it. Playwright's own waits run in an isolated world and keep the real
 #: requestAnimationFrame.
 FRAME_CAP_JS = """(() => {
   let queue = [], timer = null, next = 1;
