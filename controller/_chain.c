@@ -533,11 +533,6 @@ static void joint_rotations(const Chain *c, const Dual *q, Dual (*R)[9])
 #undef MUL_RT
 #undef MUL_R
 
-/* observer_terms(chain, q, dq) -> (g, p, ct): what controller.current_force's momentum observer takes from the
-   dynamics at (q, dq): g(q) (pinocchio's computeGeneralizedGravity), M(q) dq + g(q) (pinocchio's rnea(q, 0, dq)) and
-   C(q, dq)^T dq (pinocchio's computeCoriolisMatrix, transposed, times dq), each n floats (lists). C^T dq = dM/dt dq -
-   C dq (dM/dt = C + C^T): dM/dt dq is the derivative of M(q + e dq) dq along e (dual numbers), C dq the velocity
-   terms of the RNEA without gravity. */
 /* g(q), M(q) dq + g(q) and C(q, dq)^T dq of a chain into g, p, ct (n each): observer_terms' arithmetic. */
 static void terms_core(const Chain *c, const double *q, const double *dq, double *g, double *p, double *ct)
 {
@@ -561,6 +556,11 @@ static void terms_core(const Chain *c, const double *q, const double *dq, double
     }
 }
 
+/* observer_terms(chain, q, dq) -> (g, p, ct): what controller.current_force's momentum observer takes from the
+   dynamics at (q, dq): g(q) (pinocchio's computeGeneralizedGravity), M(q) dq + g(q) (pinocchio's rnea(q, 0, dq)) and
+   C(q, dq)^T dq (pinocchio's computeCoriolisMatrix, transposed, times dq), each n floats (lists). C^T dq = dM/dt dq -
+   C dq (dM/dt = C + C^T): dM/dt dq is the derivative of M(q + e dq) dq along e (dual numbers), C dq the velocity
+   terms of the RNEA without gravity. */
 static PyObject *observer_terms(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
@@ -591,10 +591,6 @@ done:
 
 /* ---- the force from joint torques ------------------------------------------------------------------------------ */
 
-/* damped_force3(J, tau, lam2[, tau2]) -> [f0, f1, f2] or None: (Jv Jv^T + lam2 I)^-1 Jv tau with Jv the translational
-   rows of J (6, n) (controller.current_force._solve for the 3 task rows), by cofactors; None when the system is
-   singular (the caller solves it with numpy). tau, tau2: n floats (list or float64 array). With tau2 the list has a
-   fourth item: the length of tau2's solution, sqrt((x0 x0 + x1 x1) + x2 x2) (CurrentForce.blind_force_n's sum). */
 /* The translational rows of a (6, n) float64 array J into Jr (n from its shape); -1 with ValueError when J is none. */
 static int jacobian_rows(PyObject *obj, double (*Jr)[NMAX], int *n_out)
 {

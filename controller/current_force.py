@@ -179,22 +179,22 @@ class CurrentForce:
 
     def update(self, q: np.ndarray, dq: np.ndarray, current_a: np.ndarray, J: np.ndarray, dt_s: float) -> np.ndarray:
         """New filtered estimate (3,) [N] (read-only) from q, dq, currents (nq,) and J (6, nq) at q."""
-        self._period(dt_s)
-        if self._all_rows and self.arm.chain is not None:  # the whole update in one compiled call (_update's steps)
-            started, self._started = self._started, True
-            w = self.payload_weight_n.tolist() if self._payload else None
-            detectable, solved = _chain.current_force(
-                self.arm.chain, q, dq, current_a, J, self._lists, w, self._v_alpha, self._inv_moving, self._gain,
-                dt_s, self.moving_rad_s, started, self.lam2, self._alpha, self.force_n,
-            )  # fmt: skip
-            self.detectable = detectable
-            if solved is not None:
-                self._blind_at = (J, solved[3])
-                force = self.force_n = frozen3(solved[0], solved[1], solved[2])
-                return force
-            self._blind_at = None
-            return self._filtered(self._solve(J, self._residual, reuse=False))
-        return self._update(q, dq, current_a, J, dt_s)
+        if not self._all_rows or self.arm.chain is None:
+            return self._update(q, dq, current_a, J, dt_s)
+        self._period(dt_s)  # the whole update in one compiled call (_update's steps)
+        started, self._started = self._started, True
+        w = self.payload_weight_n.tolist() if self._payload else None
+        detectable, solved = _chain.current_force(
+            self.arm.chain, q, dq, current_a, J, self._lists, w, self._v_alpha, self._inv_moving, self._gain,
+            dt_s, self.moving_rad_s, started, self.lam2, self._alpha, self.force_n,
+        )  # fmt: skip
+        self.detectable = detectable
+        if solved is not None:
+            self._blind_at = (J, solved[3])
+            force = self.force_n = frozen3(solved[0], solved[1], solved[2])
+            return force
+        self._blind_at = None
+        return self._filtered(self._solve(J, self._residual, reuse=False))
 
     def _update(self, q: np.ndarray, dq: np.ndarray, current_a: np.ndarray, J: np.ndarray, dt_s: float) -> np.ndarray:
         """``update`` step by step: the observer's terms, its joints, the damped force and the low-pass (the path of

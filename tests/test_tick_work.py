@@ -47,10 +47,9 @@ from hardware.sim import SimArm
 from hardware.world import ExternalForce
 from server.control.build import build_loop
 
-# Budgets: calls per tick (mean over WINDOW_TICKS), set to the counts of fc9b444 plus about 5 %.
+# Budgets: calls per tick (mean over WINDOW_TICKS), set to the counts measured at 678346e plus about 5 % (each
+# comment: that count, what made it, earlier counts; fc9b444 is the tick before issue 20).
 #: Controller.step, wrist sensor: sensor force, cross-check (current observer too), fixtures, stability, law, IK.
-#: Raised in the open from 106 and 88: the tick's read-only arrays are made over bytes (hardware.base.frozen_array,
-#: frozen3: pack + frombuffer, one Python call more each, 0.3-0.6 us less than np.array + setflags(write=False)).
 STEP_SENSOR_CALLS = 97  # 92.0: both force estimates, hand position, limits' and state's tests in C; fc9b444: 260.0
 #: Controller.step, force from currents: momentum observer and friction band instead of the sensor.
 STEP_CURRENT_CALLS = 84  # 80.2: the same (91.2 before the force from currents' one call); fc9b444: 236.9

@@ -763,13 +763,13 @@ static int next_noise(PyObject *refill, PyObject *block, PyObject *cursor, Py_ss
 
 /* The outputs of a period's end (ArmPhysics.outputs) for a world without a spring or a wall: spec = (t_end, push (the
    push_in tuple, or None: no contact), fixed) with fixed = (hand position view (3,), R^T view (3, 3), f_buf (3,),
-   weight (3 packed doubles), weight array (3,), ft_sensor, forward kinematics call (function + model, data, q
-   array), readout: None or (draw, noise, lsb, current_noise_a, ft_noise, ft_bias) as Readout.sample uses them,
-   R^T f by rt_times (True) or by numpy's matmul (False)).
+   weight (3 packed doubles), weight array (3,), ft_sensor, forward kinematics call (RigidArm.fk_call: a function
+   and its 3 arguments), readout: None or Readout.kernel_args (refill, block, cursor, lsb, current_noise_a, ft_noise,
+   ft_bias), R^T f by rt_times (True) or by numpy's matmul (False)).
    Returns (p, total | None, force_ee | None, J (3, n) | None, sample | None): the hand position, the applied force
    (push + weight, None without contact), the force in end-effector axes (R^T applied by numpy's matmul, as
    ArmPhysics.outputs computes it), the hand's Jacobian with contact (the next period's first sub-step's), and with
-   a readout Readout.sample's packed floats of the period's end (draw(out=noise) called once, as sample does). */
+   a readout Readout.sample's packed floats of the period's end (the next row of noise, as sample takes it). */
 static PyObject *period_outputs(PyObject *spec, Py_ssize_t n, const double *now, const double *velocity,
                                 const double *mean)
 {

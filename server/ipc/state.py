@@ -163,7 +163,7 @@ class StatePacker:
         self._head_bytes = (ctypes.c_char * _HEAD_AND_FLOATS.size).from_buffer(self.sample)
         self._w = np.ctypeslib.as_array(self.sample.world)
         self._texts: tuple[tuple[object, ...], ...] = ((), (), (), ())
-        self._text_version = 0  # the sample's text_version and text_len, as plain ints (ctypes reads cost)
+        self._text_version = 0  # the header's text_version and text_len (written with its other integers)
         self._text_len = 0
         self._world: SimWorld | None = None
         self._pad: list[float] = []
@@ -276,5 +276,5 @@ class StatePacker:
         if texts == old:
             return
         data = _encode_texts(*texts)
-        self._text_len, self._text_version = len(data), self._text_version + 1
-        self.sample.text, self.sample.text_len, self.sample.text_version = data, self._text_len, self._text_version
+        self._text_len, self._text_version = len(data), self._text_version + 1  # into the header with its integers
+        self.sample.text = data
