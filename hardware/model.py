@@ -17,6 +17,8 @@ import pinocchio as pin
 from hardware.description import ArmDescription, JointSpec
 
 EE_FRAME = "ee"
+#: Radius of each link's cylinder [m]: the URDF's visual, and the capsule the simulated obstacle touches.
+LINK_RADIUS_M = 0.035
 
 
 def _rot_x(alpha: float) -> np.ndarray:
@@ -96,7 +98,7 @@ def arm_urdf(desc: ArmDescription) -> str:
             p_next = np.array(desc.tool.offset_m)
         inertia = j.link.inertia_kg_m2
         visuals = _segment_visual(np.array([0.0, 0.0, -0.05]), np.array([0.0, 0.0, 0.05]), 0.055, "orange")
-        visuals += _segment_visual(np.zeros(3), p_next, 0.035, "grey")
+        visuals += _segment_visual(np.zeros(3), p_next, LINK_RADIUS_M, "grey")
         parts.append(
             f'<link name="link{i}"><inertial><origin xyz="{_fmt(j.link.com_m)}" rpy="0 0 0"/>'
             f'<mass value="{j.link.mass_kg:.9g}"/>'

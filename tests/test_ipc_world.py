@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 
 from hardware.backends import open_backend
-from hardware.world import ExternalForce, HandSpring, SimWorld
+from hardware.world import ExternalForce, HandSpring, Obstacle, SimWorld
 from server.ipc import codec
 from server.ipc.state import N_WORLD, StatePacker
 from server.ipc.state_decode import StateDecoder
@@ -21,6 +21,11 @@ from server.ipc.state_decode import StateDecoder
         SimWorld(force=ExternalForce((10.0, 0.0, -5.0), start_s=1.5, duration_s=0.3)),
         SimWorld(spring=HandSpring(target_m=(0.5, 0.1, 0.2))),
         SimWorld(force=ExternalForce((1.0, 2.0, 3.0), duration_s=2.0), spring=HandSpring(target_m=(0.4, 0.0, 0.3))),
+        SimWorld(
+            force=ExternalForce((0.0, 0.0, -40.0), duration_s=1.0, link="link3", point_m=(0.1, 0.0, 0.0)),
+            spring=HandSpring(target_m=(0.4, 0.0, 0.3)),
+            obstacle=Obstacle(enabled=True, shape="plane", point_m=(0.0, 0.0, -0.2), normal=(0.0, 0.0, -1.0)),
+        ),
     ],
 )
 def test_every_world_fits_the_sample_and_decodes_to_itself(world: SimWorld) -> None:

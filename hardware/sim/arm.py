@@ -33,7 +33,8 @@ friction=False)`` runs the drives on a frictionless arm.
 
 Ground truth for tests and the browser (base axes, state at the end of the last ``command()``):
 ``hand_position_m()``, ``applied_force_n()``, ``contact_force_n()`` (read-only arrays, made when first
-asked after a tick), ``t_s`` / ``sim_time_s``.
+asked after a tick), ``t_s`` / ``sim_time_s``; ``link_contacts()``: what a push on a link or the obstacle exerts
+on which link (``hardware.sim.link_contact``; neither is in the hand's forces nor the F/T sensor's reading).
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ import numpy as np
 
 from hardware.base import ArmError, ArmState, Fault, frozen_array
 from hardware.description import ArmDescription
+from hardware.sim.link_contact import LinkContact, LinkContacts
 from hardware.sim.perturb import perturb_description
 from hardware.sim.physics import FOLLOWING_ERROR_RAD as FOLLOWING_ERROR_RAD
 from hardware.sim.physics import STOP_MARGIN_RAD as STOP_MARGIN_RAD
@@ -53,7 +55,7 @@ from hardware.sim.readout import FT_BIAS_N as FT_BIAS_N
 from hardware.sim.readout import FT_NOISE_N as FT_NOISE_N
 from hardware.sim.readout import FT_NOISE_NM as FT_NOISE_NM
 from hardware.sim.readout import Readout
-from hardware.world import SimWorld, WorldCommand, with_command
+from hardware.world import LINK_NAMES, ExternalForce, SimWorld, WorldCommand, with_command
 
 #: Largest physics sub-step [s].
 MAX_PHYSICS_DT_S = 0.0005
@@ -105,6 +107,8 @@ class SimArm:
         self._truth: Truth = ([], [], (0.0, 0.0, 0.0))
         none = frozen_array(np.zeros(3))
         self._truth_arrays: tuple[object, tuple[np.ndarray, np.ndarray, np.ndarray]] = (None, (none, none, none))
+        # the last tick's link contacts' inputs (compiled world, t, q, v), or None when nothing may act on a link
+        self._link_state: tuple[LinkContacts, float, np.ndarray, list[float]] | None = None
         self._update_outputs()
 
     # --- hardware.Arm ---------------------------------------------------------------------------------
@@ -195,7 +199,10 @@ class SimArm:
     # --- world and ground truth -----------------------------------------------------------------------
 
     def set_world(self, cmd: WorldCommand) -> None:
-        """Replace one part of the world (payload, push, hand spring or wall); takes effect next command()."""
+        """Replace one part of the world (payload, push, hand spring, wall or obstacle); takes effect next command().
+        ValueError for a push on a link this arm does not have."""
+        if isinstance(cmd, ExternalForce) and (k := cmd.link_index()) is not None and k > self._nq:
+            raise ValueError(f"link must be one of {', '.join(LINK_NAMES[: self._nq])} (this arm's), got {cmd.link!r}")
         with self._world_lock:
             self._world = with_command(self._world, cmd)
 
@@ -230,6 +237,16 @@ class SimArm:
         """True wall contact force on the hand [N] (3,), base axes (zero without contact)."""
         return self._ground_truth()[2]
 
+    def link_contacts(self) -> tuple[LinkContact, ...]:
+        """What acts on the links at the end of the last tick (base axes): the push on a link while it acts, and the
+        obstacle on each link it touches (force along its normal, point on the link's surface); () when nothing."""
+        state = self._link_state
+        if state is None:
+            return ()
+        links, t_s, q, v = state
+        mine = LinkContacts(links.model, links.ee_frame_id, links.world)  # its own kinematics data: any thread may ask
+        return mine.contacts(t_s, q, v)
+
     def _ground_truth(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(hand position, applied force, contact force) of the last tick as read-only arrays, made on first
         use (no tick pays for them unless asked; cached by the tick's truth value, so any thread may ask)."""
@@ -257,6 +274,8 @@ class SimArm:
         """Ground truth and the cached ArmState at the current sim time."""
         physics = self._physics
         q_enc, force_ee, self._truth = physics.outputs(self._t, self._readout.ft_sensor)
+        links, dyn = physics.links, physics.dyn
+        self._link_state = (links, self._t, dyn.q.copy(), dyn.v.tolist()) if links.active else None
         flags = (self._enabled, self._stopped, self._faults)
         if physics.sampled is not None:  # the period's kernel sampled the sensors (Readout.kernel_args)
             self._state = self._readout.state(self._t, physics.sampled, force_ee is not None, flags)

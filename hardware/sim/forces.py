@@ -31,7 +31,7 @@ class WorldForces:
         self.push_n = _vec3(f.force_n)
         self.push_start_s = f.start_s
         self.push_end_s = math.inf if f.duration_s is None else f.start_s + f.duration_s
-        self.has_push = any(self.push_n)
+        self.has_push = f.link is None and any(self.push_n)  # on the hand (on a link: ``links``)
         s = world.spring
         self.has_spring = s.target_m is not None
         self.spring_target_m = (0.0, 0.0, 0.0) if s.target_m is None else _vec3(s.target_m)
@@ -47,10 +47,15 @@ class WorldForces:
         self.weight_n = self.payload_kg * np.asarray(gravity_m_s2, dtype=float)
         self.weight_frozen_n = frozen_array(self.weight_n)
         self.weight_vec_n = _vec3(self.weight_n)
-        #: True when something other than the payload may push the hand (the Jacobian is needed).
-        self.any_contact = self.has_push or self.has_spring or self.has_wall
-        #: True when a force depends on the hand's position and velocity (a spring or a wall).
-        self.needs_motion = self.has_spring or self.has_wall
+        #: True when a push on a link or the obstacle may act (``hardware.sim.link_contact``, through Python).
+        self.has_links = (f.link is not None and any(f.force_n)) or world.obstacle.enabled
+        #: True when a push, a spring or a wall may act on the hand.
+        self.on_hand = self.has_push or self.has_spring or self.has_wall
+        #: True when something other than the payload may push the arm (the Jacobian is needed).
+        self.any_contact = self.on_hand or self.has_links
+        #: True when a force depends on the arm's motion (a spring, a wall, the obstacle) or acts on a link: the
+        #: physics evaluates the contacts in Python (``ArmPhysics._add_contact``).
+        self.needs_motion = self.has_spring or self.has_wall or self.has_links
 
     def push(self, t_s: float) -> Vec3 | None:
         """The person's push at sim time t [N] (3,), or None when not acting."""

@@ -2,8 +2,8 @@
 
 A period: the drives take the set-point (or decelerate in a quick stop), then ``substeps`` physics sub-steps
 of ``dt = period / substeps``, each a drive loop update at its fraction of the period
-(``hardware.sim.drive``), the world's contact forces on the hand as J^T f (``hardware.sim.forces``;
-evaluated only when something but the payload may act, and skipped while nothing does), and a rigid-body
+(``hardware.sim.drive``), the world's contact forces on the hand as J^T f (``hardware.sim.forces``; on the links:
+``hardware.sim.link_contact``; evaluated only when something but the payload may act), and a rigid-body
 step (``hardware.sim.dynamics``; the hard stops only when a joint could reach a limit within the period:
 closer than ``STOP_MARGIN_RAD`` plus twice the period's travel at the fastest joint's speed). After it: the
 drives' active current averaged over the sub-steps, their velocity estimate (the encoder difference over
@@ -29,6 +29,7 @@ from hardware.sim.drive_period import DrivePeriod
 from hardware.sim.dynamics import RigidArm
 from hardware.sim.dynamics_period import DynamicsPeriod
 from hardware.sim.forces import WorldForces
+from hardware.sim.link_contact import LinkContacts
 from hardware.sim.scalar import max_abs, rt_times_matches_numpy
 from hardware.world import SimWorld
 
@@ -53,8 +54,7 @@ class ArmPhysics:
     """
 
     def __init__(self, desc: ArmDescription, q0_rad: np.ndarray, *, friction: bool, period_s: float, substeps: int):
-        self.dyn = RigidArm(desc, friction=friction)
-        self.desc = desc
+        self.dyn, self.desc = RigidArm(desc, friction=friction), desc
         n = self.nq = desc.nq
         if q0_rad.shape != (n,) or not np.all(np.isfinite(q0_rad)):
             raise ValueError(f"q0_rad must be {n} finite joint positions [rad], got {q0_rad!r}")
@@ -65,8 +65,9 @@ class ArmPhysics:
         self.period_s, self.substeps, self.dt_s = period_s, substeps, period_s / substeps
         self.gravity = np.array(desc.gravity_m_s2, dtype=float)
         self.forces = WorldForces(SimWorld(), self.gravity)
-        self.mean_current_a = [0.0] * n  # the active current averaged over the last period [A]
-        self.velocity_rad_s = [0.0] * n  # the drives' velocity estimate [rad/s]
+        self.links = LinkContacts(self.dyn.model, self.dyn.ee_frame_id, SimWorld())  # the push on a link, the obstacle
+        # the active current averaged over the last period [A], the drives' velocity estimate [rad/s]
+        self.mean_current_a, self.velocity_rad_s = [0.0] * n, [0.0] * n
         self._drive_period: DrivePeriod | None = None
         self._dyn_period: DynamicsPeriod | None = None
         # the hand (q it was computed at, position, linear Jacobian) at the end of the last period
@@ -88,6 +89,7 @@ class ArmPhysics:
         """Take the world value (its forces, its payload in the dynamics) if it is a new one."""
         if world is not self.forces.world:
             self._ends = None
+            self.links = LinkContacts(self.dyn.model, self.dyn.ee_frame_id, world)
             self.forces = WorldForces(world, self.gravity)
             self.dyn.set_payload(world.payload.mass_kg)
 
@@ -101,10 +103,8 @@ class ArmPhysics:
         """Brakes on, power stage off: the joints locked, no current, no velocity."""
         self.dyn.lock()
         self.drives.current_a[:] = 0.0
-        self._drive_period = self._dyn_period = None
-        self._ends = None
-        self.mean_current_a = [0.0] * self.nq
-        self.velocity_rad_s = [0.0] * self.nq
+        self._drive_period = self._dyn_period = self._ends = None
+        self.mean_current_a, self.velocity_rad_s = [0.0] * self.nq, [0.0] * self.nq
 
     def period(self, q_cmd: list[float] | None, t_s: float, decel_rad_s2: np.ndarray) -> tuple[bool, str, str]:
         """One control period from sim time t: following ``q_cmd``, or (None) the quick stop's deceleration.
@@ -141,7 +141,7 @@ class ArmPhysics:
             contact: object = self._add_contact
             spec = None
         else:
-            contact = self._push() if forces.any_contact else None
+            contact = (self._fixed()[0], self._hand_at) if forces.any_contact else None  # push_in: the push, the hand
             spec = (t_end, contact, self._fixed()[1])  # outputs at the end (period_outputs in hardware/sim/_kernel.c)
         out = drives.follow(
             q_cmd, self.period_s, phys, self.substeps, self.dt_s, t_s, STOP_MARGIN_RAD, FOLLOWING_ERROR_RAD, contact,
@@ -166,10 +166,6 @@ class ArmPhysics:
         drives.store()
         self._no_fault = False  # _fault tests
         return phys
-
-    def _push(self) -> tuple[object, ...]:
-        """The push as the kernel takes it (``push_in``): ``_fixed``'s, then the last period end's hand (``_hand``)."""
-        return (self._fixed()[0], self._hand_at)
 
     def _fixed(self) -> tuple[tuple[object, ...], tuple[object, ...]]:
         """The kernel's arguments that change only with the world, the payload (the dynamics' data) or the sensors: the
@@ -225,8 +221,12 @@ class ArmPhysics:
         return phys
 
     def _add_contact(self, tau: list[float], t_s: float, q: list[float]) -> None:
-        """Add (in place) J^T f of the world's contact forces on the hand at the present joint state to tau."""
+        """Add (in place) J^T f of the world's contact forces on the hand (and the links) at the joint state to tau."""
         forces = self.forces
+        if forces.has_links:
+            self.links.add_torques(tau, t_s, self.dyn.q, self.dyn.v.tolist())
+            if not forces.on_hand:
+                return
         J: np.ndarray | None = None
         if forces.needs_motion:
             p, J = self._hand(q)

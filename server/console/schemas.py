@@ -16,9 +16,15 @@ from hardware.world import (
     MAX_EXTERNAL_FORCE_N,
     MAX_PAYLOAD_KG,
     MAX_POSITION_M,
+    OBSTACLE_DAMPING_BOUNDS,
+    OBSTACLE_RADIUS_BOUNDS_M,
+    OBSTACLE_STIFFNESS_BOUNDS,
     WALL_DAMPING_BOUNDS,
     WALL_STIFFNESS_BOUNDS,
     ExternalForce,
+    LinkName,
+    Obstacle,
+    ObstacleShape,
     Payload,
     Wall,
 )
@@ -92,11 +98,22 @@ class PayloadOut(BaseModel):
 
 
 class ExternalForceBody(Body):
+    """A push [N] (base axes) on the hand, or (``link``: ``link1``..the arm's last) on that link at ``point_m`` [m]
+    in its frame (the frame of the joint that moves it; only with a link)."""
+
     force_n: vec3_body(-MAX_EXTERNAL_FORCE_N, MAX_EXTERNAL_FORCE_N)  # type: ignore[valid-type]
     duration_s: Annotated[float, Field(ge=0.0, le=MAX_DURATION_S, allow_inf_nan=False)] | None = None
+    link: LinkName | None = None
+    point_m: vec3_body(-MAX_POSITION_M, MAX_POSITION_M) = [0.0, 0.0, 0.0]  # type: ignore[valid-type]
 
     def to_world(self, now_s: float) -> ExternalForce:
-        return ExternalForce(tuple(self.force_n), start_s=now_s, duration_s=self.duration_s)  # type: ignore[arg-type]
+        return ExternalForce(
+            tuple(self.force_n),  # type: ignore[arg-type]
+            start_s=now_s,
+            duration_s=self.duration_s,
+            link=self.link,
+            point_m=tuple(self.point_m),  # type: ignore[arg-type]
+        )
 
 
 _WALL = Wall()  # the defaults
@@ -126,6 +143,30 @@ class WallBody(Body):
             self.stiffness_n_per_m,
             self.damping_ns_per_m,
         )
+
+
+_OBSTACLE = Obstacle()  # the defaults
+
+
+class ObstacleBody(Body):
+    """A fixed obstacle any link may run into: a sphere (``center_m``, ``radius_m``) or a plane (``point_m``,
+    ``normal`` out of the obstacle's inside, as the wall's); a spring-damper that only pushes."""
+
+    enabled: bool = True
+    shape: ObstacleShape = _OBSTACLE.shape
+    center_m: vec3_body(-MAX_POSITION_M, MAX_POSITION_M) = list(_OBSTACLE.center_m)  # type: ignore[valid-type]
+    radius_m: _bounded(OBSTACLE_RADIUS_BOUNDS_M) = _OBSTACLE.radius_m  # type: ignore[valid-type]
+    point_m: vec3_body(-MAX_POSITION_M, MAX_POSITION_M) = list(_OBSTACLE.point_m)  # type: ignore[valid-type]
+    normal: Annotated[
+        vec3_body(-1.0, 1.0),  # type: ignore[valid-type]
+        Field(json_schema_extra={"not": {"items": {"const": 0.0}}}),
+    ] = list(_OBSTACLE.normal)
+    stiffness_n_per_m: _bounded(OBSTACLE_STIFFNESS_BOUNDS) = _OBSTACLE.stiffness_n_per_m  # type: ignore[valid-type]
+    damping_ns_per_m: _bounded(OBSTACLE_DAMPING_BOUNDS) = _OBSTACLE.damping_ns_per_m  # type: ignore[valid-type]
+
+    def to_world(self) -> Obstacle:
+        fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in self.model_dump().items()}
+        return Obstacle(**fields)
 
 
 class FixturePlaneBody(Body):

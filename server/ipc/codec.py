@@ -6,9 +6,9 @@ itself, so every value that arrives is validated by the same ``__post_init__`` a
 (bad bytes from any process become a ``ValueError``, never a half-built value).
 
 Field kinds: ``float`` / ``int`` / ``bool`` (1 number), ``tuple[float, float, float]`` (3), a
-``Literal[...]`` (the index of the value), ``X | None`` (a presence flag, then X), ``tuple[X, ...]`` (the count,
-then each X), and nested frozen
-dataclasses (their fields, in order).
+``Literal[...]`` (the index of the value), ``Literal[...] | None`` (one number: 0 for None, else the index + 1, so the
+value's length does not depend on it), ``X | None`` (a presence flag, then X), ``tuple[X, ...]`` (the count, then
+each X), and nested frozen dataclasses (their fields, in order).
 """
 
 from __future__ import annotations
@@ -48,6 +48,8 @@ def _plan(tp: Any) -> tuple[Encoder, Decoder]:
         inner = [a for a in args if a is not type(None)]
         if len(inner) != 1:
             raise TypeError(f"only X | None is supported, got {tp!r}")
+        if typing.get_origin(inner[0]) is typing.Literal:
+            return _optional_choice((None, *typing.get_args(inner[0])))
         enc, dec = _plan(inner[0])
         return _optional(enc, dec)
     if dataclasses.is_dataclass(tp):
@@ -60,6 +62,11 @@ def _choice(choices: tuple[Any, ...], x: float) -> Any:
     if not 0 <= i < len(choices) or i != x:
         raise ValueError(f"index {x!r} is not one of {choices}")
     return choices[i]
+
+
+def _optional_choice(choices: tuple[Any, ...]) -> tuple[Encoder, Decoder]:
+    """``Literal[...] | None``: one number, the index in (None, *the choices)."""
+    return (lambda v, out: out.append(float(choices.index(v)))), (lambda it: _choice(choices, next(it)))
 
 
 def _variable(enc: Encoder, dec: Decoder) -> tuple[Encoder, Decoder]:

@@ -16,7 +16,7 @@ from controller.commands import (
     StabilitySetting,
 )
 from controller.types import ControlRequest
-from hardware.world import DriveFault, ExternalForce, HandSpring, Payload, Wall
+from hardware.world import DriveFault, ExternalForce, HandSpring, Obstacle, Payload, Wall
 from server.ipc import codec
 from server.ipc.bus import COMMAND_NUMBERS, CommandSample
 
@@ -36,6 +36,7 @@ COMMAND_TYPES: tuple[type, ...] = (
     FixturesConfig,
     StabilitySetting,
     DriveFault,
+    Obstacle,
 )
 
 

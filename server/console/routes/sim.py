@@ -1,4 +1,5 @@
-"""The simulated world: ``PUT /api/sim/payload``, ``/external_force``, ``/wall`` (404 on the real arm), and on
+"""The simulated world: ``PUT /api/sim/payload``, ``/external_force`` (on the hand or a link), ``/wall``, ``/obstacle``
+(404 on the real arm), and on
 ``can-sim`` ``/drive_fault`` (404 elsewhere): a fault of one emulated drive, so the console's fault handling can be
 rehearsed end to end.
 
@@ -15,9 +16,9 @@ from typing import Annotated
 from fastapi import APIRouter, Depends
 from pydantic import Field
 
-from hardware.world import DriveFault, DriveFaultKind
+from hardware.world import LINK_NAMES, DriveFault, DriveFaultKind
 from server.console.routes.deps import WRITE, Holder, HubDep, errors, field_error, make_command, run_command
-from server.console.schemas import Body, ExternalForceBody, Ok, PayloadBody, WallBody
+from server.console.schemas import Body, ExternalForceBody, ObstacleBody, Ok, PayloadBody, WallBody
 from server.errors import NotAvailable
 
 #: The backend whose drives are emulated (and may be faulted on purpose).
@@ -40,8 +41,13 @@ def sim_payload(body: PayloadBody, hub: HubDep, owner: Holder) -> Ok:
     return Ok()
 
 
-@router.put("/external_force", response_model=Ok, responses=RESPONSES)
+@router.put("/external_force", response_model=Ok, responses={**RESPONSES, **errors(422)})
 def sim_force(body: ExternalForceBody, hub: HubDep, owner: Holder) -> Ok:
+    """A push on the hand, or on ``link`` (``link1``..the arm's last; 422 beyond it) at ``point_m`` in its frame."""
+    joints = hub.arm.nq
+    if body.link is not None and LINK_NAMES.index(body.link) >= joints:
+        names = ", ".join(LINK_NAMES[:joints])
+        raise field_error(ValueError(f"link must be one of this arm's links {names}, got {body.link!r}"))
     snap = hub.latest()
     run_command(hub, owner, make_command(lambda: body.to_world(snap.t_s if snap else 0.0)))
     return Ok()
@@ -49,6 +55,13 @@ def sim_force(body: ExternalForceBody, hub: HubDep, owner: Holder) -> Ok:
 
 @router.put("/wall", response_model=Ok, responses=RESPONSES)
 def sim_wall(body: WallBody, hub: HubDep, owner: Holder) -> Ok:
+    run_command(hub, owner, make_command(body.to_world))
+    return Ok()
+
+
+@router.put("/obstacle", response_model=Ok, responses=RESPONSES)
+def sim_obstacle(body: ObstacleBody, hub: HubDep, owner: Holder) -> Ok:
+    """A fixed sphere or plane that any link of the arm may run into (``enabled`` false: none)."""
     run_command(hub, owner, make_command(body.to_world))
     return Ok()
 
