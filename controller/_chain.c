@@ -824,6 +824,120 @@ static PyObject *state_usable(PyObject *self, PyObject *const *args, Py_ssize_t 
     return PyBool_FromLong(usable);
 }
 
+/* ---- whole-arm contact (controller.collision) ----------------------------------------------------------------- */
+
+static PyObject *new_tuple(const double *x, Py_ssize_t n)
+{
+    PyObject *t = PyTuple_New(n);
+    for (Py_ssize_t i = 0; t != NULL && i < n; i++) {
+        PyObject *v = PyFloat_FromDouble(x[i]);
+        if (v == NULL) {
+            Py_CLEAR(t);
+            break;
+        }
+        PyTuple_SET_ITEM(t, i, v);
+    }
+    return t;
+}
+
+/* collision_residual's arithmetic (controller.collision.residual_reference, statement for statement): res, thr (n);
+   the index of the most distal joint with |res| > thr, or -1; -2 when the damped system is singular. */
+static int residual_core(const double (*J)[NMAX], int n, const double *tau, const double *blind, const double *f,
+                         double lam2, double margin, double floor_nm, const double *override, double *filt,
+                         double alpha, double *res, double *thr)
+{
+    if (f != NULL) {
+        for (int i = 0; i < n; i++) {
+            res[i] = tau[i] - ((J[0][i] * f[0] + J[1][i] * f[1]) + J[2][i] * f[2]);
+            double b = margin * blind[i];
+            thr[i] = b > floor_nm ? b : floor_nm;
+        }
+    } else {
+        double A[3][3];
+        for (int r = 0; r < 3; r++)
+            for (int c = 0; c < 3; c++) {
+                double t = 0.0;
+                for (int k = 0; k < n; k++)
+                    t += J[r][k] * J[c][k];
+                A[r][c] = t + (r == c ? lam2 : 0.0);
+            }
+        double co[3][3] = {
+            {A[1][1] * A[2][2] - A[1][2] * A[2][1], A[0][2] * A[2][1] - A[0][1] * A[2][2], A[0][1] * A[1][2] - A[0][2] * A[1][1]},
+            {A[1][2] * A[2][0] - A[1][0] * A[2][2], A[0][0] * A[2][2] - A[0][2] * A[2][0], A[0][2] * A[1][0] - A[0][0] * A[1][2]},
+            {A[1][0] * A[2][1] - A[1][1] * A[2][0], A[0][1] * A[2][0] - A[0][0] * A[2][1], A[0][0] * A[1][1] - A[0][1] * A[1][0]},
+        };
+        double det = A[0][0] * co[0][0] + A[0][1] * co[1][0] + A[0][2] * co[2][0];
+        if (!(fabs(det) > 1e-300))
+            return -2;
+        double G[3][NMAX]; /* (Jv Jv^T + lam2 I)^-1 Jv */
+        for (int r = 0; r < 3; r++)
+            for (int k = 0; k < n; k++)
+                G[r][k] = ((co[r][0] * J[0][k] + co[r][1] * J[1][k]) + co[r][2] * J[2][k]) / det;
+        for (int i = 0; i < n; i++) {
+            double x = 0.0, bi = 0.0;
+            for (int j = 0; j < n; j++) {
+                double h = (J[0][i] * G[0][j] + J[1][i] * G[1][j]) + J[2][i] * G[2][j];
+                double pij = (i == j ? 1.0 : 0.0) - h;
+                x += h * tau[j];
+                bi += (pij >= 0.0 ? pij : -pij) * blind[j];
+            }
+            res[i] = tau[i] - x;
+            double b = margin * bi;
+            thr[i] = b > floor_nm ? b : floor_nm;
+        }
+    }
+    int hit = -1;
+    for (int i = 0; i < n; i++) {
+        res[i] = filt[i] = filt[i] + alpha * (res[i] - filt[i]);
+        if (override != NULL)
+            thr[i] = override[i];
+        double m = res[i] >= 0.0 ? res[i] : -res[i];
+        if (m > thr[i])
+            hit = i;
+    }
+    return hit;
+}
+
+/* collision_residual(J, tau, blind, f, lam2, margin, floor, override, filt, alpha) -> (residual, threshold, hit) | None: the
+   external joint torque no hand force explains and each joint's threshold (tuples of n floats) and the most distal
+   joint over its threshold (-1: none). J (6, n); tau, blind: n floats (the observer's estimate and its friction band);
+   f: the hand's force (3 floats, base axes), residual tau - Jv^T f and threshold margin blind; or None, residual the
+   part of tau outside the range of Jv^T, (I - Jv^T (Jv Jv^T + lam2 I)^-1 Jv) tau, and threshold margin |P| blind
+   (the band through the same projection); thresholds at least floor; override (n floats or None) replaces them.
+   The residual is low-passed: filt (a list of n floats, updated in place) += alpha (residual - filt).
+   None when the damped system is singular (filt unchanged). */
+static PyObject *collision_residual(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 10) {
+        PyErr_SetString(PyExc_TypeError, "collision_residual takes 10 arguments");
+        return NULL;
+    }
+    double J[3][NMAX], tau[NMAX], blind[NMAX], f[3], over[NMAX], res[NMAX], thr[NMAX], filt[NMAX];
+    int n;
+    if (jacobian_rows(args[0], J, &n) || read_vec(args[1], tau, n, "tau") || read_vec(args[2], blind, n, "blind"))
+        return NULL;
+    int with_f = args[3] != Py_None, with_over = args[7] != Py_None;
+    if ((with_f && read_vec(args[3], f, 3, "f")) || (with_over && read_vec(args[7], over, n, "override")))
+        return NULL;
+    double lam2 = PyFloat_AsDouble(args[4]), margin = PyFloat_AsDouble(args[5]), floor_nm = PyFloat_AsDouble(args[6]);
+    double alpha = PyFloat_AsDouble(args[9]);
+    if (PyErr_Occurred() || read_list(args[8], filt, n, "filt"))
+        return NULL;
+    int hit = residual_core((const double (*)[NMAX])J, n, tau, blind, with_f ? f : NULL, lam2, margin, floor_nm,
+                            with_over ? over : NULL, filt, alpha, res, thr);
+    if (hit == -2)
+        Py_RETURN_NONE;
+    if (write_list(args[8], filt, n))
+        return NULL;
+    PyObject *rt = new_tuple(res, n), *tt = rt == NULL ? NULL : new_tuple(thr, n);
+    if (tt == NULL) {
+        Py_XDECREF(rt);
+        return NULL;
+    }
+    return Py_BuildValue("(NNi)", rt, tt, hit);
+}
+
 static PyMethodDef methods[] = {
     {"fk", (PyCFunction)(void (*)(void))fk, METH_FASTCALL, "Position, Jacobian and orientation of a chain at q."},
     {"within", (PyCFunction)(void (*)(void))within, METH_FASTCALL, "Whether every value lies within its bounds."},
@@ -837,6 +951,8 @@ static PyMethodDef methods[] = {
      "g(q), M(q) dq + g(q) and C(q, dq)^T dq of a chain."},
     {"damped_force3", (PyCFunction)(void (*)(void))damped_force3, METH_FASTCALL,
      "The damped pseudo-inverse force from joint torques."},
+    {"collision_residual", (PyCFunction)(void (*)(void))collision_residual, METH_FASTCALL,
+     "The external joint torque no hand force explains, the thresholds, the joint over one."},
     {"current_force", (PyCFunction)(void (*)(void))current_force, METH_FASTCALL,
      "One update of the force from motor currents (CurrentForce.update) for a chain's 3 task rows."},
     {NULL, NULL, 0, NULL},

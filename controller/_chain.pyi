@@ -20,3 +20,7 @@ def current_force(
     inv: float, gain: float, dt: float, moving: float, started: bool, lam2: float, alpha: float, force: Any, /,
 ) -> tuple[bool, list[float] | None]: ...  # fmt: skip
 def sensor_force(R: Any, wrench: Any, bias: list[float], weight: list[float], force: Any, alpha: float, /) -> bytes: ...
+def collision_residual(
+    J: Any, tau: Any, blind: Any, f: Any, lam2: float, margin: float, floor_nm: float, override: Any, filt: list[float],
+    alpha: float, /,
+) -> tuple[tuple[float, ...], tuple[float, ...], int] | None: ...  # fmt: skip

@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal, get_args
 
+from controller.collision_values import CollisionSetting
 from controller.types import AXES, GAIN_BOUNDS, ControlRequest
 from hardware.values import Vec3, check_vec3
 from hardware.world import MAX_PAYLOAD_KG, MAX_POSITION_M, WorldCommand
@@ -226,6 +227,7 @@ Command = (
     | WorldCommand
     | FixturesConfig
     | StabilitySetting
+    | CollisionSetting
 )
 
 

@@ -8,6 +8,13 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 from controller.admittance import LAWS, Law
+from controller.collision_values import (
+    COLLISION_REACTIONS,
+    HAND_THRESHOLD_BOUNDS_N,
+    SENSITIVITY_BOUNDS,
+    THRESHOLD_BOUNDS_NM,
+    CollisionReaction,
+)
 from controller.types import FORCE_SOURCES, ForceSource
 from hardware.values import check_float
 
@@ -31,6 +38,8 @@ CONFIG_BOUNDS: dict[str, tuple[float, float]] = {
     "cross_check_n": (0.0, 1000.0),
     "cross_check_s": (0.0, 3600.0),
     "payload_tolerance_kg": (0.0, 20.0),
+    "collision_sensitivity": SENSITIVITY_BOUNDS,
+    "collision_hand_n": HAND_THRESHOLD_BOUNDS_N,
 }
 
 
@@ -77,12 +86,27 @@ class ControllerConfig:
     cross_check_n: float = 10.0
     cross_check_s: float = 1.0
     payload_tolerance_kg: float = 0.5
+    collision: bool = True
+    collision_reaction: CollisionReaction = "stop"
+    collision_sensitivity: float = 1.0
+    collision_threshold_nm: tuple[float, ...] | None = None
+    collision_hand_n: float = 100.0
 
     def __post_init__(self) -> None:
         if self.force_source not in FORCE_SOURCES:
             raise ValueError(f"force_source must be 'sensor' or 'current', got {self.force_source!r}")
         if not isinstance(self.cross_check, bool):
             raise ValueError(f"cross_check must be a bool, got {self.cross_check!r}")
+        if not isinstance(self.collision, bool):
+            raise ValueError(f"collision must be a bool, got {self.collision!r}")
+        if self.collision_reaction not in COLLISION_REACTIONS:
+            raise ValueError(
+                f"collision_reaction must be one of {COLLISION_REACTIONS}, got {self.collision_reaction!r}"
+            )
+        if self.collision_threshold_nm is not None:
+            lo, hi = THRESHOLD_BOUNDS_NM
+            values = tuple(check_float("collision_threshold_nm", v, lo, hi) for v in self.collision_threshold_nm)
+            object.__setattr__(self, "collision_threshold_nm", values)
         if self.law not in LAWS:
             raise ValueError(f"law must be one of {LAWS}, got {self.law!r}")
         for f in fields(self):

@@ -17,14 +17,17 @@ a measured joint beyond its hard limit latches ``joint_limit``.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
 import controller._chain as _chain
 from controller import safety
 from controller.admittance import DT_MAX_S, DT_MIN_S
+from controller.collision_values import RETRACT_DISTANCE_M, CollisionStatus
 from controller.core import JOINT_LIMIT_TOL_RAD, ZERO3, ControllerCore
 from controller.modes import law_input, preset_gains
+from controller.retract import Retract
 from controller.types import ControlRequest, Gains, ModeCommand, Step, axis_index, step_of
 from hardware.base import ArmState, Fault, frozen_array
 
@@ -59,6 +62,16 @@ class Controller(ControllerCore):
         f_mag = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
         if f_mag > self.config.force_limit_n:
             self._latch("force_limit", f"force {f_mag:.1f} N over the limit {self.config.force_limit_n:g} N", state.t_s)
+        col = self._collision
+        if col.enabled:
+            fp = self._force
+            if fp.observed:
+                cur = fp.current
+                hit = col.check(J, cur.tau_live, f, f_mag, fp.sensor.alpha, cur.gain_per_tick, dt)
+                if hit != -1 and self._retract is None and col.link is None:
+                    self._collide(hit, f, f_mag, state.t_s)
+            else:
+                col.idle()
         qm = self._q_meas
         if not _chain.within(qm, self._q_floor, self._q_ceil):
             lim = safety.joint_limit_problem(qm, self._q_min, self._q_max, JOINT_LIMIT_TOL_RAD)
@@ -67,6 +80,7 @@ class Controller(ControllerCore):
         active = state.enabled and not state.stopped and not state.faults and not self._faults
         self._active = active
         if not active:
+            self._end_retract()  # a retraction cut short latches its fault now
             self._replay.cancel()  # faults, STOP and disable end a replay
             self._track(q, p)
             self._guard.reset()
@@ -80,9 +94,45 @@ class Controller(ControllerCore):
                 self._anchor = frozen_array(anchor)
                 if not going:
                     self._end_replay(reanchor=False)  # the anchor stays on the last point
-            self._guard.observe(f, dt)
-            self._advance(f, dt, notes)
+            if self._retract is not None:
+                self._retract_step(dt, notes)
+            else:
+                self._guard.observe(f, dt)
+                self._advance(f, dt, notes)
         return self._make_step(force, detectable, notes)
+
+    def _collide(self, hit: int, force: list[float], f_mag: float, t_s: float) -> None:
+        """A confirmed contact (``CollisionDetector.check``): latch ``collision``, or with ``retract`` start backing
+        the set-point off first (``_retract_step``; the fault latches when it ends)."""
+        col = self._collision
+        message = col.describe(hit, self._joint_names, f_mag)
+        if col.setting.reaction == "retract":
+            d = col.direction(self._J, hit, self._force.current.tau_live, force)
+            if d is not None:
+                self._retract = Retract(d, message, t_s)
+                return
+            message += "; no direction to retract along"
+        self._latch("collision", message, t_s)
+
+    def _retract_step(self, dt: float, notes: list[str]) -> None:
+        """One tick of the retract reflex: the set-point ``Retract.next_m`` further along its direction through the
+        workspace guard, IK and joint speed limit (the admittance is not run); at the end, or when IK refuses, the
+        fault latches and the arm holds."""
+        r = self._retract
+        assert r is not None
+        step_m = r.next_m(dt)
+        if step_m > 0.0:
+            d, sp = r.direction, self._setpoint.tolist()
+            candidate = [sp[0] + d[0] * step_m, sp[1] + d[1] * step_m, sp[2] + d[2] * step_m]
+            q_new, scale, why, reached = self._reach.joints(candidate, self._q_cmd, None, dt)
+            if q_new is not None:
+                self._q_cmd = q_new
+                self._setpoint = frozen_array(candidate) if scale == 1.0 else reached  # type: ignore[assignment]
+                r.moved_m += step_m * scale
+                notes.append(f"collision: retracting ({r.moved_m * 1e3:.1f} of {RETRACT_DISTANCE_M * 1e3:g} mm)")
+                return
+            notes.append(why)
+        self._end_retract()
 
     def _apply_request(self, request: ControlRequest) -> None:
         """Mode switch (re-anchor, preset gains unless given) and gains (bumpless); validated types only."""
@@ -160,6 +210,9 @@ class Controller(ControllerCore):
         self._fault_tuple = tuple(self._faults)
         self._need_anchor = True
 
+    def _retracting_status(self) -> CollisionStatus:
+        return replace(self._collision.status, retracting=True)
+
     def _bad_state_step(self) -> Step:
         self._q_cmd = self._last_good_q
         self._adm.reset()
@@ -187,5 +240,6 @@ class Controller(ControllerCore):
                 "replay": self._replay.status() if self._replay.active else None,
                 "fixture_distance_m": self._fixtures.distance_m(self._p),
                 "stability": self._guard.state,
+                "collision": self._collision.status if self._retract is None else self._retracting_status(),
             }
         )

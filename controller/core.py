@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 
 from controller.admittance import Admittance
+from controller.collision import CollisionDetector
+from controller.collision_values import CollisionSetting
 from controller.commands import FixturesConfig, ReplayChunk, ReplayCommand, ReplayStart
 from controller.config import ControllerConfig
 from controller.fixtures import Fixtures
@@ -15,6 +17,7 @@ from controller.kinematics import ArmModel
 from controller.modes import DEFAULT_MODE, preset_gains
 from controller.reach import Reach
 from controller.replay import Replay, replay_gains
+from controller.retract import Retract
 from controller.stability import SWING_CURRENT_N, SWING_N, StabilityGuard
 from controller.types import Gains, ModeCommand, axis_index
 from hardware.base import Fault, frozen_array
@@ -68,6 +71,12 @@ class ControllerCore:
         swing = SWING_N if cfg.force_source == "sensor" else SWING_CURRENT_N
         self._guard = StabilityGuard(self._gains, swing_n=swing)  # controller.stability
         self._min_mass = min(self._gains.mass_kg)
+        #: Whole-arm contact detection (controller.collision) and the retract reflex in progress (or None).
+        cur = self._force.current
+        self._collision = CollisionDetector(arm.nq, cfg, cur.lam2, cur.band_nm.tolist())
+        self._force.watch_currents = self._collision.enabled
+        self._retract: Retract | None = None
+        self._joint_names = tuple(j.name for j in arm.description.joints)
 
     # --- public state ------------------------------------------------------------------------------
     @property
@@ -93,6 +102,32 @@ class ControllerCore:
         self._fault_tuple = ()
         self._need_anchor = True
         self._replay.cancel()
+        self._retract = None
+        self._collision.reset()
+
+    @property
+    def collision(self) -> CollisionSetting:
+        """Whole-arm contact detection's setting in force (``CollisionSetting``)."""
+        return self._collision.setting
+
+    def set_collision(self, setting: CollisionSetting) -> None:
+        """Whole-arm contact detection on or off, its reflex and sensitivity (``CollisionSetting``). A retraction in
+        progress ends at once, latching its fault (it is a reflex to a contact that happened)."""
+        if not isinstance(setting, CollisionSetting):
+            raise ValueError(f"setting must be a CollisionSetting, got {type(setting).__name__}")
+        self._collision.set(setting)
+        self._force.watch_currents = setting.enabled
+        self._end_retract()
+
+    def _end_retract(self) -> None:
+        """A retraction in progress ends: its ``collision`` fault latches (the controller's ``_latch``)."""
+        r = self._retract
+        if r is not None:
+            self._retract = None
+            self._latch("collision", r.done_message(), r.t_s)
+
+    def _latch(self, code: str, message: str, t_s: float) -> None:
+        raise NotImplementedError  # controller.controller.Controller
 
     def tare(self) -> None:
         """Restart the force sensor's bias average (the hand must be free)."""
@@ -103,8 +138,12 @@ class ControllerCore:
         return self._force.payload_kg
 
     def set_payload(self, mass_kg: float) -> None:
-        """The mass the hand holds [kg] (``PayloadConfig``): both force estimates take its weight out."""
+        """The mass the hand holds [kg] (``PayloadConfig``): both force estimates take its weight out (the sensor's at
+        once, the observer's through its lag: the contact detector's copy of the sensor's force moves like it)."""
+        before = self._force.sensor.force_n.tolist()
         self._force.set_payload(mass_kg)
+        after = self._force.sensor.force_n.tolist()
+        self._collision.shift([a - b for a, b in zip(after, before, strict=True)])
 
     def rebias(self, reanchor: bool = True) -> None:
         """Re-tare the wrist sensor at the present pose (``SensorRebias``). The tare zeroes the force the

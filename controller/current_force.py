@@ -116,6 +116,8 @@ class CurrentForce:
         self._tau = [0.0] * n  # the observer's estimate of the external joint torque, before the dead zone [N m]
         self._residual = [0.0] * n
         self._blind = list(self._band)  # what the estimate cannot see at rest: the dead zone's width now [N m]
+        #: ``_tau`` itself (updated in place by each update): the contact detector reads it.
+        self.tau_live = self._tau
         self._dir = [0.0] * n  # direction of each joint's last motion (+1, -1; 0 before it moved)
         self._anchor_q = [0.0] * n  # the play operator's anchor (set at the first update)
         self._v_f, self._p0, self._integral, self._zeros = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
@@ -127,6 +129,7 @@ class CurrentForce:
             self._dir, self._anchor_q, self._blind, self._tau, self._integral, self._p0, self._residual, self._v_f,
         )  # fmt: skip
         self._started, self._gain, self._alpha_dt, self._alpha = False, self.observer_gain_per_s, -1.0, 1.0
+        self.gain_per_tick = 0.0
         self._lam2_eye = self.lam2 * np.eye(len(self.rows))
         self._task_rows, self._all_rows = arm.task_rows, arm.task_rows == (0, 1, 2)
         self._task_sel: slice | np.ndarray = slice(0, 3) if self._all_rows else self.rows
@@ -181,7 +184,8 @@ class CurrentForce:
         """New filtered estimate (3,) [N] (read-only) from q, dq, currents (nq,) and J (6, nq) at q."""
         if not self._all_rows or self.arm.chain is None:
             return self._update(q, dq, current_a, J, dt_s)
-        self._period(dt_s)  # the whole update in one compiled call (_update's steps)
+        if dt_s != self._alpha_dt:  # the whole update in one compiled call (_update's steps)
+            self._period(dt_s)
         started, self._started = self._started, True
         w = self.payload_weight_n.tolist() if self._payload else None
         detectable, solved = _chain.current_force(
@@ -244,6 +248,7 @@ class CurrentForce:
             self._alpha, self._alpha_dt = lowpass_alpha(self.cutoff_hz, dt_s), dt_s
             self._v_alpha = lowpass_alpha(VELOCITY_CUTOFF_HZ, dt_s)
             self._gain = min(self.observer_gain_per_s, OBSERVER_GAIN_PER_PERIOD / dt_s)
+            self.gain_per_tick = self._gain * dt_s  # the observer's step toward the external torque per tick
             self._started = False
 
     def _filtered(self, x: list[float]) -> np.ndarray:

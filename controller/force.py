@@ -53,6 +53,8 @@ class SensorForce:
         self.taring = True
         self._alpha_dt = -1.0
         self._alpha = 1.0
+        #: The low-pass's gain per tick in force (past the tare).
+        self.alpha = 1.0
 
     @property
     def bias_n(self) -> np.ndarray:
@@ -91,6 +93,7 @@ class SensorForce:
             return self.force_n
         if dt_s != self._alpha_dt:
             self._alpha, self._alpha_dt = lowpass_alpha(self.cutoff_hz, dt_s), dt_s
+            self.alpha = self._alpha
         force = self.force_n = np.frombuffer(
             _chain.sensor_force(R_base_ee, wrench, self._bias, self._weight, self.force_n, self._alpha)
         )

@@ -40,6 +40,11 @@ class ForcePipeline:
         self.cross = ForceCrossCheck(cfg.cross_check_n, cfg.cross_check_s) if both else None
         self._settle_s = cfg.current_settle_s
         self._enabled_at_s = math.nan
+        #: With the sensor as the source, run the current observer even without the cross-check (the whole-arm
+        #: contact detector reads its external joint torque).
+        self.watch_currents = False
+        #: The current observer ran in the last ``estimate`` (its ``tau``, ``blind`` are this tick's).
+        self.observed = False
 
     @property
     def payload_kg(self) -> float:
@@ -78,21 +83,31 @@ class ForcePipeline:
             sensor = self.sensor
             force = sensor.update(self.arm.ee_rotation, state.wrench, dt_s)
             detectable = not sensor.taring
+            if self.cross is not None:
+                self._cross_check(state, force, J, dt_s, notes)
+            elif self.watch_currents:
+                self.observed = self._drives_settled(state) and not sensor.taring
+                if self.observed:
+                    self.current.update(state.q_rad, state.dq_rad_s, state.current_a, J, dt_s)
+                else:
+                    self.current.tare()
         elif self._drives_settled(state):
             force = self.current.update(state.q_rad, state.dq_rad_s, state.current_a, J, dt_s)
             detectable = self.current.detectable
+            self.observed = True
         else:
             self.current.tare()
             force, detectable = _ZERO3, False
-        if self.cross is not None:
-            self._cross_check(state, force, J, dt_s, notes)
+            self.observed = False
         return force, detectable
 
     def _cross_check(self, state: ArmState, sensor_n: np.ndarray, J: np.ndarray, dt_s: float, notes: list[str]) -> None:
         """The force from currents alongside the sensor's, and the drift alarm (``controller.crosscheck``)."""
         cross, cur = self.cross, self.current
         assert cross is not None
-        if not self._drives_settled(state):
+        settled = self._drives_settled(state)
+        self.observed = settled and not self.sensor.taring
+        if not settled:
             cur.tare()
             cross.reset()
             return

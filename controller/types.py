@@ -15,6 +15,7 @@ from typing import Literal, get_args
 
 import numpy as np
 
+from controller.collision_values import CollisionStatus
 from hardware.base import ArmState, Fault
 from hardware.values import Vec3, check_vec3
 
@@ -199,7 +200,8 @@ class Step:
     (``PayloadConfig``) whose weight both estimates take out [kg]; replay: the running replay (the state's
     mode then reads "replay"), None otherwise; fixture_distance_m: the measured hand's
     signed distance to the nearest virtual fixture [m], negative inside a forbidden region (None without
-    fixtures); stability: the stability guard's state.
+    fixtures); stability: the stability guard's state; collision: the whole-arm contact detector's state
+    (``controller.collision``; None from a step that did not run it).
     """
 
     q_cmd_rad: np.ndarray
@@ -219,6 +221,7 @@ class Step:
     replay: ReplayStatus | None = None
     fixture_distance_m: float | None = None
     stability: StabilityState = StabilityState()
+    collision: CollisionStatus | None = None
 
 
 #: Step's field names, in order (``step_of`` must be given every one).

@@ -21,6 +21,7 @@ from pydantic_settings import (
     TomlConfigSettingsSource,
 )
 
+from controller.collision_values import THRESHOLD_BOUNDS_NM, CollisionReaction
 from controller.config import CONFIG_BOUNDS, ControllerConfig
 from controller.kinematics import ArmModel
 from controller.types import ForceSource
@@ -102,6 +103,17 @@ class Settings(BaseSettings):
     #: Estimate the force from currents beside the wrist sensor's, their difference and the drift alarm
     #: (``controller.crosscheck``). None = on whenever the sensor is the force source (a sensor is there).
     cross_check: bool | None = None
+    #: Whole-arm contact detection (``controller.collision``; README "Whole-arm contact"): on at start, its reflex
+    #: ('stop' or 'retract') and sensitivity (the operator changes them with ``PUT /api/collision``); per-joint
+    #: thresholds [N m] replacing the friction band's (None: from the band); the hand threshold [N] (None: the
+    #: controller's default).
+    collision: bool = True
+    collision_reaction: CollisionReaction = "stop"
+    collision_sensitivity: Annotated[float, _config_bounds("collision_sensitivity")] = 1.0
+    collision_threshold_nm: (
+        tuple[Annotated[float, Field(ge=THRESHOLD_BOUNDS_NM[0], le=THRESHOLD_BOUNDS_NM[1])], ...] | None
+    ) = None
+    collision_hand_n: Annotated[float | None, _config_bounds("collision_hand_n")] = None
     #: With a payload configured, enable is refused while the sensor measures a mass this far from it [kg].
     payload_tolerance_kg: Annotated[float, _config_bounds("payload_tolerance_kg")] = 0.5
     token: SecretStr | None = None
@@ -246,7 +258,14 @@ def load_settings(config_path: str | Path | None = None, **overrides: object) ->
 
 
 #: Controller settings that ``Settings`` may override (None there = the controller's default).
-CONTROLLER_OVERRIDES = ("deadband_n", "force_limit_n", "current_observer_per_s", "current_cutoff_hz")
+CONTROLLER_OVERRIDES = (
+    "deadband_n",
+    "force_limit_n",
+    "current_observer_per_s",
+    "current_cutoff_hz",
+    "collision_threshold_nm",
+    "collision_hand_n",
+)
 
 
 def control_rate_hz(settings: Settings) -> float:
@@ -262,6 +281,9 @@ def controller_config(settings: Settings) -> ControllerConfig:
         force_source=settings.force_source,
         cross_check=cross,
         payload_tolerance_kg=settings.payload_tolerance_kg,
+        collision=settings.collision,
+        collision_reaction=settings.collision_reaction,
+        collision_sensitivity=settings.collision_sensitivity,
         **overrides,
     )
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from controller.collision_values import CollisionSetting
 from controller.commands import (
     ArmCommand,
     Command,
@@ -36,6 +37,7 @@ COMMAND_TYPES: tuple[type, ...] = (
     FixturesConfig,
     StabilitySetting,
     DriveFault,
+    CollisionSetting,
     Obstacle,
 )
 
