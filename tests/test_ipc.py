@@ -13,6 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from controller.collision_values import CollisionSetting
 from controller.commands import (
     ArmCommand,
     FixtureBox,
@@ -59,6 +60,8 @@ COMMANDS = [
     ),
     FixturesConfig(),
     StabilitySetting(False),
+    CollisionSetting(True, "retract", 2.5),
+    CollisionSetting(False, "stop", 0.25),
     DriveFault(3, "heartbeat_loss"),
 ]
 
@@ -265,17 +268,16 @@ def test_codec_refuses_types_without_a_layout() -> None:
 
 def test_texts_that_do_not_fit_are_dropped_whole() -> None:
     from hardware.base import Fault
-    from server.ipc.state import TEXT_BYTES, _encode_texts
-    from server.ipc.state_decode import _decode_texts
+    from server.ipc.state_texts import TEXT_BYTES, decode_texts, encode_texts
 
     faults = tuple(Fault(f"code{i}", "x" * 1000, float(i), "loop") for i in range(20))
-    data = _encode_texts((), faults[:2], faults, ("a note",))
+    data = encode_texts((), faults[:2], faults, ("a note",), "link3")
     assert len(data) <= TEXT_BYTES
-    groups, notes = _decode_texts(data)
-    assert notes == ()  # the note did not fit after the faults: dropped whole
-    got = groups["l"]
+    texts = decode_texts(data)
+    assert texts.notes == () and texts.link == "link3"  # the note did not fit after the faults: dropped whole
+    got = texts.every
     assert 3 <= len(got) < 20 and [f.code for f in got] == [f"code{i}" for i in range(len(got))]
-    assert all(len(f.message) == 300 for f in got) and groups["s"] == got[:2] and groups["a"] == ()
+    assert all(len(f.message) == 300 for f in got) and texts.step == got[:2] and texts.arm == ()
 
 
 def test_a_new_console_is_a_lost_console_even_when_it_came_up_in_time() -> None:

@@ -33,6 +33,7 @@ ENDPOINTS: list[tuple[str, str, dict | None]] = [  # type: ignore[type-arg]
     ("POST", "/api/replay/stop", None),
     ("PUT", "/api/fixtures", {"planes": [], "box": None}),
     ("PUT", "/api/stability", {"enabled": True}),
+    ("PUT", "/api/collision", {"enabled": True, "reaction": "stop", "sensitivity": 1.0}),
     ("POST", "/api/control/renew", None),
     ("POST", "/api/control/release", None),
 ]

@@ -20,6 +20,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from controller.collision_values import COLLISION_REACTIONS, CollisionStatus
 from controller.types import (
     AXES,
     MODES,
@@ -84,8 +85,10 @@ def _snapshot(
     replay: bool,
     fixture: float | None,
     texts: int,
+    collision: int = 0,
 ) -> Snapshot:
-    """A snapshot with random numbers; cross: "both" (the two estimates), "none", or "half" (one of them: not sent)."""
+    """A snapshot with random numbers; cross: "both" (the two estimates), "none", or "half" (one of them: not sent);
+    collision: 0 none, 1 the detector's state without a hit link, 2 with one."""
     faults = tuple(Fault(f"code{i}", f"message {i} ünï", float(i), "loop") for i in range(texts))
     arm = ArmState(
         t_s=_number(rng),
@@ -116,6 +119,9 @@ def _snapshot(
         replay=ReplayStatus(rng.randint(0, 2**31), rng.choice(REPLAY_PHASES), _number(rng)) if replay else None,
         fixture_distance_m=fixture,
         stability=StabilityState(rng.random() < 0.5, rng.random() < 0.5, _number(rng), _number(rng)),
+        collision=_collision(rng, nq, rng.choice(("hand", f"link{nq}", "link1")) if collision == 2 else None)
+        if collision
+        else None,
     )
     rate, achieved, mean, p99, jitter, tick99 = (_number(rng) for _ in range(6))
     overruns, ticks = rng.randint(0, 2**40), rng.randint(0, 2**40)
@@ -133,6 +139,18 @@ def _snapshot(
         period_s=_number(rng),
         compute_s=_number(rng),
     )
+
+
+def _floats(rng: random.Random, n: int) -> tuple[float, ...]:
+    return tuple(_number(rng) for _ in range(n))
+
+
+def _collision(rng: random.Random, nq: int, link: str | None) -> CollisionStatus:
+    flag = [rng.random() < 0.5 for _ in range(3)]
+    return CollisionStatus(
+        flag[0], flag[1], rng.choice(COLLISION_REACTIONS), _number(rng), _number(rng),
+        _floats(rng, nq), _floats(rng, nq), _number(rng), _number(rng), link, flag[2],
+    )  # fmt: skip
 
 
 def _assert_same(kernel: StatePacker, reference: StatePacker, snap: Snapshot, world: SimWorld | None) -> None:
@@ -161,7 +179,8 @@ def test_every_combination_of_optional_parts_packs_the_same_bytes() -> None:
     rng = random.Random(20261222)
     kernel, reference = StatePacker(pid=4321), StatePacker(pid=4321)
     for i, (nq, wrench, cross, replay, fixture, world) in enumerate(CASES):
-        snap = _snapshot(rng, nq, wrench=wrench, cross=cross, replay=replay, fixture=fixture, texts=i % 4)
+        kw = {"texts": i % 4, "collision": i % 3}
+        snap = _snapshot(rng, nq, wrench=wrench, cross=cross, replay=replay, fixture=fixture, **kw)
         _assert_same(kernel, reference, snap, WORLDS[i % len(WORLDS)] if world else None)
 
 
@@ -172,7 +191,8 @@ def test_random_sequences_pack_the_same_bytes(seed: int) -> None:
     for _ in range(150):
         nq, wrench, cross, replay, fixture, world = rng.choice(CASES)
         fixture = _number(rng) if fixture is not None and rng.random() < 0.5 else fixture
-        snap = _snapshot(rng, nq, wrench=wrench, cross=cross, replay=replay, fixture=fixture, texts=rng.randint(0, 3))
+        kw = {"texts": rng.randint(0, 3), "collision": rng.randint(0, 2)}
+        snap = _snapshot(rng, nq, wrench=wrench, cross=cross, replay=replay, fixture=fixture, **kw)
         _assert_same(kernel, reference, snap, rng.choice(WORLDS) if world else None)
 
 
@@ -194,6 +214,39 @@ def test_the_packed_sample_decodes_to_its_numbers() -> None:
     assert got.step.replay == ReplayStatus(12, "path", 0.75)
     assert got.step.fixture_distance_m is not None and math.copysign(1.0, got.step.fixture_distance_m) == -1.0
     assert got.faults == snap.faults and got.step.notes == snap.step.notes
+    assert got.step.collision is None  # absent: not sent
+
+
+def test_the_contact_detectors_state_decodes_to_its_values() -> None:
+    """``Step.collision`` crosses whole: its flags, its reaction, its nq-long residual and thresholds (the padding
+    not read back), its four numbers and its hit link (among the texts), and a cleared link clears."""
+    snap = _snapshot(random.Random(11), 5, wrench=False, cross="none", replay=False, fixture=None, texts=1)
+    hit = CollisionStatus(
+        True, True, "retract", 1.5, 2.0, (0.1, -2.5, 7.0, 0.0, -0.0), (3.0, 3.5, 4.0, 1.0, 0.5), 42.0, 60.0,
+        "link3", True,
+    )  # fmt: skip
+    packer, decoder = StatePacker(pid=3), StateDecoder("sim")
+    got = decoder.decode(packer.pack(replace(snap, step=replace(snap.step, collision=hit)))).snapshot
+    c = got.step.collision
+    assert c is not None and (c.enabled, c.armed, c.reaction, c.retracting, c.link) == (
+        True,
+        True,
+        "retract",
+        True,
+        "link3",
+    )
+    assert (c.sensitivity, c.margin, c.hand_n, c.hand_threshold_n) == (1.5, 2.0, 42.0, 60.0)
+    assert (c.residual_nm, c.threshold_nm) == (hit.residual_nm, hit.threshold_nm)  # nq long: no padding read back
+    assert math.copysign(1.0, c.residual_nm[4]) == -1.0 and got.faults == snap.faults
+    off = replace(hit, enabled=False, armed=False, reaction="stop", link=None, retracting=False)
+    c = decoder.decode(packer.pack(replace(snap, step=replace(snap.step, collision=off)))).snapshot.step.collision
+    assert c is not None and (c.enabled, c.armed, c.reaction, c.retracting, c.link) == (
+        False,
+        False,
+        "stop",
+        False,
+        None,
+    )
 
 
 # --- the kernel's refusals --------------------------------------------------------------------------------------

@@ -15,6 +15,7 @@ import contextlib
 import re
 import time
 
+from controller.collision_values import CollisionSetting
 from controller.commands import ArmCommand, Command, SensorRebias
 from controller.modes import preset_gains
 from controller.types import AXES, ControlRequest, Gains, ModeCommand
@@ -160,6 +161,15 @@ class PanelActions:
             self._refuse(client_id, self.sessions.get(client_id), "Restore gains: no snapshot from the loop yet")
             return
         self.send(client_id, ControlRequest(gains=preset_gains(snap.step.mode)), "Restore gains")
+
+    def set_collision(self, client_id: int, enabled: bool, reaction: str, sensitivity: float) -> None:
+        """Whole-arm contact detection's setting (``PUT /api/collision``'s command)."""
+        try:
+            cmd = CollisionSetting(enabled, reaction, sensitivity)  # type: ignore[arg-type]
+        except ValueError as e:
+            self._refuse(client_id, self.sessions.get(client_id), f"Contact detection: {e}{UNCHANGED}")
+            return
+        self.send(client_id, cmd, "Contact detection")
 
     def arm_action(self, client_id: int, action: str) -> None:
         s = self.sessions.get(client_id)

@@ -259,6 +259,9 @@ class ConsolePage:
     def rebias(self, client_id: int) -> None:
         self.actions.rebias(client_id)
 
+    def set_collision(self, client_id: int, enabled: bool, reaction: str, sensitivity: float) -> None:
+        self.actions.set_collision(client_id, enabled, reaction, sensitivity)
+
     def add_plane(self, client_id: int, name: str, point_m: Vec3, normal: Vec3) -> None:
         self.actions.add_plane(client_id, name, point_m, normal)
 

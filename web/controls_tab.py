@@ -1,5 +1,6 @@
 """The Controls tab of one browser's panel: mode, axis, push target; stiffness, damping, mass; the mode's own
-gains; enable and disable; recording. Its handles are the panel's (``web.panel.ClientPanel`` keeps them).
+gains; contact detection (``web.collision_panel``); enable and disable; recording. Its handles are the panel's
+(``web.panel.ClientPanel`` keeps them).
 
 Numbers are entered raw (no min/max in the browser, which would clamp -5 to 0 or drop 500000 silently): the
 page checks each against the bounds the API uses and refuses a bad one with a message naming them, changing
@@ -17,6 +18,7 @@ from typing import Any, Protocol
 import viser
 
 from controller.types import AXES, MODES
+from web.collision_panel import CollisionActions, CollisionControls
 
 #: The stiffness slider spans 10^LOG_K_MIN .. 10^LOG_K_MAX N/m; below LOG_K_ZERO_BELOW it means K = 0.
 LOG_K_MIN, LOG_K_ZERO_BELOW, LOG_K_MAX = 0.4, 1.0, 5.0
@@ -41,7 +43,7 @@ def slider_from_k(k_n_per_m: float) -> float:
     return round(min(LOG_K_MAX, math.log10(k_n_per_m)), 2)
 
 
-class TabActions(Protocol):
+class TabActions(CollisionActions, Protocol):
     """What the tab asks of the page (``web.panel.Actions`` has all of it)."""
 
     def set_mode(self, client_id: int, mode: str, axis: str, target_force_n: float) -> None: ...
@@ -97,6 +99,7 @@ class ControlsTab:
         self.mass.on_update(on(lambda e: a.set_gains(cid, "mass_kg", tuple(e.target.value))))
         self.restore = keep(gui.add_button("Restore the gains of hold", icon=viser.Icon.ARROW_BACK_UP))
         self.restore.on_click(on(lambda e: a.restore_gains(cid)))
+        self.collision = CollisionControls(gui, cid, a, on, keep)
         with gui.add_folder("Arm"):
             self.enable = keep(gui.add_button("Enable", color="green", icon=viser.Icon.PLAYER_PLAY))
             self.disable = keep(gui.add_button("Disable", icon=viser.Icon.PLAYER_PAUSE))

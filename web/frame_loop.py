@@ -125,6 +125,8 @@ class FrameLoop:
             self._push_plots(sessions, snap.t_s)
         if self.status.due(now):
             self.status.run(sessions, snap)
+            with self.server.atomic():
+                self.scene.hit.show(snap)  # the contact detector's hit link, red until reset (web.link_highlight)
             if self.teach is not None:
                 self.teach.update(snap)
 

@@ -23,6 +23,7 @@ from typing import Any, Protocol
 import viser
 
 from controller.types import Gains, Snapshot
+from web.collision_panel import NO_DETECTOR
 from web.controls_tab import ControlsTab, TabActions, slider_from_k
 from web.fixtures_editor import FixtureActions, FixturesEditor
 from web.layout import STRIP_ID, dom_id, masked_css, page_css
@@ -88,6 +89,8 @@ class ClientPanel:
         self.k_slider, self.k_number, self.enable, self.disable = c.k_slider, c.k_number, c.enable, c.disable
         self.rec_info = c.rec_info
         with tabs.add_tab("Plots", viser.Icon.CHART_LINE):
+            #: The contact detector's residuals against their thresholds (``web.collision_panel``, the status pass).
+            self.collision_bars = gui.add_html(NO_DETECTOR)
             self.plots = PlotsView(gui, info.nq)
         with tabs.add_tab("Faults", viser.Icon.ALERT_TRIANGLE):
             self.faults = gui.add_markdown("No faults.")
@@ -96,7 +99,8 @@ class ClientPanel:
         if info.simulated:
             with tabs.add_tab("Sim world", viser.Icon.WORLD):
                 self._build_world()
-        hidden = [dom_id(s) for s in self.k_slider]
+        # The sliders' companion number boxes are hidden (viser 1.1 leaves them enabled on a disabled slider).
+        hidden = [dom_id(s) for s in (*self.k_slider, c.collision.sensitivity)]
         gui.add_html(page_css(dom_id(self.stop), dom_id(self.reset), hidden), order=-1)
         self.set_owned(False)
 
@@ -200,5 +204,6 @@ class ClientPanel:
         label = f"Restore the gains of {mode_text(snap)}"
         if self.controls.restore.label != label:
             self.controls.restore.label = label
+        self.controls.collision.show(snap.step.collision, lambda h, v: self._assign(h, v, now))
         if self.rebias.visible != snap.step.force_drift:
             self.rebias.visible = snap.step.force_drift

@@ -20,6 +20,7 @@ from viser.extras import ViserUrdf
 from controller.kinematics import ArmModel
 from controller.types import Snapshot
 from hardware.world import Payload, Wall
+from web.link_highlight import LinkHighlight
 
 #: Length of the force arrow at the force limit [m].
 ARROW_LENGTH_AT_LIMIT_M = 0.5
@@ -104,6 +105,8 @@ class ArmScene:
             path.write_text(arm.to_urdf())
             self.urdf = ViserUrdf(server, path, root_node_name="/arm")
         self.joint_names = self.urdf.get_actuated_joint_names()
+        #: The contact detector's hit link in red (``web.link_highlight``; ViserUrdf's meshes, viser 1.1: ``_meshes``).
+        self.hit = LinkHighlight(scene, list(getattr(self.urdf, "_meshes", ())), f"link{arm.nq}")
         q0 = arm.home_q_rad
         self.urdf.update_cfg(q0)  # places every frame once (fixed joints stay there)
         self._joints = _revolute_joint_frames(self.urdf, list(self.joint_names))

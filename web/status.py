@@ -12,6 +12,7 @@ import numpy as np
 
 from controller.types import Snapshot
 from hardware.base import Fault
+from web.collision_panel import collision_line
 from web.fault_log import LoggedFault, wall_clock
 from web.fixtures_panel import stability_line
 
@@ -86,7 +87,7 @@ def mode_text(snap: Snapshot) -> str:
 
 def details_markdown(snap: Snapshot, backend: str) -> str:
     """What the status shows beyond the strip: backend, loop rate, p99 period, overruns, budget, force, payload,
-    the stability guard and the nearest fixture, and the step's notes."""
+    the stability guard and the nearest fixture, the contact detector, and the step's notes."""
     loop = snap.loop
     f = float(np.linalg.norm(snap.step.force_n))
     force = f"{f:.1f} N" if snap.step.force_detectable else f"< detectable ({f:.1f} N)"
@@ -97,7 +98,7 @@ def details_markdown(snap: Snapshot, backend: str) -> str:
     return (
         f"backend `{backend}` · loop {loop.achieved_rate_hz:.0f}/{loop.rate_hz:.0f} Hz · p99 period "
         f"{loop.period_p99_ms:.2f} ms · overruns {loop.overruns} · budget {loop.budget_used:.0%} (compute p99 "
-        f"{loop.compute_p99_ms:.2f} ms)  \n|F| {force}  \n{stability_line(snap)}"
+        f"{loop.compute_p99_ms:.2f} ms)  \n|F| {force}  \n{stability_line(snap)}  \n{collision_line(snap)}"
         + (f"  \n_{'; '.join(snap.step.notes)}_" if snap.step.notes else "")
     )
 

@@ -6,8 +6,8 @@ every browser for each new fault, open until the operator closes it or the fault
 notifies every browser when the stability guard starts or stops acting and when push mode finds no contact;
 renews the lease of each browser holding the lock (a connected holder keeps it) and notices a lease lost on the
 server side (taken over or expired); and writes the status strip (``web.strip``: a new one every pass, which is
-how the browser knows it is up to date), the details, the lock owner, the faults tab and the fixtures tab into
-every panel.
+how the browser knows it is up to date), the details, the lock owner, the faults tab, the contact detector's bars
+(``web.collision_panel``) and the fixtures tab into every panel.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from html import escape
 import viser
 
 from controller.types import Snapshot
+from web.collision_panel import bars_html
 from web.fault_log import FaultLog, LoggedFault, wall_clock
 from web.feedback import notify
 from web.fixtures_panel import FixturesView
@@ -100,6 +101,7 @@ class StatusPass:
         push_warning, push_new = self.push.update(snap)
         strip = strip_html(snap, self._facts(snap, owner, push_warning))
         details = details_markdown(snap, self.port.backend)
+        bars = bars_html(snap.step.collision)
         faults = faults_tab_markdown(self.fault_log.active(), self.fault_log.history())
         self.owner_text = owner_markdown(owner)
         for s in sessions:
@@ -113,7 +115,7 @@ class StatusPass:
                 notify(s, *event, color="orange")
             if push_new and push_warning:
                 notify(s, "Push: no contact", push_warning, color="orange")
-            self._show(s, strip, details, faults)
+            self._show(s, strip, details, faults, bars)
             s.panel.fixtures.show(config, names, snap.step.ee_position_m)
 
     def _toast(self, s: Session, e: LoggedFault) -> None:
@@ -131,10 +133,11 @@ class StatusPass:
                 with contextlib.suppress(Exception):  # its browser may have left
                     handle.remove()
 
-    def _show(self, s: Session, strip: str, details: str, faults: str) -> None:
+    def _show(self, s: Session, strip: str, details: str, faults: str, bars: str) -> None:
         p = s.panel
         p.status.content = strip  # every pass: a new strip tells the browser it is up to date
-        for handle, text in ((p.details, details), (p.owner, self.owner_text), (p.faults, faults)):
+        shown = ((p.details, details), (p.owner, self.owner_text), (p.faults, faults), (p.collision_bars, bars))
+        for handle, text in shown:
             if handle.content != text:
                 handle.content = text
 

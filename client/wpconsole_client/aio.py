@@ -54,6 +54,7 @@ class AsyncConsole(ConsoleBase):
     fixtures = async_method(api.fixtures)
     set_fixtures = async_method(api.set_fixtures)
     stability = async_method(api.stability)
+    set_collision = async_method(api.set_collision)
     teach_start = async_method(api.teach_start)
     teach_stop = async_method(api.teach_stop)
     taught_paths = async_method(api.taught_paths)

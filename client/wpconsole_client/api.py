@@ -132,7 +132,7 @@ def reset() -> Call[State]:
     return Call("POST", "/api/reset", _STATE)
 
 
-# --- payload, wrist sensor, fixtures, stability -------------------------------------------------------
+# --- payload, wrist sensor, fixtures, stability, contact detection ---------------------------------
 def payload(mass_kg: float) -> Call[State]:
     """Set the payload the hand holds [kg] (0: none); both force estimates take its weight out."""
     return Call("PUT", "/api/payload", _STATE, {"mass_kg": float(mass_kg)})
@@ -165,6 +165,22 @@ def set_fixtures(planes: Sequence[FixturePlane] = (), box: FixtureBox | None = N
 def stability(enabled: bool) -> Call[State]:
     """Turn the stability guard (raises the damping in a sustained oscillation) on or off."""
     return Call("PUT", "/api/stability", _STATE, {"enabled": bool(enabled)})
+
+
+def set_collision(
+    enabled: bool | None = None, reaction: str | None = None, sensitivity: float | None = None
+) -> Call[State]:
+    """Whole-arm contact detection on or off, its reflex (``"stop"``: latch the fault ``collision``; ``"retract"``:
+    back off 10 mm first) and its sensitivity (0.25-4; higher: lower thresholds). None keeps the value in force;
+    the state after it shows the setting (``State.collision``)."""
+    body: dict[str, Any] = {}
+    if enabled is not None:
+        body["enabled"] = bool(enabled)
+    if reaction is not None:
+        body["reaction"] = reaction
+    if sensitivity is not None:
+        body["sensitivity"] = float(sensitivity)
+    return Call("PUT", "/api/collision", _STATE, body)
 
 
 # --- teach and replay ----------------------------------------------------------------------------------

@@ -11,6 +11,8 @@
 - ``loop``, ``control``, ``stability``, ``replay`` -> ``loop_rate_hz``, ``loop_period_p99_ms`` ...;
   ``control_held``, ``control_owner``; ``stability_active`` ...; ``replay_id``, ``replay_phase``,
   ``replay_progress`` (None without a replay);
+- ``collision`` -> ``collision_enabled`` ... ``collision_link``, its per-joint lists as ``collision_residual_0_nm`` ...,
+  ``collision_threshold_0_nm`` ... (all None without a detector);
 - ``faults``, ``notes`` -> the fault codes (the notes) joined with ``;`` (empty: none);
 - every other field keeps its name (``tick``, ``mode``, ``enabled``, ``payload_kg``, ``fixture_distance_m`` ...).
 
@@ -23,7 +25,7 @@ import dataclasses
 from collections.abc import Iterable
 from typing import Any
 
-from wpconsole_client.types import ControlStatus, Gains, LoopStats, Replay, Stability, State
+from wpconsole_client.types import Collision, ControlStatus, Gains, LoopStats, Replay, Stability, State
 
 AXES = ("x", "y", "z")
 #: Vector fields in base axes: (column prefix, unit); a column is ``<prefix>_<axis>_<unit>``.
@@ -59,6 +61,27 @@ NESTED: dict[str, tuple[str, ...]] = {
     for name, cls in (("loop", LoopStats), ("control", ControlStatus), ("stability", Stability), ("replay", Replay))
 }
 assert tuple(f.name for f in dataclasses.fields(Gains)) == tuple(GAIN_VECTORS)
+#: The contact detector's per-joint lists: (field, column prefix, unit); a column is ``collision_<prefix>_<i>_<unit>``.
+COLLISION_JOINTS = (("residual_nm", "residual", "nm"), ("threshold_nm", "threshold", "nm"))
+#: Its other fields, one column each (``collision_<field>``).
+COLLISION_SCALARS = tuple(
+    f.name for f in dataclasses.fields(Collision) if f.name not in {name for name, _, _ in COLLISION_JOINTS}
+)
+
+
+def _collision_columns(n_joints: int) -> list[str]:
+    out = [f"collision_{k}" for k in COLLISION_SCALARS]
+    for _, prefix, unit in COLLISION_JOINTS:
+        out += [f"collision_{prefix}_{i}_{unit}" for i in range(n_joints)]
+    return out
+
+
+def _collision_row(value: Any) -> dict[str, Any]:
+    sub = value if isinstance(value, dict) else {}
+    row = {f"collision_{k}": sub.get(k) for k in COLLISION_SCALARS}
+    for name, prefix, unit in COLLISION_JOINTS:
+        row.update({f"collision_{prefix}_{i}_{unit}": v for i, v in enumerate(sub.get(name) or ())})
+    return row
 
 
 def state_columns(n_joints: int) -> list[str]:
@@ -82,6 +105,8 @@ def _columns_of(name: str, n_joints: int) -> Iterable[str]:
         return [f"{p}_{a}_{u}" for p, u in GAIN_VECTORS.values() for a in AXES]
     if name in NESTED:
         return [f"{name}_{k}" for k in NESTED[name]]
+    if name == "collision":
+        return _collision_columns(n_joints)
     return (name,)
 
 
@@ -102,6 +127,8 @@ def flatten_state(msg: dict[str, Any]) -> dict[str, Any]:
         elif name in NESTED:
             sub = value if isinstance(value, dict) else {}
             row.update({f"{name}_{k}": sub.get(k) for k in NESTED[name]})
+        elif name == "collision":
+            row.update(_collision_row(value))
         elif name == "faults":
             row[name] = ";".join(f.get("code", "") for f in value or ())
         elif name == "notes":

@@ -59,6 +59,7 @@ class Console(ConsoleBase):
     fixtures = sync_method(api.fixtures)
     set_fixtures = sync_method(api.set_fixtures)
     stability = sync_method(api.stability)
+    set_collision = sync_method(api.set_collision)
     teach_start = sync_method(api.teach_start)
     teach_stop = sync_method(api.teach_stop)
     taught_paths = sync_method(api.taught_paths)

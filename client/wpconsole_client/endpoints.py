@@ -51,6 +51,7 @@ METHODS: tuple[Callable[..., Call[Any]], ...] = (
     api.state, api.config, api.health, api.control_status,
     api.mode, api.gains, api.enable, api.disable, api.stop, api.reset,
     api.payload, api.identify_payload, api.rebias, api.fixtures, api.set_fixtures, api.stability,
+    api.set_collision,
     api.teach_start, api.teach_stop, api.taught_paths, api.taught_path, api.delete_path, api.replay, api.stop_replay,
     api.start_recording, api.stop_recording, api.recordings,
     api.sim_payload, api.sim_force, api.sim_wall,

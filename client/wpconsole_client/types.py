@@ -82,6 +82,27 @@ class Stability:
 
 
 @dataclass(frozen=True)
+class Collision:
+    """Whole-arm contact detection: on, watching now, its reflex (``stop`` / ``retract``) and sensitivity, the
+    friction band's multiplier; per joint the external torque no hand force explains and its threshold [N m]; the
+    hand force and its threshold [N]; the link the last contact was on (None: none since the last reset); whether
+    the ``retract`` reflex is backing off now."""
+
+    SCHEMA: ClassVar[str] = "CollisionOut"
+    enabled: bool
+    armed: bool
+    reaction: Literal["stop", "retract"]
+    sensitivity: float
+    margin: float
+    residual_nm: tuple[float | None, ...]
+    threshold_nm: tuple[float | None, ...]
+    hand_n: float | None
+    hand_threshold_n: float | None
+    link: str | None
+    retracting: bool
+
+
+@dataclass(frozen=True)
 class State:
     """One tick of the loop (``GET /api/state``, each sample of ``stream()``)."""
 
@@ -114,6 +135,8 @@ class State:
     fixture_distance_m: float | None
     stability: Stability
     replay: Replay | None = None
+    #: Whole-arm contact detection (None from a console whose controller does not run it).
+    collision: Collision | None = None
 
     @property
     def fault_codes(self) -> tuple[str, ...]:
@@ -287,7 +310,7 @@ class Ok:
 
 #: Every value above that mirrors a component of the console's OpenAPI document.
 ANSWERS: tuple[type, ...] = (
-    Fault, Gains, LoopStats, ControlStatus, Replay, Stability, State, Joint, GainsPreset, Config, ControlHealth,
-    Health, Lease, RecordingInfo, PayloadEstimate, FixturePlane, FixtureBox, Fixtures, TeachId, TaughtPath,
-    TaughtPathDetail, Ok,
+    Fault, Gains, LoopStats, ControlStatus, Replay, Stability, Collision, State, Joint, GainsPreset, Config,
+    ControlHealth, Health, Lease, RecordingInfo, PayloadEstimate, FixturePlane, FixtureBox, Fixtures, TeachId,
+    TaughtPath, TaughtPathDetail, Ok,
 )  # fmt: skip

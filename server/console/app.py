@@ -35,7 +35,7 @@ from server.console.headers import CORS_OPTIONS, ClientAddress, Hygiene
 from server.console.lag import LoopLag
 from server.console.limits import BodyLimit, ViewerLimit
 from server.console.page_gate import PageGate
-from server.console.routes import arm, control, fixtures, payload, recordings, sim, state, teach
+from server.console.routes import arm, collision, control, fixtures, payload, recordings, sim, state, teach
 from server.console.routes.deps import Served
 from server.console.shared_state import SharedState
 from server.console.ws import router as ws_router
@@ -76,7 +76,7 @@ def create_app(runtime: Served) -> FastAPI:
     app.add_middleware(ClientAddress)
     app.add_middleware(Hygiene)  # outermost of ours: every answer has its headers, a 413 or a 429 too
     _add_error_handlers(app)
-    for module in (state, control, arm, payload, sim, recordings, teach, fixtures):
+    for module in (state, control, arm, payload, sim, recordings, teach, fixtures, collision):
         app.include_router(module.router)
     app.include_router(ws_router)
     return app

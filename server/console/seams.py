@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+from controller.collision_values import CollisionSetting
 from controller.commands import (
     ArmCommand,
     Command,
@@ -44,6 +45,7 @@ LOOP_COMMANDS = (
     SensorRebias,
     FixturesConfig,
     StabilitySetting,
+    CollisionSetting,
     ReplayChunk,
     ReplayStart,
     ReplayStop,

@@ -2,9 +2,10 @@
 
 A lock-free deque (``append``/``popleft`` are atomic in CPython). ``take()`` merges the queued controller requests
 (``ControlRequest.merged``) and applies everything else in order: arm actions through the loop (``arm_action``:
-enable, disable, stop and reset change the loop's latches), payload, re-bias, replay, fixtures and stability
-settings to the controller, simulated-world values to the world (refused without one). Each command's future is
-answered by the loop after the tick that applied it: None, or ``CommandRefused`` with the reason.
+enable, disable, stop and reset change the loop's latches), payload, re-bias, replay, fixtures, stability and
+contact detection settings to the controller, simulated-world values to the world (refused without one). Each
+command's future is answered by the loop after the tick that applied it: None, or ``CommandRefused`` with the
+reason.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from typing import TYPE_CHECKING
 
+from controller.collision_values import CollisionSetting
 from controller.commands import (
     ArmCommand,
     Command,
@@ -88,6 +90,8 @@ class Inbox:
             why = ctl.set_fixtures(cmd)
         elif isinstance(cmd, StabilitySetting):
             ctl.set_stability(cmd.enabled)
+        elif isinstance(cmd, CollisionSetting):
+            ctl.set_collision(cmd)
         elif self._world is None:
             why = f"no simulated world on the {self._backend!r} backend"
         else:

@@ -6,6 +6,7 @@ from __future__ import annotations
 from concurrent.futures import Future
 from typing import Protocol
 
+from controller.collision_values import CollisionSetting
 from controller.commands import Command, FixturesConfig, ReplayCommand
 from controller.types import ControlRequest, Gains, ModeCommand, Snapshot, Step
 from hardware.base import ArmState
@@ -37,6 +38,13 @@ class ControllerLike(Protocol):
     def set_fixtures(self, config: FixturesConfig) -> str | None: ...
 
     def set_stability(self, enabled: bool) -> None: ...
+
+    def set_collision(self, setting: CollisionSetting) -> None: ...
+
+    @property
+    def collision(self) -> CollisionSetting:
+        """Whole-arm contact detection's setting in force."""
+        ...
 
 
 class LoopInbox(Protocol):

@@ -10,6 +10,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, Field
 
+from controller.collision_values import CollisionStatus
 from controller.commands import replay_id
 from controller.types import ControlStatus, Gains, ReplayStatus, Snapshot
 
@@ -65,6 +66,26 @@ class StabilityOut(BaseModel):
     stiffness_scale: float
 
 
+class CollisionOut(BaseModel):
+    """Whole-arm contact detection (``controller.collision``): on, watching now (drives enabled and settled), its
+    reflex and sensitivity, the friction band's multiplier (margin); per joint in the arm's order the external torque
+    no hand force explains and its threshold [N m]; the hand force's magnitude and its threshold [N]; the link the
+    last contact was on (``link1`` .. ``linkN``, ``hand``; null: none since the last reset); retracting: the
+    ``retract`` reflex is backing the set-point off."""
+
+    enabled: bool
+    armed: bool
+    reaction: Literal["stop", "retract"]
+    sensitivity: float
+    margin: float
+    residual_nm: list[float | None]
+    threshold_nm: list[float | None]
+    hand_n: float | None
+    hand_threshold_n: float | None
+    link: str | None
+    retracting: bool
+
+
 class StateOut(BaseModel):
     tick: int
     t_s: float | None
@@ -101,6 +122,8 @@ class StateOut(BaseModel):
     #: The hand's signed distance to the nearest virtual fixture [m], negative inside a forbidden region; null: none.
     fixture_distance_m: float | None
     stability: StabilityOut
+    #: Whole-arm contact detection's state; null from a controller that does not run it.
+    collision: CollisionOut | None = None
 
 
 def json_safe(value: Any) -> Any:
@@ -173,8 +196,31 @@ def state_dict(snap: Snapshot, control: ControlStatus) -> dict[str, Any]:
             "damping_scale": step.stability.damping_scale,
             "stiffness_scale": step.stability.stiffness_scale,
         },
+        "collision": _collision_dict(step.collision),
     }
 
 
 def _replay_dict(r: ReplayStatus | None) -> dict[str, Any] | None:
     return None if r is None else {"id": replay_id(r.key), "phase": r.phase, "progress": r.progress}
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def _collision_dict(c: CollisionStatus | None) -> dict[str, Any] | None:
+    if c is None:
+        return None
+    return {
+        "enabled": c.enabled,
+        "armed": c.armed,
+        "reaction": c.reaction,
+        "sensitivity": c.sensitivity,
+        "margin": c.margin,
+        "residual_nm": [_finite(float(x)) for x in c.residual_nm],
+        "threshold_nm": [_finite(float(x)) for x in c.threshold_nm],
+        "hand_n": _finite(c.hand_n),
+        "hand_threshold_n": _finite(c.hand_threshold_n),
+        "link": c.link,
+        "retracting": c.retracting,
+    }

@@ -3,8 +3,9 @@ into the same frozen ``Snapshot`` on the other side.
 
 Layout: integer header (tick, control pid, flags, mode, counters), a flat run of float64 (``FLOATS`` says
 which field sits where, one source for both directions), the simulated world as numbers
-(``server.ipc.codec``), and the fault and note texts. The texts change rarely: the packer re-encodes them
-only when the fault or note tuples change (identity first, then equality), so a tick costs one small
+(``server.ipc.codec``), and the texts: faults, notes, the contact detector's hit link (``server.ipc.state_texts``).
+The texts change rarely: the packer re-encodes them only when the fault or note tuples or the link change
+(identity first, then equality), so a tick costs one small
 ``struct.pack_into`` for the header and one call of the C kernel ``server.ipc._pack`` for the float run, which
 takes each field's value as it is (a float64 array, a tuple of floats, a float, None) — no JSON, no pickle, no
 list per field. ``StatePacker.pack_reference`` is the same packing in pure ``struct``, byte for byte.
@@ -27,6 +28,7 @@ from controller.types import (
 from hardware.base import Fault
 from hardware.world import ExternalForce, HandSpring, SimWorld
 from server.ipc import codec
+from server.ipc.state_texts import TEXT_BYTES, encode_texts
 
 #: Most joints a sample carries.
 MAX_JOINTS = 6
@@ -64,6 +66,9 @@ FLOATS: tuple[tuple[str, int], ...] = (
     ("stiffness_scale", 1),
     ("compute_p99_ms", 1),
     ("budget_used", 1),
+    ("collision_residual_nm", MAX_JOINTS),
+    ("collision_threshold_nm", MAX_JOINTS),
+    ("collision", 4),  # sensitivity, margin, hand_n, hand_threshold_n (CollisionStatus)
 )
 SLICES: dict[str, slice] = {}
 _at = 0
@@ -74,9 +79,6 @@ N_FLOATS = _at
 #: Numbers of the simulated world (``SimWorld`` through the codec) at its longest: every optional part present
 #: (a push with a duration, a hand spring with a target); a shorter world leaves the rest zero.
 N_WORLD = len(codec.encode(SimWorld(force=ExternalForce(duration_s=0.0), spring=HandSpring(target_m=(0.0, 0.0, 0.0)))))
-TEXT_BYTES = 2048
-#: A fault message or note is cut to this many characters in the sample (codes and sources never are).
-MESSAGE_CHARS = 300
 #: Flag bits.
 ARM_ENABLED, ARM_STOPPED, HAS_WRENCH, FORCE_DETECTABLE, ENABLED, STOPPED, HAS_WORLD, HAS_CROSS, FORCE_DRIFT = (
     1 << i for i in range(9)
@@ -84,11 +86,16 @@ ARM_ENABLED, ARM_STOPPED, HAS_WRENCH, FORCE_DETECTABLE, ENABLED, STOPPED, HAS_WO
 HAS_REPLAY = 1 << 9
 REPLAY_PHASES: tuple[ReplayPhase, ...] = ("approach", "path")
 HAS_FIXTURES, STABILITY_ENABLED, STABILITY_ACTIVE = (1 << i for i in range(10, 13))
-SEP_FIELD, SEP_ITEM = "\x1e", "\x1f"
+#: The contact detector's (``Step.collision``): present, its switch, watching, reaction ``retract``, retracting.
+HAS_COLLISION, COLLISION_ENABLED, COLLISION_ARMED, COLLISION_RETRACT, COLLISION_RETRACTING = (
+    1 << i for i in range(13, 18)
+)
 
 
 _ZERO3 = (0.0, 0.0, 0.0)
 _ZERO6 = (0.0,) * 6
+_ZERO_JOINTS = (0.0,) * MAX_JOINTS
+_ZERO4 = (0.0,) * 4
 
 
 class StateSample(ctypes.Structure):
@@ -109,28 +116,6 @@ class StateSample(ctypes.Structure):
         ("world", ctypes.c_double * N_WORLD),
         ("text", ctypes.c_char * TEXT_BYTES),
     ]
-
-
-def _encode_texts(
-    arm: tuple[Fault, ...], step: tuple[Fault, ...], every: tuple[Fault, ...], notes: tuple[str, ...]
-) -> bytes:
-    """Each fault of the snapshot once, tagged with where else it stands (a: the arm's, s: the step's),
-    then the notes; whole items only, as many as fit in ``TEXT_BYTES``."""
-    items = [
-        SEP_FIELD.join(
-            ("f" + "a" * (f in arm) + "s" * (f in step), f.code, f.message[:MESSAGE_CHARS], repr(f.t_s), f.source)
-        )
-        for f in every
-    ]
-    items += [SEP_FIELD.join(("n", note[:MESSAGE_CHARS])) for note in notes]
-    out, size = [], 0
-    for item in items:
-        data = item.encode("utf-8", "replace")
-        if size + len(data) + 1 > TEXT_BYTES:
-            break
-        out.append(data)
-        size += len(data) + 1
-    return SEP_ITEM.encode().join(out)
 
 
 #: The header's integers (tick .. text_len, as ``StateSample`` lays them out) then the float run: the reference
@@ -162,7 +147,7 @@ class StatePacker:
         #: The header and the float run as bytes: ``pack_into`` writes into a plain buffer faster than into ctypes.
         self._head_bytes = (ctypes.c_char * _HEAD_AND_FLOATS.size).from_buffer(self.sample)
         self._w = np.ctypeslib.as_array(self.sample.world)
-        self._texts: tuple[tuple[object, ...], ...] = ((), (), (), ())
+        self._texts: tuple[object, ...] = ((), (), (), (), None)
         self._text_version = 0  # the header's text_version and text_len (written with its other integers)
         self._text_len = 0
         self._world: SimWorld | None = None
@@ -179,7 +164,7 @@ class StatePacker:
         s, arm, step, st = self.sample, snap.arm, snap.step, snap.loop
         g, stab, mode = step.gains, step.stability, step.mode
         flags, cross = self._prepare(snap, world)
-        r = step.replay
+        r, c = step.replay, step.collision
         _pack.pack_floats(
             self._head_bytes, FLOATS_OFFSET, FLOATS,
             (  # one value per field, in FLOATS order; None: the field's slots zero
@@ -193,6 +178,8 @@ class StatePacker:
                 None if r is None else (r.key, REPLAY_PHASES.index(r.phase), r.progress),
                 step.fixture_distance_m,
                 stab.damping_scale, stab.stiffness_scale, st.compute_p99_ms, st.budget_used,
+                None if c is None else c.residual_nm, None if c is None else c.threshold_nm,
+                None if c is None else (c.sensitivity, c.margin, c.hand_n, c.hand_threshold_n),
             ),
         )  # fmt: skip
         # The header after the floats: a refused value leaves the sample's numbers as they were.
@@ -213,7 +200,8 @@ class StatePacker:
         nq = arm.q_rad.shape[0]
         pad = self._pad if len(self._pad) == MAX_JOINTS - nq else [0.0] * (MAX_JOINTS - nq)
         self._pad = pad
-        r, wrench, fixture = step.replay, arm.wrench, step.fixture_distance_m
+        r, wrench, fixture, c = step.replay, arm.wrench, step.fixture_distance_m, step.collision
+        c_pad = [0.0] * (MAX_JOINTS - (0 if c is None else len(c.residual_nm)))
         _HEAD_AND_FLOATS.pack_into(
             self._head_bytes, 0,
             snap.tick, self._pid, nq, flags, *self._mode_axis, st.overruns, st.ticks,
@@ -232,13 +220,16 @@ class StatePacker:
             *(_ZERO3 if r is None else (r.key, REPLAY_PHASES.index(r.phase), r.progress)),
             0.0 if fixture is None else fixture,
             stab.damping_scale, stab.stiffness_scale, st.compute_p99_ms, st.budget_used,
+            *(() if c is None else c.residual_nm), *c_pad,
+            *(() if c is None else c.threshold_nm), *c_pad,
+            *(_ZERO4 if c is None else (c.sensitivity, c.margin, c.hand_n, c.hand_threshold_n)),
         )  # fmt: skip
         return s
 
     def _prepare(self, snap: Snapshot, world: SimWorld | None) -> tuple[int, bool]:
         """What both packings share: the world's numbers and the texts (when they changed), the mode's indices;
         returns the flags and whether the cross-check's two fields are present (both, or neither is sent)."""
-        arm, step, mode, stab = snap.arm, snap.step, snap.step.mode, snap.step.stability
+        arm, step, mode, stab, c = snap.arm, snap.step, snap.step.mode, snap.step.stability, snap.step.collision
         if mode is not self._mode:
             self._mode, self._mode_axis = mode, (MODES.index(mode.mode), AXES.index(mode.axis))
         cross = step.force_difference_n is not None and step.force_current_n is not None
@@ -257,24 +248,38 @@ class StatePacker:
             | (STABILITY_ENABLED if stab.enabled else 0)
             | (STABILITY_ACTIVE if stab.active else 0)
         )
+        if c is not None:  # the contact detector: its booleans and reaction here, its link among the texts
+            flags |= (
+                HAS_COLLISION
+                | (COLLISION_ENABLED if c.enabled else 0)
+                | (COLLISION_ARMED if c.armed else 0)
+                | (COLLISION_RETRACT if c.reaction == "retract" else 0)
+                | (COLLISION_RETRACTING if c.retracting else 0)
+            )
         if world is not None and world is not self._world:
             self._world = world
             numbers = codec.encode(world)
             self._w[: len(numbers)] = numbers
             self._w[len(numbers) :] = 0.0
-        self._pack_texts(arm.faults, step.faults, snap.faults, step.notes)  # before the header: its text version
+        link = None if c is None else c.link
+        self._pack_texts(arm.faults, step.faults, snap.faults, step.notes, link)  # before the header: text version
         return flags, cross
 
     def _pack_texts(
-        self, arm: tuple[Fault, ...], step: tuple[Fault, ...], every: tuple[Fault, ...], notes: tuple[str, ...]
+        self,
+        arm: tuple[Fault, ...],
+        step: tuple[Fault, ...],
+        every: tuple[Fault, ...],
+        notes: tuple[str, ...],
+        link: str | None,
     ) -> None:
         old = self._texts
-        if arm is old[0] and step is old[1] and every is old[2] and notes is old[3]:
+        if arm is old[0] and step is old[1] and every is old[2] and notes is old[3] and link is old[4]:
             return
-        texts = (arm, step, every, notes)
+        texts = (arm, step, every, notes, link)
         self._texts = texts
         if texts == old:
             return
-        data = _encode_texts(*texts)
+        data = encode_texts(arm, step, every, notes, link)
         self._text_len, self._text_version = len(data), self._text_version + 1  # into the header with its integers
         self.sample.text = data

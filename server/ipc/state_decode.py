@@ -4,10 +4,12 @@ world once per change)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from controller.collision_values import CollisionStatus
 from controller.types import (
     AXES,
     MODES,
@@ -19,44 +21,33 @@ from controller.types import (
     StabilityState,
     Step,
 )
-from hardware.base import ArmState, Fault
+from hardware.base import ArmState
 from hardware.world import SimWorld
 from server.ipc import codec
 from server.ipc.state import (
     ARM_ENABLED,
     ARM_STOPPED,
+    COLLISION_ARMED,
+    COLLISION_ENABLED,
+    COLLISION_RETRACT,
+    COLLISION_RETRACTING,
     ENABLED,
     FORCE_DETECTABLE,
     FORCE_DRIFT,
+    HAS_COLLISION,
     HAS_CROSS,
     HAS_FIXTURES,
     HAS_REPLAY,
     HAS_WORLD,
     HAS_WRENCH,
     REPLAY_PHASES,
-    SEP_FIELD,
-    SEP_ITEM,
     SLICES,
     STABILITY_ACTIVE,
     STABILITY_ENABLED,
     STOPPED,
     StateSample,
 )
-
-
-def _decode_texts(data: bytes) -> tuple[dict[str, tuple[Fault, ...]], tuple[str, ...]]:
-    faults: dict[str, list[Fault]] = {"a": [], "s": [], "l": []}
-    notes: list[str] = []
-    for item in data.decode("utf-8", "replace").split(SEP_ITEM) if data else ():
-        parts = item.split(SEP_FIELD)
-        if parts[0] == "n" and len(parts) == 2:
-            notes.append(parts[1])
-        elif parts[0].startswith("f") and len(parts) == 5:
-            fault = Fault(parts[1], parts[2], float(parts[3]), parts[4])
-            faults["l"].append(fault)
-            for tag in parts[0][1:]:
-                faults[tag].append(fault)
-    return {k: tuple(v) for k, v in faults.items()}, tuple(notes)
+from server.ipc.state_texts import Texts, decode_texts
 
 
 @dataclass(frozen=True)
@@ -74,7 +65,7 @@ class StateDecoder:
     def __init__(self, backend: str) -> None:
         self.backend = backend
         self._text_version = -1
-        self._texts: tuple[dict[str, tuple[Fault, ...]], tuple[str, ...]] = ({"a": (), "s": (), "l": ()}, ())
+        self._texts = Texts()
         self._world_key: bytes | None = None
         self._world: SimWorld | None = None
 
@@ -84,8 +75,8 @@ class StateDecoder:
         nq = int(s.nq)
         if s.text_version != self._text_version:
             self._text_version = s.text_version
-            self._texts = _decode_texts(bytes(s.text[: s.text_len]))
-        faults, notes = self._texts
+            self._texts = decode_texts(bytes(s.text[: s.text_len]))
+        texts = self._texts
         flags = int(s.flags)
 
         def joints(name: str) -> np.ndarray:
@@ -99,7 +90,7 @@ class StateDecoder:
             wrench=f[SLICES["wrench"]] if flags & HAS_WRENCH else None,
             enabled=bool(flags & ARM_ENABLED),
             stopped=bool(flags & ARM_STOPPED),
-            faults=faults["a"],
+            faults=texts.arm,
         )
         gains = Gains(
             mass_kg=tuple(f[SLICES["mass_kg"]]),  # type: ignore[arg-type]
@@ -115,8 +106,8 @@ class StateDecoder:
             force_detectable=bool(flags & FORCE_DETECTABLE),
             mode=ModeCommand(MODES[s.mode], AXES[s.axis], float(f[SLICES["target_force_n"].start])),
             gains=gains,
-            faults=faults["s"],
-            notes=notes,
+            faults=texts.step,
+            notes=texts.notes,
             force_difference_n=f[SLICES["force_difference_n"]] if flags & HAS_CROSS else None,
             force_drift=bool(flags & FORCE_DRIFT),
             force_current_n=f[SLICES["force_current_n"]] if flags & HAS_CROSS else None,
@@ -129,6 +120,7 @@ class StateDecoder:
                 damping_scale=float(f[SLICES["damping_scale"].start]),
                 stiffness_scale=float(f[SLICES["stiffness_scale"].start]),
             ),
+            collision=_collision(flags, joints, f, texts.link) if flags & HAS_COLLISION else None,
         )
         at = SLICES["rate_hz"].start
         rate, achieved, mean, p99, jitter, tick99 = (float(x) for x in f[at : at + 6])
@@ -144,7 +136,7 @@ class StateDecoder:
             step=step,
             enabled=bool(flags & ENABLED),
             stopped=bool(flags & STOPPED),
-            faults=faults["l"],
+            faults=texts.every,
             loop=stats,
             period_s=float(f[SLICES["period_s"].start]),
             compute_s=float(f[SLICES["compute_s"].start]),
@@ -163,3 +155,20 @@ class StateDecoder:
 def _replay(f: np.ndarray) -> ReplayStatus:
     key, phase, progress = f[SLICES["replay"]]
     return ReplayStatus(int(key), REPLAY_PHASES[int(phase)], float(progress))
+
+
+def _collision(flags: int, joints: Callable[[str], np.ndarray], f: np.ndarray, link: str | None) -> CollisionStatus:
+    sensitivity, margin, hand_n, hand_threshold_n = (float(x) for x in f[SLICES["collision"]])
+    return CollisionStatus(
+        enabled=bool(flags & COLLISION_ENABLED),
+        armed=bool(flags & COLLISION_ARMED),
+        reaction="retract" if flags & COLLISION_RETRACT else "stop",
+        sensitivity=sensitivity,
+        margin=margin,
+        residual_nm=tuple(joints("collision_residual_nm").tolist()),
+        threshold_nm=tuple(joints("collision_threshold_nm").tolist()),
+        hand_n=hand_n,
+        hand_threshold_n=hand_threshold_n,
+        link=link,
+        retracting=bool(flags & COLLISION_RETRACTING),
+    )

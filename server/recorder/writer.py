@@ -3,7 +3,8 @@ control thread.
 
 A ``Recording`` drains a loop ``Subscription`` (bounded, never blocks the loop) from its own thread: ``/state`` and
 ``/timing`` every tick, ``/faults`` when the fault set changes, ``/events`` (lock changes, start/stop, shutdown,
-``stability_active`` / ``stability_relaxed``, ``samples_dropped`` whenever a writer slower than the loop let the
+``stability_active`` / ``stability_relaxed``, ``collision`` / ``collision_cleared`` (``server.recorder.state_events``),
+``samples_dropped`` whenever a writer slower than the loop let the
 queue overflow; every command with its owner and outcome, ``server.console.audit``). Every channel's ``log_time``
 comes from one clock (``server.recorder.clock``): across a control-process restart too, marked by an
 ``arm_time_restarted`` event. Every write goes to the kernel at once, and a chunk is closed when it is full or holds
@@ -37,6 +38,7 @@ from server.ipc.bus import STOP_TIMEOUT_S
 from server.ipc.subscriptions import Subscription
 from server.recorder.clock import RecordingClock
 from server.recorder.reserved_file import ReservedFile
+from server.recorder.state_events import StateEvents
 
 CHUNK_SIZE = 256 * 1024
 #: A chunk is closed (written) once its first message is this old [s]: with the thread's 20 ms batches and the
@@ -115,7 +117,8 @@ class Recording:
             self._file.close()
             path.unlink(missing_ok=True)
             raise
-        self._chunks, self._ending, self._seq, self._drops_logged, self._stability_active = 0, False, 0, 0, False
+        self._chunks, self._ending, self._seq, self._drops_logged = 0, False, 0, 0
+        self._events = StateEvents()
         self._chunk_since: float | None = None  # monotonic time of the oldest message not yet in a written chunk
         self._last_fault_codes: tuple[str, ...] | None = None  # the first sample always writes /faults
         self._stop = threading.Event()
@@ -237,12 +240,8 @@ class Recording:
             self._last_fault_codes = codes
             faults = [{"code": f.code, "message": f.message, "t_s": f.t_s, "source": f.source} for f in snap.faults]
             self._add("/faults", {"t_s": snap.t_s, "tick": snap.tick, "faults": faults}, t_ns)
-        stab = snap.step.stability
-        if stab.active != self._stability_active:  # the guard's events travel in the state, like the faults
-            self._stability_active = stab.active
-            event = "stability_active" if stab.active else "stability_relaxed"
-            msg = {"event": event, "t_s": snap.t_s, "tick": snap.tick, "damping_scale": stab.damping_scale}
-            self._add("/events", msg, t_ns)
+        for event in self._events.of(snap):  # the guard's and the contact detector's, from the state
+            self._add("/events", event, t_ns)
 
     def _add(self, topic: str, msg: dict[str, Any], t_ns: int) -> None:
         """Write one message (``_check_room`` after a whole tick says whether the disk refused the file more room)."""
