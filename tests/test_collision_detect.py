@@ -10,7 +10,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from collision_rig import PERIOD_S, Rig, collision_fault, push_link
+from collision_rig import Rig, collision_fault, push_link
 
 from controller.collision_values import CollisionSetting
 from controller.commands import ArmCommand
@@ -185,5 +185,12 @@ def _forearm_point(rig: Rig, along_m: float) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(elbow.act(np.array([along_m, 0.0, 0.0]))), down / np.linalg.norm(down)
 
 
-def test_detection_runs_every_tick_at_1_khz() -> None:
-    assert PERIOD_S == 0.001
+def test_without_the_cross_check_the_sensor_still_has_the_observer_it_needs() -> None:
+    """The detector runs the current observer itself when the cross-check (which runs it too) is off."""
+    rig = Rig("sensor", cross_check=False)
+    try:
+        latency, message = detect(rig, FOREARM)
+        assert latency <= 0.020 and "collision on link3" in message
+        assert rig.snap.step.force_current_n is None  # no cross-check: its fields stay empty
+    finally:
+        rig.close()

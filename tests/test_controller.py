@@ -130,7 +130,7 @@ def test_workspace_guard_keeps_previous_setpoint_with_a_note() -> None:
 def test_speed_limits_per_tick() -> None:
     arm, ideal, ctl = _setup()
     _run(ideal, ctl, 60, FOLLOW)
-    ideal.set_external_force((-60.0, 60.0, 60.0))
+    ideal.set_external_force((-50.0, 50.0, 50.0))  # 87 N: under the 100 N hand threshold of contact detection
     steps = _run(ideal, ctl, 800)
     for a, b in itertools.pairwise(steps):
         assert np.all(np.abs(b.q_cmd_rad - a.q_cmd_rad) <= 0.9 * arm.max_speed_rad_s * DT + 1e-12)

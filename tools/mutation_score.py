@@ -28,6 +28,12 @@ _TICK = "server.control.tick.xǁLoopTickǁ"
 #: The safety-critical functions of each module, as mutmut mutant-name patterns.
 SCOPE: dict[str, list[str]] = {
     "controller/safety.py": ["controller.safety.*"],
+    # Whole-arm contact (issue 23): the detector, the retract reflex and the controller's use of both.
+    "controller/collision.py": ["controller.collision.*"],
+    "controller/retract.py": ["controller.retract.*"],
+    "controller/controller.py": [
+        f"controller.controller.xǁControllerǁ{name}__mutmut_*" for name in ("_collide", "_retract_step", "step")
+    ],
     # The guard's use, the fault and latch handling, enable/stop/reset (the tick, split out of the loop).
     "server/control/tick.py": [
         *(
