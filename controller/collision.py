@@ -3,21 +3,27 @@ thresholds, and the Cartesian hand threshold; the reflex (stop or retract) is th
 (``controller.controller``, ``controller.retract``).
 
 The residual, per joint [N m], from the momentum observer's external torque tau (``CurrentForce``, before its dead
-zone):
-- with the wrist sensor, r = tau - Jv^T F_hand, F_hand the sensor's force passed through the observer's own lag
-  (a first-order step of gain K_O dt per tick, ``matched_force``), so a hand push leaves no transient in r;
+zone), low-passed at ``RESIDUAL_CUTOFF_HZ``:
+- with the wrist sensor, r = tau - Jv^T F_m, F_m the sensor's force through the observer's own lag: the raw reading
+  taken back out of the sensor's low-pass, then a first-order step of gain K_O dt per tick (``check``), so that a
+  hand push leaves little transient in r (a payload change moves the sensor's estimate at once: ``shift``);
 - from currents alone, r = (I - Jv^T (Jv Jv^T + lambda^2 I)^-1 Jv) tau, the part of tau outside the range of Jv^T:
   what no force at the hand can cause. On the WorkPartner the hand is the wrist centre, on the axes of joints 4
-  and 5, so that range is every torque on joints 1-3: a contact on links 1-3 looks exactly like a hand force there
-  (its apparent hand force then meets the hand threshold); only contacts that load the wrist joints are seen as
-  off-hand (README: "Whole-arm contact").
-Thresholds: the observer's friction band (``blind_band_nm``: the breakaway band before a joint has moved, the
-rest-memory band after) times ``margin`` = ``BASE_MARGIN / sensitivity``, through the same projection for the
-currents' residual (|P| band: the band's worst case on each joint), at least ``FLOOR_NM``; or the settings'
-``collision_threshold_nm``. A residual over its threshold for ``CONFIRM_TICKS`` consecutive ticks is a contact;
-the link is the one the most distal joint over its threshold moves (``link{i + 1}``), ``hand`` for the hand
-threshold. One compiled call per tick (``controller._chain.collision_residual``; ``residual_reference`` is its
-arithmetic in Python, compared bit for bit in tests/test_collision_kernel.py).
+  and 5, so that range is every torque on joints 1-3: a contact on links 1-3 reads exactly as some hand force
+  (which then meets the hand threshold); only contacts that load the wrist joints show as off the hand (README,
+  "Whole-arm contact").
+Thresholds: ``margin`` = ``BASE_MARGIN / sensitivity`` times each joint's breakaway friction band (the widest
+``blind_band_nm`` the estimator reports, the one before a joint has moved; the narrower rest-memory band it reports
+after a motion is not a bound on tau: measured 7 N m on the shoulder as a joint starts, over its 0.75 N m), through
+the same projection for the currents' residual (|P| band: the band's worst case on each joint), at least
+``FLOOR_NM``; or the settings' ``collision_threshold_nm``. What sets the margin is the observer's noise (p = M dq:
+the reflected rotor inertia times the velocity readout's quantum, +-4 N m per tick on the shoulder) and the
+sensor-observer mismatch under hand jabs: the quiet runs' worst residual was 0.9 of these thresholds
+(tests/test_collision_quiet.py). A residual over its threshold for ``CONFIRM_TICKS`` consecutive ticks is a
+contact; the link named is the one the most distal joint moves whose residual is over ``NAMING_FRACTION`` of its
+threshold (``link{i + 1}``), ``hand`` for the hand threshold. One compiled call per tick
+(``controller._chain.collision_residual``; ``residual_reference`` is its arithmetic in Python, compared bit for bit
+in tests/test_collision_kernel.py).
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ from controller.commands import (
 )
 from controller.types import ControlRequest, Gains, ModeCommand, StabilityState
 from hardware.backends import open_backend, sim_world
-from hardware.world import DriveFault, ExternalForce, HandSpring, Payload, SimWorld, Wall
+from hardware.world import DriveFault, ExternalForce, HandSpring, Obstacle, Payload, SimWorld, Wall
 from server.console.control_client import IpcLink
 from server.control.io import ControlIO
 from server.ipc import bus, codec
@@ -63,6 +63,9 @@ COMMANDS = [
     CollisionSetting(True, "retract", 2.5),
     CollisionSetting(False, "stop", 0.25),
     DriveFault(3, "heartbeat_loss"),
+    Obstacle(True, "sphere", (0.45, 0.0, 0.1), 0.08, stiffness_n_per_m=2e4),
+    Obstacle(False, "plane", point_m=(0.0, 0.0, -0.1), normal=(0.0, 0.0, -1.0)),
+    ExternalForce((0.0, 0.0, -40.0), start_s=0.5, link="link3", point_m=(0.2, 0.0, 0.0)),
 ]
 
 

@@ -142,6 +142,7 @@ class FrameLoop:
             self.scene.update(snap, drag)
             if self.world.take_change():
                 self.scene.show_world(self.world.wall, self.world.payload)
+                self.world.show_obstacle(self.server.scene)
             for s in sessions:
                 if s.gizmo is not None and s.drag_target_m is None:
                     s.gizmo.position = self.scene.ee.position
