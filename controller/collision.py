@@ -48,6 +48,10 @@ FLOOR_NM = 0.3
 #: Corner of the low-pass on the residual [Hz]: the observer's torque carries the velocity readout's quantisation
 #: (p = M dq, the reflected rotor inertia times a count per tick: single-tick spikes of ~5 N m on the elbow).
 RESIDUAL_CUTOFF_HZ = 30.0
+#: After the observer (re)starts, the detector watches this long before it may stop the arm [s] (7 of the observer's
+#: time constants at K_O = 150 /s: its first estimate is a one-sample torque balance, 31 N m off on the shoulder
+#: with a push on).
+WARMUP_S = 0.05
 #: Ticks a residual must stay over its threshold to count (one noisy sample does not stop the arm).
 CONFIRM_TICKS = 2
 #: The link named is the one the most distal joint moves whose residual is over this fraction of its threshold when
@@ -135,6 +139,9 @@ class CollisionDetector:
         self._fm = [0.0, 0.0, 0.0]  # the sensor's force through the observer's lag [N]
         self._y = [0.0, 0.0, 0.0]  # the sensor's filtered force of the last tick [N]
         self._over = 0
+        self._base: list[float] | None = None  # the residual taken as zero since a re-bias under a push [N m]
+        self._rebase = False
+        self._warm_s = WARMUP_S
         self.link: str | None = None
         self.residual_nm: tuple[float, ...] = (0.0,) * nq
         self.set(CollisionSetting(config.collision, config.collision_reaction, config.collision_sensitivity))
@@ -157,6 +164,20 @@ class CollisionDetector:
         self._over = 0
         self._started = False
         self._filt[:] = [0.0] * self.nq
+        self._warm_s = WARMUP_S
+
+    def rebase(self) -> None:
+        """The wrist sensor was re-tared where the hand may be pushed (``SensorRebias``): the tare takes the push as
+        its zero, the observer still sees it. Once watching again (past ``WARMUP_S``), the residual then is taken as
+        this arm's zero too (``_base``), as the tare assumes the hand free of anything but that push."""
+        self._rebase = True
+        self._restart()
+
+    def unbase(self) -> None:
+        """A tare with the hand free: no residual is taken as zero any more."""
+        self._base = None
+        self._rebase = False
+        self._restart()
 
     def _idle(self) -> CollisionStatus:
         zeros = (0.0,) * self.nq
@@ -199,6 +220,9 @@ class CollisionDetector:
             y[0], y[1], y[2] = force
             f = fm
         self._started = True
+        base = self._base
+        if base is not None:
+            tau = [t - b for t, b in zip(tau, base, strict=True)]
         out = _chain.collision_residual(
             J, tau, self._band, f, self._lam2, self.margin, FLOOR_NM, self._override, self._filt, self._alpha
         )
@@ -209,16 +233,30 @@ class CollisionDetector:
         self.residual_nm = res
         if f_mag > self.hand_threshold_n:
             hit = HAND
+        warm = self._warm_s > 0.0
+        if warm:  # the observer (re)started: its first estimate is a one-sample balance, not yet a lag
+            self._warm_s -= dt_s
+            hit = -1
+            if self._warm_s <= 0.0 and self._rebase:
+                self._take_base()
         self._over = self._over + 1 if hit != -1 else 0
         s = self.setting
         status = _new(CollisionStatus)
         status.__dict__.update(
-            {"enabled": True, "armed": True, "reaction": s.reaction, "sensitivity": s.sensitivity,
+            {"enabled": True, "armed": not warm, "reaction": s.reaction, "sensitivity": s.sensitivity,
              "margin": self.margin, "residual_nm": res, "threshold_nm": thr, "hand_n": f_mag,
              "hand_threshold_n": self.hand_threshold_n, "link": self.link, "retracting": False}
         )  # fmt: skip
         self.status = status
         return hit if self._over >= CONFIRM_TICKS else -1
+
+    def _take_base(self) -> None:
+        """The filtered residual now becomes the zero (``rebase``): added to the base, the filter shifted by it."""
+        base = self._base if self._base is not None else [0.0] * self.nq
+        filt = self._filt
+        self._base = [b + r for b, r in zip(base, filt, strict=True)]
+        filt[:] = [0.0] * self.nq
+        self._rebase = False
 
     def describe(self, hit: int, joint_names: Sequence[str], force_n: float) -> str:
         """The fault's message for a confirmed ``hit`` (and the link it names, kept in ``link``)."""

@@ -132,6 +132,7 @@ class ControllerCore:
     def tare(self) -> None:
         """Restart the force sensor's bias average (the hand must be free)."""
         self._force.tare()
+        self._collision.unbase()
 
     @property
     def payload_kg(self) -> float:
@@ -150,6 +151,7 @@ class ControllerCore:
         set-point answers to, so with ``reanchor`` the admittance restarts at rest at the present set-point
         (anchor = set-point): it does not spring back by F/K."""
         self._force.sensor.tare()
+        self._collision.rebase()
         if reanchor:
             self._anchor = self._setpoint
             self._adm.reset()

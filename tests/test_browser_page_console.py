@@ -23,6 +23,7 @@ import pytest
 from server_support import OVERRUN_FAULT_AFTER, WATCHDOG_S
 from test_web_console import CHROMIUM_ARGS, capped, choose, chromium_path, click_take_control, gui_input, shot, wait_for
 
+from controller.collision_values import CollisionSetting
 from hardware.world import ExternalForce
 
 #: Each test builds on a page that a software renderer draws on a shared 2-core machine: a step took 60 s at load
@@ -335,6 +336,7 @@ def test_a_fault_is_red_with_a_toast_and_a_refused_replay_names_it(served: Serve
     _enable(served, op_id)
     path_id = _teach_a_path(served, op_id)
     op.evaluate(WATCH_FAULT_JS)
+    rt.loop.submit(CollisionSetting(enabled=False)).result(timeout=5.0)  # the force limit's own fault, not a contact's
     rt.loop.submit(ExternalForce((260.0, 0.0, 0.0), rt.loop.latest().t_s, 0.5))  # over the 150 N limit
     wait_for(lambda: any(f["code"] == "force_limit" for f in served.state()["faults"]), 30.0, "the force fault")
     op.wait_for_function("() => window.__wp.fault !== null && window.__wp.toast !== null", timeout=60_000, polling=100)
@@ -357,6 +359,7 @@ def test_a_fault_is_red_with_a_toast_and_a_refused_replay_names_it(served: Serve
     shot(op, "36_faults_tab_1024x700")
     op.get_by_role("button", name="Reset faults").click()
     _text_shown(op, "Active faults (0)")
+    rt.loop.submit(CollisionSetting()).result(timeout=5.0)
     op.get_by_role("tab", name="Controls").click()
 
 

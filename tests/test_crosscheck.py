@@ -30,7 +30,9 @@ def _run(loop: ControlLoop, ticks: int) -> list[Snapshot]:
 
 
 def test_the_estimates_agree_on_a_push_and_the_drift_alarm_rings_on_a_drifting_sensor() -> None:
-    arm, loop = _loop(ControllerConfig(cross_check=True, cross_check_n=8.0, cross_check_s=0.2))
+    """The alarm alone: whole-arm contact detection off (on, a sudden drift stops the arm: the next test)."""
+    cfg = ControllerConfig(cross_check=True, cross_check_n=8.0, cross_check_s=0.2, collision=False)
+    arm, loop = _loop(cfg)
     _run(loop, 500)
     arm.set_world(ExternalForce((0.0, 0.0, -30.0), start_s=arm.t_s))  # 30 N down on the hand
     snaps = _run(loop, 1000)
@@ -54,3 +56,14 @@ def test_without_cross_check_the_step_has_no_difference() -> None:
     assert snap.step.force_difference_n is None and not snap.step.force_drift
     with pytest.raises(ValueError, match="cross_check"):
         ControllerConfig(cross_check="yes")  # type: ignore[arg-type]
+
+
+def test_with_contact_detection_on_a_sudden_sensor_drift_stops_the_arm() -> None:
+    """A 30 N jump of the gauge's bias: the currents see torque the sensor's reading does not explain, which the
+    contact detector cannot tell from a contact off the hand; it stops the arm (README, "Whole-arm contact")."""
+    arm, loop = _loop(ControllerConfig(cross_check=True))
+    _run(loop, 800)
+    arm.drift_ft_bias((0.0, 0.0, 30.0))
+    snaps = _run(loop, 200)
+    hit = next(i for i, s in enumerate(snaps) if any(f.code == "collision" for f in s.faults))
+    assert hit < 60 and snaps[-1].stopped

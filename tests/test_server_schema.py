@@ -69,9 +69,11 @@ def _check_case(case: schemathesis.Case, runtime: Runtime) -> None:
         headers = {"Authorization": f"Bearer {TOKEN}", "X-Control-Lease": _lease(runtime)}
     elif CASES["n"] % 2:
         headers = {"Authorization": "Bearer not-the-token"}
-    # PUT /api/fixtures only: a box's min_m < max_m on every axis is beyond JSON Schema, so a schema-valid box can
-    # be a 422 naming box.max_m (tests/test_fixtures_rest.py); every other check still applies to it.
-    excluded = [positive_data_acceptance] if case.path == "/api/fixtures" else None
+    # PUT /api/fixtures: a box's min_m < max_m on every axis is beyond JSON Schema, so a schema-valid box can be a
+    # 422 naming box.max_m (tests/test_fixtures_rest.py); PUT /api/sim/external_force: the schema's link names are
+    # every arm's (link1..link8), the served arm's count is not in it (422 naming link beyond its last,
+    # tests/test_sim_link_contact.py). Every other check still applies to them.
+    excluded = [positive_data_acceptance] if case.path in ("/api/fixtures", "/api/sim/external_force") else None
     response = case.call_and_validate(headers=headers, excluded_checks=excluded)
     assert response.status_code < 500
     CASES["statuses"].add(response.status_code)

@@ -41,7 +41,7 @@ def sim_payload(body: PayloadBody, hub: HubDep, owner: Holder) -> Ok:
     return Ok()
 
 
-@router.put("/external_force", response_model=Ok, responses={**RESPONSES, **errors(422)})
+@router.put("/external_force", response_model=Ok, responses=RESPONSES)  # 422: FastAPI's own shape
 def sim_force(body: ExternalForceBody, hub: HubDep, owner: Holder) -> Ok:
     """A push on the hand, or on ``link`` (``link1``..the arm's last; 422 beyond it) at ``point_m`` in its frame."""
     joints = hub.arm.nq
@@ -79,7 +79,7 @@ def emulated(hub: HubDep) -> None:
         raise NotAvailable(f"no emulated drives on the {hub.backend!r} backend (only on {EMULATED_DRIVES!r})")
 
 
-@router.put("/drive_fault", response_model=Ok, responses={**RESPONSES, **errors(422)}, dependencies=[Depends(emulated)])
+@router.put("/drive_fault", response_model=Ok, responses=RESPONSES, dependencies=[Depends(emulated)])
 def sim_drive_fault(body: DriveFaultBody, hub: HubDep, owner: Holder) -> Ok:
     """Fault one emulated drive: the loop latches the fault naming the node and stops the arm; reset recovers."""
     joints = hub.arm.nq
