@@ -112,7 +112,7 @@ def test_a_push_on_link3_shows_the_bars_the_fault_and_the_red_link_until_reset(
     pg.wait_for_function(VISIBLE_JS, arg=LINK3_HIT, timeout=30_000, polling=100)
     print(f"collision -> page: {time.monotonic() - t0:.2f} s")
     assert "link3" in pg.inner_text("body").split("FAULT collision", 1)[1][:300]
-    time.sleep(0.5)  # a frame drawn with the red link
+    pg.evaluate("() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)))")  # drawn red
     red_hit = _red_pixels(pg)
     shot(pg, "collision_link3_red")
     print(f"red pixels: {red_before} before, {red_hit} with link3 marked")

@@ -227,6 +227,17 @@ def test_force_over_the_limit(sim: Setup) -> None:
     assert_reset_clears_and_never_enables(sim)
 
 
+def test_a_contact_on_the_forearm(sim: Setup) -> None:
+    """Whole-arm contact (issue 23): a 40 N push on the forearm, off the hand, for 0.2 s."""
+    sim.tick(300)  # the drives settle, the observer and the detector watch
+    t = sim.loop.latest().t_s  # type: ignore[union-attr]
+    push = ExternalForce((0.0, 0.0, -40.0), start_s=t, duration_s=0.2, link="link3", point_m=(0.25, 0.0, 0.0))
+    sim.probe.arm.set_world(push)  # type: ignore[attr-defined]
+    sim.tick(250)
+    assert_safe_state(sim, "collision", r"collision on link3 \(estimated\): residual .*\d N m \(threshold .*\)")
+    assert_reset_clears_and_never_enables(sim)
+
+
 def test_measured_joint_beyond_its_limit() -> None:
     """An encoder reading 0.02 rad past shoulder_pitch's hard limit: the controller latches joint_limit (its
     tolerance is 0.01 rad), then tracks the measured pose, which the loop's guard refuses as a set-point."""

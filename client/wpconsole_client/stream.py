@@ -142,7 +142,7 @@ class Stream:
             self._core.check()
             try:
                 ws = sync_connect(self._core.ws_url, additional_headers=self._core.headers, open_timeout=2.0)
-            except (OSError, InvalidHandshake, TimeoutError) as exc:
+            except (OSError, InvalidHandshake, TimeoutError, ConnectionClosed) as exc:  # closed mid-handshake: retry
                 if time.monotonic() > deadline:
                     raise ConsoleUnreachable(self._core.ws_url, f"{type(exc).__name__}: {exc}") from None
                 time.sleep(RETRY_S)
@@ -204,7 +204,7 @@ class AsyncStream:
             self._core.check()
             try:
                 ws = await async_connect(self._core.ws_url, additional_headers=self._core.headers, open_timeout=2.0)
-            except (OSError, InvalidHandshake, TimeoutError) as exc:
+            except (OSError, InvalidHandshake, TimeoutError, ConnectionClosed) as exc:  # closed mid-handshake: retry
                 if time.monotonic() > deadline:
                     raise ConsoleUnreachable(self._core.ws_url, f"{type(exc).__name__}: {exc}") from None
                 await asyncio.sleep(RETRY_S)

@@ -1,15 +1,15 @@
-"""No false collision (issue 23): ten minutes of sim time across follow, hold, adapt and push (75 s per mode and force
-source) with the hand pushed up to 60 N, payload changes within the tolerance and the virtual fixtures' walls:
-not one ``collision`` fault (nor any other), and the hand forces are the detector's largest residuals' cause.
+"""The no-false-collision run (issue 23), shared by tests/test_collision_quiet_sensor.py and ..._current.py (two
+files: the suite runs a file on one worker, so the two sources share its two workers). Ten minutes of sim time in
+all, 75 s per mode and source, with the hand pushed up to 60 N, payloads changed within the tolerance and the virtual
+fixtures' walls: not one ``collision`` fault, nor any other.
 
 The person: every 1.5 s a hand push of up to 60 N (seeded), for 0.3-1.0 s, biased back toward the start so follow
 keeps the hand in the workspace; follow and adapt run the hand into two keep-out planes (a floor and a side wall)
-and press on them; push presses 15 N on a contact wall ahead. Runs in sim time (~8 s of wall time per case)."""
+and press on them; push presses 15 N on a contact wall ahead. Runs in sim time (~6 s of wall time per case)."""
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from collision_rig import RATE_HZ, Rig
 
 from controller.commands import FixturePlane, FixturesConfig, PayloadConfig
@@ -28,9 +28,11 @@ def mode_of(mode: str) -> ModeCommand:
     return ModeCommand("push", "x", 15.0) if mode == "push" else ModeCommand(mode, "x")  # type: ignore[arg-type]
 
 
-@pytest.mark.parametrize("source", ["sensor", "current"])
-@pytest.mark.parametrize("mode", ["follow", "hold", "adapt", "push"])
-def test_ten_minutes_of_hand_pushes_payloads_and_walls_raise_no_collision(mode: str, source: str) -> None:
+MODES = ("follow", "hold", "adapt", "push")
+
+
+def quiet_run(mode: str, source: str) -> None:
+    """75 s of ``mode`` from ``source``: no fault of any kind, the detector watching, the hand moved and pushed."""
     rig = Rig(source)
     try:
         rig.send(FixturesConfig(planes=(FLOOR, SIDE)))
