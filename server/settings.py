@@ -25,7 +25,7 @@ from controller.collision_values import THRESHOLD_BOUNDS_NM, CollisionReaction
 from controller.config import CONFIG_BOUNDS, ControllerConfig
 from controller.kinematics import ArmModel
 from controller.types import ForceSource
-from hardware.backends import DEFAULT_RATE_HZ, RATE_BOUNDS_HZ, ArmName, Backend, check_rate
+from hardware.backends import DEFAULT_RATE_HZ, RATE_BOUNDS_HZ, ArmName, Backend, check_rate, description_by_name
 from hardware.calibration import Calibration, calibrated_description
 from hardware.description import ArmDescription
 
@@ -198,6 +198,13 @@ class Settings(BaseSettings):
     def _rate_fits_the_backend(self) -> Settings:
         if self.rate_hz is not None:
             check_rate(self.backend, self.rate_hz)
+        return self
+
+    @model_validator(mode="after")
+    def _one_threshold_per_joint(self) -> Settings:
+        over = self.collision_threshold_nm
+        if over is not None and len(over) != (nq := description_by_name(self.arm).nq):
+            raise ValueError(f"collision_threshold_nm must be {nq} thresholds [N m] (one per joint), got {len(over)}")
         return self
 
     @model_validator(mode="after")

@@ -5,12 +5,13 @@ from __future__ import annotations
 import pytest
 from pydantic import ValidationError
 
+from controller.collision_values import SENSITIVITY_BOUNDS, THRESHOLD_BOUNDS_NM
 from controller.config import CONFIG_BOUNDS, ControllerConfig
 from hardware.backends import BACKENDS, CAN_RATE_BOUNDS_HZ, RATE_BOUNDS_HZ, open_backend
 from hardware.world import MAX_PAYLOAD_KG, WALL_STIFFNESS_BOUNDS, Payload, Wall
 from server.console.schemas import PayloadBody, WallBody
 from server.serve import add_serve_parser
-from server.settings import Settings, load_settings
+from server.settings import Settings, controller_config, load_settings
 
 
 def test_settings_refuse_what_the_controller_refuses() -> None:
@@ -59,3 +60,15 @@ def test_rest_world_bounds_are_the_worlds_own() -> None:
     assert WallBody().to_world() == Wall(enabled=True)  # the same defaults
     with pytest.raises(ValidationError):
         WallBody(stiffness_n_per_m=WALL_STIFFNESS_BOUNDS[1] * 2)
+
+
+def test_the_collision_thresholds_are_one_per_joint_and_within_their_bounds() -> None:
+    lo, hi = THRESHOLD_BOUNDS_NM
+    with pytest.raises(ValidationError, match="collision_threshold_nm must be 5 thresholds"):
+        load_settings(collision_threshold_nm=(10.0, 10.0))
+    with pytest.raises(ValidationError, match="collision_threshold_nm"):
+        load_settings(collision_threshold_nm=(10.0, 10.0, 10.0, 10.0, 2 * hi))
+    assert load_settings(arm="simpartner", collision_threshold_nm=(lo, hi)).collision_threshold_nm == (lo, hi)
+    assert controller_config(load_settings(collision_threshold_nm=(9.0,) * 5)).collision_threshold_nm == (9.0,) * 5
+    with pytest.raises(ValidationError, match="collision_sensitivity"):
+        load_settings(collision_sensitivity=0.5 * SENSITIVITY_BOUNDS[0])
