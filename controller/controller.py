@@ -80,7 +80,8 @@ class Controller(ControllerCore):
         active = state.enabled and not state.stopped and not state.faults and not self._faults
         self._active = active
         if not active:
-            self._end_retract()  # a retraction cut short latches its fault now
+            if self._retract is not None:
+                self._end_retract()  # a retraction cut short latches its fault now
             self._replay.cancel()  # faults, STOP and disable end a replay
             self._track(q, p)
             self._guard.reset()

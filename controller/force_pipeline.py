@@ -4,7 +4,9 @@ and with ``cross_check`` the currents' estimate beside the sensor's and the drif
 The currents carry no information on the external force while the drives are disabled or stopped, or for
 ``current_settle_s`` after they were enabled (brakes, a drive still winding up: the current then mostly
 balances gravity, which would read as a large push): the estimate from them is held at zero (and tared)
-until then. Per tick: one sensor update, or one observer update, or both and the comparison.
+until then. Per tick: one sensor update, or one observer update, or both and the comparison; with the sensor and
+``watch_currents`` (whole-arm contact detection on, ``controller.collision``) the observer runs beside it even
+without the cross-check.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ class ForcePipeline:
         #: With the sensor as the source, run the current observer even without the cross-check (the whole-arm
         #: contact detector reads its external joint torque).
         self.watch_currents = False
-        #: The current observer ran in the last ``estimate`` (its ``tau``, ``blind`` are this tick's).
+        #: The current observer ran in the last ``estimate`` (its ``tau_live`` is this tick's), the sensor not taring.
         self.observed = False
 
     @property

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import controller._chain as _chain
-from controller.collision import residual_reference
+from controller.collision_reference import residual_reference
 
 
 @pytest.mark.parametrize("sensor", [True, False], ids=["sensor", "currents"])
