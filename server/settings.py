@@ -103,10 +103,8 @@ class Settings(BaseSettings):
     #: Estimate the force from currents beside the wrist sensor's, their difference and the drift alarm
     #: (``controller.crosscheck``). None = on whenever the sensor is the force source (a sensor is there).
     cross_check: bool | None = None
-    #: Whole-arm contact detection (``controller.collision``; README "Whole-arm contact"): on at start, its reflex
-    #: ('stop' or 'retract') and sensitivity (the operator changes them with ``PUT /api/collision``); per-joint
-    #: thresholds [N m] replacing the friction band's (None: from the band); the hand threshold [N] (None: the
-    #: controller's default).
+    #: Whole-arm contact detection (README "Whole-arm contact"; ``PUT /api/collision`` changes the first three):
+    #: per-joint thresholds [N m] replacing the friction band's, the hand threshold [N] (None: the defaults).
     collision: bool = True
     collision_reaction: CollisionReaction = "stop"
     collision_sensitivity: Annotated[float, _config_bounds("collision_sensitivity")] = 1.0
