@@ -41,7 +41,8 @@ def quiet_run(mode: str, source: str) -> None:
         if mode == "push":
             rig.send(Wall(True, (float(home[0]) + 0.02, 0.0, 0.0), (1.0, 0.0, 0.0)))
         rng = np.random.default_rng(23)
-        worst = np.zeros(5)
+        worst = [0.0] * 5
+        tick = rig.loop.tick
         travel = 0.0
         largest_push = 0.0
         payloads = list(PAYLOADS)
@@ -61,20 +62,22 @@ def quiet_run(mode: str, source: str) -> None:
                 push = ExternalForce(tuple(force.tolist()), start_s=rig.now_s(), duration_s=rng.uniform(0.3, 1.0))  # type: ignore[arg-type]
                 rig.send(push)
             else:
-                rig.run(1.0 / RATE_HZ)
+                rig.snap = tick()
             snap = rig.snap
             assert not snap.faults, f"{mode}-{source} at {t:.3f} s: {[(f.code, f.message) for f in snap.faults]}"
             col = snap.step.collision
             assert col is not None and col.enabled
-            if col.armed:
-                np.maximum(worst, np.abs(col.residual_nm) / np.asarray(col.threshold_nm), out=worst)
+            if col.armed:  # plain floats: this runs 75 000 times a case
+                for i, (r, th) in enumerate(zip(col.residual_nm, col.threshold_nm, strict=True)):
+                    if abs(r) > worst[i] * th:
+                        worst[i] = abs(r) / th
             if k % 100 == 0:
                 p = np.asarray(snap.step.ee_position_m)
                 travel += float(np.linalg.norm(p - last_p))
                 last_p = p
         print(f"{mode}-{source}: worst residual / threshold per joint {np.round(worst, 2)}, hand travel {travel:.2f} m")
         assert largest_push > 55.0
-        assert worst.max() > 0.05  # the detector watched: residuals were computed against live thresholds
+        assert max(worst) > 0.05  # the detector watched: residuals were computed against live thresholds
         assert travel > (0.01 if mode == "hold" else 0.2)
     finally:
         rig.close()
