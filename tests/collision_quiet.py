@@ -9,6 +9,10 @@ and press on them; push presses 15 N on a contact wall ahead. Runs in sim time (
 
 from __future__ import annotations
 
+import contextlib
+import os
+import threading
+
 import numpy as np
 from collision_rig import RATE_HZ, Rig
 
@@ -31,7 +35,31 @@ def mode_of(mode: str) -> ModeCommand:
 MODES = ("follow", "hold", "adapt", "push")
 
 
+#: The run's thread is reniced to this (Linux: a thread's own nice value): it computes in sim time, so it takes the
+#: cores' spare time and leaves the suite's browser tests, which wait on wall time, the share they had before.
+QUIET_NICE = 10
+
+
 def quiet_run(mode: str, source: str) -> None:
+    """``_quiet_run`` in a thread of lower priority (``QUIET_NICE``); its failure raised here."""
+    failed: list[BaseException] = []
+
+    def run() -> None:
+        with contextlib.suppress(OSError):  # not everywhere allowed: then at the worker's own priority
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), QUIET_NICE)
+        try:
+            _quiet_run(mode, source)
+        except BaseException as exc:  # re-raised in the test's thread
+            failed.append(exc)
+
+    thread = threading.Thread(target=run, name=f"quiet-{mode}-{source}")
+    thread.start()
+    thread.join()
+    if failed:
+        raise failed[0]
+
+
+def _quiet_run(mode: str, source: str) -> None:
     """75 s of ``mode`` from ``source``: no fault of any kind, the detector watching, the hand moved and pushed."""
     rig = Rig(source)
     try:
