@@ -19,7 +19,7 @@ the same projection for the currents' residual (|P| band: the band's worst case 
 ``FLOOR_NM``; or the settings' ``collision_threshold_nm``. What sets the margin is the observer's noise (p = M dq:
 the reflected rotor inertia times the velocity readout's quantum, +-4 N m per tick on the shoulder) and the
 sensor-observer mismatch under hand jabs: the quiet runs' worst residual was 0.9 of these thresholds
-(tests/test_collision_quiet.py). A residual over its threshold for ``CONFIRM_TICKS`` consecutive ticks is a
+(tests/collision_quiet.py). A residual over its threshold for ``CONFIRM_TICKS`` consecutive ticks is a
 contact; the link named is the one the most distal joint moves whose residual is over ``NAMING_FRACTION`` of its
 threshold (``link{i + 1}``), ``hand`` for the hand threshold. One compiled call per tick
 (``controller._chain.collision_residual``; ``controller.collision_reference.residual_reference`` is its arithmetic
