@@ -611,30 +611,43 @@ static int jacobian_rows(PyObject *obj, double (*Jr)[NMAX], int *n_out)
     return 0;
 }
 
-/* damped_force3's arithmetic: f[0..2] = (Jv Jv^T + lam2 I)^-1 Jv tau, f[3] the length of tau2's; 0 when singular. */
-static int damped_core(const double (*J)[NMAX], int n, const double *tau, const double *tau2, double lam2, double *f)
+/* A = Jv Jv^T + lam2 I (Jv: the 3 rows J, n columns) by its cofactors: co (3x3) and det, A^-1 = co / det; 0 when
+   A is singular (|det| <= 1e-300). Shared by damped_core and residual_core (the same operations in the same order). */
+static int gram_cofactors(const double (*J)[NMAX], int n, double lam2, double co[3][3], double *det)
 {
-    double A[3][3], b[3], b2[3];
-    for (int r = 0; r < 3; r++) {
-        b[r] = b2[r] = 0.0;
-        for (int k = 0; k < n; k++) {
-            b[r] += J[r][k] * tau[k];
-            b2[r] += J[r][k] * tau2[k];
-        }
+    double A[3][3];
+    for (int r = 0; r < 3; r++)
         for (int c = 0; c < 3; c++) {
             double t = 0.0;
             for (int k = 0; k < n; k++)
                 t += J[r][k] * J[c][k];
             A[r][c] = t + (r == c ? lam2 : 0.0);
         }
+    co[0][0] = A[1][1] * A[2][2] - A[1][2] * A[2][1];
+    co[0][1] = A[0][2] * A[2][1] - A[0][1] * A[2][2];
+    co[0][2] = A[0][1] * A[1][2] - A[0][2] * A[1][1];
+    co[1][0] = A[1][2] * A[2][0] - A[1][0] * A[2][2];
+    co[1][1] = A[0][0] * A[2][2] - A[0][2] * A[2][0];
+    co[1][2] = A[0][2] * A[1][0] - A[0][0] * A[1][2];
+    co[2][0] = A[1][0] * A[2][1] - A[1][1] * A[2][0];
+    co[2][1] = A[0][1] * A[2][0] - A[0][0] * A[2][1];
+    co[2][2] = A[0][0] * A[1][1] - A[0][1] * A[1][0];
+    *det = A[0][0] * co[0][0] + A[0][1] * co[1][0] + A[0][2] * co[2][0];
+    return fabs(*det) > 1e-300;
+}
+
+/* damped_force3's arithmetic: f[0..2] = (Jv Jv^T + lam2 I)^-1 Jv tau, f[3] the length of tau2's; 0 when singular. */
+static int damped_core(const double (*J)[NMAX], int n, const double *tau, const double *tau2, double lam2, double *f)
+{
+    double b[3], b2[3], co[3][3], det;
+    for (int r = 0; r < 3; r++) {
+        b[r] = b2[r] = 0.0;
+        for (int k = 0; k < n; k++) {
+            b[r] += J[r][k] * tau[k];
+            b2[r] += J[r][k] * tau2[k];
+        }
     }
-    double co[3][3] = {
-        {A[1][1] * A[2][2] - A[1][2] * A[2][1], A[0][2] * A[2][1] - A[0][1] * A[2][2], A[0][1] * A[1][2] - A[0][2] * A[1][1]},
-        {A[1][2] * A[2][0] - A[1][0] * A[2][2], A[0][0] * A[2][2] - A[0][2] * A[2][0], A[0][2] * A[1][0] - A[0][0] * A[1][2]},
-        {A[1][0] * A[2][1] - A[1][1] * A[2][0], A[0][1] * A[2][0] - A[0][0] * A[2][1], A[0][0] * A[1][1] - A[0][1] * A[1][0]},
-    };
-    double det = A[0][0] * co[0][0] + A[0][1] * co[1][0] + A[0][2] * co[2][0];
-    if (!(fabs(det) > 1e-300))
+    if (!gram_cofactors(J, n, lam2, co, &det))
         return 0;
     double x[3];
     for (int r = 0; r < 3; r++) {
@@ -853,21 +866,8 @@ static int residual_core(const double (*J)[NMAX], int n, const double *tau, cons
             thr[i] = b > floor_nm ? b : floor_nm;
         }
     } else {
-        double A[3][3];
-        for (int r = 0; r < 3; r++)
-            for (int c = 0; c < 3; c++) {
-                double t = 0.0;
-                for (int k = 0; k < n; k++)
-                    t += J[r][k] * J[c][k];
-                A[r][c] = t + (r == c ? lam2 : 0.0);
-            }
-        double co[3][3] = {
-            {A[1][1] * A[2][2] - A[1][2] * A[2][1], A[0][2] * A[2][1] - A[0][1] * A[2][2], A[0][1] * A[1][2] - A[0][2] * A[1][1]},
-            {A[1][2] * A[2][0] - A[1][0] * A[2][2], A[0][0] * A[2][2] - A[0][2] * A[2][0], A[0][2] * A[1][0] - A[0][0] * A[1][2]},
-            {A[1][0] * A[2][1] - A[1][1] * A[2][0], A[0][1] * A[2][0] - A[0][0] * A[2][1], A[0][0] * A[1][1] - A[0][1] * A[1][0]},
-        };
-        double det = A[0][0] * co[0][0] + A[0][1] * co[1][0] + A[0][2] * co[2][0];
-        if (!(fabs(det) > 1e-300))
+        double co[3][3], det;
+        if (!gram_cofactors(J, n, lam2, co, &det))
             return -2;
         double G[3][NMAX]; /* (Jv Jv^T + lam2 I)^-1 Jv */
         for (int r = 0; r < 3; r++)

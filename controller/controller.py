@@ -29,7 +29,7 @@ from controller.core import JOINT_LIMIT_TOL_RAD, ZERO3, ControllerCore
 from controller.modes import law_input, preset_gains
 from controller.retract import Retract
 from controller.types import ControlRequest, Gains, ModeCommand, Step, axis_index, step_of
-from hardware.base import ArmState, Fault, frozen_array
+from hardware.base import ArmState, frozen_array
 
 
 class Controller(ControllerCore):
@@ -202,14 +202,6 @@ class Controller(ControllerCore):
             self._setpoint = reached
             r0, r1, r2 = reached.tolist()
             adm.set_state([r0 - a0, r1 - a1, r2 - a2], scale)
-
-    def _latch(self, code: str, message: str, t_s: float) -> None:
-        if any(f.code == code for f in self._faults):
-            return
-        t = t_s if math.isfinite(t_s) else 0.0
-        self._faults.append(Fault(code=code, message=message, t_s=t, source="controller"))
-        self._fault_tuple = tuple(self._faults)
-        self._need_anchor = True
 
     def _retracting_status(self) -> CollisionStatus:
         return replace(self._collision.status, retracting=True)

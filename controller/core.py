@@ -4,6 +4,8 @@ runs the tick over this state)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from controller.admittance import Admittance
@@ -127,7 +129,13 @@ class ControllerCore:
             self._latch("collision", r.done_message(), r.t_s)
 
     def _latch(self, code: str, message: str, t_s: float) -> None:
-        raise NotImplementedError  # controller.controller.Controller
+        """Latch the controller fault ``code`` (once: the same code again is dropped); the next step re-anchors."""
+        if any(f.code == code for f in self._faults):
+            return
+        t = t_s if math.isfinite(t_s) else 0.0
+        self._faults.append(Fault(code=code, message=message, t_s=t, source="controller"))
+        self._fault_tuple = tuple(self._faults)
+        self._need_anchor = True
 
     def tare(self) -> None:
         """Restart the force sensor's bias average (the hand must be free)."""

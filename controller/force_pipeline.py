@@ -85,14 +85,8 @@ class ForcePipeline:
             sensor = self.sensor
             force = sensor.update(self.arm.ee_rotation, state.wrench, dt_s)
             detectable = not sensor.taring
-            if self.cross is not None:
-                self._cross_check(state, force, J, dt_s, notes)
-            elif self.watch_currents:
-                self.observed = self._drives_settled(state) and not sensor.taring
-                if self.observed:
-                    self.current.update(state.q_rad, state.dq_rad_s, state.current_a, J, dt_s)
-                else:
-                    self.current.tare()
+            if self.cross is not None or self.watch_currents:
+                self._beside(state, force, J, dt_s, notes)
         elif self._drives_settled(state):
             force = self.current.update(state.q_rad, state.dq_rad_s, state.current_a, J, dt_s)
             detectable = self.current.detectable
@@ -103,17 +97,20 @@ class ForcePipeline:
             self.observed = False
         return force, detectable
 
-    def _cross_check(self, state: ArmState, sensor_n: np.ndarray, J: np.ndarray, dt_s: float, notes: list[str]) -> None:
-        """The force from currents alongside the sensor's, and the drift alarm (``controller.crosscheck``)."""
+    def _beside(self, state: ArmState, sensor_n: np.ndarray, J: np.ndarray, dt_s: float, notes: list[str]) -> None:
+        """The force from currents alongside the sensor's (tared while the drives settle), for the contact detector
+        (``observed``) and, with ``cross_check``, the drift alarm (``controller.crosscheck``)."""
         cross, cur = self.cross, self.current
-        assert cross is not None
         settled = self._drives_settled(state)
         self.observed = settled and not self.sensor.taring
         if not settled:
             cur.tare()
-            cross.reset()
+            if cross is not None:
+                cross.reset()
             return
         f = cur.update(state.q_rad, state.dq_rad_s, state.current_a, J, dt_s)
+        if cross is None:
+            return
         blind = cur.blind_force_n(J)  # what the friction band can hide at rest
         if cross.update(sensor_n, f, blind, dt_s):
             d0, d1, d2 = cross.difference_n.tolist()
